@@ -1,0 +1,29 @@
+# The README's two commands are `make demo` and `make test`; each sets up .venv from nothing.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/bayeslog demo -o runs/demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 tests 2>/dev/null || $(BIN)/python -m pytest -q tests
+
+lint: $(STAMP)
+	$(BIN)/ruff check cli pipeline tests bench
+	$(BIN)/mypy cli pipeline
+
+bench: $(STAMP)
+	$(BIN)/python bench/ingest.py
+
+clean:
+	rm -rf runs .pytest_cache .mypy_cache .ruff_cache
