@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(BIN)/bayeslog demo -o runs/demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 tests 2>/dev/null || $(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q tests
 
 lint: $(STAMP)
 	$(BIN)/ruff check cli pipeline tests bench

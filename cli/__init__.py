@@ -1,0 +1,1 @@
+"""The bayeslog command line."""

@@ -1,0 +1,127 @@
+"""SE(2): composition, inversion, relative motion, angle wrapping, interpolation.
+
+Poses are arrays whose last axis is (x, y, theta); every function broadcasts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def wrap_angle(a: ArrayLike) -> FloatArray:
+    """Wrap angles to [-pi, pi)."""
+    a = np.asarray(a, dtype=np.float64)
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """Pose a (+) b: b expressed in a's frame, returned in a's parent frame."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    return np.stack([x, y, wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def invert(a: ArrayLike) -> FloatArray:
+    """The inverse pose: compose(a, invert(a)) is the identity."""
+    a = np.asarray(a, dtype=np.float64)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = -c * a[..., 0] - s * a[..., 1]
+    y = s * a[..., 0] - c * a[..., 1]
+    return np.stack([x, y, wrap_angle(-a[..., 2])], axis=-1)
+
+
+def relative(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """Pose of b in a's frame: invert(a) (+) b."""
+    return compose(invert(a), b)
+
+
+def yaw_from_quaternion(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> FloatArray:
+    """Heading (rotation about z) of a unit quaternion."""
+    x, y, z, w = (np.asarray(v, dtype=np.float64) for v in (x, y, z, w))
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_from_yaw(theta: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The unit quaternion (x, y, z, w) of a rotation by theta about z."""
+    half = 0.5 * np.asarray(theta, dtype=np.float64)
+    zero = np.zeros_like(half)
+    return zero, zero.copy(), np.sin(half), np.cos(half)
+
+
+def planar_transform(
+    translation: tuple[float, float, float], quaternion: tuple[float, float, float, float]
+) -> tuple[FloatArray, bool]:
+    """Project a 3-D transform onto the plane: ((x, y, yaw), upside_down).
+
+    A sensor mounted upside down (its z axis pointing down) sees the plane mirrored: a beam
+    at angle a in its frame points at yaw - a in the parent frame. ``upside_down`` says so.
+    """
+    qx, qy, qz, qw = quaternion
+    # Rotation matrix columns: where the child's x and z axes point in the parent frame.
+    x_axis = np.array(
+        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)]
+    )
+    z_axis_z = 1 - 2 * (qx * qx + qy * qy)
+    yaw = float(np.arctan2(x_axis[1], x_axis[0]))
+    pose = np.array([translation[0], translation[1], yaw], dtype=np.float64)
+    return pose, bool(z_axis_z < 0)
+
+
+def interpolate_poses(
+    t: ArrayLike, poses: ArrayLike, t_query: ArrayLike
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """SE(2) interpolation of a pose trail at query times.
+
+    Between two samples the motion is taken as the constant-twist path between them
+    (the SE(2) geodesic), so a turning robot is interpolated on an arc, not a chord.
+    Queries outside [t[0], t[-1]] are refused, not extrapolated: their rows are NaN and
+    the returned mask is False there. ``t`` must be non-decreasing.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    tq = np.asarray(t_query, dtype=np.float64)
+    out = np.full((tq.shape[0], 3), np.nan)
+    if t.shape[0] == 0:
+        return out, np.zeros(tq.shape[0], dtype=bool)
+    valid = (tq >= t[0]) & (tq <= t[-1])
+    if not valid.any():
+        return out, valid
+    q = tq[valid]
+    # The right-most sample at or before q, so an exact hit returns that sample itself.
+    hi = np.clip(np.searchsorted(t, q, side="right"), 1, t.shape[0] - 1)
+    lo = hi - 1
+    exact_hi = q >= t[hi]
+    span = t[hi] - t[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(span > 0, (q - t[lo]) / span, 0.0)
+    s = np.where(exact_hi, 1.0, s)
+    d = relative(poses[lo], poses[hi])
+    out[valid] = compose(poses[lo], _scale_twist(d, s))
+    return out, valid
+
+
+def _scale_twist(d: FloatArray, s: FloatArray) -> FloatArray:
+    """exp(s * log(d)) in SE(2): a fraction s of the constant-twist motion d."""
+    th = d[..., 2]
+    # log: the twist (u, v, th) whose exponential is d.
+    small = np.abs(th) < 1e-9
+    half = 0.5 * th
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.where(small, 1.0, half / np.tan(np.where(small, 1.0, half)))
+    u = a * d[..., 0] + half * d[..., 1]
+    v = -half * d[..., 0] + a * d[..., 1]
+    # exp of the scaled twist.
+    sth = s * th
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sin_c = np.where(np.abs(sth) < 1e-9, 1.0, np.sin(sth) / np.where(sth == 0, 1.0, sth))
+        cos_c = np.where(np.abs(sth) < 1e-9, 0.5 * sth, (1 - np.cos(sth)) / np.where(sth == 0, 1.0, sth))
+    su, sv = s * u, s * v
+    x = sin_c * su - cos_c * sv
+    y = cos_c * su + sin_c * sv
+    return np.stack([x, y, sth], axis=-1)

@@ -1,0 +1,1 @@
+"""Occupancy grid maps: load and save, distance transforms, ray casting, mapping."""

@@ -1,0 +1,1 @@
+"""Log readers and writers, one module per format, and a registry that guesses the format."""

@@ -1,0 +1,91 @@
+"""What every log reader offers: a cheap summary (``info``) and a streaming read."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from pipeline.sources.builder import LogBuilder
+
+#: Roles a stream can play in the pipeline.
+ROLES = ("scans", "odometry", "reference", "cmd_vel", "map", "tf")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReadOptions:
+    """Choices a user can make about how a log is read; ``None`` means guess."""
+
+    scan_topic: str | None = None
+    odom_topic: str | None = None
+    reference_topic: str | None = None
+    cmd_vel_topic: str | None = None
+    base_frame: str | None = None
+    odom_frame: str | None = None
+    max_range: float | None = None
+    skip_bad: bool = False
+    reference_from_laser: bool = False
+    reorder_tolerance: float = 1.0
+
+
+@dataclass
+class StreamInfo:
+    """One topic (bag) or message kind (text log)."""
+
+    name: str
+    type: str
+    count: int
+    role: str | None = None
+    why: str = ""
+
+
+@dataclass
+class LogInfo:
+    """A log's summary: what ``bayeslog info`` prints."""
+
+    path: str
+    format: str
+    start: float | None
+    end: float | None
+    time_base: str
+    streams: list[StreamInfo] = field(default_factory=list)
+    roles: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float | None:
+        if self.start is None or self.end is None:
+            return None
+        return self.end - self.start
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["duration"] = self.duration
+        return d
+
+
+@dataclass
+class ReadReport:
+    """What a reader tells the ingest stage besides the data: for meta.json."""
+
+    format: str
+    topics: dict[str, str] = field(default_factory=dict)
+    frames: dict[str, str] = field(default_factory=dict)
+    time_base: str = "epoch"
+    notes: list[str] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class LogReader(Protocol):
+    """A format's reader. Construction does not read the log."""
+
+    path: Path
+    format: str
+
+    def info(self, options: ReadOptions) -> LogInfo:
+        """Summarise the log and say which streams would be used and why."""
+        ...
+
+    def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
+        """Stream the log's records into ``builder``."""
+        ...

@@ -1,0 +1,284 @@
+"""Accumulates the streams a reader finds into a :class:`~pipeline.types.LogData`.
+
+Readers push records one at a time (so ingest streams: memory grows with the output,
+not with the log); the builder checks each stream's time order, keeps count of what it
+saw and skipped, and at the end interpolates odometry at the scan times.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import BadInputError
+from pipeline.geometry import interpolate_poses
+from pipeline.types import GridMap, LogData, Poses, Scans, Twists
+
+#: A record this much older than its stream's newest is an error; younger ones are reordered.
+DEFAULT_REORDER_TOLERANCE = 1.0
+
+
+@dataclass
+class BeamGeometry:
+    """How a scan's beams are laid out; every scan of a stream must share it."""
+
+    angle_min: float
+    angle_increment: float
+    n_beams: int
+    range_min: float
+    range_max: float
+
+    def angles(self) -> np.ndarray:
+        return self.angle_min + self.angle_increment * np.arange(self.n_beams, dtype=np.float64)
+
+    def matches(self, other: BeamGeometry) -> bool:
+        return (
+            self.n_beams == other.n_beams
+            and abs(self.angle_min - other.angle_min) < 1e-6
+            and abs(self.angle_increment - other.angle_increment) < 1e-7
+            and abs(self.range_max - other.range_max) < 1e-6
+            and abs(self.range_min - other.range_min) < 1e-6
+        )
+
+
+@dataclass
+class _Stream:
+    name: str
+    t: list[float] = field(default_factory=list)
+    cols: dict[str, list[float]] = field(default_factory=dict)
+    newest: float = -np.inf
+    reordered: int = 0
+
+    def accept_time(self, t: float, tolerance: float) -> str | None:
+        """None if t is acceptable, else why not."""
+        if not np.isfinite(t):
+            return f"time {t!r} is not a finite number"
+        if t < self.newest:
+            if self.newest - t > tolerance:
+                return (
+                    f"time goes backwards by {self.newest - t:.6g} s "
+                    f"(from {self.newest:.6f} to {t:.6f}); expected non-decreasing stamps"
+                )
+            self.reordered += 1
+        else:
+            self.newest = t
+        return None
+
+
+class LogBuilder:
+    """Collects odometry, scans, reference poses, velocity commands and a map from a reader."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        skip_bad: bool = False,
+        reorder_tolerance: float = DEFAULT_REORDER_TOLERANCE,
+        progress: Callable[[int], None] | None = None,
+    ) -> None:
+        self.path = str(path)
+        self.skip_bad = skip_bad
+        self.reorder_tolerance = reorder_tolerance
+        self._odom = _Stream("odometry", cols={"x": [], "y": [], "theta": [], "v": [], "w": []})
+        self._ref = _Stream("reference", cols={"x": [], "y": [], "theta": []})
+        self._twist = _Stream("cmd_vel", cols={"v": [], "w": []})
+        self._scan = _Stream("scans", cols={"ox": [], "oy": [], "oth": []})
+        self._scan_ranges: list[np.ndarray] = []
+        self.geometry: BeamGeometry | None = None
+        self.map: GridMap | None = None
+        self.mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.scan_frame = "laser"
+        self.skipped: list[dict[str, str]] = []
+        self.skip_counts: dict[str, int] = {}
+        self.notes: list[str] = []
+        self.has_velocity = False
+        self.mirror_beams = False
+        self._progress = progress
+        self._ticks = 0
+
+    def tick(self) -> None:
+        """One record read; the progress callback hears of it every 1000."""
+        self._ticks += 1
+        if self._progress is not None and self._ticks % 1000 == 0:
+            self._progress(self._ticks)
+
+    @property
+    def first_time(self) -> float | None:
+        """The earliest stamp seen in any stream."""
+        firsts = [s.t[0] for s in (self._odom, self._scan, self._ref, self._twist) if s.t]
+        return min(firsts) if firsts else None
+
+    # -- failure handling -------------------------------------------------------------
+    def bad(self, where: str, problem: str, *, kind: str = "bad record") -> None:
+        """A bad record: raise, or (with skip_bad) remember it and go on."""
+        if not self.skip_bad:
+            raise BadInputError(self.path, where, problem)
+        self.skip(where, problem, kind=kind)
+
+    def skip(self, where: str, reason: str, *, kind: str = "bad record") -> None:
+        """Record a skipped item; every skip is listed in meta.json."""
+        self.skip_counts[kind] = self.skip_counts.get(kind, 0) + 1
+        if len(self.skipped) < 10_000:
+            self.skipped.append({"where": where, "kind": kind, "reason": reason})
+
+    def _check_time(self, stream: _Stream, t: float, where: str) -> bool:
+        why = stream.accept_time(t, self.reorder_tolerance)
+        if why is None:
+            return True
+        self.bad(where, f"{stream.name}: {why}", kind=f"{stream.name} time")
+        return False
+
+    # -- records ----------------------------------------------------------------------
+    def add_odometry(
+        self, t: float, x: float, y: float, theta: float, v: float = np.nan, w: float = np.nan,
+        *, where: str,
+    ) -> None:
+        if not self._check_time(self._odom, t, where):
+            return
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(theta)):
+            self.bad(where, f"odometry pose ({x}, {y}, {theta}) is not finite")
+            return
+        s = self._odom
+        s.t.append(t)
+        c = s.cols
+        c["x"].append(x)
+        c["y"].append(y)
+        c["theta"].append(theta)
+        c["v"].append(v)
+        c["w"].append(w)
+        if v == v or w == w:  # not NaN
+            self.has_velocity = True
+
+    def add_reference(self, t: float, x: float, y: float, theta: float, *, where: str) -> None:
+        if not self._check_time(self._ref, t, where):
+            return
+        s = self._ref
+        s.t.append(t)
+        s.cols["x"].append(x)
+        s.cols["y"].append(y)
+        s.cols["theta"].append(theta)
+
+    def add_cmd_vel(self, t: float, v: float, w: float, *, where: str) -> None:
+        if not self._check_time(self._twist, t, where):
+            return
+        self._twist.t.append(t)
+        self._twist.cols["v"].append(v)
+        self._twist.cols["w"].append(w)
+
+    def add_scan(
+        self,
+        t: float,
+        ranges: np.ndarray,
+        geometry: BeamGeometry,
+        *,
+        where: str,
+        odom: tuple[float, float, float] | None = None,
+    ) -> None:
+        """One scan; ``odom`` is the odometry pose at the scan when the log says it."""
+        if self.geometry is None:
+            self.geometry = geometry
+        elif not self.geometry.matches(geometry):
+            g = self.geometry
+            self.bad(
+                where,
+                f"scan geometry changed: {geometry.n_beams} beams from {geometry.angle_min:.6g} "
+                f"by {geometry.angle_increment:.6g} rad, expected {g.n_beams} from "
+                f"{g.angle_min:.6g} by {g.angle_increment:.6g} as in the first scan",
+            )
+            return
+        if ranges.shape[0] != geometry.n_beams:
+            self.bad(where, f"scan has {ranges.shape[0]} ranges, expected {geometry.n_beams}")
+            return
+        if not self._check_time(self._scan, t, where):
+            return
+        self._scan.t.append(t)
+        ox, oy, oth = odom if odom is not None else (np.nan, np.nan, np.nan)
+        self._scan.cols["ox"].append(ox)
+        self._scan.cols["oy"].append(oy)
+        self._scan.cols["oth"].append(oth)
+        self._scan_ranges.append(np.asarray(ranges, dtype=np.float32))
+
+    def set_map(self, grid: GridMap) -> None:
+        self.map = grid
+
+    @property
+    def n_scans(self) -> int:
+        return len(self._scan.t)
+
+    @property
+    def n_odometry(self) -> int:
+        return len(self._odom.t)
+
+    # -- result -----------------------------------------------------------------------
+    def finish(self, *, time_base: str) -> tuple[LogData, dict[str, Any]]:
+        """The collected log, and the counts that go into meta.json."""
+        odom = self._finish_poses(self._odom, with_velocity=self.has_velocity)
+        reference = self._finish_poses(self._ref) if self._ref.t else None
+        cmd_vel = None
+        if self._twist.t:
+            order = np.argsort(np.asarray(self._twist.t), kind="stable")
+            cmd_vel = Twists(
+                np.asarray(self._twist.t)[order],
+                np.asarray(self._twist.cols["v"])[order],
+                np.asarray(self._twist.cols["w"])[order],
+            )
+        stats: dict[str, Any] = {}
+        scans = None
+        if self._scan.t and self.geometry is not None:
+            t = np.asarray(self._scan.t)
+            order = np.argsort(t, kind="stable")
+            ranges = np.stack(self._scan_ranges)
+            self._scan_ranges = []
+            explicit = np.stack(
+                [np.asarray(self._scan.cols[k]) for k in ("ox", "oy", "oth")], axis=-1
+            )
+            t, ranges, explicit = t[order], ranges[order], explicit[order]
+            need = ~np.isfinite(explicit).all(axis=1)
+            scan_odom = explicit.copy()
+            refused = 0
+            if need.any():
+                interp, ok = interpolate_poses(odom.t, odom.xyt, t[need])
+                scan_odom[need] = interp
+                refused = int((~ok).sum())
+            g = self.geometry
+            angles = -g.angles() if self.mirror_beams else g.angles()
+            scans = Scans(
+                t, ranges, angles, g.range_min, g.range_max,
+                odom=scan_odom, mount=self.mount, frame=self.scan_frame,
+            )
+            finite = np.isfinite(ranges)
+            stats["scans"] = {
+                "count": int(t.shape[0]),
+                "beams": g.n_beams,
+                "odometry_from_log": int((~need).sum()),
+                "odometry_interpolated": int(need.sum()) - refused,
+                "odometry_extrapolation_refused": refused,
+                "nan_ranges": int(np.isnan(ranges).sum()),
+                "inf_ranges": int(np.isinf(ranges).sum()),
+                "max_range_readings": int((finite & (ranges >= g.range_max)).sum()),
+                "below_min_readings": int((finite & (ranges < g.range_min)).sum()),
+                "reordered": self._scan.reordered,
+            }
+        stats["odometry"] = {"count": len(odom), "reordered": self._odom.reordered}
+        if reference is not None:
+            stats["reference"] = {"count": len(reference), "reordered": self._ref.reordered}
+        if cmd_vel is not None:
+            stats["cmd_vel"] = {"count": len(cmd_vel), "reordered": self._twist.reordered}
+        data = LogData(odom, scans, reference, cmd_vel, self.map, time_base=time_base)
+        return data, stats
+
+    @staticmethod
+    def _finish_poses(s: _Stream, *, with_velocity: bool = False) -> Poses:
+        if not s.t:
+            return Poses.empty()
+        t = np.asarray(s.t)
+        order = np.argsort(t, kind="stable")
+        cols = {k: np.asarray(v)[order] for k, v in s.cols.items()}
+        return Poses(
+            t[order], cols["x"], cols["y"], cols["theta"],
+            cols["v"] if with_velocity else None, cols["w"] if with_velocity else None,
+        )

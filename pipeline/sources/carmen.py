@@ -1,0 +1,444 @@
+"""CARMEN text logs (``.clf``, ``.log``, ``.gfs.log``, gzipped or not): reader and writer.
+
+Supported messages: ``ODOM``, ``FLASER``/``RLASER`` (with a single timestamp, or the newer
+``ipc_timestamp ipc_hostname logger_timestamp`` tail), ``ROBOTLASER1``/``ROBOTLASER2``,
+``RAWLASER1..4``, ``TRUEPOS`` (reference poses), ``PARAM`` (laser offsets, maximum range) and
+``#`` comments. Other upper-case message kinds (``SYNC``, ``NEFF``, ``SONAR`` ...) are counted
+and reported as not used. Units are already SI.
+
+GMapping's output logs (they carry ``NEFF`` lines) hold corrected poses in their laser lines
+and echo those poses, with unreliable stamps, as ``ODOM`` lines: for them the laser poses are
+both the odometry and the reference, and the ``ODOM`` lines are counted as not used.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import AmbiguousTopicError, BadInputError
+from pipeline.geometry import compose, relative, wrap_angle
+from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
+from pipeline.sources.builder import BeamGeometry, LogBuilder
+from pipeline.sources.textlog import iter_lines
+from pipeline.types import LogData
+
+#: Laser messages in the order they are preferred as "the scans".
+LASER_KINDS = (
+    "ROBOTLASER1", "FLASER", "RAWLASER1", "ROBOTLASER2", "RLASER",
+    "RAWLASER2", "RAWLASER3", "RAWLASER4",
+)
+FLASER_DEFAULT_MAX_RANGE = 80.0  # SICK LMS 2xx: readings at 81.83 / 81.91 m mean "no return"
+_KIND = re.compile(r"^[A-Z][A-Z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class Odom:
+    t: float
+    x: float
+    y: float
+    theta: float
+    tv: float
+    rv: float
+    accel: float
+
+
+@dataclass(frozen=True)
+class Laser:
+    kind: str
+    t: float
+    ranges: np.ndarray
+    angle_min: float
+    angle_increment: float
+    max_range: float | None
+    laser_pose: tuple[float, float, float] | None
+    robot_pose: tuple[float, float, float] | None
+
+
+@dataclass(frozen=True)
+class TruePos:
+    t: float
+    true_pose: tuple[float, float, float]
+    odom_pose: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    value: str
+
+
+@dataclass(frozen=True)
+class Other:
+    kind: str
+
+
+Record = Odom | Laser | TruePos | Param | Other
+
+
+class CarmenLineError(ValueError):
+    """A line that does not parse; the reader adds file and line number."""
+
+
+def _floats(tokens: list[str], what: str) -> list[float]:
+    try:
+        return [float(x) for x in tokens]
+    except ValueError as err:
+        raise CarmenLineError(f"{what}: expected numbers, {err}") from None
+
+
+def _flaser_geometry(n: int) -> tuple[float, float]:
+    """FLASER lines do not state their angles: 180 deg, -90 deg first, counter-clockwise."""
+    increment = math.pi / (n - 1) if n % 2 == 1 else math.pi / n
+    return -math.pi / 2, increment
+
+
+def _timestamp(tail: list[str], kind: str) -> float:
+    """The ipc timestamp: the first field of the tail (``ts`` or ``ts host logger_ts``)."""
+    if not tail:
+        raise CarmenLineError(f"{kind}: expected a timestamp after the poses, found none")
+    if len(tail) not in (1, 3):
+        raise CarmenLineError(
+            f"{kind}: expected 'timestamp' or 'timestamp host logger_timestamp' at the end, "
+            f"found {len(tail)} fields"
+        )
+    return _floats(tail[:1], kind)[0]
+
+
+def parse_line(line: str) -> Record | None:
+    """One CARMEN line as a record; None for a blank line or a comment."""
+    tokens = line.split()
+    if not tokens or tokens[0].startswith("#"):
+        return None
+    kind = tokens[0]
+    if kind == "ODOM":
+        if len(tokens) < 8:
+            raise CarmenLineError(
+                f"ODOM: expected 'ODOM x y theta tv rv accel timestamp ...', got {len(tokens)} fields"
+            )
+        v = _floats(tokens[1:7], kind)
+        t = _timestamp(tokens[7:], kind)
+        return Odom(t, v[0], v[1], v[2], v[3], v[4], v[5])
+    if kind in ("FLASER", "RLASER"):
+        n = _count(tokens, 1, kind)
+        if len(tokens) < 2 + n + 6:
+            raise CarmenLineError(
+                f"{kind}: expected {n} ranges and 6 pose values, got {len(tokens) - 2} fields"
+            )
+        ranges = np.asarray(_floats(tokens[2 : 2 + n], kind), dtype=np.float32)
+        p = _floats(tokens[2 + n : 8 + n], kind)
+        t = _timestamp(tokens[8 + n :], kind)
+        a0, da = _flaser_geometry(n)
+        return Laser(kind, t, ranges, a0, da, None, (p[0], p[1], p[2]), (p[3], p[4], p[5]))
+    if kind in ("ROBOTLASER1", "ROBOTLASER2", "RAWLASER1", "RAWLASER2", "RAWLASER3", "RAWLASER4"):
+        if len(tokens) < 9:
+            raise CarmenLineError(f"{kind}: expected the laser's parameters, got {len(tokens)} fields")
+        head = _floats(tokens[1:8], kind)  # type start fov resolution max accuracy remission_mode
+        n = _count(tokens, 8, kind)
+        i = 9 + n
+        if len(tokens) <= i:
+            raise CarmenLineError(f"{kind}: expected {n} ranges and a remission count")
+        ranges = np.asarray(_floats(tokens[9:i], kind), dtype=np.float32)
+        n_rem = _count(tokens, i, kind)
+        i += 1 + n_rem
+        laser_pose = robot_pose = None
+        if kind.startswith("ROBOT"):
+            if len(tokens) < i + 11:
+                raise CarmenLineError(
+                    f"{kind}: expected laser pose, robot pose and 5 velocity/safety fields "
+                    f"after the remissions, got {max(0, len(tokens) - i)} fields"
+                )
+            p = _floats(tokens[i : i + 11], kind)
+            laser_pose, robot_pose = (p[0], p[1], p[2]), (p[3], p[4], p[5])
+            i += 11
+        elif len(tokens) < i:
+            raise CarmenLineError(f"{kind}: expected {n_rem} remission values")
+        t = _timestamp(tokens[i:], kind)
+        return Laser(kind, t, ranges, head[1], head[3], head[4], laser_pose, robot_pose)
+    if kind == "TRUEPOS":
+        if len(tokens) < 8:
+            raise CarmenLineError(f"TRUEPOS: expected 6 pose values and a timestamp, got {len(tokens)} fields")
+        p = _floats(tokens[1:7], kind)
+        return TruePos(_timestamp(tokens[7:], kind), (p[0], p[1], p[2]), (p[3], p[4], p[5]))
+    if kind == "PARAM":
+        if len(tokens) < 3:
+            raise CarmenLineError("PARAM: expected 'PARAM name value'")
+        return Param(tokens[1], tokens[2])
+    if _KIND.match(kind):
+        return Other(kind)
+    raise CarmenLineError(f"expected a CARMEN message name (ODOM, FLASER, ...), found {kind[:40]!r}")
+
+
+def _count(tokens: list[str], i: int, kind: str) -> int:
+    try:
+        n = int(tokens[i])
+    except (IndexError, ValueError):
+        raise CarmenLineError(f"{kind}: expected a reading count in field {i + 1}") from None
+    if n < 0 or n > 100_000:
+        raise CarmenLineError(f"{kind}: reading count {n} is out of range 0..100000")
+    return n
+
+
+# -- writer ---------------------------------------------------------------------------
+
+
+def _num(v: float) -> str:
+    return repr(float(v)) if not math.isfinite(v) else f"{v:.9g}"
+
+
+def _ranges_text(r: np.ndarray) -> str:
+    # Shortest text that reads back as the same float32.
+    return " ".join(np.format_float_positional(v, unique=True, trim="-") for v in r)
+
+
+def format_odom(o: Odom) -> str:
+    vals = " ".join(_num(v) for v in (o.x, o.y, o.theta, o.tv, o.rv, o.accel))
+    return f"ODOM {vals} {o.t:.6f} bayeslog {o.t:.6f}"
+
+
+def format_robotlaser(las: Laser) -> str:
+    n = las.ranges.shape[0]
+    fov = las.angle_increment * (n - 1)
+    mx = las.max_range if las.max_range is not None else FLASER_DEFAULT_MAX_RANGE
+    lp = las.laser_pose or (0.0, 0.0, 0.0)
+    rp = las.robot_pose or (0.0, 0.0, 0.0)
+    head = f"{las.kind} 0 {las.angle_min:.9g} {fov:.9g} {las.angle_increment:.9g} {mx:.9g} 0.01 0 {n}"
+    poses = " ".join(_num(v) for v in (*lp, *rp))
+    return f"{head} {_ranges_text(las.ranges)} 0 {poses} 0 0 0 0 0 {las.t:.6f} bayeslog {las.t:.6f}"
+
+
+def format_truepos(tp: TruePos) -> str:
+    poses = " ".join(_num(v) for v in (*tp.true_pose, *tp.odom_pose))
+    return f"TRUEPOS {poses} {tp.t:.6f} bayeslog {tp.t:.6f}"
+
+
+def write_carmen(data: LogData, path: Path) -> None:
+    """Write a log as CARMEN text: ODOM, ROBOTLASER1 (it states its beam geometry), TRUEPOS."""
+    lines: list[tuple[float, int, str]] = []
+    o = data.odometry
+    v = o.v if o.v is not None else np.full(len(o), np.nan)
+    w = o.w if o.w is not None else np.full(len(o), np.nan)
+    for i in range(len(o)):
+        lines.append((o.t[i], 0, format_odom(Odom(o.t[i], o.x[i], o.y[i], o.theta[i], v[i], w[i], 0.0))))
+    params = []
+    if data.scans is not None:
+        s = data.scans
+        mount = np.asarray(s.mount)
+        params = [
+            f"PARAM robot_frontlaser_offset {mount[0]:.9g} bayeslog 0",
+            f"PARAM robot_frontlaser_side_offset {mount[1]:.9g} bayeslog 0",
+            f"PARAM robot_frontlaser_angular_offset {mount[2]:.9g} bayeslog 0",
+            f"PARAM robot_front_laser_max {s.range_max:.9g} bayeslog 0",
+        ]
+        laser_poses = compose(s.odom, mount)
+        inc = float(s.angles[1] - s.angles[0]) if s.n_beams > 1 else 0.0
+        for i in range(len(s)):
+            las = Laser(
+                "ROBOTLASER1", float(s.t[i]), s.ranges[i], float(s.angles[0]), inc, s.range_max,
+                tuple(laser_poses[i]), tuple(s.odom[i]),  # type: ignore[arg-type]
+            )
+            lines.append((s.t[i], 1, format_robotlaser(las)))
+    if data.reference is not None:
+        r = data.reference
+        for i in range(len(r)):
+            p = (float(r.x[i]), float(r.y[i]), float(r.theta[i]))
+            lines.append((r.t[i], 2, format_truepos(TruePos(float(r.t[i]), p, p))))
+    lines.sort(key=lambda e: (e[0], e[1]))
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="ascii") as f:
+        f.write("# CARMEN log written by bayeslog\n")
+        f.write("# message formats defined: PARAM ODOM ROBOTLASER1 TRUEPOS\n")
+        for p in params:
+            f.write(p + "\n")
+        for _, _, text in lines:
+            f.write(text + "\n")
+    os.replace(tmp, path)
+
+
+# -- reader ---------------------------------------------------------------------------
+
+
+class CarmenReader:
+    """Reads a CARMEN log in one pass (after a quick pass that counts message kinds)."""
+
+    format = "carmen"
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def _kinds(self) -> Counter[str]:
+        counts: Counter[str] = Counter()
+        for _, line in iter_lines(self.path, on_truncation=[]):
+            head = line.split(None, 1)
+            if head and not head[0].startswith("#"):
+                counts[head[0]] += 1
+        return counts
+
+    def _choose_laser(self, counts: Counter[str], options: ReadOptions) -> tuple[str | None, str]:
+        if options.scan_topic is not None:
+            if counts.get(options.scan_topic, 0) == 0:
+                present = [k for k in LASER_KINDS if counts.get(k)]
+                raise BadInputError(
+                    self.path, f"--scan-topic {options.scan_topic}",
+                    f"no such laser messages in the log; it has {', '.join(present) or 'none'}",
+                )
+            return options.scan_topic, "chosen with --scan-topic"
+        present = [k for k in LASER_KINDS if counts.get(k)]
+        if not present:
+            return None, "no laser messages"
+        if present[0].startswith("RAWLASER") and len(present) > 1:
+            raise AmbiguousTopicError(self.path, "scan", present, "--scan-topic")
+        why = "the front laser" if present[0] in ("ROBOTLASER1", "FLASER") else "the first laser"
+        if len(present) > 1:
+            why += f" (preferred over {', '.join(present[1:])})"
+        return present[0], why
+
+    def info(self, options: ReadOptions) -> LogInfo:
+        counts = self._kinds()
+        laser, why = self._choose_laser(counts, options)
+        gfs = counts.get("NEFF", 0) > 0
+        t_min, t_max = math.inf, -math.inf
+        for _, line in iter_lines(self.path, on_truncation=[]):
+            try:
+                rec = parse_line(line)
+            except CarmenLineError:
+                continue
+            t = getattr(rec, "t", None)
+            if t is not None and t > 0:
+                t_min, t_max = min(t_min, t), max(t_max, t)
+        streams = []
+        roles: dict[str, str] = {}
+        for kind, n in sorted(counts.items()):
+            role, reason = None, ""
+            if kind == laser:
+                role, reason = "scans", why
+            elif kind == "ODOM":
+                if gfs:
+                    reason = "not used: GMapping output echoes corrected poses as ODOM"
+                else:
+                    role, reason = "odometry", "ODOM lines"
+            elif kind == "TRUEPOS":
+                role, reason = "reference", "TRUEPOS lines"
+            elif kind in LASER_KINDS:
+                reason = "not used: another laser"
+            elif kind != "PARAM":
+                reason = "not used"
+            streams.append(StreamInfo(kind, "carmen/" + kind, n, role, reason))
+            if role:
+                roles[role] = kind
+        if laser and "odometry" not in roles:
+            roles["odometry"] = f"{laser} poses"
+        if gfs:
+            roles["reference"] = f"{laser} poses (GMapping-corrected)"
+        info = LogInfo(
+            str(self.path), self.format,
+            t_min if t_min < math.inf else None, t_max if t_max > -math.inf else None,
+            "epoch" if t_min < math.inf and t_min > 1e8 else "log_start", streams, roles,
+        )
+        if gfs:
+            info.notes.append("GMapping output: laser poses are corrected; no raw odometry")
+        return info
+
+    def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
+        counts = self._kinds()
+        laser, why = self._choose_laser(counts, options)
+        gfs = counts.get("NEFF", 0) > 0
+        laser_as_reference = gfs or options.reference_from_laser
+        params: dict[str, str] = {}
+        unused: Counter[str] = Counter()
+        mounts: list[np.ndarray] = []
+        truncation: list[str] = []
+        first_t: float | None = None
+        for lineno, line in iter_lines(self.path, on_truncation=truncation if options.skip_bad else None):
+            where = f"line {lineno}"
+            try:
+                rec = parse_line(line)
+            except CarmenLineError as err:
+                builder.bad(where, str(err), kind="malformed line")
+                continue
+            if rec is None:
+                continue
+            if isinstance(rec, Param):
+                params[rec.name] = rec.value
+            elif isinstance(rec, Odom):
+                if gfs:
+                    unused["ODOM"] += 1
+                    continue
+                builder.add_odometry(rec.t, rec.x, rec.y, rec.theta, rec.tv, rec.rv, where=where)
+                first_t = rec.t if first_t is None else first_t
+            elif isinstance(rec, Laser):
+                if rec.kind != laser:
+                    unused[rec.kind] += 1
+                    continue
+                first_t = rec.t if first_t is None else first_t
+                self._add_laser(builder, rec, params, options, where, laser_as_reference, mounts)
+            elif isinstance(rec, TruePos):
+                builder.add_reference(rec.t, *rec.true_pose, where=where)
+            else:
+                unused[rec.kind] += 1
+        for problem in truncation:
+            builder.skip("end of file", problem, kind="truncated")
+        builder.mount = self._mount(laser, params, mounts)
+        builder.scan_frame = laser or "laser"
+        report = ReadReport(self.format)
+        report.topics = {"scans": laser or "", "odometry": "ODOM" if counts.get("ODOM") and not gfs else f"{laser} poses"}
+        if counts.get("TRUEPOS"):
+            report.topics["reference"] = "TRUEPOS"
+        elif laser_as_reference:
+            report.topics["reference"] = f"{laser} poses"
+        report.time_base = "epoch" if first_t is not None and first_t > 1e8 else "log_start"
+        report.extra = {
+            "dialect": "gmapping" if gfs else "carmen",
+            "scan_choice": why,
+            "params": params,
+            "not_used": dict(unused),
+        }
+        if gfs:
+            report.notes.append(
+                "GMapping output: laser poses are corrected and serve as both odometry and "
+                "reference; its ODOM lines echo those poses with unreliable stamps and are not used"
+            )
+        return report
+
+    def _add_laser(
+        self, builder: LogBuilder, rec: Laser, params: dict[str, str], options: ReadOptions,
+        where: str, laser_as_reference: bool, mounts: list[np.ndarray],
+    ) -> None:
+        max_range = options.max_range or rec.max_range
+        if max_range is None:
+            key = "robot_rear_laser_max" if rec.kind == "RLASER" else "robot_front_laser_max"
+            max_range = float(params[key]) if key in params else FLASER_DEFAULT_MAX_RANGE
+        geom = BeamGeometry(rec.angle_min, rec.angle_increment, rec.ranges.shape[0], 0.0, max_range)
+        odom = rec.robot_pose
+        if rec.kind.startswith("ROBOT") and rec.laser_pose and rec.robot_pose and len(mounts) < 1000:
+            mounts.append(relative(np.asarray(rec.robot_pose), np.asarray(rec.laser_pose)))
+        before = builder.n_scans
+        builder.add_scan(rec.t, rec.ranges, geom, where=where, odom=odom)
+        if builder.n_scans == before or odom is None:
+            return
+        builder.add_odometry(rec.t, *odom, where=where)
+        if laser_as_reference:
+            builder.add_reference(rec.t, *odom, where=where)
+
+    @staticmethod
+    def _mount(laser: str | None, params: dict[str, str], mounts: Iterable[np.ndarray]) -> tuple[float, float, float]:
+        m = list(mounts)
+        if m:
+            arr = np.stack(m)
+            return (float(np.median(arr[:, 0])), float(np.median(arr[:, 1])), float(wrap_angle(np.median(arr[:, 2]))))
+        side = "rear" if laser in ("RLASER", "ROBOTLASER2") else "front"
+
+        def p(name: str, default: float) -> float:
+            try:
+                return float(params.get(f"robot_{side}laser_{name}", default))
+            except ValueError:
+                return default
+
+        return (p("offset", 0.0), p("side_offset", 0.0), p("angular_offset", math.pi if side == "rear" else 0.0))

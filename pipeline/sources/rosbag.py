@@ -1,0 +1,439 @@
+"""ROS 1 bags, ROS 2 bags (sqlite3 or mcap storage) and bare ``.mcap``/``.db3`` files.
+
+Everything is read through rosbags' ``AnyReader``. A ROS 1 bag whose index rosbags cannot
+read is walked chunk by chunk instead (:mod:`pipeline.sources.ros1_chunks`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.msg import normalize_msgtype
+
+from pipeline.errors import AmbiguousTopicError, BadInputError
+from pipeline.geometry import yaw_from_quaternion
+from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
+from pipeline.sources.builder import BeamGeometry, LogBuilder
+from pipeline.sources.ros1_chunks import ChunkWalk, walk_chunks
+from pipeline.sources.tf import TransformTree, planar, transform_matrix
+from pipeline.types import GridMap
+
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
+TWIST = "geometry_msgs/msg/Twist"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+REFERENCE_TYPES = (ODOMETRY, POSE_STAMPED, POSE_COV_STAMPED)
+#: Topic names taken as ground truth without being asked (Stage, Gazebo and common habits).
+REFERENCE_NAMES = ("/ground_truth", "/base_pose_ground_truth", "/groundtruth", "/reference", "/gt_pose")
+
+
+@dataclass
+class Conn:
+    topic: str
+    msgtype: str
+    count: int
+
+
+class _Bag:
+    """Raw messages from a bag, whichever way it has to be read."""
+
+    def __init__(self, path: Path, *, skip_bad: bool) -> None:
+        self.path = path
+        self.skip_bad = skip_bad
+        self.walk: ChunkWalk | None = None
+        self.index_problem: str | None = None
+        self.reader: AnyReader | None = None
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        self._ts = get_typestore(Stores.ROS2_HUMBLE)
+        try:
+            self.reader = AnyReader([path], default_typestore=self._ts)
+            self.reader.open()
+        except Exception as err:  # rosbags raises AssertionError, ReaderError, sqlite errors...
+            self.reader = None
+            if not _is_ros1(path):
+                raise BadInputError(path, None, f"cannot open as a bag: {_describe(err)}") from err
+            self.index_problem = _describe(err)
+            self._open_by_chunks()
+            return
+        self.connections = [Conn(c.topic, c.msgtype, c.msgcount) for c in self.reader.connections]
+        self.start_ns, self.end_ns = self.reader.start_time, self.reader.end_time
+
+    def _open_by_chunks(self) -> None:
+        walk = ChunkWalk()
+        ros1 = get_typestore(Stores.ROS1_NOETIC)
+        t0 = t1 = None
+        for _conn, t, _raw in walk_chunks(self.path, walk):
+            t0 = t if t0 is None else t0
+            t1 = t
+        self.start_ns, self.end_ns = t0, t1
+        types: dict[str, Any] = {}
+        for c in walk.connections.values():
+            if c.msgdef:
+                types.update(get_types_from_msg(c.msgdef, normalize_msgtype(c.msgtype)))
+        ros1.register(types)
+        self._ts = ros1
+        self.walk = walk
+        self.connections = [
+            Conn(c.topic, normalize_msgtype(c.msgtype), c.count) for c in walk.connections.values()
+        ]
+
+    def close(self) -> None:
+        if self.reader is not None:
+            self.reader.close()
+
+    def messages(self, topics: set[str]) -> Iterator[tuple[str, str, int, Any]]:
+        """(topic, msgtype, bag time ns, deserialized message) in time order."""
+        if self.reader is not None:
+            conns = [c for c in self.reader.connections if c.topic in topics]
+            deserialize = self.reader.deserialize
+            for conn, t, raw in self.reader.messages(connections=conns):
+                yield conn.topic, conn.msgtype, t, (deserialize, raw)
+            return
+        walk = ChunkWalk()
+        ts = self._ts
+        for conn, t, raw in walk_chunks(self.path, walk):
+            if conn.topic in topics:
+                yield conn.topic, normalize_msgtype(conn.msgtype), t, (ts.deserialize_ros1, raw)
+        self.walk = walk
+
+
+def _is_ros1(path: Path) -> bool:
+    if path.is_dir():
+        return False
+    with open(path, "rb") as f:
+        return f.read(13) == b"#ROSBAG V2.0\n"
+
+
+def _describe(err: BaseException) -> str:
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _stamp(header: Any, bag_ns: int) -> float:
+    s = header.stamp
+    if s.sec == 0 and s.nanosec == 0:
+        return bag_ns * 1e-9
+    return s.sec + s.nanosec * 1e-9
+
+
+@dataclass
+class Selection:
+    """Which topic plays which role, and why."""
+
+    topics: dict[str, str]
+    why: dict[str, str]
+    odom_from_tf: bool
+
+
+def select_topics(path: Path, conns: list[Conn], options: ReadOptions) -> Selection:
+    """Find the streams by message type; two candidates for a role is an error."""
+    by_type: dict[str, list[str]] = {}
+    for c in conns:
+        by_type.setdefault(c.msgtype, []).append(c.topic)
+    types = {c.topic: c.msgtype for c in conns}
+    topics: dict[str, str] = {}
+    why: dict[str, str] = {}
+
+    def named(role: str, topic: str, allowed: tuple[str, ...], option: str) -> None:
+        if topic not in types:
+            raise BadInputError(path, f"{option} {topic}", f"no such topic; the log has {', '.join(sorted(types))}")
+        if types[topic] not in allowed:
+            raise BadInputError(
+                path, f"topic {topic}", f"{role} must be {' or '.join(allowed)}, found {types[topic]}"
+            )
+        topics[role] = topic
+        why[role] = f"chosen with {option}"
+
+    if options.reference_topic:
+        named("reference", options.reference_topic, REFERENCE_TYPES, "--reference-topic")
+    else:
+        for name in REFERENCE_NAMES:
+            if types.get(name) in REFERENCE_TYPES:
+                topics["reference"], why["reference"] = name, f"named {name}: taken as ground truth"
+                break
+
+    if options.scan_topic:
+        named("scans", options.scan_topic, (LASER_SCAN,), "--scan-topic")
+    else:
+        cands = by_type.get(LASER_SCAN, [])
+        if len(cands) > 1:
+            raise AmbiguousTopicError(path, "scan", cands, "--scan-topic")
+        if cands:
+            topics["scans"], why["scans"] = cands[0], "the only sensor_msgs/LaserScan topic"
+
+    odom_from_tf = False
+    if options.odom_topic:
+        named("odometry", options.odom_topic, (ODOMETRY,), "--odom-topic")
+    else:
+        cands = [t for t in by_type.get(ODOMETRY, []) if t != topics.get("reference")]
+        if len(cands) > 1:
+            raise AmbiguousTopicError(path, "odometry", cands, "--odom-topic")
+        if cands:
+            topics["odometry"], why["odometry"] = cands[0], "the only nav_msgs/Odometry topic"
+        elif by_type.get(TF_MESSAGE):
+            odom_from_tf = True
+            why["odometry"] = "no Odometry topic: odom -> base transforms from /tf"
+
+    tfs = [t for t in by_type.get(TF_MESSAGE, []) if t.rstrip("/").endswith(("tf", "tf_static"))]
+    if tfs:
+        topics["tf"] = ",".join(sorted(tfs))
+        why["tf"] = "laser mount pose" + (" and odometry" if odom_from_tf else "")
+
+    if options.cmd_vel_topic:
+        named("cmd_vel", options.cmd_vel_topic, (TWIST, TWIST_STAMPED), "--cmd-vel-topic")
+    else:
+        cands = by_type.get(TWIST, []) + by_type.get(TWIST_STAMPED, [])
+        if len(cands) > 1:
+            cands = [t for t in cands if t.rstrip("/").endswith("cmd_vel")] or cands
+        if len(cands) > 1:
+            raise AmbiguousTopicError(path, "velocity command", cands, "--cmd-vel-topic")
+        if cands:
+            topics["cmd_vel"], why["cmd_vel"] = cands[0], "velocity commands (Twist) for the velocity model"
+
+    maps = by_type.get(OCCUPANCY_GRID, [])
+    if maps:
+        pick = "/map" if "/map" in maps else maps[0]
+        topics["map"] = pick
+        why["map"] = "nav_msgs/OccupancyGrid" + (f" (of {', '.join(maps)})" if len(maps) > 1 else "")
+    return Selection(topics, why, odom_from_tf)
+
+
+class RosbagReader:
+    """ROS 1 / ROS 2 / MCAP reader."""
+
+    def __init__(self, path: Path, format: str) -> None:
+        self.path = path
+        self.format = format
+
+    def info(self, options: ReadOptions) -> LogInfo:
+        bag = _Bag(self.path, skip_bad=True)
+        try:
+            sel = select_topics(self.path, bag.connections, options)
+        finally:
+            bag.close()
+        role_of = {}
+        for role, topic in sel.topics.items():
+            for t in topic.split(","):
+                role_of[t] = role
+        streams = [
+            StreamInfo(c.topic, c.msgtype, c.count, role_of.get(c.topic), sel.why.get(role_of.get(c.topic, ""), "not used"))
+            for c in sorted(bag.connections, key=lambda c: c.topic)
+        ]
+        roles = {r: t for r, t in sel.topics.items()}
+        if sel.odom_from_tf:
+            roles["odometry"] = "tf (odom -> base)"
+        info = LogInfo(
+            str(self.path), self.format,
+            bag.start_ns * 1e-9 if bag.start_ns is not None else None,
+            bag.end_ns * 1e-9 if bag.end_ns is not None else None,
+            "epoch" if (bag.start_ns or 0) > 1e17 else "log_start", streams, roles,
+        )
+        if bag.index_problem:
+            info.notes.append(f"index unreadable ({bag.index_problem}); read by walking the chunks")
+        if bag.walk and bag.walk.truncated:
+            info.notes.append(f"file is damaged: {bag.walk.truncated}")
+        return info
+
+    def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
+        bag = _Bag(self.path, skip_bad=options.skip_bad)
+        try:
+            return self._read(bag, builder, options)
+        finally:
+            bag.close()
+
+    def _read(self, bag: _Bag, builder: LogBuilder, options: ReadOptions) -> ReadReport:
+        if bag.walk is not None and bag.walk.truncated and not options.skip_bad:
+            raise BadInputError(
+                self.path, None,
+                f"bag is cut short or damaged ({bag.walk.truncated}); "
+                "--skip-bad recovers the messages before the damage",
+            )
+        sel = select_topics(self.path, bag.connections, options)
+        role_by_topic: dict[str, str] = {}
+        for role, topic in sel.topics.items():
+            for t in topic.split(","):
+                role_by_topic[t] = role
+        tree = TransformTree()
+        tf_odom: dict[tuple[str, str], list[tuple[float, float, float, float]]] = {}
+        frames: dict[str, str] = {}
+        zero_stamps = 0
+        handlers = _Handlers(builder, frames)
+        index = 0
+        topic = ""
+        try:
+            for index, (topic, msgtype, t_ns, (deserialize, raw)) in enumerate(  # noqa: B007
+                bag.messages(set(role_by_topic))
+            ):
+                where = f"message {index} on {topic}"
+                try:
+                    msg = deserialize(raw, msgtype)
+                except Exception as err:
+                    builder.bad(where, f"cannot decode {msgtype}: {_describe(err)}", kind="undecodable message")
+                    continue
+                role = role_by_topic[topic]
+                if role == "scans":
+                    zero_stamps += handlers.scan(msg, t_ns, where, options)
+                elif role == "odometry":
+                    handlers.odometry(msg, t_ns, where)
+                elif role == "tf":
+                    static = topic.rstrip("/").endswith("tf_static")
+                    for tr in msg.transforms:
+                        parent, child = tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/")
+                        tt, q = tr.transform.translation, tr.transform.rotation
+                        if not static and sel.odom_from_tf and (parent in ("odom", options.odom_frame)):
+                            tf_odom.setdefault((parent, child), []).append(
+                                (_stamp(tr.header, t_ns), tt.x, tt.y, float(yaw_from_quaternion(q.x, q.y, q.z, q.w)))
+                            )
+                            continue
+                        tree.add(parent, child, transform_matrix((tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w)))
+                elif role == "reference":
+                    handlers.reference(msg, msgtype, t_ns, where)
+                elif role == "cmd_vel":
+                    handlers.cmd_vel(msg, msgtype, t_ns, where)
+                elif role == "map":
+                    handlers.map(msg)
+                builder.tick()
+        except BadInputError:
+            raise
+        except Exception as err:
+            problem = f"reading stopped after message {index} ({topic or 'start'}): {_describe(err)}"
+            if not options.skip_bad:
+                raise BadInputError(self.path, f"message {index + 1}", problem + "; --skip-bad keeps what was read") from err
+            builder.skip(f"message {index + 1}", problem, kind="damaged log")
+
+        report = ReadReport(self.format, topics=dict(sel.topics))
+        if bag.walk is not None:
+            self._report_walk(bag, builder, report)
+        if sel.odom_from_tf:
+            self._odometry_from_tf(builder, tf_odom, options, frames, report)
+        base = options.base_frame or frames.get("base") or "base_link"
+        frames.setdefault("base", base)
+        laser_frame = frames.get("laser", "laser")
+        builder.scan_frame = laser_frame
+        m = tree.lookup(base, laser_frame)
+        if m is None:
+            report.notes.append(f"no transform from {base} to {laser_frame}: laser mount taken as identity")
+        else:
+            (mx, my, myaw), flipped = planar(m)
+            builder.mount = (mx, my, myaw)
+            if flipped:
+                builder.mirror_beams = True
+                report.notes.append(f"{laser_frame} is mounted upside down: beam angles mirrored")
+        report.frames = frames
+        first = builder.first_time
+        report.time_base = "epoch" if first is not None and first > 1e8 else "log_start"
+        if zero_stamps:
+            report.notes.append(f"{zero_stamps} scans had a zero header stamp: bag time used")
+        report.extra["message_counts"] = {c.topic: c.count for c in bag.connections}
+        return report
+
+    def _report_walk(self, bag: _Bag, builder: LogBuilder, report: ReadReport) -> None:
+        walk = bag.walk
+        assert walk is not None
+        report.extra["read_by"] = "chunk walk"
+        report.notes.append(f"rosbags could not read the index ({bag.index_problem}); read by walking the chunks in order")
+        report.extra["chunks_read"] = walk.chunks_read
+        report.extra["chunk_count"] = walk.chunk_count
+        if walk.truncated:
+            builder.skip(
+                "end of file",
+                f"{walk.truncated}; {walk.chunks_read} of {walk.chunk_count} chunks read whole"
+                + ("; the cut chunk's complete messages kept" if walk.messages_lost_in_cut_chunk else ""),
+                kind="truncated",
+            )
+
+    @staticmethod
+    def _odometry_from_tf(
+        builder: LogBuilder, tf_odom: dict[tuple[str, str], list[tuple[float, float, float, float]]],
+        options: ReadOptions, frames: dict[str, str], report: ReadReport,
+    ) -> None:
+        children = {c for (_p, c) in tf_odom}
+        base = options.base_frame or next((b for b in ("base_footprint", "base_link") if b in children), None)
+        if base is None and len(children) == 1:
+            base = next(iter(children))
+        if base is None:
+            return
+        for (parent, child), rows in tf_odom.items():
+            if child != base:
+                continue
+            rows.sort(key=lambda r: r[0])
+            for i, (t, x, y, th) in enumerate(rows):
+                builder.add_odometry(t, x, y, th, where=f"/tf transform {i} {parent}->{child}")
+            frames["odom"], frames["base"] = parent, child
+            report.topics["odometry"] = f"/tf {parent}->{child}"
+
+
+class _Handlers:
+    """Message -> builder, one method per message kind."""
+
+    def __init__(self, builder: LogBuilder, frames: dict[str, str]) -> None:
+        self.b = builder
+        self.frames = frames
+        self._geom: BeamGeometry | None = None
+        self._geom_key: tuple[float, float, int, float, float] | None = None
+
+    def scan(self, msg: Any, t_ns: int, where: str, options: ReadOptions) -> int:
+        ranges = np.array(msg.ranges, dtype=np.float32)
+        rmax = options.max_range or float(msg.range_max)
+        key = (msg.angle_min, msg.angle_increment, ranges.shape[0], msg.range_min, rmax)
+        if key != self._geom_key:
+            self._geom_key = key
+            self._geom = BeamGeometry(float(msg.angle_min), float(msg.angle_increment), ranges.shape[0], float(msg.range_min), rmax)
+            if not (0 <= msg.range_min < rmax and math.isfinite(rmax)):
+                self.b.bad(where, f"range limits [{msg.range_min}, {rmax}] are not 0 <= min < max")
+                return 0
+        assert self._geom is not None
+        self.frames.setdefault("laser", msg.header.frame_id.lstrip("/"))
+        s = msg.header.stamp
+        zero = s.sec == 0 and s.nanosec == 0
+        self.b.add_scan(_stamp(msg.header, t_ns), ranges, self._geom, where=where)
+        return int(zero)
+
+    def odometry(self, msg: Any, t_ns: int, where: str) -> None:
+        p = msg.pose.pose
+        q = p.orientation
+        self.frames.setdefault("odom", msg.header.frame_id.lstrip("/"))
+        self.frames.setdefault("base", msg.child_frame_id.lstrip("/"))
+        tw = msg.twist.twist
+        self.b.add_odometry(
+            _stamp(msg.header, t_ns), p.position.x, p.position.y,
+            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)), tw.linear.x, tw.angular.z, where=where,
+        )
+
+    def reference(self, msg: Any, msgtype: str, t_ns: int, where: str) -> None:
+        pose = msg.pose.pose if msgtype != POSE_STAMPED else msg.pose
+        q = pose.orientation
+        self.b.add_reference(
+            _stamp(msg.header, t_ns), pose.position.x, pose.position.y,
+            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)), where=where,
+        )
+
+    def cmd_vel(self, msg: Any, msgtype: str, t_ns: int, where: str) -> None:
+        if msgtype == TWIST_STAMPED:
+            t, tw = _stamp(msg.header, t_ns), msg.twist
+        else:
+            t, tw = t_ns * 1e-9, msg
+        self.b.add_cmd_vel(t, tw.linear.x, tw.angular.z, where=where)
+
+    def map(self, msg: Any) -> None:
+        info = msg.info
+        data = np.asarray(msg.data, dtype=np.int8).reshape(info.height, info.width).astype(np.float64)
+        occ = np.where(data < 0, np.nan, data / 100.0)
+        o = info.origin
+        yaw = float(yaw_from_quaternion(o.orientation.x, o.orientation.y, o.orientation.z, o.orientation.w))
+        self.b.set_map(GridMap(occ, float(info.resolution), (o.position.x, o.position.y, yaw)))
+
+
+ProgressFn = Callable[[int], None]

@@ -1,0 +1,1 @@
+"""One function per CLI stage: read artifacts, call the numerics, write artifacts."""

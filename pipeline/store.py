@@ -1,0 +1,175 @@
+"""The run directory: every artifact read and written here, each write atomic.
+
+A stage writes its whole folder under a temporary name and renames it into place, so a
+failed stage leaves the last good folder, or none, never a half-written one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline.errors import BadInputError
+from pipeline.types import LogData, Poses, Scans, Twists
+
+INGEST = "ingest"
+
+
+@contextlib.contextmanager
+def stage_dir(run: Path, name: str) -> Iterator[Path]:
+    """A fresh temporary folder that becomes ``run/name`` only if the block succeeds."""
+    run.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=run))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    final = run / name
+    old = None
+    if final.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{name}.old-", dir=run))
+        os.replace(final, old / name)
+    os.replace(tmp, final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    os.replace(tmp, path)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def sha256_of(path: Path) -> str:
+    """Digest of a file, or of a directory's files (names and contents, sorted)."""
+    h = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for f in files:
+        if path.is_dir():
+            h.update(f.relative_to(path).as_posix().encode() + b"\0")
+        with open(f, "rb") as fh:
+            while chunk := fh.read(1 << 22):
+                h.update(chunk)
+    return h.hexdigest()
+
+
+def _write_table(table: pa.Table, path: Path) -> None:
+    pq.write_table(table, path, compression="snappy")
+
+
+def poses_table(p: Poses) -> pa.Table:
+    cols: dict[str, Any] = {"t": p.t, "x": p.x, "y": p.y, "theta": p.theta}
+    if p.v is not None and p.w is not None:
+        cols["v"], cols["w"] = p.v, p.w
+    return pa.table(cols)
+
+
+def scans_table(s: Scans, reference: Poses | None = None) -> pa.Table:
+    m, b = s.ranges.shape
+    offsets = pa.array(np.arange(0, (m + 1) * b, b, dtype=np.int32) if m * b < 2**31 else np.arange(0, (m + 1) * b, b, dtype=np.int64))
+    values = pa.array(s.ranges.reshape(-1), type=pa.float32())
+    ranges = (pa.ListArray if offsets.type == pa.int32() else pa.LargeListArray).from_arrays(offsets, values)
+    cols: dict[str, Any] = {
+        "t": s.t, "ranges": ranges,
+        "odom_x": s.odom[:, 0], "odom_y": s.odom[:, 1], "odom_theta": s.odom[:, 2],
+    }
+    if reference is not None and len(reference) > 0:
+        from pipeline.geometry import interpolate_poses
+
+        ref, _ = interpolate_poses(reference.t, reference.xyt, s.t)
+        cols["ref_x"], cols["ref_y"], cols["ref_theta"] = ref[:, 0], ref[:, 1], ref[:, 2]
+    return pa.table(cols)
+
+
+def write_ingest(folder: Path, data: LogData) -> dict[str, str]:
+    """The ingest tables into ``folder``; returns the names written."""
+    written = {}
+    _write_table(poses_table(data.odometry), folder / "odometry.parquet")
+    written["odometry"] = "odometry.parquet"
+    if data.scans is not None:
+        _write_table(scans_table(data.scans, data.reference), folder / "scans.parquet")
+        written["scans"] = "scans.parquet"
+    if data.reference is not None:
+        _write_table(poses_table(data.reference), folder / "reference.parquet")
+        written["reference"] = "reference.parquet"
+    if data.cmd_vel is not None:
+        c = data.cmd_vel
+        _write_table(pa.table({"t": c.t, "v": c.v, "w": c.w}), folder / "cmd_vel.parquet")
+        written["cmd_vel"] = "cmd_vel.parquet"
+    return written
+
+
+def read_meta(run: Path, stage: str = INGEST) -> dict[str, Any]:
+    path = run / stage / "meta.json"
+    try:
+        return dict(json.loads(path.read_text()))
+    except FileNotFoundError:
+        raise BadInputError(path, None, f"no {stage} output here; run `bayeslog {stage}` first") from None
+    except json.JSONDecodeError as err:
+        raise BadInputError(path, f"line {err.lineno}", f"not valid JSON: {err.msg}") from err
+
+
+def _read(path: Path) -> pa.Table:
+    try:
+        return pq.read_table(path)
+    except FileNotFoundError:
+        raise BadInputError(path, None, "missing; run `bayeslog ingest` first") from None
+    except pa.ArrowException as err:
+        raise BadInputError(path, None, f"not a readable Parquet table: {err}") from err
+
+
+def _poses(t: pa.Table) -> Poses:
+    cols = {n: t.column(n).to_numpy() for n in t.column_names}
+    return Poses(cols["t"], cols["x"], cols["y"], cols["theta"], cols.get("v"), cols.get("w"))
+
+
+def load_ingest(run: Path) -> LogData:
+    """The ingest tables of a run, back as a :class:`LogData`."""
+    meta = read_meta(run)
+    folder = run / INGEST
+    odometry = _poses(_read(folder / "odometry.parquet"))
+    scans = None
+    if (folder / "scans.parquet").exists():
+        t = _read(folder / "scans.parquet")
+        lasr = meta["laser"]
+        flat = t.column("ranges").combine_chunks()
+        values = flat.flatten().to_numpy(zero_copy_only=False)
+        ranges = values.reshape(t.num_rows, -1) if t.num_rows else np.zeros((0, len(lasr["angles"])), np.float32)
+        odom = np.stack([t.column(c).to_numpy() for c in ("odom_x", "odom_y", "odom_theta")], axis=-1)
+        scans = Scans(
+            t.column("t").to_numpy(), ranges, np.asarray(lasr["angles"]), lasr["range_min"],
+            lasr["range_max"], odom=odom, mount=tuple(lasr["mount"]), frame=lasr.get("frame", "laser"),  # type: ignore[arg-type]
+        )
+    reference = _poses(_read(folder / "reference.parquet")) if (folder / "reference.parquet").exists() else None
+    cmd_vel = None
+    if (folder / "cmd_vel.parquet").exists():
+        c = _read(folder / "cmd_vel.parquet")
+        cmd_vel = Twists(*(c.column(n).to_numpy() for n in ("t", "v", "w")))
+    return LogData(odometry, scans, reference, cmd_vel, None, time_base=meta.get("time_base", "epoch"))
