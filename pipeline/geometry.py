@@ -102,7 +102,11 @@ def interpolate_poses(
         s = np.where(span > 0, (q - t[lo]) / span, 0.0)
     s = np.where(exact_hi, 1.0, s)
     d = relative(poses[lo], poses[hi])
-    out[valid] = compose(poses[lo], _scale_twist(d, s))
+    between = compose(poses[lo], _scale_twist(d, s))
+    # Exact hits return the sample itself, bit for bit.
+    between = np.where((s == 0.0)[:, None], poses[lo], between)
+    between = np.where((s == 1.0)[:, None], poses[hi], between)
+    out[valid] = between
     return out, valid
 
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import BadInputError
-from pipeline.geometry import interpolate_poses
+from pipeline.geometry import interpolate_poses, wrap_angle
 from pipeline.types import GridMap, LogData, Poses, Scans, Twists
 
 #: A record this much older than its stream's newest is an error; younger ones are reordered.
@@ -237,6 +237,7 @@ class LogBuilder:
                 [np.asarray(self._scan.cols[k]) for k in ("ox", "oy", "oth")], axis=-1
             )
             t, ranges, explicit = t[order], ranges[order], explicit[order]
+            explicit[:, 2] = wrap_angle(explicit[:, 2])
             need = ~np.isfinite(explicit).all(axis=1)
             scan_odom = explicit.copy()
             refused = 0
@@ -279,6 +280,6 @@ class LogBuilder:
         order = np.argsort(t, kind="stable")
         cols = {k: np.asarray(v)[order] for k, v in s.cols.items()}
         return Poses(
-            t[order], cols["x"], cols["y"], cols["theta"],
+            t[order], cols["x"], cols["y"], wrap_angle(cols["theta"]),
             cols["v"] if with_velocity else None, cols["w"] if with_velocity else None,
         )

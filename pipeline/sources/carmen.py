@@ -190,7 +190,7 @@ def _count(tokens: list[str], i: int, kind: str) -> int:
 
 
 def _num(v: float) -> str:
-    return repr(float(v)) if not math.isfinite(v) else f"{v:.9g}"
+    return repr(float(v))
 
 
 def _ranges_text(r: np.ndarray) -> str:
@@ -225,7 +225,13 @@ def write_carmen(data: LogData, path: Path) -> None:
     o = data.odometry
     v = o.v if o.v is not None else np.full(len(o), np.nan)
     w = o.w if o.w is not None else np.full(len(o), np.nan)
+    # Odometry rows that a laser line carries (same time, same pose) are not written twice.
+    carried: set[tuple[float, float, float, float]] = set()
+    if data.scans is not None:
+        carried = {(float(t), *map(float, p)) for t, p in zip(data.scans.t, data.scans.odom, strict=True)}
     for i in range(len(o)):
+        if (float(o.t[i]), float(o.x[i]), float(o.y[i]), float(o.theta[i])) in carried:
+            continue
         lines.append((o.t[i], 0, format_odom(Odom(o.t[i], o.x[i], o.y[i], o.theta[i], v[i], w[i], 0.0))))
     params = []
     if data.scans is not None:
@@ -309,6 +315,8 @@ class CarmenReader:
             try:
                 rec = parse_line(line)
             except CarmenLineError:
+                continue
+            if gfs and isinstance(rec, Odom):
                 continue
             t = getattr(rec, "t", None)
             if t is not None and t > 0:

@@ -96,6 +96,11 @@ def ingest(
             "range_min": s.range_min,
             "range_max": s.range_max,
         }
+        if len(data.odometry) == 0:
+            meta["notes"].append(
+                "the log has no odometry: scans carry no odometry pose, and stages that need "
+                "odometry will refuse this run"
+            )
     else:
         meta["laser"] = None
         meta["notes"].append(scans_why)

@@ -1,0 +1,39 @@
+"""The ``bayeslog`` command: one thin typer app, one module per command group."""
+
+from __future__ import annotations
+
+import typer
+
+from cli.demo import demo
+from cli.logs import convert, info, ingest
+
+app = typer.Typer(
+    name="bayeslog",
+    help="Offline probabilistic robotics on recorded robot logs (ROS 1/2 bags, MCAP, CARMEN, CMU).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.command("info")(info)
+app.command("ingest")(ingest)
+app.command("convert")(convert)
+app.command("demo")(demo)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
+) -> None:
+    if version:
+        from pipeline import __version__
+
+        typer.echo(__version__)
+        raise typer.Exit()
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()
