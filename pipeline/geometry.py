@@ -14,7 +14,9 @@ FloatArray = NDArray[np.float64]
 def wrap_angle(a: ArrayLike) -> FloatArray:
     """Wrap angles to [-pi, pi)."""
     a = np.asarray(a, dtype=np.float64)
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    # Angles already in range are returned untouched, bit for bit.
+    inside = (a >= -np.pi) & (a < np.pi)
+    return np.where(inside, a, (a + np.pi) % (2.0 * np.pi) - np.pi)
 
 
 def compose(a: ArrayLike, b: ArrayLike) -> FloatArray:

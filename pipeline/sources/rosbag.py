@@ -46,31 +46,44 @@ class Conn:
 
 
 class _Bag:
-    """Raw messages from a bag, whichever way it has to be read."""
+    """Raw messages from a bag, whichever way it has to be read.
+
+    rosbags first; when it cannot open the file, a ROS 1 bag is walked chunk by chunk and
+    an MCAP file is streamed record by record, so that a bad index costs nothing and a
+    cut file costs only what is missing (``damage`` says what that is).
+    """
 
     def __init__(self, path: Path, *, skip_bad: bool) -> None:
         self.path = path
         self.skip_bad = skip_bad
+        self.read_by = "rosbags"
         self.walk: ChunkWalk | None = None
         self.index_problem: str | None = None
+        self.damage: str | None = None
         self.reader: AnyReader | None = None
         self.start_ns: int | None = None
         self.end_ns: int | None = None
+        self._mcap: Path | None = None
         self._ts = get_typestore(Stores.ROS2_HUMBLE)
         try:
             self.reader = AnyReader([path], default_typestore=self._ts)
             self.reader.open()
         except Exception as err:  # rosbags raises AssertionError, ReaderError, sqlite errors...
             self.reader = None
-            if not _is_ros1(path):
-                raise BadInputError(path, None, f"cannot open as a bag: {_describe(err)}") from err
             self.index_problem = _describe(err)
-            self._open_by_chunks()
+            if _is_ros1(path):
+                self._open_by_chunks()
+                return
+            mcap_file = _mcap_file(path)
+            if mcap_file is None:
+                raise BadInputError(path, None, f"cannot open as a bag: {_describe(err)}") from err
+            self._open_mcap_stream(mcap_file)
             return
         self.connections = [Conn(c.topic, c.msgtype, c.msgcount) for c in self.reader.connections]
         self.start_ns, self.end_ns = self.reader.start_time, self.reader.end_time
 
     def _open_by_chunks(self) -> None:
+        self.read_by = "chunk walk"
         walk = ChunkWalk()
         ros1 = get_typestore(Stores.ROS1_NOETIC)
         t0 = t1 = None
@@ -85,28 +98,91 @@ class _Bag:
         ros1.register(types)
         self._ts = ros1
         self.walk = walk
+        if walk.truncated:
+            self.damage = (
+                f"{walk.truncated}; {walk.chunks_read} of {walk.chunk_count} chunks read whole"
+                + ("; the cut chunk's complete messages kept" if walk.messages_lost_in_cut_chunk else "")
+            )
         self.connections = [
             Conn(c.topic, normalize_msgtype(c.msgtype), c.count) for c in walk.connections.values()
         ]
+
+    def _open_mcap_stream(self, mcap_file: Path) -> None:
+        self.read_by = "mcap stream"
+        self._mcap = mcap_file
+        counts: dict[tuple[str, str], int] = {}
+        types: dict[str, Any] = {}
+        t0 = t1 = None
+        for schema, channel, message, problem in _mcap_records(mcap_file):
+            if problem is not None:
+                self.damage = problem
+                break
+            assert channel is not None and message is not None
+            name = schema.name if schema is not None else ""
+            key = (channel.topic, name)
+            if key not in counts and schema is not None and schema.encoding == "ros2msg":
+                types.update(get_types_from_msg(schema.data.decode(), name))
+            counts[key] = counts.get(key, 0) + 1
+            t0 = message.log_time if t0 is None else min(t0, message.log_time)
+            t1 = message.log_time if t1 is None else max(t1, message.log_time)
+        ts = get_typestore(Stores.ROS2_HUMBLE)
+        ts.register({k: v for k, v in types.items() if k not in ts.fielddefs})
+        self._ts = ts
+        self.start_ns, self.end_ns = t0, t1
+        self.connections = [Conn(topic, typ, n) for (topic, typ), n in counts.items()]
 
     def close(self) -> None:
         if self.reader is not None:
             self.reader.close()
 
     def messages(self, topics: set[str]) -> Iterator[tuple[str, str, int, Any]]:
-        """(topic, msgtype, bag time ns, deserialized message) in time order."""
+        """(topic, msgtype, bag time ns, (deserialize, raw)) in time order."""
         if self.reader is not None:
             conns = [c for c in self.reader.connections if c.topic in topics]
             deserialize = self.reader.deserialize
             for conn, t, raw in self.reader.messages(connections=conns):
                 yield conn.topic, conn.msgtype, t, (deserialize, raw)
             return
+        if self._mcap is not None:
+            ts = self._ts
+            for schema, channel, message, problem in _mcap_records(self._mcap):
+                if problem is not None:
+                    return
+                assert channel is not None and message is not None
+                if channel.topic in topics and schema is not None:
+                    yield channel.topic, schema.name, message.log_time, (ts.deserialize_cdr, message.data)
+            return
         walk = ChunkWalk()
         ts = self._ts
         for conn, t, raw in walk_chunks(self.path, walk):
             if conn.topic in topics:
                 yield conn.topic, normalize_msgtype(conn.msgtype), t, (ts.deserialize_ros1, raw)
-        self.walk = walk
+
+
+def _mcap_file(path: Path) -> Path | None:
+    """The MCAP file behind a path (a bare .mcap, or the one inside a ROS 2 bag folder)."""
+    if path.is_dir():
+        files = sorted(path.glob("*.mcap"))
+        return files[0] if len(files) == 1 else None
+    with open(path, "rb") as f:
+        return path if f.read(8) == b"\x89MCAP0\r\n" else None
+
+
+def _mcap_records(path: Path) -> Iterator[tuple[Any, Any, Any, str | None]]:
+    """(schema, channel, message, None) in file order, then (None, None, None, problem) if cut."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+
+    n = 0
+    with open(path, "rb") as f:
+        try:
+            for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                n += 1
+                yield schema, channel, message, None
+        except (McapError, EOFError, ValueError, OSError) as err:
+            yield None, None, None, f"MCAP stream ends after {n} messages: {_describe(err) or 'cut short'}"
+        except Exception as err:  # zstd/lz4 errors on a cut chunk
+            yield None, None, None, f"MCAP stream damaged after {n} messages: {_describe(err)}"
 
 
 def _is_ros1(path: Path) -> bool:
@@ -241,9 +317,9 @@ class RosbagReader:
             "epoch" if (bag.start_ns or 0) > 1e17 else "log_start", streams, roles,
         )
         if bag.index_problem:
-            info.notes.append(f"index unreadable ({bag.index_problem}); read by walking the chunks")
-        if bag.walk and bag.walk.truncated:
-            info.notes.append(f"file is damaged: {bag.walk.truncated}")
+            info.notes.append(f"rosbags could not open it ({bag.index_problem}); read by {bag.read_by}")
+        if bag.damage:
+            info.notes.append(f"file is damaged: {bag.damage}")
         return info
 
     def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
@@ -254,10 +330,10 @@ class RosbagReader:
             bag.close()
 
     def _read(self, bag: _Bag, builder: LogBuilder, options: ReadOptions) -> ReadReport:
-        if bag.walk is not None and bag.walk.truncated and not options.skip_bad:
+        if bag.damage is not None and not options.skip_bad:
             raise BadInputError(
                 self.path, None,
-                f"bag is cut short or damaged ({bag.walk.truncated}); "
+                f"bag is cut short or damaged ({bag.damage}); "
                 "--skip-bad recovers the messages before the damage",
             )
         sel = select_topics(self.path, bag.connections, options)
@@ -314,8 +390,8 @@ class RosbagReader:
             builder.skip(f"message {index + 1}", problem, kind="damaged log")
 
         report = ReadReport(self.format, topics=dict(sel.topics))
-        if bag.walk is not None:
-            self._report_walk(bag, builder, report)
+        if bag.read_by != "rosbags":
+            self._report_fallback(bag, builder, report)
         if sel.odom_from_tf:
             self._odometry_from_tf(builder, tf_odom, options, frames, report)
         base = options.base_frame or frames.get("base") or "base_link"
@@ -339,20 +415,15 @@ class RosbagReader:
         report.extra["message_counts"] = {c.topic: c.count for c in bag.connections}
         return report
 
-    def _report_walk(self, bag: _Bag, builder: LogBuilder, report: ReadReport) -> None:
-        walk = bag.walk
-        assert walk is not None
-        report.extra["read_by"] = "chunk walk"
-        report.notes.append(f"rosbags could not read the index ({bag.index_problem}); read by walking the chunks in order")
-        report.extra["chunks_read"] = walk.chunks_read
-        report.extra["chunk_count"] = walk.chunk_count
-        if walk.truncated:
-            builder.skip(
-                "end of file",
-                f"{walk.truncated}; {walk.chunks_read} of {walk.chunk_count} chunks read whole"
-                + ("; the cut chunk's complete messages kept" if walk.messages_lost_in_cut_chunk else ""),
-                kind="truncated",
-            )
+    def _report_fallback(self, bag: _Bag, builder: LogBuilder, report: ReadReport) -> None:
+        report.extra["read_by"] = bag.read_by
+        how = "walking the chunks in order" if bag.read_by == "chunk walk" else "streaming its records"
+        report.notes.append(f"rosbags could not open it ({bag.index_problem}); read by {how}")
+        if bag.walk is not None:
+            report.extra["chunks_read"] = bag.walk.chunks_read
+            report.extra["chunk_count"] = bag.walk.chunk_count
+        if bag.damage:
+            builder.skip("end of file", f"{bag.damage}; {builder.n_scans} scans, {builder.n_odometry} odometry recovered", kind="truncated")
 
     @staticmethod
     def _odometry_from_tf(
