@@ -12,7 +12,9 @@ from cli.common import handle_errors
 
 @handle_errors
 def demo(
-    out: Annotated[Path, typer.Option("-o", "--out", help="Folder for the demo's log and run.")] = Path("runs/demo"),
+    out: Annotated[Path, typer.Option("-o", "--out", help="Folder for the demo's log and run.")] = Path(
+        "runs/demo"
+    ),
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated log.")] = 0,
 ) -> None:
     """Simulate a small log (a robot looping in a room), write it as MCAP, then info + ingest it."""

@@ -3,41 +3,99 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from cli.common import emit_json, handle_errors, progress
 
-LOG_ARG = Annotated[Path, typer.Argument(help="A ROS 1 .bag, ROS 2 bag directory, .db3, .mcap, CARMEN or CMU log.")]
+if TYPE_CHECKING:
+    from pipeline.sources.base import ReadOptions
+
+LOG_ARG = Annotated[
+    Path, typer.Argument(help="A ROS 1 .bag, ROS 2 bag directory, .db3, .mcap, CARMEN or CMU log.")
+]
 FORMAT_OPT = Annotated[
     str | None,
-    typer.Option("--format", help="Input format (ros1, ros2, mcap, carmen, cmu); guessed from suffix and first bytes.", rich_help_panel="Input"),
+    typer.Option(
+        "--format",
+        help="Input format (ros1, ros2, mcap, carmen, cmu); guessed from suffix and first bytes.",
+        rich_help_panel="Input",
+    ),
 ]
 TOPICS = "Streams"
 
 
 def _options(
-    scan_topic: str | None, odom_topic: str | None, reference_topic: str | None, cmd_vel_topic: str | None,
-    base_frame: str | None, max_range: float | None, skip_bad: bool, reference_from_laser: bool,
-):  # type: ignore[no-untyped-def]
+    scan_topic: str | None,
+    odom_topic: str | None,
+    reference_topic: str | None,
+    cmd_vel_topic: str | None,
+    base_frame: str | None,
+    max_range: float | None,
+    skip_bad: bool,
+    reference_from_laser: bool,
+) -> ReadOptions:
     from pipeline.sources.base import ReadOptions
 
+
     return ReadOptions(
-        scan_topic=scan_topic, odom_topic=odom_topic, reference_topic=reference_topic,
-        cmd_vel_topic=cmd_vel_topic, base_frame=base_frame, max_range=max_range,
-        skip_bad=skip_bad, reference_from_laser=reference_from_laser,
+        scan_topic=scan_topic,
+        odom_topic=odom_topic,
+        reference_topic=reference_topic,
+        cmd_vel_topic=cmd_vel_topic,
+        base_frame=base_frame,
+        max_range=max_range,
+        skip_bad=skip_bad,
+        reference_from_laser=reference_from_laser,
     )
 
 
-ScanTopic = Annotated[str | None, typer.Option("--scan-topic", help="LaserScan topic (or CARMEN laser message, e.g. FLASER).", rich_help_panel=TOPICS)]
-OdomTopic = Annotated[str | None, typer.Option("--odom-topic", help="Odometry topic.", rich_help_panel=TOPICS)]
-RefTopic = Annotated[str | None, typer.Option("--reference-topic", help="Ground-truth poses (Odometry, PoseStamped).", rich_help_panel=TOPICS)]
-CmdTopic = Annotated[str | None, typer.Option("--cmd-vel-topic", help="Velocity commands (Twist, TwistStamped).", rich_help_panel=TOPICS)]
-BaseFrame = Annotated[str | None, typer.Option("--base-frame", help="Robot base frame (default: the odometry's child frame).", rich_help_panel=TOPICS)]
-MaxRange = Annotated[float | None, typer.Option("--max-range", help="Override the laser's maximum range [m].", rich_help_panel="Input")]
-SkipBad = Annotated[bool, typer.Option("--skip-bad", help="Skip bad records (listed in meta.json) instead of stopping.", rich_help_panel="Input")]
-RefFromLaser = Annotated[bool, typer.Option("--reference-from-laser", help="CARMEN: the laser lines' poses are corrected poses; use them as reference.", rich_help_panel="Input")]
+ScanTopic = Annotated[
+    str | None,
+    typer.Option(
+        "--scan-topic", help="LaserScan topic (or CARMEN laser message, e.g. FLASER).", rich_help_panel=TOPICS
+    ),
+]
+OdomTopic = Annotated[
+    str | None, typer.Option("--odom-topic", help="Odometry topic.", rich_help_panel=TOPICS)
+]
+RefTopic = Annotated[
+    str | None,
+    typer.Option(
+        "--reference-topic", help="Ground-truth poses (Odometry, PoseStamped).", rich_help_panel=TOPICS
+    ),
+]
+CmdTopic = Annotated[
+    str | None,
+    typer.Option("--cmd-vel-topic", help="Velocity commands (Twist, TwistStamped).", rich_help_panel=TOPICS),
+]
+BaseFrame = Annotated[
+    str | None,
+    typer.Option(
+        "--base-frame", help="Robot base frame (default: the odometry's child frame).", rich_help_panel=TOPICS
+    ),
+]
+MaxRange = Annotated[
+    float | None,
+    typer.Option("--max-range", help="Override the laser's maximum range [m].", rich_help_panel="Input"),
+]
+SkipBad = Annotated[
+    bool,
+    typer.Option(
+        "--skip-bad",
+        help="Skip bad records (listed in meta.json) instead of stopping.",
+        rich_help_panel="Input",
+    ),
+]
+RefFromLaser = Annotated[
+    bool,
+    typer.Option(
+        "--reference-from-laser",
+        help="CARMEN: the laser lines' poses are corrected poses; use them as reference.",
+        rich_help_panel="Input",
+    ),
+]
 
 
 def _human_time(t: float | None, base: str) -> str:
@@ -103,13 +161,24 @@ def ingest(
     max_range: MaxRange = None,
     skip_bad: SkipBad = False,
     reference_from_laser: RefFromLaser = False,
-    json_out: Annotated[bool, typer.Option("--json", help="Print meta.json's counts as JSON on stdout.")] = False,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print meta.json's counts as JSON on stdout.")
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress, no summary.")] = False,
 ) -> None:
     """Read a log into RUN/ingest/: odometry, scans, reference poses, meta.json (and RUN/map/)."""
     from pipeline.stages.ingest import ingest as run_ingest
 
-    opts = _options(scan_topic, odom_topic, reference_topic, cmd_vel_topic, base_frame, max_range, skip_bad, reference_from_laser)
+    opts = _options(
+        scan_topic,
+        odom_topic,
+        reference_topic,
+        cmd_vel_topic,
+        base_frame,
+        max_range,
+        skip_bad,
+        reference_from_laser,
+    )
     with progress(f"ingest {log.name}", None, quiet=quiet) as tick:
         meta = run_ingest(log, out, options=opts, format=format, progress=tick)
     counts = meta["counts"]
@@ -127,7 +196,10 @@ def ingest(
         msg += f", {counts['reference']['count']} reference poses"
     typer.echo(msg + f" -> {out / 'ingest'}", err=True)
     if meta["skipped"]["total"]:
-        typer.echo(f"skipped {meta['skipped']['total']} items: {meta['skipped']['by_kind']} (see meta.json)", err=True)
+        typer.echo(
+            f"skipped {meta['skipped']['total']} items: {meta['skipped']['by_kind']} (see meta.json)",
+            err=True,
+        )
     for note in meta["notes"]:
         typer.echo(f"note: {note}", err=True)
 
@@ -135,9 +207,24 @@ def ingest(
 @handle_errors
 def convert(
     log: LOG_ARG,
-    out: Annotated[Path, typer.Option("-o", "--out", help="Output: FILE.bag, FILE.mcap, FILE.clf, or a directory name (ROS 2 bag).")],
-    to: Annotated[str | None, typer.Option("--format", help="Output format: ros1, ros2 (=ros2-sqlite3), ros2-mcap, mcap, carmen.", rich_help_panel="Output")] = None,
-    in_format: Annotated[str | None, typer.Option("--in-format", help="Input format, if the guess is wrong.", rich_help_panel="Input")] = None,
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o", "--out", help="Output: FILE.bag, FILE.mcap, FILE.clf, or a directory name (ROS 2 bag)."
+        ),
+    ],
+    to: Annotated[
+        str | None,
+        typer.Option(
+            "--format",
+            help="Output format: ros1, ros2 (=ros2-sqlite3), ros2-mcap, mcap, carmen.",
+            rich_help_panel="Output",
+        ),
+    ] = None,
+    in_format: Annotated[
+        str | None,
+        typer.Option("--in-format", help="Input format, if the guess is wrong.", rich_help_panel="Input"),
+    ] = None,
     scan_topic: ScanTopic = None,
     odom_topic: OdomTopic = None,
     reference_topic: RefTopic = None,
@@ -152,4 +239,7 @@ def convert(
     if json_out:
         emit_json(result)
     else:
-        typer.echo(f"wrote {result['format']} {out}: {result['odometry']} odometry, {result['scans']} scans", err=True)
+        typer.echo(
+            f"wrote {result['format']} {out}: {result['odometry']} odometry, {result['scans']} scans",
+            err=True,
+        )

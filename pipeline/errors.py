@@ -37,8 +37,7 @@ class AmbiguousTopicError(BadInputError):
         super().__init__(
             path,
             None,
-            f"{len(candidates)} candidate {role} topics ({', '.join(candidates)}); "
-            f"choose one with {option}",
+            f"{len(candidates)} candidate {role} topics ({', '.join(candidates)}); choose one with {option}",
         )
 
 

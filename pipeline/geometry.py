@@ -66,9 +66,7 @@ def planar_transform(
     """
     qx, qy, qz, qw = quaternion
     # Rotation matrix columns: where the child's x and z axes point in the parent frame.
-    x_axis = np.array(
-        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)]
-    )
+    x_axis = np.array([1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)])
     z_axis_z = 1 - 2 * (qx * qx + qy * qy)
     yaw = float(np.arctan2(x_axis[1], x_axis[0]))
     pose = np.array([translation[0], translation[1], yaw], dtype=np.float64)

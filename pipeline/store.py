@@ -93,12 +93,19 @@ def poses_table(p: Poses) -> pa.Table:
 
 def scans_table(s: Scans, reference: Poses | None = None) -> pa.Table:
     m, b = s.ranges.shape
-    offsets = pa.array(np.arange(0, (m + 1) * b, b, dtype=np.int32) if m * b < 2**31 else np.arange(0, (m + 1) * b, b, dtype=np.int64))
+    offsets = pa.array(
+        np.arange(0, (m + 1) * b, b, dtype=np.int32)
+        if m * b < 2**31
+        else np.arange(0, (m + 1) * b, b, dtype=np.int64)
+    )
     values = pa.array(s.ranges.reshape(-1), type=pa.float32())
     ranges = (pa.ListArray if offsets.type == pa.int32() else pa.LargeListArray).from_arrays(offsets, values)
     cols: dict[str, Any] = {
-        "t": s.t, "ranges": ranges,
-        "odom_x": s.odom[:, 0], "odom_y": s.odom[:, 1], "odom_theta": s.odom[:, 2],
+        "t": s.t,
+        "ranges": ranges,
+        "odom_x": s.odom[:, 0],
+        "odom_y": s.odom[:, 1],
+        "odom_theta": s.odom[:, 2],
     }
     if reference is not None and len(reference) > 0:
         from pipeline.geometry import interpolate_poses
@@ -161,13 +168,23 @@ def load_ingest(run: Path) -> LogData:
         lasr = meta["laser"]
         flat = t.column("ranges").combine_chunks()
         values = flat.flatten().to_numpy(zero_copy_only=False)
-        ranges = values.reshape(t.num_rows, -1) if t.num_rows else np.zeros((0, len(lasr["angles"])), np.float32)
+        ranges = (
+            values.reshape(t.num_rows, -1) if t.num_rows else np.zeros((0, len(lasr["angles"])), np.float32)
+        )
         odom = np.stack([t.column(c).to_numpy() for c in ("odom_x", "odom_y", "odom_theta")], axis=-1)
         scans = Scans(
-            t.column("t").to_numpy(), ranges, np.asarray(lasr["angles"]), lasr["range_min"],
-            lasr["range_max"], odom=odom, mount=tuple(lasr["mount"]), frame=lasr.get("frame", "laser"),  # type: ignore[arg-type]
+            t.column("t").to_numpy(),
+            ranges,
+            np.asarray(lasr["angles"]),
+            lasr["range_min"],
+            lasr["range_max"],
+            odom=odom,
+            mount=tuple(lasr["mount"]),
+            frame=lasr.get("frame", "laser"),
         )
-    reference = _poses(_read(folder / "reference.parquet")) if (folder / "reference.parquet").exists() else None
+    reference = (
+        _poses(_read(folder / "reference.parquet")) if (folder / "reference.parquet").exists() else None
+    )
     cmd_vel = None
     if (folder / "cmd_vel.parquet").exists():
         c = _read(folder / "cmd_vel.parquet")

@@ -22,7 +22,9 @@ class BagFixture:
         self.ros1 = kind == "ros1"
         ts = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
         if self.ros1:
-            ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+            ts.register(
+                get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage")
+            )
         self.ts = ts
         self.T = ts.types
         self.items: list[tuple[str, str, int, Any]] = []
@@ -39,28 +41,68 @@ class BagFixture:
         return self.T["std_msgs/msg/Header"](stamp=self.stamp(t), frame_id=frame)
 
     def quat(self, yaw: float) -> Any:
-        return self.T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+        return self.T["geometry_msgs/msg/Quaternion"](
+            x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))
+        )
 
     def add(self, topic: str, msgtype: str, t: float, msg: Any) -> None:
         self.items.append((topic, msgtype, round(t * 1e9), msg))
 
-    def odom(self, topic: str, t: float, x: float, y: float, yaw: float, v: float = 0.0, w: float = 0.0, child: str = "base_link") -> None:
+    def odom(
+        self,
+        topic: str,
+        t: float,
+        x: float,
+        y: float,
+        yaw: float,
+        v: float = 0.0,
+        w: float = 0.0,
+        child: str = "base_link",
+    ) -> None:
         T = self.T
         pose = T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=self.quat(yaw)),
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=self.quat(yaw)
+            ),
             covariance=np.zeros(36),
         )
         V = T["geometry_msgs/msg/Vector3"]
         twist = T["geometry_msgs/msg/TwistWithCovariance"](
-            twist=T["geometry_msgs/msg/Twist"](linear=V(x=v, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=w)), covariance=np.zeros(36)
+            twist=T["geometry_msgs/msg/Twist"](linear=V(x=v, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=w)),
+            covariance=np.zeros(36),
         )
-        self.add(topic, "nav_msgs/msg/Odometry", t, T["nav_msgs/msg/Odometry"](header=self.header(t, "odom"), child_frame_id=child, pose=pose, twist=twist))
+        self.add(
+            topic,
+            "nav_msgs/msg/Odometry",
+            t,
+            T["nav_msgs/msg/Odometry"](
+                header=self.header(t, "odom"), child_frame_id=child, pose=pose, twist=twist
+            ),
+        )
 
-    def scan(self, topic: str, t: float, ranges: np.ndarray, a0: float, da: float, rmin: float = 0.1, rmax: float = 10.0, frame: str = "laser") -> None:
+    def scan(
+        self,
+        topic: str,
+        t: float,
+        ranges: np.ndarray,
+        a0: float,
+        da: float,
+        rmin: float = 0.1,
+        rmax: float = 10.0,
+        frame: str = "laser",
+    ) -> None:
         n = len(ranges)
         msg = self.T["sensor_msgs/msg/LaserScan"](
-            header=self.header(t, frame), angle_min=a0, angle_max=a0 + da * (n - 1), angle_increment=da, time_increment=0.0,
-            scan_time=0.1, range_min=rmin, range_max=rmax, ranges=np.asarray(ranges, np.float32), intensities=np.zeros(0, np.float32),
+            header=self.header(t, frame),
+            angle_min=a0,
+            angle_max=a0 + da * (n - 1),
+            angle_increment=da,
+            time_increment=0.0,
+            scan_time=0.1,
+            range_min=rmin,
+            range_max=rmax,
+            ranges=np.asarray(ranges, np.float32),
+            intensities=np.zeros(0, np.float32),
         )
         self.add(topic, "sensor_msgs/msg/LaserScan", t, msg)
 
@@ -68,8 +110,11 @@ class BagFixture:
         T = self.T
         trs = [
             T["geometry_msgs/msg/TransformStamped"](
-                header=self.header(t, parent), child_frame_id=child,
-                transform=T["geometry_msgs/msg/Transform"](translation=T["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]), rotation=q),
+                header=self.header(t, parent),
+                child_frame_id=child,
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=T["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]), rotation=q
+                ),
             )
             for parent, child, xyz, q in edges
         ]
@@ -81,7 +126,9 @@ class BagFixture:
             w: Any = Ros1Writer(path)
         else:
             plugin = StoragePlugin.SQLITE3 if self.kind == "ros2-sqlite3" else StoragePlugin.MCAP
-            w = Ros2Writer(path if self.kind != "mcap" else path.with_suffix(".d"), version=9, storage_plugin=plugin)
+            w = Ros2Writer(
+                path if self.kind != "mcap" else path.with_suffix(".d"), version=9, storage_plugin=plugin
+            )
         conns: dict[str, Any] = {}
         with w:
             for topic, msgtype, t_ns, msg in sorted(self.items, key=lambda e: e[2]):

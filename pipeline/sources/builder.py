@@ -134,8 +134,15 @@ class LogBuilder:
 
     # -- records ----------------------------------------------------------------------
     def add_odometry(
-        self, t: float, x: float, y: float, theta: float, v: float = np.nan, w: float = np.nan,
-        *, where: str,
+        self,
+        t: float,
+        x: float,
+        y: float,
+        theta: float,
+        v: float = np.nan,
+        w: float = np.nan,
+        *,
+        where: str,
     ) -> None:
         if not self._check_time(self._odom, t, where):
             return
@@ -233,9 +240,7 @@ class LogBuilder:
             order = np.argsort(t, kind="stable")
             ranges = np.stack(self._scan_ranges)
             self._scan_ranges = []
-            explicit = np.stack(
-                [np.asarray(self._scan.cols[k]) for k in ("ox", "oy", "oth")], axis=-1
-            )
+            explicit = np.stack([np.asarray(self._scan.cols[k]) for k in ("ox", "oy", "oth")], axis=-1)
             t, ranges, explicit = t[order], ranges[order], explicit[order]
             explicit[:, 2] = wrap_angle(explicit[:, 2])
             need = ~np.isfinite(explicit).all(axis=1)
@@ -248,8 +253,14 @@ class LogBuilder:
             g = self.geometry
             angles = -g.angles() if self.mirror_beams else g.angles()
             scans = Scans(
-                t, ranges, angles, g.range_min, g.range_max,
-                odom=scan_odom, mount=self.mount, frame=self.scan_frame,
+                t,
+                ranges,
+                angles,
+                g.range_min,
+                g.range_max,
+                odom=scan_odom,
+                mount=self.mount,
+                frame=self.scan_frame,
             )
             finite = np.isfinite(ranges)
             stats["scans"] = {
@@ -280,6 +291,10 @@ class LogBuilder:
         order = np.argsort(t, kind="stable")
         cols = {k: np.asarray(v)[order] for k, v in s.cols.items()}
         return Poses(
-            t[order], cols["x"], cols["y"], wrap_angle(cols["theta"]),
-            cols["v"] if with_velocity else None, cols["w"] if with_velocity else None,
+            t[order],
+            cols["x"],
+            cols["y"],
+            wrap_angle(cols["theta"]),
+            cols["v"] if with_velocity else None,
+            cols["w"] if with_velocity else None,
         )

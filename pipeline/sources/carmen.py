@@ -2,7 +2,8 @@
 
 Supported messages: ``ODOM``, ``FLASER``/``RLASER`` (with a single timestamp, or the newer
 ``ipc_timestamp ipc_hostname logger_timestamp`` tail), ``ROBOTLASER1``/``ROBOTLASER2``,
-``RAWLASER1..4``, ``TRUEPOS`` (reference poses), ``PARAM`` (laser offsets, maximum range) and
+``RAWLASER1..4``, ``TRUEPOS`` (reference poses), ``ROBOTVELOCITY`` (velocity commands),
+``PARAM`` (laser offsets, maximum range) and
 ``#`` comments. Other upper-case message kinds (``SYNC``, ``NEFF``, ``SONAR`` ...) are counted
 and reported as not used. Units are already SI.
 
@@ -32,8 +33,14 @@ from pipeline.types import LogData
 
 #: Laser messages in the order they are preferred as "the scans".
 LASER_KINDS = (
-    "ROBOTLASER1", "FLASER", "RAWLASER1", "ROBOTLASER2", "RLASER",
-    "RAWLASER2", "RAWLASER3", "RAWLASER4",
+    "ROBOTLASER1",
+    "FLASER",
+    "RAWLASER1",
+    "ROBOTLASER2",
+    "RLASER",
+    "RAWLASER2",
+    "RAWLASER3",
+    "RAWLASER4",
 )
 FLASER_DEFAULT_MAX_RANGE = 80.0  # SICK LMS 2xx: readings at 81.83 / 81.91 m mean "no return"
 _KIND = re.compile(r"^[A-Z][A-Z0-9_]*$")
@@ -70,6 +77,15 @@ class TruePos:
 
 
 @dataclass(frozen=True)
+class Velocity:
+    """A velocity command (``ROBOTVELOCITY tv rv``): what the robot was told to do."""
+
+    t: float
+    tv: float
+    rv: float
+
+
+@dataclass(frozen=True)
 class Param:
     name: str
     value: str
@@ -80,7 +96,7 @@ class Other:
     kind: str
 
 
-Record = Odom | Laser | TruePos | Param | Other
+Record = Odom | Laser | TruePos | Velocity | Param | Other
 
 
 class CarmenLineError(ValueError):
@@ -164,9 +180,18 @@ def parse_line(line: str) -> Record | None:
         return Laser(kind, t, ranges, head[1], head[3], head[4], laser_pose, robot_pose)
     if kind == "TRUEPOS":
         if len(tokens) < 8:
-            raise CarmenLineError(f"TRUEPOS: expected 6 pose values and a timestamp, got {len(tokens)} fields")
+            raise CarmenLineError(
+                f"TRUEPOS: expected 6 pose values and a timestamp, got {len(tokens)} fields"
+            )
         p = _floats(tokens[1:7], kind)
         return TruePos(_timestamp(tokens[7:], kind), (p[0], p[1], p[2]), (p[3], p[4], p[5]))
+    if kind == "ROBOTVELOCITY":
+        if len(tokens) < 4:
+            raise CarmenLineError(
+                f"ROBOTVELOCITY: expected 'ROBOTVELOCITY tv rv timestamp ...', got {len(tokens)} fields"
+            )
+        v = _floats(tokens[1:3], kind)
+        return Velocity(_timestamp(tokens[3:], kind), v[0], v[1])
     if kind == "PARAM":
         if len(tokens) < 3:
             raise CarmenLineError("PARAM: expected 'PARAM name value'")
@@ -214,6 +239,10 @@ def format_robotlaser(las: Laser) -> str:
     return f"{head} {_ranges_text(las.ranges)} 0 {poses} 0 0 0 0 0 {las.t:.6f} bayeslog {las.t:.6f}"
 
 
+def format_velocity(v: Velocity) -> str:
+    return f"ROBOTVELOCITY {_num(v.tv)} {_num(v.rv)} {v.t:.6f} bayeslog {v.t:.6f}"
+
+
 def format_truepos(tp: TruePos) -> str:
     poses = " ".join(_num(v) for v in (*tp.true_pose, *tp.odom_pose))
     return f"TRUEPOS {poses} {tp.t:.6f} bayeslog {tp.t:.6f}"
@@ -226,7 +255,7 @@ def write_carmen(data: LogData, path: Path) -> None:
     v = o.v if o.v is not None else np.full(len(o), np.nan)
     w = o.w if o.w is not None else np.full(len(o), np.nan)
     # Odometry rows that a laser line carries (same time, same pose) are not written twice.
-    carried: set[tuple[float, float, float, float]] = set()
+    carried: set[tuple[float, ...]] = set()
     if data.scans is not None:
         carried = {(float(t), *map(float, p)) for t, p in zip(data.scans.t, data.scans.odom, strict=True)}
     for i in range(len(o)):
@@ -247,8 +276,14 @@ def write_carmen(data: LogData, path: Path) -> None:
         inc = float(s.angles[1] - s.angles[0]) if s.n_beams > 1 else 0.0
         for i in range(len(s)):
             las = Laser(
-                "ROBOTLASER1", float(s.t[i]), s.ranges[i], float(s.angles[0]), inc, s.range_max,
-                tuple(laser_poses[i]), tuple(s.odom[i]),  # type: ignore[arg-type]
+                "ROBOTLASER1",
+                float(s.t[i]),
+                s.ranges[i],
+                float(s.angles[0]),
+                inc,
+                s.range_max,
+                tuple(laser_poses[i]),
+                tuple(s.odom[i]),
             )
             lines.append((s.t[i], 1, format_robotlaser(las)))
     if data.reference is not None:
@@ -256,13 +291,17 @@ def write_carmen(data: LogData, path: Path) -> None:
         for i in range(len(r)):
             p = (float(r.x[i]), float(r.y[i]), float(r.theta[i]))
             lines.append((r.t[i], 2, format_truepos(TruePos(float(r.t[i]), p, p))))
+    if data.cmd_vel is not None:
+        c = data.cmd_vel
+        for i in range(len(c)):
+            lines.append((c.t[i], 3, format_velocity(Velocity(float(c.t[i]), float(c.v[i]), float(c.w[i])))))
     lines.sort(key=lambda e: (e[0], e[1]))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", encoding="ascii") as f:
         f.write("# CARMEN log written by bayeslog\n")
-        f.write("# message formats defined: PARAM ODOM ROBOTLASER1 TRUEPOS\n")
-        for p in params:
-            f.write(p + "\n")
+        f.write("# message formats defined: PARAM ODOM ROBOTLASER1 TRUEPOS ROBOTVELOCITY\n")
+        for param in params:
+            f.write(param + "\n")
         for _, _, text in lines:
             f.write(text + "\n")
     os.replace(tmp, path)
@@ -292,7 +331,8 @@ class CarmenReader:
             if counts.get(options.scan_topic, 0) == 0:
                 present = [k for k in LASER_KINDS if counts.get(k)]
                 raise BadInputError(
-                    self.path, f"--scan-topic {options.scan_topic}",
+                    self.path,
+                    f"--scan-topic {options.scan_topic}",
                     f"no such laser messages in the log; it has {', '.join(present) or 'none'}",
                 )
             return options.scan_topic, "chosen with --scan-topic"
@@ -334,6 +374,8 @@ class CarmenReader:
                     role, reason = "odometry", "ODOM lines"
             elif kind == "TRUEPOS":
                 role, reason = "reference", "TRUEPOS lines"
+            elif kind == "ROBOTVELOCITY":
+                role, reason = "cmd_vel", "velocity commands"
             elif kind in LASER_KINDS:
                 reason = "not used: another laser"
             elif kind != "PARAM":
@@ -346,9 +388,13 @@ class CarmenReader:
         if gfs:
             roles["reference"] = f"{laser} poses (GMapping-corrected)"
         info = LogInfo(
-            str(self.path), self.format,
-            t_min if t_min < math.inf else None, t_max if t_max > -math.inf else None,
-            "epoch" if t_min < math.inf and t_min > 1e8 else "log_start", streams, roles,
+            str(self.path),
+            self.format,
+            t_min if t_min < math.inf else None,
+            t_max if t_max > -math.inf else None,
+            "epoch" if t_min < math.inf and t_min > 1e8 else "log_start",
+            streams,
+            roles,
         )
         if gfs:
             info.notes.append("GMapping output: laser poses are corrected; no raw odometry")
@@ -389,6 +435,8 @@ class CarmenReader:
                 self._add_laser(builder, rec, params, options, where, laser_as_reference, mounts)
             elif isinstance(rec, TruePos):
                 builder.add_reference(rec.t, *rec.true_pose, where=where)
+            elif isinstance(rec, Velocity):
+                builder.add_cmd_vel(rec.t, rec.tv, rec.rv, where=where)
             else:
                 unused[rec.kind] += 1
         for problem in truncation:
@@ -396,9 +444,14 @@ class CarmenReader:
         builder.mount = self._mount(laser, params, mounts)
         builder.scan_frame = laser or "laser"
         report = ReadReport(self.format)
-        report.topics = {"scans": laser or "", "odometry": "ODOM" if counts.get("ODOM") and not gfs else f"{laser} poses"}
+        report.topics = {
+            "scans": laser or "",
+            "odometry": "ODOM" if counts.get("ODOM") and not gfs else f"{laser} poses",
+        }
         if counts.get("TRUEPOS"):
             report.topics["reference"] = "TRUEPOS"
+        if counts.get("ROBOTVELOCITY"):
+            report.topics["cmd_vel"] = "ROBOTVELOCITY"
         elif laser_as_reference:
             report.topics["reference"] = f"{laser} poses"
         report.time_base = "epoch" if first_t is not None and first_t > 1e8 else "log_start"
@@ -416,8 +469,14 @@ class CarmenReader:
         return report
 
     def _add_laser(
-        self, builder: LogBuilder, rec: Laser, params: dict[str, str], options: ReadOptions,
-        where: str, laser_as_reference: bool, mounts: list[np.ndarray],
+        self,
+        builder: LogBuilder,
+        rec: Laser,
+        params: dict[str, str],
+        options: ReadOptions,
+        where: str,
+        laser_as_reference: bool,
+        mounts: list[np.ndarray],
     ) -> None:
         max_range = options.max_range or rec.max_range
         if max_range is None:
@@ -436,11 +495,17 @@ class CarmenReader:
             builder.add_reference(rec.t, *odom, where=where)
 
     @staticmethod
-    def _mount(laser: str | None, params: dict[str, str], mounts: Iterable[np.ndarray]) -> tuple[float, float, float]:
+    def _mount(
+        laser: str | None, params: dict[str, str], mounts: Iterable[np.ndarray]
+    ) -> tuple[float, float, float]:
         m = list(mounts)
         if m:
             arr = np.stack(m)
-            return (float(np.median(arr[:, 0])), float(np.median(arr[:, 1])), float(wrap_angle(np.median(arr[:, 2]))))
+            return (
+                float(np.median(arr[:, 0])),
+                float(np.median(arr[:, 1])),
+                float(wrap_angle(np.median(arr[:, 2]))),
+            )
         side = "rear" if laser in ("RLASER", "ROBOTLASER2") else "front"
 
         def p(name: str, default: float) -> float:
@@ -449,4 +514,8 @@ class CarmenReader:
             except ValueError:
                 return default
 
-        return (p("offset", 0.0), p("side_offset", 0.0), p("angular_offset", math.pi if side == "rear" else 0.0))
+        return (
+            p("offset", 0.0),
+            p("side_offset", 0.0),
+            p("angular_offset", math.pi if side == "rear" else 0.0),
+        )

@@ -80,15 +80,19 @@ class CmuReader:
             StreamInfo("L", "cmu/laser", counts["L"], "scans", "L lines"),
         ]
         return LogInfo(
-            str(self.path), self.format, min(times) if times else None,
-            max(times) if times else None, "log_start", streams,
+            str(self.path),
+            self.format,
+            min(times) if times else None,
+            max(times) if times else None,
+            "log_start",
+            streams,
             {"scans": "L", "odometry": "O"},
         )
 
     def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
         max_range = options.max_range or MAX_RANGE
         geom = BeamGeometry(-math.pi / 2, math.pi / 180, N_BEAMS, 0.0, max_range)
-        offsets = []
+        offsets: list[np.ndarray] = []
         for lineno, line in iter_lines(self.path):
             where = f"line {lineno}"
             try:
@@ -104,7 +108,13 @@ class CmuReader:
                 continue
             assert rest is not None
             before = builder.n_scans
-            builder.add_scan(t, rest[3:].astype(np.float32), geom, where=where, odom=tuple(pose))  # type: ignore[arg-type]
+            builder.add_scan(
+                t,
+                rest[3:].astype(np.float32),
+                geom,
+                where=where,
+                odom=(float(pose[0]), float(pose[1]), float(pose[2])),
+            )
             if builder.n_scans > before:
                 builder.add_odometry(t, *pose, where=where)
                 if len(offsets) < 1000:
@@ -112,10 +122,13 @@ class CmuReader:
         if offsets:
             arr = np.stack(offsets)
             builder.mount = (
-                float(np.median(arr[:, 0])), float(np.median(arr[:, 1])),
+                float(np.median(arr[:, 0])),
+                float(np.median(arr[:, 1])),
                 float(wrap_angle(np.median(arr[:, 2]))),
             )
         builder.scan_frame = "laser"
-        report = ReadReport(self.format, topics={"scans": "L", "odometry": "O + L poses"}, time_base="log_start")
+        report = ReadReport(
+            self.format, topics={"scans": "L", "odometry": "O + L poses"}, time_base="log_start"
+        )
         report.extra = {"units": "centimetres converted to metres"}
         return report

@@ -66,7 +66,8 @@ def guess_format(path: Path) -> str:
     if text is not None:
         return text
     raise BadInputError(
-        path, "byte 0",
+        path,
+        "byte 0",
         "cannot tell the format: expected a ROS 1 bag, a ROS 2 bag, MCAP, or a CARMEN/CMU text log "
         f"({', '.join(READERS)}; choose with --format)",
     )
@@ -78,7 +79,9 @@ def open_reader(path: Path, format: str | None = None) -> LogReader:
     try:
         factory = READERS[fmt]
     except KeyError:
-        raise BadInputError(path, f"--format {fmt}", f"unknown format; expected one of {', '.join(READERS)}") from None
+        raise BadInputError(
+            path, f"--format {fmt}", f"unknown format; expected one of {', '.join(READERS)}"
+        ) from None
     if not path.exists():
         raise BadInputError(path, None, "no such file or directory")
     return factory(path)

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import lz4.frame  # type: ignore[import-untyped]
+import lz4.frame
 
 from pipeline.errors import BadInputError
 
@@ -70,7 +70,9 @@ def _u32(v: bytes) -> int:
     return int.from_bytes(v[:4], "little")
 
 
-def _records(buf: bytes | memoryview, start: int, where: str) -> Iterator[tuple[int, dict[str, bytes], int, int]]:
+def _records(
+    buf: bytes | memoryview, start: int, where: str
+) -> Iterator[tuple[int, dict[str, bytes], int, int]]:
     """(offset, header fields, data offset, data length) for each record from ``start``."""
     pos, n = start, len(buf)
     while pos < n:
@@ -160,9 +162,10 @@ def _inner(inner: bytes, walk: ChunkWalk, where: str) -> Iterator[tuple[Ros1Conn
             walk.connections.setdefault(conn.id, conn)
         elif op == OP_MSG_DATA:
             cid = _u32(h["conn"])
-            conn = walk.connections.get(cid)
-            if conn is None:
+            known = walk.connections.get(cid)
+            if known is None:
                 raise ValueError(f"{where}: message at byte {pos} names unknown connection {cid}")
+            conn = known
             t = h["time"]
             t_ns = _u32(t[:4]) * 1_000_000_000 + _u32(t[4:8])
             conn.count += 1

@@ -99,9 +99,8 @@ class _Bag:
         self._ts = ros1
         self.walk = walk
         if walk.truncated:
-            self.damage = (
-                f"{walk.truncated}; {walk.chunks_read} of {walk.chunk_count} chunks read whole"
-                + ("; the cut chunk's complete messages kept" if walk.messages_lost_in_cut_chunk else "")
+            self.damage = f"{walk.truncated}; {walk.chunks_read} of {walk.chunk_count} chunks read whole" + (
+                "; the cut chunk's complete messages kept" if walk.messages_lost_in_cut_chunk else ""
             )
         self.connections = [
             Conn(c.topic, normalize_msgtype(c.msgtype), c.count) for c in walk.connections.values()
@@ -154,9 +153,9 @@ class _Bag:
             return
         walk = ChunkWalk()
         ts = self._ts
-        for conn, t, raw in walk_chunks(self.path, walk):
-            if conn.topic in topics:
-                yield conn.topic, normalize_msgtype(conn.msgtype), t, (ts.deserialize_ros1, raw)
+        for rconn, t, raw in walk_chunks(self.path, walk):
+            if rconn.topic in topics:
+                yield rconn.topic, normalize_msgtype(rconn.msgtype), t, (ts.deserialize_ros1, raw)
 
 
 def _mcap_file(path: Path) -> Path | None:
@@ -224,7 +223,9 @@ def select_topics(path: Path, conns: list[Conn], options: ReadOptions) -> Select
 
     def named(role: str, topic: str, allowed: tuple[str, ...], option: str) -> None:
         if topic not in types:
-            raise BadInputError(path, f"{option} {topic}", f"no such topic; the log has {', '.join(sorted(types))}")
+            raise BadInputError(
+                path, f"{option} {topic}", f"no such topic; the log has {', '.join(sorted(types))}"
+            )
         if types[topic] not in allowed:
             raise BadInputError(
                 path, f"topic {topic}", f"{role} must be {' or '.join(allowed)}, found {types[topic]}"
@@ -304,17 +305,26 @@ class RosbagReader:
             for t in topic.split(","):
                 role_of[t] = role
         streams = [
-            StreamInfo(c.topic, c.msgtype, c.count, role_of.get(c.topic), sel.why.get(role_of.get(c.topic, ""), "not used"))
+            StreamInfo(
+                c.topic,
+                c.msgtype,
+                c.count,
+                role_of.get(c.topic),
+                sel.why.get(role_of.get(c.topic, ""), "not used"),
+            )
             for c in sorted(bag.connections, key=lambda c: c.topic)
         ]
         roles = {r: t for r, t in sel.topics.items()}
         if sel.odom_from_tf:
             roles["odometry"] = "tf (odom -> base)"
         info = LogInfo(
-            str(self.path), self.format,
+            str(self.path),
+            self.format,
             bag.start_ns * 1e-9 if bag.start_ns is not None else None,
             bag.end_ns * 1e-9 if bag.end_ns is not None else None,
-            "epoch" if (bag.start_ns or 0) > 1e17 else "log_start", streams, roles,
+            "epoch" if (bag.start_ns or 0) > 1e17 else "log_start",
+            streams,
+            roles,
         )
         if bag.index_problem:
             info.notes.append(f"rosbags could not open it ({bag.index_problem}); read by {bag.read_by}")
@@ -332,7 +342,8 @@ class RosbagReader:
     def _read(self, bag: _Bag, builder: LogBuilder, options: ReadOptions) -> ReadReport:
         if bag.damage is not None and not options.skip_bad:
             raise BadInputError(
-                self.path, None,
+                self.path,
+                None,
                 f"bag is cut short or damaged ({bag.damage}); "
                 "--skip-bad recovers the messages before the damage",
             )
@@ -349,14 +360,16 @@ class RosbagReader:
         index = 0
         topic = ""
         try:
-            for index, (topic, msgtype, t_ns, (deserialize, raw)) in enumerate(  # noqa: B007
+            for index, (topic, msgtype, t_ns, (deserialize, raw)) in enumerate(
                 bag.messages(set(role_by_topic))
             ):
                 where = f"message {index} on {topic}"
                 try:
                     msg = deserialize(raw, msgtype)
                 except Exception as err:
-                    builder.bad(where, f"cannot decode {msgtype}: {_describe(err)}", kind="undecodable message")
+                    builder.bad(
+                        where, f"cannot decode {msgtype}: {_describe(err)}", kind="undecodable message"
+                    )
                     continue
                 role = role_by_topic[topic]
                 if role == "scans":
@@ -370,7 +383,12 @@ class RosbagReader:
                         tt, q = tr.transform.translation, tr.transform.rotation
                         if not static and sel.odom_from_tf and (parent in ("odom", options.odom_frame)):
                             tf_odom.setdefault((parent, child), []).append(
-                                (_stamp(tr.header, t_ns), tt.x, tt.y, float(yaw_from_quaternion(q.x, q.y, q.z, q.w)))
+                                (
+                                    _stamp(tr.header, t_ns),
+                                    tt.x,
+                                    tt.y,
+                                    float(yaw_from_quaternion(q.x, q.y, q.z, q.w)),
+                                )
                             )
                             continue
                         tree.add(parent, child, transform_matrix((tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w)))
@@ -386,7 +404,9 @@ class RosbagReader:
         except Exception as err:
             problem = f"reading stopped after message {index} ({topic or 'start'}): {_describe(err)}"
             if not options.skip_bad:
-                raise BadInputError(self.path, f"message {index + 1}", problem + "; --skip-bad keeps what was read") from err
+                raise BadInputError(
+                    self.path, f"message {index + 1}", problem + "; --skip-bad keeps what was read"
+                ) from err
             builder.skip(f"message {index + 1}", problem, kind="damaged log")
 
         report = ReadReport(self.format, topics=dict(sel.topics))
@@ -423,12 +443,19 @@ class RosbagReader:
             report.extra["chunks_read"] = bag.walk.chunks_read
             report.extra["chunk_count"] = bag.walk.chunk_count
         if bag.damage:
-            builder.skip("end of file", f"{bag.damage}; {builder.n_scans} scans, {builder.n_odometry} odometry recovered", kind="truncated")
+            builder.skip(
+                "end of file",
+                f"{bag.damage}; {builder.n_scans} scans, {builder.n_odometry} odometry recovered",
+                kind="truncated",
+            )
 
     @staticmethod
     def _odometry_from_tf(
-        builder: LogBuilder, tf_odom: dict[tuple[str, str], list[tuple[float, float, float, float]]],
-        options: ReadOptions, frames: dict[str, str], report: ReadReport,
+        builder: LogBuilder,
+        tf_odom: dict[tuple[str, str], list[tuple[float, float, float, float]]],
+        options: ReadOptions,
+        frames: dict[str, str],
+        report: ReadReport,
     ) -> None:
         children = {c for (_p, c) in tf_odom}
         base = options.base_frame or next((b for b in ("base_footprint", "base_link") if b in children), None)
@@ -461,7 +488,9 @@ class _Handlers:
         key = (msg.angle_min, msg.angle_increment, ranges.shape[0], msg.range_min, rmax)
         if key != self._geom_key:
             self._geom_key = key
-            self._geom = BeamGeometry(float(msg.angle_min), float(msg.angle_increment), ranges.shape[0], float(msg.range_min), rmax)
+            self._geom = BeamGeometry(
+                float(msg.angle_min), float(msg.angle_increment), ranges.shape[0], float(msg.range_min), rmax
+            )
             if not (0 <= msg.range_min < rmax and math.isfinite(rmax)):
                 self.b.bad(where, f"range limits [{msg.range_min}, {rmax}] are not 0 <= min < max")
                 return 0
@@ -479,16 +508,24 @@ class _Handlers:
         self.frames.setdefault("base", msg.child_frame_id.lstrip("/"))
         tw = msg.twist.twist
         self.b.add_odometry(
-            _stamp(msg.header, t_ns), p.position.x, p.position.y,
-            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)), tw.linear.x, tw.angular.z, where=where,
+            _stamp(msg.header, t_ns),
+            p.position.x,
+            p.position.y,
+            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)),
+            tw.linear.x,
+            tw.angular.z,
+            where=where,
         )
 
     def reference(self, msg: Any, msgtype: str, t_ns: int, where: str) -> None:
         pose = msg.pose.pose if msgtype != POSE_STAMPED else msg.pose
         q = pose.orientation
         self.b.add_reference(
-            _stamp(msg.header, t_ns), pose.position.x, pose.position.y,
-            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)), where=where,
+            _stamp(msg.header, t_ns),
+            pose.position.x,
+            pose.position.y,
+            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)),
+            where=where,
         )
 
     def cmd_vel(self, msg: Any, msgtype: str, t_ns: int, where: str) -> None:

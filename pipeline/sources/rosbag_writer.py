@@ -47,7 +47,7 @@ class _Msgs:
         self.seq = 0
 
     def time(self, t: float) -> Any:
-        ns = int(round(t * 1e9))
+        ns = round(t * 1e9)
         return self.T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def header(self, t: float, frame: str) -> Any:
@@ -64,31 +64,47 @@ class _Msgs:
         qx, qy, qz, qw = (float(v) for v in quaternion_from_yaw(theta))
         return self.T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
 
-    def odometry(self, t: float, x: float, y: float, th: float, v: float, w: float, frame: str, child: str) -> Any:
+    def odometry(
+        self, t: float, x: float, y: float, th: float, v: float, w: float, frame: str, child: str
+    ) -> Any:
         T = self.T
         pose = T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=self.quat(th)),
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=self.quat(th)
+            ),
             covariance=np.zeros(36),
         )
         twist = T["geometry_msgs/msg/TwistWithCovariance"](
             twist=T["geometry_msgs/msg/Twist"](linear=self.vec(v, 0.0, 0.0), angular=self.vec(0.0, 0.0, w)),
             covariance=np.zeros(36),
         )
-        return T["nav_msgs/msg/Odometry"](header=self.header(t, frame), child_frame_id=child, pose=pose, twist=twist)
+        return T["nav_msgs/msg/Odometry"](
+            header=self.header(t, frame), child_frame_id=child, pose=pose, twist=twist
+        )
 
     def scan(self, t: float, ranges: np.ndarray, a0: float, da: float, rmin: float, rmax: float) -> Any:
         n = ranges.shape[0]
         return self.T["sensor_msgs/msg/LaserScan"](
-            header=self.header(t, "laser"), angle_min=a0, angle_max=a0 + da * (n - 1), angle_increment=da,
-            time_increment=0.0, scan_time=0.0, range_min=rmin, range_max=rmax,
-            ranges=np.ascontiguousarray(ranges, dtype=np.float32), intensities=np.zeros(0, dtype=np.float32),
+            header=self.header(t, "laser"),
+            angle_min=a0,
+            angle_max=a0 + da * (n - 1),
+            angle_increment=da,
+            time_increment=0.0,
+            scan_time=0.0,
+            range_min=rmin,
+            range_max=rmax,
+            ranges=np.ascontiguousarray(ranges, dtype=np.float32),
+            intensities=np.zeros(0, dtype=np.float32),
         )
 
     def tf_static(self, t: float, mount: tuple[float, float, float]) -> Any:
         T = self.T
         tr = T["geometry_msgs/msg/TransformStamped"](
-            header=self.header(t, "base_link"), child_frame_id="laser",
-            transform=T["geometry_msgs/msg/Transform"](translation=self.vec(mount[0], mount[1], 0.0), rotation=self.quat(mount[2])),
+            header=self.header(t, "base_link"),
+            child_frame_id="laser",
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=self.vec(mount[0], mount[1], 0.0), rotation=self.quat(mount[2])
+            ),
         )
         return T["tf2_msgs/msg/TFMessage"](transforms=[tr])
 
@@ -99,11 +115,17 @@ class _Msgs:
         T = self.T
         g = data.map
         assert g is not None
-        cells = np.where(np.isfinite(g.occupancy), np.round(g.occupancy * 100), -1).astype(np.int8).reshape(-1)
+        cells = (
+            np.where(np.isfinite(g.occupancy), np.round(g.occupancy * 100), -1).astype(np.int8).reshape(-1)
+        )
         info = T["nav_msgs/msg/MapMetaData"](
-            map_load_time=self.time(t), resolution=g.resolution, width=g.width, height=g.height,
+            map_load_time=self.time(t),
+            resolution=g.resolution,
+            width=g.width,
+            height=g.height,
             origin=T["geometry_msgs/msg/Pose"](
-                position=T["geometry_msgs/msg/Point"](x=g.origin[0], y=g.origin[1], z=0.0), orientation=self.quat(g.origin[2])
+                position=T["geometry_msgs/msg/Point"](x=g.origin[0], y=g.origin[1], z=0.0),
+                orientation=self.quat(g.origin[2]),
             ),
         )
         return T["nav_msgs/msg/OccupancyGrid"](header=self.header(t, "map"), info=info, data=cells)
@@ -159,7 +181,9 @@ TYPES = {
 def write_bag(data: LogData, path: Path, kind: str) -> None:
     """Write ``data`` to ``path`` as one of :data:`BAG_KINDS`; the path must not exist."""
     if kind not in BAG_KINDS:
-        raise BadInputError(path, f"--format {kind}", f"unknown bag kind; expected one of {', '.join(BAG_KINDS)}")
+        raise BadInputError(
+            path, f"--format {kind}", f"unknown bag kind; expected one of {', '.join(BAG_KINDS)}"
+        )
     if data.scans is not None and data.scans.n_beams > 1:
         inc = np.diff(data.scans.angles)
         if not np.allclose(inc, inc[0], atol=1e-9):
@@ -184,7 +208,7 @@ def write_bag(data: LogData, path: Path, kind: str) -> None:
                 if topic not in conns:
                     extra = {"latching": 1} if ros1 and topic in ("/tf_static", "/map") else {}
                     conns[topic] = writer.add_connection(topic, TYPES[topic], typestore=ts, **extra)
-                writer.write(conns[topic], int(round(t * 1e9)), serialize(msg, TYPES[topic]))
+                writer.write(conns[topic], round(t * 1e9), serialize(msg, TYPES[topic]))
         if kind == "mcap":
             (mcap_file,) = target.glob("*.mcap")
             os.replace(mcap_file, path)

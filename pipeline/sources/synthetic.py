@@ -58,16 +58,22 @@ def box_room_log(
     v = np.r_[np.hypot(steps[:, 0], steps[:, 1]) / dt, 0.0]
     w = np.r_[wrap_angle(steps[:, 2]) / dt, 0.0]
     # Scans at every (odom_rate / scan_rate)-th odometry instant, from a laser 0.1 m ahead.
-    k = int(round(odom_rate / scan_rate))
+    k = round(odom_rate / scan_rate)
     idx = np.arange(0, n_odom, k)[:n_scans]
     mount = (0.1, 0.0, 0.0)
     angles = np.linspace(-np.pi / 2, np.pi / 2, n_beams)
     laser = compose(truth[idx], np.asarray(mount))
-    ranges = box_ranges(laser, angles, width, height) + rng.normal(0.0, range_noise, size=(idx.shape[0], n_beams))
+    ranges = box_ranges(laser, angles, width, height) + rng.normal(
+        0.0, range_noise, size=(idx.shape[0], n_beams)
+    )
     ranges = np.where(ranges > range_max, range_max, ranges).astype(np.float32)
-    scans = Scans(t[idx], ranges, angles, 0.05, range_max, odom=odom[idx], mount=mount)
+    scans = Scans(t[idx], ranges.astype(np.float32), angles, 0.05, range_max, odom=odom[idx], mount=mount)
     cmd = Twists(t[::4], v[::4], w[::4])
     return LogData(
-        Poses(t, odom[:, 0], odom[:, 1], odom[:, 2], v, w), scans,
-        Poses(t, x, y, th), cmd, None, time_base="epoch",
+        Poses(t, odom[:, 0], odom[:, 1], odom[:, 2], v, w),
+        scans,
+        Poses(t, x, y, th),
+        cmd,
+        None,
+        time_base="epoch",
     )

@@ -39,7 +39,7 @@ def iter_lines(path: Path, *, on_truncation: list[str] | None = None) -> Iterato
     lineno = 0
     try:
         with opener(path, "rb") as f:
-            for lineno, raw in enumerate(f, start=1):  # noqa: B007
+            for lineno, raw in enumerate(f, start=1):
                 try:
                     text = raw.decode("ascii")
                 except UnicodeDecodeError as err:

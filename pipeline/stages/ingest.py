@@ -33,14 +33,19 @@ class LoadedLog:
 
 
 def read_log(
-    path: Path, *, options: ReadOptions | None = None, format: str | None = None,
+    path: Path,
+    *,
+    options: ReadOptions | None = None,
+    format: str | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> LoadedLog:
     """Read any supported log into memory, streaming record by record."""
     options = options or ReadOptions()
     fmt = format or guess_format(path)
     reader = open_reader(path, fmt)
-    builder = LogBuilder(path, skip_bad=options.skip_bad, reorder_tolerance=options.reorder_tolerance, progress=progress)
+    builder = LogBuilder(
+        path, skip_bad=options.skip_bad, reorder_tolerance=options.reorder_tolerance, progress=progress
+    )
     t0 = time.perf_counter()
     report = reader.read(builder, options)
     data, stats = builder.finish(time_base=report.time_base)
@@ -50,7 +55,11 @@ def read_log(
 
 
 def ingest(
-    log: Path, run: Path, *, options: ReadOptions | None = None, format: str | None = None,
+    log: Path,
+    run: Path,
+    *,
+    options: ReadOptions | None = None,
+    format: str | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Read ``log`` and write ``run/ingest/`` (and ``run/map/`` when the log has a map)."""
@@ -78,7 +87,11 @@ def ingest(
         "topics": loaded.report.topics,
         "frames": loaded.report.frames,
         "counts": loaded.stats,
-        "skipped": {"total": sum(loaded.skip_counts.values()), "by_kind": loaded.skip_counts, "items": loaded.skipped},
+        "skipped": {
+            "total": sum(loaded.skip_counts.values()),
+            "by_kind": loaded.skip_counts,
+            "items": loaded.skipped,
+        },
         "notes": loaded.report.notes,
         "options": {k: v for k, v in asdict(options).items() if v is not None},
         "reader": loaded.report.extra,
@@ -106,10 +119,22 @@ def ingest(
         meta["notes"].append(scans_why)
     with stage_dir(run, "ingest") as folder:
         meta["files"] = write_ingest(folder, data)
-        meta["timings"] = {"read_s": loaded.seconds, "write_s": time.perf_counter() - t_write, "total_s": time.perf_counter() - t0}
+        meta["timings"] = {
+            "read_s": loaded.seconds,
+            "write_s": time.perf_counter() - t_write,
+            "total_s": time.perf_counter() - t0,
+        }
         write_json(folder / "meta.json", meta)
     if data.map is not None:
         with stage_dir(run, "map") as folder:
             save_map_server(data.map, folder / "map.yaml")
-            write_json(folder / "meta.json", {"stage": "map", "source": str(log), "from": loaded.report.topics.get("map"), "version": __version__})
+            write_json(
+                folder / "meta.json",
+                {
+                    "stage": "map",
+                    "source": str(log),
+                    "from": loaded.report.topics.get("map"),
+                    "version": __version__,
+                },
+            )
     return meta

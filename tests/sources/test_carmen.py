@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import math
 from pathlib import Path
@@ -66,7 +67,9 @@ def test_rawlaser_odom_truepos_param_and_others() -> None:
     assert odom == Odom(12.0, 1, 2, 0.5, 0.3, -0.1, 0)
     tp = parse_line("TRUEPOS 1 2 3 4 5 6 9.5 host 9.5")
     assert tp == TruePos(9.5, (1, 2, 3), (4, 5, 6))
-    assert parse_line("PARAM robot_front_laser_max 50 1134863807.659323 b21 1") == Param("robot_front_laser_max", "50")
+    assert parse_line("PARAM robot_front_laser_max 50 1134863807.659323 b21 1") == Param(
+        "robot_front_laser_max", "50"
+    )
     assert parse_line("NEFF 14.8") == Other("NEFF")
     assert parse_line("# a comment") is None and parse_line("   ") is None
 
@@ -93,7 +96,18 @@ num = st.floats(-1e6, 1e6, allow_nan=False)
 stamp = st.floats(0, 2e9, allow_nan=False).map(lambda t: round(t, 6))
 
 
-@given(st.lists(f32, min_size=1, max_size=400), num, num, num, num, num, num, stamp, st.floats(-3.2, 0), st.floats(1e-4, 0.1))
+@given(
+    st.lists(f32, min_size=1, max_size=400),
+    num,
+    num,
+    num,
+    num,
+    num,
+    num,
+    stamp,
+    st.floats(-3.2, 0),
+    st.floats(1e-4, 0.1),
+)
 def test_robotlaser_round_trip(ranges, lx, ly, lt, rx, ry, rt, t, a0, da) -> None:  # type: ignore[no-untyped-def]
     r = np.asarray(ranges, dtype=np.float32)
     las = Laser("ROBOTLASER1", t, r, a0, da, 50.0, (lx, ly, lt), (rx, ry, rt))
@@ -102,7 +116,9 @@ def test_robotlaser_round_trip(ranges, lx, ly, lt, rx, ry, rt, t, a0, da) -> Non
     np.testing.assert_array_equal(back.ranges, r)
     assert back.laser_pose == (lx, ly, lt) and back.robot_pose == (rx, ry, rt)
     assert back.t == pytest.approx(t, abs=1e-6)
-    assert back.angle_min == pytest.approx(a0, abs=1e-8) and back.angle_increment == pytest.approx(da, rel=1e-8)
+    assert back.angle_min == pytest.approx(a0, abs=1e-8) and back.angle_increment == pytest.approx(
+        da, rel=1e-8
+    )
 
 
 @given(num, num, num, num, num, stamp)
@@ -119,10 +135,8 @@ def test_odom_and_truepos_round_trip(x, y, th, tv, rv, t) -> None:  # type: igno
 @given(st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126), max_size=200))
 def test_fuzzed_lines_fail_only_with_our_error(text: str) -> None:
     for line in (text, "FLASER " + text, "ROBOTLASER1 " + text, "ODOM " + text, "RAWLASER2 " + text):
-        try:
+        with contextlib.suppress(CarmenLineError):
             parse_line(line)
-        except CarmenLineError:
-            pass
 
 
 @settings(max_examples=50, deadline=None)
@@ -199,7 +213,13 @@ def test_malformed_line_is_an_error_and_skip_bad_lists_it(tmp_path: Path) -> Non
         read_log(p)
     assert str(err.value).startswith(f"{p}: line 2: FLASER: expected 3 ranges")
     loaded = read_log(p, options=ReadOptions(skip_bad=True))
-    assert loaded.skipped == [{"where": "line 2", "kind": "malformed line", "reason": "FLASER: expected 3 ranges and 6 pose values, got 2 fields"}]
+    assert loaded.skipped == [
+        {
+            "where": "line 2",
+            "kind": "malformed line",
+            "reason": "FLASER: expected 3 ranges and 6 pose values, got 2 fields",
+        }
+    ]
 
 
 def test_truncated_gzip_log(tmp_path: Path) -> None:

@@ -19,7 +19,14 @@ N_BEAMS = 90
 A0, DA = -math.pi / 2, math.pi / 89
 
 
-def straight_run(kind: str, *, odom: bool = True, tf_odom: bool = False, scan_topics: tuple[str, ...] = ("/scan",), mount_q=None) -> BagFixture:
+def straight_run(
+    kind: str,
+    *,
+    odom: bool = True,
+    tf_odom: bool = False,
+    scan_topics: tuple[str, ...] = ("/scan",),
+    mount_q=None,
+) -> BagFixture:
     """Robot at x = 0.5 t, y = 0.1 t, heading 0.2 rad, odometry at 10 Hz for 2 s; scans at 0.05 + k/5 s."""
     b = BagFixture(kind)
     for i in range(21):
@@ -30,7 +37,14 @@ def straight_run(kind: str, *, odom: bool = True, tf_odom: bool = False, scan_to
         if tf_odom:
             b.tf("/tf", t, [("odom", "base_link", (x, y, 0.0), b.quat(0.2))])
     q = mount_q if mount_q is not None else b.quat(0.1)
-    b.tf("/tf_static", 100.0, [("base_link", "laser_mount", (0.2, 0.0, 0.3), b.quat(0.0)), ("laser_mount", "laser", (0.0, 0.05, 0.0), q)])
+    b.tf(
+        "/tf_static",
+        100.0,
+        [
+            ("base_link", "laser_mount", (0.2, 0.0, 0.3), b.quat(0.0)),
+            ("laser_mount", "laser", (0.0, 0.05, 0.0), q),
+        ],
+    )
     for k in range(10):
         t = 100.05 + k * 0.2
         for topic in scan_topics:

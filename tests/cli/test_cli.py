@@ -1,0 +1,143 @@
+"""The command line through typer's CliRunner: exit codes, one-line messages, JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.sources.synthetic import box_room_log
+from pipeline.stages.convert import write_log
+from tests.conftest import dataset
+
+runner = CliRunner()
+
+
+def _log(tmp_path: Path, name: str = "room.mcap", fmt: str = "mcap") -> Path:
+    p = tmp_path / name
+    write_log(box_room_log(np.random.default_rng(0), n_scans=30), p, fmt)
+    return p
+
+
+def test_info_json_lists_streams_and_roles(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["info", str(_log(tmp_path)), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["format"] == "mcap"
+    assert (
+        d["roles"]["scans"] == "/scan"
+        and d["roles"]["odometry"] == "/odom"
+        and d["roles"]["reference"] == "/ground_truth"
+    )
+    counts = {s["name"]: s["count"] for s in d["streams"]}
+    assert counts["/scan"] == 30 and counts["/odom"] == 121
+    assert abs(d["duration"] - 6.0) < 1e-6
+
+
+def test_info_text(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["info", str(_log(tmp_path, "room.bag", "ros1"))])
+    assert r.exit_code == 0
+    assert "format:    ros1" in r.stdout and "/scan" in r.stdout and "-> scans" in r.stdout
+
+
+def test_ingest_writes_the_run_directory(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    r = runner.invoke(app, ["ingest", str(_log(tmp_path)), "-o", str(run), "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["counts"]["scans"]["count"] == 30
+    for name in ("odometry.parquet", "scans.parquet", "reference.parquet", "cmd_vel.parquet", "meta.json"):
+        assert (run / "ingest" / name).exists()
+    assert not [p for p in run.iterdir() if p.name.startswith(".")]
+
+
+def test_missing_file_is_exit_2_with_one_line(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["ingest", str(tmp_path / "nope.bag"), "-o", str(tmp_path / "run")])
+    assert r.exit_code == 2
+    lines = r.stderr.strip().splitlines()
+    assert lines == [f"bayeslog: error: {tmp_path / 'nope.bag'}: no such file or directory"]
+    assert "Traceback" not in r.output
+
+
+def test_malformed_carmen_line_is_exit_2_naming_the_line(tmp_path: Path) -> None:
+    p = tmp_path / "bad.clf"
+    p.write_text("ODOM 0 0 0 0 0 0 1.0 h 1\nODOM 0 0 zero 0 0 0 2.0 h 1\n")
+    r = runner.invoke(app, ["ingest", str(p), "-o", str(tmp_path / "run")])
+    assert r.exit_code == 2
+    assert (
+        r.stderr.strip()
+        == f"bayeslog: error: {p}: line 2: ODOM: expected numbers, could not convert string to float: 'zero'"
+    )
+    assert not (tmp_path / "run" / "ingest").exists()
+    ok = runner.invoke(app, ["ingest", str(p), "-o", str(tmp_path / "run"), "--skip-bad"])
+    assert ok.exit_code == 0 and "skipped 1 items" in ok.stderr
+
+
+def test_empty_log_is_exit_2(tmp_path: Path) -> None:
+    p = tmp_path / "empty.clf"
+    p.write_text("")
+    r = runner.invoke(app, ["info", str(p)])
+    assert r.exit_code == 2 and "the file is empty" in r.stderr
+    p.write_text("# only a comment\n")
+    r = runner.invoke(app, ["ingest", str(p), "-o", str(tmp_path / "run"), "--format", "carmen"])
+    assert r.exit_code == 2 and "nothing to ingest" in r.stderr
+
+
+def test_unknown_format_is_exit_2(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["ingest", str(_log(tmp_path)), "-o", str(tmp_path / "r"), "--format", "rosbag9"])
+    assert r.exit_code == 2 and "unknown format; expected one of ros1, ros2, mcap, carmen, cmu" in r.stderr
+
+
+def test_failed_ingest_keeps_the_last_good_output(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["ingest", str(_log(tmp_path)), "-o", str(run)]).exit_code == 0
+    before = (run / "ingest" / "scans.parquet").read_bytes()
+    bad = tmp_path / "bad.clf"
+    bad.write_text("ODOM 0 0 0 0 0 0 1.0 h 1\nFLASER 2 1\n")
+    assert runner.invoke(app, ["ingest", str(bad), "-o", str(run)]).exit_code == 2
+    assert (run / "ingest" / "scans.parquet").read_bytes() == before
+    assert not [p for p in run.iterdir() if p.name.startswith(".")]
+
+
+def test_ambiguous_topics_exit_2_lists_them(tmp_path: Path) -> None:
+    from tests.sources.test_rosbag import straight_run
+
+    bag = straight_run("ros1", scan_topics=("/front", "/rear")).write(tmp_path / "two.bag")
+    r = runner.invoke(app, ["ingest", str(bag), "-o", str(tmp_path / "run")])
+    assert r.exit_code == 2
+    assert (
+        r.stderr.strip()
+        == f"bayeslog: error: {bag}: 2 candidate scan topics (/front, /rear); choose one with --scan-topic"
+    )
+    r = runner.invoke(app, ["ingest", str(bag), "-o", str(tmp_path / "run"), "--scan-topic", "/rear"])
+    assert r.exit_code == 0
+
+
+def test_convert_by_suffix_and_refuses_to_overwrite(tmp_path: Path) -> None:
+    src = _log(tmp_path)
+    for out in ("a.bag", "b.clf", "c_dir"):
+        r = runner.invoke(app, ["convert", str(src), "-o", str(tmp_path / out), "--json"])
+        assert r.exit_code == 0, r.output
+        assert json.loads(r.stdout)["scans"] == 30
+    r = runner.invoke(app, ["convert", str(src), "-o", str(tmp_path / "a.bag")])
+    assert r.exit_code == 2 and "already exists" in r.stderr
+    r = runner.invoke(app, ["convert", str(src), "-o", str(tmp_path / "x.txt")])
+    assert r.exit_code == 2 and "cannot tell the output format" in r.stderr
+
+
+def test_demo_runs(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["demo", "-o", str(tmp_path / "demo")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "demo" / "run" / "ingest" / "scans.parquet").exists()
+    assert "format:    mcap" in r.stdout
+
+
+def test_ingest_real_bag_through_cli(tmp_path: Path) -> None:
+    bag = dataset("turtlebot4-mac/bags/macfirst_floor_take_2")
+    r = runner.invoke(app, ["ingest", str(bag), "-o", str(tmp_path / "run"), "--quiet"])
+    assert r.exit_code == 0 and r.stdout == ""
+    meta = json.loads((tmp_path / "run" / "ingest" / "meta.json").read_text())
+    assert meta["counts"]["scans"]["count"] == 357
