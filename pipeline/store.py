@@ -81,24 +81,40 @@ def sha256_of(path: Path) -> str:
 
 
 def _write_table(table: pa.Table, path: Path) -> None:
-    pq.write_table(table, path, compression="snappy")
+    # Dictionary encoding never pays on measured floats, and it is most of the write time.
+    pq.write_table(table, path, compression="snappy", use_dictionary=False, write_statistics=["t"])
+
+
+_ARROW_TYPES = {
+    np.dtype(np.float64): pa.float64(),
+    np.dtype(np.float32): pa.float32(),
+    np.dtype(np.int32): pa.int32(),
+    np.dtype(np.int64): pa.int64(),
+}
+
+
+def _arrow(a: np.ndarray) -> pa.Array:
+    """A numpy array as an Arrow array without a copy (and without pyarrow importing pandas)."""
+    a = np.ascontiguousarray(a)
+    return pa.Array.from_buffers(_ARROW_TYPES[a.dtype], a.shape[0], [None, pa.py_buffer(a)])
+
+
+def _table(cols: dict[str, Any]) -> pa.Table:
+    arrays = [c if isinstance(c, pa.Array) else _arrow(np.asarray(c)) for c in cols.values()]
+    return pa.Table.from_arrays(arrays, names=list(cols))
 
 
 def poses_table(p: Poses) -> pa.Table:
     cols: dict[str, Any] = {"t": p.t, "x": p.x, "y": p.y, "theta": p.theta}
     if p.v is not None and p.w is not None:
         cols["v"], cols["w"] = p.v, p.w
-    return pa.table(cols)
+    return _table(cols)
 
 
 def scans_table(s: Scans, reference: Poses | None = None) -> pa.Table:
     m, b = s.ranges.shape
-    offsets = pa.array(
-        np.arange(0, (m + 1) * b, b, dtype=np.int32)
-        if m * b < 2**31
-        else np.arange(0, (m + 1) * b, b, dtype=np.int64)
-    )
-    values = pa.array(s.ranges.reshape(-1), type=pa.float32())
+    offsets = _arrow(np.arange(0, (m + 1) * b, b, dtype=np.int32 if m * b < 2**31 else np.int64))
+    values = _arrow(s.ranges.reshape(-1))
     ranges = (pa.ListArray if offsets.type == pa.int32() else pa.LargeListArray).from_arrays(offsets, values)
     cols: dict[str, Any] = {
         "t": s.t,
@@ -112,7 +128,7 @@ def scans_table(s: Scans, reference: Poses | None = None) -> pa.Table:
 
         ref, _ = interpolate_poses(reference.t, reference.xyt, s.t)
         cols["ref_x"], cols["ref_y"], cols["ref_theta"] = ref[:, 0], ref[:, 1], ref[:, 2]
-    return pa.table(cols)
+    return _table(cols)
 
 
 def write_ingest(folder: Path, data: LogData) -> dict[str, str]:
@@ -128,7 +144,7 @@ def write_ingest(folder: Path, data: LogData) -> dict[str, str]:
         written["reference"] = "reference.parquet"
     if data.cmd_vel is not None:
         c = data.cmd_vel
-        _write_table(pa.table({"t": c.t, "v": c.v, "w": c.w}), folder / "cmd_vel.parquet")
+        _write_table(_table({"t": c.t, "v": c.v, "w": c.w}), folder / "cmd_vel.parquet")
         written["cmd_vel"] = "cmd_vel.parquet"
     return written
 

@@ -87,7 +87,9 @@ class LogBuilder:
         self._ref = _Stream("reference", cols={"x": [], "y": [], "theta": []})
         self._twist = _Stream("cmd_vel", cols={"v": [], "w": []})
         self._scan = _Stream("scans", cols={"ox": [], "oy": [], "oth": []})
-        self._scan_ranges: list[np.ndarray] = []
+        # Ranges go straight into one growing float32 block: no per-scan arrays, no final stack.
+        self._scan_buf: np.ndarray | None = None
+        self._scan_hint = 256
         self.geometry: BeamGeometry | None = None
         self.map: GridMap | None = None
         self.mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -99,6 +101,21 @@ class LogBuilder:
         self.mirror_beams = False
         self._progress = progress
         self._ticks = 0
+
+    def reserve_scans(self, count: int) -> None:
+        """The number of scans the log says it holds: the range block is allocated once."""
+        self._scan_hint = max(1, count)
+
+    def _store_ranges(self, ranges: np.ndarray) -> None:
+        n = len(self._scan.t)
+        buf = self._scan_buf
+        if buf is None:
+            buf = self._scan_buf = np.empty((self._scan_hint, ranges.shape[0]), dtype=np.float32)
+        elif n == buf.shape[0]:
+            grown = np.empty((2 * n, buf.shape[1]), dtype=np.float32)
+            grown[:n] = buf
+            buf = self._scan_buf = grown
+        buf[n] = ranges
 
     def tick(self) -> None:
         """One record read; the progress callback hears of it every 1000."""
@@ -202,12 +219,12 @@ class LogBuilder:
             return
         if not self._check_time(self._scan, t, where):
             return
+        self._store_ranges(ranges)
         self._scan.t.append(t)
         ox, oy, oth = odom if odom is not None else (np.nan, np.nan, np.nan)
         self._scan.cols["ox"].append(ox)
         self._scan.cols["oy"].append(oy)
         self._scan.cols["oth"].append(oth)
-        self._scan_ranges.append(np.asarray(ranges, dtype=np.float32))
 
     def set_map(self, grid: GridMap) -> None:
         self.map = grid
@@ -237,11 +254,15 @@ class LogBuilder:
         scans = None
         if self._scan.t and self.geometry is not None:
             t = np.asarray(self._scan.t)
-            order = np.argsort(t, kind="stable")
-            ranges = np.stack(self._scan_ranges)
-            self._scan_ranges = []
+            assert self._scan_buf is not None
+            ranges = self._scan_buf[: t.shape[0]]
+            if self._scan_buf.shape[0] > 1.25 * t.shape[0]:
+                ranges = ranges.copy()  # give back the unused reserve
+            self._scan_buf = None
             explicit = np.stack([np.asarray(self._scan.cols[k]) for k in ("ox", "oy", "oth")], axis=-1)
-            t, ranges, explicit = t[order], ranges[order], explicit[order]
+            if self._scan.reordered:
+                order = np.argsort(t, kind="stable")
+                t, ranges, explicit = t[order], ranges[order], explicit[order]
             explicit[:, 2] = wrap_angle(explicit[:, 2])
             need = ~np.isfinite(explicit).all(axis=1)
             scan_odom = explicit.copy()

@@ -7,6 +7,7 @@ read is walked chunk by chunk instead (:mod:`pipeline.sources.ros1_chunks`).
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,9 +19,16 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.msg import normalize_msgtype
 
 from pipeline.errors import AmbiguousTopicError, BadInputError
-from pipeline.geometry import yaw_from_quaternion
 from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
 from pipeline.sources.builder import BeamGeometry, LogBuilder
+from pipeline.sources.fastcdr import (
+    RawOdometry,
+    RawScan,
+    decode_cdr,
+    decode_odometry_cdr,
+    decode_odometry_ros1,
+    decode_ros1,
+)
 from pipeline.sources.ros1_chunks import ChunkWalk, walk_chunks
 from pipeline.sources.tf import TransformTree, planar, transform_matrix
 from pipeline.types import GridMap
@@ -140,7 +148,7 @@ class _Bag:
             conns = [c for c in self.reader.connections if c.topic in topics]
             deserialize = self.reader.deserialize
             for conn, t, raw in self.reader.messages(connections=conns):
-                yield conn.topic, conn.msgtype, t, (deserialize, raw)
+                yield conn.topic, conn.msgtype, t, (deserialize, raw, self.reader.is2)
             return
         if self._mcap is not None:
             ts = self._ts
@@ -149,13 +157,18 @@ class _Bag:
                     return
                 assert channel is not None and message is not None
                 if channel.topic in topics and schema is not None:
-                    yield channel.topic, schema.name, message.log_time, (ts.deserialize_cdr, message.data)
+                    yield (
+                        channel.topic,
+                        schema.name,
+                        message.log_time,
+                        (ts.deserialize_cdr, message.data, True),
+                    )
             return
         walk = ChunkWalk()
         ts = self._ts
         for rconn, t, raw in walk_chunks(self.path, walk):
             if rconn.topic in topics:
-                yield rconn.topic, normalize_msgtype(rconn.msgtype), t, (ts.deserialize_ros1, raw)
+                yield rconn.topic, normalize_msgtype(rconn.msgtype), t, (ts.deserialize_ros1, raw, False)
 
 
 def _mcap_file(path: Path) -> Path | None:
@@ -194,6 +207,12 @@ def _is_ros1(path: Path) -> bool:
 def _describe(err: BaseException) -> str:
     text = str(err).strip().splitlines()[0] if str(err).strip() else ""
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _yaw(q: tuple[float, float, float, float]) -> float:
+    """Heading of a quaternion (x, y, z, w); scalar math, as this runs once per message."""
+    x, y, z, w = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _stamp(header: Any, bag_ns: int) -> float:
@@ -352,6 +371,9 @@ class RosbagReader:
         for role, topic in sel.topics.items():
             for t in topic.split(","):
                 role_by_topic[t] = role
+        counts = {c.topic: c.count for c in bag.connections}
+        if "scans" in sel.topics:
+            builder.reserve_scans(counts.get(sel.topics["scans"], 0))
         tree = TransformTree()
         tf_odom: dict[tuple[str, str], list[tuple[float, float, float, float]]] = {}
         frames: dict[str, str] = {}
@@ -360,10 +382,29 @@ class RosbagReader:
         index = 0
         topic = ""
         try:
-            for index, (topic, msgtype, t_ns, (deserialize, raw)) in enumerate(
+            for index, (topic, msgtype, t_ns, (deserialize, raw, is_cdr)) in enumerate(
                 bag.messages(set(role_by_topic))
             ):
                 where = f"message {index} on {topic}"
+                role = role_by_topic[topic]
+                if role == "scans":
+                    try:
+                        fast = decode_cdr(raw) if is_cdr else decode_ros1(raw)
+                    except (ValueError, struct.error):
+                        fast = None  # not the layout the fast path knows: rosbags decides
+                    if fast is not None:
+                        zero_stamps += handlers.raw_scan(fast, t_ns, where, options)
+                        builder.tick()
+                        continue
+                elif role == "odometry":
+                    try:
+                        fast_odom = decode_odometry_cdr(raw) if is_cdr else decode_odometry_ros1(raw)
+                    except (ValueError, struct.error):
+                        fast_odom = None
+                    if fast_odom is not None:
+                        handlers.raw_odometry(fast_odom, t_ns, where)
+                        builder.tick()
+                        continue
                 try:
                     msg = deserialize(raw, msgtype)
                 except Exception as err:
@@ -371,7 +412,6 @@ class RosbagReader:
                         where, f"cannot decode {msgtype}: {_describe(err)}", kind="undecodable message"
                     )
                     continue
-                role = role_by_topic[topic]
                 if role == "scans":
                     zero_stamps += handlers.scan(msg, t_ns, where, options)
                 elif role == "odometry":
@@ -387,7 +427,7 @@ class RosbagReader:
                                     _stamp(tr.header, t_ns),
                                     tt.x,
                                     tt.y,
-                                    float(yaw_from_quaternion(q.x, q.y, q.z, q.w)),
+                                    _yaw((q.x, q.y, q.z, q.w)),
                                 )
                             )
                             continue
@@ -483,39 +523,75 @@ class _Handlers:
         self._geom_key: tuple[float, float, int, float, float] | None = None
 
     def scan(self, msg: Any, t_ns: int, where: str, options: ReadOptions) -> int:
-        ranges = np.array(msg.ranges, dtype=np.float32)
-        rmax = options.max_range or float(msg.range_max)
-        key = (msg.angle_min, msg.angle_increment, ranges.shape[0], msg.range_min, rmax)
+        h = msg.header
+        return self.raw_scan(
+            RawScan(
+                h.stamp.sec,
+                h.stamp.nanosec,
+                h.frame_id,
+                msg.angle_min,
+                msg.angle_max,
+                msg.angle_increment,
+                msg.time_increment,
+                msg.scan_time,
+                msg.range_min,
+                msg.range_max,
+                msg.ranges,
+            ),
+            t_ns,
+            where,
+            options,
+        )
+
+    def raw_scan(self, m: RawScan, t_ns: int, where: str, options: ReadOptions) -> int:
+        """One scan; returns 1 if its header stamp was zero (bag time used instead)."""
+        ranges = m.ranges
+        rmax = options.max_range or float(m.range_max)
+        key = (m.angle_min, m.angle_increment, ranges.shape[0], m.range_min, rmax)
         if key != self._geom_key:
+            if not (0 <= m.range_min < rmax and math.isfinite(rmax)):
+                self.b.bad(where, f"range limits [{m.range_min}, {rmax}] are not 0 <= min < max")
+                return 0
             self._geom_key = key
             self._geom = BeamGeometry(
-                float(msg.angle_min), float(msg.angle_increment), ranges.shape[0], float(msg.range_min), rmax
+                float(m.angle_min), float(m.angle_increment), ranges.shape[0], float(m.range_min), rmax
             )
-            if not (0 <= msg.range_min < rmax and math.isfinite(rmax)):
-                self.b.bad(where, f"range limits [{msg.range_min}, {rmax}] are not 0 <= min < max")
-                return 0
         assert self._geom is not None
-        self.frames.setdefault("laser", msg.header.frame_id.lstrip("/"))
-        s = msg.header.stamp
-        zero = s.sec == 0 and s.nanosec == 0
-        self.b.add_scan(_stamp(msg.header, t_ns), ranges, self._geom, where=where)
+        if "laser" not in self.frames:
+            self.frames["laser"] = m.frame_id.lstrip("/")
+        zero = m.sec == 0 and m.nanosec == 0
+        t = t_ns * 1e-9 if zero else m.sec + m.nanosec * 1e-9
+        self.b.add_scan(t, ranges, self._geom, where=where)
         return int(zero)
 
     def odometry(self, msg: Any, t_ns: int, where: str) -> None:
-        p = msg.pose.pose
+        h, p, tw = msg.header, msg.pose.pose, msg.twist.twist
         q = p.orientation
-        self.frames.setdefault("odom", msg.header.frame_id.lstrip("/"))
-        self.frames.setdefault("base", msg.child_frame_id.lstrip("/"))
-        tw = msg.twist.twist
-        self.b.add_odometry(
-            _stamp(msg.header, t_ns),
-            p.position.x,
-            p.position.y,
-            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)),
-            tw.linear.x,
-            tw.angular.z,
-            where=where,
+        self.raw_odometry(
+            RawOdometry(
+                h.stamp.sec,
+                h.stamp.nanosec,
+                h.frame_id,
+                msg.child_frame_id,
+                p.position.x,
+                p.position.y,
+                q.x,
+                q.y,
+                q.z,
+                q.w,
+                tw.linear.x,
+                tw.angular.z,
+            ),
+            t_ns,
+            where,
         )
+
+    def raw_odometry(self, m: RawOdometry, t_ns: int, where: str) -> None:
+        if "odom" not in self.frames:
+            self.frames["odom"] = m.frame_id.lstrip("/")
+            self.frames.setdefault("base", m.child_frame_id.lstrip("/"))
+        t = t_ns * 1e-9 if m.sec == 0 and m.nanosec == 0 else m.sec + m.nanosec * 1e-9
+        self.b.add_odometry(t, m.x, m.y, _yaw((m.qx, m.qy, m.qz, m.qw)), m.v, m.w, where=where)
 
     def reference(self, msg: Any, msgtype: str, t_ns: int, where: str) -> None:
         pose = msg.pose.pose if msgtype != POSE_STAMPED else msg.pose
@@ -524,7 +600,7 @@ class _Handlers:
             _stamp(msg.header, t_ns),
             pose.position.x,
             pose.position.y,
-            float(yaw_from_quaternion(q.x, q.y, q.z, q.w)),
+            _yaw((q.x, q.y, q.z, q.w)),
             where=where,
         )
 
@@ -540,7 +616,7 @@ class _Handlers:
         data = np.asarray(msg.data, dtype=np.int8).reshape(info.height, info.width).astype(np.float64)
         occ = np.where(data < 0, np.nan, data / 100.0)
         o = info.origin
-        yaw = float(yaw_from_quaternion(o.orientation.x, o.orientation.y, o.orientation.z, o.orientation.w))
+        yaw = _yaw((o.orientation.x, o.orientation.y, o.orientation.z, o.orientation.w))
         self.b.set_map(GridMap(occ, float(info.resolution), (o.position.x, o.position.y, yaw)))
 
 
