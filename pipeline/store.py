@@ -111,32 +111,94 @@ def poses_table(p: Poses) -> pa.Table:
     return _table(cols)
 
 
-def scans_table(s: Scans, reference: Poses | None = None) -> pa.Table:
-    m, b = s.ranges.shape
+def _scan_columns(t: np.ndarray, ranges: np.ndarray, odom: np.ndarray, ref: np.ndarray | None) -> pa.Table:
+    m, b = ranges.shape
     offsets = _arrow(np.arange(0, (m + 1) * b, b, dtype=np.int32 if m * b < 2**31 else np.int64))
-    values = _arrow(s.ranges.reshape(-1))
-    ranges = (pa.ListArray if offsets.type == pa.int32() else pa.LargeListArray).from_arrays(offsets, values)
+    values = _arrow(ranges.reshape(-1))
+    list_type = pa.ListArray if offsets.type == pa.int32() else pa.LargeListArray
     cols: dict[str, Any] = {
-        "t": s.t,
-        "ranges": ranges,
-        "odom_x": s.odom[:, 0],
-        "odom_y": s.odom[:, 1],
-        "odom_theta": s.odom[:, 2],
+        "t": t,
+        "ranges": list_type.from_arrays(offsets, values),
+        "odom_x": odom[:, 0],
+        "odom_y": odom[:, 1],
+        "odom_theta": odom[:, 2],
     }
-    if reference is not None and len(reference) > 0:
-        from pipeline.geometry import interpolate_poses
-
-        ref, _ = interpolate_poses(reference.t, reference.xyt, s.t)
+    if ref is not None:
         cols["ref_x"], cols["ref_y"], cols["ref_theta"] = ref[:, 0], ref[:, 1], ref[:, 2]
     return _table(cols)
 
 
-def write_ingest(folder: Path, data: LogData) -> dict[str, str]:
-    """The ingest tables into ``folder``; returns the names written."""
+class ScanTableWriter:
+    """Writes scans.parquet row group by row group on a thread of its own.
+
+    Parquet encoding releases the GIL, so the table is written while the log is still
+    being read. Nothing is visible under ``path`` until ``close`` succeeds.
+    """
+
+    def __init__(self, path: Path) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.path = path
+        self._tmp = path.with_name(path.name + ".part")
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scans-writer")
+        self._writer: pq.ParquetWriter | None = None
+        self._pending: list[Any] = []
+
+    def _write(self, table: pa.Table) -> None:
+        if self._writer is None:
+            self._writer = pq.ParquetWriter(
+                self._tmp, table.schema, compression="snappy", use_dictionary=False, write_statistics=["t"]
+            )
+        self._writer.write_table(table)
+
+    def write(self, t: np.ndarray, ranges: np.ndarray, odom: np.ndarray, ref: np.ndarray | None) -> None:
+        table = _scan_columns(np.ascontiguousarray(t), ranges, odom, ref)
+        self._pending.append(self._pool.submit(self._write, table))
+
+    def close(self) -> None:
+        try:
+            for f in self._pending:
+                f.result()
+            if self._writer is not None:
+                self._writer.close()
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+        finally:
+            self._pool.shutdown(wait=True)
+
+    def abort(self) -> None:
+        for f in self._pending:
+            f.cancel()
+        self._pool.shutdown(wait=True)
+        if self._writer is not None:
+            with contextlib.suppress(Exception):
+                self._writer.close()
+        self._tmp.unlink(missing_ok=True)
+
+
+def scans_table(s: Scans, reference: Poses | None = None) -> pa.Table:
+    """The scans.parquet table: ranges as list<float32>, odometry (and reference) at each scan."""
+    ref = None
+    if reference is not None and len(reference) > 0:
+        from pipeline.geometry import interpolate_poses
+
+        ref = interpolate_poses(reference.t, reference.xyt, s.t)[0]
+    return _scan_columns(s.t, s.ranges, s.odom, ref)
+
+
+def write_ingest(folder: Path, data: LogData, *, scans_written: bool = False) -> dict[str, str]:
+    """The ingest tables into ``folder``; returns the names written.
+
+    ``scans_written``: a :class:`ScanTableWriter` already wrote scans.parquet there.
+    """
     written = {}
     _write_table(poses_table(data.odometry), folder / "odometry.parquet")
     written["odometry"] = "odometry.parquet"
-    if data.scans is not None:
+    if scans_written:
+        written["scans"] = "scans.parquet"
+    elif data.scans is not None:
         _write_table(scans_table(data.scans, data.reference), folder / "scans.parquet")
         written["scans"] = "scans.parquet"
     if data.reference is not None:

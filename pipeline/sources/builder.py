@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -43,6 +43,20 @@ class BeamGeometry:
             and abs(self.range_max - other.range_max) < 1e-6
             and abs(self.range_min - other.range_min) < 1e-6
         )
+
+
+class ScanSink(Protocol):
+    """Takes finished scan rows while the log is still being read (see ``attach_sink``)."""
+
+    def write(self, t: np.ndarray, ranges: np.ndarray, odom: np.ndarray, ref: np.ndarray | None) -> None: ...
+
+    def close(self) -> None: ...
+
+    def abort(self) -> None: ...
+
+
+#: Scans handed to a sink at a time.
+SINK_BATCH = 1024
 
 
 @dataclass
@@ -99,6 +113,14 @@ class LogBuilder:
         self.notes: list[str] = []
         self.has_velocity = False
         self.mirror_beams = False
+        self._sink: ScanSink | None = None
+        #: Readers say whether reference poses will come; until they do, scans wait for them.
+        self.reference_expected = True
+        self._sink_with_ref = False
+        self._emitted = 0
+        self._emitted_t: list[np.ndarray] = []
+        self._emitted_odom: list[np.ndarray] = []
+        self._emitted_ref: list[np.ndarray] = []
         self._progress = progress
         self._ticks = 0
 
@@ -116,6 +138,92 @@ class LogBuilder:
             grown[:n] = buf
             buf = self._scan_buf = grown
         buf[n] = ranges
+
+    def attach_sink(self, sink: ScanSink) -> None:
+        """Hand scans to ``sink`` as soon as they are final, so the write overlaps the read.
+
+        A scan is final once every stream it depends on has moved more than the reorder
+        tolerance past it: nothing that can still arrive would change its odometry pose.
+        ``finish`` checks that promise and rewrites from scratch if it was broken.
+        """
+        self._sink = sink
+
+    def _emit_ready(self) -> None:
+        s, tol = self._scan, self.reorder_tolerance
+        n = len(s.t)
+        if (
+            self._sink is None
+            or self.geometry is None
+            or self._scan_buf is None
+            or n - self._emitted < SINK_BATCH
+        ):
+            return
+        if self._emitted == 0:
+            self._sink_with_ref = self.reference_expected
+        limit = s.newest - tol
+        for stream in (self._odom, self._ref) if self._sink_with_ref else (self._odom,):
+            limit = min(limit, stream.newest - tol)
+        t = np.asarray(s.t[self._emitted :])
+        k = int(np.searchsorted(np.maximum.accumulate(t), limit, side="right"))
+        if k < SINK_BATCH or (k < t.shape[0] and t[k:].min() < t[k - 1]):
+            return
+        rows = slice(self._emitted, self._emitted + k)
+        odom, ref = self._scan_poses(t[:k], rows)
+        self._sink.write(t[:k], self._scan_buf[rows], odom, ref)
+        self._emitted += k
+        self._emitted_t.append(t[:k])
+        self._emitted_odom.append(odom)
+        if ref is not None:
+            self._emitted_ref.append(ref)
+
+    def _scan_poses(self, t: np.ndarray, rows: slice) -> tuple[np.ndarray, np.ndarray | None]:
+        """Odometry (explicit or interpolated) and reference at the scans ``rows``."""
+        explicit = np.stack([np.asarray(self._scan.cols[k][rows]) for k in ("ox", "oy", "oth")], axis=-1)
+        return self._resolve_odom(t, explicit, self._finish_poses(self._odom))[0], (
+            self._reference_at(t, self._finish_poses(self._ref)) if self._sink_with_ref else None
+        )
+
+    @staticmethod
+    def _resolve_odom(t: np.ndarray, explicit: np.ndarray, odom: Poses) -> tuple[np.ndarray, np.ndarray, int]:
+        explicit[:, 2] = wrap_angle(explicit[:, 2])
+        need = ~np.isfinite(explicit).all(axis=1)
+        scan_odom = explicit.copy()
+        refused = 0
+        if need.any():
+            interp, ok = interpolate_poses(odom.t, odom.xyt, t[need])
+            scan_odom[need] = interp
+            refused = int((~ok).sum())
+        return scan_odom, need, refused
+
+    @staticmethod
+    def _reference_at(t: np.ndarray, reference: Poses) -> np.ndarray:
+        return interpolate_poses(reference.t, reference.xyt, t)[0]
+
+    def _finish_sink(self, scans: Scans, reference: Poses | None) -> bool:
+        """Write the rest to the sink; False (and the sink aborted) if it must be redone."""
+        sink, self._sink = self._sink, None
+        if sink is None:
+            return False
+        k = self._emitted
+        ref_all = self._reference_at(scans.t, reference) if reference is not None else None
+        same = (ref_all is not None) == self._sink_with_ref
+        if same and k:
+            same = (
+                np.array_equal(np.concatenate(self._emitted_t), scans.t[:k])
+                and np.array_equal(np.concatenate(self._emitted_odom), scans.odom[:k], equal_nan=True)
+                and (
+                    ref_all is None
+                    or np.array_equal(np.concatenate(self._emitted_ref), ref_all[:k], equal_nan=True)
+                )
+            )
+        if not same:
+            sink.abort()
+            return False
+        sink.write(
+            scans.t[k:], scans.ranges[k:], scans.odom[k:], ref_all[k:] if ref_all is not None else None
+        )
+        sink.close()
+        return True
 
     def tick(self) -> None:
         """One record read; the progress callback hears of it every 1000."""
@@ -205,7 +313,7 @@ class LogBuilder:
         """One scan; ``odom`` is the odometry pose at the scan when the log says it."""
         if self.geometry is None:
             self.geometry = geometry
-        elif not self.geometry.matches(geometry):
+        elif geometry is not self.geometry and not self.geometry.matches(geometry):
             g = self.geometry
             self.bad(
                 where,
@@ -225,6 +333,8 @@ class LogBuilder:
         self._scan.cols["ox"].append(ox)
         self._scan.cols["oy"].append(oy)
         self._scan.cols["oth"].append(oth)
+        if self._sink is not None and len(self._scan.t) % 256 == 0:
+            self._emit_ready()
 
     def set_map(self, grid: GridMap) -> None:
         self.map = grid
@@ -263,14 +373,7 @@ class LogBuilder:
             if self._scan.reordered:
                 order = np.argsort(t, kind="stable")
                 t, ranges, explicit = t[order], ranges[order], explicit[order]
-            explicit[:, 2] = wrap_angle(explicit[:, 2])
-            need = ~np.isfinite(explicit).all(axis=1)
-            scan_odom = explicit.copy()
-            refused = 0
-            if need.any():
-                interp, ok = interpolate_poses(odom.t, odom.xyt, t[need])
-                scan_odom[need] = interp
-                refused = int((~ok).sum())
+            scan_odom, need, refused = self._resolve_odom(t, explicit, odom)
             g = self.geometry
             angles = -g.angles() if self.mirror_beams else g.angles()
             scans = Scans(
@@ -301,6 +404,11 @@ class LogBuilder:
             stats["reference"] = {"count": len(reference), "reordered": self._ref.reordered}
         if cmd_vel is not None:
             stats["cmd_vel"] = {"count": len(cmd_vel), "reordered": self._twist.reordered}
+        if scans is not None:
+            stats["streamed"] = self._finish_sink(scans, reference)
+        elif self._sink is not None:
+            self._sink.abort()
+            self._sink = None
         data = LogData(odom, scans, reference, cmd_vel, self.map, time_base=time_base)
         return data, stats
 

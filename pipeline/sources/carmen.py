@@ -405,6 +405,7 @@ class CarmenReader:
         laser, why = self._choose_laser(counts, options)
         gfs = counts.get("NEFF", 0) > 0
         laser_as_reference = gfs or options.reference_from_laser
+        builder.reference_expected = laser_as_reference or counts.get("TRUEPOS", 0) > 0
         params: dict[str, str] = {}
         unused: Counter[str] = Counter()
         mounts: list[np.ndarray] = []

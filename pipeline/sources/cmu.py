@@ -93,6 +93,7 @@ class CmuReader:
         max_range = options.max_range or MAX_RANGE
         geom = BeamGeometry(-math.pi / 2, math.pi / 180, N_BEAMS, 0.0, max_range)
         offsets: list[np.ndarray] = []
+        builder.reference_expected = False
         for lineno, line in iter_lines(self.path):
             where = f"line {lineno}"
             try:

@@ -3,8 +3,10 @@
 
 A scan is mostly one float array, so reading the handful of header fields with ``struct``
 and viewing the ranges with ``numpy.frombuffer`` is several times faster than a generic
-deserializer; an Odometry is a fixed run of doubles after two strings. Anything this decoder does not expect raises ``ValueError``; the caller then
-falls back to rosbags' deserializer, which is the reference (the tests compare the two).
+deserializer; an Odometry is a fixed run of doubles after two strings. Anything this
+decoder does not expect raises ``ValueError`` (or ``struct.error`` for short input); the
+caller then falls back to rosbags' deserializer, which is the reference (the tests compare
+the two).
 """
 
 from __future__ import annotations

@@ -371,6 +371,7 @@ class RosbagReader:
         for role, topic in sel.topics.items():
             for t in topic.split(","):
                 role_by_topic[t] = role
+        builder.reference_expected = "reference" in sel.topics
         counts = {c.topic: c.count for c in bag.connections}
         if "scans" in sel.topics:
             builder.reserve_scans(counts.get(sel.topics["scans"], 0))

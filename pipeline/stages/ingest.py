@@ -13,9 +13,9 @@ from pipeline import __version__
 from pipeline.errors import BadInputError
 from pipeline.maps.mapserver import save_map_server
 from pipeline.sources.base import ReadOptions, ReadReport
-from pipeline.sources.builder import LogBuilder
+from pipeline.sources.builder import LogBuilder, ScanSink
 from pipeline.sources.registry import guess_format, open_reader
-from pipeline.store import sha256_of, stage_dir, write_ingest, write_json
+from pipeline.store import ScanTableWriter, sha256_of, stage_dir, write_ingest, write_json
 from pipeline.types import LogData
 
 
@@ -38,17 +38,28 @@ def read_log(
     options: ReadOptions | None = None,
     format: str | None = None,
     progress: Callable[[int], None] | None = None,
+    scan_sink: ScanSink | None = None,
 ) -> LoadedLog:
-    """Read any supported log into memory, streaming record by record."""
+    """Read any supported log into memory, streaming record by record.
+
+    ``scan_sink`` receives the scans table while the log is read (see ``LogBuilder.attach_sink``).
+    """
     options = options or ReadOptions()
     fmt = format or guess_format(path)
     reader = open_reader(path, fmt)
     builder = LogBuilder(
         path, skip_bad=options.skip_bad, reorder_tolerance=options.reorder_tolerance, progress=progress
     )
+    if scan_sink is not None:
+        builder.attach_sink(scan_sink)
     t0 = time.perf_counter()
-    report = reader.read(builder, options)
-    data, stats = builder.finish(time_base=report.time_base)
+    try:
+        report = reader.read(builder, options)
+        data, stats = builder.finish(time_base=report.time_base)
+    except BaseException:
+        if scan_sink is not None:
+            scan_sink.abort()
+        raise
     if builder.n_scans == 0 and builder.n_odometry == 0 and data.reference is None:
         raise BadInputError(path, None, "the log holds no scans, odometry or poses: nothing to ingest")
     return LoadedLog(data, fmt, report, stats, builder.skipped, builder.skip_counts, time.perf_counter() - t0)
@@ -65,66 +76,23 @@ def ingest(
     """Read ``log`` and write ``run/ingest/`` (and ``run/map/`` when the log has a map)."""
     options = options or ReadOptions()
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        # hashlib releases the GIL: the digest costs no wall time beside the read.
-        digest = pool.submit(sha256_of, log) if log.exists() else None
-        loaded = read_log(log, options=options, format=format, progress=progress)
-        sha = digest.result() if digest is not None else None
-    data = loaded.data
-    if data.scans is None:
-        scans_why = "no laser scans found"
-        if not loaded.report.topics.get("scans"):
-            scans_why += " (no sensor_msgs/LaserScan topic or laser lines)"
-    t_write = time.perf_counter()
-    meta: dict[str, Any] = {
-        "stage": "ingest",
-        "version": __version__,
-        "source": str(log),
-        "sha256": sha,
-        "format": loaded.format,
-        "time_base": data.time_base,
-        "time_unit": "s",
-        "topics": loaded.report.topics,
-        "frames": loaded.report.frames,
-        "counts": loaded.stats,
-        "skipped": {
-            "total": sum(loaded.skip_counts.values()),
-            "by_kind": loaded.skip_counts,
-            "items": loaded.skipped,
-        },
-        "notes": loaded.report.notes,
-        "options": {k: v for k, v in asdict(options).items() if v is not None},
-        "reader": loaded.report.extra,
-    }
-    if data.scans is not None:
-        s = data.scans
-        meta["laser"] = {
-            "frame": s.frame,
-            "mount": list(s.mount),
-            "n_beams": s.n_beams,
-            "angle_min": float(s.angles[0]),
-            "angle_max": float(s.angles[-1]),
-            "angle_increment": float(s.angles[1] - s.angles[0]) if s.n_beams > 1 else 0.0,
-            "angles": s.angles.tolist(),
-            "range_min": s.range_min,
-            "range_max": s.range_max,
-        }
-        if len(data.odometry) == 0:
-            meta["notes"].append(
-                "the log has no odometry: scans carry no odometry pose, and stages that need "
-                "odometry will refuse this run"
-            )
-    else:
-        meta["laser"] = None
-        meta["notes"].append(scans_why)
     with stage_dir(run, "ingest") as folder:
-        meta["files"] = write_ingest(folder, data)
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            # hashlib releases the GIL: the digest costs no wall time beside the read.
+            digest = pool.submit(sha256_of, log) if log.exists() else None
+            sink = ScanTableWriter(folder / "scans.parquet")
+            loaded = read_log(log, options=options, format=format, progress=progress, scan_sink=sink)
+            sha = digest.result() if digest is not None else None
+        t_write = time.perf_counter()
+        meta = _meta(log, loaded, options, sha)
+        meta["files"] = write_ingest(folder, loaded.data, scans_written=bool(loaded.stats.get("streamed")))
         meta["timings"] = {
             "read_s": loaded.seconds,
             "write_s": time.perf_counter() - t_write,
             "total_s": time.perf_counter() - t0,
         }
         write_json(folder / "meta.json", meta)
+    data = loaded.data
     if data.map is not None:
         with stage_dir(run, "map") as folder:
             save_map_server(data.map, folder / "map.yaml")
@@ -137,4 +105,53 @@ def ingest(
                     "version": __version__,
                 },
             )
+    return meta
+
+
+def _meta(log: Path, loaded: LoadedLog, options: ReadOptions, sha: str | None) -> dict[str, Any]:
+    data = loaded.data
+    meta: dict[str, Any] = {
+        "stage": "ingest",
+        "version": __version__,
+        "source": str(log),
+        "sha256": sha,
+        "format": loaded.format,
+        "time_base": data.time_base,
+        "time_unit": "s",
+        "topics": loaded.report.topics,
+        "frames": loaded.report.frames,
+        "counts": {k: v for k, v in loaded.stats.items() if k != "streamed"},
+        "skipped": {
+            "total": sum(loaded.skip_counts.values()),
+            "by_kind": loaded.skip_counts,
+            "items": loaded.skipped,
+        },
+        "notes": list(loaded.report.notes),
+        "options": {k: v for k, v in asdict(options).items() if v is not None},
+        "reader": loaded.report.extra,
+    }
+    if data.scans is None:
+        why = "no laser scans found"
+        if not loaded.report.topics.get("scans"):
+            why += " (no sensor_msgs/LaserScan topic or laser lines)"
+        meta["laser"] = None
+        meta["notes"].append(why)
+        return meta
+    s = data.scans
+    meta["laser"] = {
+        "frame": s.frame,
+        "mount": list(s.mount),
+        "n_beams": s.n_beams,
+        "angle_min": float(s.angles[0]),
+        "angle_max": float(s.angles[-1]),
+        "angle_increment": float(s.angles[1] - s.angles[0]) if s.n_beams > 1 else 0.0,
+        "angles": s.angles.tolist(),
+        "range_min": s.range_min,
+        "range_max": s.range_max,
+    }
+    if len(data.odometry) == 0:
+        meta["notes"].append(
+            "the log has no odometry: scans carry no odometry pose, and stages that need "
+            "odometry will refuse this run"
+        )
     return meta
