@@ -60,27 +60,44 @@ def generate(path: Path, kind: str, n_scans: int, n_odom: int) -> None:
         cs = w.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=ts)
         co = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts)
         base = rng.uniform(0.5, 20.0, BEAMS).astype(np.float32)
-        events = sorted([(t0 + i * 25_000_000, 0, i) for i in range(n_scans)] + [(t0 + i * 50_000_000, 1, i) for i in range(n_odom)])
+        events = sorted(
+            [(t0 + i * 25_000_000, 0, i) for i in range(n_scans)]
+            + [(t0 + i * 50_000_000, 1, i) for i in range(n_odom)]
+        )
         for t_ns, kind_i, i in events:
             if kind_i == 0:
                 ranges = np.roll(base, i)
                 msg = T["sensor_msgs/msg/LaserScan"](
-                    header=header(t_ns, "laser", i), angle_min=-2.35619, angle_max=2.35619,
-                    angle_increment=4.71239 / (BEAMS - 1), time_increment=0.0, scan_time=0.025,
-                    range_min=0.02, range_max=30.0, ranges=ranges, intensities=ranges * 10,
+                    header=header(t_ns, "laser", i),
+                    angle_min=-2.35619,
+                    angle_max=2.35619,
+                    angle_increment=4.71239 / (BEAMS - 1),
+                    time_increment=0.0,
+                    scan_time=0.025,
+                    range_min=0.02,
+                    range_max=30.0,
+                    ranges=ranges,
+                    intensities=ranges * 10,
                 )
                 w.write(cs, t_ns, ser(msg, "sensor_msgs/msg/LaserScan"))
             else:
                 th = 0.001 * i
                 pose = T["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=T["geometry_msgs/msg/Pose"](position=P(x=0.01 * i, y=0.0, z=0.0), orientation=Q(x=0.0, y=0.0, z=np.sin(th / 2), w=np.cos(th / 2))),
+                    pose=T["geometry_msgs/msg/Pose"](
+                        position=P(x=0.01 * i, y=0.0, z=0.0),
+                        orientation=Q(x=0.0, y=0.0, z=np.sin(th / 2), w=np.cos(th / 2)),
+                    ),
                     covariance=np.zeros(36),
                 )
                 twist = T["geometry_msgs/msg/TwistWithCovariance"](
-                    twist=T["geometry_msgs/msg/Twist"](linear=V(x=0.2, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.02)),
+                    twist=T["geometry_msgs/msg/Twist"](
+                        linear=V(x=0.2, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=0.02)
+                    ),
                     covariance=np.zeros(36),
                 )
-                msg = T["nav_msgs/msg/Odometry"](header=header(t_ns, "odom", i), child_frame_id="base_link", pose=pose, twist=twist)
+                msg = T["nav_msgs/msg/Odometry"](
+                    header=header(t_ns, "odom", i), child_frame_id="base_link", pose=pose, twist=twist
+                )
                 w.write(co, t_ns, ser(msg, "nav_msgs/msg/Odometry"))
     os.replace(tmp, path)
 
@@ -147,14 +164,18 @@ def main() -> None:
             ours.append(rate)
             rss.append(peak)
         r = {
-            "kind": kind, "size_mb": size / 1e6,
-            "rosbags_msgs_per_s": statistics.median(raw), "ingest_msgs_per_s": statistics.median(ours),
+            "kind": kind,
+            "size_mb": size / 1e6,
+            "rosbags_msgs_per_s": statistics.median(raw),
+            "ingest_msgs_per_s": statistics.median(ours),
             "ratio": statistics.median(ours) / statistics.median(raw),
-            "ingest_peak_rss_mb": statistics.median(rss), "runs": args.repeat,
+            "ingest_peak_rss_mb": statistics.median(rss),
+            "runs": args.repeat,
         }
         results.append(r)
         print(
-            f"{kind:13s} {r['size_mb']:7.1f} MB  rosbags iterate+deserialize {r['rosbags_msgs_per_s']:9.0f} msg/s  "
+            f"{kind:13s} {r['size_mb']:7.1f} MB  "
+            f"rosbags iterate+deserialize {r['rosbags_msgs_per_s']:9.0f} msg/s  "
             f"bayeslog ingest {r['ingest_msgs_per_s']:9.0f} msg/s  ratio {r['ratio']:.2f} (target >= 0.70)  "
             f"peak RSS {r['ingest_peak_rss_mb']:.0f} MB (target < 600)"
         )

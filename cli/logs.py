@@ -38,7 +38,6 @@ def _options(
 ) -> ReadOptions:
     from pipeline.sources.base import ReadOptions
 
-
     return ReadOptions(
         scan_topic=scan_topic,
         odom_topic=odom_topic,

@@ -69,7 +69,7 @@ def decode_cdr(raw: bytes | memoryview) -> RawScan:
     pos += 28
     ranges, pos = _floats(body, pos)
     _intensities, pos = _floats(body, (pos + 3) & ~3)
-    return RawScan(sec, nanosec, frame, *f, ranges)
+    return RawScan(sec, nanosec, frame, f[0], f[1], f[2], f[3], f[4], f[5], f[6], ranges)
 
 
 def decode_ros1(raw: bytes | memoryview) -> RawScan:
@@ -82,7 +82,7 @@ def decode_ros1(raw: bytes | memoryview) -> RawScan:
     _intensities, pos = _floats(raw, pos)
     if pos != len(raw):
         raise ValueError("trailing bytes after the intensities")
-    return RawScan(sec, nanosec, frame, *f, ranges)
+    return RawScan(sec, nanosec, frame, f[0], f[1], f[2], f[3], f[4], f[5], f[6], ranges)
 
 
 class RawOdometry(NamedTuple):

@@ -22,7 +22,11 @@ def _check(path: Path) -> int:
             if conn.msgtype == "sensor_msgs/msg/LaserScan":
                 ref = r.deserialize(raw, conn.msgtype)
                 fast = decode_cdr(raw) if r.is2 else decode_ros1(raw)
-                assert (fast.sec, fast.nanosec, fast.frame_id) == (ref.header.stamp.sec, ref.header.stamp.nanosec, ref.header.frame_id)
+                assert (fast.sec, fast.nanosec, fast.frame_id) == (
+                    ref.header.stamp.sec,
+                    ref.header.stamp.nanosec,
+                    ref.header.frame_id,
+                )
                 assert fast.angle_min == ref.angle_min and fast.angle_increment == ref.angle_increment
                 assert fast.range_min == ref.range_min and fast.range_max == ref.range_max
                 np.testing.assert_array_equal(fast.ranges, ref.ranges)
@@ -33,7 +37,12 @@ def _check(path: Path) -> int:
                 p = ref.pose.pose
                 assert (o.frame_id, o.child_frame_id) == (ref.header.frame_id, ref.child_frame_id)
                 assert (o.x, o.y) == (p.position.x, p.position.y)
-                assert (o.qx, o.qy, o.qz, o.qw) == (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
+                assert (o.qx, o.qy, o.qz, o.qw) == (
+                    p.orientation.x,
+                    p.orientation.y,
+                    p.orientation.z,
+                    p.orientation.w,
+                )
                 assert (o.v, o.w) == (ref.twist.twist.linear.x, ref.twist.twist.angular.z)
                 n += 1
     return n
@@ -44,7 +53,14 @@ def test_decoders_match_rosbags(kind: str, tmp_path: Path) -> None:
     b = BagFixture(kind)
     rng = np.random.default_rng(0)
     for i, frame in enumerate(["l", "laser", "laser_frame_with_a_long_name", "abc"]):
-        b.scan("/scan", 1.0 + i, rng.uniform(0, 10, 7 + i).astype(np.float32), -1.0 + i, 0.01 * (i + 1), frame=frame)
+        b.scan(
+            "/scan",
+            1.0 + i,
+            rng.uniform(0, 10, 7 + i).astype(np.float32),
+            -1.0 + i,
+            0.01 * (i + 1),
+            frame=frame,
+        )
         b.odom("/odom", 1.5 + i, 0.1 * i, -0.2 * i, 0.3 * i, v=0.4, w=-0.5, child="base" * (i + 1))
     assert _check(b.write(tmp_path / suffix(kind))) == 8
 
