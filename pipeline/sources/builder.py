@@ -55,8 +55,9 @@ class ScanSink(Protocol):
     def abort(self) -> None: ...
 
 
-#: Scans handed to a sink at a time.
+#: Scans handed to a sink at a time (at least), and how often to look for ready ones.
 SINK_BATCH = 1024
+SINK_CHECK_EVERY = 256
 
 
 @dataclass
@@ -160,9 +161,14 @@ class LogBuilder:
             return
         if self._emitted == 0:
             self._sink_with_ref = self.reference_expected
+        # Records still to come are no older than (their stream's newest - tol). A scan is
+        # final when it lies before each pose stream's newest *settled* sample (one already
+        # older than that), so that both samples it is interpolated between are settled.
         limit = s.newest - tol
         for stream in (self._odom, self._ref) if self._sink_with_ref else (self._odom,):
-            limit = min(limit, stream.newest - tol)
+            times = np.asarray(stream.t)
+            settled = times[times <= stream.newest - tol]
+            limit = min(limit, float(settled.max()) if settled.size else -np.inf)
         t = np.asarray(s.t[self._emitted :])
         k = int(np.searchsorted(np.maximum.accumulate(t), limit, side="right"))
         if k < SINK_BATCH or (k < t.shape[0] and t[k:].min() < t[k - 1]):
@@ -333,7 +339,7 @@ class LogBuilder:
         self._scan.cols["ox"].append(ox)
         self._scan.cols["oy"].append(oy)
         self._scan.cols["oth"].append(oth)
-        if self._sink is not None and len(self._scan.t) % 256 == 0:
+        if self._sink is not None and len(self._scan.t) % SINK_CHECK_EVERY == 0:
             self._emit_ready()
 
     def set_map(self, grid: GridMap) -> None:

@@ -85,7 +85,8 @@ def ingest(
             sha = digest.result() if digest is not None else None
         t_write = time.perf_counter()
         meta = _meta(log, loaded, options, sha)
-        meta["files"] = write_ingest(folder, loaded.data, scans_written=bool(loaded.stats.get("streamed")))
+        meta["scans_streamed"] = bool(loaded.stats.get("streamed"))
+        meta["files"] = write_ingest(folder, loaded.data, scans_written=meta["scans_streamed"])
         meta["timings"] = {
             "read_s": loaded.seconds,
             "write_s": time.perf_counter() - t_write,
