@@ -7,6 +7,7 @@ saw and skipped, and at the end interpolates odometry at the scan times.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +44,17 @@ class BeamGeometry:
             and abs(self.range_max - other.range_max) < 1e-6
             and abs(self.range_min - other.range_min) < 1e-6
         )
+
+
+#: Where a record is: a ready string ("line 12"), or (message index, topic) for bags, which
+#: is only made into text when something is wrong with it.
+Where = str | tuple[int, str]
+
+
+def where_text(where: Where) -> str:
+    if isinstance(where, tuple):
+        return f"message {where[0]} on {where[1]}"
+    return where
 
 
 class ScanSink(Protocol):
@@ -231,10 +243,10 @@ class LogBuilder:
         sink.close()
         return True
 
-    def tick(self) -> None:
-        """One record read; the progress callback hears of it every 1000."""
-        self._ticks += 1
-        if self._progress is not None and self._ticks % 1000 == 0:
+    def tick(self, n: int | None = None) -> None:
+        """Records read so far (one more, or ``n``); the progress callback hears every 1024th."""
+        self._ticks = self._ticks + 1 if n is None else n
+        if self._progress is not None and self._ticks % 1024 == 0:
             self._progress(self._ticks)
 
     @property
@@ -244,19 +256,19 @@ class LogBuilder:
         return min(firsts) if firsts else None
 
     # -- failure handling -------------------------------------------------------------
-    def bad(self, where: str, problem: str, *, kind: str = "bad record") -> None:
+    def bad(self, where: Where, problem: str, *, kind: str = "bad record") -> None:
         """A bad record: raise, or (with skip_bad) remember it and go on."""
         if not self.skip_bad:
-            raise BadInputError(self.path, where, problem)
+            raise BadInputError(self.path, where_text(where), problem)
         self.skip(where, problem, kind=kind)
 
-    def skip(self, where: str, reason: str, *, kind: str = "bad record") -> None:
+    def skip(self, where: Where, reason: str, *, kind: str = "bad record") -> None:
         """Record a skipped item; every skip is listed in meta.json."""
         self.skip_counts[kind] = self.skip_counts.get(kind, 0) + 1
         if len(self.skipped) < 10_000:
-            self.skipped.append({"where": where, "kind": kind, "reason": reason})
+            self.skipped.append({"where": where_text(where), "kind": kind, "reason": reason})
 
-    def _check_time(self, stream: _Stream, t: float, where: str) -> bool:
+    def _check_time(self, stream: _Stream, t: float, where: Where) -> bool:
         why = stream.accept_time(t, self.reorder_tolerance)
         if why is None:
             return True
@@ -273,7 +285,7 @@ class LogBuilder:
         v: float = np.nan,
         w: float = np.nan,
         *,
-        where: str,
+        where: Where,
     ) -> None:
         if not self._check_time(self._odom, t, where):
             return
@@ -291,7 +303,7 @@ class LogBuilder:
         if v == v or w == w:  # not NaN
             self.has_velocity = True
 
-    def add_reference(self, t: float, x: float, y: float, theta: float, *, where: str) -> None:
+    def add_reference(self, t: float, x: float, y: float, theta: float, *, where: Where) -> None:
         if not self._check_time(self._ref, t, where):
             return
         s = self._ref
@@ -300,7 +312,7 @@ class LogBuilder:
         s.cols["y"].append(y)
         s.cols["theta"].append(theta)
 
-    def add_cmd_vel(self, t: float, v: float, w: float, *, where: str) -> None:
+    def add_cmd_vel(self, t: float, v: float, w: float, *, where: Where) -> None:
         if not self._check_time(self._twist, t, where):
             return
         self._twist.t.append(t)
@@ -313,7 +325,7 @@ class LogBuilder:
         ranges: np.ndarray,
         geometry: BeamGeometry,
         *,
-        where: str,
+        where: Where,
         odom: tuple[float, float, float] | None = None,
     ) -> None:
         """One scan; ``odom`` is the odometry pose at the scan when the log says it."""
@@ -331,15 +343,23 @@ class LogBuilder:
         if ranges.shape[0] != geometry.n_beams:
             self.bad(where, f"scan has {ranges.shape[0]} ranges, expected {geometry.n_beams}")
             return
-        if not self._check_time(self._scan, t, where):
+        s = self._scan
+        if s.newest <= t < math.inf:  # in order: the common case, checked inline
+            s.newest = t
+        elif not self._check_time(s, t, where):
             return
         self._store_ranges(ranges)
-        self._scan.t.append(t)
-        ox, oy, oth = odom if odom is not None else (np.nan, np.nan, np.nan)
-        self._scan.cols["ox"].append(ox)
-        self._scan.cols["oy"].append(oy)
-        self._scan.cols["oth"].append(oth)
-        if self._sink is not None and len(self._scan.t) % SINK_CHECK_EVERY == 0:
+        s.t.append(t)
+        cols = s.cols
+        if odom is None:
+            cols["ox"].append(math.nan)
+            cols["oy"].append(math.nan)
+            cols["oth"].append(math.nan)
+        else:
+            cols["ox"].append(odom[0])
+            cols["oy"].append(odom[1])
+            cols["oth"].append(odom[2])
+        if self._sink is not None and len(s.t) % SINK_CHECK_EVERY == 0:
             self._emit_ready()
 
     def set_map(self, grid: GridMap) -> None:

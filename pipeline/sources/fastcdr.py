@@ -134,3 +134,35 @@ def decode_odometry_ros1(raw: bytes | memoryview) -> RawOdometry:
     if pos + 48 + _COV != len(raw):
         raise ValueError("unexpected Odometry length")
     return RawOdometry(sec, nanosec, frame, child, p[0], p[1], p[3], p[4], p[5], p[6], tw[0], tw[5])
+
+
+class ScanLayout:
+    """Where the fields sit in one topic's scans, learnt from a scan that decoded.
+
+    Scans of one topic almost always share their length, frame and beam geometry: then the
+    stamp and the ranges sit at the same offsets, and a scan is read with one comparison,
+    one ``unpack_from`` and one ``frombuffer``. ``match`` returns None when a scan differs.
+    """
+
+    __slots__ = ("_key", "_key_end", "_key_start", "_length", "_n", "_ranges_off", "_stamp", "_stamp_off")
+
+    def __init__(self, raw: bytes | memoryview, *, cdr: bool) -> None:
+        base = 4 if cdr else 0
+        self._stamp_off = base + (0 if cdr else 4)
+        self._stamp = _I32U32 if cdr else struct.Struct("<II")
+        self._key_start = base + (8 if cdr else 12)
+        (flen,) = _U32.unpack_from(raw, self._key_start)
+        geom = self._key_start + 4 + flen
+        if cdr:
+            geom = base + ((geom - base + 3) & ~3)
+        self._ranges_off = geom + 28 + 4
+        (self._n,) = _U32.unpack_from(raw, geom + 28)
+        self._key_end = geom + 32  # frame id, geometry and the beam count
+        self._key = bytes(raw[self._key_start : self._key_end])
+        self._length = len(raw)
+
+    def match(self, raw: bytes | memoryview) -> tuple[int, int, np.ndarray] | None:
+        if len(raw) != self._length or raw[self._key_start : self._key_end] != self._key:
+            return None
+        sec, nanosec = self._stamp.unpack_from(raw, self._stamp_off)
+        return sec, nanosec, np.frombuffer(raw, dtype="<f4", count=self._n, offset=self._ranges_off)

@@ -20,10 +20,11 @@ from rosbags.typesys.msg import normalize_msgtype
 
 from pipeline.errors import AmbiguousTopicError, BadInputError
 from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
-from pipeline.sources.builder import BeamGeometry, LogBuilder
+from pipeline.sources.builder import BeamGeometry, LogBuilder, Where
 from pipeline.sources.fastcdr import (
     RawOdometry,
     RawScan,
+    ScanLayout,
     decode_cdr,
     decode_odometry_cdr,
     decode_odometry_ros1,
@@ -382,20 +383,35 @@ class RosbagReader:
         handlers = _Handlers(builder, frames)
         index = 0
         topic = ""
+        layout: ScanLayout | None = None
+        add_scan = builder.add_scan
         try:
             for index, (topic, msgtype, t_ns, (deserialize, raw, is_cdr)) in enumerate(
                 bag.messages(set(role_by_topic))
             ):
-                where = f"message {index} on {topic}"
+                where: Where = (index, topic)
+                if not index & 1023:
+                    builder.tick(index)
                 role = role_by_topic[topic]
                 if role == "scans":
+                    # The common case first: a scan laid out like the previous one.
+                    hit = layout.match(raw) if layout is not None else None
+                    if hit is not None:
+                        sec, nanosec, ranges = hit
+                        if sec == 0 and nanosec == 0:
+                            zero_stamps += 1
+                            t_scan = t_ns * 1e-9
+                        else:
+                            t_scan = sec + nanosec * 1e-9
+                        add_scan(t_scan, ranges, handlers.geometry, where=where)
+                        continue
                     try:
                         fast = decode_cdr(raw) if is_cdr else decode_ros1(raw)
                     except (ValueError, struct.error):
                         fast = None  # not the layout the fast path knows: rosbags decides
                     if fast is not None:
                         zero_stamps += handlers.raw_scan(fast, t_ns, where, options)
-                        builder.tick()
+                        layout = ScanLayout(raw, cdr=is_cdr) if handlers.geometry is not None else None
                         continue
                 elif role == "odometry":
                     try:
@@ -404,7 +420,6 @@ class RosbagReader:
                         fast_odom = None
                     if fast_odom is not None:
                         handlers.raw_odometry(fast_odom, t_ns, where)
-                        builder.tick()
                         continue
                 try:
                     msg = deserialize(raw, msgtype)
@@ -439,7 +454,6 @@ class RosbagReader:
                     handlers.cmd_vel(msg, msgtype, t_ns, where)
                 elif role == "map":
                     handlers.map(msg)
-                builder.tick()
         except BadInputError:
             raise
         except Exception as err:
@@ -521,9 +535,10 @@ class _Handlers:
         self.b = builder
         self.frames = frames
         self._geom: BeamGeometry | None = None
+        #: The beam geometry of the last scan accepted (None until one is).
         self._geom_key: tuple[float, float, int, float, float] | None = None
 
-    def scan(self, msg: Any, t_ns: int, where: str, options: ReadOptions) -> int:
+    def scan(self, msg: Any, t_ns: int, where: Where, options: ReadOptions) -> int:
         h = msg.header
         return self.raw_scan(
             RawScan(
@@ -544,7 +559,11 @@ class _Handlers:
             options,
         )
 
-    def raw_scan(self, m: RawScan, t_ns: int, where: str, options: ReadOptions) -> int:
+    @property
+    def geometry(self) -> BeamGeometry | None:
+        return self._geom
+
+    def raw_scan(self, m: RawScan, t_ns: int, where: Where, options: ReadOptions) -> int:
         """One scan; returns 1 if its header stamp was zero (bag time used instead)."""
         ranges = m.ranges
         rmax = options.max_range or float(m.range_max)
@@ -565,7 +584,7 @@ class _Handlers:
         self.b.add_scan(t, ranges, self._geom, where=where)
         return int(zero)
 
-    def odometry(self, msg: Any, t_ns: int, where: str) -> None:
+    def odometry(self, msg: Any, t_ns: int, where: Where) -> None:
         h, p, tw = msg.header, msg.pose.pose, msg.twist.twist
         q = p.orientation
         self.raw_odometry(
@@ -587,14 +606,14 @@ class _Handlers:
             where,
         )
 
-    def raw_odometry(self, m: RawOdometry, t_ns: int, where: str) -> None:
+    def raw_odometry(self, m: RawOdometry, t_ns: int, where: Where) -> None:
         if "odom" not in self.frames:
             self.frames["odom"] = m.frame_id.lstrip("/")
             self.frames.setdefault("base", m.child_frame_id.lstrip("/"))
         t = t_ns * 1e-9 if m.sec == 0 and m.nanosec == 0 else m.sec + m.nanosec * 1e-9
         self.b.add_odometry(t, m.x, m.y, _yaw((m.qx, m.qy, m.qz, m.qw)), m.v, m.w, where=where)
 
-    def reference(self, msg: Any, msgtype: str, t_ns: int, where: str) -> None:
+    def reference(self, msg: Any, msgtype: str, t_ns: int, where: Where) -> None:
         pose = msg.pose.pose if msgtype != POSE_STAMPED else msg.pose
         q = pose.orientation
         self.b.add_reference(
@@ -605,7 +624,7 @@ class _Handlers:
             where=where,
         )
 
-    def cmd_vel(self, msg: Any, msgtype: str, t_ns: int, where: str) -> None:
+    def cmd_vel(self, msg: Any, msgtype: str, t_ns: int, where: Where) -> None:
         if msgtype == TWIST_STAMPED:
             t, tw = _stamp(msg.header, t_ns), msg.twist
         else:
