@@ -57,6 +57,18 @@ def where_text(where: Where) -> str:
     return where
 
 
+@dataclass(frozen=True)
+class ScanSummary:
+    """What meta.json says about the scans, whether or not their ranges were kept."""
+
+    count: int
+    angles: np.ndarray
+    range_min: float
+    range_max: float
+    mount: tuple[float, float, float]
+    frame: str
+
+
 class ScanSink(Protocol):
     """Takes finished scan rows while the log is still being read (see ``attach_sink``)."""
 
@@ -70,6 +82,7 @@ class ScanSink(Protocol):
 #: Scans handed to a sink at a time (at least), and how often to look for ready ones.
 SINK_BATCH = 1024
 SINK_CHECK_EVERY = 256
+SINK_BLOCK_BYTES = 3 << 20
 
 
 @dataclass
@@ -114,8 +127,11 @@ class LogBuilder:
         self._ref = _Stream("reference", cols={"x": [], "y": [], "theta": []})
         self._twist = _Stream("cmd_vel", cols={"v": [], "w": []})
         self._scan = _Stream("scans", cols={"ox": [], "oy": [], "oth": []})
-        # Ranges go straight into one growing float32 block: no per-scan arrays, no final stack.
+        # In memory, ranges go straight into one growing float32 block (no final stack);
+        # streaming to a sink, they wait as small per-scan arrays until they are written.
         self._scan_buf: np.ndarray | None = None
+        self._pending: list[np.ndarray] = []
+        self._range_counts = np.zeros(4, dtype=np.int64)  # nan, inf, >= max, < min (streamed)
         self._scan_hint = 256
         self.geometry: BeamGeometry | None = None
         self.map: GridMap | None = None
@@ -136,12 +152,16 @@ class LogBuilder:
         self._emitted_ref: list[np.ndarray] = []
         self._progress = progress
         self._ticks = 0
+        self.summary: ScanSummary | None = None
 
     def reserve_scans(self, count: int) -> None:
         """The number of scans the log says it holds: the range block is allocated once."""
         self._scan_hint = max(1, count)
 
     def _store_ranges(self, ranges: np.ndarray) -> None:
+        if self._sink is not None:
+            self._pending.append(np.array(ranges, dtype=np.float32))
+            return
         n = len(self._scan.t)
         buf = self._scan_buf
         if buf is None:
@@ -164,12 +184,7 @@ class LogBuilder:
     def _emit_ready(self) -> None:
         s, tol = self._scan, self.reorder_tolerance
         n = len(s.t)
-        if (
-            self._sink is None
-            or self.geometry is None
-            or self._scan_buf is None
-            or n - self._emitted < SINK_BATCH
-        ):
+        if self._sink is None or self.geometry is None or n - self._emitted < SINK_BATCH:
             return
         if self._emitted == 0:
             self._sink_with_ref = self.reference_expected
@@ -187,12 +202,32 @@ class LogBuilder:
             return
         rows = slice(self._emitted, self._emitted + k)
         odom, ref = self._scan_poses(t[:k], rows)
-        self._sink.write(t[:k], self._scan_buf[rows], odom, ref)
+        self._write_rows(t[:k], self._pending[:k], odom, ref)
+        del self._pending[:k]
         self._emitted += k
         self._emitted_t.append(t[:k])
         self._emitted_odom.append(odom)
         if ref is not None:
             self._emitted_ref.append(ref)
+
+    def _write_rows(
+        self, t: np.ndarray, ranges: list[np.ndarray], odom: np.ndarray, ref: np.ndarray | None
+    ) -> None:
+        """Stack and hand over rows in row groups of a few MB (large fresh blocks page-fault)."""
+        assert self._sink is not None and self.geometry is not None
+        g = self.geometry
+        step = max(16, SINK_BLOCK_BYTES // (4 * max(1, g.n_beams)))
+        for a in range(0, t.shape[0], step):
+            b = min(a + step, t.shape[0])
+            block = np.stack(ranges[a:b])
+            finite = np.isfinite(block)
+            self._range_counts += (
+                int(np.isnan(block).sum()),
+                int(np.isinf(block).sum()),
+                int((finite & (block >= g.range_max)).sum()),
+                int((finite & (block < g.range_min)).sum()),
+            )
+            self._sink.write(t[a:b], block, odom[a:b], ref[a:b] if ref is not None else None)
 
     def _scan_poses(self, t: np.ndarray, rows: slice) -> tuple[np.ndarray, np.ndarray | None]:
         """Odometry (explicit or interpolated) and reference at the scans ``rows``."""
@@ -217,29 +252,36 @@ class LogBuilder:
     def _reference_at(t: np.ndarray, reference: Poses) -> np.ndarray:
         return interpolate_poses(reference.t, reference.xyt, t)[0]
 
-    def _finish_sink(self, scans: Scans, reference: Poses | None) -> bool:
-        """Write the rest to the sink; False (and the sink aborted) if it must be redone."""
-        sink, self._sink = self._sink, None
-        if sink is None:
-            return False
+    def _finish_sink(
+        self, t: np.ndarray, odom: np.ndarray, order: np.ndarray | None, reference: Poses | None
+    ) -> bool:
+        """Write the rest to the sink; False (and the sink aborted) if the promise was broken."""
+        sink = self._sink
+        assert sink is not None
         k = self._emitted
-        ref_all = self._reference_at(scans.t, reference) if reference is not None else None
+        ref_all = self._reference_at(t, reference) if reference is not None else None
         same = (ref_all is not None) == self._sink_with_ref
         if same and k:
             same = (
-                np.array_equal(np.concatenate(self._emitted_t), scans.t[:k])
-                and np.array_equal(np.concatenate(self._emitted_odom), scans.odom[:k], equal_nan=True)
+                np.array_equal(np.concatenate(self._emitted_t), t[:k])
+                and np.array_equal(np.concatenate(self._emitted_odom), odom[:k], equal_nan=True)
                 and (
                     ref_all is None
                     or np.array_equal(np.concatenate(self._emitted_ref), ref_all[:k], equal_nan=True)
                 )
             )
+        if same and order is not None:
+            # Sorting must have left the rows already written where they were.
+            same = bool(np.array_equal(order[:k], np.arange(k)))
         if not same:
             sink.abort()
+            self._sink = None
             return False
-        sink.write(
-            scans.t[k:], scans.ranges[k:], scans.odom[k:], ref_all[k:] if ref_all is not None else None
-        )
+        tail = self._pending if order is None else [self._pending[i - k] for i in order[k:]]
+        if t.shape[0] > k:
+            self._write_rows(t[k:], tail, odom[k:], ref_all[k:] if ref_all is not None else None)
+        self._pending = []
+        self._sink = None
         sink.close()
         return True
 
@@ -375,66 +417,82 @@ class LogBuilder:
 
     # -- result -----------------------------------------------------------------------
     def finish(self, *, time_base: str) -> tuple[LogData, dict[str, Any]]:
-        """The collected log, and the counts that go into meta.json."""
+        """The collected log, and the counts that go into meta.json.
+
+        Streaming to a sink, the ranges are not kept: the result's ``scans`` is None,
+        ``self.summary`` describes them, and ``stats["streamed"]`` says whether the sink
+        holds them all (if False, the caller must read the log again without a sink).
+        """
         odom = self._finish_poses(self._odom, with_velocity=self.has_velocity)
         reference = self._finish_poses(self._ref) if self._ref.t else None
         cmd_vel = None
         if self._twist.t:
-            order = np.argsort(np.asarray(self._twist.t), kind="stable")
+            by_time = np.argsort(np.asarray(self._twist.t), kind="stable")
             cmd_vel = Twists(
-                np.asarray(self._twist.t)[order],
-                np.asarray(self._twist.cols["v"])[order],
-                np.asarray(self._twist.cols["w"])[order],
+                np.asarray(self._twist.t)[by_time],
+                np.asarray(self._twist.cols["v"])[by_time],
+                np.asarray(self._twist.cols["w"])[by_time],
             )
         stats: dict[str, Any] = {}
         scans = None
+        streaming = self._sink is not None
         if self._scan.t and self.geometry is not None:
-            t = np.asarray(self._scan.t)
-            assert self._scan_buf is not None
-            ranges = self._scan_buf[: t.shape[0]]
-            if self._scan_buf.shape[0] > 1.25 * t.shape[0]:
-                ranges = ranges.copy()  # give back the unused reserve
-            self._scan_buf = None
-            explicit = np.stack([np.asarray(self._scan.cols[k]) for k in ("ox", "oy", "oth")], axis=-1)
-            if self._scan.reordered:
-                order = np.argsort(t, kind="stable")
-                t, ranges, explicit = t[order], ranges[order], explicit[order]
-            scan_odom, need, refused = self._resolve_odom(t, explicit, odom)
             g = self.geometry
+            t = np.asarray(self._scan.t)
+            explicit = np.stack([np.asarray(self._scan.cols[k]) for k in ("ox", "oy", "oth")], axis=-1)
+            order: np.ndarray | None = np.argsort(t, kind="stable") if self._scan.reordered else None
+            if order is not None:
+                t, explicit = t[order], explicit[order]
+            scan_odom, need, refused = self._resolve_odom(t, explicit, odom)
             angles = -g.angles() if self.mirror_beams else g.angles()
-            scans = Scans(
-                t,
-                ranges,
-                angles,
-                g.range_min,
-                g.range_max,
-                odom=scan_odom,
-                mount=self.mount,
-                frame=self.scan_frame,
+            self.summary = ScanSummary(
+                int(t.shape[0]), angles, g.range_min, g.range_max, self.mount, self.scan_frame
             )
-            finite = np.isfinite(ranges)
+            if streaming:
+                stats["streamed"] = self._finish_sink(t, scan_odom, order, reference)
+                nan, inf, at_max, below = (int(c) for c in self._range_counts)
+            else:
+                assert self._scan_buf is not None
+                ranges = self._scan_buf[: t.shape[0]]
+                if self._scan_buf.shape[0] > 1.25 * t.shape[0]:
+                    ranges = ranges.copy()  # give back the unused reserve
+                self._scan_buf = None
+                if order is not None:
+                    ranges = ranges[order]
+                scans = Scans(
+                    t,
+                    ranges,
+                    angles,
+                    g.range_min,
+                    g.range_max,
+                    odom=scan_odom,
+                    mount=self.mount,
+                    frame=self.scan_frame,
+                )
+                finite = np.isfinite(ranges)
+                nan, inf = int(np.isnan(ranges).sum()), int(np.isinf(ranges).sum())
+                at_max = int((finite & (ranges >= g.range_max)).sum())
+                below = int((finite & (ranges < g.range_min)).sum())
             stats["scans"] = {
                 "count": int(t.shape[0]),
                 "beams": g.n_beams,
                 "odometry_from_log": int((~need).sum()),
                 "odometry_interpolated": int(need.sum()) - refused,
                 "odometry_extrapolation_refused": refused,
-                "nan_ranges": int(np.isnan(ranges).sum()),
-                "inf_ranges": int(np.isinf(ranges).sum()),
-                "max_range_readings": int((finite & (ranges >= g.range_max)).sum()),
-                "below_min_readings": int((finite & (ranges < g.range_min)).sum()),
+                "nan_ranges": nan,
+                "inf_ranges": inf,
+                "max_range_readings": at_max,
+                "below_min_readings": below,
                 "reordered": self._scan.reordered,
             }
+        elif self._sink is not None:
+            self._sink.abort()
+            self._sink = None
         stats["odometry"] = {"count": len(odom), "reordered": self._odom.reordered}
         if reference is not None:
             stats["reference"] = {"count": len(reference), "reordered": self._ref.reordered}
         if cmd_vel is not None:
             stats["cmd_vel"] = {"count": len(cmd_vel), "reordered": self._twist.reordered}
-        if scans is not None:
-            stats["streamed"] = self._finish_sink(scans, reference)
-        elif self._sink is not None:
-            self._sink.abort()
-            self._sink = None
         data = LogData(odom, scans, reference, cmd_vel, self.map, time_base=time_base)
         return data, stats
 

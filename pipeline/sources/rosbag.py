@@ -384,6 +384,7 @@ class RosbagReader:
         index = 0
         topic = ""
         layout: ScanLayout | None = None
+        layout_geometry: BeamGeometry | None = None
         add_scan = builder.add_scan
         try:
             for index, (topic, msgtype, t_ns, (deserialize, raw, is_cdr)) in enumerate(
@@ -396,14 +397,14 @@ class RosbagReader:
                 if role == "scans":
                     # The common case first: a scan laid out like the previous one.
                     hit = layout.match(raw) if layout is not None else None
-                    if hit is not None:
+                    if hit is not None and layout_geometry is not None:
                         sec, nanosec, ranges = hit
                         if sec == 0 and nanosec == 0:
                             zero_stamps += 1
                             t_scan = t_ns * 1e-9
                         else:
                             t_scan = sec + nanosec * 1e-9
-                        add_scan(t_scan, ranges, handlers.geometry, where=where)
+                        add_scan(t_scan, ranges, layout_geometry, where=where)
                         continue
                     try:
                         fast = decode_cdr(raw) if is_cdr else decode_ros1(raw)
@@ -411,7 +412,8 @@ class RosbagReader:
                         fast = None  # not the layout the fast path knows: rosbags decides
                     if fast is not None:
                         zero_stamps += handlers.raw_scan(fast, t_ns, where, options)
-                        layout = ScanLayout(raw, cdr=is_cdr) if handlers.geometry is not None else None
+                        layout_geometry = handlers.geometry
+                        layout = ScanLayout(raw, cdr=is_cdr) if layout_geometry is not None else None
                         continue
                 elif role == "odometry":
                     try:

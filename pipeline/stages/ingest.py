@@ -13,7 +13,7 @@ from pipeline import __version__
 from pipeline.errors import BadInputError
 from pipeline.maps.mapserver import save_map_server
 from pipeline.sources.base import ReadOptions, ReadReport
-from pipeline.sources.builder import LogBuilder, ScanSink
+from pipeline.sources.builder import LogBuilder, ScanSink, ScanSummary
 from pipeline.sources.registry import guess_format, open_reader
 from pipeline.store import ScanTableWriter, sha256_of, stage_dir, write_ingest, write_json
 from pipeline.types import LogData
@@ -21,15 +21,25 @@ from pipeline.types import LogData
 
 @dataclass
 class LoadedLog:
-    """A log read into memory, with everything meta.json says about how."""
+    """A log read into memory, with everything meta.json says about how.
+
+    When the scans were streamed to a sink, ``data.scans`` is None and ``scans`` still
+    describes them.
+    """
 
     data: LogData
+    scans: ScanSummary | None
     format: str
     report: ReadReport
     stats: dict[str, Any]
     skipped: list[dict[str, str]]
     skip_counts: dict[str, int]
     seconds: float
+
+    @property
+    def summary_only(self) -> bool:
+        """The scans went to a sink: their ranges are not in ``data``."""
+        return self.scans is not None and self.data.scans is None
 
 
 def read_log(
@@ -62,7 +72,16 @@ def read_log(
         raise
     if builder.n_scans == 0 and builder.n_odometry == 0 and data.reference is None:
         raise BadInputError(path, None, "the log holds no scans, odometry or poses: nothing to ingest")
-    return LoadedLog(data, fmt, report, stats, builder.skipped, builder.skip_counts, time.perf_counter() - t0)
+    return LoadedLog(
+        data,
+        builder.summary,
+        fmt,
+        report,
+        stats,
+        builder.skipped,
+        builder.skip_counts,
+        time.perf_counter() - t0,
+    )
 
 
 def ingest(
@@ -82,6 +101,9 @@ def ingest(
             digest = pool.submit(sha256_of, log) if log.exists() else None
             sink = ScanTableWriter(folder / "scans.parquet")
             loaded = read_log(log, options=options, format=format, progress=progress, scan_sink=sink)
+            if loaded.summary_only and not loaded.stats.get("streamed"):
+                # A late record changed a scan already written: read again, all in memory.
+                loaded = read_log(log, options=options, format=format, progress=progress)
             sha = digest.result() if digest is not None else None
         t_write = time.perf_counter()
         meta = _meta(log, loaded, options, sha)
@@ -131,21 +153,21 @@ def _meta(log: Path, loaded: LoadedLog, options: ReadOptions, sha: str | None) -
         "options": {k: v for k, v in asdict(options).items() if v is not None},
         "reader": loaded.report.extra,
     }
-    if data.scans is None:
+    if loaded.scans is None:
         why = "no laser scans found"
         if not loaded.report.topics.get("scans"):
             why += " (no sensor_msgs/LaserScan topic or laser lines)"
         meta["laser"] = None
         meta["notes"].append(why)
         return meta
-    s = data.scans
+    s = loaded.scans
     meta["laser"] = {
         "frame": s.frame,
         "mount": list(s.mount),
-        "n_beams": s.n_beams,
+        "n_beams": int(s.angles.shape[0]),
         "angle_min": float(s.angles[0]),
         "angle_max": float(s.angles[-1]),
-        "angle_increment": float(s.angles[1] - s.angles[0]) if s.n_beams > 1 else 0.0,
+        "angle_increment": float(s.angles[1] - s.angles[0]) if s.angles.shape[0] > 1 else 0.0,
         "angles": s.angles.tolist(),
         "range_min": s.range_min,
         "range_max": s.range_max,

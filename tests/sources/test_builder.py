@@ -19,10 +19,12 @@ from pipeline.store import ScanTableWriter, scans_table
 class RecordingSink:
     def __init__(self) -> None:
         self.rows: list[np.ndarray] = []
+        self.odom: list[np.ndarray] = []
         self.closed = self.aborted = False
 
     def write(self, t, ranges, odom, ref) -> None:  # type: ignore[no-untyped-def]
         self.rows.append(np.asarray(t).copy())
+        self.odom.append(np.asarray(odom).copy())
 
     def close(self) -> None:
         self.closed = True
@@ -38,7 +40,13 @@ def test_streamed_scans_table_equals_the_in_memory_one(tmp_path: Path) -> None:
     meta = ingest(log, tmp_path / "run")
     assert meta["scans_streamed"] is True
     streamed = pq.read_table(tmp_path / "run" / "ingest" / "scans.parquet")
-    assert streamed.num_rows == 3000 and len(pq.ParquetFile(tmp_path / "run" / "ingest" / "scans.parquet").metadata.to_dict()["row_groups"]) > 1
+    assert (
+        streamed.num_rows == 3000
+        and len(
+            pq.ParquetFile(tmp_path / "run" / "ingest" / "scans.parquet").metadata.to_dict()["row_groups"]
+        )
+        > 1
+    )
     loaded = read_log(log)
     assert loaded.data.scans is not None
     expected = scans_table(loaded.data.scans, loaded.data.reference)
@@ -62,9 +70,9 @@ def test_a_late_sample_that_changes_a_streamed_pose_forces_a_rewrite(monkeypatch
     # Within the tolerance of the newest, so accepted; it does not fall inside a settled bracket.
     b.add_odometry(13.2, 4.2, 0.0, 0.0, where="late")
     data, stats = b.finish(time_base="log_start")
-    assert stats["streamed"] is True and sink.closed
-    assert data.scans is not None
-    np.testing.assert_allclose(data.scans.odom[:2, 0], [1.0, 1.5])
+    assert stats["streamed"] is True and sink.closed and data.scans is None
+    assert np.concatenate(sink.rows).tolist() == [10.0, 10.5, 13.5, 14.0]
+    np.testing.assert_allclose(np.concatenate(sink.odom)[:, 0], [1.0, 1.5, 4.5, 5.0])
 
 
 def test_broken_promise_is_caught(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -83,10 +91,22 @@ def test_broken_promise_is_caught(monkeypatch: pytest.MonkeyPatch) -> None:
     # Exactly the tolerance late, so accepted; it lands on the settled sample the scan at
     # 11 s was an exact hit on, and the later of two equal stamps wins.
     b.add_odometry(11.0, 2.5, 0.0, 0.0, where="dup")
-    data, stats = b.finish(time_base="log_start")
+    _, stats = b.finish(time_base="log_start")
     assert stats["streamed"] is False and sink.aborted and not sink.closed
-    assert data.scans is not None
-    np.testing.assert_allclose(data.scans.odom[:, 0], [1.0, 2.5, 3.0])
+
+
+def test_ingest_reads_again_when_streaming_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    data = box_room_log(np.random.default_rng(2), n_scans=1500, n_beams=30)
+    log = tmp_path / "room.bag"
+    write_log(data, log, "ros1")
+    monkeypatch.setattr(LogBuilder, "_finish_sink", lambda self, *a: (self._sink.abort(), False)[1])
+    meta = ingest(log, tmp_path / "run")
+    assert meta["scans_streamed"] is False
+    table = pq.read_table(tmp_path / "run" / "ingest" / "scans.parquet")
+    assert table.num_rows == 1500
+    assert not [p for p in (tmp_path / "run" / "ingest").iterdir() if p.suffix == ".part"]
 
 
 def test_scan_writer_abort_leaves_nothing(tmp_path: Path) -> None:
