@@ -143,3 +143,48 @@ class BagFixture:
 
 def suffix(kind: str) -> str:
     return {"ros1": "x.bag", "ros2-sqlite3": "x_db", "ros2-mcap": "x_mcapdir", "mcap": "x.mcap"}[kind]
+
+
+def pose_stamped(b: BagFixture, topic: str, t: float, x: float, y: float, yaw: float) -> None:
+    T = b.T
+    pose = T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=b.quat(yaw)
+    )
+    b.add(
+        topic,
+        "geometry_msgs/msg/PoseStamped",
+        t,
+        T["geometry_msgs/msg/PoseStamped"](header=b.header(t, "map"), pose=pose),
+    )
+
+
+def twist_stamped(b: BagFixture, topic: str, t: float, v: float, w: float) -> None:
+    T = b.T
+    V = T["geometry_msgs/msg/Vector3"]
+    tw = T["geometry_msgs/msg/Twist"](linear=V(x=v, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=w))
+    b.add(
+        topic,
+        "geometry_msgs/msg/TwistStamped",
+        t,
+        T["geometry_msgs/msg/TwistStamped"](header=b.header(t, "base_link"), twist=tw),
+    )
+
+
+def occupancy_grid(
+    b: BagFixture, topic: str, t: float, cells: np.ndarray, resolution: float, origin: tuple[float, float]
+) -> None:
+    T = b.T
+    h, w = cells.shape
+    info = T["nav_msgs/msg/MapMetaData"](
+        map_load_time=b.stamp(t),
+        resolution=resolution,
+        width=w,
+        height=h,
+        origin=T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=origin[0], y=origin[1], z=0.0), orientation=b.quat(0.0)
+        ),
+    )
+    msg = T["nav_msgs/msg/OccupancyGrid"](
+        header=b.header(t, "map"), info=info, data=cells.astype(np.int8).reshape(-1)
+    )
+    b.add(topic, "nav_msgs/msg/OccupancyGrid", t, msg)

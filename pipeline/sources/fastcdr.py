@@ -105,6 +105,18 @@ _TWIST = struct.Struct("<6d")  # linear xyz, angular xyz
 _COV = 36 * 8
 
 
+def _odometry(
+    buf: bytes | memoryview, pos: int, sec: int, nanosec: int, frame: str, child: str
+) -> RawOdometry:
+    """The pose and twist doubles from ``pos`` on, the two covariances skipped."""
+    p = _POSE.unpack_from(buf, pos)
+    pos += 56 + _COV
+    tw = _TWIST.unpack_from(buf, pos)
+    if pos + 48 + _COV != len(buf):
+        raise ValueError("unexpected Odometry length")
+    return RawOdometry(sec, nanosec, frame, child, p[0], p[1], p[3], p[4], p[5], p[6], tw[0], tw[5])
+
+
 def decode_odometry_cdr(raw: bytes | memoryview) -> RawOdometry:
     """A little-endian CDR ``nav_msgs/Odometry``."""
     if len(raw) < 4 or raw[0] != 0 or raw[1] != 1:
@@ -112,15 +124,8 @@ def decode_odometry_cdr(raw: bytes | memoryview) -> RawOdometry:
     body = memoryview(raw)[4:]
     sec, nanosec = _I32U32.unpack_from(body, 0)
     frame, pos = _string(body, 8, cdr=True)
-    pos = (pos + 3) & ~3
-    child, pos = _string(body, pos, cdr=True)
-    pos = (pos + 7) & ~7
-    p = _POSE.unpack_from(body, pos)
-    pos += 56 + _COV
-    tw = _TWIST.unpack_from(body, pos)
-    if pos + 48 + _COV != len(body):
-        raise ValueError("unexpected Odometry length")
-    return RawOdometry(sec, nanosec, frame, child, p[0], p[1], p[3], p[4], p[5], p[6], tw[0], tw[5])
+    child, pos = _string(body, (pos + 3) & ~3, cdr=True)
+    return _odometry(body, (pos + 7) & ~7, sec, nanosec, frame, child)
 
 
 def decode_odometry_ros1(raw: bytes | memoryview) -> RawOdometry:
@@ -128,12 +133,7 @@ def decode_odometry_ros1(raw: bytes | memoryview) -> RawOdometry:
     _seq, sec, nanosec = _U32x3.unpack_from(raw, 0)
     frame, pos = _string(raw, 12, cdr=False)
     child, pos = _string(raw, pos, cdr=False)
-    p = _POSE.unpack_from(raw, pos)
-    pos += 56 + _COV
-    tw = _TWIST.unpack_from(raw, pos)
-    if pos + 48 + _COV != len(raw):
-        raise ValueError("unexpected Odometry length")
-    return RawOdometry(sec, nanosec, frame, child, p[0], p[1], p[3], p[4], p[5], p[6], tw[0], tw[5])
+    return _odometry(raw, pos, sec, nanosec, frame, child)
 
 
 class ScanLayout:

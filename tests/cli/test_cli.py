@@ -141,3 +141,12 @@ def test_ingest_real_bag_through_cli(tmp_path: Path) -> None:
     assert r.exit_code == 0 and r.stdout == ""
     meta = json.loads((tmp_path / "run" / "ingest" / "meta.json").read_text())
     assert meta["counts"]["scans"]["count"] == 357
+
+
+def test_info_on_text_logs(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["info", str(dataset("wean-hall/robotdata1.log")), "--json"])
+    assert r.exit_code == 0
+    d = json.loads(r.stdout)
+    assert d["format"] == "cmu" and {s["name"]: s["count"] for s in d["streams"]} == {"O": 1505, "L": 713}
+    r = runner.invoke(app, ["info", str(dataset("radish-corrected/aces-corrected.log.gz"))])
+    assert r.exit_code == 0 and "format:    carmen" in r.stdout and "FLASER" in r.stdout

@@ -248,3 +248,20 @@ def test_gmapping_output_uses_laser_poses(tmp_path: Path) -> None:
     assert rep.extra["dialect"] == "gmapping" and rep.extra["not_used"]["ODOM"] == 2
     assert data.reference is not None and data.reference.xyt.tolist() == [[0.6, 0.1, 0.2]]
     assert data.odometry.xyt.tolist() == [[0.6, 0.1, 0.2]]
+
+
+def test_rawlaser_scans_get_interpolated_odometry(tmp_path: Path) -> None:
+    p = _write(
+        tmp_path,
+        "ODOM 0 0 0 0 0 0 10.0 h 10.0\n"
+        "RAWLASER1 0 -1.5 3.0 1.5 30.0 0.01 0 3 1 2 3 0 10.5 h 10.5\n"
+        "ODOM 1 0 0 0 0 0 11.0 h 11.0\n"
+        "RAWLASER1 0 -1.5 3.0 1.5 30.0 0.01 0 3 1 2 3 0 11.5 h 11.5\n",
+    )
+    loaded = read_log(p)
+    s = loaded.data.scans
+    assert s is not None and s.range_max == 30.0
+    np.testing.assert_allclose(s.angles, [-1.5, 0.0, 1.5])
+    np.testing.assert_allclose(s.odom[0], [0.5, 0.0, 0.0])
+    assert np.isnan(s.odom[1]).all()  # after the last odometry: refused, not extrapolated
+    assert loaded.stats["scans"]["odometry_extrapolation_refused"] == 1

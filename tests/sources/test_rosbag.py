@@ -185,3 +185,60 @@ def test_truncated_mcap_skip_bad_recovers_messages_before_the_cut(tmp_path: Path
     np.testing.assert_array_equal(s.ranges, data.scans.ranges[: len(s)])
     assert loaded.skip_counts == {"truncated": 1}
     assert f"{len(s)} scans" in loaded.skipped[0]["reason"]
+
+
+@pytest.mark.parametrize("kind", ["ros1", "ros2-sqlite3"])
+def test_pose_stamped_reference_and_twist_stamped_cmd_vel(kind: str, tmp_path: Path) -> None:
+    from tests.bagfixtures import pose_stamped, twist_stamped
+
+    b = straight_run(kind)
+    for i in range(5):
+        pose_stamped(b, "/vicon", 100.0 + 0.5 * i, 1.0 + i, 2.0, 0.1 * i)
+        twist_stamped(b, "/cmd_vel_stamped", 100.0 + 0.4 * i, 0.3, -0.1 * i)
+    bag = b.write(tmp_path / suffix(kind))
+    loaded = read_log(bag)
+    assert loaded.data.reference is None  # /vicon is not a name taken as ground truth unasked
+    loaded = read_log(bag, options=ReadOptions(reference_topic="/vicon"))
+    ref = loaded.data.reference
+    assert ref is not None
+    np.testing.assert_allclose(ref.x, 1.0 + np.arange(5))
+    np.testing.assert_allclose(ref.theta, 0.1 * np.arange(5), atol=1e-12)
+    c = loaded.data.cmd_vel
+    assert c is not None
+    np.testing.assert_allclose(c.t, 100.0 + 0.4 * np.arange(5), atol=1e-9)
+    np.testing.assert_allclose(c.w, -0.1 * np.arange(5))
+    with pytest.raises(BadInputError, match="reference must be"):
+        read_log(bag, options=ReadOptions(reference_topic="/scan"))
+
+
+def test_occupancy_grid_becomes_the_runs_map(tmp_path: Path) -> None:
+    from pipeline.maps.mapserver import read_pgm
+    from tests.bagfixtures import occupancy_grid
+
+    b = straight_run("ros2-mcap")
+    cells = np.full((4, 6), -1)
+    cells[0, :] = 100  # bottom row (row 0 of an OccupancyGrid) occupied
+    cells[1:3, 1:5] = 0
+    occupancy_grid(b, "/map", 100.0, cells, 0.05, (-1.0, -2.0))
+    bag = b.write(tmp_path / "withmap")
+    ingest(bag, tmp_path / "run")
+    yaml = (tmp_path / "run" / "map" / "map.yaml").read_text()
+    assert "resolution: 0.05" in yaml and "origin: [-1, -2, 0]" in yaml and "image: map.pgm" in yaml
+    img = read_pgm(tmp_path / "run" / "map" / "map.pgm")
+    assert img.shape == (4, 6)
+    assert (img[-1] == 0).all()  # the PGM's last row is the map's bottom
+    assert (img[1:3, 1:5] == 254).all() and img[0, 0] == 205
+
+
+def test_time_going_backwards_in_a_bag_names_the_message(tmp_path: Path) -> None:
+    b = BagFixture("ros2-sqlite3")
+    for i, t in enumerate([10.0, 11.0, 12.0, 5.0, 13.0]):
+        b.odom("/odom", 10.0 + i, float(i), 0.0, 0.0)
+        # the header stamp goes back by 7 s at the fourth message
+        b.items[-1][3].header.stamp.sec = int(t)
+    bag = b.write(tmp_path / "back")
+    with pytest.raises(BadInputError) as err:
+        read_log(bag)
+    assert "message 3 on /odom: odometry: time goes backwards by 7 s" in str(err.value)
+    loaded = read_log(bag, options=ReadOptions(skip_bad=True))
+    assert len(loaded.data.odometry) == 4 and loaded.skipped[0]["where"] == "message 3 on /odom"
