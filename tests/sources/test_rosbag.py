@@ -242,3 +242,13 @@ def test_time_going_backwards_in_a_bag_names_the_message(tmp_path: Path) -> None
     assert "message 3 on /odom: odometry: time goes backwards by 7 s" in str(err.value)
     loaded = read_log(bag, options=ReadOptions(skip_bad=True))
     assert len(loaded.data.odometry) == 4 and loaded.skipped[0]["where"] == "message 3 on /odom"
+
+
+def test_bare_db3_file(tmp_path: Path) -> None:
+    bag = straight_run("ros2-sqlite3").write(tmp_path / "dir")
+    (db3,) = bag.glob("*.db3")
+    bare = tmp_path / "bare.db3"
+    bare.write_bytes(db3.read_bytes())
+    loaded = read_log(bare)
+    assert loaded.format == "ros2"
+    assert loaded.data.scans is not None and len(loaded.data.scans) == 10 and len(loaded.data.odometry) == 21
