@@ -1,0 +1,166 @@
+"""The odometry motion model (Probabilistic Robotics, tables 5.5 and 5.6).
+
+A control is the relative motion between two odometry poses, decomposed into a first
+rotation ``rot1``, a translation ``trans`` and a second rotation ``rot2``. Noise parameters
+``alpha = (alpha1, alpha2, alpha3, alpha4)`` follow the book's convention, which is also
+nav2_amcl's and ROS 1 amcl's (``odom_alpha1..4``): variances
+
+    rot1:  alpha1 rot1^2 + alpha2 trans^2
+    trans: alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)
+    rot2:  alpha1 rot2^2 + alpha2 trans^2
+
+so alphas fitted here can be pasted into an amcl configuration and back.
+
+Direction of the noise: the sampler scales the variances by the odometry reading (the
+book's table 5.6), the density by the hypothesised true motion (table 5.5).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pipeline.errors import BadConfigError
+from pipeline.geometry import wrap_angle
+from pipeline.motion.noise import NoiseLaw, noise_law
+
+F64 = NDArray[np.float64]
+
+#: Below this translation (m) the heading of the motion is undefined: rot1 is taken as 0.
+PURE_ROTATION = 1e-6
+
+
+def check_alpha(alpha: ArrayLike, n: int) -> F64:
+    """``alpha`` as n non-negative finite floats, or a :class:`BadConfigError` naming the bad one."""
+    a = np.asarray(alpha, dtype=np.float64).reshape(-1)
+    if a.shape[0] != n:
+        raise BadConfigError(f"alpha: expected {n} values, got {a.shape[0]}")
+    for i, v in enumerate(a):
+        if not np.isfinite(v) or v < 0:
+            raise BadConfigError(f"alpha{i + 1} = {v}: must be a finite number >= 0")
+    return a
+
+
+def odometry_controls(prev: ArrayLike, cur: ArrayLike) -> F64:
+    """(rot1, trans, rot2) of the motion from pose ``prev`` to pose ``cur`` (broadcasts)."""
+    p, c = np.asarray(prev, dtype=np.float64), np.asarray(cur, dtype=np.float64)
+    dx, dy = c[..., 0] - p[..., 0], c[..., 1] - p[..., 1]
+    trans = np.hypot(dx, dy)
+    rot1 = np.where(trans < PURE_ROTATION, 0.0, wrap_angle(np.arctan2(dy, dx) - p[..., 2]))
+    rot2 = wrap_angle(c[..., 2] - p[..., 2] - rot1)
+    return np.stack([rot1, trans, rot2], axis=-1)
+
+
+def _rotation_for_noise(rot: F64, backwards: bool) -> F64:
+    """With ``backwards``, a rotation near pi (driving in reverse) is noise-wise near 0, as in
+    nav2's corrected differential model."""
+    if not backwards:
+        return rot
+    r = np.abs(rot)
+    return np.minimum(r, np.pi - r)
+
+
+def _variances(u: F64, alpha: F64, backwards: bool) -> tuple[F64, F64, F64]:
+    rot1 = _rotation_for_noise(u[..., 0], backwards)
+    trans = u[..., 1]
+    rot2 = _rotation_for_noise(u[..., 2], backwards)
+    a1, a2, a3, a4 = alpha
+    t2 = trans * trans
+    return (
+        a1 * rot1 * rot1 + a2 * t2,
+        a3 * t2 + a4 * (rot1 * rot1 + rot2 * rot2),
+        a1 * rot2 * rot2 + a2 * t2,
+    )
+
+
+def apply_odometry_controls(x: ArrayLike, u: ArrayLike) -> F64:
+    """The pose reached from ``x`` by the motion ``u`` (no noise; exact)."""
+    x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
+    heading = x[..., 2] + u[..., 0]
+    return np.stack(
+        [
+            x[..., 0] + u[..., 1] * np.cos(heading),
+            x[..., 1] + u[..., 1] * np.sin(heading),
+            wrap_angle(heading + u[..., 2]),
+        ],
+        axis=-1,
+    )
+
+
+def sample_motion_model_odometry(
+    x: ArrayLike,
+    u: ArrayLike,
+    alpha: ArrayLike,
+    rng: np.random.Generator,
+    *,
+    noise: str | NoiseLaw = "normal",
+    backwards: bool = False,
+) -> F64:
+    """Table 5.6: a sample of the pose after control ``u`` from each pose in ``x`` (N, 3)."""
+    law = noise_law(noise)
+    a = check_alpha(alpha, 4)
+    x = np.asarray(x, dtype=np.float64)
+    u = np.broadcast_to(np.asarray(u, dtype=np.float64), x.shape)
+    v1, vt, v2 = _variances(u, a, backwards)
+    noisy = np.stack(
+        [
+            u[..., 0] - law.sample(v1, rng),
+            u[..., 1] - law.sample(vt, rng),
+            u[..., 2] - law.sample(v2, rng),
+        ],
+        axis=-1,
+    )
+    return apply_odometry_controls(x, noisy)
+
+
+def log_motion_model_odometry(
+    x_t: ArrayLike,
+    u: ArrayLike,
+    x_prev: ArrayLike,
+    alpha: ArrayLike,
+    *,
+    noise: str | NoiseLaw = "normal",
+    backwards: bool = False,
+) -> F64:
+    """log p(x_t | u, x_prev): table 5.5 in log space, all three factors, angles wrapped."""
+    law = noise_law(noise)
+    a = check_alpha(alpha, 4)
+    u = np.asarray(u, dtype=np.float64)
+    hat = odometry_controls(x_prev, x_t)
+    v1, vt, v2 = _variances(hat, a, backwards)
+    return sum_log_factors(
+        law.log_prob(wrap_angle(u[..., 0] - hat[..., 0]), v1),
+        law.log_prob(u[..., 1] - hat[..., 1], vt),
+        law.log_prob(wrap_angle(u[..., 2] - hat[..., 2]), v2),
+    )
+
+
+def sum_log_factors(*logs: F64) -> F64:
+    """The log of a product of densities; any factor 0 makes it 0 (not inf * 0 = NaN)."""
+    total = np.sum(np.stack(np.broadcast_arrays(*logs)), axis=0) if len(logs) > 1 else logs[0]
+    zero = np.any(np.stack([np.isneginf(v) for v in np.broadcast_arrays(*logs)]), axis=0)
+    with np.errstate(invalid="ignore"):
+        return np.where(zero, -np.inf, total)
+
+
+def motion_model_odometry(
+    x_t: ArrayLike,
+    u: ArrayLike,
+    x_prev: ArrayLike,
+    alpha: ArrayLike,
+    *,
+    noise: str | NoiseLaw = "normal",
+    backwards: bool = False,
+) -> F64:
+    """p(x_t | u, x_prev) = p1 p2 p3 (table 5.5)."""
+    return np.exp(log_motion_model_odometry(x_t, u, x_prev, alpha, noise=noise, backwards=backwards))
+
+
+def check_controls(u: ArrayLike) -> F64:
+    u = np.asarray(u, dtype=np.float64)
+    if not np.isfinite(u).all():
+        bad = np.argwhere(~np.isfinite(u))[0]
+        raise BadConfigError(
+            f"control {tuple(int(i) for i in bad)} is {u[tuple(bad)]}: controls must be finite"
+        )
+    return u
