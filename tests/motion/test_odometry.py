@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy import integrate
 
 from pipeline.errors import BadConfigError
 from pipeline.geometry import wrap_angle

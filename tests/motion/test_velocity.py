@@ -127,9 +127,9 @@ def test_sampler_is_the_density(noise: str) -> None:
 
 
 def test_bad_dt_and_alpha() -> None:
-    with pytest.raises(BadConfigError, match="dt = 0.0: must be a finite time > 0 s"):
+    with pytest.raises(BadConfigError, match=r"dt = 0\.0: must be a finite time > 0 s"):
         sample_motion_model_velocity(np.zeros((1, 3)), [1, 0], 0.0, ALPHA6, np.random.default_rng(0))
-    with pytest.raises(BadConfigError, match="alpha5 = -1.0"):
+    with pytest.raises(BadConfigError, match=r"alpha5 = -1\.0"):
         motion_model_velocity(np.zeros(3), [1, 0], np.zeros(3), 1.0, (0, 0, 0, 0, -1, 0))
 
 
