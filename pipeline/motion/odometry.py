@@ -121,13 +121,18 @@ def log_motion_model_odometry(
     *,
     noise: str | NoiseLaw = "normal",
     backwards: bool = False,
+    min_variance: float = 0.0,
 ) -> F64:
-    """log p(x_t | u, x_prev): table 5.5 in log space, all three factors, angles wrapped."""
+    """log p(x_t | u, x_prev): table 5.5 in log space, all three factors, angles wrapped.
+
+    ``min_variance`` is added to every variance: the book's model gives a motion of zero
+    a zero variance (a point mass), which data with finite precision cannot meet.
+    """
     law = noise_law(noise)
     a = check_alpha(alpha, 4)
     u = np.asarray(u, dtype=np.float64)
     hat = odometry_controls(x_prev, x_t)
-    v1, vt, v2 = _variances(hat, a, backwards)
+    v1, vt, v2 = (v + min_variance for v in _variances(hat, a, backwards))
     return sum_log_factors(
         law.log_prob(wrap_angle(u[..., 0] - hat[..., 0]), v1),
         law.log_prob(u[..., 1] - hat[..., 1], vt),

@@ -1,0 +1,135 @@
+"""Fitting the odometry model's alphas by maximum likelihood (scipy.optimize).
+
+The data are pairs: an odometry reading ``u`` (rot1, trans, rot2) and the true motion it
+stands for, from reference poses. The likelihood is table 5.5's density, whose variances are
+functions of the *true* motion: the fit assumes odometry = true motion + noise scaled by
+the true motion. (Data made the sampler's way, with noise scaled by the reading, fit with a
+bias: measured on 4,000 motions, alpha4 off by about 150 %.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import optimize
+
+from pipeline.errors import BadInputError
+from pipeline.motion.noise import NOISE_LAWS, noise_law
+from pipeline.motion.odometry import log_motion_model_odometry, odometry_controls
+
+F64 = NDArray[np.float64]
+ALPHA_FLOOR = 1e-9  # alphas are bounded below by this
+#: Added to every model variance in the fit: (1 mm)^2 and (1 mrad)^2, the precision of a
+#: reference trajectory. Without it a pair with no motion has zero variance, and one
+#: such pair makes the likelihood infinite.
+MIN_VARIANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class OdometryFit:
+    """The maximum-likelihood alphas of one noise law."""
+
+    noise: str
+    alpha: tuple[float, float, float, float]
+    log_likelihood: float
+    n_motions: int
+    converged: bool
+    #: Pairs the law gives density 0 at these alphas (a bounded law's support is exceeded):
+    #: then the log-likelihood is -inf, and says that this law cannot explain the data.
+    unexplained: int = 0
+
+
+def motions_to_controls(relative: ArrayLike) -> F64:
+    """Relative motions (dx, dy, dtheta) in the robot frame -> controls (rot1, trans, rot2)."""
+    r = np.asarray(relative, dtype=np.float64).reshape(-1, 3)
+    return odometry_controls(np.zeros_like(r), r)
+
+
+def fit_odometry_alphas(
+    u: ArrayLike,
+    true_motion: ArrayLike,
+    *,
+    noise: str = "normal",
+    backwards: bool = False,
+    min_variance: float = MIN_VARIANCE,
+) -> OdometryFit:
+    """alpha1..4 maximising sum log p(true motion | u) under the odometry model.
+
+    ``u``: odometry controls (M, 3); ``true_motion``: the same motions' true relative poses
+    (dx, dy, dtheta) in the robot frame (M, 3).
+    """
+    law = noise_law(noise)
+    u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
+    truth = np.asarray(true_motion, dtype=np.float64).reshape(-1, 3)
+    if u.shape != truth.shape:
+        raise BadInputError(
+            None, None, f"{u.shape[0]} odometry motions but {truth.shape[0]} reference motions"
+        )
+    keep = np.isfinite(u).all(axis=1) & np.isfinite(truth).all(axis=1)
+    u, truth = u[keep], truth[keep]
+    if u.shape[0] < 8:
+        raise BadInputError(
+            None, None, f"only {u.shape[0]} usable motion pairs; at least 8 are needed to fit 4 alphas"
+        )
+    origin = np.zeros_like(truth)
+
+    def nll(log_alpha: F64) -> float:
+        ll = log_motion_model_odometry(
+            truth, u, origin, np.exp(log_alpha), noise=law, backwards=backwards, min_variance=min_variance
+        )
+        with np.errstate(invalid="ignore"):
+            total = float(ll.sum())
+        return 1e300 if not np.isfinite(total) else -total
+
+    start = _start(u, truth, law.name)
+    if law.name == "normal":
+        res = optimize.minimize(
+            nll, np.log(start), method="L-BFGS-B", bounds=[(np.log(ALPHA_FLOOR), 5.0)] * 4
+        )
+        if not res.success:
+            res = optimize.minimize(
+                nll, res.x, method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-6, "fatol": 1e-6}
+            )
+    else:
+        # The triangular likelihood is -inf outside the support: start wide, and search
+        # without gradients from there.
+        x0 = np.log(start)
+        while not np.isfinite(nll(x0)) and x0.max() < 5:
+            x0 = x0 + np.log(2.0)
+        res = optimize.minimize(
+            nll, x0, method="Nelder-Mead", options={"maxiter": 8000, "xatol": 1e-6, "fatol": 1e-6}
+        )
+    alpha = tuple(float(a) for a in np.exp(res.x))
+    per_pair = log_motion_model_odometry(
+        truth, u, origin, np.asarray(alpha), noise=law, backwards=backwards, min_variance=min_variance
+    )
+    unexplained = int(np.isneginf(per_pair).sum())
+    ll = -np.inf if unexplained else float(per_pair.sum())
+    return OdometryFit(law.name, alpha, ll, int(u.shape[0]), bool(res.success), unexplained)  # type: ignore[arg-type]
+
+
+def _start(u: F64, truth: F64, noise: str) -> F64:
+    """Method-of-moments alphas: least squares of squared residuals on the variance terms."""
+    hat = motions_to_controls(truth)
+    res = np.stack([u[:, 0] - hat[:, 0], u[:, 1] - hat[:, 1], u[:, 2] - hat[:, 2]], axis=1)
+    res[:, [0, 2]] = (res[:, [0, 2]] + np.pi) % (2 * np.pi) - np.pi
+    r1, t, r2 = hat[:, 0] ** 2, hat[:, 1] ** 2, hat[:, 2] ** 2
+    rows = np.vstack(
+        [
+            np.column_stack([r1, t, 0 * t, 0 * t]),
+            np.column_stack([0 * t, 0 * t, t, r1 + r2]),
+            np.column_stack([r2, t, 0 * t, 0 * t]),
+        ]
+    )
+    target = np.concatenate([res[:, 0] ** 2, res[:, 1] ** 2, res[:, 2] ** 2])
+    sol = optimize.nnls(rows, target)[0]
+    scale = 3.0 if noise == "triangular" else 1.0
+    return np.maximum(sol * scale, 1e-6)
+
+
+def fit_all_noise_laws(u: ArrayLike, true_motion: ArrayLike, *, backwards: bool = False) -> list[OdometryFit]:
+    """The fit for every noise law, best log-likelihood first."""
+    fits = [fit_odometry_alphas(u, true_motion, noise=n, backwards=backwards) for n in NOISE_LAWS]
+    return sorted(fits, key=lambda f: -f.log_likelihood)
