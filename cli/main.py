@@ -6,6 +6,7 @@ import typer
 
 from cli.demo import demo
 from cli.logs import convert, info, ingest
+from cli.motion import app as motion_app
 
 app = typer.Typer(
     name="bayeslog",
@@ -18,6 +19,7 @@ app.command("info")(info)
 app.command("ingest")(ingest)
 app.command("convert")(convert)
 app.command("demo")(demo)
+app.add_typer(motion_app, name="motion")
 
 
 @app.callback()

@@ -27,8 +27,12 @@ INGEST = "ingest"
 
 
 @contextlib.contextmanager
-def stage_dir(run: Path, name: str) -> Iterator[Path]:
-    """A fresh temporary folder that becomes ``run/name`` only if the block succeeds."""
+def stage_dir(run: Path, name: str, *, keep: tuple[str, ...] = ()) -> Iterator[Path]:
+    """A fresh temporary folder that becomes ``run/name`` only if the block succeeds.
+
+    ``keep``: files of the folder it replaces that another command wrote there and this one
+    does not (e.g. ``motion fit``'s result beside ``motion sample``'s); they are carried over.
+    """
     run.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=run))
     umask = os.umask(0)
@@ -40,6 +44,9 @@ def stage_dir(run: Path, name: str) -> Iterator[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     final = run / name
+    for k in keep:
+        if (final / k).exists() and not (tmp / k).exists():
+            shutil.copy2(final / k, tmp / k)
     old = None
     if final.exists():
         old = Path(tempfile.mkdtemp(prefix=f".{name}.old-", dir=run))
@@ -268,3 +275,93 @@ def load_ingest(run: Path) -> LogData:
         c = _read(folder / "cmd_vel.parquet")
         cmd_vel = Twists(*(c.column(n).to_numpy() for n in ("t", "v", "w")))
     return LogData(odometry, scans, reference, cmd_vel, None, time_base=meta.get("time_base", "epoch"))
+
+
+def _read_columns(path: Path, columns: list[str] | None = None) -> pa.Table:
+    try:
+        return pq.read_table(path, columns=columns)
+    except FileNotFoundError:
+        raise BadInputError(path, None, "missing; run `bayeslog ingest` first") from None
+    except (pa.ArrowException, KeyError) as err:
+        raise BadInputError(path, None, f"not a readable scans table: {err}") from err
+
+
+def load_scan_poses(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(t, odometry pose at each scan (M, 3), reference pose at each scan or None): the
+    scans table without its ranges."""
+    path = run / INGEST / "scans.parquet"
+    schema = pq.read_schema(path) if path.exists() else None
+    if schema is None:
+        raise BadInputError(path, None, "missing: the run has no scans (ingest a log with laser scans)")
+    names = ["t", "odom_x", "odom_y", "odom_theta"]
+    has_ref = "ref_x" in schema.names
+    t = _read_columns(path, [*names, *(["ref_x", "ref_y", "ref_theta"] if has_ref else [])])
+    col = lambda n: t.column(n).to_numpy()  # noqa: E731
+    odom = np.column_stack([col("odom_x"), col("odom_y"), col("odom_theta")])
+    ref = np.column_stack([col("ref_x"), col("ref_y"), col("ref_theta")]) if has_ref else None
+    return col("t"), odom, ref
+
+
+def load_odometry(run: Path) -> Poses:
+    """The run's odometry table."""
+    return _poses(_read(run / INGEST / "odometry.parquet"))
+
+
+def load_cmd_vel(run: Path) -> Twists | None:
+    path = run / INGEST / "cmd_vel.parquet"
+    if not path.exists():
+        return None
+    c = _read(path)
+    return Twists(*(c.column(n).to_numpy() for n in ("t", "v", "w")))
+
+
+def write_table(path: Path, cols: dict[str, Any]) -> None:
+    """A Parquet table of numpy columns (written to a temporary name, then renamed)."""
+    tmp = path.with_name(path.name + ".tmp")
+    _write_table(_table(cols), tmp)
+    os.replace(tmp, path)
+
+
+def read_tum(path: Path) -> Poses:
+    """A TUM trajectory (t x y z qx qy qz qw per line, '#' comments) as planar poses."""
+    from pipeline.geometry import yaw_from_quaternion
+
+    rows = []
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise BadInputError(path, None, f"cannot read: {err.strerror}") from err
+    for i, line in enumerate(lines, start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.replace(",", " ").split()
+        if len(parts) != 8:
+            raise BadInputError(
+                path, f"line {i}", f"expected 8 numbers 't x y z qx qy qz qw', got {len(parts)}"
+            )
+        try:
+            rows.append([float(v) for v in parts])
+        except ValueError as err:
+            raise BadInputError(path, f"line {i}", f"expected numbers: {err}") from None
+    if not rows:
+        raise BadInputError(path, None, "no poses in the TUM file")
+    a = np.asarray(rows)
+    if (np.diff(a[:, 0]) <= 0).any():
+        i = int(np.argmax(np.diff(a[:, 0]) <= 0))
+        raise BadInputError(path, f"pose {i + 2}", "timestamps must increase")
+    return Poses(a[:, 0], a[:, 1], a[:, 2], yaw_from_quaternion(a[:, 4], a[:, 5], a[:, 6], a[:, 7]))
+
+
+def write_tum(path: Path, poses: Poses) -> None:
+    """Poses as a TUM trajectory file (z = 0, rotation about z), readable by evo."""
+    from pipeline.geometry import quaternion_from_yaw
+
+    qx, qy, qz, qw = quaternion_from_yaw(poses.theta)
+    body = "".join(
+        f"{t:.9f} {x:.9g} {y:.9g} 0 {a:.9g} {b:.9g} {c:.9g} {d:.9g}\n"
+        for t, x, y, a, b, c, d in zip(poses.t, poses.x, poses.y, qx, qy, qz, qw, strict=True)
+    )
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("# timestamp tx ty tz qx qy qz qw\n" + body)
+    os.replace(tmp, path)

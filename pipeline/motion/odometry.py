@@ -26,8 +26,9 @@ from pipeline.motion.noise import NoiseLaw, noise_law
 
 F64 = NDArray[np.float64]
 
-#: Below this translation (m) the heading of the motion is undefined: rot1 is taken as 0.
-PURE_ROTATION = 1e-6
+#: Below this translation (m) the heading of the motion is noise, not information: rot1 is
+#: taken as 0 and the whole turn goes into rot2. 1 cm, as amcl and nav2_amcl do.
+PURE_ROTATION = 0.01
 
 
 def check_alpha(alpha: ArrayLike, n: int) -> F64:

@@ -15,7 +15,7 @@ TRUE_ALPHA = np.array([0.05, 0.01, 0.02, 0.005])
 
 def simulate(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """True motions, and odometry readings = true + noise scaled by the true motion."""
-    true = np.column_stack([rng.uniform(-0.6, 0.6, n), rng.uniform(0.0, 1.0, n), rng.uniform(-0.6, 0.6, n)])
+    true = np.column_stack([rng.uniform(-0.6, 0.6, n), rng.uniform(0.05, 1.0, n), rng.uniform(-0.6, 0.6, n)])
     a1, a2, a3, a4 = TRUE_ALPHA
     r1, t, r2 = true[:, 0], true[:, 1], true[:, 2]
     u = true + np.column_stack(

@@ -1,0 +1,169 @@
+"""``bayeslog motion sample`` and ``bayeslog motion fit``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cli.common import emit_json, fail, handle_errors
+
+app = typer.Typer(
+    help="Motion models: sample clouds from a run's controls; fit the odometry noise.", no_args_is_help=True
+)
+
+ALPHA_HELP = (
+    "Noise parameters, comma-separated: alpha1..alpha4 for the odometry model, the book's and "
+    "nav2_amcl's convention (variances alpha1 rot^2 + alpha2 trans^2, alpha3 trans^2 + alpha4 rot^2: "
+    "paste them into amcl's odom_alpha1..4 and back); alpha1..alpha6 for the velocity model. "
+    "Default: nav2's 0.2,0.2,0.2,0.2 / 0.1,0.01,0.01,0.1,0.01,0.01."
+)
+
+
+@app.command("sample")
+@handle_errors
+def sample(
+    run: Annotated[Path, typer.Argument(help="The run directory (after `bayeslog ingest`).")],
+    model: Annotated[
+        str, typer.Option("--model", help="odometry or velocity.", rich_help_panel="Model")
+    ] = "odometry",
+    noise: Annotated[
+        str, typer.Option("--noise", help="normal or triangular.", rich_help_panel="Model")
+    ] = "normal",
+    alpha: Annotated[str | None, typer.Option("--alpha", help=ALPHA_HELP, rich_help_panel="Model")] = None,
+    particles: Annotated[int, typer.Option("--particles", "-n", help="Samples propagated.")] = 1000,
+    every: Annotated[int, typer.Option("--every", help="Keep every K-th step in samples.parquet.")] = 1,
+    seed: Annotated[int, typer.Option("--seed", help="Seed: the same seed gives the same samples.")] = 0,
+    velocity_source: Annotated[
+        str,
+        typer.Option(
+            "--velocity-source",
+            help="Velocity controls from: poses (arcs through the odometry), twist (Odometry twists), cmd_vel.",
+            rich_help_panel="Model",
+        ),
+    ] = "poses",
+    backwards: Annotated[
+        bool,
+        typer.Option(
+            "--backwards",
+            help="Odometry model: reverse driving gets forward-sized rotation noise (nav2's corrected model).",
+            rich_help_panel="Model",
+        ),
+    ] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the spread per kept step as JSON.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+) -> None:
+    """Propagate N samples from the first pose through the controls between scans; print the spread."""
+    from pipeline.stages.motion import parse_alpha, sample_motion
+
+    meta = sample_motion(
+        run,
+        model=model,
+        noise=noise,
+        alpha=parse_alpha(alpha, model),
+        particles=particles,
+        every=every,
+        seed=seed,
+        velocity_source=velocity_source,
+        backwards=backwards,
+    )
+    if json_out:
+        emit_json({"config": meta["config"], "spread": meta["spread"]})
+        return
+    if quiet:
+        return
+    typer.echo(f"{'step':>6} {'t':>16} {'std_x [m]':>10} {'std_y [m]':>10} {'std_theta [deg]':>16}")
+    for s in meta["spread"]:
+        typer.echo(
+            f"{s['step']:>6} {s['t']:>16.3f} {s['std_x']:>10.4f} {s['std_y']:>10.4f} {s['std_theta'] * 57.29577951308232:>16.3f}"
+        )
+    typer.echo(
+        f"wrote {run / 'motion'}/{{controls,samples}}.parquet ({meta['counts']['controls']} controls)",
+        err=True,
+    )
+
+
+@app.command("fit")
+@handle_errors
+def fit(
+    run: Annotated[
+        Path | None, typer.Argument(help="A run directory; or give --odometry and --reference files.")
+    ] = None,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            "-r",
+            help="With RUN: a TUM file, or 'reference' for the run's own reference poses. Without: a motions file (dx dy dtheta a line).",
+        ),
+    ] = None,
+    odometry: Annotated[
+        Path | None,
+        typer.Option(
+            "--odometry", help="A motions file of odometry readings, line by line beside --reference."
+        ),
+    ] = None,
+    noise: Annotated[
+        str | None,
+        typer.Option("--noise", help="Fit one law (normal, triangular); default: both, best reported first."),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("-o", "--out", help="Write the [motion] config section to this TOML file.")
+    ] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Fit alpha1..alpha4 of the odometry model by maximum likelihood of the reference motions.
+
+    The fit assumes odometry = true motion + noise whose variance is scaled by the true
+    motion (the density's direction, table 5.5), not by the reading (the sampler's).
+    """
+    from pipeline.stages.motion import (
+        fit_motion,
+        fit_result,
+        motion_pairs_from_run,
+        motion_toml,
+        motions_to_controls,
+        read_motions,
+        write_fit,
+    )
+
+    if reference is None:
+        raise fail(
+            "motion fit needs --reference (a TUM file or 'reference' with RUN; a motions file with --odometry)"
+        )
+    if run is not None and odometry is not None:
+        raise fail("give either RUN or --odometry, not both")
+    if run is None and odometry is None:
+        raise fail("give RUN (with --reference TUM|reference) or --odometry A.dat --reference B.dat")
+    if odometry is not None:
+        odo, ref = read_motions(odometry), read_motions(Path(reference))
+        if odo.shape != ref.shape:
+            raise fail(
+                f"{odometry} has {odo.shape[0]} motions but {reference} has {ref.shape[0]}: they pair line by line"
+            )
+        u, truth, source = motions_to_controls(odo), ref, {"odometry": str(odometry), "reference": reference}
+    else:
+        assert run is not None
+        u, truth = motion_pairs_from_run(run, reference)
+        source = {"run": str(run), "reference": reference}
+    result = fit_result(fit_motion(u, truth, noise=noise), source)
+    if run is not None:
+        write_fit(run, result)
+    if out is not None:
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(motion_toml(result))
+        tmp.replace(out)
+    if json_out:
+        emit_json(result)
+        return
+    typer.echo(f"noise law: {result['noise']}   motions: {result['n_motions']}")
+    for i in range(1, 5):
+        typer.echo(f"alpha{i} = {result[f'alpha{i}']:.6g}")
+    for law, ll in result["log_likelihood"].items():
+        extra = (
+            f"  ({result['unexplained_pairs'][law]} motions outside the law's support)"
+            if result["unexplained_pairs"][law]
+            else ""
+        )
+        typer.echo(f"log-likelihood ({law}): {ll:.6g}{extra}")

@@ -1,0 +1,339 @@
+"""``bayeslog motion sample`` and ``bayeslog motion fit``: controls, sample clouds, fitted alphas."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.errors import BadConfigError, BadInputError
+from pipeline.geometry import interpolate_poses, relative
+from pipeline.motion.fit import (
+    MIN_VARIANCE,
+    OdometryFit,
+    fit_all_noise_laws,
+    fit_odometry_alphas,
+    motions_to_controls,
+)
+from pipeline.motion.noise import NOISE_LAWS, noise_law
+from pipeline.motion.odometry import check_alpha, odometry_controls, sample_motion_model_odometry
+from pipeline.motion.velocity import sample_motion_model_velocity, velocity_controls
+from pipeline.store import (
+    load_cmd_vel,
+    load_odometry,
+    load_scan_poses,
+    read_meta,
+    read_tum,
+    stage_dir,
+    write_json,
+    write_table,
+)
+
+MODELS = ("odometry", "velocity")
+FIT_FILES = ("fit.toml", "fit.json")
+VELOCITY_SOURCES = ("poses", "twist", "cmd_vel")
+#: nav2_amcl's defaults for alpha1..alpha4.
+DEFAULT_ODOMETRY_ALPHA = (0.2, 0.2, 0.2, 0.2)
+DEFAULT_VELOCITY_ALPHA = (0.1, 0.01, 0.01, 0.1, 0.01, 0.01)
+
+
+@dataclass
+class Controls:
+    """Controls between consecutive scans that both have an odometry pose."""
+
+    step: np.ndarray  # index of the scan the control ends at
+    t: np.ndarray  # time of that scan
+    dt: np.ndarray
+    values: dict[str, np.ndarray]
+    start: np.ndarray  # the odometry pose at the first usable scan
+    skipped_scans: int
+
+
+def derive_controls(run: Path, model: str, *, velocity_source: str = "poses") -> Controls:
+    """Odometry controls (rot1, trans, rot2) or velocity controls (v, w, dt) between scans."""
+    if model not in MODELS:
+        raise BadConfigError(f"--model {model}: expected one of {', '.join(MODELS)}")
+    if velocity_source not in VELOCITY_SOURCES:
+        raise BadConfigError(
+            f"--velocity-source {velocity_source}: expected one of {', '.join(VELOCITY_SOURCES)}"
+        )
+    t, odom, _ref = load_scan_poses(run)
+    ok = np.isfinite(odom).all(axis=1)
+    if ok.sum() < 2:
+        raise BadInputError(
+            run / "ingest" / "scans.parquet",
+            None,
+            f"{int(ok.sum())} scans have an odometry pose; motion needs at least 2 (does the log have odometry?)",
+        )
+    idx = np.flatnonzero(ok)
+    tt, pp = t[idx], odom[idx]
+    dt = np.diff(tt)
+    if (dt <= 0).any():
+        k = int(np.argmax(dt <= 0))
+        raise BadInputError(
+            run / "ingest" / "scans.parquet",
+            f"scan {idx[k + 1]}",
+            f"time {tt[k + 1]:.6f} does not follow {tt[k]:.6f}: scan times must increase",
+        )
+    values: dict[str, np.ndarray]
+    if model == "odometry":
+        u = odometry_controls(pp[:-1], pp[1:])
+        values = {"rot1": u[:, 0], "trans": u[:, 1], "rot2": u[:, 2]}
+    else:
+        values = _velocity_controls(run, velocity_source, tt, pp, dt)
+    return Controls(idx[1:], tt[1:], dt, values, pp[0], int((~ok).sum()))
+
+
+def _velocity_controls(
+    run: Path, source: str, t: np.ndarray, poses: np.ndarray, dt: np.ndarray
+) -> dict[str, np.ndarray]:
+    arcs = velocity_controls(poses[:-1], poses[1:], dt)
+    if source == "poses":
+        return {"v": arcs[:, 0], "w": arcs[:, 1], "gamma": arcs[:, 2]}
+    if source == "twist":
+        o = load_odometry(run)
+        if o.v is None or o.w is None or not np.isfinite(o.v).any():
+            raise BadInputError(
+                run / "ingest" / "odometry.parquet", None, "no v, w columns: the log's odometry has no twists"
+            )
+        return {"v": _interval_mean(o.t, o.v, t), "w": _interval_mean(o.t, o.w, t)}
+    c = load_cmd_vel(run)
+    if c is None or len(c) == 0:
+        raise BadInputError(run / "ingest", None, "no cmd_vel.parquet: the log has no velocity commands")
+    # Zero-order hold: the command in force at the start of each interval.
+    i = np.searchsorted(c.t, t[:-1], side="right") - 1
+    have = i >= 0
+    v = np.where(have, c.v[np.clip(i, 0, None)], 0.0)
+    w = np.where(have, c.w[np.clip(i, 0, None)], 0.0)
+    return {"v": v, "w": w}
+
+
+def _interval_mean(ts: np.ndarray, vals: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean of the samples in each (edges[k], edges[k+1]]; interpolated where there are none."""
+    good = np.isfinite(vals)
+    ts, vals = ts[good], vals[good]
+    c = np.concatenate([[0.0], np.cumsum(vals)])
+    lo = np.searchsorted(ts, edges[:-1], side="right")
+    hi = np.searchsorted(ts, edges[1:], side="right")
+    n = hi - lo
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (c[hi] - c[lo]) / n
+    return np.where(n > 0, mean, np.interp(mid, ts, vals))
+
+
+def parse_alpha(text: str | None, model: str) -> tuple[float, ...]:
+    """``a1,a2,a3,a4[,a5,a6]`` as floats (4 for odometry, 6 for velocity), checked."""
+    n = 4 if model == "odometry" else 6
+    if text is None:
+        return DEFAULT_ODOMETRY_ALPHA if model == "odometry" else DEFAULT_VELOCITY_ALPHA
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise BadConfigError(f"--alpha {text}: expected {n} comma-separated numbers") from None
+    return tuple(float(a) for a in check_alpha(vals, n))
+
+
+def circular_std(theta: np.ndarray, axis: int = -1) -> np.ndarray:
+    r = np.hypot(np.cos(theta).mean(axis=axis), np.sin(theta).mean(axis=axis))
+    return np.sqrt(-2.0 * np.log(np.clip(r, 1e-300, 1.0)))
+
+
+def sample_motion(
+    run: Path,
+    *,
+    model: str = "odometry",
+    noise: str = "normal",
+    alpha: tuple[float, ...] | None = None,
+    particles: int = 1000,
+    every: int = 1,
+    seed: int = 0,
+    velocity_source: str = "poses",
+    backwards: bool = False,
+) -> dict[str, Any]:
+    """Propagate ``particles`` samples through the controls; write RUN/motion/."""
+    t0 = time.perf_counter()
+    noise_law(noise)
+    a = alpha if alpha is not None else parse_alpha(None, model)
+    check_alpha(a, 4 if model == "odometry" else 6)
+    if particles < 1:
+        raise BadConfigError(f"--particles {particles}: must be at least 1")
+    if every < 1:
+        raise BadConfigError(f"--every {every}: must be at least 1")
+    ingest_meta = read_meta(run)
+    c = derive_controls(run, model, velocity_source=velocity_source)
+    rng = np.random.default_rng(seed)
+    x = np.repeat(c.start[None, :], particles, axis=0)
+    m = c.t.shape[0]
+    kept: list[tuple[int, np.ndarray]] = [(0, x.copy())]
+    spread = [_spread(0, float(c.t[0] - c.dt[0]), x)]
+    t_sample = time.perf_counter()
+    for k in range(m):
+        if model == "odometry":
+            u = np.array([c.values["rot1"][k], c.values["trans"][k], c.values["rot2"][k]])
+            x = sample_motion_model_odometry(x, u, a, rng, noise=noise, backwards=backwards)
+        else:
+            u = np.array([c.values["v"][k], c.values["w"][k]])
+            x = sample_motion_model_velocity(x, u, c.dt[k], a, rng, noise=noise)
+        step = k + 1
+        if step % every == 0 or step == m:
+            kept.append((step, x.copy()))
+            spread.append(_spread(step, float(c.t[k]), x))
+    t_done = time.perf_counter()
+    with stage_dir(run, "motion", keep=FIT_FILES) as folder:
+        cols = {
+            "step": np.arange(1, m + 1, dtype=np.int64),
+            "scan": c.step.astype(np.int64),
+            "t": c.t,
+            "dt": c.dt,
+        }
+        cols.update(c.values)
+        write_table(folder / "controls.parquet", cols)
+        steps = np.concatenate([np.full(particles, s, dtype=np.int64) for s, _ in kept])
+        pid = np.tile(np.arange(particles, dtype=np.int64), len(kept))
+        xs = np.concatenate([p for _, p in kept])
+        write_table(
+            folder / "samples.parquet",
+            {"step": steps, "particle": pid, "x": xs[:, 0], "y": xs[:, 1], "theta": xs[:, 2]},
+        )
+        meta = {
+            "stage": "motion sample",
+            "version": __version__,
+            "config": {
+                "model": model,
+                "noise": noise,
+                "alpha": list(a),
+                "particles": particles,
+                "every": every,
+                "velocity_source": velocity_source if model == "velocity" else None,
+                "backwards": backwards,
+            },
+            "seed": seed,
+            "inputs": {"log": ingest_meta.get("source"), "sha256": ingest_meta.get("sha256")},
+            "frame": "odometry",
+            "counts": {"controls": m, "kept_steps": len(kept), "scans_without_odometry": c.skipped_scans},
+            "spread": spread,
+            "timings": {"sample_s": t_done - t_sample, "total_s": time.perf_counter() - t0},
+        }
+        write_json(folder / "meta.json", meta)
+    return meta
+
+
+def _spread(step: int, t: float, x: np.ndarray) -> dict[str, float]:
+    return {
+        "step": step,
+        "t": t,
+        "std_x": float(x[:, 0].std()),
+        "std_y": float(x[:, 1].std()),
+        "std_theta": float(circular_std(x[:, 2])),
+    }
+
+
+# -- fit --------------------------------------------------------------------------------
+
+
+def motion_pairs_from_run(run: Path, reference: str) -> tuple[np.ndarray, np.ndarray]:
+    """(odometry controls, true relative motions) between consecutive scans of a run.
+
+    ``reference``: the word ``reference`` (the run's own reference poses) or a TUM file.
+    """
+    t, odom, ref = load_scan_poses(run)
+    if reference == "reference":
+        if ref is None:
+            raise BadInputError(
+                run / "ingest", None, "the run has no reference poses; give a TUM file with --reference"
+            )
+    else:
+        traj = read_tum(Path(reference))
+        ref, _ = interpolate_poses(traj.t, traj.xyt, t)
+    ok = np.isfinite(odom).all(axis=1) & np.isfinite(ref).all(axis=1)
+    o, r = odom[ok], ref[ok]
+    if o.shape[0] < 2:
+        raise BadInputError(
+            reference, None, f"only {o.shape[0]} scans have both odometry and reference poses"
+        )
+    return odometry_controls(o[:-1], o[1:]), relative(r[:-1], r[1:])
+
+
+def read_motions(path: Path) -> np.ndarray:
+    """A file of relative motions, one ``dx dy dtheta`` a line (robot frame)."""
+    rows = []
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise BadInputError(path, None, f"cannot read: {err.strerror}") from err
+    for i, line in enumerate(lines, start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.split()
+        if len(parts) != 3:
+            raise BadInputError(path, f"line {i}", f"expected 'dx dy dtheta', got {len(parts)} fields")
+        try:
+            rows.append([float(v) for v in parts])
+        except ValueError as err:
+            raise BadInputError(path, f"line {i}", f"expected numbers: {err}") from None
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+
+
+def fit_motion(u: np.ndarray, truth: np.ndarray, *, noise: str | None = None) -> list[OdometryFit]:
+    """The fits (all laws, or one), best first."""
+    if noise is None:
+        return fit_all_noise_laws(u, truth)
+    noise_law(noise)
+    return [fit_odometry_alphas(u, truth, noise=noise)]
+
+
+def fit_result(fits: list[OdometryFit], source: dict[str, Any]) -> dict[str, Any]:
+    best = fits[0]
+    out: dict[str, Any] = {f"alpha{i + 1}": a for i, a in enumerate(best.alpha)}
+    out["noise"] = best.noise
+    out["model"] = "odometry"
+    out["log_likelihood"] = {f.noise: f.log_likelihood for f in fits}
+    out["unexplained_pairs"] = {f.noise: f.unexplained for f in fits}
+    out["n_motions"] = best.n_motions
+    out["min_variance"] = MIN_VARIANCE
+    out["source"] = source
+    return out
+
+
+def motion_toml(result: dict[str, Any]) -> str:
+    """The fit as the ``[motion]`` config section later stages read."""
+    lines = [
+        "# Odometry motion model fitted by bayeslog (maximum likelihood, table 5.5).",
+        "# alpha1..alpha4 as nav2_amcl / amcl odom_alpha1..4: variances",
+        "#   rot: alpha1 rot^2 + alpha2 trans^2;  trans: alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)",
+        "[motion]",
+        'model = "odometry"',
+        f'noise = "{result["noise"]}"',
+    ]
+    lines += [f"alpha{i} = {result[f'alpha{i}']!r}" for i in range(1, 5)]
+    lines.append("")
+    lines.append("[motion.fit]")
+    lines.append(f"n_motions = {result['n_motions']}")
+    for law in NOISE_LAWS:
+        if law in result["log_likelihood"]:
+            ll = result["log_likelihood"][law]
+            lines.append(
+                f"log_likelihood_{law} = {ll!r}" if math.isfinite(ll) else f"log_likelihood_{law} = -inf"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_fit(run: Path, result: dict[str, Any]) -> Path:
+    """RUN/motion/fit.toml (and fit.json), beside whatever ``motion sample`` wrote."""
+    import os
+
+    folder = run / "motion"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "fit.toml"
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(motion_toml(result))
+    os.replace(tmp, path)
+    write_json(folder / "fit.json", result)
+    return path
