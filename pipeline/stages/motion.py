@@ -18,7 +18,6 @@ from pipeline.motion.fit import (
     OdometryFit,
     fit_all_noise_laws,
     fit_odometry_alphas,
-    motions_to_controls,
 )
 from pipeline.motion.noise import NOISE_LAWS, noise_law
 from pipeline.motion.odometry import check_alpha, odometry_controls, sample_motion_model_odometry
