@@ -118,12 +118,12 @@ def fit(
     The fit assumes odometry = true motion + noise whose variance is scaled by the true
     motion (the density's direction, table 5.5), not by the reading (the sampler's).
     """
+    from pipeline.motion.fit import motions_to_controls
     from pipeline.stages.motion import (
         fit_motion,
         fit_result,
         motion_pairs_from_run,
         motion_toml,
-        motions_to_controls,
         read_motions,
         write_fit,
     )

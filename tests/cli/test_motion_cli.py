@@ -1,0 +1,116 @@
+"""``bayeslog motion sample|fit`` end to end on generated runs and the real motion files."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.motion.deadreckoning import integrate_odometry
+from pipeline.sources.synthetic import box_room_log
+from pipeline.stages.convert import write_log
+from pipeline.stages.ingest import ingest
+from pipeline.store import load_scan_poses
+from tests.conftest import dataset
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def run(tmp_path: Path) -> Path:
+    log = tmp_path / "room.mcap"
+    write_log(box_room_log(np.random.default_rng(0), n_scans=60), log, "mcap")
+    ingest(log, tmp_path / "run")
+    return tmp_path / "run"
+
+
+def test_sample_writes_controls_and_a_growing_cloud(run: Path) -> None:
+    r = runner.invoke(app, ["motion", "sample", str(run), "-n", "500", "--every", "10", "--json", "--alpha", "0.05,0.05,0.05,0.05"])
+    assert r.exit_code == 0, r.output
+    spread = json.loads(r.stdout)["spread"]
+    assert [s["step"] for s in spread] == [0, 10, 20, 30, 40, 50, 59]
+    stds = [s["std_x"] + s["std_y"] for s in spread]
+    assert stds[0] == 0 and all(b > a for a, b in zip(stds[1:], stds[2:], strict=False))
+    samples = pq.read_table(run / "motion" / "samples.parquet")
+    assert samples.num_rows == 7 * 500
+    controls = pq.read_table(run / "motion" / "controls.parquet").to_pydict()
+    assert len(controls["rot1"]) == 59
+
+
+def test_zero_noise_cloud_is_dead_reckoning(run: Path) -> None:
+    r = runner.invoke(app, ["motion", "sample", str(run), "-n", "3", "--alpha", "0,0,0,0", "-q"])
+    assert r.exit_code == 0, r.output
+    t, odom, _ = load_scan_poses(run)
+    c = pq.read_table(run / "motion" / "controls.parquet").to_pydict()
+    trail = integrate_odometry(odom[0], np.column_stack([c["rot1"], c["trans"], c["rot2"]]))
+    np.testing.assert_allclose(trail[:, :2], odom[:, :2], atol=1e-9)
+    s = pq.read_table(run / "motion" / "samples.parquet").to_pandas()
+    last = s[s.step == s.step.max()]
+    np.testing.assert_allclose(last[["x", "y"]].to_numpy(), np.repeat(odom[-1:, :2], 3, axis=0), atol=1e-9)
+
+
+def test_same_seed_same_samples_and_velocity_model(run: Path) -> None:
+    for _ in range(2):
+        assert runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]).exit_code == 0
+        a = (run / "motion" / "samples.parquet").read_bytes()
+    assert runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]).exit_code == 0
+    assert (run / "motion" / "samples.parquet").read_bytes() == a
+    r = runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "--velocity-source", "cmd_vel", "-q"])
+    assert r.exit_code == 0, r.output
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--alpha", "0.1,-0.2,0.1,0.1"], "alpha2 = -0.2: must be a finite number >= 0"),
+        (["--alpha", "0.1,nan,0.1,0.1"], "alpha2 = nan"),
+        (["--alpha", "0.1,0.1"], "alpha: expected 4 values, got 2"),
+        (["--noise", "cauchy"], "unknown noise law 'cauchy'"),
+        (["--model", "ackermann"], "--model ackermann: expected one of odometry, velocity"),
+    ],
+)
+def test_bad_options_exit_2_and_write_nothing(run: Path, args: list[str], words: str) -> None:
+    r = runner.invoke(app, ["motion", "sample", str(run), *args])
+    assert r.exit_code == 2 and words in r.stderr
+    assert not (run / "motion").exists()
+
+
+def test_fit_from_the_runs_reference(run: Path, tmp_path: Path) -> None:
+    r = runner.invoke(app, ["motion", "fit", str(run), "--reference", "reference", "--json", "-o", str(tmp_path / "m.toml")])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert set(d) >= {"alpha1", "alpha2", "alpha3", "alpha4", "noise", "log_likelihood"}
+    conf = tomllib.loads((tmp_path / "m.toml").read_text())["motion"]
+    assert conf["alpha1"] == d["alpha1"] and conf["noise"] == d["noise"]
+    assert (run / "motion" / "fit.toml").exists()
+    # A later `motion sample` keeps the fit beside its own output.
+    assert runner.invoke(app, ["motion", "sample", str(run), "-q"]).exit_code == 0
+    assert (run / "motion" / "fit.toml").exists() and (run / "motion" / "samples.parquet").exists()
+
+
+def test_fit_from_motion_files() -> None:
+    odo, ref = dataset("mit-csail/odom_motions.dat"), dataset("mit-csail/scanmatched_motions.dat")
+    r = runner.invoke(app, ["motion", "fit", "--odometry", str(odo), "--reference", str(ref), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert all(d[f"alpha{i}"] > 0 for i in range(1, 5)) and d["n_motions"] == 2000
+
+
+def test_fit_bad_input(tmp_path: Path) -> None:
+    a = tmp_path / "a.dat"
+    b = tmp_path / "b.dat"
+    a.write_text("0.1 0 0\n0.1 0 0\n")
+    b.write_text("0.1 0 0\n")
+    r = runner.invoke(app, ["motion", "fit", "--odometry", str(a), "--reference", str(b)])
+    assert r.exit_code == 2 and "has 2 motions but" in r.stderr
+    b.write_text("0.1 0 zero\n0.1 0 0\n")
+    r = runner.invoke(app, ["motion", "fit", "--odometry", str(a), "--reference", str(b)])
+    assert r.exit_code == 2 and f"{b}: line 1: expected numbers" in r.stderr
+    r = runner.invoke(app, ["motion", "fit", "--odometry", str(a)])
+    assert r.exit_code == 2 and "needs --reference" in r.stderr
