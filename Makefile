@@ -24,6 +24,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/ingest.py
+	$(BIN)/python bench/motion.py
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

@@ -13,6 +13,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.geometry import interpolate_poses, relative
+from pipeline.motion.fast import sample_odometry, sample_velocity
 from pipeline.motion.fit import (
     MIN_VARIANCE,
     OdometryFit,
@@ -21,7 +22,7 @@ from pipeline.motion.fit import (
 )
 from pipeline.motion.noise import NOISE_LAWS, noise_law
 from pipeline.motion.odometry import check_alpha, odometry_controls, sample_motion_model_odometry
-from pipeline.motion.velocity import sample_motion_model_velocity, velocity_controls
+from pipeline.motion.velocity import velocity_controls
 from pipeline.store import (
     load_cmd_vel,
     load_odometry,
@@ -175,10 +176,13 @@ def sample_motion(
     for k in range(m):
         if model == "odometry":
             u = np.array([c.values["rot1"][k], c.values["trans"][k], c.values["rot2"][k]])
-            x = sample_motion_model_odometry(x, u, a, rng, noise=noise, backwards=backwards)
+            if backwards:  # the folded-noise variant has no kernel; the numpy reference serves
+                x = sample_motion_model_odometry(x, u, a, rng, noise=noise, backwards=True)
+            else:
+                x = sample_odometry(x, u, a, rng, noise=noise)
         else:
             u = np.array([c.values["v"][k], c.values["w"][k]])
-            x = sample_motion_model_velocity(x, u, c.dt[k], a, rng, noise=noise)
+            x = sample_velocity(x, u, float(c.dt[k]), a, rng, noise=noise)
         step = k + 1
         if step % every == 0 or step == m:
             kept.append((step, x.copy()))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import tomllib
 from pathlib import Path
@@ -31,12 +32,26 @@ def run(tmp_path: Path) -> Path:
 
 
 def test_sample_writes_controls_and_a_growing_cloud(run: Path) -> None:
-    r = runner.invoke(app, ["motion", "sample", str(run), "-n", "500", "--every", "10", "--json", "--alpha", "0.05,0.05,0.05,0.05"])
+    r = runner.invoke(
+        app,
+        [
+            "motion",
+            "sample",
+            str(run),
+            "-n",
+            "500",
+            "--every",
+            "10",
+            "--json",
+            "--alpha",
+            "0.05,0.05,0.05,0.05",
+        ],
+    )
     assert r.exit_code == 0, r.output
     spread = json.loads(r.stdout)["spread"]
     assert [s["step"] for s in spread] == [0, 10, 20, 30, 40, 50, 59]
     stds = [s["std_x"] + s["std_y"] for s in spread]
-    assert stds[0] == 0 and all(b > a for a, b in zip(stds[1:], stds[2:], strict=False))
+    assert stds[0] == 0 and all(b > a for a, b in itertools.pairwise(stds[1:]))
     samples = pq.read_table(run / "motion" / "samples.parquet")
     assert samples.num_rows == 7 * 500
     controls = pq.read_table(run / "motion" / "controls.parquet").to_pydict()
@@ -46,7 +61,7 @@ def test_sample_writes_controls_and_a_growing_cloud(run: Path) -> None:
 def test_zero_noise_cloud_is_dead_reckoning(run: Path) -> None:
     r = runner.invoke(app, ["motion", "sample", str(run), "-n", "3", "--alpha", "0,0,0,0", "-q"])
     assert r.exit_code == 0, r.output
-    t, odom, _ = load_scan_poses(run)
+    _, odom, _ = load_scan_poses(run)
     c = pq.read_table(run / "motion" / "controls.parquet").to_pydict()
     trail = integrate_odometry(odom[0], np.column_stack([c["rot1"], c["trans"], c["rot2"]]))
     np.testing.assert_allclose(trail[:, :2], odom[:, :2], atol=1e-9)
@@ -57,11 +72,23 @@ def test_zero_noise_cloud_is_dead_reckoning(run: Path) -> None:
 
 def test_same_seed_same_samples_and_velocity_model(run: Path) -> None:
     for _ in range(2):
-        assert runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]).exit_code == 0
+        assert (
+            runner.invoke(
+                app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]
+            ).exit_code
+            == 0
+        )
         a = (run / "motion" / "samples.parquet").read_bytes()
-    assert runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]).exit_code == 0
+    assert (
+        runner.invoke(
+            app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]
+        ).exit_code
+        == 0
+    )
     assert (run / "motion" / "samples.parquet").read_bytes() == a
-    r = runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "--velocity-source", "cmd_vel", "-q"])
+    r = runner.invoke(
+        app, ["motion", "sample", str(run), "--model", "velocity", "--velocity-source", "cmd_vel", "-q"]
+    )
     assert r.exit_code == 0, r.output
 
 
@@ -82,7 +109,9 @@ def test_bad_options_exit_2_and_write_nothing(run: Path, args: list[str], words:
 
 
 def test_fit_from_the_runs_reference(run: Path, tmp_path: Path) -> None:
-    r = runner.invoke(app, ["motion", "fit", str(run), "--reference", "reference", "--json", "-o", str(tmp_path / "m.toml")])
+    r = runner.invoke(
+        app, ["motion", "fit", str(run), "--reference", "reference", "--json", "-o", str(tmp_path / "m.toml")]
+    )
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
     assert set(d) >= {"alpha1", "alpha2", "alpha3", "alpha4", "noise", "log_likelihood"}
