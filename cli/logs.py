@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -19,7 +20,7 @@ FORMAT_OPT = Annotated[
     str | None,
     typer.Option(
         "--format",
-        help="Input format (ros1, ros2, mcap, carmen, cmu); guessed from suffix and first bytes.",
+        help="Input format (ros1, ros2, mcap, carmen, cmu, mines); guessed from suffix and first bytes.",
         rich_help_panel="Input",
     ),
 ]
@@ -85,6 +86,28 @@ SkipBad = Annotated[
         "--skip-bad",
         help="Skip bad records (listed in meta.json) instead of stopping.",
         rich_help_panel="Input",
+    ),
+]
+WheelRadius = Annotated[
+    float | None,
+    typer.Option(
+        "--wheel-radius", help="Encoder odometry: wheel radius [m].", rich_help_panel="Wheel encoders"
+    ),
+]
+WheelSeparation = Annotated[
+    float | None,
+    typer.Option(
+        "--wheel-separation",
+        help="Encoder odometry: distance between the wheels [m].",
+        rich_help_panel="Wheel encoders",
+    ),
+]
+TicksPerRev = Annotated[
+    float | None,
+    typer.Option(
+        "--ticks-per-rev",
+        help="Encoder odometry: counts per wheel revolution.",
+        rich_help_panel="Wheel encoders",
     ),
 ]
 RefFromLaser = Annotated[
@@ -160,6 +183,9 @@ def ingest(
     max_range: MaxRange = None,
     skip_bad: SkipBad = False,
     reference_from_laser: RefFromLaser = False,
+    wheel_radius: WheelRadius = None,
+    wheel_separation: WheelSeparation = None,
+    ticks_per_rev: TicksPerRev = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print meta.json's counts as JSON on stdout.")
     ] = False,
@@ -177,6 +203,9 @@ def ingest(
         max_range,
         skip_bad,
         reference_from_laser,
+    )
+    opts = dataclasses.replace(
+        opts, wheel_radius=wheel_radius, wheel_separation=wheel_separation, ticks_per_revolution=ticks_per_rev
     )
     with progress(f"ingest {log.name}", None, quiet=quiet) as tick:
         meta = run_ingest(log, out, options=opts, format=format, progress=tick)

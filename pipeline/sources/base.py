@@ -26,6 +26,9 @@ class ReadOptions:
     skip_bad: bool = False
     reference_from_laser: bool = False
     reorder_tolerance: float = 1.0
+    wheel_radius: float | None = None
+    wheel_separation: float | None = None
+    ticks_per_revolution: float | None = None
 
 
 @dataclass

@@ -10,6 +10,7 @@ from pipeline.errors import BadInputError
 from pipeline.sources.base import LogReader
 from pipeline.sources.carmen import CarmenReader
 from pipeline.sources.cmu import CmuReader
+from pipeline.sources.mines import MinesReader
 from pipeline.sources.rosbag import RosbagReader
 from pipeline.sources.textlog import head_bytes
 
@@ -24,6 +25,7 @@ READERS: dict[str, Callable[[Path], LogReader]] = {
     "mcap": lambda p: RosbagReader(p, "mcap"),
     "carmen": CarmenReader,
     "cmu": CmuReader,
+    "mines": MinesReader,
 }
 
 
@@ -65,6 +67,9 @@ def guess_format(path: Path) -> str:
     text = _sniff_text(head)
     if text is not None:
         return text
+    first = head.split(b"\n", 1)[0].split()
+    if len(first) >= 706 and first[0].isdigit():
+        return "mines"
     raise BadInputError(
         path,
         "byte 0",
