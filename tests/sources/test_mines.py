@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.errors import BadInputError
 from pipeline.geometry import compose
-from pipeline.motion.encoders import differential_drive, ticks_to_angle
+from pipeline.motion.encoders import differential_drive
 from pipeline.sources.base import ReadOptions
 from pipeline.sources.registry import guess_format
 from pipeline.stages.ingest import read_log
