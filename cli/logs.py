@@ -102,6 +102,20 @@ WheelSeparation = Annotated[
         rich_help_panel="Wheel encoders",
     ),
 ]
+LeftJoint = Annotated[
+    str | None,
+    typer.Option(
+        "--left-joint",
+        help="JointState name of the left wheel (default: the one named *left*).",
+        rich_help_panel="Wheel encoders",
+    ),
+]
+RightJoint = Annotated[
+    str | None,
+    typer.Option(
+        "--right-joint", help="JointState name of the right wheel.", rich_help_panel="Wheel encoders"
+    ),
+]
 TicksPerRev = Annotated[
     float | None,
     typer.Option(
@@ -186,6 +200,8 @@ def ingest(
     wheel_radius: WheelRadius = None,
     wheel_separation: WheelSeparation = None,
     ticks_per_rev: TicksPerRev = None,
+    left_joint: LeftJoint = None,
+    right_joint: RightJoint = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print meta.json's counts as JSON on stdout.")
     ] = False,
@@ -205,7 +221,12 @@ def ingest(
         reference_from_laser,
     )
     opts = dataclasses.replace(
-        opts, wheel_radius=wheel_radius, wheel_separation=wheel_separation, ticks_per_revolution=ticks_per_rev
+        opts,
+        wheel_radius=wheel_radius,
+        wheel_separation=wheel_separation,
+        ticks_per_revolution=ticks_per_rev,
+        left_joint=left_joint,
+        right_joint=right_joint,
     )
     with progress(f"ingest {log.name}", None, quiet=quiet) as tick:
         meta = run_ingest(log, out, options=opts, format=format, progress=tick)

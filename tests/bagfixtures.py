@@ -188,3 +188,15 @@ def occupancy_grid(
         header=b.header(t, "map"), info=info, data=cells.astype(np.int8).reshape(-1)
     )
     b.add(topic, "nav_msgs/msg/OccupancyGrid", t, msg)
+
+
+def joint_state(b: BagFixture, topic: str, t: float, names: list[str], positions: list[float]) -> None:
+    T = b.T
+    msg = T["sensor_msgs/msg/JointState"](
+        header=b.header(t, ""),
+        name=names,
+        position=np.asarray(positions, dtype=np.float64),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
+    b.add(topic, "sensor_msgs/msg/JointState", t, msg)

@@ -29,6 +29,8 @@ class ReadOptions:
     wheel_radius: float | None = None
     wheel_separation: float | None = None
     ticks_per_revolution: float | None = None
+    left_joint: str | None = None
+    right_joint: str | None = None
 
 
 @dataclass

@@ -20,7 +20,7 @@ from rosbags.typesys.msg import normalize_msgtype
 
 from pipeline.errors import AmbiguousTopicError, BadInputError
 from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
-from pipeline.sources.builder import BeamGeometry, LogBuilder, Where
+from pipeline.sources.builder import BeamGeometry, LogBuilder, Where, where_text
 from pipeline.sources.fastcdr import (
     RawOdometry,
     RawScan,
@@ -42,6 +42,7 @@ TWIST = "geometry_msgs/msg/Twist"
 TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
 REFERENCE_TYPES = (ODOMETRY, POSE_STAMPED, POSE_COV_STAMPED)
 #: Topic names taken as ground truth without being asked (Stage, Gazebo and common habits).
 REFERENCE_NAMES = ("/ground_truth", "/base_pose_ground_truth", "/groundtruth", "/reference", "/gt_pose")
@@ -216,6 +217,31 @@ def _yaw(q: tuple[float, float, float, float]) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def _wheel_joints(path: Path, names: list[str], options: ReadOptions, where: Where) -> tuple[int, int]:
+    """Indices of the left and right wheel joints: named by option, or the joints whose
+    names contain 'left' and 'right' (preferring ones that also say 'wheel')."""
+
+    def pick(side: str, chosen: str | None) -> int:
+        if chosen is not None:
+            if chosen not in names:
+                raise BadInputError(
+                    path, where_text(where), f"no joint {chosen!r}; the JointState has {', '.join(names)}"
+                )
+            return names.index(chosen)
+        c = [i for i, n in enumerate(names) if side in n.lower()]
+        wheel = [i for i in c if "wheel" in names[i].lower()]
+        c = wheel or c
+        if len(c) != 1:
+            raise BadInputError(
+                path,
+                where_text(where),
+                f"cannot tell the {side} wheel among joints {', '.join(names)}; name it with --{side}-joint",
+            )
+        return c[0]
+
+    return pick("left", options.left_joint), pick("right", options.right_joint)
+
+
 def _stamp(header: Any, bag_ns: int) -> float:
     s = header.stamp
     if s.sec == 0 and s.nanosec == 0:
@@ -271,7 +297,25 @@ def select_topics(path: Path, conns: list[Conn], options: ReadOptions) -> Select
             topics["scans"], why["scans"] = cands[0], "the only sensor_msgs/LaserScan topic"
 
     odom_from_tf = False
-    if options.odom_topic:
+    if options.wheel_radius is not None or options.wheel_separation is not None:
+        # Wheel geometry given: odometry from the wheel encoders (JointState positions).
+        if options.wheel_radius is None or options.wheel_separation is None:
+            raise BadInputError(
+                path, None, "encoder odometry needs both --wheel-radius and --wheel-separation"
+            )
+        if options.odom_topic:
+            named("joint_states", options.odom_topic, (JOINT_STATE,), "--odom-topic")
+        else:
+            cands = by_type.get(JOINT_STATE, [])
+            if not cands:
+                raise BadInputError(
+                    path, None, "wheel geometry given, but the log has no sensor_msgs/JointState topic"
+                )
+            if len(cands) > 1:
+                raise AmbiguousTopicError(path, "joint state", cands, "--odom-topic")
+            topics["joint_states"] = cands[0]
+        why["joint_states"] = "wheel encoders: odometry by differential drive"
+    elif options.odom_topic:
         named("odometry", options.odom_topic, (ODOMETRY,), "--odom-topic")
     else:
         cands = [t for t in by_type.get(ODOMETRY, []) if t != topics.get("reference")]
@@ -337,6 +381,8 @@ class RosbagReader:
         roles = {r: t for r, t in sel.topics.items()}
         if sel.odom_from_tf:
             roles["odometry"] = "tf (odom -> base)"
+        if "joint_states" in roles:
+            roles["odometry"] = f"{roles.pop('joint_states')} (wheel encoders, differential drive)"
         info = LogInfo(
             str(self.path),
             self.format,
@@ -378,6 +424,8 @@ class RosbagReader:
             builder.reserve_scans(counts.get(sel.topics["scans"], 0))
         tree = TransformTree()
         tf_odom: dict[tuple[str, str], list[tuple[float, float, float, float]]] = {}
+        wheels: list[tuple[float, float, float]] = []
+        wheel_index: tuple[int, int] | None = None
         frames: dict[str, str] = {}
         zero_stamps = 0
         handlers = _Handlers(builder, frames)
@@ -456,6 +504,18 @@ class RosbagReader:
                     handlers.cmd_vel(msg, msgtype, t_ns, where)
                 elif role == "map":
                     handlers.map(msg)
+                elif role == "joint_states":
+                    if wheel_index is None:
+                        wheel_index = _wheel_joints(self.path, list(msg.name), options, where)
+                    pos = msg.position
+                    li, ri = wheel_index
+                    if len(pos) <= max(li, ri):
+                        builder.bad(
+                            where,
+                            f"JointState has {len(pos)} positions, expected the wheels at {li} and {ri}",
+                        )
+                        continue
+                    wheels.append((_stamp(msg.header, t_ns), float(pos[li]), float(pos[ri])))
         except BadInputError:
             raise
         except Exception as err:
@@ -471,6 +531,8 @@ class RosbagReader:
             self._report_fallback(bag, builder, report)
         if sel.odom_from_tf:
             self._odometry_from_tf(builder, tf_odom, options, frames, report)
+        if wheels:
+            self._odometry_from_wheels(builder, wheels, options, report)
         base = options.base_frame or frames.get("base") or "base_link"
         frames.setdefault("base", base)
         laser_frame = frames.get("laser", "laser")
@@ -505,6 +567,36 @@ class RosbagReader:
                 f"{bag.damage}; {builder.n_scans} scans, {builder.n_odometry} odometry recovered",
                 kind="truncated",
             )
+
+    @staticmethod
+    def _odometry_from_wheels(
+        builder: LogBuilder,
+        wheels: list[tuple[float, float, float]],
+        options: ReadOptions,
+        report: ReadReport,
+    ) -> None:
+        from pipeline.motion.encoders import differential_drive, ticks_to_angle
+
+        w = np.asarray(sorted(wheels))
+        left, right = w[:, 1], w[:, 2]
+        if options.ticks_per_revolution:
+            left, right = (
+                ticks_to_angle(left, options.ticks_per_revolution),
+                ticks_to_angle(right, options.ticks_per_revolution),
+            )
+        assert options.wheel_radius is not None and options.wheel_separation is not None
+        poses = differential_drive(
+            left, right, wheel_radius=options.wheel_radius, wheel_separation=options.wheel_separation
+        )
+        for i, (t, p) in enumerate(zip(w[:, 0], poses, strict=True)):
+            builder.add_odometry(float(t), float(p[0]), float(p[1]), float(p[2]), where=f"joint state {i}")
+        report.extra["wheel_encoders"] = {
+            "wheel_radius": options.wheel_radius,
+            "wheel_separation": options.wheel_separation,
+            "ticks_per_revolution": options.ticks_per_revolution,
+            "samples": len(wheels),
+        }
+        report.topics["odometry"] = f"{report.topics.get('joint_states')} (differential drive)"
 
     @staticmethod
     def _odometry_from_tf(

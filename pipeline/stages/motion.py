@@ -73,12 +73,12 @@ def derive_controls(run: Path, model: str, *, velocity_source: str = "poses") ->
     idx = np.flatnonzero(ok)
     tt, pp = t[idx], odom[idx]
     dt = np.diff(tt)
-    if (dt <= 0).any():
+    if model == "velocity" and (dt <= 0).any():
         k = int(np.argmax(dt <= 0))
         raise BadInputError(
             run / "ingest" / "scans.parquet",
             f"scan {idx[k + 1]}",
-            f"time {tt[k + 1]:.6f} does not follow {tt[k]:.6f}: scan times must increase",
+            f"time {tt[k + 1]:.6f} does not follow {tt[k]:.6f}: the velocity model needs dt > 0 between scans",
         )
     values: dict[str, np.ndarray]
     if model == "odometry":

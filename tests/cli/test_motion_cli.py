@@ -143,3 +143,17 @@ def test_fit_bad_input(tmp_path: Path) -> None:
     assert r.exit_code == 2 and f"{b}: line 1: expected numbers" in r.stderr
     r = runner.invoke(app, ["motion", "fit", "--odometry", str(a)])
     assert r.exit_code == 2 and "needs --reference" in r.stderr
+
+
+def test_velocity_model_refuses_scans_at_the_same_time(tmp_path: Path) -> None:
+    log = tmp_path / "same.clf"
+    log.write_text(
+        "FLASER 2 1 1 0 0 0 0 0 0 10.0 h 10.0\n"
+        "FLASER 2 1 1 0.1 0 0 0.1 0 0 10.5 h 10.5\n"
+        "FLASER 2 1 1 0.2 0 0 0.2 0 0 10.5 h 10.5\n"
+    )
+    ingest(log, tmp_path / "run")
+    r = runner.invoke(app, ["motion", "sample", str(tmp_path / "run"), "--model", "velocity"])
+    assert r.exit_code == 2 and "scan 2: time 10.500000 does not follow 10.500000" in r.stderr
+    assert not (tmp_path / "run" / "motion").exists()
+    assert runner.invoke(app, ["motion", "sample", str(tmp_path / "run"), "-q"]).exit_code == 0

@@ -252,3 +252,28 @@ def test_bare_db3_file(tmp_path: Path) -> None:
     loaded = read_log(bare)
     assert loaded.format == "ros2"
     assert loaded.data.scans is not None and len(loaded.data.scans) == 10 and len(loaded.data.odometry) == 21
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+def test_joint_state_wheel_odometry(kind: str, tmp_path: Path) -> None:
+    from tests.bagfixtures import joint_state
+
+    b = BagFixture(kind)
+    names = ["caster", "wheel_left_joint", "wheel_right_joint"]
+    # Both wheels turn 1 rad per step (0.1 m wheels): 0.1 m straight per step, 5 steps.
+    for i in range(6):
+        joint_state(b, "/joint_states", 50.0 + 0.1 * i, names, [0.0, float(i), float(i)])
+    # Then the right wheel alone: a turn of 0.1 / 0.4 rad per step.
+    for i in range(1, 4):
+        joint_state(b, "/joint_states", 50.5 + 0.1 * i, names, [0.0, 5.0, 5.0 + i])
+    bag = b.write(tmp_path / suffix(kind))
+    with pytest.raises(BadInputError, match="needs both --wheel-radius and --wheel-separation"):
+        read_log(bag, options=ReadOptions(wheel_radius=0.1))
+    loaded = read_log(bag, options=ReadOptions(wheel_radius=0.1, wheel_separation=0.4))
+    o = loaded.data.odometry
+    assert len(o) == 9
+    np.testing.assert_allclose(o.x[:6], 0.1 * np.arange(6), atol=1e-12)
+    np.testing.assert_allclose(o.theta[5:], 0.25 * np.arange(4), atol=1e-12)
+    assert loaded.report.extra["wheel_encoders"]["samples"] == 9
+    with pytest.raises(BadInputError, match="no joint 'left'"):
+        read_log(bag, options=ReadOptions(wheel_radius=0.1, wheel_separation=0.4, left_joint="left"))
