@@ -39,10 +39,10 @@ def sample(
         str,
         typer.Option(
             "--velocity-source",
-            help="Velocity controls from: poses (arcs through the odometry), twist (Odometry twists), cmd_vel.",
+            help="Velocity controls from: auto (cmd_vel if the log has it, else the Odometry twists, else poses), cmd_vel, twist, poses (arcs through the odometry poses).",
             rich_help_panel="Model",
         ),
-    ] = "poses",
+    ] = "auto",
     backwards: Annotated[
         bool,
         typer.Option(

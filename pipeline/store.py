@@ -322,10 +322,8 @@ def write_table(path: Path, cols: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def read_tum(path: Path) -> Poses:
-    """A TUM trajectory (t x y z qx qy qz qw per line, '#' comments) as planar poses."""
-    from pipeline.geometry import yaw_from_quaternion
-
+def read_number_rows(path: Path, columns: int, layout: str) -> np.ndarray:
+    """A text file of ``columns`` numbers a line ('#' comments, blank lines skipped)."""
     rows = []
     try:
         lines = path.read_text().splitlines()
@@ -336,17 +334,22 @@ def read_tum(path: Path) -> Poses:
         if not s or s.startswith("#"):
             continue
         parts = s.replace(",", " ").split()
-        if len(parts) != 8:
-            raise BadInputError(
-                path, f"line {i}", f"expected 8 numbers 't x y z qx qy qz qw', got {len(parts)}"
-            )
+        if len(parts) != columns:
+            raise BadInputError(path, f"line {i}", f"expected {columns} numbers '{layout}', got {len(parts)}")
         try:
             rows.append([float(v) for v in parts])
         except ValueError as err:
             raise BadInputError(path, f"line {i}", f"expected numbers: {err}") from None
-    if not rows:
+    return np.asarray(rows, dtype=np.float64).reshape(-1, columns)
+
+
+def read_tum(path: Path) -> Poses:
+    """A TUM trajectory (t x y z qx qy qz qw per line, '#' comments) as planar poses."""
+    from pipeline.geometry import yaw_from_quaternion
+
+    a = read_number_rows(path, 8, "t x y z qx qy qz qw")
+    if a.shape[0] == 0:
         raise BadInputError(path, None, "no poses in the TUM file")
-    a = np.asarray(rows)
     if (np.diff(a[:, 0]) <= 0).any():
         i = int(np.argmax(np.diff(a[:, 0]) <= 0))
         raise BadInputError(path, f"pose {i + 2}", "timestamps must increase")

@@ -33,13 +33,18 @@ def _wrap(a: float) -> float:
 
 
 @njit(inline="always")
-def _unit(key: np.uint64, counter: np.uint64) -> float:
-    """A uniform draw in (0, 1]: splitmix64 of key + counter * golden."""
+def _hash(key: np.uint64, counter: np.uint64) -> np.uint64:
+    """splitmix64's output function at key + counter * golden: draw number ``counter``."""
     z = key + counter * _GOLDEN
     z = (z ^ (z >> uint64(30))) * _M1
     z = (z ^ (z >> uint64(27))) * _M2
-    z = z ^ (z >> uint64(31))
-    return (float(z >> uint64(11)) + 1.0) * _TO_UNIT
+    return z ^ (z >> uint64(31))
+
+
+@njit(inline="always")
+def _unit(key: np.uint64, counter: np.uint64) -> float:
+    """A uniform draw in (0, 1]."""
+    return (float(_hash(key, counter) >> uint64(11)) + 1.0) * _TO_UNIT
 
 
 def _ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -68,11 +73,7 @@ _ZIG_R = 3.442619855899
 @njit(inline="always")
 def _bits32(key: np.uint64, counter: np.uint64) -> int:
     """A signed 32-bit draw (as int64) from the same stream as _unit."""
-    z = key + counter * _GOLDEN
-    z = (z ^ (z >> uint64(30))) * _M1
-    z = (z ^ (z >> uint64(27))) * _M2
-    z = z ^ (z >> uint64(31))
-    return int(z >> uint64(32)) - 2147483648
+    return int(_hash(key, counter) >> uint64(32)) - 2147483648
 
 
 @njit(inline="always")

@@ -28,6 +28,7 @@ from pipeline.store import (
     load_odometry,
     load_scan_poses,
     read_meta,
+    read_number_rows,
     read_tum,
     stage_dir,
     write_json,
@@ -36,7 +37,7 @@ from pipeline.store import (
 
 MODELS = ("odometry", "velocity")
 FIT_FILES = ("fit.toml", "fit.json")
-VELOCITY_SOURCES = ("poses", "twist", "cmd_vel")
+VELOCITY_SOURCES = ("auto", "cmd_vel", "twist", "poses")
 #: nav2_amcl's defaults for alpha1..alpha4.
 DEFAULT_ODOMETRY_ALPHA = (0.2, 0.2, 0.2, 0.2)
 DEFAULT_VELOCITY_ALPHA = (0.1, 0.01, 0.01, 0.1, 0.01, 0.01)
@@ -54,7 +55,7 @@ class Controls:
     skipped_scans: int
 
 
-def derive_controls(run: Path, model: str, *, velocity_source: str = "poses") -> Controls:
+def derive_controls(run: Path, model: str, *, velocity_source: str = "auto") -> Controls:
     """Odometry controls (rot1, trans, rot2) or velocity controls (v, w, dt) between scans."""
     if model not in MODELS:
         raise BadConfigError(f"--model {model}: expected one of {', '.join(MODELS)}")
@@ -85,8 +86,22 @@ def derive_controls(run: Path, model: str, *, velocity_source: str = "poses") ->
         u = odometry_controls(pp[:-1], pp[1:])
         values = {"rot1": u[:, 0], "trans": u[:, 1], "rot2": u[:, 2]}
     else:
-        values = _velocity_controls(run, velocity_source, tt, pp, dt)
+        source = _velocity_source(run) if velocity_source == "auto" else velocity_source
+        values = _velocity_controls(run, source, tt, pp, dt)
+        values["source"] = np.full(dt.shape[0], source)
     return Controls(idx[1:], tt[1:], dt, values, pp[0], int((~ok).sum()))
+
+
+def _velocity_source(run: Path) -> str:
+    """The velocity model's controls are commands: cmd_vel if the log has them, else the
+    odometry's twists, else arcs through the odometry poses."""
+    c = load_cmd_vel(run)
+    if c is not None and len(c) > 0:
+        return "cmd_vel"
+    o = load_odometry(run)
+    if o.v is not None and np.isfinite(o.v).any():
+        return "twist"
+    return "poses"
 
 
 def _velocity_controls(
@@ -153,7 +168,7 @@ def sample_motion(
     particles: int = 1000,
     every: int = 1,
     seed: int = 0,
-    velocity_source: str = "poses",
+    velocity_source: str = "auto",
     backwards: bool = False,
 ) -> dict[str, Any]:
     """Propagate ``particles`` samples through the controls; write RUN/motion/."""
@@ -195,7 +210,7 @@ def sample_motion(
             "t": c.t,
             "dt": c.dt,
         }
-        cols.update(c.values)
+        cols.update({k: v for k, v in c.values.items() if k != "source"})
         write_table(folder / "controls.parquet", cols)
         steps = np.concatenate([np.full(particles, s, dtype=np.int64) for s, _ in kept])
         pid = np.tile(np.arange(particles, dtype=np.int64), len(kept))
@@ -213,7 +228,7 @@ def sample_motion(
                 "alpha": list(a),
                 "particles": particles,
                 "every": every,
-                "velocity_source": velocity_source if model == "velocity" else None,
+                "velocity_source": str(c.values["source"][0]) if model == "velocity" and m else None,
                 "backwards": backwards,
             },
             "seed": seed,
@@ -265,23 +280,7 @@ def motion_pairs_from_run(run: Path, reference: str) -> tuple[np.ndarray, np.nda
 
 def read_motions(path: Path) -> np.ndarray:
     """A file of relative motions, one ``dx dy dtheta`` a line (robot frame)."""
-    rows = []
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as err:
-        raise BadInputError(path, None, f"cannot read: {err.strerror}") from err
-    for i, line in enumerate(lines, start=1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.split()
-        if len(parts) != 3:
-            raise BadInputError(path, f"line {i}", f"expected 'dx dy dtheta', got {len(parts)} fields")
-        try:
-            rows.append([float(v) for v in parts])
-        except ValueError as err:
-            raise BadInputError(path, f"line {i}", f"expected numbers: {err}") from None
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 3)
+    return read_number_rows(path, 3, "dx dy dtheta")
 
 
 def fit_motion(u: np.ndarray, truth: np.ndarray, *, noise: str | None = None) -> list[OdometryFit]:

@@ -157,3 +157,18 @@ def test_velocity_model_refuses_scans_at_the_same_time(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "scan 2: time 10.500000 does not follow 10.500000" in r.stderr
     assert not (tmp_path / "run" / "motion").exists()
     assert runner.invoke(app, ["motion", "sample", str(tmp_path / "run"), "-q"]).exit_code == 0
+
+
+def test_velocity_source_auto_prefers_commands(run: Path) -> None:
+    r = runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "-q"])
+    assert r.exit_code == 0
+    meta = json.loads((run / "motion" / "meta.json").read_text())
+    assert meta["config"]["velocity_source"] == "cmd_vel"
+    for src in ("twist", "poses"):
+        assert (
+            runner.invoke(
+                app, ["motion", "sample", str(run), "--model", "velocity", "--velocity-source", src, "-q"]
+            ).exit_code
+            == 0
+        )
+        assert json.loads((run / "motion" / "meta.json").read_text())["config"]["velocity_source"] == src
