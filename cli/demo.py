@@ -17,7 +17,8 @@ def demo(
     ),
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated log.")] = 0,
 ) -> None:
-    """Simulate a small log (a robot looping in a room), write it as MCAP, then info + ingest it."""
+    """Simulate a small log (a robot looping in a room), write it as MCAP, then run the stages
+    that exist so far on it: info, ingest, motion sample, motion fit."""
     import shutil
 
     import numpy as np
@@ -36,4 +37,17 @@ def demo(
     run = out / "run"
     shutil.rmtree(run, ignore_errors=True)
     ingest(log, out=run)
-    typer.echo(f"run directory: {run}  (later stages: map, motion, filter, review)")
+    from pipeline.stages.motion import fit_motion, fit_result, motion_pairs_from_run, sample_motion, write_fit
+
+    meta = sample_motion(run, particles=1000, every=50, seed=seed)
+    last = meta["spread"][-1]
+    typer.echo(
+        f"motion sample: {meta['counts']['controls']} controls, 1000 particles; after the last step "
+        f"std x {last['std_x']:.3f} m, y {last['std_y']:.3f} m, theta {last['std_theta'] * 57.29578:.1f} deg"
+    )
+    u, truth = motion_pairs_from_run(run, "reference")
+    result = fit_result(fit_motion(u, truth), {"run": str(run), "reference": "reference"})
+    write_fit(run, result)
+    alphas = ", ".join(f"{result[f'alpha{i}']:.4g}" for i in range(1, 5))
+    typer.echo(f"motion fit against the simulated truth: alpha1..4 = {alphas} ({result['noise']})")
+    typer.echo(f"run directory: {run}  (later stages: map, sensor, filter, evaluate, review)")

@@ -21,10 +21,10 @@ from pipeline.motion.odometry import log_motion_model_odometry, odometry_control
 
 F64 = NDArray[np.float64]
 ALPHA_FLOOR = 1e-9  # alphas are bounded below by this
-#: Added to every model variance in the fit: (1 mm)^2 and (1 mrad)^2, the precision of a
+#: Added to every model variance in the fit: (0.01 mm)^2 and (0.01 mrad)^2, below the precision of a
 #: reference trajectory. Without it a pair with no motion has zero variance, and one
 #: such pair makes the likelihood infinite.
-MIN_VARIANCE = 1e-6
+MIN_VARIANCE = 1e-10
 
 
 @dataclass(frozen=True)
