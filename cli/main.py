@@ -6,6 +6,7 @@ import typer
 
 from cli.demo import demo
 from cli.logs import convert, info, ingest
+from cli.maps import app as map_app
 from cli.motion import app as motion_app
 
 app = typer.Typer(
@@ -20,6 +21,7 @@ app.command("ingest")(ingest)
 app.command("convert")(convert)
 app.command("demo")(demo)
 app.add_typer(motion_app, name="motion")
+app.add_typer(map_app, name="map")
 
 
 @app.callback()

@@ -1,9 +1,21 @@
-"""The ROS map_server format: a YAML file beside a PGM image (row 0 of the image is the top)."""
+"""The ROS map_server format: a YAML file beside a PGM image (row 0 of the image is the top).
+
+Loading follows map_server / nav2's map_io: ``p = (255 - pixel) / 255`` (``pixel / 255`` with
+``negate: 1``); in ``trinary`` mode p > occupied_thresh is occupied, p < free_thresh free, the
+rest unknown; in ``scale`` mode the known cells keep p (map_server reports a rescaling of it,
+99 (p - free) / (occ - free), between the thresholds; p is the quantity our models use); in
+``raw`` mode the pixel is the occupancy in percent, above 100 unknown. The grid's occupancy
+is a probability per cell, NaN where unknown, row 0 at the bottom.
+
+Saving writes ``trinary`` when every known cell is 0 or 1 (as map_saver does), else ``raw``
+(occupancy in percent, 255 unknown), so that probabilities survive a round trip to 1 %.
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -12,22 +24,28 @@ from pipeline.types import GridMap
 
 OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.196
+MODES = ("trinary", "scale", "raw")
 
 
-def map_to_pgm(grid: GridMap) -> np.ndarray:
-    """Trinary PGM pixels as map_saver writes them: 0 occupied, 254 free, 205 unknown."""
+def map_to_pgm(grid: GridMap) -> tuple[np.ndarray, str]:
+    """The PGM pixels (top row first) and the mode that represents ``grid`` best."""
     occ = grid.occupancy
-    img = np.full(occ.shape, 205, dtype=np.uint8)
     known = np.isfinite(occ)
-    img[known & (occ >= OCCUPIED_THRESH)] = 0
-    img[known & (occ <= FREE_THRESH)] = 254
-    return np.flipud(img)
+    binary = bool(np.all((occ[known] == 0.0) | (occ[known] == 1.0)))
+    if binary:
+        img = np.full(occ.shape, 205, dtype=np.uint8)
+        img[known & (occ >= 0.5)] = 0
+        img[known & (occ < 0.5)] = 254
+        return np.flipud(img), "trinary"
+    img = np.full(occ.shape, 255, dtype=np.uint8)
+    img[known] = np.clip(np.round(occ[known] * 100.0), 0, 100).astype(np.uint8)
+    return np.flipud(img), "raw"
 
 
 def save_map_server(grid: GridMap, yaml_path: Path) -> None:
-    """Write ``name.yaml`` and ``name.pgm`` (trinary), each to a temporary name first."""
+    """Write ``name.yaml`` and ``name.pgm``, each to a temporary name first."""
     pgm_path = yaml_path.with_suffix(".pgm")
-    img = map_to_pgm(grid)
+    img, mode = map_to_pgm(grid)
     h, w = img.shape
     tmp_pgm = pgm_path.with_name(pgm_path.name + ".tmp")
     with open(tmp_pgm, "wb") as f:
@@ -35,7 +53,7 @@ def save_map_server(grid: GridMap, yaml_path: Path) -> None:
         f.write(img.tobytes())
     ox, oy, oyaw = grid.origin
     text = (
-        f"image: {pgm_path.name}\nmode: trinary\nresolution: {grid.resolution:.9g}\n"
+        f"image: {pgm_path.name}\nmode: {mode}\nresolution: {grid.resolution:.9g}\n"
         f"origin: [{ox:.9g}, {oy:.9g}, {oyaw:.9g}]\nnegate: 0\n"
         f"occupied_thresh: {OCCUPIED_THRESH}\nfree_thresh: {FREE_THRESH}\n"
     )
@@ -46,8 +64,11 @@ def save_map_server(grid: GridMap, yaml_path: Path) -> None:
 
 
 def read_pgm(path: Path) -> np.ndarray:
-    """A binary (P5) or ASCII (P2) PGM image as uint8/uint16 rows, top row first."""
-    data = path.read_bytes()
+    """A binary (P5) or ASCII (P2) PGM image as integer rows, top row first."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise BadInputError(path, None, "the map image does not exist") from None
     tokens: list[bytes] = []
     i = 0
     while len(tokens) < 4:
@@ -64,11 +85,150 @@ def read_pgm(path: Path) -> np.ndarray:
             raise BadInputError(path, "header", "expected a PGM header 'P5 width height maxval'")
         tokens.append(data[i:j])
         i = j
-    magic, w, h, maxval = tokens[0], int(tokens[1]), int(tokens[2]), int(tokens[3])
+    magic = tokens[0]
+    if magic not in (b"P5", b"P2"):
+        raise BadInputError(path, "byte 0", f"expected a PGM image (P5 or P2), found {magic[:4]!r}")
+    try:
+        w, h, maxval = int(tokens[1]), int(tokens[2]), int(tokens[3])
+    except ValueError:
+        raise BadInputError(
+            path, "header", f"width, height and maxval must be integers, got {tokens[1:]!r}"
+        ) from None
+    if w <= 0 or h <= 0 or not 0 < maxval < 65536:
+        raise BadInputError(path, "header", f"bad size {w} x {h} or maxval {maxval}")
     if magic == b"P5":
-        dtype = np.uint8 if maxval < 256 else np.dtype(">u2")
-        body = np.frombuffer(data, dtype=dtype, count=w * h, offset=i + 1)
-        return body.reshape(h, w)
-    if magic == b"P2":
-        return np.array(data[i:].split()[: w * h], dtype=np.int64).reshape(h, w)
-    raise BadInputError(path, "byte 0", f"expected a PGM image (P5 or P2), found {magic[:4]!r}")
+        dtype = np.dtype(np.uint8) if maxval < 256 else np.dtype(">u2")
+        need = w * h * dtype.itemsize
+        if len(data) - (i + 1) < need:
+            raise BadInputError(
+                path, "pixels", f"expected {w} x {h} pixels ({need} bytes), found {len(data) - i - 1}"
+            )
+        return np.frombuffer(data, dtype=dtype, count=w * h, offset=i + 1).reshape(h, w).astype(np.int64)
+    vals = data[i:].split()
+    if len(vals) < w * h:
+        raise BadInputError(path, "pixels", f"expected {w * h} pixel values, found {len(vals)}")
+    return np.array(vals[: w * h], dtype=np.int64).reshape(h, w)
+
+
+def _load_yaml(path: Path) -> dict[str, Any]:
+    from ruamel.yaml import YAML, YAMLError
+
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise BadInputError(path, None, "no such map file") from None
+    try:
+        doc = YAML(typ="safe").load(text)
+    except YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else None
+        raise BadInputError(path, where, f"not valid YAML: {getattr(err, 'problem', err)}") from None
+    if not isinstance(doc, dict):
+        raise BadInputError(path, None, "expected a map_server YAML mapping (image, resolution, origin, ...)")
+    return doc
+
+
+def load_map_server(yaml_path: Path) -> GridMap:
+    """A map_server YAML + image as a grid of occupancy probabilities."""
+    doc = _load_yaml(yaml_path)
+
+    def key(name: str, default: Any = None) -> Any:
+        if name not in doc:
+            if default is None:
+                raise BadInputError(
+                    yaml_path, f"key {name}", "missing; map_server maps need image, resolution, origin"
+                )
+            return default
+        return doc[name]
+
+    image = yaml_path.parent / str(key("image"))
+    try:
+        resolution = float(key("resolution"))
+    except (TypeError, ValueError):
+        raise BadInputError(
+            yaml_path, "key resolution", f"expected a number, got {doc['resolution']!r}"
+        ) from None
+    if not resolution > 0:
+        raise BadInputError(yaml_path, "key resolution", f"must be > 0 m, got {resolution}")
+    origin = key("origin")
+    if not isinstance(origin, list) or len(origin) not in (2, 3):
+        raise BadInputError(yaml_path, "key origin", f"expected [x, y, yaw], got {origin!r}")
+    ox, oy = float(origin[0]), float(origin[1])
+    oyaw = float(origin[2]) if len(origin) == 3 else 0.0
+    mode = str(key("mode", "trinary"))
+    if mode not in MODES:
+        raise BadInputError(yaml_path, "key mode", f"expected one of {', '.join(MODES)}, got {mode!r}")
+    negate = int(key("negate", 0))
+    occ_t = float(key("occupied_thresh", OCCUPIED_THRESH))
+    free_t = float(key("free_thresh", FREE_THRESH))
+    if not 0 <= free_t <= occ_t <= 1:
+        raise BadInputError(
+            yaml_path,
+            "key free_thresh",
+            f"need 0 <= free_thresh ({free_t}) <= occupied_thresh ({occ_t}) <= 1",
+        )
+    if not image.exists():
+        raise BadInputError(yaml_path, "key image", f"points to {image}, which does not exist")
+    if image.suffix.lower() not in (".pgm", ".pnm"):
+        raise BadInputError(image, None, "only PGM images are read (convert others to PGM)")
+    pix = np.flipud(read_pgm(image)).astype(np.float64)
+    occ = _occupancy(pix, mode, negate, occ_t, free_t)
+    return GridMap(occ, resolution, (ox, oy, oyaw))
+
+
+def _occupancy(pix: np.ndarray, mode: str, negate: int, occ_t: float, free_t: float) -> np.ndarray:
+    if mode == "raw":
+        return np.where(pix > 100, np.nan, pix / 100.0)
+    p = pix / 255.0 if negate else (255.0 - pix) / 255.0
+    occupied, free = p > occ_t, p < free_t
+    if mode == "trinary":
+        return np.where(occupied, 1.0, np.where(free, 0.0, np.nan))
+    return p
+
+
+def load_cmu_map(path: Path) -> GridMap:
+    """The CMU 16-831 map (``wean.dat``): rows of free-probabilities in [0, 1], -1 unknown.
+
+    10 cm cells; row 0 of the file is the top of the map (largest y). An optional text header
+    (``robot_specifications->...`` lines) is skipped.
+    """
+    rows = []
+    try:
+        lines = path.read_text().splitlines()
+    except FileNotFoundError:
+        raise BadInputError(path, None, "no such map file") from None
+    resolution = 0.1
+    for i, line in enumerate(lines, start=1):
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith(("robot_specifications", "global_map")):
+            if "resolution" in s:
+                resolution = float(s.split()[-1]) / 100.0
+            continue
+        try:
+            rows.append(np.array(s.split(), dtype=np.float64))
+        except ValueError:
+            raise BadInputError(
+                path, f"line {i}", "expected numbers (free probability per cell, -1 unknown)"
+            ) from None
+    if not rows:
+        raise BadInputError(path, None, "no map rows")
+    width = rows[0].shape[0]
+    for k, r in enumerate(rows):
+        if r.shape[0] != width:
+            raise BadInputError(
+                path, f"row {k + 1}", f"has {r.shape[0]} cells, expected {width} as the first row"
+            )
+    free = np.flipud(np.stack(rows))
+    occ = np.where(free < 0, np.nan, 1.0 - free)
+    return GridMap(occ, resolution, (0.0, 0.0, 0.0))
+
+
+def load_map(path: Path) -> GridMap:
+    """Any supported map: a map_server YAML, or a CMU ``.dat``."""
+    if path.suffix.lower() in (".yaml", ".yml"):
+        return load_map_server(path)
+    if path.suffix.lower() == ".dat":
+        return load_cmu_map(path)
+    raise BadInputError(path, None, "unknown map format: expected a map_server .yaml or a CMU .dat")

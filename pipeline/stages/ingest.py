@@ -11,7 +11,6 @@ from typing import Any
 
 from pipeline import __version__
 from pipeline.errors import BadInputError
-from pipeline.maps.mapserver import save_map_server
 from pipeline.sources.base import ReadOptions, ReadReport
 from pipeline.sources.builder import LogBuilder, ScanSink, ScanSummary
 from pipeline.sources.registry import guess_format, open_reader
@@ -117,17 +116,13 @@ def ingest(
         write_json(folder / "meta.json", meta)
     data = loaded.data
     if data.map is not None:
-        with stage_dir(run, "map") as folder:
-            save_map_server(data.map, folder / "map.yaml")
-            write_json(
-                folder / "meta.json",
-                {
-                    "stage": "map",
-                    "source": str(log),
-                    "from": loaded.report.topics.get("map"),
-                    "version": __version__,
-                },
-            )
+        from pipeline.stages.map import write_run_map
+
+        write_run_map(
+            run,
+            data.map,
+            {"source": str(log), "from": loaded.report.topics.get("map"), "how": "from the log"},
+        )
     return meta
 
 

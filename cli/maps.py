@@ -1,0 +1,40 @@
+"""``bayeslog map load`` and ``bayeslog map build``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cli.common import emit_json, handle_errors
+
+app = typer.Typer(
+    help="The run's occupancy grid map: load one, or build one from known poses.", no_args_is_help=True
+)
+
+
+@app.command("load")
+@handle_errors
+def load(
+    map_path: Annotated[
+        Path, typer.Argument(help="A map_server .yaml (trinary, scale or raw) or a CMU .dat map.")
+    ],
+    run: Annotated[Path, typer.Argument(help="The run directory; the map goes to RUN/map/.")],
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the map's size and cell counts as JSON.")
+    ] = False,
+) -> None:
+    """Put a map into RUN/map/ (map_server format, probabilities kept)."""
+    from pipeline.stages.map import load_into_run
+
+    meta = load_into_run(map_path, run)
+    if json_out:
+        emit_json(meta)
+        return
+    c = meta["counts"]
+    typer.echo(
+        f"map {map_path}: {c['width']} x {c['height']} cells of {c['resolution']} m; "
+        f"{c['occupied']} occupied, {c['free']} free, {c['unknown']} unknown -> {run / 'map'}",
+        err=True,
+    )

@@ -1,0 +1,136 @@
+"""Map I/O: map_server modes by hand, round trips, the CMU map's row order, bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.errors import BadInputError
+from pipeline.maps.grid import cell_centres, world_to_cell
+from pipeline.maps.mapserver import load_cmu_map, load_map, load_map_server, save_map_server
+from pipeline.types import GridMap
+from tests.conftest import dataset
+
+
+def _pgm(path: Path, rows: list[list[int]]) -> None:
+    a = np.asarray(rows, dtype=np.uint8)
+    path.write_bytes(f"P5\n# test\n{a.shape[1]} {a.shape[0]}\n255\n".encode() + a.tobytes())
+
+
+def _yaml(path: Path, mode: str = "trinary", negate: int = 0, extra: str = "") -> Path:
+    path.write_text(
+        f"image: m.pgm\nmode: {mode}\nresolution: 0.5\norigin: [1.0, -2.0, 0.25]\nnegate: {negate}\n"
+        f"occupied_thresh: 0.65\nfree_thresh: 0.25\n{extra}"
+    )
+    return path
+
+
+PIX = [[0, 100, 205], [254, 255, 60]]  # top row first
+
+
+def test_modes_by_hand(tmp_path: Path) -> None:
+    _pgm(tmp_path / "m.pgm", PIX)
+    p = (255 - np.array(PIX, dtype=float)) / 255  # [[1, .608, .196], [.004, 0, .765]]
+    tri = load_map_server(_yaml(tmp_path / "t.yaml"))
+    # Row 0 of the grid is the image's bottom row.
+    np.testing.assert_array_equal(tri.occupancy, [[0.0, 0.0, 1.0], [1.0, np.nan, 0.0]])
+    scale = load_map_server(_yaml(tmp_path / "s.yaml", "scale"))
+    np.testing.assert_allclose(scale.occupancy, np.flipud(p))
+    raw = load_map_server(_yaml(tmp_path / "r.yaml", "raw"))
+    np.testing.assert_allclose(raw.occupancy, [[np.nan, np.nan, 0.6], [0.0, 1.0, np.nan]])
+    neg = load_map_server(_yaml(tmp_path / "n.yaml", "trinary", negate=1))
+    np.testing.assert_array_equal(neg.occupancy, [[1.0, 1.0, 0.0], [0.0, np.nan, 1.0]])
+    assert tri.resolution == 0.5 and tri.origin == (1.0, -2.0, 0.25)
+
+
+def test_round_trips(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    occ = rng.uniform(0, 1, (30, 40))
+    occ[rng.uniform(size=occ.shape) < 0.2] = np.nan
+    g = GridMap(occ, 0.05, (-3.0, 4.5, 0.1))
+    save_map_server(g, tmp_path / "p.yaml")
+    back = load_map_server(tmp_path / "p.yaml")
+    assert "mode: raw" in (tmp_path / "p.yaml").read_text()
+    np.testing.assert_allclose(back.occupancy, occ, atol=0.005)
+    assert np.array_equal(np.isnan(back.occupancy), np.isnan(occ)) and back.origin == g.origin
+    binary = GridMap(np.where(np.isnan(occ), np.nan, np.round(occ)), 0.05)
+    save_map_server(binary, tmp_path / "b.yaml")
+    assert "mode: trinary" in (tmp_path / "b.yaml").read_text()
+    np.testing.assert_array_equal(load_map_server(tmp_path / "b.yaml").occupancy, binary.occupancy)
+
+
+def test_world_and_cells_with_a_rotated_origin() -> None:
+    g = GridMap(np.zeros((10, 20)), 0.5, (1.0, 2.0, np.pi / 2))
+    xy = cell_centres(g, [3], [7])
+    np.testing.assert_allclose(xy, [[1.0 - 3.5 * 0.5, 2.0 + 7.5 * 0.5]])
+    r, c = world_to_cell(g, xy)
+    assert (r[0], c[0]) == (3, 7)
+
+
+def test_cmu_map_rows_and_probabilities() -> None:
+    path = dataset("wean-hall/wean.dat")
+    g = load_cmu_map(path)
+    assert g.occupancy.shape == (800, 800) and g.resolution == 0.1
+    first_file_row = np.array(path.read_text().splitlines()[0].split(), dtype=float)
+    top = g.occupancy[-1]  # the file's first row is the map's top
+    np.testing.assert_array_equal(np.isnan(top), first_file_row < 0)
+    np.testing.assert_allclose(top[first_file_row >= 0], 1 - first_file_row[first_file_row >= 0])
+    known = np.isfinite(g.occupancy)
+    # Probabilities are kept: there are cells between the usual thresholds.
+    assert ((g.occupancy > 0.2) & (g.occupancy < 0.4) & known).sum() > 1000
+
+
+def test_real_map_server_map() -> None:
+    g = load_map(dataset("turtlebot4-mac/maps/mac_1st_floor_final.yaml"))
+    assert g.occupancy.shape == (1706, 903) and g.resolution == 0.03 and g.origin == (-1.12, -39.4, 0.0)
+    assert (g.occupancy == 1.0).sum() == 16871
+
+
+@pytest.mark.parametrize(
+    "extra_yaml, make_pgm, words",
+    [
+        ("", False, "key image: points to"),
+        ("", "P7\n2 2\n255\n", "expected a PGM image"),
+        ("", "P5\n2 2\n255\n\x00", "expected 2 x 2 pixels"),
+    ],
+)
+def test_bad_maps(tmp_path: Path, extra_yaml: str, make_pgm: str | bool, words: str) -> None:
+    y = _yaml(tmp_path / "m.yaml", extra=extra_yaml)
+    if make_pgm:
+        (tmp_path / "m.pgm").write_bytes(str(make_pgm).encode())
+    with pytest.raises(BadInputError, match=words):
+        load_map_server(y)
+
+
+def test_bad_keys(tmp_path: Path) -> None:
+    _pgm(tmp_path / "m.pgm", PIX)
+    y = tmp_path / "z.yaml"
+    y.write_text("image: m.pgm\nresolution: 0\norigin: [0, 0, 0]\n")
+    with pytest.raises(BadInputError, match="key resolution: must be > 0 m"):
+        load_map_server(y)
+    y.write_text("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nmode: fancy\n")
+    with pytest.raises(BadInputError, match="key mode"):
+        load_map_server(y)
+    y.write_text("image: m.pgm\nresolution: 0.1\n")
+    with pytest.raises(BadInputError, match="key origin: missing"):
+        load_map_server(y)
+
+
+def test_map_load_cli(tmp_path: Path) -> None:
+    r = CliRunner().invoke(
+        app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(tmp_path / "run"), "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    back = load_map_server(tmp_path / "run" / "map" / "map.yaml")
+    np.testing.assert_allclose(
+        back.occupancy, load_cmu_map(dataset("wean-hall/wean.dat")).occupancy, atol=0.005
+    )
+    y = tmp_path / "bad.yaml"
+    y.write_text("image: nothere.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    r = CliRunner().invoke(app, ["map", "load", str(y), str(tmp_path / "run2")])
+    assert r.exit_code == 2 and "nothere.pgm, which does not exist" in r.stderr
+    assert not (tmp_path / "run2" / "map").exists()
