@@ -1,0 +1,190 @@
+"""Ray casting on an occupancy grid: the expected range of many (x, y, theta) rays at once.
+
+Two methods over the same "blocked" cells (occupancy >= a threshold; unknown cells block
+or not, by choice):
+
+* :func:`cast_exact`, the reference: a grid traversal (Amanatides and Woo, 1987) that visits
+  every cell the ray crosses and stops at the first blocked one.
+* :func:`cast` on a :class:`RayCaster`, the fast one: sphere tracing on the Euclidean distance
+  transform while far from obstacles (a jump of the distance to the nearest blocked cell,
+  less a cell diagonal, can skip nothing), and the exact traversal for the last cells near
+  one. It visits the same cells as the reference where it matters, so the two agree.
+
+A range is the distance from the ray's origin to where it enters the first blocked cell;
+``max_range`` when it meets none within ``max_range`` or leaves the map; 0 from inside one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+
+from pipeline.maps.grid import occupied_mask
+from pipeline.types import GridMap
+
+F64 = NDArray[np.float64]
+
+
+def blocked_cells(
+    grid: GridMap, *, threshold: float = 0.65, unknown_blocks: bool = False
+) -> NDArray[np.uint8]:
+    """1 where a beam stops: occupied cells, and unknown ones if ``unknown_blocks``."""
+    b = occupied_mask(grid, threshold)
+    if unknown_blocks:
+        b |= ~np.isfinite(grid.occupancy)
+    return b.astype(np.uint8)
+
+
+def _map_frame(grid: GridMap, x: ArrayLike, y: ArrayLike, theta: ArrayLike) -> tuple[F64, F64, F64]:
+    """Rays in grid units (cells) of the map's own frame."""
+    ox, oy, oyaw = grid.origin
+    x, y, th = (
+        np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in np.broadcast_arrays(x, y, theta)
+    )
+    dx, dy = x - ox, y - oy
+    c, s = math.cos(-oyaw), math.sin(-oyaw)
+    return (c * dx - s * dy) / grid.resolution, (s * dx + c * dy) / grid.resolution, th - oyaw
+
+
+@njit(inline="always")
+def _traverse(dist, gx, gy, dx, dy, t, t_max, stop_dist):  # type: ignore[no-untyped-def]
+    """Amanatides-Woo from the point at parameter t (cells) along the ray through ``dist``
+    (0 = blocked, else the distance to the nearest blocked cell in whole cells); returns
+    (hit parameter, or -1 if it leaves the map / passes t_max; the parameter it stopped at).
+    With ``stop_dist`` > 0 it stops early (returning -2) on reaching a cell farther than
+    stop_dist from any obstacle: open space again, where jumps are faster."""
+    h, w = dist.shape
+    px, py = gx + t * dx, gy + t * dy
+    cx, cy = math.floor(px), math.floor(py)
+    if cx < 0 or cy < 0 or cx >= w or cy >= h:
+        return -1.0, t
+    if dist[cy, cx] == 0:
+        return t, t
+    if dx > 0:
+        sx, tmx, tdx = 1, t + (cx + 1 - px) / dx, 1.0 / dx
+    elif dx < 0:
+        sx, tmx, tdx = -1, t + (px - cx) / -dx, -1.0 / dx
+    else:
+        sx, tmx, tdx = 0, math.inf, math.inf
+    if dy > 0:
+        sy, tmy, tdy = 1, t + (cy + 1 - py) / dy, 1.0 / dy
+    elif dy < 0:
+        sy, tmy, tdy = -1, t + (py - cy) / -dy, -1.0 / dy
+    else:
+        sy, tmy, tdy = 0, math.inf, math.inf
+    while True:
+        if tmx < tmy:
+            cx += sx
+            t = tmx
+            tmx += tdx
+        else:
+            cy += sy
+            t = tmy
+            tmy += tdy
+        if t > t_max or cx < 0 or cy < 0 or cx >= w or cy >= h:
+            return -1.0, t
+        d = dist[cy, cx]
+        if d == 0:
+            return t, t
+        if stop_dist > 0 and d > stop_dist:
+            return -2.0, t
+
+
+@njit(parallel=True, cache=True)
+def _cast_exact(dist, gx, gy, th, t_max, res, out):  # type: ignore[no-untyped-def]
+    for i in prange(gx.shape[0]):
+        hit, _ = _traverse(dist, gx[i], gy[i], math.cos(th[i]), math.sin(th[i]), 0.0, t_max, 0)
+        out[i] = hit * res if hit >= 0 else t_max * res
+
+
+@njit(parallel=True, cache=True)
+def _cast_edt(dist, gx, gy, th, t_max, res, out):  # type: ignore[no-untyped-def]
+    h, w = dist.shape
+    near = 3  # cells: this close to an obstacle, traverse cell by cell
+    for i in prange(gx.shape[0]):
+        dx, dy = math.cos(th[i]), math.sin(th[i])
+        t = 0.0
+        result = t_max
+        while t <= t_max:
+            cx, cy = math.floor(gx[i] + t * dx), math.floor(gy[i] + t * dy)
+            if cx < 0 or cy < 0 or cx >= w or cy >= h:
+                break
+            d = dist[cy, cx]
+            if d > near:
+                t += d - 1.5  # the distance to the nearest blocked cell, less a cell diagonal
+                continue
+            hit, t = _traverse(dist, gx[i], gy[i], dx, dy, t, t_max, near + 1)
+            if hit >= 0:
+                result = hit
+                break
+            if hit == -1.0:
+                break
+        out[i] = min(result, t_max) * res
+
+
+def cast_exact(
+    grid: GridMap,
+    x: ArrayLike,
+    y: ArrayLike,
+    theta: ArrayLike,
+    *,
+    max_range: float,
+    threshold: float = 0.65,
+    unknown_blocks: bool = False,
+) -> F64:
+    """Reference ranges by exact grid traversal (Amanatides-Woo)."""
+    b = blocked_cells(grid, threshold=threshold, unknown_blocks=unknown_blocks)
+    gx, gy, th = _map_frame(grid, x, y, theta)
+    out = np.empty(gx.shape[0])
+    _cast_exact((b == 0).astype(np.uint8), gx, gy, th, max_range / grid.resolution, grid.resolution, out)
+    return out
+
+
+@dataclass
+class RayCaster:
+    """A map prepared for fast casting: one byte a cell, 0 where blocked, else the distance
+    to the nearest blocked cell in whole cells (at most 255). One byte keeps a 2000 x 2000
+    map at 4 MB, mostly in cache; flooring keeps every jump safe."""
+
+    grid: GridMap
+    dist: NDArray[np.uint8]
+
+    @classmethod
+    def build(cls, grid: GridMap, *, threshold: float = 0.65, unknown_blocks: bool = False) -> RayCaster:
+        b = blocked_cells(grid, threshold=threshold, unknown_blocks=unknown_blocks)
+        if b.any():
+            edt = ndimage.distance_transform_edt(b == 0)
+            dist = np.minimum(np.floor(edt), 255).astype(np.uint8)
+        else:
+            dist = np.full(b.shape, 255, dtype=np.uint8)
+        return cls(grid, dist)
+
+    def cast(self, x: ArrayLike, y: ArrayLike, theta: ArrayLike, *, max_range: float) -> F64:
+        """Expected ranges of rays from (x, y) at heading theta (broadcast together)."""
+        gx, gy, th = _map_frame(self.grid, x, y, theta)
+        out = np.empty(gx.shape[0])
+        _cast_edt(self.dist, gx, gy, th, max_range / self.grid.resolution, self.grid.resolution, out)
+        return out
+
+    def cast_scan(
+        self,
+        poses: ArrayLike,
+        angles: ArrayLike,
+        *,
+        max_range: float,
+        mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> F64:
+        """(N, B) expected ranges of a scan's beams from N robot poses (laser at ``mount``)."""
+        from pipeline.geometry import compose
+
+        p = compose(np.asarray(poses, dtype=np.float64).reshape(-1, 3), np.asarray(mount))
+        a = np.asarray(angles, dtype=np.float64)
+        th = p[:, 2:3] + a[None, :]
+        xs = np.broadcast_to(p[:, 0:1], th.shape)
+        ys = np.broadcast_to(p[:, 1:2], th.shape)
+        return self.cast(xs, ys, th, max_range=max_range).reshape(th.shape)
