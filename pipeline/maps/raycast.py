@@ -52,7 +52,7 @@ def _map_frame(grid: GridMap, x: ArrayLike, y: ArrayLike, theta: ArrayLike) -> t
 
 
 @njit(inline="always")
-def _traverse(dist, gx, gy, dx, dy, t, t_max, stop_dist):  # type: ignore[no-untyped-def]
+def _traverse(dist, gx, gy, dx, dy, t, t_max, stop_dist):
     """Amanatides-Woo from the point at parameter t (cells) along the ray through ``dist``
     (0 = blocked, else the distance to the nearest blocked cell in whole cells); returns
     (hit parameter, or -1 if it leaves the map / passes t_max; the parameter it stopped at).
@@ -96,14 +96,14 @@ def _traverse(dist, gx, gy, dx, dy, t, t_max, stop_dist):  # type: ignore[no-unt
 
 
 @njit(parallel=True, cache=True)
-def _cast_exact(dist, gx, gy, th, t_max, res, out):  # type: ignore[no-untyped-def]
+def _cast_exact(dist, gx, gy, th, t_max, res, out):
     for i in prange(gx.shape[0]):
         hit, _ = _traverse(dist, gx[i], gy[i], math.cos(th[i]), math.sin(th[i]), 0.0, t_max, 0)
         out[i] = hit * res if hit >= 0 else t_max * res
 
 
 @njit(parallel=True, cache=True)
-def _cast_edt(dist, gx, gy, th, t_max, res, out):  # type: ignore[no-untyped-def]
+def _cast_edt(dist, gx, gy, th, t_max, res, out):
     h, w = dist.shape
     near = 3  # cells: this close to an obstacle, traverse cell by cell
     for i in prange(gx.shape[0]):
