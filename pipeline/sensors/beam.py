@@ -1,0 +1,61 @@
+"""The beam model (Probabilistic Robotics, table 6.1): a mixture of four densities over a
+measured range z given the expected range z* (by ray casting) and the maximum range.
+
+    p_hit    a Gaussian around z*, normalised over [0, z_max]
+    p_short  an exponential, normalised over [0, z*] (unexpected obstacles in front; over
+             [0, max_width] when z* is closer than that)
+    p_max    a point mass at z_max, made a uniform of width ``max_width`` just below it
+    p_rand   uniform over [0, z_max)
+
+Readings at or beyond z_max (and inf) are max-range readings, z = z_max.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import ndtr
+
+from pipeline.sensors.params import BeamParams
+
+F64 = NDArray[np.float64]
+
+
+def beam_components(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: BeamParams) -> tuple[F64, F64, F64, F64]:
+    """(p_hit, p_short, p_max, p_rand) at each (z, z*), before the mixture weights."""
+    z = np.minimum(np.asarray(z, dtype=np.float64), z_max)
+    ze = np.clip(np.asarray(z_exp, dtype=np.float64), 0.0, z_max)
+    s = p.sigma_hit
+    inside = (z >= 0) & (z <= z_max)
+    eta = ndtr((z_max - ze) / s) - ndtr(-ze / s)
+    hit = np.where(inside, np.exp(-0.5 * ((z - ze) / s) ** 2) / (np.sqrt(2 * np.pi) * s * eta), 0.0)
+    lam = p.lambda_short
+    zs = np.maximum(ze, p.max_width)  # z* ~ 0: the short readings' mass sits in [0, max_width]
+    short_norm = -np.expm1(-lam * zs)  # 1 - exp(-lambda z*)
+    short = np.where((z >= 0) & (z <= zs), lam * np.exp(-lam * z) / short_norm, 0.0)
+    mx = np.where((z >= z_max - p.max_width) & (z <= z_max), 1.0 / p.max_width, 0.0)
+    rand = np.where((z >= 0) & (z < z_max), 1.0 / z_max, 0.0)
+    return hit, short, mx, rand
+
+
+def beam_density(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: BeamParams) -> F64:
+    """p(z | z*) of the four-part mixture."""
+    hit, short, mx, rand = beam_components(z, z_exp, z_max, p)
+    return p.z_hit * hit + p.z_short * short + p.z_max * mx + p.z_rand * rand
+
+
+def select_beams(n_beams: int, max_beams: int | None) -> NDArray[np.int64]:
+    """Indices of at most ``max_beams`` beams spread evenly over the scan (all if None)."""
+    if max_beams is None or max_beams >= n_beams:
+        return np.arange(n_beams)
+    return np.unique(np.round(np.linspace(0, n_beams - 1, max_beams)).astype(np.int64))
+
+
+def beam_log_likelihood(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: BeamParams) -> F64:
+    """sum over beams of log p(z | z*): z (B,), z_exp (N, B) -> (N,). NaN readings are skipped."""
+    z = np.asarray(z, dtype=np.float64)
+    ok = ~np.isnan(z)
+    zz = np.where(np.isinf(z) | (z > z_max), z_max, z)[ok]
+    dens = beam_density(zz[None, :], np.asarray(z_exp)[:, ok], z_max, p)
+    with np.errstate(divide="ignore"):
+        return np.log(dens).sum(axis=1)

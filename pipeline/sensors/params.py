@@ -1,0 +1,73 @@
+"""The beam model's intrinsic parameters: the ``[sensor]`` config section's six keys."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from pipeline.errors import BadConfigError
+
+#: Mixture weights must sum to 1 within this.
+SUM_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class BeamParams:
+    """z_hit + z_short + z_max + z_rand = 1; sigma_hit (m) and lambda_short (1/m) > 0.
+
+    ``max_width`` (m) is the width of the max-range reading's point mass (a narrow uniform
+    just below z_max, so that the density over [0, z_max] integrates to 1)."""
+
+    z_hit: float = 0.85
+    z_short: float = 0.05
+    z_max: float = 0.05
+    z_rand: float = 0.05
+    sigma_hit: float = 0.2
+    lambda_short: float = 0.1
+    max_width: float = 0.05
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise BadConfigError(f"sensor.{f.name} = {v!r}: must be a finite number")
+        for k in ("z_hit", "z_short", "z_max", "z_rand"):
+            if getattr(self, k) < 0:
+                raise BadConfigError(f"sensor.{k} = {getattr(self, k)}: weights must be >= 0")
+        total = self.z_hit + self.z_short + self.z_max + self.z_rand
+        if abs(total - 1.0) > SUM_TOLERANCE:
+            raise BadConfigError(
+                f"sensor.z_hit + z_short + z_max + z_rand = {total:.6g}: the weights must sum to 1"
+            )
+        for k in ("sigma_hit", "lambda_short", "max_width"):
+            if not getattr(self, k) > 0:
+                raise BadConfigError(f"sensor.{k} = {getattr(self, k)}: must be > 0")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> BeamParams:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise BadConfigError(f"sensor.{unknown[0]}: unknown key; expected {', '.join(sorted(known))}")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class FieldParams:
+    """The likelihood field's mixture: z_hit N(d; 0, sigma_hit) + z_rand / z_max."""
+
+    z_hit: float = 0.95
+    z_rand: float = 0.05
+    sigma_hit: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.z_hit < 0 or self.z_rand < 0 or abs(self.z_hit + self.z_rand - 1.0) > SUM_TOLERANCE:
+            raise BadConfigError(
+                f"sensor field z_hit = {self.z_hit}, z_rand = {self.z_rand}: must be >= 0 and sum to 1"
+            )
+        if not self.sigma_hit > 0:
+            raise BadConfigError(f"sensor field sigma_hit = {self.sigma_hit}: must be > 0")

@@ -1,0 +1,94 @@
+"""Beam model and likelihood field: normalisation, hand-computed values, bad parameters."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from pipeline.errors import BadConfigError
+from pipeline.sensors.beam import beam_density, beam_log_likelihood, select_beams
+from pipeline.sensors.likelihood_field import LikelihoodField
+from pipeline.sensors.params import BeamParams, FieldParams
+from pipeline.types import GridMap
+
+P = BeamParams(z_hit=0.7, z_short=0.1, z_max=0.1, z_rand=0.1, sigma_hit=0.3, lambda_short=0.5, max_width=0.05)
+
+
+@pytest.mark.parametrize("z_exp", [0.0, 0.05, 1.0, 5.0, 9.9, 10.0, 12.0])
+def test_beam_density_integrates_to_one(z_exp: float) -> None:
+    f = lambda z: float(beam_density(z, z_exp, 10.0, P))  # noqa: E731
+    pts = sorted({0.0, min(z_exp, 10.0), 9.95, 10.0})
+    total = sum(
+        integrate.quad(f, a, b, limit=200)[0] for a, b in zip(pts[:-1], pts[1:], strict=True) if b > a
+    )
+    assert total == pytest.approx(1.0, abs=1e-6)
+
+
+def test_beam_density_by_hand() -> None:
+    # z = 2, z* = 2.5, z_max = 10: hit = N(2; 2.5, 0.3^2) / eta; short = lam e^{-lam 2} / (1 - e^{-lam 2.5}).
+    eta = 0.5 * (math.erf((10 - 2.5) / (0.3 * math.sqrt(2))) - math.erf(-2.5 / (0.3 * math.sqrt(2))))
+    hit = math.exp(-0.5 * (0.5 / 0.3) ** 2) / (math.sqrt(2 * math.pi) * 0.3) / eta
+    short = 0.5 * math.exp(-1.0) / (1 - math.exp(-1.25))
+    expected = 0.7 * hit + 0.1 * short + 0.1 * 0.1
+    assert float(beam_density(2.0, 2.5, 10.0, P)) == pytest.approx(expected, rel=1e-12)
+    # A max-range reading: the point mass (1 / width) plus the hit tail at z_max... and inf reads as z_max.
+    assert float(beam_density(np.inf, 9.0, 10.0, P)) == pytest.approx(float(beam_density(10.0, 9.0, 10.0, P)))
+
+
+def test_scan_log_likelihood_and_subsampling() -> None:
+    z = np.array([1.0, 2.0, np.nan, np.inf])
+    z_exp = np.array([[1.0, 2.0, 3.0, 4.0], [2.0, 2.0, 3.0, 10.0]])
+    ll = beam_log_likelihood(z, z_exp, 10.0, P)
+    manual = [
+        np.log(beam_density(z[[0, 1, 3]].clip(max=10), z_exp[i, [0, 1, 3]], 10.0, P)).sum() for i in range(2)
+    ]
+    np.testing.assert_allclose(ll, manual)
+    assert select_beams(180, 30).tolist()[:3] == [0, 6, 12] and len(select_beams(180, 30)) == 30
+    assert select_beams(10, None).tolist() == list(range(10))
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        ({"z_hit": 0.5}, "must sum to 1"),
+        ({"z_hit": 0.9, "z_rand": -0.05}, "sensor.z_rand = -0.05: weights must be >= 0"),
+        ({"sigma_hit": 0.0}, "sensor.sigma_hit = 0.0: must be > 0"),
+        ({"lambda_short": float("nan")}, "finite"),
+    ],
+)
+def test_bad_beam_parameters(kw: dict[str, float], words: str) -> None:
+    with pytest.raises(BadConfigError, match=words):
+        BeamParams(**kw)
+
+
+def test_unknown_sensor_key() -> None:
+    with pytest.raises(BadConfigError, match="sensor.z_huh: unknown key"):
+        BeamParams.from_dict({"z_huh": 1.0})
+
+
+def test_likelihood_field_by_hand() -> None:
+    occ = np.zeros((20, 20))
+    occ[10, 15] = 1.0  # one obstacle cell, centre (1.55, 1.05) at 0.1 m cells
+    occ[0, 0] = np.nan  # one unknown cell
+    g = GridMap(occ, 0.1)
+    fp = FieldParams(z_hit=0.9, z_rand=0.1, sigma_hit=0.2)
+    lf = LikelihoodField.build(g, fp, z_max=5.0)
+    # A robot at (1.05, 1.05) facing +x; a beam of 0.5 m ends on the obstacle's centre (d = 0).
+    ll = lf.log_likelihood([[1.05, 1.05, 0.0]], [0.5], [0.0])
+    assert ll[0] == pytest.approx(math.log(0.9 / (math.sqrt(2 * math.pi) * 0.2) + 0.1 / 5.0), rel=1e-6)
+    # 0.3 m: the endpoint cell (1.35, 1.05) is 2 cells from the obstacle.
+    d = 0.2
+    ll = lf.log_likelihood([[1.05, 1.05, 0.0]], [0.3], [0.0])
+    assert ll[0] == pytest.approx(
+        math.log(0.9 * math.exp(-0.5 * (d / 0.2) ** 2) / (math.sqrt(2 * math.pi) * 0.2) + 0.02), rel=1e-6
+    )
+    # Max-range and NaN beams are skipped; off the map and unknown cells get the floor.
+    assert lf.log_likelihood([[1.05, 1.05, 0.0]], [5.0, np.nan], [0.0, 0.1])[0] == 0.0
+    assert lf.log_likelihood([[1.05, 1.05, 0.0]], [3.0], [0.0])[0] == pytest.approx(math.log(0.1 / 5.0))
+    assert lf.log_likelihood([[0.05, 0.05, 0.0]], [0.001], [0.0])[0] == pytest.approx(math.log(0.1 / 5.0))
+    # Many poses at once, mount included.
+    many = lf.log_likelihood([[1.05, 1.05, 0.0], [0.55, 1.05, 0.0]], [0.5], [0.0], mount=(0.5, 0.0, 0.0))
+    assert many[1] == pytest.approx(math.log(0.9 / (math.sqrt(2 * math.pi) * 0.2) + 0.02), rel=1e-6)
