@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -22,7 +23,7 @@ def test_beam_density_integrates_to_one(z_exp: float) -> None:
     f = lambda z: float(beam_density(z, z_exp, 10.0, P))  # noqa: E731
     pts = sorted({0.0, min(z_exp, 10.0), 9.95, 10.0})
     total = sum(
-        integrate.quad(f, a, b, limit=200)[0] for a, b in zip(pts[:-1], pts[1:], strict=True) if b > a
+        integrate.quad(f, a, b, limit=200)[0] for a, b in itertools.pairwise(pts) if b > a
     )
     assert total == pytest.approx(1.0, abs=1e-6)
 
@@ -65,7 +66,7 @@ def test_bad_beam_parameters(kw: dict[str, float], words: str) -> None:
 
 
 def test_unknown_sensor_key() -> None:
-    with pytest.raises(BadConfigError, match="sensor.z_huh: unknown key"):
+    with pytest.raises(BadConfigError, match=r"sensor\.z_huh: unknown key"):
         BeamParams.from_dict({"z_huh": 1.0})
 
 
