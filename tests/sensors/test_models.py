@@ -22,9 +22,7 @@ P = BeamParams(z_hit=0.7, z_short=0.1, z_max=0.1, z_rand=0.1, sigma_hit=0.3, lam
 def test_beam_density_integrates_to_one(z_exp: float) -> None:
     f = lambda z: float(beam_density(z, z_exp, 10.0, P))  # noqa: E731
     pts = sorted({0.0, min(z_exp, 10.0), 9.95, 10.0})
-    total = sum(
-        integrate.quad(f, a, b, limit=200)[0] for a, b in itertools.pairwise(pts) if b > a
-    )
+    total = sum(integrate.quad(f, a, b, limit=200)[0] for a, b in itertools.pairwise(pts) if b > a)
     assert total == pytest.approx(1.0, abs=1e-6)
 
 
