@@ -156,7 +156,7 @@ def simulate_log(
     truth, v, w = drive(
         path, np.array([path[0, 0], path[0, 1], heading]), steps=steps, dt=dt, speed=speed, lookahead=0.6
     )
-    t = t0 + dt * np.arange(steps + 1)
+    t = np.asarray(t0 + dt * np.arange(steps + 1), dtype=np.float64)
     # Odometry: true controls plus noise scaled by the true motion.
     true_u = odometry_controls(truth[:-1], truth[1:])
     r1, tr, r2 = true_u[:, 0], true_u[:, 1], true_u[:, 2]

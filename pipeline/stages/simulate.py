@@ -37,7 +37,7 @@ def simulate(
     alpha = (m["alpha1"], m["alpha2"], m["alpha3"], m["alpha4"])
     fmt = output_format(out, format)
     grid = load_map(map_path)
-    data = simulate_log(grid, np.random.default_rng(seed), steps=steps, beam=beam, alpha=alpha)  # type: ignore[arg-type]
+    data = simulate_log(grid, np.random.default_rng(seed), steps=steps, beam=beam, alpha=alpha)
     write_log(data, out, fmt)
     return {
         "map": str(map_path),
