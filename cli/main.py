@@ -8,6 +8,7 @@ from cli.demo import demo
 from cli.logs import convert, info, ingest
 from cli.maps import app as map_app
 from cli.motion import app as motion_app
+from cli.sensor import app as sensor_app
 from cli.simulate import simulate
 
 app = typer.Typer(
@@ -24,6 +25,7 @@ app.command("demo")(demo)
 app.command("simulate")(simulate)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")
+app.add_typer(sensor_app, name="sensor")
 
 
 @app.callback()

@@ -80,3 +80,54 @@ def test_bad_sensor_settings_exit_2(tmp_path: Path) -> None:
     )
     assert r.exit_code == 2 and "sensor.sigma: unknown key" in r.stderr
     assert not (tmp_path / "s.mcap").exists()
+
+
+def test_sensor_fit_finds_the_simulated_parameters(tmp_path: Path) -> None:
+    sets = [
+        "sensor.z_hit=0.7",
+        "sensor.z_short=0.12",
+        "sensor.z_max=0.08",
+        "sensor.z_rand=0.1",
+        "sensor.sigma_hit=0.1",
+    ]
+    args = ["simulate", str(OFFICE_MAP), "-o", str(tmp_path / "s.mcap"), "--seed", "3", "--steps", "300"]
+    assert runner.invoke(app, args + [a for s in sets for a in ("--set", s)]).exit_code == 0
+    ingest(tmp_path / "s.mcap", tmp_path / "run")
+    r = runner.invoke(app, ["sensor", "fit", str(tmp_path / "run"), "--json"])
+    assert r.exit_code == 0, r.output
+    got = json.loads(r.stdout)["sensor"]
+    for k, v in {"z_hit": 0.7, "z_short": 0.12, "z_max": 0.08, "z_rand": 0.1}.items():
+        assert got[k] == pytest.approx(v, abs=0.02), k
+    assert got["sigma_hit"] == pytest.approx(0.1, rel=0.1)
+    # The fitted section is a config the simulator reads back.
+    params = tmp_path / "run" / "sensor" / "params.toml"
+    assert (
+        "[sensor]" in params.read_text()
+        and "z_hit" in (tmp_path / "run" / "sensor" / "nav2_amcl.yaml").read_text()
+    )
+    r = runner.invoke(
+        app,
+        [
+            "simulate",
+            str(OFFICE_MAP),
+            "-o",
+            str(tmp_path / "again.mcap"),
+            "--steps",
+            "20",
+            "--config",
+            str(params),
+            "--json",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["sensor"]["z_hit"] == pytest.approx(got["z_hit"])
+
+
+def test_sensor_fit_needs_a_map_and_poses(tmp_path: Path) -> None:
+    from pipeline.sources.synthetic import box_room_log
+    from pipeline.stages.convert import write_log
+
+    write_log(box_room_log(np.random.default_rng(0), n_scans=20), tmp_path / "b.mcap", "mcap")
+    ingest(tmp_path / "b.mcap", tmp_path / "run")
+    r = runner.invoke(app, ["sensor", "fit", str(tmp_path / "run")])
+    assert r.exit_code == 2 and "map.yaml: no such map file" in r.stderr

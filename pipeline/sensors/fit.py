@@ -1,0 +1,142 @@
+"""Learning sensor-model parameters from scans taken at known poses.
+
+:func:`fit_beam_model` is the EM algorithm of table 6.2 with the mixture weights in the
+E-step's responsibilities (e_hit = eta z_hit p_hit, ...): the book prints them without, which
+is not EM and does not converge to the maximum-likelihood weights. The hit component's M-step
+ignores its truncation to [0, z_max], as the book does (exact when z* is a few sigma inside);
+lambda_short's honours the short readings' truncation to [0, z*], which the book's does not.
+:func:`fit_likelihood_field` maximises the field's likelihood over sigma_hit and z_hit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import optimize
+
+from pipeline.errors import BadInputError
+from pipeline.sensors.beam import beam_components, beam_density
+from pipeline.sensors.params import BeamParams, FieldParams
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BeamFit:
+    params: BeamParams
+    log_likelihood_before: float
+    log_likelihood_after: float
+    iterations: int
+    n_readings: int
+
+
+def _log_likelihood(z: F64, z_exp: F64, z_max: float, p: BeamParams) -> float:
+    with np.errstate(divide="ignore"):
+        return float(np.log(beam_density(z, z_exp, z_max, p)).sum())
+
+
+def fit_beam_model(
+    z: ArrayLike,
+    z_exp: ArrayLike,
+    z_max: float,
+    *,
+    start: BeamParams | None = None,
+    max_iterations: int = 200,
+    tolerance: float = 1e-7,
+) -> BeamFit:
+    """EM for z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short from readings z and
+    their expected ranges z* (flat arrays; readings beyond z_max count as max-range)."""
+    z = np.asarray(z, dtype=np.float64).reshape(-1)
+    ze = np.asarray(z_exp, dtype=np.float64).reshape(-1)
+    ok = ~np.isnan(z) & np.isfinite(ze)
+    z, ze = np.minimum(np.where(np.isinf(z), z_max, z[...]), z_max)[ok], ze[ok]
+    if z.shape[0] < 50:
+        raise BadInputError(
+            None, None, f"only {z.shape[0]} usable readings; the beam model fit needs at least 50"
+        )
+    p = start or BeamParams()
+    ll0 = _log_likelihood(z, ze, z_max, p)
+    ll = ll0
+    it = 0
+    for it in range(1, max_iterations + 1):  # noqa: B007
+        hit, short, mx, rand = beam_components(z, ze, z_max, p)
+        e = np.stack([p.z_hit * hit, p.z_short * short, p.z_max * mx, p.z_rand * rand])
+        total = e.sum(axis=0)
+        total[total <= 0] = 1e-300
+        e /= total
+        w = e.sum(axis=1) / z.shape[0]
+        w = w / w.sum()
+        sh = e[0].sum()
+        sigma = math.sqrt(float((e[0] * (z - ze) ** 2).sum() / sh)) if sh > 0 else p.sigma_hit
+        lam = _lambda_step(e[1], z, np.maximum(ze, p.max_width), p.lambda_short)
+        p = BeamParams(
+            z_hit=float(w[0]),
+            z_short=float(w[1]),
+            z_max=float(w[2]),
+            z_rand=float(1.0 - w[0] - w[1] - w[2]),
+            sigma_hit=max(sigma, 1e-4),
+            lambda_short=max(lam, 1e-4),
+            max_width=p.max_width,
+        )
+        new = _log_likelihood(z, ze, z_max, p)
+        if abs(new - ll) <= tolerance * max(1.0, abs(ll)):
+            ll = new
+            break
+        ll = new
+    return BeamFit(p, ll0, ll, it, int(z.shape[0]))
+
+
+def _lambda_step(e: F64, z: F64, z_exp: F64, current: float) -> float:
+    """The M-step for lambda_short with the exponential truncated to [0, z*], as the model
+    has it (the book's sum e / sum e z is the untruncated one): the root of
+    sum e (1/lambda - z - z* exp(-lambda z*) / (1 - exp(-lambda z*))) = 0."""
+    if e.sum() <= 0:
+        return current
+
+    def score(lam: float) -> float:
+        with np.errstate(over="ignore"):
+            tail = z_exp / np.expm1(lam * z_exp)  # z* e^{-t} / (1 - e^{-t}); 0 where t is large
+        return float((e * (1.0 / lam - z - tail)).sum())
+
+    lo, hi = 1e-6, 1e3
+    if score(lo) <= 0:
+        return lo
+    if score(hi) >= 0:
+        return hi
+    return float(optimize.brentq(score, lo, hi, xtol=1e-10))
+
+
+@dataclass(frozen=True)
+class FieldFit:
+    params: FieldParams
+    log_likelihood: float
+    n_endpoints: int
+
+
+def fit_likelihood_field(distances: ArrayLike, z_max: float) -> FieldFit:
+    """sigma_hit and z_hit (z_rand = 1 - z_hit) maximising sum log(z_hit N(d; 0, s) + z_rand / z_max)
+    over endpoint-to-obstacle distances d (of the non-max-range beams)."""
+    d = np.asarray(distances, dtype=np.float64).reshape(-1)
+    d = d[np.isfinite(d)]
+    if d.shape[0] < 50:
+        raise BadInputError(
+            None, None, f"only {d.shape[0]} usable endpoints; the field fit needs at least 50"
+        )
+
+    def nll(x: F64) -> float:
+        s, zh = math.exp(x[0]), 1.0 / (1.0 + math.exp(-x[1]))
+        p = zh * np.exp(-0.5 * (d / s) ** 2) / (math.sqrt(2 * math.pi) * s) + (1 - zh) / z_max
+        return -float(np.log(p).sum())
+
+    s0 = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))), 1e-3)
+    res = optimize.minimize(
+        nll,
+        [math.log(s0), 2.0],
+        method="Nelder-Mead",
+        options={"xatol": 1e-7, "fatol": 1e-9, "maxiter": 2000},
+    )
+    s, zh = math.exp(res.x[0]), 1.0 / (1.0 + math.exp(-res.x[1]))
+    return FieldFit(FieldParams(z_hit=zh, z_rand=1.0 - zh, sigma_hit=s), -float(res.fun), int(d.shape[0]))

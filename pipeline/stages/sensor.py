@@ -1,0 +1,166 @@
+"""``bayeslog sensor fit``: the beam model's and the likelihood field's parameters from the
+run's scans at known poses, into RUN/sensor/."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.errors import BadInputError
+from pipeline.geometry import compose, interpolate_poses
+from pipeline.maps.grid import world_to_cell
+from pipeline.maps.raycast import RayCaster
+from pipeline.sensors.beam import select_beams
+from pipeline.sensors.fit import BeamFit, FieldFit, fit_beam_model, fit_likelihood_field
+from pipeline.sensors.likelihood_field import LikelihoodField
+from pipeline.sensors.params import FieldParams
+from pipeline.stages.map import run_map
+from pipeline.store import load_ingest, read_tum, stage_dir, write_json
+
+
+def scan_poses(run: Path, poses: str, t: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
+    """Robot poses at the scans: the run's reference (``reference``) or a TUM file."""
+    if poses == "reference":
+        if ref is None:
+            raise BadInputError(
+                run / "ingest", None, "the run has no reference poses; give a TUM file with --poses"
+            )
+        return ref
+    if poses == "odometry":
+        raise BadInputError(
+            None, "--poses odometry", "odometry is not in the map's frame; give reference poses"
+        )
+    traj = read_tum(Path(poses))
+    return interpolate_poses(traj.t, traj.xyt, t)[0]
+
+
+def fit_sensor(
+    run: Path, *, poses: str = "reference", max_beams: int = 60, max_readings: int = 200_000
+) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    data = load_ingest(run)
+    s = data.scans
+    if s is None:
+        raise BadInputError(run / "ingest", None, "the run has no scans")
+    grid = run_map(run)
+    ref = (
+        np.column_stack([data.reference.x, data.reference.y, data.reference.theta])
+        if data.reference is not None
+        else None
+    )
+    at = scan_poses(
+        run, poses, s.t, None if ref is None else interpolate_poses(data.reference.t, ref, s.t)[0]
+    )  # type: ignore[union-attr]
+    ok = np.isfinite(at).all(axis=1)
+    beams = select_beams(s.n_beams, max_beams)
+    rows = np.flatnonzero(ok)
+    per_scan = max(1, beams.shape[0])
+    if rows.shape[0] * per_scan > max_readings:
+        rows = rows[np.linspace(0, rows.shape[0] - 1, max_readings // per_scan).astype(int)]
+    if rows.shape[0] == 0:
+        raise BadInputError(run / "ingest", None, "no scan has a pose to fit at")
+    caster = RayCaster.build(grid)
+    z = s.ranges[np.ix_(rows, beams)].astype(np.float64)
+    z_exp = caster.cast_scan(at[rows], s.angles[beams], max_range=s.range_max, mount=s.mount)
+    beam_fit = fit_beam_model(z, z_exp, s.range_max)
+    field_fit = _fit_field(grid, at[rows], z, s.angles[beams], s.mount, s.range_max)
+    result = _result(beam_fit, field_fit, poses, rows.shape[0], beams.shape[0])
+    with stage_dir(run, "sensor") as folder:
+        (folder / "params.toml").write_text(params_toml(result))
+        (folder / "nav2_amcl.yaml").write_text(nav2_yaml(result))
+        write_json(
+            folder / "meta.json",
+            {
+                "stage": "sensor fit",
+                "version": __version__,
+                **result,
+                "timings": {"total_s": time.perf_counter() - t0},
+            },
+        )
+    return result
+
+
+def _fit_field(
+    grid: Any,
+    poses: np.ndarray,
+    z: np.ndarray,
+    angles: np.ndarray,
+    mount: tuple[float, float, float],
+    z_max: float,
+) -> FieldFit:
+    lf = LikelihoodField.build(grid, FieldParams(), z_max=z_max)
+    lp = compose(poses, np.asarray(mount))
+    th = lp[:, 2:3] + angles[None, :]
+    use = np.isfinite(z) & (z < z_max)
+    ex, ey = lp[:, 0:1] + z * np.cos(th), lp[:, 1:2] + z * np.sin(th)
+    r, c = world_to_cell(grid, np.stack([ex[use], ey[use]], axis=-1))
+    inside = (r >= 0) & (c >= 0) & (r < grid.height) & (c < grid.width)
+    d = lf.distance[r[inside], c[inside]]
+    return fit_likelihood_field(d, z_max)
+
+
+def _result(b: BeamFit, f: FieldFit, poses: str, n_scans: int, n_beams: int) -> dict[str, Any]:
+    p = b.params
+    return {
+        "sensor": {
+            k: getattr(p, k) for k in ("z_hit", "z_short", "z_max", "z_rand", "sigma_hit", "lambda_short")
+        },
+        "likelihood_field": {
+            "z_hit": f.params.z_hit,
+            "z_rand": f.params.z_rand,
+            "sigma_hit": f.params.sigma_hit,
+        },
+        "log_likelihood": {
+            "before": b.log_likelihood_before,
+            "after": b.log_likelihood_after,
+            "field": f.log_likelihood,
+        },
+        "iterations": b.iterations,
+        "readings": b.n_readings,
+        "scans": n_scans,
+        "beams_per_scan": n_beams,
+        "poses": poses,
+    }
+
+
+def params_toml(result: dict[str, Any]) -> str:
+    s, f = result["sensor"], result["likelihood_field"]
+    lines = ["# Beam model fitted by bayeslog sensor fit (EM, Probabilistic Robotics table 6.2).", "[sensor]"]
+    lines += [f"{k} = {v!r}" for k, v in s.items()]
+    lines += [
+        "",
+        "# The likelihood field's mixture, fitted by maximum likelihood.",
+        "[sensor.likelihood_field]",
+    ]
+    lines += [f"{k} = {v!r}" for k, v in f.items()]
+    ll = result["log_likelihood"]
+    lines += [
+        "",
+        "[sensor.fit]",
+        f"log_likelihood_before = {ll['before']!r}",
+        f"log_likelihood_after = {ll['after']!r}",
+        f"readings = {result['readings']}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def nav2_yaml(result: dict[str, Any]) -> str:
+    """A nav2_amcl parameter block, ready to paste."""
+    s = result["sensor"]
+    f = result["likelihood_field"]
+    return (
+        "# Fitted by bayeslog sensor fit. Beam model parameters for laser_model_type: beam;\n"
+        "# for likelihood_field use the z_hit / z_rand / sigma_hit of the field fit below.\n"
+        'amcl:\n  ros__parameters:\n    laser_model_type: "beam"\n'
+        + "".join(f"    {k}: {v:.6g}\n" for k, v in s.items())
+        + f"    # likelihood_field: z_hit {f['z_hit']:.6g}, z_rand {f['z_rand']:.6g}, sigma_hit {f['sigma_hit']:.6g}\n"
+    )
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}" if math.isfinite(v) else str(v)
