@@ -49,29 +49,30 @@ def fit_beam_model(
 ) -> BeamFit:
     """EM for z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short from readings z and
     their expected ranges z* (flat arrays; readings beyond z_max count as max-range)."""
-    z = np.asarray(z, dtype=np.float64).reshape(-1)
-    ze = np.asarray(z_exp, dtype=np.float64).reshape(-1)
-    ok = ~np.isnan(z) & np.isfinite(ze)
-    z, ze = np.minimum(np.where(np.isinf(z), z_max, z[...]), z_max)[ok], ze[ok]
-    if z.shape[0] < 50:
+    z_all = np.asarray(z, dtype=np.float64).reshape(-1)
+    ze_all = np.asarray(z_exp, dtype=np.float64).reshape(-1)
+    ok = ~np.isnan(z_all) & np.isfinite(ze_all)
+    zr: F64 = np.minimum(np.where(np.isinf(z_all), z_max, z_all), z_max)[ok]
+    ze: F64 = ze_all[ok]
+    if zr.shape[0] < 50:
         raise BadInputError(
-            None, None, f"only {z.shape[0]} usable readings; the beam model fit needs at least 50"
+            None, None, f"only {zr.shape[0]} usable readings; the beam model fit needs at least 50"
         )
     p = start or BeamParams()
-    ll0 = _log_likelihood(z, ze, z_max, p)
+    ll0 = _log_likelihood(zr, ze, z_max, p)
     ll = ll0
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007
-        hit, short, mx, rand = beam_components(z, ze, z_max, p)
+        hit, short, mx, rand = beam_components(zr, ze, z_max, p)
         e = np.stack([p.z_hit * hit, p.z_short * short, p.z_max * mx, p.z_rand * rand])
         total = e.sum(axis=0)
         total[total <= 0] = 1e-300
         e /= total
-        w = e.sum(axis=1) / z.shape[0]
+        w = e.sum(axis=1) / zr.shape[0]
         w = w / w.sum()
         sh = e[0].sum()
-        sigma = math.sqrt(float((e[0] * (z - ze) ** 2).sum() / sh)) if sh > 0 else p.sigma_hit
-        lam = _lambda_step(e[1], z, np.maximum(ze, p.max_width), p.lambda_short)
+        sigma = math.sqrt(float((e[0] * (zr - ze) ** 2).sum() / sh)) if sh > 0 else p.sigma_hit
+        lam = _lambda_step(e[1], zr, np.maximum(ze, p.max_width), p.lambda_short)
         p = BeamParams(
             z_hit=float(w[0]),
             z_short=float(w[1]),
@@ -81,12 +82,12 @@ def fit_beam_model(
             lambda_short=max(lam, 1e-4),
             max_width=p.max_width,
         )
-        new = _log_likelihood(z, ze, z_max, p)
+        new = _log_likelihood(zr, ze, z_max, p)
         if abs(new - ll) <= tolerance * max(1.0, abs(ll)):
             ll = new
             break
         ll = new
-    return BeamFit(p, ll0, ll, it, int(z.shape[0]))
+    return BeamFit(p, ll0, ll, it, int(zr.shape[0]))
 
 
 def _lambda_step(e: F64, z: F64, z_exp: F64, current: float) -> float:
@@ -119,8 +120,8 @@ class FieldFit:
 def fit_likelihood_field(distances: ArrayLike, z_max: float) -> FieldFit:
     """sigma_hit and z_hit (z_rand = 1 - z_hit) maximising sum log(z_hit N(d; 0, s) + z_rand / z_max)
     over endpoint-to-obstacle distances d (of the non-max-range beams)."""
-    d = np.asarray(distances, dtype=np.float64).reshape(-1)
-    d = d[np.isfinite(d)]
+    d_all = np.asarray(distances, dtype=np.float64).reshape(-1)
+    d: F64 = d_all[np.isfinite(d_all)]
     if d.shape[0] < 50:
         raise BadInputError(
             None, None, f"only {d.shape[0]} usable endpoints; the field fit needs at least 50"

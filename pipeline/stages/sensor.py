@@ -48,14 +48,10 @@ def fit_sensor(
     if s is None:
         raise BadInputError(run / "ingest", None, "the run has no scans")
     grid = run_map(run)
-    ref = (
-        np.column_stack([data.reference.x, data.reference.y, data.reference.theta])
-        if data.reference is not None
-        else None
-    )
-    at = scan_poses(
-        run, poses, s.t, None if ref is None else interpolate_poses(data.reference.t, ref, s.t)[0]
-    )  # type: ignore[union-attr]
+    ref_at_scans = None
+    if data.reference is not None:
+        ref_at_scans = interpolate_poses(data.reference.t, data.reference.xyt, s.t)[0]
+    at = scan_poses(run, poses, s.t, ref_at_scans)
     ok = np.isfinite(at).all(axis=1)
     beams = select_beams(s.n_beams, max_beams)
     rows = np.flatnonzero(ok)
