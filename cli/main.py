@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from cli.demo import demo
+from cli.likelihood import likelihood
 from cli.logs import convert, info, ingest
 from cli.maps import app as map_app
 from cli.motion import app as motion_app
@@ -23,6 +24,7 @@ app.command("ingest")(ingest)
 app.command("convert")(convert)
 app.command("demo")(demo)
 app.command("simulate")(simulate)
+app.command("likelihood")(likelihood)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")
 app.add_typer(sensor_app, name="sensor")

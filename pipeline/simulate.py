@@ -135,8 +135,8 @@ def simulate_log(
     speed: float = 0.4,
     beam: BeamParams | None = None,
     alpha: tuple[float, float, float, float] = (0.05, 0.01, 0.02, 0.01),
-    n_beams: int = 181,
-    fov: float = math.pi,
+    n_beams: int = 360,
+    fov: float = 2 * math.pi * 359 / 360,
     max_range: float = 8.0,
     mount: tuple[float, float, float] = (0.1, 0.0, 0.0),
     clearance: float = 0.35,
@@ -168,7 +168,7 @@ def simulate_log(
         ]
     )
     odom = integrate_odometry(np.zeros(3), noisy)
-    angles = np.linspace(-fov / 2, fov / 2, n_beams)
+    angles = np.linspace(-fov / 2, fov / 2, n_beams)  # default: a 360-degree scanner, 1 degree apart
     caster = RayCaster.build(grid)
     z_exp = caster.cast_scan(truth, angles, max_range=max_range, mount=mount)
     ranges = sample_beam_readings(z_exp, max_range, beam, rng)

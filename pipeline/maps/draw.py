@@ -43,11 +43,22 @@ def office_floor(
     for frac in (0.25, 0.5, 0.75):
         vwall(frac * width, 0.0, yc0)
         vwall(frac * width + 0.9 if frac == 0.5 else frac * width, yc1, height)
-    # Furniture: pillars in the corridor, a table and a cupboard in rooms.
+    # Furniture, different in every room so that no two places look alike: pillars in the
+    # corridor, tables, cupboards, an L-shaped desk, a round-ish column.
     for x in (0.3, 0.62):
         box(x * width, 0.49 * height, x * width + 0.3, 0.49 * height + 0.3)
     box(0.06 * width, 0.1 * height, 0.06 * width + 1.2, 0.1 * height + 0.6)
     box(0.8 * width, 0.75 * height, 0.8 * width + 0.4, 0.75 * height + 1.5)
+    box(0.33 * width, 0.08 * height, 0.33 * width + 0.5, 0.08 * height + 0.5)
+    box(0.33 * width, 0.22 * height, 0.33 * width + 1.6, 0.22 * height + 0.25)
+    box(0.56 * width, 0.3 * height, 0.56 * width + 0.25, 0.3 * height + 1.2)
+    box(0.6 * width, 0.05 * height, 0.6 * width + 1.4, 0.05 * height + 0.2)
+    box(0.85 * width, 0.15 * height, 0.85 * width + 0.8, 0.15 * height + 0.8)
+    box(0.1 * width, 0.7 * height, 0.1 * width + 0.3, 0.7 * height + 2.0)
+    box(0.1 * width, 0.7 * height, 0.1 * width + 1.5, 0.7 * height + 0.3)
+    box(0.4 * width, 0.85 * height, 0.4 * width + 0.6, 0.85 * height + 0.6)
+    box(0.6 * width, 0.68 * height, 0.6 * width + 1.0, 0.68 * height + 0.4)
+    box(0.92 * width, 0.45 * height, 0.92 * width + 0.6, 0.45 * height + 0.2)
     return GridMap(occ, resolution, (0.0, 0.0, 0.0))
 
 

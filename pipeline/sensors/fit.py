@@ -61,6 +61,7 @@ def fit_beam_model(
     p = start or BeamParams()
     ll0 = _log_likelihood(zr, ze, z_max, p)
     ll = ll0
+    best, best_ll = p, ll0  # the hit M-step ignores truncation: keep the best, not the last
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007
         hit, short, mx, rand = beam_components(zr, ze, z_max, p)
@@ -83,11 +84,12 @@ def fit_beam_model(
             max_width=p.max_width,
         )
         new = _log_likelihood(zr, ze, z_max, p)
+        if new > best_ll:
+            best, best_ll = p, new
         if abs(new - ll) <= tolerance * max(1.0, abs(ll)):
-            ll = new
             break
         ll = new
-    return BeamFit(p, ll0, ll, it, int(zr.shape[0]))
+    return BeamFit(best, ll0, best_ll, it, int(zr.shape[0]))
 
 
 def _lambda_step(e: F64, z: F64, z_exp: F64, current: float) -> float:

@@ -1,7 +1,10 @@
 """The likelihood field (Probabilistic Robotics, table 6.3): a scan endpoint's likelihood is
 z_hit N(d; 0, sigma_hit) + z_rand / z_max, d the distance from the endpoint to the nearest
 occupied cell (scipy's Euclidean distance transform). Max-range beams are skipped; endpoints
-outside the map or in unknown cells get ``outside`` (by default the z_rand / z_max floor)."""
+in unknown cells, or farther than ``margin`` outside the map, get ``outside`` (by default the
+z_rand / z_max floor). Within the margin the field goes on: the map's edge is where the
+drawing stops, not a wall, and a reading a little beyond a wall on the edge is as likely as
+one a little beyond any other wall."""
 
 from __future__ import annotations
 
@@ -25,10 +28,11 @@ class LikelihoodField:
     """log p per cell of the grid (float32), and the map geometry to index it."""
 
     grid: GridMap
-    log_p: NDArray[np.float32]
-    distance: NDArray[np.float32]  # metres to the nearest occupied cell
+    log_p: NDArray[np.float32]  # over the map padded by ``pad`` cells on every side
+    distance: NDArray[np.float32]  # metres to the nearest occupied cell, same padded shape
     outside: float  # log-likelihood of an endpoint off the map or in unknown space
     z_max: float
+    pad: int = 0
 
     @classmethod
     def build(
@@ -39,8 +43,10 @@ class LikelihoodField:
         z_max: float,
         occupied: float = 0.65,
         outside: float | None = None,
+        margin: float = 1.0,
     ) -> LikelihoodField:
-        occ = occupied_mask(grid, occupied)
+        pad = max(0, math.ceil(margin / grid.resolution))
+        occ = np.pad(occupied_mask(grid, occupied), pad, constant_values=False)
         if occ.any():
             d = ndimage.distance_transform_edt(~occ) * grid.resolution
         else:
@@ -50,8 +56,18 @@ class LikelihoodField:
         log_p = np.log(p)
         floor = math.log(params.z_rand / z_max) if params.z_rand > 0 else -50.0
         out = floor if outside is None else outside
-        log_p[~np.isfinite(grid.occupancy)] = out
-        return cls(grid, log_p.astype(np.float32), d.astype(np.float32), float(out), z_max)
+        unknown = np.pad(~np.isfinite(grid.occupancy), pad, constant_values=False)
+        log_p[unknown] = out
+        return cls(grid, log_p.astype(np.float32), d.astype(np.float32), float(out), z_max, pad)
+
+    def cell_distance(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> F64:
+        """Distances (m) at grid cells (the map's own indices; NaN beyond the padding)."""
+        r, c = rows + self.pad, cols + self.pad
+        h, w = self.distance.shape
+        inside = (r >= 0) & (c >= 0) & (r < h) & (c < w)
+        out = np.full(r.shape, np.nan)
+        out[inside] = self.distance[r[inside], c[inside]]
+        return out
 
     def log_likelihood(
         self,
@@ -69,6 +85,9 @@ class LikelihoodField:
         x = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 3))
         out = np.empty(x.shape[0])
         ox, oy, oyaw = self.grid.origin
+        # The padded field's origin: ``pad`` cells before the map's, along the map's axes.
+        off = self.pad * self.grid.resolution
+        ox, oy = ox - off * (math.cos(oyaw) - math.sin(oyaw)), oy - off * (math.sin(oyaw) + math.cos(oyaw))
         _field_kernel(
             self.log_p,
             x,

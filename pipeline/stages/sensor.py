@@ -95,9 +95,7 @@ def _fit_field(
     use = np.isfinite(z) & (z < z_max)
     ex, ey = lp[:, 0:1] + z * np.cos(th), lp[:, 1:2] + z * np.sin(th)
     r, c = world_to_cell(grid, np.stack([ex[use], ey[use]], axis=-1))
-    inside = (r >= 0) & (c >= 0) & (r < grid.height) & (c < grid.width)
-    d = lf.distance[r[inside], c[inside]]
-    return fit_likelihood_field(d, z_max)
+    return fit_likelihood_field(lf.cell_distance(r, c), z_max)
 
 
 def _result(b: BeamFit, f: FieldFit, poses: str, n_scans: int, n_beams: int) -> dict[str, Any]:

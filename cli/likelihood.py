@@ -1,0 +1,39 @@
+"""``bayeslog likelihood``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cli.common import emit_json, handle_errors
+
+
+@handle_errors
+def likelihood(
+    run: Annotated[Path, typer.Argument(help="A run with a map and scans.")],
+    scan: Annotated[
+        list[int] | None, typer.Option("--scan", help="Scan index (repeatable); default the first.")
+    ] = None,
+    model: Annotated[
+        str, typer.Option("--model", help="field (likelihood field) or beam (ray casting; slower).")
+    ] = "field",
+    headings: Annotated[
+        int, typer.Option("--headings", help="Headings tried per cell; the best is kept.")
+    ] = 72,
+    max_beams: Annotated[int, typer.Option("--max-beams", help="Beams used per scan.")] = 60,
+    json_out: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Write the map's likelihood field and, per scan, log P(z | x, y, theta*, m) over the free cells."""
+    from pipeline.stages.likelihood import likelihood_maps
+
+    meta = likelihood_maps(run, scans=scan, model=model, headings=headings, max_beams=max_beams)
+    if json_out:
+        emit_json(meta)
+        return
+    for s in meta["scans"]:
+        x, y, th = s["best_pose"]
+        extra = f"; {s['error_m']:.2f} m from the reference" if "error_m" in s else ""
+        typer.echo(f"scan {s['scan']}: most likely at ({x:.2f}, {y:.2f}, {th * 57.29578:.0f} deg){extra}")
+    typer.echo(f"wrote {run / 'likelihood'}/", err=True)

@@ -1,0 +1,52 @@
+"""Grids as PNG pictures (Pillow): maps and likelihood maps, oriented as the map is seen
+from above (the grid's row 0, the bottom, at the bottom of the picture)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def _hot(v: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """Black -> red -> yellow -> white for v in [0, 1]."""
+    r = np.clip(3 * v, 0, 1)
+    g = np.clip(3 * v - 1, 0, 1)
+    b = np.clip(3 * v - 2, 0, 1)
+    return (np.stack([r, g, b], axis=-1) * 255).astype(np.uint8)
+
+
+def save_heat_png(
+    values: NDArray[np.floating],
+    path: Path,
+    *,
+    background: NDArray[np.bool_] | None = None,
+    span: float | None = None,
+) -> None:
+    """NaN cells grey (dark where ``background`` is set, e.g. walls), the rest a heat scale
+    up to the largest finite value, from the smallest or from ``span`` below the largest (for
+    log-likelihoods: the values a posterior could tell apart); written to a temporary name."""
+    from PIL import Image
+
+    v = np.asarray(values, dtype=np.float64)
+    finite = np.isfinite(v)
+    img = np.full((*v.shape, 3), 128, dtype=np.uint8)
+    if background is not None:
+        img[background] = 40
+    if finite.any():
+        lo, hi = np.min(v[finite]), np.max(v[finite])
+        if span is not None:
+            lo = max(lo, hi - span)
+        scaled = np.clip((v - lo) / (hi - lo), 0, 1) if hi > lo else np.ones_like(v)
+        img[finite] = _hot(scaled[finite])
+    tmp = path.with_name(path.name + ".tmp.png")
+    Image.fromarray(np.flipud(img)).save(tmp)
+    os.replace(tmp, path)
+
+
+def save_npy(array: NDArray[np.floating], path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp.npy")
+    np.save(tmp, array)
+    os.replace(tmp, path)

@@ -1,0 +1,159 @@
+"""``bayeslog likelihood``: where in the map could this scan have been taken?
+
+RUN/likelihood/field.npy|png is the likelihood field of the map (log p of an endpoint per
+cell). For each chosen scan, scan_NNNNN.npy|png holds log P(z | x, y, theta*, m) over every
+confidently free cell, theta* the best of ``headings`` headings: the sensor model alone, the
+measurement update a Bayes filter would make from a uniform prior.
+"""
+
+from __future__ import annotations
+
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.errors import BadConfigError, BadInputError
+from pipeline.maps.grid import cell_centres, free_mask, occupied_mask
+from pipeline.maps.image import save_heat_png, save_npy
+from pipeline.maps.raycast import RayCaster
+from pipeline.sensors.beam import beam_log_likelihood, select_beams
+from pipeline.sensors.likelihood_field import LikelihoodField
+from pipeline.sensors.params import BeamParams, FieldParams
+from pipeline.stages.map import run_map
+from pipeline.store import load_ingest, stage_dir, write_json
+from pipeline.types import GridMap, Scans
+
+MODELS = ("field", "beam")
+#: The pictures show log-likelihoods down to this far below the best (nats); lower is black.
+PNG_SPAN = 60.0
+
+
+def _fitted(run: Path) -> dict[str, Any]:
+    path = run / "sensor" / "params.toml"
+    if not path.exists():
+        return {}
+    try:
+        return dict(tomllib.loads(path.read_text()).get("sensor", {}))
+    except tomllib.TOMLDecodeError as err:
+        raise BadInputError(path, None, f"not valid TOML: {err}") from None
+
+
+def scan_likelihood(
+    grid: GridMap,
+    scans: Scans,
+    i: int,
+    *,
+    model: str,
+    headings: int,
+    max_beams: int,
+    field: LikelihoodField | None = None,
+    beam: BeamParams | None = None,
+    free_cells: np.ndarray | None = None,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """(log-likelihood map over the grid, NaN off free space; where its maximum is)."""
+    free = free_mask(grid) if free_cells is None else free_cells
+    rc = np.argwhere(free)
+    xy = cell_centres(grid, rc[:, 0], rc[:, 1])
+    beams = select_beams(scans.n_beams, max_beams)
+    z, a = scans.ranges[i, beams].astype(np.float64), scans.angles[beams]
+    best = np.full(rc.shape[0], -np.inf)
+    best_th = np.zeros(rc.shape[0])
+    caster = RayCaster.build(grid) if model == "beam" else None
+    for th in np.linspace(-np.pi, np.pi, headings, endpoint=False):
+        poses = np.column_stack([xy, np.full(rc.shape[0], th)])
+        if model == "field":
+            assert field is not None
+            ll = field.log_likelihood(poses, z, a, mount=scans.mount, range_min=scans.range_min)
+        else:
+            assert caster is not None and beam is not None
+            z_exp = caster.cast_scan(poses, a, max_range=scans.range_max, mount=scans.mount)
+            ll = beam_log_likelihood(z, z_exp, scans.range_max, beam)
+        better = ll > best
+        best[better], best_th[better] = ll[better], th
+    out = np.full(grid.occupancy.shape, np.nan, dtype=np.float32)
+    out[rc[:, 0], rc[:, 1]] = best
+    k = int(np.argmax(best))
+    return out, {
+        "scan": i,
+        "t": float(scans.t[i]),
+        "max_log_likelihood": float(best[k]),
+        "best_pose": [float(xy[k, 0]), float(xy[k, 1]), float(best_th[k])],
+        "best_cell": [int(rc[k, 0]), int(rc[k, 1])],
+        "cells": int(rc.shape[0]),
+    }
+
+
+def likelihood_maps(
+    run: Path,
+    *,
+    scans: list[int] | None = None,
+    model: str = "field",
+    headings: int = 72,
+    max_beams: int = 60,
+) -> dict[str, Any]:
+    if model not in MODELS:
+        raise BadConfigError(f"--model {model}: expected one of {', '.join(MODELS)}")
+    if headings < 1:
+        raise BadConfigError(f"--headings {headings}: must be at least 1")
+    t0 = time.perf_counter()
+    grid = run_map(run)
+    data = load_ingest(run)
+    s = data.scans
+    if s is None:
+        raise BadInputError(run / "ingest", None, "the run has no scans")
+    chosen = scans if scans else [0]
+    for i in chosen:
+        if not 0 <= i < len(s):
+            raise BadConfigError(f"--scan {i}: the run has scans 0..{len(s) - 1}")
+    fitted = _fitted(run)
+    ff = fitted.get("likelihood_field", {})
+    field = LikelihoodField.build(grid, FieldParams(**ff) if ff else FieldParams(), z_max=s.range_max)
+    beam = (
+        BeamParams.from_dict({k: v for k, v in fitted.items() if not isinstance(v, dict)})
+        if fitted
+        else BeamParams()
+    )
+    free = free_mask(grid)
+    results = []
+    with stage_dir(run, "likelihood") as folder:
+        inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
+        save_npy(inner, folder / "field.npy")
+        save_heat_png(np.where(np.isfinite(grid.occupancy), inner, np.nan), folder / "field.png")
+        for i in chosen:
+            lmap, info = scan_likelihood(
+                grid,
+                s,
+                i,
+                model=model,
+                headings=headings,
+                max_beams=max_beams,
+                field=field,
+                beam=beam,
+                free_cells=free,
+            )
+            save_npy(lmap, folder / f"scan_{i:05d}.npy")
+            save_heat_png(lmap, folder / f"scan_{i:05d}.png", background=occupied_mask(grid), span=PNG_SPAN)
+            if data.reference is not None:
+                from pipeline.geometry import interpolate_poses
+
+                ref, ok = interpolate_poses(data.reference.t, data.reference.xyt, s.t[i : i + 1])
+                if ok[0]:
+                    info["reference_pose"] = [float(v) for v in ref[0]]
+                    info["error_m"] = float(np.hypot(*(np.asarray(info["best_pose"][:2]) - ref[0, :2])))
+            results.append(info)
+        meta = {
+            "stage": "likelihood",
+            "version": __version__,
+            "model": model,
+            "headings": headings,
+            "max_beams": max_beams,
+            "sensor": beam.to_dict() if model == "beam" else ff or FieldParams().__dict__,
+            "scans": results,
+            "timings": {"total_s": time.perf_counter() - t0},
+        }
+        write_json(folder / "meta.json", meta)
+    return meta

@@ -1,0 +1,50 @@
+"""Likelihood maps: where a simulated scan could have been taken."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.maps.draw import office_floor
+from pipeline.simulate import simulate_log
+from pipeline.stages.convert import write_log
+from pipeline.stages.ingest import ingest
+
+runner = CliRunner()
+
+
+def test_the_true_pose_is_at_the_maximum(tmp_path: Path) -> None:
+    g = office_floor(resolution=0.1)
+    write_log(simulate_log(g, np.random.default_rng(5), steps=200), tmp_path / "s.mcap", "mcap")
+    ingest(tmp_path / "s.mcap", tmp_path / "run")
+    args = ["likelihood", str(tmp_path / "run"), "--max-beams", "120", "--json"]
+    for i in range(10, 200, 20):
+        args += ["--scan", str(i)]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    errors = np.array([s["error_m"] for s in json.loads(r.stdout)["scans"]])
+    # A single scan can be ambiguous between rooms that look alike; measured here 8 of these
+    # 10 scans have their true pose within two cells of the maximum, the other two > 10 m away.
+    assert (errors <= 2 * g.resolution).sum() >= 8
+    folder = tmp_path / "run" / "likelihood"
+    lmap = np.load(folder / "scan_00010.npy")
+    assert lmap.shape == g.occupancy.shape and np.isnan(lmap[g.occupancy == 1]).all()
+    assert (folder / "scan_00010.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    field = np.load(folder / "field.npy")
+    assert field.shape == g.occupancy.shape and field[g.occupancy == 1].max() == field.max()
+
+
+def test_bad_scan_index_exits_2(tmp_path: Path) -> None:
+    write_log(
+        simulate_log(office_floor(resolution=0.1), np.random.default_rng(0), steps=10),
+        tmp_path / "s.mcap",
+        "mcap",
+    )
+    ingest(tmp_path / "s.mcap", tmp_path / "run")
+    r = runner.invoke(app, ["likelihood", str(tmp_path / "run"), "--scan", "99"])
+    assert r.exit_code == 2 and "--scan 99: the run has scans 0..10" in r.stderr
+    assert not (tmp_path / "run" / "likelihood").exists()
