@@ -38,3 +38,33 @@ def load(
         f"{c['occupied']} occupied, {c['free']} free, {c['unknown']} unknown -> {run / 'map'}",
         err=True,
     )
+
+
+@app.command("build")
+@handle_errors
+def build(
+    run: Annotated[Path, typer.Argument(help="A run with scans and poses.")],
+    poses: Annotated[
+        str, typer.Option("--poses", help="reference (the run's), odometry, or a TUM file.")
+    ] = "reference",
+    resolution: Annotated[float, typer.Option("--resolution", help="Cell size [m].")] = 0.05,
+    clear_range: Annotated[
+        float | None, typer.Option("--clear-range", help="How far beams clear free space [m] (default 5).")
+    ] = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the map's size, counts and endpoint agreement.")
+    ] = False,
+) -> None:
+    """Occupancy grid mapping with known poses (log-odds, inverse sensor model) into RUN/map/."""
+    from pipeline.stages.map import build_into_run
+
+    meta = build_into_run(run, poses=poses, resolution=resolution, clear_range=clear_range)
+    if json_out:
+        emit_json(meta)
+        return
+    c = meta["counts"]
+    typer.echo(
+        f"built {c['width']} x {c['height']} cells of {c['resolution']} m from {meta['scans_used']} scans at {poses} poses; "
+        f"{meta['endpoint_agreement']:.1%} of endpoints within 10 cm of an occupied cell -> {run / 'map'}",
+        err=True,
+    )

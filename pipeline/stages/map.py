@@ -46,3 +46,56 @@ def load_into_run(map_path: Path, run: Path) -> dict[str, Any]:
 def run_map(run: Path) -> GridMap:
     """The run's map (RUN/map/map.yaml)."""
     return load_map_server(run / "map" / "map.yaml")
+
+
+def build_into_run(
+    run: Path, *, poses: str = "reference", resolution: float = 0.05, clear_range: float | None = None
+) -> dict[str, Any]:
+    """``bayeslog map build RUN --poses reference|odometry|TUM``: mapping with known poses."""
+    from pipeline.errors import BadConfigError, BadInputError
+    from pipeline.geometry import interpolate_poses
+    from pipeline.maps.mapping import build_map, endpoint_agreement
+    from pipeline.store import load_ingest, read_tum
+
+    if not resolution > 0:
+        raise BadConfigError(f"--resolution {resolution}: must be > 0 m")
+    data = load_ingest(run)
+    s = data.scans
+    if s is None:
+        raise BadInputError(run / "ingest", None, "the run has no scans to build a map from")
+    if poses == "reference":
+        if data.reference is None:
+            raise BadInputError(
+                run / "ingest", None, "the run has no reference poses; give --poses odometry or a TUM file"
+            )
+        at = interpolate_poses(data.reference.t, data.reference.xyt, s.t)[0]
+    elif poses == "odometry":
+        at = s.odom
+    else:
+        traj = read_tum(Path(poses))
+        at = interpolate_poses(traj.t, traj.xyt, s.t)[0]
+    ok = np.isfinite(at).all(axis=1)
+    if ok.sum() == 0:
+        raise BadInputError(run / "ingest", None, f"no scan has a pose from {poses}")
+    grid = build_map(
+        at[ok],
+        s.ranges[ok],
+        s.angles,
+        range_max=s.range_max,
+        range_min=s.range_min,
+        mount=s.mount,
+        resolution=resolution,
+        clear_range=clear_range,
+    )
+    agreement = endpoint_agreement(grid, at[ok], s.ranges[ok], s.angles, range_max=s.range_max, mount=s.mount)
+    return write_run_map(
+        run,
+        grid,
+        {
+            "how": "built",
+            "poses": poses,
+            "scans_used": int(ok.sum()),
+            "scans_without_pose": int((~ok).sum()),
+            "endpoint_agreement": agreement,
+        },
+    )
