@@ -25,6 +25,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/ingest.py
 	$(BIN)/python bench/motion.py
+	$(BIN)/python bench/sensors.py
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache
