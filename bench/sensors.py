@@ -24,7 +24,7 @@ from numba import njit, prange
 from pipeline.maps.draw import random_building
 from pipeline.maps.grid import cell_centres, free_mask
 from pipeline.maps.raycast import RayCaster, cast_exact
-from pipeline.sensors.beam import beam_log_likelihood
+from pipeline.sensors.beam import beam_log_likelihood_fast
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
 
@@ -103,7 +103,7 @@ def main() -> None:
 
     def beam() -> None:
         z_exp = rc_small.cast_scan(fp, angles, max_range=30.0)
-        beam_log_likelihood(ranges, z_exp, 30.0, bp)
+        beam_log_likelihood_fast(ranges, z_exp, 30.0, bp)
 
     t_beam = median_time(beam, args.repeat)
     print(

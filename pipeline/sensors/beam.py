@@ -12,7 +12,10 @@ Readings at or beyond z_max (and inf) are max-range readings, z = z_max.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
@@ -59,3 +62,52 @@ def beam_log_likelihood(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: BeamPar
     dens = beam_density(zz[None, :], np.asarray(z_exp)[:, ok], z_max, p)
     with np.errstate(divide="ignore"):
         return np.log(dens).sum(axis=1)
+
+
+@njit(parallel=True, cache=True)
+def _beam_ll_kernel(z, z_exp, z_max, zh, zs, zm, zr, sigma, lam, width, out):
+    n, b = z_exp.shape
+    inv_s = 1.0 / sigma
+    norm = 1.0 / (math.sqrt(2.0 * math.pi) * sigma)
+    for i in prange(n):
+        total = 0.0
+        for k in range(b):
+            zk = z[k]
+            ze = min(max(z_exp[i, k], 0.0), z_max)
+            eta = 0.5 * (
+                math.erf((z_max - ze) * inv_s / math.sqrt(2.0)) - math.erf(-ze * inv_s / math.sqrt(2.0))
+            )
+            d = (zk - ze) * inv_s
+            p = zh * norm * math.exp(-0.5 * d * d) / eta
+            zsh = max(ze, width)
+            if zk <= zsh:
+                p += zs * lam * math.exp(-lam * zk) / -math.expm1(-lam * zsh)
+            if zk >= z_max - width:
+                p += zm / width
+            if zk < z_max:
+                p += zr / z_max
+            total += math.log(p) if p > 0 else -math.inf
+        out[i] = total
+
+
+def beam_log_likelihood_fast(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: BeamParams) -> F64:
+    """:func:`beam_log_likelihood` in one parallel pass (numba), the same numbers."""
+    zz = np.asarray(z, dtype=np.float64)
+    ok = ~np.isnan(zz)
+    zz = np.where(np.isinf(zz) | (zz > z_max), z_max, zz)[ok]
+    ze = np.ascontiguousarray(np.asarray(z_exp, dtype=np.float64)[:, ok])
+    out = np.empty(ze.shape[0])
+    _beam_ll_kernel(
+        np.ascontiguousarray(zz),
+        ze,
+        float(z_max),
+        p.z_hit,
+        p.z_short,
+        p.z_max,
+        p.z_rand,
+        p.sigma_hit,
+        p.lambda_short,
+        p.max_width,
+        out,
+    )
+    return out

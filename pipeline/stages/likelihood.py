@@ -20,7 +20,7 @@ from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.grid import cell_centres, free_mask, occupied_mask
 from pipeline.maps.image import save_heat_png, save_npy
 from pipeline.maps.raycast import RayCaster
-from pipeline.sensors.beam import beam_log_likelihood, select_beams
+from pipeline.sensors.beam import beam_log_likelihood_fast, select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.stages.map import run_map
@@ -71,7 +71,7 @@ def scan_likelihood(
         else:
             assert caster is not None and beam is not None
             z_exp = caster.cast_scan(poses, a, max_range=scans.range_max, mount=scans.mount)
-            ll = beam_log_likelihood(z, z_exp, scans.range_max, beam)
+            ll = beam_log_likelihood_fast(z, z_exp, scans.range_max, beam)
         better = ll > best
         best[better], best_th[better] = ll[better], th
     out = np.full(grid.occupancy.shape, np.nan, dtype=np.float32)

@@ -91,3 +91,15 @@ def test_likelihood_field_by_hand() -> None:
     # Many poses at once, mount included.
     many = lf.log_likelihood([[1.05, 1.05, 0.0], [0.55, 1.05, 0.0]], [0.5], [0.0], mount=(0.5, 0.0, 0.0))
     assert many[1] == pytest.approx(math.log(0.9 / (math.sqrt(2 * math.pi) * 0.2) + 0.02), rel=1e-6)
+
+
+def test_fast_beam_likelihood_is_the_reference() -> None:
+    from pipeline.sensors.beam import beam_log_likelihood_fast
+
+    rng = np.random.default_rng(0)
+    z = np.concatenate([rng.uniform(0, 10, 50), [10.0, np.inf, np.nan, 12.0, 0.0]])
+    z_exp = rng.uniform(0, 10, (40, z.shape[0]))
+    z_exp[0, :5] = 0.0
+    np.testing.assert_allclose(
+        beam_log_likelihood_fast(z, z_exp, 10.0, P), beam_log_likelihood(z, z_exp, 10.0, P), rtol=1e-10
+    )
