@@ -121,7 +121,7 @@ def drive(
         dx, dy = path[target] - x[:2]
         alpha = wrap_angle(math.atan2(dy, dx) - x[2])
         w[k] = float(np.clip(2.0 * speed * math.sin(alpha) / max(lookahead, 1e-6), -1.5, 1.5))
-        v[k] = speed * max(0.2, math.cos(alpha))  # slow down in sharp turns
+        v[k] = speed * max(0.5, math.cos(alpha))  # slow down in sharp turns, but keep moving
         poses[k + 1] = integrate_velocity(x, [v[k]], [w[k]], [dt])[1]
     return poses, v, w
 
