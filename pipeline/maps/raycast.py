@@ -102,29 +102,45 @@ def _cast_exact(dist, gx, gy, th, t_max, res, out):
         out[i] = hit * res if hit >= 0 else t_max * res
 
 
+NEAR = 2  # cells: this close to an obstacle, traverse cell by cell
+
+
+@njit(inline="always")
+def _march(dist, x0, y0, dx, dy, t_max):
+    """One ray from (x0, y0) (cells) along the unit (dx, dy): the hit parameter, or t_max."""
+    h, w = dist.shape
+    t = 0.0
+    while t <= t_max:
+        cx, cy = math.floor(x0 + t * dx), math.floor(y0 + t * dy)
+        if cx < 0 or cy < 0 or cx >= w or cy >= h:
+            return t_max
+        d = dist[cy, cx]
+        if d > NEAR:
+            t += d - 1.415  # the distance to the nearest blocked cell, less a cell diagonal (sqrt 2)
+            continue
+        hit, t = _traverse(dist, x0, y0, dx, dy, t, t_max, NEAR + 1)
+        if hit >= 0:
+            return min(hit, t_max)
+        if hit == -1.0:
+            return t_max
+    return t_max
+
+
 @njit(parallel=True, cache=True)
 def _cast_edt(dist, gx, gy, th, t_max, res, out):
-    h, w = dist.shape
-    near = 3  # cells: this close to an obstacle, traverse cell by cell
     for i in prange(gx.shape[0]):
-        dx, dy = math.cos(th[i]), math.sin(th[i])
-        t = 0.0
-        result = t_max
-        while t <= t_max:
-            cx, cy = math.floor(gx[i] + t * dx), math.floor(gy[i] + t * dy)
-            if cx < 0 or cy < 0 or cx >= w or cy >= h:
-                break
-            d = dist[cy, cx]
-            if d > near:
-                t += d - 1.5  # the distance to the nearest blocked cell, less a cell diagonal
-                continue
-            hit, t = _traverse(dist, gx[i], gy[i], dx, dy, t, t_max, near + 1)
-            if hit >= 0:
-                result = hit
-                break
-            if hit == -1.0:
-                break
-        out[i] = min(result, t_max) * res
+        out[i] = _march(dist, gx[i], gy[i], math.cos(th[i]), math.sin(th[i]), t_max) * res
+
+
+@njit(parallel=True, cache=True)
+def _cast_scan_edt(dist, px, py, pth, ca, sa, t_max, res, out):
+    """Every beam (angles given by their cos, sin) from every laser pose (grid frame)."""
+    for i in prange(px.shape[0]):
+        c, s = math.cos(pth[i]), math.sin(pth[i])
+        for k in range(ca.shape[0]):
+            dx = c * ca[k] - s * sa[k]
+            dy = s * ca[k] + c * sa[k]
+            out[i, k] = _march(dist, px[i], py[i], dx, dy, t_max) * res
 
 
 def cast_exact(
@@ -183,8 +199,18 @@ class RayCaster:
         from pipeline.geometry import compose
 
         p = compose(np.asarray(poses, dtype=np.float64).reshape(-1, 3), np.asarray(mount))
-        a = np.asarray(angles, dtype=np.float64)
-        th = p[:, 2:3] + a[None, :]
-        xs = np.broadcast_to(p[:, 0:1], th.shape)
-        ys = np.broadcast_to(p[:, 1:2], th.shape)
-        return self.cast(xs, ys, th, max_range=max_range).reshape(th.shape)
+        a = np.asarray(angles, dtype=np.float64).reshape(-1)
+        gx, gy, th = _map_frame(self.grid, p[:, 0], p[:, 1], p[:, 2])
+        out = np.empty((gx.shape[0], a.shape[0]))
+        _cast_scan_edt(
+            self.dist,
+            gx,
+            gy,
+            th,
+            np.cos(a),
+            np.sin(a),
+            max_range / self.grid.resolution,
+            self.grid.resolution,
+            out,
+        )
+        return out
