@@ -7,8 +7,9 @@ or not, by choice):
   every cell the ray crosses and stops at the first blocked one.
 * :func:`cast` on a :class:`RayCaster`, the fast one: sphere tracing on the Euclidean distance
   transform while far from obstacles (a jump of the distance to the nearest blocked cell,
-  less a cell diagonal, can skip nothing), and the exact traversal for the last cells near
-  one. It visits the same cells as the reference where it matters, so the two agree.
+  less a cell diagonal, can skip nothing; a coarse level of 8 x 8 blocks serves the long jumps
+  from cache), and the exact traversal for the last cells near one. It visits the same cells
+  as the reference where it matters, so the two agree.
 
 A range is the distance from the ray's origin to where it enters the first blocked cell;
 ``max_range`` when it meets none within ``max_range`` or leaves the map; 0 from inside one.
@@ -105,15 +106,28 @@ def _cast_exact(dist, gx, gy, th, t_max, res, out):
 NEAR = 2  # cells: this close to an obstacle, traverse cell by cell
 
 
+#: Cells per side of the coarse blocks: 8 x 8 cells, one byte each, keep a 2000 x 2000 map's
+#: coarse level at 62 KB, in cache, so that jumps through open space rarely miss it.
+COARSE_SHIFT = 3
+COARSE_JUMP = 12
+
+
 @njit(inline="always")
-def _march(dist, x0, y0, dx, dy, t_max):
-    """One ray from (x0, y0) (cells) along the unit (dx, dy): the hit parameter, or t_max."""
+def _march(dist, coarse, x0, y0, dx, dy, t_max):
+    """One ray from (x0, y0) (cells) along the unit (dx, dy): the hit parameter, or t_max.
+
+    ``coarse`` holds the least distance in each 8 x 8 block: a lower bound for every cell in
+    it, so a jump by it (less sqrt 2) is as safe as one by the cell's own distance."""
     h, w = dist.shape
     t = 0.0
     while t <= t_max:
         cx, cy = math.floor(x0 + t * dx), math.floor(y0 + t * dy)
         if cx < 0 or cy < 0 or cx >= w or cy >= h:
             return t_max
+        dc = coarse[cy >> COARSE_SHIFT, cx >> COARSE_SHIFT]
+        if dc > COARSE_JUMP:
+            t += dc - 1.415
+            continue
         d = dist[cy, cx]
         if d > NEAR:
             t += d - 1.415  # the distance to the nearest blocked cell, less a cell diagonal (sqrt 2)
@@ -127,20 +141,20 @@ def _march(dist, x0, y0, dx, dy, t_max):
 
 
 @njit(parallel=True, cache=True)
-def _cast_edt(dist, gx, gy, th, t_max, res, out):
+def _cast_edt(dist, coarse, gx, gy, th, t_max, res, out):
     for i in prange(gx.shape[0]):
-        out[i] = _march(dist, gx[i], gy[i], math.cos(th[i]), math.sin(th[i]), t_max) * res
+        out[i] = _march(dist, coarse, gx[i], gy[i], math.cos(th[i]), math.sin(th[i]), t_max) * res
 
 
 @njit(parallel=True, cache=True)
-def _cast_scan_edt(dist, px, py, pth, ca, sa, t_max, res, out):
+def _cast_scan_edt(dist, coarse, px, py, pth, ca, sa, t_max, res, out):
     """Every beam (angles given by their cos, sin) from every laser pose (grid frame)."""
     for i in prange(px.shape[0]):
         c, s = math.cos(pth[i]), math.sin(pth[i])
         for k in range(ca.shape[0]):
             dx = c * ca[k] - s * sa[k]
             dy = s * ca[k] + c * sa[k]
-            out[i, k] = _march(dist, px[i], py[i], dx, dy, t_max) * res
+            out[i, k] = _march(dist, coarse, px[i], py[i], dx, dy, t_max) * res
 
 
 def cast_exact(
@@ -169,6 +183,7 @@ class RayCaster:
 
     grid: GridMap
     dist: NDArray[np.uint8]
+    coarse: NDArray[np.uint8]
 
     @classmethod
     def build(cls, grid: GridMap, *, threshold: float = 0.65, unknown_blocks: bool = False) -> RayCaster:
@@ -178,13 +193,19 @@ class RayCaster:
             dist = np.minimum(np.floor(edt), 255).astype(np.uint8)
         else:
             dist = np.full(b.shape, 255, dtype=np.uint8)
-        return cls(grid, dist)
+        k = 1 << COARSE_SHIFT
+        h, w = dist.shape
+        padded = np.pad(dist, ((0, (-h) % k), (0, (-w) % k)), constant_values=0)
+        coarse = padded.reshape(padded.shape[0] // k, k, padded.shape[1] // k, k).min(axis=(1, 3))
+        return cls(grid, dist, np.ascontiguousarray(coarse, dtype=np.uint8))
 
     def cast(self, x: ArrayLike, y: ArrayLike, theta: ArrayLike, *, max_range: float) -> F64:
         """Expected ranges of rays from (x, y) at heading theta (broadcast together)."""
         gx, gy, th = _map_frame(self.grid, x, y, theta)
         out = np.empty(gx.shape[0])
-        _cast_edt(self.dist, gx, gy, th, max_range / self.grid.resolution, self.grid.resolution, out)
+        _cast_edt(
+            self.dist, self.coarse, gx, gy, th, max_range / self.grid.resolution, self.grid.resolution, out
+        )
         return out
 
     def cast_scan(
@@ -204,6 +225,7 @@ class RayCaster:
         out = np.empty((gx.shape[0], a.shape[0]))
         _cast_scan_edt(
             self.dist,
+            self.coarse,
             gx,
             gy,
             th,
