@@ -39,13 +39,19 @@ def median_time(fn: Callable[[], object], repeat: int) -> float:
     return statistics.median(ts)
 
 
-@njit(parallel=True, cache=True)
-def plain_gather(field, rows, cols, out):  # the same number of loads, no arithmetic
-    n_poses, n_beams = rows.shape
+@njit(parallel=True, cache=True, fastmath=True)
+def plain_gather(field, n_poses, n_beams, out):
+    """The memory limit: as many loads from the same field at scattered cells (a cheap
+    multiplicative hash of (pose, beam) as the index: no index array to read, no geometry)."""
+    flat = field.reshape(-1)
+    mask = 1
+    while mask * 2 <= flat.shape[0]:
+        mask *= 2
+    mask -= 1  # a power-of-two range: the index costs a multiply and a mask, no division
     for i in prange(n_poses):
         s = 0.0
         for k in range(n_beams):
-            s += field[rows[i, k], cols[i, k]]
+            s += flat[((i * 2654435761) ^ (k * 40503)) & mask]
         out[i] = s
 
 
@@ -87,12 +93,8 @@ def main() -> None:
     ranges = rng.uniform(0.5, 10.0, 180)
     angles = np.linspace(-np.pi / 2, np.pi / 2, 180)
     t_field = median_time(lambda: lf.log_likelihood(fp, ranges, angles), args.repeat)
-    th_e = fp[:, 2:3] + angles[None, :]
-    ex, ey = fp[:, 0:1] + ranges * np.cos(th_e), fp[:, 1:2] + ranges * np.sin(th_e)
-    rows = np.clip((ey / 0.05).astype(np.int64) + lf.pad, 0, lf.log_p.shape[0] - 1)
-    cols = np.clip((ex / 0.05).astype(np.int64) + lf.pad, 0, lf.log_p.shape[1] - 1)
     out = np.empty(10_000)
-    t_gather = median_time(lambda: plain_gather(lf.log_p, rows, cols, out), args.repeat)
+    t_gather = median_time(lambda: plain_gather(lf.log_p, 10_000, 180, out), args.repeat)
     evals = 10_000 * 180
     print(
         f"likelihood field {evals / t_field / 1e9:5.2f} G evaluations/s ({t_field * 1e3:.1f} ms an update); "

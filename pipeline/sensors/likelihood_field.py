@@ -58,6 +58,11 @@ class LikelihoodField:
         out = floor if outside is None else outside
         unknown = np.pad(~np.isfinite(grid.occupancy), pad, constant_values=False)
         log_p[unknown] = out
+        # The outermost ring holds the outside value: endpoints beyond it are clamped onto it,
+        # so the kernel needs no bounds test (and runs branch-free).
+        log_p = np.pad(log_p, 1, constant_values=out)
+        d = np.pad(d, 1, constant_values=np.inf)
+        pad += 1
         return cls(grid, log_p.astype(np.float32), d.astype(np.float32), float(out), z_max, pad)
 
     def cell_distance(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> F64:
@@ -106,7 +111,7 @@ class LikelihoodField:
         return out
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _field_kernel(log_p, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, outside, out):
     h, w = log_p.shape
     co, so = math.cos(-oyaw), math.sin(-oyaw)
@@ -128,8 +133,8 @@ def _field_kernel(log_p, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, outsid
         for k in range(n):
             gx = gx0 + c * ex[k] - s * ey[k]
             gy = gy0 + s * ex[k] + c * ey[k]
-            if 0.0 <= gx < w and 0.0 <= gy < h:
-                total += log_p[int(gy), int(gx)]
-            else:
-                total += outside
+            # Clamped onto the outside ring when off the field (min/max also catch NaN poses).
+            ix = min(max(int(gx), 0), w - 1)
+            iy = min(max(int(gy), 0), h - 1)
+            total += log_p[iy, ix]
         out[i] = total
