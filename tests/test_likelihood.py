@@ -21,14 +21,19 @@ def test_the_true_pose_is_at_the_maximum(tmp_path: Path) -> None:
     g = office_floor(resolution=0.1)
     write_log(simulate_log(g, np.random.default_rng(5), steps=200), tmp_path / "s.mcap", "mcap")
     ingest(tmp_path / "s.mcap", tmp_path / "run")
-    args = ["likelihood", str(tmp_path / "run"), "--max-beams", "120", "--json"]
-    for i in range(10, 200, 20):
-        args += ["--scan", str(i)]
-    r = runner.invoke(app, args)
+    scans = [a for i in range(10, 200, 20) for a in ("--scan", str(i))]
+    # The beam model: every one of 10 scans has its true pose within two cells of the maximum.
+    r = runner.invoke(
+        app, ["likelihood", str(tmp_path / "run"), "--model", "beam", "--max-beams", "60", "--json", *scans]
+    )
     assert r.exit_code == 0, r.output
     errors = np.array([s["error_m"] for s in json.loads(r.stdout)["scans"]])
-    # A single scan can be ambiguous between rooms that look alike; measured here 8 of these
-    # 10 scans have their true pose within two cells of the maximum, the other two > 10 m away.
+    assert (errors <= 2 * g.resolution).all(), errors
+    # The likelihood field, blind to what lies between laser and endpoint, confuses rooms that
+    # look alike: measured, 8 of the 10 within two cells, the other two over 10 m away.
+    r = runner.invoke(app, ["likelihood", str(tmp_path / "run"), "--max-beams", "120", "--json", *scans])
+    assert r.exit_code == 0, r.output
+    errors = np.array([s["error_m"] for s in json.loads(r.stdout)["scans"]])
     assert (errors <= 2 * g.resolution).sum() >= 8
     folder = tmp_path / "run" / "likelihood"
     lmap = np.load(folder / "scan_00010.npy")

@@ -137,6 +137,9 @@ def _march(dist, coarse, x0, y0, dx, dy, t_max):
             return min(hit, t_max)
         if hit == -1.0:
             return t_max
+        # Far from walls again, at a cell boundary: step just inside the new cell, or the
+        # point would floor back into the old one and the march would never move on.
+        t += 1e-7
     return t_max
 
 
@@ -236,3 +239,35 @@ class RayCaster:
             out,
         )
         return out
+
+
+@dataclass
+class RangeTable:
+    """Expected ranges precomputed from every free cell's centre in ``directions`` directions
+    (evenly spaced, map frame): casting a scan from a cell becomes a lookup, the beam's
+    direction rounded to the nearest table direction (2 pi / directions apart)."""
+
+    grid: GridMap
+    index: NDArray[np.int64]  # (H, W): row in ``ranges`` of each free cell, -1 elsewhere
+    ranges: NDArray[np.float32]  # (n_cells, directions)
+    max_range: float
+
+    @classmethod
+    def build(
+        cls, caster: RayCaster, free: NDArray[np.bool_], *, directions: int = 360, max_range: float
+    ) -> RangeTable:
+        from pipeline.maps.grid import cell_centres
+
+        g = caster.grid
+        rc = np.argwhere(free)
+        index = np.full(free.shape, -1, dtype=np.int64)
+        index[rc[:, 0], rc[:, 1]] = np.arange(rc.shape[0])
+        xy = cell_centres(g, rc[:, 0], rc[:, 1])
+        poses = np.column_stack([xy, np.full(rc.shape[0], g.origin[2])])
+        a = np.arange(directions) * (2 * np.pi / directions)
+        table = caster.cast_scan(poses, a, max_range=max_range).astype(np.float32)
+        return cls(g, index, table, max_range)
+
+    @property
+    def directions(self) -> int:
+        return int(self.ranges.shape[1])

@@ -64,29 +64,32 @@ def beam_log_likelihood(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: BeamPar
         return np.log(dens).sum(axis=1)
 
 
+@njit(inline="always")
+def beam_log_density(zk, ze, z_max, zh, zs, zm, zr, sigma, lam, width):
+    """log p(z | z*) of the mixture for one reading (z already clipped to z_max)."""
+    ze = min(max(ze, 0.0), z_max)
+    inv_s = 1.0 / sigma
+    r2 = math.sqrt(2.0)
+    eta = 0.5 * (math.erf((z_max - ze) * inv_s / r2) - math.erf(-ze * inv_s / r2))
+    d = (zk - ze) * inv_s
+    p = zh * math.exp(-0.5 * d * d) / (math.sqrt(2.0 * math.pi) * sigma * eta)
+    zsh = max(ze, width)
+    if zk <= zsh:
+        p += zs * lam * math.exp(-lam * zk) / -math.expm1(-lam * zsh)
+    if zk >= z_max - width:
+        p += zm / width
+    if zk < z_max:
+        p += zr / z_max
+    return math.log(p) if p > 0 else -math.inf
+
+
 @njit(parallel=True, cache=True)
 def _beam_ll_kernel(z, z_exp, z_max, zh, zs, zm, zr, sigma, lam, width, out):
     n, b = z_exp.shape
-    inv_s = 1.0 / sigma
-    norm = 1.0 / (math.sqrt(2.0 * math.pi) * sigma)
     for i in prange(n):
         total = 0.0
         for k in range(b):
-            zk = z[k]
-            ze = min(max(z_exp[i, k], 0.0), z_max)
-            eta = 0.5 * (
-                math.erf((z_max - ze) * inv_s / math.sqrt(2.0)) - math.erf(-ze * inv_s / math.sqrt(2.0))
-            )
-            d = (zk - ze) * inv_s
-            p = zh * norm * math.exp(-0.5 * d * d) / eta
-            zsh = max(ze, width)
-            if zk <= zsh:
-                p += zs * lam * math.exp(-lam * zk) / -math.expm1(-lam * zsh)
-            if zk >= z_max - width:
-                p += zm / width
-            if zk < z_max:
-                p += zr / z_max
-            total += math.log(p) if p > 0 else -math.inf
+            total += beam_log_density(z[k], z_exp[i, k], z_max, zh, zs, zm, zr, sigma, lam, width)
         out[i] = total
 
 
@@ -109,5 +112,70 @@ def beam_log_likelihood_fast(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: Be
         p.lambda_short,
         p.max_width,
         out,
+    )
+    return out
+
+
+#: Expected ranges are looked up in steps of this (m) in the table-driven beam model.
+TABLE_STEP = 0.01
+
+
+@njit(parallel=True, cache=True)
+def _table_ll_kernel(index, table, rows, cols, dr, dc, j0, dj, logp, inv_step, out):
+    """Beam log-likelihood of one scan from robot cells (rows, cols) at one heading: the laser
+    sits (dr, dc) cells away, beam k looks along table direction (j0 + dj[k]) mod D, and
+    ``logp[k, m]`` is log p(z_k | z* = m step)."""
+    h, w = index.shape
+    d = table.shape[1]
+    top = logp.shape[1] - 1
+    for i in prange(rows.shape[0]):
+        r, c = rows[i] + dr, cols[i] + dc
+        if r < 0 or c < 0 or r >= h or c >= w or index[r, c] < 0:
+            out[i] = -math.inf  # the laser would be inside a wall or off the map
+            continue
+        row = index[r, c]
+        total = 0.0
+        for k in range(dj.shape[0]):
+            m = min(int(table[row, (j0 + dj[k]) % d] * inv_step + 0.5), top)
+            total += logp[k, m]
+        out[i] = total
+
+
+def beam_log_likelihood_table(
+    table: object,
+    rows: NDArray[np.int64],
+    cols: NDArray[np.int64],
+    heading: float,
+    z: ArrayLike,
+    angles: ArrayLike,
+    p: BeamParams,
+    *,
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> F64:
+    """The beam model from a :class:`~pipeline.maps.raycast.RangeTable`: robot at the centres
+    of cells (rows, cols) facing ``heading``; the laser's position snapped to the nearest cell,
+    each beam's direction to the nearest table direction, the expected range to TABLE_STEP."""
+    from pipeline.maps.raycast import RangeTable
+
+    assert isinstance(table, RangeTable)
+    g = table.grid
+    zz = np.asarray(z, dtype=np.float64)
+    a = np.asarray(angles, dtype=np.float64)
+    ok = ~np.isnan(zz)
+    zz = np.where(np.isinf(zz) | (zz > table.max_range), table.max_range, zz)[ok]
+    a = a[ok]
+    th_map = heading - g.origin[2]  # the heading in the map's frame
+    mx, my, mth = mount
+    dc = round((math.cos(th_map) * mx - math.sin(th_map) * my) / g.resolution)
+    dr = round((math.sin(th_map) * mx + math.cos(th_map) * my) / g.resolution)
+    step = 2 * math.pi / table.directions
+    j0 = round((th_map + mth) / step) % table.directions
+    dj = np.round(a / step).astype(np.int64) % table.directions
+    grid_z = np.arange(math.ceil(table.max_range / TABLE_STEP) + 1) * TABLE_STEP
+    with np.errstate(divide="ignore"):
+        logp = np.log(beam_density(zz[:, None], grid_z[None, :], table.max_range, p))
+    out = np.empty(rows.shape[0])
+    _table_ll_kernel(
+        table.index, table.ranges, rows, cols, int(dr), int(dc), int(j0), dj, logp, 1.0 / TABLE_STEP, out
     )
     return out

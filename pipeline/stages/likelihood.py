@@ -19,8 +19,8 @@ from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.grid import cell_centres, free_mask, occupied_mask
 from pipeline.maps.image import save_heat_png, save_npy
-from pipeline.maps.raycast import RayCaster
-from pipeline.sensors.beam import beam_log_likelihood_fast, select_beams
+from pipeline.maps.raycast import RangeTable, RayCaster
+from pipeline.sensors.beam import beam_log_likelihood_table, select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.stages.map import run_map
@@ -53,6 +53,7 @@ def scan_likelihood(
     field: LikelihoodField | None = None,
     beam: BeamParams | None = None,
     free_cells: np.ndarray | None = None,
+    table: RangeTable | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """(log-likelihood map over the grid, NaN off free space; where its maximum is)."""
     free = free_mask(grid) if free_cells is None else free_cells
@@ -62,16 +63,16 @@ def scan_likelihood(
     z, a = scans.ranges[i, beams].astype(np.float64), scans.angles[beams]
     best = np.full(rc.shape[0], -np.inf)
     best_th = np.zeros(rc.shape[0])
-    caster = RayCaster.build(grid) if model == "beam" else None
+    if model == "beam" and table is None:
+        table = RangeTable.build(RayCaster.build(grid), free, max_range=scans.range_max)
     for th in np.linspace(-np.pi, np.pi, headings, endpoint=False):
-        poses = np.column_stack([xy, np.full(rc.shape[0], th)])
         if model == "field":
             assert field is not None
+            poses = np.column_stack([xy, np.full(rc.shape[0], th)])
             ll = field.log_likelihood(poses, z, a, mount=scans.mount, range_min=scans.range_min)
         else:
-            assert caster is not None and beam is not None
-            z_exp = caster.cast_scan(poses, a, max_range=scans.range_max, mount=scans.mount)
-            ll = beam_log_likelihood_fast(z, z_exp, scans.range_max, beam)
+            assert table is not None and beam is not None
+            ll = beam_log_likelihood_table(table, rc[:, 0], rc[:, 1], th, z, a, beam, mount=scans.mount)
         better = ll > best
         best[better], best_th[better] = ll[better], th
     out = np.full(grid.occupancy.shape, np.nan, dtype=np.float32)
@@ -118,6 +119,7 @@ def likelihood_maps(
         else BeamParams()
     )
     free = free_mask(grid)
+    table = RangeTable.build(RayCaster.build(grid), free, max_range=s.range_max) if model == "beam" else None
     results = []
     with stage_dir(run, "likelihood") as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
@@ -134,6 +136,7 @@ def likelihood_maps(
                 field=field,
                 beam=beam,
                 free_cells=free,
+                table=table,
             )
             save_npy(lmap, folder / f"scan_{i:05d}.npy")
             save_heat_png(lmap, folder / f"scan_{i:05d}.png", background=occupied_mask(grid), span=PNG_SPAN)

@@ -75,3 +75,17 @@ def test_scan_casting_uses_the_mount() -> None:
     rc = RayCaster.build(g)
     r = rc.cast_scan([[1.05, 1.05, 0.0]], [0.0, np.pi / 2], max_range=10.0, mount=(0.5, 0.0, 0.0))
     np.testing.assert_allclose(r, [[3.45, 1.95]], atol=1e-9)
+
+
+def test_axis_aligned_rays_from_cell_centres_finish_and_agree() -> None:
+    # Rays that run along cell boundaries once made the march loop forever (a regression test).
+    g = office_floor(resolution=0.1)
+    free = np.argwhere(free_mask(g))[::7]
+    xy = cell_centres(g, free[:, 0], free[:, 1])
+    angles = np.arange(0, 360, 15) * np.pi / 180
+    th = np.tile(angles, len(xy))
+    x, y = np.repeat(xy[:, 0], len(angles)), np.repeat(xy[:, 1], len(angles))
+    fast = RayCaster.build(g).cast(x, y, th, max_range=8.0)
+    exact = cast_exact(g, x, y, th, max_range=8.0)
+    # Rays through cell corners tie between two cells; the methods may break ties differently.
+    assert np.mean(np.abs(fast - exact) <= g.resolution) >= 0.995
