@@ -30,6 +30,9 @@ from pipeline.types import GridMap, Scans
 MODELS = ("field", "beam")
 #: The pictures show log-likelihoods down to this far below the best (nats); lower is black.
 PNG_SPAN = 60.0
+#: The beam model's range table: directions per cell, and its largest size (float32 entries).
+TABLE_DIRECTIONS = 360
+MAX_TABLE_ENTRIES = 250_000_000
 
 
 def _fitted(run: Path) -> dict[str, Any]:
@@ -64,7 +67,7 @@ def scan_likelihood(
     best = np.full(rc.shape[0], -np.inf)
     best_th = np.zeros(rc.shape[0])
     if model == "beam" and table is None:
-        table = RangeTable.build(RayCaster.build(grid), free, max_range=scans.range_max)
+        table = RangeTable.build(RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=scans.range_max)
     for th in np.linspace(-np.pi, np.pi, headings, endpoint=False):
         if model == "field":
             assert field is not None
@@ -119,7 +122,16 @@ def likelihood_maps(
         else BeamParams()
     )
     free = free_mask(grid)
-    table = RangeTable.build(RayCaster.build(grid), free, max_range=s.range_max) if model == "beam" else None
+    table = None
+    if model == "beam":
+        n_free = int(free.sum())
+        if n_free * TABLE_DIRECTIONS > MAX_TABLE_ENTRIES:
+            raise BadConfigError(
+                f"--model beam: the map has {n_free} free cells; a range table of {n_free} x {TABLE_DIRECTIONS} "
+                f"directions would hold {n_free * TABLE_DIRECTIONS * 4 / 1e9:.1f} GB (the limit is "
+                f"{MAX_TABLE_ENTRIES * 4 / 1e9:.1f}); use --model field, or a coarser map"
+            )
+        table = RangeTable.build(RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max)
     results = []
     with stage_dir(run, "likelihood") as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
