@@ -109,7 +109,7 @@ NEAR = 2  # cells: this close to an obstacle, traverse cell by cell
 #: Cells per side of the coarse blocks: 8 x 8 cells, one byte each, keep a 2000 x 2000 map's
 #: coarse level at 62 KB, in cache, so that jumps through open space rarely miss it.
 COARSE_SHIFT = 3
-COARSE_JUMP = 12
+COARSE_JUMP = 6
 
 
 @njit(inline="always")
