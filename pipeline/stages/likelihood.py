@@ -67,7 +67,9 @@ def scan_likelihood(
     best = np.full(rc.shape[0], -np.inf)
     best_th = np.zeros(rc.shape[0])
     if model == "beam" and table is None:
-        table = RangeTable.build(RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=scans.range_max)
+        table = RangeTable.build(
+            RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=scans.range_max
+        )
     for th in np.linspace(-np.pi, np.pi, headings, endpoint=False):
         if model == "field":
             assert field is not None
@@ -131,7 +133,9 @@ def likelihood_maps(
                 f"directions would hold {n_free * TABLE_DIRECTIONS * 4 / 1e9:.1f} GB (the limit is "
                 f"{MAX_TABLE_ENTRIES * 4 / 1e9:.1f}); use --model field, or a coarser map"
             )
-        table = RangeTable.build(RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max)
+        table = RangeTable.build(
+            RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max
+        )
     results = []
     with stage_dir(run, "likelihood") as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]

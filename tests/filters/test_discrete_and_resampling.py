@@ -1,0 +1,48 @@
+"""The discrete Bayes filter on the book's door; resampling schemes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.errors import BadConfigError
+from pipeline.filters.discrete import bayes_filter, door_example
+from pipeline.filters.resampling import RESAMPLERS, effective_sample_size, resampler
+
+
+def test_the_books_door_example() -> None:
+    m = door_example()
+    bel = np.array([0.5, 0.5])
+    # Step 1: do nothing, sense open -> bel(open) = 0.75 (the book's numbers).
+    bel = bayes_filter(bel, m, "do_nothing", "sense_open")
+    np.testing.assert_allclose(bel, [0.75, 0.25])
+    # Step 2: push, sense open -> predicted 0.95 open, then 0.983 after the measurement.
+    from pipeline.filters.discrete import predict
+
+    np.testing.assert_allclose(predict(bel, m, "push"), [0.95, 0.05])
+    bel = bayes_filter(bel, m, "push", "sense_open")
+    np.testing.assert_allclose(bel, [0.983, 0.017], atol=5e-4)
+    with pytest.raises(BadConfigError, match="unknown control 'pull'"):
+        bayes_filter(bel, m, "pull", None)
+
+
+@pytest.mark.parametrize("name", sorted(RESAMPLERS))
+def test_resamplers_are_unbiased(name: str) -> None:
+    w = np.array([0.5, 0.3, 0.15, 0.05])
+    rng = np.random.default_rng(0)
+    counts = np.zeros(4)
+    for _ in range(400):
+        idx = resampler(name)(w, 100, rng)
+        assert idx.shape == (100,) and (np.diff(idx) >= 0).all()
+        counts += np.bincount(idx, minlength=4)
+    np.testing.assert_allclose(counts / (400 * 100), w, atol=0.01)
+
+
+def test_low_variance_keeps_deterministic_shares() -> None:
+    w = np.array([0.5, 0.25, 0.25])
+    for seed in range(20):
+        c = np.bincount(resampler("low_variance")(w, 8, np.random.default_rng(seed)), minlength=3)
+        assert c.tolist() == [4, 2, 2]
+    assert effective_sample_size(np.ones(10)) == pytest.approx(10.0)
+    with pytest.raises(BadConfigError, match="unknown resampling scheme"):
+        resampler("magic")
