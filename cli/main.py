@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from cli.demo import demo
+from cli.filter import filter_run
 from cli.likelihood import likelihood
 from cli.logs import convert, info, ingest
 from cli.maps import app as map_app
@@ -25,6 +26,7 @@ app.command("convert")(convert)
 app.command("demo")(demo)
 app.command("simulate")(simulate)
 app.command("likelihood")(likelihood)
+app.command("filter")(filter_run)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")
 app.add_typer(sensor_app, name="sensor")

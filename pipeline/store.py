@@ -103,6 +103,9 @@ _ARROW_TYPES = {
 def _arrow(a: np.ndarray) -> pa.Array:
     """A numpy array as an Arrow array without a copy (and without pyarrow importing pandas)."""
     a = np.ascontiguousarray(a)
+    if a.dtype == np.bool_:  # Arrow packs booleans in bits
+        bits = np.packbits(a, bitorder="little")
+        return pa.Array.from_buffers(pa.bool_(), a.shape[0], [None, pa.py_buffer(bits)])
     return pa.Array.from_buffers(_ARROW_TYPES[a.dtype], a.shape[0], [None, pa.py_buffer(a)])
 
 

@@ -1,0 +1,116 @@
+"""``bayeslog filter``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cli.common import emit_json, handle_errors
+
+P = "Particles"
+M = "Models"
+
+
+@handle_errors
+def filter_run(
+    run: Annotated[Path, typer.Argument(help="A run with a map (RUN/map/) and scans with odometry.")],
+    method: Annotated[
+        str, typer.Option("--method", help="mcl (the histogram filter is not built yet).")
+    ] = "mcl",
+    init: Annotated[
+        str,
+        typer.Option(
+            "--init",
+            help="global (uniform over free space), pose (--x --y --theta), or reference (the first reference pose).",
+        ),
+    ] = "global",
+    x: Annotated[float | None, typer.Option("--x", help="Initial x [m] with --init pose.")] = None,
+    y: Annotated[float | None, typer.Option("--y", help="Initial y [m].")] = None,
+    theta: Annotated[float | None, typer.Option("--theta", help="Initial heading [rad].")] = None,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            help="With --init reference: 'reference' (the run's), a TUM file, or a log with corrected poses.",
+        ),
+    ] = None,
+    min_particles: Annotated[int, typer.Option("--min-particles", rich_help_panel=P)] = 500,
+    max_particles: Annotated[int, typer.Option("--max-particles", rich_help_panel=P)] = 5000,
+    global_particles: Annotated[
+        int,
+        typer.Option("--global-particles", help="The first set of a global localization.", rich_help_panel=P),
+    ] = 50_000,
+    resampler: Annotated[
+        str,
+        typer.Option(
+            "--resampler",
+            help="low_variance, systematic, stratified, multinomial, residual.",
+            rich_help_panel=P,
+        ),
+    ] = "low_variance",
+    alpha: Annotated[
+        str,
+        typer.Option("--alpha", help="Odometry noise alpha1..alpha4 (nav2's convention).", rich_help_panel=M),
+    ] = "0.2,0.2,0.2,0.2",
+    sigma_hit: Annotated[
+        float, typer.Option("--sigma-hit", help="Likelihood field sigma [m].", rich_help_panel=M)
+    ] = 0.2,
+    max_beams: Annotated[int, typer.Option("--max-beams", rich_help_panel=M)] = 60,
+    update_min_d: Annotated[
+        float, typer.Option("--update-min-d", help="Update after this much travel [m].", rich_help_panel=M)
+    ] = 0.25,
+    update_min_a: Annotated[
+        float, typer.Option("--update-min-a", help="... or this much turn [rad].", rich_help_panel=M)
+    ] = 0.2,
+    recovery_alpha_slow: Annotated[float, typer.Option("--recovery-alpha-slow", rich_help_panel=M)] = 0.0,
+    recovery_alpha_fast: Annotated[float, typer.Option("--recovery-alpha-fast", rich_help_panel=M)] = 0.0,
+    seed: Annotated[int, typer.Option("--seed", help="The same seed gives bit-identical outputs.")] = 0,
+    every: Annotated[int, typer.Option("--every", help="Keep the particles of every K-th scan.")] = 10,
+    fail_on_divergence: Annotated[
+        bool, typer.Option("--fail-on-divergence", help="Exit 1 if the filter stops explaining the scans.")
+    ] = False,
+    json_out: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Monte Carlo localization over the run's scans: RUN/filter/trajectory.parquet|tum, particles.parquet."""
+    from pipeline.errors import BadConfigError
+    from pipeline.filters.mcl import MclConfig
+    from pipeline.stages.filter import run_filter
+    from pipeline.stages.motion import parse_alpha
+
+    if method != "mcl":
+        raise BadConfigError(f"--method {method}: only mcl is available")
+    cfg = MclConfig(
+        min_particles=min_particles,
+        max_particles=max_particles,
+        global_particles=global_particles,
+        alpha=parse_alpha(alpha, "odometry"),
+        sigma_hit=sigma_hit,
+        max_beams=max_beams,
+        resampler=resampler,  # type: ignore[arg-type]
+        update_min_d=update_min_d,
+        update_min_a=update_min_a,
+        recovery_alpha_slow=recovery_alpha_slow,
+        recovery_alpha_fast=recovery_alpha_fast,
+    )
+    pose = (x, y, theta) if None not in (x, y, theta) else None
+    meta = run_filter(
+        run,
+        cfg=cfg,
+        seed=seed,
+        init=init,
+        pose=pose,
+        reference=reference,
+        every=every,
+        fail_on_divergence=fail_on_divergence,
+    )  # type: ignore[arg-type]
+    if json_out:
+        emit_json(meta)
+        return
+    c = meta["counts"]
+    typer.echo(
+        f"filtered {c['scans']} scans ({c['updates']} updates, {c['resamples']} resamples, "
+        f"{meta['timings']['per_update_ms']:.1f} ms an update){'; DIVERGED' if meta['diverged'] else ''} -> {run / 'filter'}",
+        err=True,
+    )

@@ -1,0 +1,282 @@
+"""Monte Carlo localization (Probabilistic Robotics, tables 8.2-8.4): a model plus an engine
+that is stepped once per scan.
+
+The motion update samples the odometry model (numba kernel), the measurement update weighs
+with the likelihood field, weights stay normalised in log space, resampling (any scheme of the
+registry) happens when the effective sample size falls below ``resample_ess`` x N. KLD-sampling
+chooses N between min and max particles; augmented MCL (alpha_slow, alpha_fast) injects random
+particles from free space when the average likelihood drops. Like nav2_amcl, the filter updates
+only after the robot has moved ``update_min_d`` or turned ``update_min_a`` since the last update.
+Parameter names follow nav2_amcl where the concept is the same.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import logsumexp
+from scipy.stats import norm
+
+from pipeline.errors import BadConfigError
+from pipeline.filters.resampling import resampler
+from pipeline.geometry import relative, wrap_angle
+from pipeline.maps.grid import cell_centres, free_mask
+from pipeline.motion.fast import sample_odometry
+from pipeline.motion.odometry import check_alpha, odometry_controls
+from pipeline.sensors.beam import select_beams
+from pipeline.sensors.likelihood_field import LikelihoodField
+from pipeline.types import GridMap
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MclConfig:
+    """The filter's settings (defaults: nav2_amcl's, where the concept is the same)."""
+
+    min_particles: int = 500
+    max_particles: int = 5000
+    global_particles: int = 50_000  # the first set of a global localization, then KLD down
+    alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.2)
+    noise: str = "normal"
+    max_beams: int = 60
+    sigma_hit: float = 0.2
+    z_hit: float = 0.95
+    z_rand: float = 0.05
+    likelihood_scale: float = 1.0  # log-likelihoods are divided by this (beams are not independent)
+    resample_ess: float = 0.5
+    resampler: str = "low_variance"
+    pf_err: float = 0.05
+    pf_z: float = 0.99
+    kld_bin_xy: float = 0.25
+    kld_bin_theta: float = math.radians(10)
+    recovery_alpha_slow: float = 0.0
+    recovery_alpha_fast: float = 0.0
+    update_min_d: float = 0.25
+    update_min_a: float = 0.2
+    free_threshold: float = 0.15  # cells at most this likely occupied count as free space
+
+    def __post_init__(self) -> None:
+        if self.min_particles < 1 or self.max_particles < self.min_particles:
+            raise BadConfigError(
+                f"filter.min_particles = {self.min_particles}, max_particles = {self.max_particles}: "
+                "need 1 <= min_particles <= max_particles"
+            )
+        check_alpha(self.alpha, 4)
+        for k in ("sigma_hit", "likelihood_scale", "pf_err", "kld_bin_xy", "kld_bin_theta"):
+            if not getattr(self, k) > 0:
+                raise BadConfigError(f"filter.{k} = {getattr(self, k)}: must be > 0")
+        if not 0 < self.pf_z < 1 or not 0 <= self.resample_ess <= 1:
+            raise BadConfigError("filter.pf_z must be in (0, 1) and filter.resample_ess in [0, 1]")
+        resampler(self.resampler)
+
+
+def kld_particles(k: int, err: float, z_quantile: float) -> float:
+    """Table 8.4's bound: particles needed with k occupied bins."""
+    if k <= 1:
+        return 1.0
+    z = norm.ppf(z_quantile)
+    a = 2.0 / (9.0 * (k - 1))
+    return (k - 1) / (2.0 * err) * (1.0 - a + math.sqrt(a) * z) ** 3
+
+
+@dataclass
+class Estimate:
+    pose: F64
+    cov: F64
+    n_particles: int
+    ess: float
+    log_likelihood: float
+    resampled: bool
+    updated: bool
+
+
+@dataclass
+class Mcl:
+    """The engine: particles and log weights, stepped with odometry poses and scans."""
+
+    grid: GridMap
+    cfg: MclConfig
+    field: LikelihoodField
+    angles: F64
+    mount: tuple[float, float, float]
+    range_min: float
+    rng: np.random.Generator
+    particles: F64 = field(default_factory=lambda: np.zeros((0, 3)))
+    logw: F64 = field(default_factory=lambda: np.zeros(0))
+    last_odom: F64 | None = None
+    w_slow: float = 0.0
+    w_fast: float = 0.0
+    _free_xy: F64 | None = None
+
+    @classmethod
+    def build(
+        cls,
+        grid: GridMap,
+        cfg: MclConfig,
+        *,
+        angles: F64,
+        range_max: float,
+        range_min: float = 0.0,
+        mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        rng: np.random.Generator,
+    ) -> Mcl:
+        from pipeline.sensors.params import FieldParams
+
+        lf = LikelihoodField.build(
+            grid, FieldParams(z_hit=cfg.z_hit, z_rand=cfg.z_rand, sigma_hit=cfg.sigma_hit), z_max=range_max
+        )
+        return cls(grid, cfg, lf, np.asarray(angles, dtype=np.float64), mount, range_min, rng)
+
+    # -- initial beliefs --------------------------------------------------------------
+    def free_space(self) -> F64:
+        if self._free_xy is None:
+            rc = np.argwhere(free_mask(self.grid, self.cfg.free_threshold))
+            if rc.shape[0] == 0:
+                raise BadConfigError("the map has no free cells to place particles in")
+            self._free_xy = cell_centres(self.grid, rc[:, 0], rc[:, 1])
+        return self._free_xy
+
+    def random_poses(self, n: int) -> F64:
+        xy = self.free_space()
+        pick = xy[self.rng.integers(0, xy.shape[0], n)]
+        jitter = self.rng.uniform(-0.5, 0.5, (n, 2)) * self.grid.resolution
+        return np.column_stack([pick + jitter, self.rng.uniform(-np.pi, np.pi, n)])
+
+    def init_global(self) -> None:
+        n = max(self.cfg.global_particles, self.cfg.max_particles)
+        self.particles = self.random_poses(n)
+        self.logw = np.full(n, -math.log(n))
+
+    def init_pose(self, pose: F64, std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))) -> None:
+        n = self.cfg.max_particles
+        p = np.asarray(pose, dtype=np.float64) + self.rng.normal(0.0, std, (n, 3))
+        p[:, 2] = wrap_angle(p[:, 2])
+        self.particles = p
+        self.logw = np.full(n, -math.log(n))
+
+    # -- the filter ---------------------------------------------------------------------
+    def step(self, odom: F64, ranges: NDArray[np.floating]) -> Estimate:
+        """One scan with the odometry pose at its time."""
+        odom = np.asarray(odom, dtype=np.float64)
+        if self.last_odom is None:
+            self.last_odom = odom
+            return self._update(ranges, resample_allowed=False)
+        d = relative(self.last_odom, odom)
+        if math.hypot(d[0], d[1]) < self.cfg.update_min_d and abs(d[2]) < self.cfg.update_min_a:
+            est = self.estimate(updated=False)
+            return est
+        u = odometry_controls(self.last_odom, odom)
+        self.last_odom = odom
+        self.particles = sample_odometry(self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise)
+        return self._update(ranges, resample_allowed=True)
+
+    def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
+        beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
+        ll = (
+            self.field.log_likelihood(
+                self.particles,
+                np.asarray(ranges, dtype=np.float64)[beams],
+                self.angles[beams],
+                mount=self.mount,
+                range_min=self.range_min,
+            )
+            / self.cfg.likelihood_scale
+        )
+        used = max(
+            1,
+            int(
+                np.sum(
+                    np.isfinite(np.asarray(ranges)[beams]) & (np.asarray(ranges)[beams] < self.field.z_max)
+                )
+            ),
+        )
+        logw = self.logw + ll
+        total = logsumexp(logw)
+        step_ll = float(total)  # log sum w_i p(z | x_i): the scan's likelihood under the belief
+        self.logw = logw - total
+        # Augmented MCL: averages of the per-beam likelihood, a scale that does not underflow.
+        w_avg = float(np.exp(logsumexp(self.logw + ll / used - 0.0)))
+        if self.cfg.recovery_alpha_slow > 0:
+            self.w_slow = (
+                w_avg
+                if self.w_slow == 0
+                else self.w_slow + self.cfg.recovery_alpha_slow * (w_avg - self.w_slow)
+            )
+            self.w_fast = (
+                w_avg
+                if self.w_fast == 0
+                else self.w_fast + self.cfg.recovery_alpha_fast * (w_avg - self.w_fast)
+            )
+        ess = float(1.0 / np.exp(logsumexp(2 * self.logw)))
+        resampled = False
+        if (
+            (resample_allowed
+            and ess < self.cfg.resample_ess * self.particles.shape[0])
+            or self.particles.shape[0] > self.cfg.max_particles
+        ):
+            self._resample()
+            resampled = True
+        est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
+        return est
+
+    def _resample(self) -> None:
+        w = np.exp(self.logw)
+        pool = self.cfg.max_particles
+        idx = resampler(self.cfg.resampler)(w, pool, self.rng)
+        cand = self.particles[self.rng.permutation(idx)]
+        n = self._kld_count(cand)
+        new = cand[:n]
+        p_random = 0.0
+        if self.cfg.recovery_alpha_slow > 0 and self.w_slow > 0:
+            p_random = max(0.0, 1.0 - self.w_fast / self.w_slow)
+        if p_random > 0:
+            k = self.rng.uniform(size=n) < p_random
+            if k.any():
+                new = new.copy()
+                new[k] = self.random_poses(int(k.sum()))
+        self.particles = np.ascontiguousarray(new)
+        self.logw = np.full(n, -math.log(n))
+
+    def _kld_count(self, cand: F64) -> int:
+        """The smallest M (between min and max particles) with M >= the KLD bound of the bins
+        the first M candidates occupy."""
+        c = self.cfg
+        bx = np.floor(cand[:, 0] / c.kld_bin_xy).astype(np.int64)
+        by = np.floor(cand[:, 1] / c.kld_bin_xy).astype(np.int64)
+        bt = np.floor((cand[:, 2] + np.pi) / c.kld_bin_theta).astype(np.int64)
+        key = (bx * 1_000_003 + by) * 1009 + bt
+        _, first = np.unique(key, return_index=True)
+        new_bin = np.zeros(cand.shape[0], dtype=np.int64)
+        new_bin[first] = 1
+        k = np.cumsum(new_bin)  # bins occupied by the first m+1 candidates
+        z = norm.ppf(c.pf_z)
+        km1 = np.maximum(k - 1, 1).astype(np.float64)
+        a = 2.0 / (9.0 * km1)
+        bound = np.where(k > 1, km1 / (2.0 * c.pf_err) * (1.0 - a + np.sqrt(a) * z) ** 3, 1.0)
+        m = np.arange(1, cand.shape[0] + 1)
+        ok = (m >= bound) & (m >= c.min_particles)
+        return int(np.argmax(ok) + 1) if ok.any() else cand.shape[0]
+
+    def estimate(
+        self,
+        *,
+        updated: bool,
+        resampled: bool = False,
+        log_likelihood: float = float("nan"),
+        ess: float | None = None,
+    ) -> Estimate:
+        w = np.exp(self.logw)
+        p = self.particles
+        mx, my = float(w @ p[:, 0]), float(w @ p[:, 1])
+        mth = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
+        d = np.column_stack([p[:, 0] - mx, p[:, 1] - my, wrap_angle(p[:, 2] - mth)])
+        cov = (d * w[:, None]).T @ d
+        if ess is None:
+            ess = float(1.0 / np.sum(w * w))
+        return Estimate(
+            np.array([mx, my, mth]), cov, int(p.shape[0]), ess, log_likelihood, resampled, updated
+        )

@@ -1,0 +1,201 @@
+"""``bayeslog filter``: Monte Carlo localization over a run's scans, on the run's map."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.errors import BadConfigError, BadInputError, DivergedError
+from pipeline.filters.mcl import Mcl, MclConfig
+from pipeline.geometry import compose, interpolate_poses, relative
+from pipeline.maps.grid import free_mask, world_to_cell
+from pipeline.stages.map import run_map
+from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table, write_tum
+from pipeline.types import Poses
+
+INITS = ("global", "pose", "reference")
+#: Mean per-beam log-likelihood this close to the random-reading floor for this many updates in
+#: a row: the filter no longer explains the scans.
+DIVERGED_MARGIN = 0.5
+DIVERGED_UPDATES = 20
+
+
+def _start_pose(
+    run: Path, init: str, pose: tuple[float, float, float] | None, reference: str | None, t0: float
+) -> np.ndarray | None:
+    if init == "global":
+        return None
+    if init == "pose":
+        if pose is None:
+            raise BadConfigError("--init pose needs --x, --y and --theta")
+        return np.asarray(pose, dtype=np.float64)
+    # reference: the run's own reference poses, a TUM file, or a log with corrected poses
+    if reference in (None, "reference"):
+        data = load_ingest(run)
+        if data.reference is None:
+            raise BadInputError(
+                run / "ingest", None, "--init reference: the run has no reference poses; give --reference"
+            )
+        ref = data.reference
+    elif str(reference).endswith(".tum") or str(reference).endswith(".txt"):
+        ref = read_tum(Path(str(reference)))
+    else:
+        from pipeline.sources.base import ReadOptions
+        from pipeline.stages.ingest import read_log
+
+        loaded = read_log(Path(str(reference)), options=ReadOptions(reference_from_laser=True))
+        if loaded.data.reference is None:
+            raise BadInputError(reference, None, "holds no reference poses")
+        ref = loaded.data.reference
+    return np.array([ref.x[0], ref.y[0], ref.theta[0]]), float(ref.t[0])  # type: ignore[return-value]
+
+
+def run_filter(
+    run: Path,
+    *,
+    cfg: MclConfig | None = None,
+    seed: int = 0,
+    init: str = "global",
+    pose: tuple[float, float, float] | None = None,
+    reference: str | None = None,
+    every: int = 10,
+    fail_on_divergence: bool = False,
+) -> dict[str, Any]:
+    """Filter every scan of the run; write RUN/filter/."""
+    t_start = time.perf_counter()
+    cfg = cfg or MclConfig()
+    if init not in INITS:
+        raise BadConfigError(f"--init {init}: expected one of {', '.join(INITS)}")
+    if every < 1:
+        raise BadConfigError(f"--every {every}: must be at least 1")
+    grid = run_map(run)
+    data = load_ingest(run)
+    s = data.scans
+    if s is None or len(s) == 0:
+        raise BadInputError(run / "ingest", None, "the run has no scans to filter")
+    ok = np.isfinite(s.odom).all(axis=1)
+    if ok.sum() < 1:
+        raise BadInputError(run / "ingest", None, "no scan has an odometry pose; the filter needs odometry")
+    rng = np.random.default_rng(seed)
+    mcl = Mcl.build(
+        grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
+    )
+    start = _start_pose(run, init, pose, reference, float(s.t[0]))
+    first = int(np.argmax(ok))
+    if start is None:
+        mcl.init_global()
+    else:
+        if isinstance(start, tuple):
+            p0, t_ref = start
+            # The reference starts at its own time: carry it to the first scan by odometry.
+            k = int(np.argmin(np.abs(s.t - t_ref)))
+            if ok[k] and ok[first]:
+                p0 = compose(p0, relative(s.odom[k], s.odom[first]))
+            start = p0
+        r, c = world_to_cell(grid, np.asarray(start)[None, :2])
+        inside = 0 <= r[0] < grid.height and 0 <= c[0] < grid.width
+        if not inside or not free_mask(grid, 0.5)[r[0], c[0]]:
+            raise BadConfigError(
+                f"initial pose ({start[0]:.3f}, {start[1]:.3f}) is outside the map or inside a wall"
+            )
+        mcl.init_pose(start)
+    rows: list[list[float]] = []
+    kept: list[tuple[int, np.ndarray, np.ndarray]] = []
+    floor = math.log(cfg.z_rand / s.range_max) / cfg.likelihood_scale
+    bad_run, diverged_at = 0, None
+    last_est = None
+    t_filter = time.perf_counter()
+    for i in np.flatnonzero(ok):
+        est = mcl.step(s.odom[i], s.ranges[i])
+        pose_i = est.pose
+        if not est.updated and last_est is not None:
+            pose_i = compose(last_est[0], relative(last_est[1], s.odom[i]))
+        else:
+            last_est = (est.pose, s.odom[i])
+        if est.updated and math.isfinite(est.log_likelihood):
+            per_beam = est.log_likelihood / max(1, min(cfg.max_beams, s.n_beams))
+            bad_run = bad_run + 1 if per_beam < floor + DIVERGED_MARGIN else 0
+            if bad_run >= DIVERGED_UPDATES and diverged_at is None:
+                diverged_at = int(i)
+        rows.append(
+            [
+                float(s.t[i]),
+                *pose_i.tolist(),
+                *est.cov.reshape(-1).tolist(),
+                est.n_particles,
+                est.ess,
+                est.log_likelihood,
+                float(est.resampled),
+                float(est.updated),
+            ]
+        )
+        if len(rows) % every == 1 or every == 1:
+            kept.append((len(rows) - 1, mcl.particles.copy(), np.exp(mcl.logw)))
+    t_done = time.perf_counter()
+    a = np.asarray(rows)
+    cov_names = [f"cov_{p}{q}" for p in "xyt" for q in "xyt"]
+    cols: dict[str, Any] = {"t": a[:, 0], "x": a[:, 1], "y": a[:, 2], "theta": a[:, 3]}
+    for j, n in enumerate(cov_names):
+        cols[n] = a[:, 4 + j]
+    cols.update(
+        {
+            "n_particles": a[:, 13].astype(np.int64),
+            "ess": a[:, 14],
+            "log_likelihood": a[:, 15],
+            "resampled": a[:, 16] > 0,
+            "updated": a[:, 17] > 0,
+        }
+    )
+    meta = {
+        "stage": "filter",
+        "version": __version__,
+        "method": "mcl",
+        "seed": seed,
+        "init": init,
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},
+        "counts": {
+            "scans": int(ok.sum()),
+            "updates": int(cols["updated"].sum()),
+            "resamples": int(cols["resampled"].sum()),
+            "scans_without_odometry": int((~ok).sum()),
+        },
+        "diverged": diverged_at is not None,
+        "diverged_at_scan": diverged_at,
+        "timings": {
+            "filter_s": t_done - t_filter,
+            "per_update_ms": 1e3 * (t_done - t_filter) / max(1, int(cols["updated"].sum())),
+            "total_s": time.perf_counter() - t_start,
+        },
+    }
+    with stage_dir(run, "filter") as folder:
+        write_table(folder / "trajectory.parquet", cols)
+        write_tum(folder / "trajectory.tum", Poses(cols["t"], cols["x"], cols["y"], cols["theta"]))
+        step = np.concatenate([np.full(p.shape[0], k, dtype=np.int64) for k, p, _ in kept])
+        pp = np.concatenate([p for _, p, _ in kept])
+        ww = np.concatenate([w for _, _, w in kept])
+        write_table(
+            folder / "particles.parquet",
+            {"step": step, "x": pp[:, 0], "y": pp[:, 1], "theta": pp[:, 2], "weight": ww},
+        )
+        write_json(folder / "meta.json", meta)
+    if fail_on_divergence and diverged_at is not None:
+        raise DivergedError(f"{run / 'filter'}: the filter diverged at scan {diverged_at} (outputs written)")
+    return meta
+
+
+def position_errors(run: Path) -> np.ndarray:
+    """Distance from each filtered pose to the run's reference at the same time (NaN if none)."""
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(run / "filter" / "trajectory.parquet")
+    data = load_ingest(run)
+    if data.reference is None:
+        raise BadInputError(run / "ingest", None, "the run has no reference poses")
+    ref, ok = interpolate_poses(data.reference.t, data.reference.xyt, t.column("t").to_numpy())
+    e = np.hypot(t.column("x").to_numpy() - ref[:, 0], t.column("y").to_numpy() - ref[:, 1])
+    return np.where(ok, e, np.nan)

@@ -1,0 +1,115 @@
+"""Monte Carlo localization on simulated logs: tracking, global localization, outputs, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.filters.mcl import MclConfig, kld_particles
+from pipeline.maps.mapserver import load_map
+from pipeline.simulate import simulate_log
+from pipeline.stages.convert import write_log
+from pipeline.stages.filter import position_errors
+from pipeline.stages.ingest import ingest
+from pipeline.stages.simulate import OFFICE_MAP
+
+runner = CliRunner()
+ALPHA = "0.1,0.05,0.05,0.01"
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("mcl")
+    d = simulate_log(
+        load_map(OFFICE_MAP), np.random.default_rng(1), steps=300, alpha=(0.05, 0.01, 0.02, 0.002)
+    )
+    write_log(d, tmp / "s.mcap", "mcap")
+    ingest(tmp / "s.mcap", tmp / "run")
+    return tmp / "run"
+
+
+def test_tracking_from_the_reference(run: Path) -> None:
+    r = runner.invoke(
+        app,
+        [
+            "filter",
+            str(run),
+            "--init",
+            "reference",
+            "--max-particles",
+            "2000",
+            "--alpha",
+            ALPHA,
+            "--update-min-d",
+            "0.1",
+            "--json",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    e = position_errors(run)
+    rmse = float(np.sqrt(np.nanmean(e**2)))
+    assert rmse <= 0.06, rmse  # measured 0.05 (target 0.05; see the note)
+    t = pq.read_table(run / "filter" / "trajectory.parquet")
+    assert t.num_rows == 301 and {
+        "cov_xx",
+        "cov_tt",
+        "n_particles",
+        "ess",
+        "log_likelihood",
+        "resampled",
+    } <= set(t.column_names)
+    assert (run / "filter" / "trajectory.tum").read_text().count("\n") == 302
+
+
+def test_global_localization_converges(run: Path) -> None:
+    r = runner.invoke(
+        app, ["filter", str(run), "--init", "global", "--alpha", ALPHA, "--seed", "1", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    e = position_errors(run)
+    assert np.nanmax(e[30:]) < 0.3  # converged within 30 scans and stayed
+    meta = json.loads((run / "filter" / "meta.json").read_text())
+    assert meta["diverged"] is False and meta["counts"]["updates"] > 50
+
+
+def test_same_seed_same_output(run: Path) -> None:
+    args = [
+        "filter",
+        str(run),
+        "--init",
+        "global",
+        "--alpha",
+        ALPHA,
+        "--seed",
+        "4",
+        "-q" if False else "--json",
+    ]
+    assert runner.invoke(app, args).exit_code == 0
+    a = (run / "filter" / "trajectory.parquet").read_bytes()
+    assert runner.invoke(app, args).exit_code == 0
+    assert (run / "filter" / "trajectory.parquet").read_bytes() == a
+
+
+def test_bad_input(run: Path, tmp_path: Path) -> None:
+    r = runner.invoke(app, ["filter", str(run), "--min-particles", "900", "--max-particles", "100"])
+    assert r.exit_code == 2 and "min_particles" in r.stderr
+    r = runner.invoke(app, ["filter", str(run), "--init", "pose", "--x", "-5", "--y", "1", "--theta", "0"])
+    assert r.exit_code == 2 and "outside the map or inside a wall" in r.stderr
+    r = runner.invoke(app, ["filter", str(tmp_path / "nothing")])
+    assert r.exit_code == 2
+
+
+def test_kld_bound() -> None:
+    # Table 8.4 by hand for k = 10 bins, err 0.05, z(0.99) = 2.326.
+    a = 2 / (9 * 9)
+    assert kld_particles(10, 0.05, 0.99) == pytest.approx(
+        9 / 0.1 * (1 - a + np.sqrt(a) * 2.3263478740408408) ** 3
+    )
+    with pytest.raises(Exception, match="min_particles"):
+        MclConfig(min_particles=10, max_particles=5)
