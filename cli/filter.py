@@ -81,20 +81,21 @@ def filter_run(
 
     if method != "mcl":
         raise BadConfigError(f"--method {method}: only mcl is available")
+    a = parse_alpha(alpha, "odometry")
     cfg = MclConfig(
         min_particles=min_particles,
         max_particles=max_particles,
         global_particles=global_particles,
-        alpha=parse_alpha(alpha, "odometry"),
+        alpha=(a[0], a[1], a[2], a[3]),
         sigma_hit=sigma_hit,
         max_beams=max_beams,
-        resampler=resampler,  # type: ignore[arg-type]
+        resampler=resampler,
         update_min_d=update_min_d,
         update_min_a=update_min_a,
         recovery_alpha_slow=recovery_alpha_slow,
         recovery_alpha_fast=recovery_alpha_fast,
     )
-    pose = (x, y, theta) if None not in (x, y, theta) else None
+    pose = (x, y, theta) if x is not None and y is not None and theta is not None else None
     meta = run_filter(
         run,
         cfg=cfg,
@@ -104,7 +105,7 @@ def filter_run(
         reference=reference,
         every=every,
         fail_on_divergence=fail_on_divergence,
-    )  # type: ignore[arg-type]
+    )
     if json_out:
         emit_json(meta)
         return

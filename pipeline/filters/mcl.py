@@ -100,7 +100,7 @@ class Mcl:
 
     grid: GridMap
     cfg: MclConfig
-    field: LikelihoodField
+    likelihood_field: LikelihoodField
     angles: F64
     mount: tuple[float, float, float]
     range_min: float
@@ -177,7 +177,7 @@ class Mcl:
     def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
         beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
         ll = (
-            self.field.log_likelihood(
+            self.likelihood_field.log_likelihood(
                 self.particles,
                 np.asarray(ranges, dtype=np.float64)[beams],
                 self.angles[beams],
@@ -190,7 +190,8 @@ class Mcl:
             1,
             int(
                 np.sum(
-                    np.isfinite(np.asarray(ranges)[beams]) & (np.asarray(ranges)[beams] < self.field.z_max)
+                    np.isfinite(np.asarray(ranges)[beams])
+                    & (np.asarray(ranges)[beams] < self.likelihood_field.z_max)
                 )
             ),
         )
@@ -214,10 +215,8 @@ class Mcl:
         ess = float(1.0 / np.exp(logsumexp(2 * self.logw)))
         resampled = False
         if (
-            (resample_allowed
-            and ess < self.cfg.resample_ess * self.particles.shape[0])
-            or self.particles.shape[0] > self.cfg.max_particles
-        ):
+            resample_allowed and ess < self.cfg.resample_ess * self.particles.shape[0]
+        ) or self.particles.shape[0] > self.cfg.max_particles:
             self._resample()
             resampled = True
         est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
