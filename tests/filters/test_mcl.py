@@ -113,3 +113,51 @@ def test_kld_bound() -> None:
     )
     with pytest.raises(Exception, match="min_particles"):
         MclConfig(min_particles=10, max_particles=5)
+
+
+def test_tracks_the_mit_csail_log_on_a_map_built_from_its_corrected_poses(tmp_path: Path) -> None:
+    from pipeline.sources.base import ReadOptions
+    from pipeline.stages.ingest import read_log
+    from tests.conftest import dataset
+
+    corrected, raw = dataset("mit-csail/csail.log"), dataset("mit-csail/mit-csail.clf")
+    assert (
+        runner.invoke(
+            app, ["ingest", str(corrected), "-o", str(tmp_path / "a"), "--reference-from-laser", "-q"]
+        ).exit_code
+        == 0
+    )
+    assert runner.invoke(app, ["map", "build", str(tmp_path / "a")]).exit_code == 0
+    assert runner.invoke(app, ["ingest", str(raw), "-o", str(tmp_path / "b"), "-q"]).exit_code == 0
+    assert (
+        runner.invoke(
+            app, ["map", "load", str(tmp_path / "a" / "map" / "map.yaml"), str(tmp_path / "b")]
+        ).exit_code
+        == 0
+    )
+    ref = read_log(corrected, options=ReadOptions(reference_from_laser=True)).data.reference
+    assert ref is not None
+    common = [
+        "--sigma-hit",
+        "0.05",
+        "--max-beams",
+        "120",
+        "--update-min-d",
+        "0.1",
+        "--update-min-a",
+        "0.1",
+        "--max-particles",
+        "2000",
+    ]
+    for init in (
+        ["--init", "pose", "--x", "-0.204", "--y", "0.073", "--theta", "-0.768"],
+        ["--init", "reference", "--reference", str(corrected)],
+    ):
+        r = runner.invoke(app, ["filter", str(tmp_path / "b"), *init, *common])
+        assert r.exit_code == 0, r.output
+        t = pq.read_table(tmp_path / "b" / "filter" / "trajectory.parquet")
+        tt, x, y = (t.column(c).to_numpy() for c in ("t", "x", "y"))
+        idx = np.searchsorted(tt, ref.t)
+        assert np.array_equal(tt[idx], ref.t)  # the 686 corrected poses share the raw scans' stamps
+        rmse = float(np.sqrt(np.mean((x[idx] - ref.x) ** 2 + (y[idx] - ref.y) ** 2)))
+        assert rmse <= 0.08, (init[1], rmse)  # measured 0.043 and 0.044
