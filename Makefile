@@ -26,6 +26,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/ingest.py
 	$(BIN)/python bench/motion.py
 	$(BIN)/python bench/sensors.py
+	$(BIN)/python bench/filter.py
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

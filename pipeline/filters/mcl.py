@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 from scipy.stats import norm
 
 from pipeline.errors import BadConfigError
@@ -72,6 +71,14 @@ class MclConfig:
         if not 0 < self.pf_z < 1 or not 0 <= self.resample_ess <= 1:
             raise BadConfigError("filter.pf_z must be in (0, 1) and filter.resample_ess in [0, 1]")
         resampler(self.resampler)
+
+
+def logsumexp(a: F64) -> float:
+    """log sum exp(a), stable (scipy's is general and several times slower on a vector)."""
+    m = float(np.max(a))
+    if not math.isfinite(m):
+        return m
+    return m + math.log(float(np.sum(np.exp(a - m))))
 
 
 def kld_particles(k: int, err: float, z_quantile: float) -> float:
@@ -244,6 +251,8 @@ class Mcl:
         """The smallest M (between min and max particles) with M >= the KLD bound of the bins
         the first M candidates occupy."""
         c = self.cfg
+        if c.min_particles >= min(c.max_particles, cand.shape[0]):
+            return min(c.min_particles, cand.shape[0])  # a fixed count: nothing to adapt
         bx = np.floor(cand[:, 0] / c.kld_bin_xy).astype(np.int64)
         by = np.floor(cand[:, 1] / c.kld_bin_xy).astype(np.int64)
         bt = np.floor((cand[:, 2] + np.pi) / c.kld_bin_theta).astype(np.int64)
