@@ -17,8 +17,22 @@ M = "Models"
 def filter_run(
     run: Annotated[Path, typer.Argument(help="A run with a map (RUN/map/) and scans with odometry.")],
     method: Annotated[
-        str, typer.Option("--method", help="mcl (the histogram filter is not built yet).")
+        str, typer.Option("--method", help="mcl (Monte Carlo) or histogram (grid localization).")
     ] = "mcl",
+    resolution: Annotated[
+        float, typer.Option("--resolution", help="Histogram cell size [m].", rich_help_panel="Histogram")
+    ] = 0.2,
+    headings: Annotated[
+        int, typer.Option("--headings", help="Histogram heading bins.", rich_help_panel="Histogram")
+    ] = 36,
+    belief_every: Annotated[
+        int,
+        typer.Option(
+            "--belief-every",
+            help="Histogram: write the (x, y) belief of every K-th scan to RUN/likelihood/belief_NNNNN.npy|png.",
+            rich_help_panel="Histogram",
+        ),
+    ] = 0,
     init: Annotated[
         str,
         typer.Option(
@@ -79,8 +93,8 @@ def filter_run(
     from pipeline.stages.filter import run_filter
     from pipeline.stages.motion import parse_alpha
 
-    if method != "mcl":
-        raise BadConfigError(f"--method {method}: only mcl is available")
+    if method not in ("mcl", "histogram"):
+        raise BadConfigError(f"--method {method}: expected mcl or histogram")
     a = parse_alpha(alpha, "odometry")
     cfg = MclConfig(
         min_particles=min_particles,
@@ -96,6 +110,29 @@ def filter_run(
         recovery_alpha_fast=recovery_alpha_fast,
     )
     pose = (x, y, theta) if x is not None and y is not None and theta is not None else None
+    if method == "histogram":
+        from pipeline.stages.filter import run_histogram
+
+        a4 = parse_alpha(alpha, "odometry")
+        meta = run_histogram(
+            run,
+            resolution=resolution,
+            headings=headings,
+            alpha=(a4[0], a4[1], a4[2], a4[3]),
+            sigma_hit=sigma_hit,
+            max_beams=max_beams,
+            init=init,
+            pose=pose,
+            reference=reference,
+            belief_every=belief_every,
+            update_min_d=update_min_d,
+            update_min_a=update_min_a,
+        )
+        if json_out:
+            emit_json(meta)
+        else:
+            typer.echo(f"histogram filter: {meta['counts']['updates']} updates -> {run / 'filter'}", err=True)
+        return
     meta = run_filter(
         run,
         cfg=cfg,

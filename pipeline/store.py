@@ -44,9 +44,10 @@ def stage_dir(run: Path, name: str, *, keep: tuple[str, ...] = ()) -> Iterator[P
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     final = run / name
-    for k in keep:
-        if (final / k).exists() and not (tmp / k).exists():
-            shutil.copy2(final / k, tmp / k)
+    for pattern in keep:  # names or glob patterns
+        for src in final.glob(pattern) if final.exists() else []:
+            if src.is_file() and not (tmp / src.name).exists():
+                shutil.copy2(src, tmp / src.name)
     old = None
     if final.exists():
         old = Path(tempfile.mkdtemp(prefix=f".{name}.old-", dir=run))

@@ -199,3 +199,121 @@ def position_errors(run: Path) -> np.ndarray:
     ref, ok = interpolate_poses(data.reference.t, data.reference.xyt, t.column("t").to_numpy())
     e = np.hypot(t.column("x").to_numpy() - ref[:, 0], t.column("y").to_numpy() - ref[:, 1])
     return np.where(ok, e, np.nan)
+
+
+def run_histogram(
+    run: Path,
+    *,
+    resolution: float = 0.2,
+    headings: int = 36,
+    alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.2),
+    sigma_hit: float = 0.2,
+    max_beams: int = 60,
+    init: str = "global",
+    pose: tuple[float, float, float] | None = None,
+    reference: str | None = None,
+    belief_every: int = 0,
+    update_min_d: float = 0.25,
+    update_min_a: float = 0.2,
+) -> dict[str, Any]:
+    """Histogram localization over the run's scans; RUN/filter/ and belief maps in RUN/likelihood/."""
+    from pipeline.filters.histogram import HistogramFilter
+    from pipeline.maps.image import save_heat_png, save_npy
+    from pipeline.motion.odometry import odometry_controls
+    from pipeline.sensors.likelihood_field import LikelihoodField
+    from pipeline.sensors.params import FieldParams
+
+    t_start = time.perf_counter()
+    if init not in INITS:
+        raise BadConfigError(f"--init {init}: expected one of {', '.join(INITS)}")
+    grid = run_map(run)
+    data = load_ingest(run)
+    s = data.scans
+    if s is None or len(s) == 0:
+        raise BadInputError(run / "ingest", None, "the run has no scans to filter")
+    ok = np.isfinite(s.odom).all(axis=1)
+    field = LikelihoodField.build(grid, FieldParams(sigma_hit=sigma_hit), z_max=s.range_max)
+    hf = HistogramFilter.build(
+        grid,
+        field,
+        resolution=resolution,
+        headings=headings,
+        alpha=alpha,
+        angles=s.angles,
+        mount=s.mount,
+        max_beams=max_beams,
+        range_min=s.range_min,
+    )
+    start = _start_pose(run, init, pose, reference, float(s.t[0]))
+    if isinstance(start, tuple):
+        start = start[0]
+    if start is not None:
+        hf.init_pose(np.asarray(start))
+    rows = []
+    beliefs: list[tuple[int, np.ndarray]] = []
+    last = None
+    n_updates = 0
+    for n, i in enumerate(np.flatnonzero(ok)):
+        updated = False
+        ll = float("nan")
+        if last is None:
+            ll = hf.correct(s.ranges[i])
+            last, updated = s.odom[i], True
+        else:
+            d = relative(last, s.odom[i])
+            if math.hypot(d[0], d[1]) >= update_min_d or abs(d[2]) >= update_min_a:
+                hf.predict(odometry_controls(last, s.odom[i]))
+                ll = hf.correct(s.ranges[i])
+                last, updated = s.odom[i], True
+        mode, mean = hf.estimate()
+        if updated:
+            n_updates += 1
+            est_pose, est_odom = mean, s.odom[i]
+            cov = hf.covariance(mean)
+        pose_i = compose(est_pose, relative(est_odom, s.odom[i]))
+        rows.append(
+            [float(s.t[i]), *pose_i.tolist(), *cov.reshape(-1).tolist(), *mode.tolist(), ll, float(updated)]
+        )
+        if belief_every and n % belief_every == 0:
+            beliefs.append((int(i), hf.marginal_xy()))
+    a = np.asarray(rows)
+    cols: dict[str, Any] = {"t": a[:, 0], "x": a[:, 1], "y": a[:, 2], "theta": a[:, 3]}
+    for j, nm in enumerate(f"cov_{p}{q}" for p in "xyt" for q in "xyt"):
+        cols[nm] = a[:, 4 + j]
+    cols.update(
+        {
+            "mode_x": a[:, 13],
+            "mode_y": a[:, 14],
+            "mode_theta": a[:, 15],
+            "log_likelihood": a[:, 16],
+            "updated": a[:, 17] > 0,
+        }
+    )
+    meta = {
+        "stage": "filter",
+        "version": __version__,
+        "method": "histogram",
+        "init": init,
+        "config": {
+            "resolution": hf.resolution,
+            "headings": headings,
+            "alpha": list(alpha),
+            "sigma_hit": sigma_hit,
+            "max_beams": max_beams,
+            "motion_update": "per-heading shift + Gaussian blur",
+        },
+        "counts": {"scans": int(ok.sum()), "updates": n_updates},
+        "diverged": False,
+        "timings": {"total_s": time.perf_counter() - t_start},
+    }
+    with stage_dir(run, "filter") as folder:
+        write_table(folder / "trajectory.parquet", cols)
+        write_tum(folder / "trajectory.tum", Poses(cols["t"], cols["x"], cols["y"], cols["theta"]))
+        write_json(folder / "meta.json", meta)
+    if beliefs:
+        out = run / "likelihood"
+        out.mkdir(parents=True, exist_ok=True)
+        for step_i, b in beliefs:
+            save_npy(b.astype(np.float32), out / f"belief_{step_i:05d}.npy")
+            save_heat_png(np.where(np.isfinite(b), b, np.nan), out / f"belief_{step_i:05d}.png", span=30.0)
+    return meta

@@ -137,7 +137,7 @@ def likelihood_maps(
             RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max
         )
     results = []
-    with stage_dir(run, "likelihood") as folder:
+    with stage_dir(run, "likelihood", keep=("belief_*",)) as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
         save_npy(inner, folder / "field.npy")
         save_heat_png(np.where(np.isfinite(grid.occupancy), inner, np.nan), folder / "field.png")

@@ -161,3 +161,35 @@ def test_tracks_the_mit_csail_log_on_a_map_built_from_its_corrected_poses(tmp_pa
         assert np.array_equal(tt[idx], ref.t)  # the 686 corrected poses share the raw scans' stamps
         rmse = float(np.sqrt(np.mean((x[idx] - ref.x) ** 2 + (y[idx] - ref.y) ** 2)))
         assert rmse <= 0.08, (init[1], rmse)  # measured 0.043 and 0.044
+
+
+def test_histogram_agrees_with_mcl_within_its_resolution(run: Path) -> None:
+    common = ["--alpha", ALPHA, "--init", "reference", "--json"]
+    assert runner.invoke(app, ["filter", str(run), "--max-particles", "2000", *common]).exit_code == 0
+    mcl = pq.read_table(run / "filter" / "trajectory.parquet")
+    r = runner.invoke(
+        app,
+        [
+            "filter",
+            str(run),
+            "--method",
+            "histogram",
+            "--resolution",
+            "0.2",
+            "--headings",
+            "36",
+            "--belief-every",
+            "100",
+            *common,
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    hist = pq.read_table(run / "filter" / "trajectory.parquet")
+    d = np.hypot(
+        hist.column("x").to_numpy() - mcl.column("x").to_numpy(),
+        hist.column("y").to_numpy() - mcl.column("y").to_numpy(),
+    )
+    assert np.median(d) <= 0.2 and np.percentile(d, 90) <= 0.3, (np.median(d), np.percentile(d, 90))
+    assert (run / "likelihood" / "belief_00000.png").exists() and np.load(
+        run / "likelihood" / "belief_00100.npy"
+    ).ndim == 2
