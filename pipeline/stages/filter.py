@@ -19,9 +19,10 @@ from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_t
 from pipeline.types import Poses
 
 INITS = ("global", "pose", "reference")
-#: Mean per-beam log-likelihood this close to the random-reading floor for this many updates in
-#: a row: the filter no longer explains the scans.
-DIVERGED_MARGIN = 0.5
+#: Diverged: for this many updates in a row, the scan's mean per-beam log-likelihood stays below
+#: that of an endpoint two sigma_hit from the nearest wall (measured on a simulated log: about
+#: +0.1 per beam on the right map, -2.9 on a wrong one; the threshold at sigma 0.2 m is -1.35).
+DIVERGED_SIGMAS = 2.0
 DIVERGED_UPDATES = 20
 
 
@@ -106,7 +107,13 @@ def run_filter(
         mcl.init_pose(start)
     rows: list[list[float]] = []
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
-    floor = math.log(cfg.z_rand / s.range_max) / cfg.likelihood_scale
+    floor = (
+        math.log(
+            cfg.z_hit * math.exp(-0.5 * DIVERGED_SIGMAS**2) / (math.sqrt(2 * math.pi) * cfg.sigma_hit)
+            + cfg.z_rand / s.range_max
+        )
+        / cfg.likelihood_scale
+    )
     bad_run, diverged_at = 0, None
     last_est = None
     t_filter = time.perf_counter()
@@ -119,7 +126,7 @@ def run_filter(
             last_est = (est.pose, s.odom[i])
         if est.updated and math.isfinite(est.log_likelihood):
             per_beam = est.log_likelihood / max(1, min(cfg.max_beams, s.n_beams))
-            bad_run = bad_run + 1 if per_beam < floor + DIVERGED_MARGIN else 0
+            bad_run = bad_run + 1 if per_beam < floor else 0
             if bad_run >= DIVERGED_UPDATES and diverged_at is None:
                 diverged_at = int(i)
         rows.append(

@@ -193,3 +193,35 @@ def test_histogram_agrees_with_mcl_within_its_resolution(run: Path) -> None:
     assert (run / "likelihood" / "belief_00000.png").exists() and np.load(
         run / "likelihood" / "belief_00100.npy"
     ).ndim == 2
+
+
+def test_divergence_is_reported_and_can_fail_the_run(tmp_path: Path) -> None:
+    from pipeline.maps.draw import random_building
+    from pipeline.stages.map import write_run_map
+
+    d = simulate_log(
+        load_map(OFFICE_MAP), np.random.default_rng(2), steps=120, alpha=(0.05, 0.01, 0.02, 0.002)
+    )
+    write_log(d, tmp_path / "s.mcap", "mcap")
+    ingest(tmp_path / "s.mcap", tmp_path / "run")
+    # The wrong map: the scans never fit it.
+    write_run_map(
+        tmp_path / "run",
+        random_building(300, 0.05, np.random.default_rng(0), rooms=0),
+        {"how": "wrong on purpose"},
+    )
+    args = [
+        "filter",
+        str(tmp_path / "run"),
+        "--init",
+        "reference",
+        "--max-particles",
+        "500",
+        "--update-min-d",
+        "0.05",
+    ]
+    r = runner.invoke(app, [*args, "--json"])
+    assert r.exit_code == 0 and json.loads(r.stdout)["diverged"] is True
+    r = runner.invoke(app, [*args, "--fail-on-divergence"])
+    assert r.exit_code == 1 and "diverged at scan" in r.stderr
+    assert (tmp_path / "run" / "filter" / "trajectory.parquet").exists()
