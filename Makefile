@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/motion.py
 	$(BIN)/python bench/sensors.py
 	$(BIN)/python bench/filter.py
+	$(BIN)/python bench/accuracy.py
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache
