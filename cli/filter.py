@@ -52,6 +52,14 @@ def filter_run(
     ] = None,
     min_particles: Annotated[int, typer.Option("--min-particles", rich_help_panel=P)] = 500,
     max_particles: Annotated[int, typer.Option("--max-particles", rich_help_panel=P)] = 5000,
+    global_init: Annotated[
+        str,
+        typer.Option(
+            "--global-init",
+            help="uniform, or beam: start from the poses the beam model likes best for the first scan.",
+            rich_help_panel=P,
+        ),
+    ] = "uniform",
     global_particles: Annotated[
         int,
         typer.Option("--global-particles", help="The first set of a global localization.", rich_help_panel=P),
@@ -100,6 +108,7 @@ def filter_run(
         min_particles=min_particles,
         max_particles=max_particles,
         global_particles=global_particles,
+        global_init=global_init,
         alpha=(a[0], a[1], a[2], a[3]),
         sigma_hit=sigma_hit,
         max_beams=max_beams,

@@ -57,6 +57,8 @@ class MclConfig:
     update_min_d: float = 0.25
     update_min_a: float = 0.2
     free_threshold: float = 0.15  # cells at most this likely occupied count as free space
+    global_init: str = "uniform"  # or "beam": start from the poses the beam model likes for the first scan
+    global_headings: int = 72
 
     def __post_init__(self) -> None:
         if self.min_particles < 1 or self.max_particles < self.min_particles:
@@ -71,6 +73,8 @@ class MclConfig:
         if not 0 < self.pf_z < 1 or not 0 <= self.resample_ess <= 1:
             raise BadConfigError("filter.pf_z must be in (0, 1) and filter.resample_ess in [0, 1]")
         resampler(self.resampler)
+        if self.global_init not in ("uniform", "beam"):
+            raise BadConfigError(f"filter.global_init = {self.global_init!r}: expected uniform or beam")
 
 
 def logsumexp(a: F64) -> float:
@@ -157,6 +161,47 @@ class Mcl:
         n = max(self.cfg.global_particles, self.cfg.max_particles)
         self.particles = self.random_poses(n)
         self.logw = np.full(n, -math.log(n))
+
+    def init_global_beam(self, ranges: NDArray[np.floating]) -> None:
+        """A global start informed by the first scan: the beam model (which, unlike the
+        likelihood field, sees what lies between the laser and the endpoint) scores every free
+        cell at ``global_headings`` headings from a precomputed range table, and the particles
+        start at the best ``global_particles`` / 10 of those poses, jittered within their cell
+        and heading bin, weighted by those scores. The likelihood field's updates go on from there."""
+        from pipeline.maps.raycast import RangeTable, RayCaster
+        from pipeline.sensors.beam import beam_log_likelihood_table
+        from pipeline.sensors.params import BeamParams
+
+        c = self.cfg
+        free = free_mask(self.grid, c.free_threshold)
+        rc = np.argwhere(free)
+        table = RangeTable.build(RayCaster.build(self.grid), free, max_range=self.likelihood_field.z_max)
+        beams = select_beams(self.angles.shape[0], c.max_beams)
+        z = np.asarray(ranges, dtype=np.float64)[beams]
+        headings = np.linspace(-np.pi, np.pi, c.global_headings, endpoint=False)
+        ll = np.stack(
+            [
+                beam_log_likelihood_table(
+                    table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], BeamParams(), mount=self.mount
+                )
+                for h in headings
+            ],
+            axis=1,
+        )
+        n = max(c.global_particles, c.max_particles)
+        keep = max(1, min(n // 10, ll.size))
+        flat = np.argpartition(ll.ravel(), -keep)[-keep:]
+        cell, k = np.unravel_index(flat, ll.shape)
+        pick = self.rng.integers(0, keep, n)
+        xy = cell_centres(self.grid, rc[cell[pick], 0], rc[cell[pick], 1])
+        xy += self.rng.uniform(-0.5, 0.5, (n, 2)) * self.grid.resolution
+        th = headings[k[pick]] + self.rng.uniform(-0.5, 0.5, n) * (2 * np.pi / c.global_headings)
+        self.particles = np.column_stack([xy, wrap_angle(th)])
+        # The beam model's scores are the prior weights: the first update then weighs the
+        # candidates by both models, and the field alone cannot pull the belief to a place
+        # the beam model ruled out.
+        lw = ll.ravel()[flat][pick]
+        self.logw = lw - logsumexp(lw)
 
     def init_pose(self, pose: F64, std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))) -> None:
         n = self.cfg.max_particles

@@ -88,7 +88,9 @@ def run_filter(
     )
     start = _start_pose(run, init, pose, reference, float(s.t[0]))
     first = int(np.argmax(ok))
-    if start is None:
+    if start is None and cfg.global_init == "beam":
+        mcl.init_global_beam(s.ranges[first])
+    elif start is None:
         mcl.init_global()
     else:
         if isinstance(start, tuple):

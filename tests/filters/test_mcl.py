@@ -225,3 +225,58 @@ def test_divergence_is_reported_and_can_fail_the_run(tmp_path: Path) -> None:
     r = runner.invoke(app, [*args, "--fail-on-divergence"])
     assert r.exit_code == 1 and "diverged at scan" in r.stderr
     assert (tmp_path / "run" / "filter" / "trajectory.parquet").exists()
+
+
+@pytest.mark.parametrize("log, agreement_floor", [("robotdata1.log", 0.85), ("robotdata3.log", 0.92)])
+def test_wean_hall_global_localization_agrees_across_seeds(
+    log: str, agreement_floor: float, tmp_path: Path
+) -> None:
+    from pipeline.maps.mapping import endpoint_agreement
+    from pipeline.stages.map import run_map
+    from pipeline.store import load_ingest
+    from tests.conftest import dataset
+
+    run = tmp_path / "run"
+    assert (
+        runner.invoke(app, ["ingest", str(dataset(f"wean-hall/{log}")), "-o", str(run), "-q"]).exit_code == 0
+    )
+    assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
+    s = load_ingest(run).scans
+    assert s is not None
+    grid = run_map(run)
+    at_100 = []
+    for seed in (1, 2):
+        args = [
+            "filter",
+            str(run),
+            "--init",
+            "global",
+            "--global-init",
+            "beam",
+            "--global-particles",
+            "300000",
+            "--max-particles",
+            "10000",
+            "--sigma-hit",
+            "0.1",
+            "--max-beams",
+            "180",
+            "--alpha",
+            "0.1,0.05,0.05,0.01",
+            "--update-min-d",
+            "0.05",
+            "--update-min-a",
+            "0.05",
+            "--seed",
+            str(seed),
+        ]
+        assert runner.invoke(app, args).exit_code == 0
+        t = pq.read_table(run / "filter" / "trajectory.parquet")
+        poses = np.column_stack([t.column(c).to_numpy() for c in ("x", "y", "theta")])
+        at_100.append(poses[100])
+        # Converged within 100 scans: after that the map explains the scans.
+        got = endpoint_agreement(
+            grid, poses[100:], s.ranges[100:], s.angles, range_max=s.range_max, mount=s.mount, within=0.2
+        )
+        assert got >= agreement_floor, (seed, got)  # measured 0.86-0.87 / 0.94-0.95
+    assert np.hypot(*(at_100[0][:2] - at_100[1][:2])) < 0.5  # the same place, seed after seed
