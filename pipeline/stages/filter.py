@@ -20,9 +20,12 @@ from pipeline.types import Poses
 
 INITS = ("global", "pose", "reference")
 #: Diverged: for this many updates in a row, the scan's mean per-beam log-likelihood stays below
-#: that of an endpoint two sigma_hit from the nearest wall (measured on a simulated log: about
-#: +0.1 per beam on the right map, -2.9 on a wrong one; the threshold at sigma 0.2 m is -1.35).
+#: that of an endpoint DIVERGED_DISTANCE from the nearest wall, but at least two sigma_hit
+#: (measured on a simulated log: about +0.1 per beam on the right map, -2.9 on a wrong one; the
+#: threshold at sigma 0.2 m is -1.35). A sharp field (sigma 0.05) on real scans with unmapped
+#: objects would trip a two-sigma threshold on a filter that tracks well.
 DIVERGED_SIGMAS = 2.0
+DIVERGED_DISTANCE = 0.4
 DIVERGED_UPDATES = 20
 
 
@@ -111,7 +114,9 @@ def run_filter(
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
     floor = (
         math.log(
-            cfg.z_hit * math.exp(-0.5 * DIVERGED_SIGMAS**2) / (math.sqrt(2 * math.pi) * cfg.sigma_hit)
+            cfg.z_hit
+            * math.exp(-0.5 * max(DIVERGED_SIGMAS, DIVERGED_DISTANCE / cfg.sigma_hit) ** 2)
+            / (math.sqrt(2 * math.pi) * cfg.sigma_hit)
             + cfg.z_rand / s.range_max
         )
         / cfg.likelihood_scale

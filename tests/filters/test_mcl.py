@@ -280,3 +280,64 @@ def test_wean_hall_global_localization_agrees_across_seeds(
         )
         assert got >= agreement_floor, (seed, got)  # measured 0.86-0.87 / 0.94-0.95
     assert np.hypot(*(at_100[0][:2] - at_100[1][:2])) < 0.5  # the same place, seed after seed
+
+
+def test_mit_csail_global_localization_with_the_beam_prior(tmp_path: Path) -> None:
+    from pipeline.sources.base import ReadOptions
+    from pipeline.stages.ingest import read_log
+    from tests.conftest import dataset
+
+    corrected, raw = dataset("mit-csail/csail.log"), dataset("mit-csail/mit-csail.clf")
+    assert (
+        runner.invoke(
+            app, ["ingest", str(corrected), "-o", str(tmp_path / "a"), "--reference-from-laser", "-q"]
+        ).exit_code
+        == 0
+    )
+    assert runner.invoke(app, ["map", "build", str(tmp_path / "a")]).exit_code == 0
+    assert runner.invoke(app, ["ingest", str(raw), "-o", str(tmp_path / "b"), "-q"]).exit_code == 0
+    assert (
+        runner.invoke(
+            app, ["map", "load", str(tmp_path / "a" / "map" / "map.yaml"), str(tmp_path / "b")]
+        ).exit_code
+        == 0
+    )
+    args = [
+        "filter",
+        str(tmp_path / "b"),
+        "--init",
+        "global",
+        "--global-init",
+        "beam",
+        "--global-particles",
+        "300000",
+        "--max-particles",
+        "10000",
+        "--sigma-hit",
+        "0.05",
+        "--max-beams",
+        "120",
+        "--alpha",
+        "0.1,0.05,0.05,0.01",
+        "--update-min-d",
+        "0.05",
+        "--update-min-a",
+        "0.05",
+        "--seed",
+        "1",
+        "--json",
+    ]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["diverged"] is False
+    ref = read_log(corrected, options=ReadOptions(reference_from_laser=True)).data.reference
+    assert ref is not None
+    t = pq.read_table(tmp_path / "b" / "filter" / "trajectory.parquet")
+    tt, x, y = (t.column(c).to_numpy() for c in ("t", "x", "y"))
+    idx = np.searchsorted(tt, ref.t)
+    e = np.hypot(x[idx] - ref.x, y[idx] - ref.y)
+    first = int(np.argmax(e < 0.3))
+    assert first < 20 and e[first:].max() < 0.3, (
+        first,
+        e[first:].max(),
+    )  # measured: from the first, max 0.283
