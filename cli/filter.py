@@ -52,6 +52,25 @@ def filter_run(
     ] = None,
     min_particles: Annotated[int, typer.Option("--min-particles", rich_help_panel=P)] = 500,
     max_particles: Annotated[int, typer.Option("--max-particles", rich_help_panel=P)] = 5000,
+    measurement: Annotated[
+        str,
+        typer.Option(
+            "--model",
+            help="Sensor model: field (likelihood field) or beam (ray casting; slower).",
+            rich_help_panel=M,
+        ),
+    ] = "field",
+    std_xy: Annotated[
+        float,
+        typer.Option(
+            "--std-xy",
+            help="With --init pose/reference: the start's standard deviation [m].",
+            rich_help_panel=P,
+        ),
+    ] = 0.25,
+    std_theta: Annotated[
+        float, typer.Option("--std-theta", help="... and in heading [rad].", rich_help_panel=P)
+    ] = 0.26,
     global_init: Annotated[
         str,
         typer.Option(
@@ -109,6 +128,8 @@ def filter_run(
         max_particles=max_particles,
         global_particles=global_particles,
         global_init=global_init,
+        measurement=measurement,
+        init_std=(std_xy, std_xy, std_theta),
         alpha=(a[0], a[1], a[2], a[3]),
         sigma_hit=sigma_hit,
         max_beams=max_beams,

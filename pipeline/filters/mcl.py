@@ -13,6 +13,7 @@ Parameter names follow nav2_amcl where the concept is the same.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,8 @@ class MclConfig:
     update_min_a: float = 0.2
     free_threshold: float = 0.15  # cells at most this likely occupied count as free space
     global_init: str = "uniform"  # or "beam": start from the poses the beam model likes for the first scan
+    measurement: str = "field"  # or "beam": weigh by the beam model (ray casting every particle's beams)
+    init_std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))  # a pose start's covariance (std)
     global_headings: int = 72
 
     def __post_init__(self) -> None:
@@ -73,6 +76,8 @@ class MclConfig:
         if not 0 < self.pf_z < 1 or not 0 <= self.resample_ess <= 1:
             raise BadConfigError("filter.pf_z must be in (0, 1) and filter.resample_ess in [0, 1]")
         resampler(self.resampler)
+        if self.measurement not in ("field", "beam"):
+            raise BadConfigError(f"filter.measurement = {self.measurement!r}: expected field or beam")
         if self.global_init not in ("uniform", "beam"):
             raise BadConfigError(f"filter.global_init = {self.global_init!r}: expected uniform or beam")
 
@@ -122,6 +127,11 @@ class Mcl:
     w_slow: float = 0.0
     w_fast: float = 0.0
     _free_xy: F64 | None = None
+    _caster: object | None = None
+    #: Seconds spent in each phase, summed over the steps.
+    timings: dict[str, float] = field(
+        default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
+    )
 
     @classmethod
     def build(
@@ -203,7 +213,8 @@ class Mcl:
         lw = ll.ravel()[flat][pick]
         self.logw = lw - logsumexp(lw)
 
-    def init_pose(self, pose: F64, std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))) -> None:
+    def init_pose(self, pose: F64, std: tuple[float, float, float] | None = None) -> None:
+        std = std if std is not None else self.cfg.init_std
         n = self.cfg.max_particles
         p = np.asarray(pose, dtype=np.float64) + self.rng.normal(0.0, std, (n, 3))
         p[:, 2] = wrap_angle(p[:, 2])
@@ -223,56 +234,60 @@ class Mcl:
             return est
         u = odometry_controls(self.last_odom, odom)
         self.last_odom = odom
+        t0 = time.perf_counter()
         self.particles = sample_odometry(self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise)
+        self.timings["motion"] += time.perf_counter() - t0
         return self._update(ranges, resample_allowed=True)
 
-    def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
-        beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
-        ll = (
-            self.likelihood_field.log_likelihood(
-                self.particles,
-                np.asarray(ranges, dtype=np.float64)[beams],
-                self.angles[beams],
-                mount=self.mount,
-                range_min=self.range_min,
+    def _measurement(self, z: F64, angles: F64) -> F64:
+        """log p(z | x_i, m) of every particle, by the chosen sensor model."""
+        if self.cfg.measurement == "field":
+            return self.likelihood_field.log_likelihood(
+                self.particles, z, angles, mount=self.mount, range_min=self.range_min
             )
-            / self.cfg.likelihood_scale
-        )
-        used = max(
-            1,
-            int(
-                np.sum(
-                    np.isfinite(np.asarray(ranges)[beams])
-                    & (np.asarray(ranges)[beams] < self.likelihood_field.z_max)
-                )
-            ),
-        )
-        logw = self.logw + ll
+        from pipeline.maps.raycast import RayCaster
+        from pipeline.sensors.beam import beam_log_likelihood_fast
+        from pipeline.sensors.params import BeamParams
+
+        if self._caster is None:
+            self._caster = RayCaster.build(self.grid)
+        assert isinstance(self._caster, RayCaster)
+        z_max = self.likelihood_field.z_max
+        z_exp = self._caster.cast_scan(self.particles, angles, max_range=z_max, mount=self.mount)
+        return beam_log_likelihood_fast(z, z_exp, z_max, BeamParams(sigma_hit=self.cfg.sigma_hit))
+
+    def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
+        t0 = time.perf_counter()
+        beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
+        z = np.asarray(ranges, dtype=np.float64)[beams]
+        ll = self._measurement(z, self.angles[beams]) / self.cfg.likelihood_scale
+        used = max(1, int(np.sum(np.isfinite(z) & (z < self.likelihood_field.z_max))))
+        prior = self.logw
+        logw = prior + ll
         total = logsumexp(logw)
         step_ll = float(total)  # log sum w_i p(z | x_i): the scan's likelihood under the belief
         self.logw = logw - total
-        # Augmented MCL: averages of the per-beam likelihood, a scale that does not underflow.
-        w_avg = float(np.exp(logsumexp(self.logw + ll / used - 0.0)))
         if self.cfg.recovery_alpha_slow > 0:
+            # Augmented MCL on the per-beam likelihood under the prior: a scale that does not underflow.
+            w_avg = float(np.exp(logsumexp(prior + ll / used)))
+            c = self.cfg
             self.w_slow = (
-                w_avg
-                if self.w_slow == 0
-                else self.w_slow + self.cfg.recovery_alpha_slow * (w_avg - self.w_slow)
+                w_avg if self.w_slow == 0 else self.w_slow + c.recovery_alpha_slow * (w_avg - self.w_slow)
             )
             self.w_fast = (
-                w_avg
-                if self.w_fast == 0
-                else self.w_fast + self.cfg.recovery_alpha_fast * (w_avg - self.w_fast)
+                w_avg if self.w_fast == 0 else self.w_fast + c.recovery_alpha_fast * (w_avg - self.w_fast)
             )
         ess = float(1.0 / np.exp(logsumexp(2 * self.logw)))
+        t1 = time.perf_counter()
+        self.timings["measurement"] += t1 - t0
         resampled = False
         if (
             resample_allowed and ess < self.cfg.resample_ess * self.particles.shape[0]
         ) or self.particles.shape[0] > self.cfg.max_particles:
             self._resample()
             resampled = True
-        est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
-        return est
+        self.timings["resampling"] += time.perf_counter() - t1
+        return self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
 
     def _resample(self) -> None:
         w = np.exp(self.logw)

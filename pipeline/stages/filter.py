@@ -181,6 +181,7 @@ def run_filter(
         "diverged": diverged_at is not None,
         "diverged_at_scan": diverged_at,
         "timings": {
+            "phases_s": dict(mcl.timings),
             "filter_s": t_done - t_filter,
             "per_update_ms": 1e3 * (t_done - t_filter) / max(1, int(cols["updated"].sum())),
             "total_s": time.perf_counter() - t_start,

@@ -341,3 +341,33 @@ def test_mit_csail_global_localization_with_the_beam_prior(tmp_path: Path) -> No
         first,
         e[first:].max(),
     )  # measured: from the first, max 0.283
+
+
+def test_beam_model_measurement_tracks_too(run: Path) -> None:
+    r = runner.invoke(
+        app,
+        [
+            "filter",
+            str(run),
+            "--init",
+            "reference",
+            "--model",
+            "beam",
+            "--max-particles",
+            "1000",
+            "--alpha",
+            ALPHA,
+            "--update-min-d",
+            "0.1",
+            "--json",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    meta = json.loads(r.stdout)
+    assert meta["config"]["measurement"] == "beam" and set(meta["timings"]["phases_s"]) == {
+        "motion",
+        "measurement",
+        "resampling",
+    }
+    e = position_errors(run)
+    assert float(np.sqrt(np.nanmean(e**2))) <= 0.08
