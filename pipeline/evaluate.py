@@ -1,0 +1,107 @@
+"""Trajectory metrics: absolute and relative pose error (as evo computes them, in SE(2)),
+and the localization metrics evo lacks (convergence, NEES, beam agreement)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.errors import BadInputError
+from pipeline.geometry import relative, wrap_angle
+
+F64 = NDArray[np.float64]
+
+
+def associate(t_est: F64, t_ref: F64, *, max_diff: float = 0.01) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Index pairs (est, ref) of stamps within ``max_diff`` s: for each estimate the nearest
+    reference stamp, each reference used once (evo's nearest-time association)."""
+    t_ref = np.asarray(t_ref, dtype=np.float64)
+    j = np.clip(np.searchsorted(t_ref, t_est), 1, max(1, t_ref.shape[0] - 1))
+    left = np.abs(t_est - t_ref[j - 1])
+    right = np.abs(t_est - t_ref[np.minimum(j, t_ref.shape[0] - 1)])
+    near = np.where(left <= right, j - 1, np.minimum(j, t_ref.shape[0] - 1))
+    ok = np.abs(t_est - t_ref[near]) <= max_diff
+    i = np.flatnonzero(ok)
+    _, first = np.unique(near[ok], return_index=True)
+    i = i[np.sort(first)]
+    return i.astype(np.int64), near[i].astype(np.int64)
+
+
+def align_se2(est: F64, ref: F64) -> F64:
+    """The rigid SE(2) motion (x, y, theta) that best maps est's positions onto ref's
+    (least squares, Umeyama without scale)."""
+    pe, pr = est[:, :2], ref[:, :2]
+    me, mr = pe.mean(axis=0), pr.mean(axis=0)
+    h = (pe - me).T @ (pr - mr)
+    th = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
+    c, s = math.cos(th), math.sin(th)
+    t = mr - np.array([[c, -s], [s, c]]) @ me
+    return np.array([t[0], t[1], th])
+
+
+def apply_se2(g: F64, poses: F64) -> F64:
+    c, s = math.cos(g[2]), math.sin(g[2])
+    x = g[0] + c * poses[:, 0] - s * poses[:, 1]
+    y = g[1] + s * poses[:, 0] + c * poses[:, 1]
+    return np.column_stack([x, y, wrap_angle(poses[:, 2] + g[2])])
+
+
+def stats(e: F64) -> dict[str, float]:
+    e = np.asarray(e, dtype=np.float64)
+    return {
+        "rmse": float(np.sqrt(np.mean(e * e))), "mean": float(np.mean(e)), "median": float(np.median(e)),
+        "std": float(np.std(e)), "min": float(np.min(e)), "max": float(np.max(e)),
+    }
+
+
+@dataclass(frozen=True)
+class PoseErrors:
+    translation: F64
+    heading: F64  # radians, wrapped
+
+
+def ape(est: F64, ref: F64, *, align: bool = False) -> PoseErrors:
+    """Absolute pose error of associated poses (N, 3), optionally after an SE(2) alignment."""
+    if est.shape != ref.shape or est.shape[0] == 0:
+        raise BadInputError(None, None, f"need matched, non-empty pose lists; got {est.shape} and {ref.shape}")
+    e = apply_se2(align_se2(est, ref), est) if align else est
+    return PoseErrors(np.hypot(e[:, 0] - ref[:, 0], e[:, 1] - ref[:, 1]), np.abs(wrap_angle(e[:, 2] - ref[:, 2])))
+
+
+def rpe(est: F64, ref: F64, *, delta: int = 1) -> PoseErrors:
+    """Relative pose error over ``delta`` frames: (ref_i^-1 ref_j)^-1 (est_i^-1 est_j)."""
+    if est.shape[0] <= delta:
+        raise BadInputError(None, None, f"RPE over {delta} frames needs more than {delta} poses")
+    dr = relative(ref[:-delta], ref[delta:])
+    de = relative(est[:-delta], est[delta:])
+    err = relative(dr, de)
+    return PoseErrors(np.hypot(err[:, 0], err[:, 1]), np.abs(wrap_angle(err[:, 2])))
+
+
+def convergence(t: F64, errors: F64, heading: F64, *, max_error: float = 0.3, max_heading: float = math.radians(10)) -> dict[str, float | bool | None]:
+    """When the estimate first came within bounds and stayed (time since the start), and the
+    share of the time within bounds."""
+    ok = (errors <= max_error) & (heading <= max_heading)
+    stayed = np.flatnonzero(~ok)
+    first = 0 if stayed.size == 0 else int(stayed[-1] + 1)
+    converged = first < ok.shape[0]
+    return {
+        "converged": bool(converged),
+        "time_to_converge_s": float(t[first] - t[0]) if converged else None,
+        "fraction_converged": float(ok.mean()),
+    }
+
+
+def nees(est: F64, ref: F64, cov: F64) -> float:
+    """Mean normalised estimation error squared, e^T P^-1 e (3-D: 3 for a consistent filter)."""
+    e = np.column_stack([est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1], wrap_angle(est[:, 2] - ref[:, 2])])
+    vals = []
+    for k in range(e.shape[0]):
+        try:
+            vals.append(float(e[k] @ np.linalg.solve(cov[k], e[k])))
+        except np.linalg.LinAlgError:
+            continue
+    return float(np.mean(vals)) if vals else float("nan")
