@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from cli.demo import demo
+from cli.evaluate import evaluate
 from cli.filter import filter_run
 from cli.likelihood import likelihood
 from cli.logs import convert, info, ingest
@@ -27,6 +28,7 @@ app.command("demo")(demo)
 app.command("simulate")(simulate)
 app.command("likelihood")(likelihood)
 app.command("filter")(filter_run)
+app.command("evaluate")(evaluate)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")
 app.add_typer(sensor_app, name="sensor")

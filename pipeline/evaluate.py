@@ -71,13 +71,43 @@ def ape(est: F64, ref: F64, *, align: bool = False) -> PoseErrors:
     return PoseErrors(np.hypot(e[:, 0] - ref[:, 0], e[:, 1] - ref[:, 1]), np.abs(wrap_angle(e[:, 2] - ref[:, 2])))
 
 
-def rpe(est: F64, ref: F64, *, delta: int = 1) -> PoseErrors:
-    """Relative pose error over ``delta`` frames: (ref_i^-1 ref_j)^-1 (est_i^-1 est_j)."""
-    if est.shape[0] <= delta:
-        raise BadInputError(None, None, f"RPE over {delta} frames needs more than {delta} poses")
-    dr = relative(ref[:-delta], ref[delta:])
-    de = relative(est[:-delta], est[delta:])
-    err = relative(dr, de)
+def rpe_pairs(xy: F64, *, delta: float, unit: str = "frames") -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Index pairs (i, j) for the relative pose error, chained as evo does without all_pairs:
+    ``delta`` frames apart, or the first j whose path length from i reaches ``delta`` metres."""
+    n = xy.shape[0]
+    if unit == "frames":
+        d = int(delta)
+        if d < 1 or d != delta:
+            raise BadInputError(None, None, f"RPE delta {delta}: expected a whole number of frames >= 1")
+        i = np.arange(0, n - d, d, dtype=np.int64)
+        return i, i + d
+    if unit != "m":
+        raise BadInputError(None, None, f"RPE unit {unit!r}: expected 'frames' or 'm'")
+    if not delta > 0:
+        raise BadInputError(None, None, f"RPE delta {delta} m: expected > 0")
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy[:, :2], axis=0).T))])
+    first: list[int] = []
+    second: list[int] = []
+    k = 0
+    while True:
+        j = int(np.searchsorted(s, s[k] + delta, side="left"))
+        if j >= n:
+            break
+        first.append(k)
+        second.append(j)
+        k = j
+    return np.asarray(first, dtype=np.int64), np.asarray(second, dtype=np.int64)
+
+
+def rpe(
+    est: F64, ref: F64, *, delta: float = 1, unit: str = "frames", pairs_from_reference: bool = False
+) -> PoseErrors:
+    """Relative pose error of pose pairs: (ref_i^-1 ref_j)^-1 (est_i^-1 est_j), pairs chosen
+    over ``delta`` frames or ``delta`` metres of path (the estimate's, as evo's default)."""
+    i, j = rpe_pairs(ref if pairs_from_reference else est, delta=delta, unit=unit)
+    if i.size == 0:
+        raise BadInputError(None, None, f"no pose pair is {delta} {unit} apart in {est.shape[0]} poses")
+    err = relative(relative(ref[i], ref[j]), relative(est[i], est[j]))
     return PoseErrors(np.hypot(err[:, 0], err[:, 1]), np.abs(wrap_angle(err[:, 2])))
 
 

@@ -80,4 +80,10 @@ def test_agrees_with_evo(tmp_path: Path) -> None:
     r.process_data((tr, te))
     ours = rpe(est, ref, delta=1).translation
     assert float(np.sqrt(np.mean(ours**2))) == pytest.approx(r.get_statistic(evo_metrics.StatisticsType.rmse), abs=1e-6)
+    for delta, unit, evo_unit in ((5, "frames", evo_metrics.Unit.frames), (0.7, "m", evo_metrics.Unit.meters)):
+        r = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=delta, delta_unit=evo_unit, all_pairs=False)
+        r.process_data((tr, te))
+        ours = rpe(est, ref, delta=delta, unit=unit).translation
+        assert ours.size == len(r.error)
+        assert float(np.sqrt(np.mean(ours**2))) == pytest.approx(r.get_statistic(evo_metrics.StatisticsType.rmse), abs=1e-6)
     _ = math

@@ -1,0 +1,139 @@
+"""``bayeslog evaluate RUN``: score the filter's trajectory into RUN/evaluate/."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.errors import BadInputError
+from pipeline.evaluate import align_se2, ape, apply_se2, associate, convergence, nees, rpe, stats
+from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table
+
+
+def _summary(e: Any, heading: np.ndarray) -> dict[str, float]:
+    out = stats(e)
+    out["heading_rmse_deg"] = math.degrees(float(np.sqrt(np.mean(heading * heading))))
+    out["heading_max_deg"] = math.degrees(float(np.max(heading)))
+    return out
+
+
+def evaluate_run(
+    run: Path,
+    *,
+    reference: Path | None = None,
+    align: bool = False,
+    max_diff: float = 0.01,
+    delta: float = 1.0,
+    delta_unit: str = "m",
+    converged_within: float = 0.3,
+    converged_heading_deg: float = 10.0,
+    beam_within: float = 0.1,
+) -> dict[str, Any]:
+    """Compare RUN/filter/trajectory.parquet with the run's reference (or a TUM file); write
+    RUN/evaluate/metrics.json, errors.parquet and trajectories.png; return the metrics."""
+    import pyarrow.parquet as pq
+
+    path = run / "filter" / "trajectory.parquet"
+    if not path.exists():
+        raise BadInputError(path, None, "no filtered trajectory; run `bayeslog filter RUN` first")
+    table = pq.read_table(path)
+    cols = {n: table.column(n).to_numpy() for n in table.column_names}
+    t = cols["t"].astype(np.float64)
+    est = np.column_stack([cols["x"], cols["y"], cols["theta"]]).astype(np.float64)
+    raw_est = est
+    data = load_ingest(run)
+
+    if reference is not None:
+        ref_poses = read_tum(reference)
+        ref_name = str(reference)
+    elif data.reference is not None:
+        ref_poses = data.reference
+        ref_name = f"{run / 'ingest'} reference"
+    else:
+        ref_poses = None
+        ref_name = None
+
+    metrics: dict[str, Any] = {"stage": "evaluate", "version": __version__, "reference": ref_name, "poses": int(t.shape[0])}
+    err_cols: dict[str, Any] = {"t": t}
+    ref_xyt = None
+    if ref_poses is not None:
+        i, j = associate(t, ref_poses.t, max_diff=max_diff)
+        if i.size < 2:
+            raise BadInputError(
+                Path(ref_name or ""), None,
+                f"only {i.size} of {t.shape[0]} estimated poses have a reference pose within {max_diff} s; "
+                "check the time base or widen --max-diff",
+            )
+        e, r = est[i], ref_poses.xyt[j]
+        a = ape(e, r, align=align)
+        metrics["matched"] = int(i.size)
+        metrics["unmatched"] = int(t.shape[0] - i.size)
+        metrics["aligned"] = align
+        if align:
+            g = align_se2(e, r)
+            metrics["alignment"] = {"x": float(g[0]), "y": float(g[1]), "theta_deg": math.degrees(float(g[2]))}
+        metrics["ate"] = _summary(a.translation, a.heading)
+        try:
+            rp = rpe(e, r, delta=delta, unit=delta_unit)
+            metrics["rpe"] = {"delta": delta, "unit": delta_unit, "pairs": int(rp.translation.size), **_summary(rp.translation, rp.heading)}
+        except BadInputError as err:
+            metrics["rpe"] = {"delta": delta, "unit": delta_unit, "pairs": 0, "skipped": err.problem}
+        # Convergence and NEES judge the filter in the map frame: never after alignment.
+        raw = ape(e, r)
+        metrics["convergence"] = {
+            "within_m": converged_within,
+            "within_heading_deg": converged_heading_deg,
+            **convergence(t[i], raw.translation, raw.heading, max_error=converged_within, max_heading=math.radians(converged_heading_deg)),
+        }
+        names = [f"cov_{p}{q}" for p in "xyt" for q in "xyt"]
+        if all(n in cols for n in names):
+            cov = np.stack([cols[n] for n in names], axis=-1).reshape(-1, 3, 3)[i]
+            metrics["nees"] = nees(e, r, cov)
+        else:
+            metrics["nees"] = None
+        te = np.full(t.shape[0], np.nan)
+        he = np.full(t.shape[0], np.nan)
+        te[i], he[i] = a.translation, np.degrees(a.heading)
+        err_cols.update({"translation_error": te, "heading_error_deg": he})
+        ref_xyt = np.full_like(est, np.nan)
+        ref_xyt[i] = r
+        if align:
+            est = apply_se2(align_se2(e, r), est)
+    else:
+        for k in ("ate", "rpe", "convergence", "nees"):
+            metrics[k] = None
+
+    metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, within=beam_within)
+    with stage_dir(run, "evaluate") as folder:
+        write_table(folder / "errors.parquet", err_cols)
+        write_json(folder / "metrics.json", metrics)
+        _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t)
+    return metrics
+
+
+def _beam_agreement(run: Path, data: Any, t: np.ndarray, est: np.ndarray, *, within: float) -> dict[str, Any] | None:
+    """The reference-free score: share of non-max-range endpoints within ``within`` of a wall."""
+    from pipeline.maps.mapping import endpoint_agreement
+    from pipeline.stages.map import run_map
+
+    if data.scans is None or not (run / "map" / "map.yaml").exists():
+        return None
+    s = data.scans
+    i, j = associate(t, s.t, max_diff=1e-6)
+    if i.size == 0:
+        return None
+    grid = run_map(run)
+    share = endpoint_agreement(grid, est[i], s.ranges[j], s.angles, range_max=s.range_max, mount=s.mount, within=within)
+    return {"within_m": within, "share": share, "scans": int(i.size)}
+
+
+def _picture(run: Path, path: Path, est: np.ndarray, ref: np.ndarray | None, err: Any, t: np.ndarray) -> None:
+    from pipeline.maps.trajectory_png import save_trajectory_png
+    from pipeline.stages.map import run_map
+
+    grid = run_map(run) if (run / "map" / "map.yaml").exists() else None
+    save_trajectory_png(path, est=est, ref=ref, error=err, t=t, grid=grid)

@@ -1,0 +1,94 @@
+"""``bayeslog evaluate`` on a simulated run whose estimate is the reference moved by a known offset."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.maps.mapserver import load_map
+from pipeline.simulate import simulate_log
+from pipeline.stages.convert import write_log
+from pipeline.stages.ingest import ingest
+from pipeline.stages.simulate import OFFICE_MAP
+from pipeline.store import load_ingest, write_table, write_tum
+from pipeline.types import Poses
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("evaluate")
+    d = simulate_log(load_map(OFFICE_MAP), np.random.default_rng(4), steps=120)
+    write_log(d, tmp / "s.mcap", "mcap")
+    ingest(tmp / "s.mcap", tmp / "run")
+    assert runner.invoke(app, ["map", "load", str(OFFICE_MAP), str(tmp / "run")]).exit_code == 0
+    return tmp / "run"
+
+
+def _fake_filter(run: Path, offset: tuple[float, float], var: float = 0.01) -> np.ndarray:
+    """RUN/filter/trajectory.parquet: the reference at the scan times, shifted by ``offset`` in
+    the world frame, with covariance var * I."""
+    data = load_ingest(run)
+    assert data.scans is not None and data.reference is not None
+    t = data.scans.t
+    ref = np.column_stack([np.interp(t, data.reference.t, data.reference.xyt[:, k]) for k in range(3)])
+    cols: dict[str, np.ndarray] = {"t": t, "x": ref[:, 0] + offset[0], "y": ref[:, 1] + offset[1], "theta": ref[:, 2]}
+    for p in "xyt":
+        for q in "xyt":
+            cols[f"cov_{p}{q}"] = np.full(t.shape, var if p == q else 0.0)
+    (run / "filter").mkdir(exist_ok=True)
+    write_table(run / "filter" / "trajectory.parquet", cols)
+    return ref
+
+
+def test_known_offset_gives_known_errors(run: Path) -> None:
+    _fake_filter(run, (0.1, 0.0))
+    r = runner.invoke(app, ["evaluate", str(run), "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert m["ate"]["rmse"] == pytest.approx(0.1, abs=1e-9)
+    assert m["ate"]["max"] == pytest.approx(0.1, abs=1e-9)
+    assert m["ate"]["heading_rmse_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert m["rpe"]["rmse"] == pytest.approx(0.0, abs=1e-9)  # a world-frame shift moves no relative pose
+    assert m["rpe"]["pairs"] > 3
+    assert m["nees"] == pytest.approx(1.0, abs=1e-9)  # 0.1^2 / 0.01
+    assert m["convergence"]["converged"] and m["convergence"]["fraction_converged"] == 1.0
+    assert m["convergence"]["time_to_converge_s"] == 0.0
+    saved = json.loads((run / "evaluate" / "metrics.json").read_text())
+    assert saved["ate"] == m["ate"]
+    assert (run / "evaluate" / "trajectories.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    e = pq.read_table(run / "evaluate" / "errors.parquet").column("translation_error").to_numpy()
+    assert np.allclose(e, 0.1)
+    close = m["beam_agreement"]["share"]
+
+    aligned = json.loads(runner.invoke(app, ["evaluate", str(run), "--align", "--json"]).stdout)
+    assert aligned["ate"]["rmse"] < 1e-9 and aligned["alignment"]["x"] == pytest.approx(-0.1, abs=1e-9)
+
+    _fake_filter(run, (0.0, 0.6))
+    far = json.loads(runner.invoke(app, ["evaluate", str(run), "--json"]).stdout)
+    assert far["ate"]["rmse"] == pytest.approx(0.6, abs=1e-9)
+    assert not far["convergence"]["converged"] and far["convergence"]["fraction_converged"] == 0.0
+    assert far["beam_agreement"]["share"] < close - 0.2  # the scans no longer meet the walls
+
+
+def test_tum_reference_is_matched_by_time(run: Path, tmp_path: Path) -> None:
+    ref = _fake_filter(run, (0.0, 0.0))
+    t = load_ingest(run).scans.t  # type: ignore[union-attr]
+    tum = tmp_path / "ref.tum"
+    write_tum(tum, Poses(t + 0.004, ref[:, 0] + 0.2, ref[:, 1], ref[:, 2]))
+    m = json.loads(runner.invoke(app, ["evaluate", str(run), "--reference", str(tum), "--json"]).stdout)
+    assert m["matched"] == t.shape[0] and m["ate"]["rmse"] == pytest.approx(0.2, abs=1e-6)
+    r = runner.invoke(app, ["evaluate", str(run), "--reference", str(tum), "--max-diff", "0.001"])
+    assert r.exit_code == 2 and "--max-diff" in r.output and "Traceback" not in r.output
+
+
+def test_without_a_filter_is_exit_2(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["evaluate", str(tmp_path)])
+    assert r.exit_code == 2 and "bayeslog filter" in r.output
