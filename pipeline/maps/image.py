@@ -30,6 +30,16 @@ def save_heat_png(
     log-likelihoods: the values a posterior could tell apart); written to a temporary name."""
     from PIL import Image
 
+    img = heat_rgb(values, background=background, span=span)
+    tmp = path.with_name(path.name + ".tmp.png")
+    Image.fromarray(np.flipud(img)).save(tmp)
+    os.replace(tmp, path)
+
+
+def heat_rgb(
+    values: NDArray[np.floating], *, background: NDArray[np.bool_] | None = None, span: float | None = None
+) -> NDArray[np.uint8]:
+    """The colours :func:`save_heat_png` draws, as an (H, W, 3) array in grid order (row 0 at the bottom)."""
     v = np.asarray(values, dtype=np.float64)
     finite = np.isfinite(v)
     img = np.full((*v.shape, 3), 128, dtype=np.uint8)
@@ -41,9 +51,7 @@ def save_heat_png(
             lo = max(lo, hi - span)
         scaled = np.clip((v - lo) / (hi - lo), 0, 1) if hi > lo else np.ones_like(v)
         img[finite] = _hot(scaled[finite])
-    tmp = path.with_name(path.name + ".tmp.png")
-    Image.fromarray(np.flipud(img)).save(tmp)
-    os.replace(tmp, path)
+    return img
 
 
 def save_npy(array: NDArray[np.floating], path: Path) -> None:

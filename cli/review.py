@@ -1,0 +1,52 @@
+"""``bayeslog review``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cli.common import emit_json, handle_errors
+
+T = "Thinning"
+
+
+@handle_errors
+def review(
+    run: Annotated[Path, typer.Argument(help="A run directory; whatever it holds goes into the recording.")],
+    output: Annotated[
+        Path | None, typer.Option("--output", "-o", help="The .rrd to write (default RUN/review.rrd).")
+    ] = None,
+    every: Annotated[int, typer.Option("--every", help="Keep every K-th scan.", rich_help_panel=T)] = 1,
+    max_particles: Annotated[
+        int, typer.Option("--max-particles", help="Particles shown per kept step (0: none).", rich_help_panel=T)
+    ] = 2000,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the particle thinning.", rich_help_panel=T)] = 0,
+    open_viewer: Annotated[
+        bool, typer.Option("--open", help="Spawn the rerun viewer on the file when one is installed.")
+    ] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print what went into the recording as JSON.")] = False,
+) -> None:
+    """Write a rerun .rrd of the run: map, likelihood layers, scans, particles, poses, trajectories, series."""
+    from pipeline.stages.review import write_review
+
+    info = write_review(run, output, every=every, max_particles=max_particles, seed=seed)
+    if json_out:
+        emit_json(info)
+    else:
+        c = info["counts"]
+        typer.echo(
+            f"wrote {info['output']}: {info['bytes'] / 1e6:.1f} MB, {c.get('steps', 0)} steps, "
+            f"{c.get('particles_shown', 0)} particles shown",
+            err=True,
+        )
+    if open_viewer:
+        import shutil
+        import subprocess
+
+        viewer = shutil.which("rerun")
+        if viewer is None:
+            typer.echo("no rerun viewer on PATH; open the file with `rerun FILE` where one is installed", err=True)
+        else:
+            subprocess.Popen([viewer, info["output"]], start_new_session=True)

@@ -1,0 +1,268 @@
+"""``bayeslog review RUN``: the whole run directory as one rerun recording (.rrd).
+
+Per-scan data goes out with ``send_columns`` (one call per entity, not one log per scan):
+rerun's own measurements put that at about 100x the rate of logging row by row."""
+
+from __future__ import annotations
+
+import math
+import os
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import BadConfigError, BadInputError
+from pipeline.geometry import compose, interpolate_poses
+from pipeline.store import load_ingest
+
+MAX_TRAJECTORY_VERTICES = 400
+
+
+def _grid_transform(rr: Any, grid: Any) -> Any:
+    """Pixel (u, v) of a flipped grid image -> world (x0 + u res, y0 + (H - v) res)."""
+    x0, y0 = grid.origin[0], grid.origin[1]
+    return rr.Transform3D(translation=[x0, y0 + grid.height * grid.resolution, 0.0], scale=[grid.resolution, -grid.resolution, 1.0])
+
+
+def _weight_colors(w: np.ndarray) -> np.ndarray:
+    from pipeline.maps.image import heat_rgb
+
+    top = w.max() if w.size and w.max() > 0 else 1.0
+    return heat_rgb((0.25 + 0.75 * w / top)[None, :])[0]
+
+
+def _ellipse(mean: np.ndarray, cov: np.ndarray, *, sigma: float = 2.0, n: int = 32) -> np.ndarray:
+    """The ``sigma`` contour of a 2-D Gaussian, (n + 1, 2)."""
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    vals = np.clip(vals, 0.0, None)
+    a = np.linspace(0.0, 2 * math.pi, n + 1)
+    circle = np.stack([np.cos(a), np.sin(a)], axis=-1) * (sigma * np.sqrt(vals))[None, :]
+    return mean[None, :] + circle @ vecs.T
+
+
+def _prefix(xy: np.ndarray, k: int) -> np.ndarray:
+    """The path up to and including vertex k, at most MAX_TRAJECTORY_VERTICES vertices."""
+    stride = max(1, math.ceil((k + 1) / MAX_TRAJECTORY_VERTICES))
+    idx = np.unique(np.append(np.arange(0, k + 1, stride), k))
+    p = xy[idx]
+    return p[np.isfinite(p).all(axis=1)]
+
+
+def write_review(
+    run: Path,
+    out: Path | None = None,
+    *,
+    every: int = 1,
+    max_particles: int = 2000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Write ``out`` (default RUN/review.rrd) atomically; return what went into it."""
+    import pyarrow.parquet as pq
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    if every < 1:
+        raise BadConfigError(f"--every {every}: must be >= 1")
+    if max_particles < 0:
+        raise BadConfigError(f"--max-particles {max_particles}: must be >= 0")
+    if not (run / "ingest").is_dir():
+        raise BadInputError(run, None, "not a run directory (no ingest/); run `bayeslog ingest LOG -o RUN` first")
+    out = out or run / "review.rrd"
+    rng = np.random.default_rng(seed)
+    data = load_ingest(run)
+    counts: dict[str, Any] = {}
+
+    # A recording id derived from the run keeps the same run and seed byte-identical.
+    rid = uuid.uuid5(uuid.NAMESPACE_URL, f"bayeslog:{run.resolve()}:{seed}:{every}:{max_particles}")
+    rec = rr.RecordingStream("bayeslog", recording_id=rid, send_properties=False)
+    blueprint = rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="/world", name="map"),
+            rrb.TimeSeriesView(origin="/series", name="filter"),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+    tmp = out.with_name(out.name + ".tmp")
+    rec.save(tmp, default_blueprint=blueprint)
+    rec.set_log_time_enabled(False)
+    try:
+        grid = None
+        if (run / "map" / "map.yaml").exists():
+            from pipeline.stages.map import run_map
+
+            grid = run_map(run)
+            occ = grid.occupancy
+            img = np.where(np.isfinite(occ), 255 - 255 * np.clip(occ, 0, 1), 200).astype(np.uint8)
+            rec.log("world/map", _grid_transform(rr, grid), static=True)
+            rec.log("world/map/occupancy", rr.Image(np.flipud(img), color_model="L", draw_order=-10.0), static=True)
+            counts["map"] = [grid.width, grid.height]
+        lk = run / "likelihood"
+        if grid is not None and lk.is_dir():
+            from pipeline.maps.image import heat_rgb
+
+            rec.log("world/likelihood", _grid_transform(rr, grid), static=True)
+            layers = sorted(lk.glob("*.npy"))
+            for p in layers:
+                a = np.load(p)
+                if a.shape != (grid.height, grid.width):
+                    continue  # a layer on another grid (histogram belief) would be misplaced
+                rgb = np.flipud(heat_rgb(a, span=20.0))
+                rec.log(f"world/likelihood/{p.stem}", rr.Image(rgb, opacity=0.6, draw_order=-5.0), static=True)
+            counts["likelihood_layers"] = len(layers)
+        samples = run / "motion" / "samples.parquet"
+        if samples.exists():
+            s = pq.read_table(samples)
+            xy = np.column_stack([s.column("x").to_numpy(), s.column("y").to_numpy()])
+            rec.log("world/motion/samples", rr.Points2D(xy, radii=0.01, colors=[90, 90, 220]), static=True)
+            counts["motion_samples"] = int(xy.shape[0])
+
+        counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng))
+        rec.flush()
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
+    rec.disconnect()
+    os.replace(tmp, out)
+    return {"output": str(out), "bytes": out.stat().st_size, "counts": counts}
+
+
+def _per_scan(
+    rec: Any, rr: Any, run: Path, data: Any, grid: Any, *, every: int, max_particles: int, rng: np.random.Generator
+) -> dict[str, Any]:
+    import pyarrow.parquet as pq
+
+    scans = data.scans
+    traj_path = run / "filter" / "trajectory.parquet"
+    if traj_path.exists():
+        tb = pq.read_table(traj_path)
+        cols = {n: tb.column(n).to_numpy() for n in tb.column_names}
+        t = cols["t"].astype(np.float64)
+        est = np.column_stack([cols["x"], cols["y"], cols["theta"]]).astype(np.float64)
+    elif scans is not None:
+        cols, t, est = {}, scans.t, None
+    else:
+        return {}
+    n = t.shape[0]
+    steps = np.arange(0, n, every)
+    counts: dict[str, Any] = {"scans": int(n), "steps": int(steps.size)}
+
+    def times(sel: np.ndarray) -> list[Any]:
+        return [
+            rr.TimeColumn("scan", sequence=sel.astype(np.int64)),
+            rr.TimeColumn("time", timestamp=(t[sel] * 1e9).astype("datetime64[ns]")),
+        ]
+
+    # The laser endpoints at the estimated pose (odometry when there is no filter).
+    if scans is not None:
+        si = np.clip(np.searchsorted(scans.t, t[steps]), 0, scans.t.shape[0] - 1)
+        match = np.abs(scans.t[si] - t[steps]) < 1e-6
+        at = est[steps] if est is not None else scans.odom[si]
+        ok = match & np.isfinite(at).all(axis=1)
+        sel, si, at = steps[ok], si[ok], at[ok]
+        if sel.size:
+            lp = compose(at, np.asarray(scans.mount))
+            r = np.asarray(scans.ranges[si], dtype=np.float64)
+            good = np.isfinite(r) & (r < scans.range_max) & (r > 0)
+            th = lp[:, 2:3] + np.asarray(scans.angles)[None, :]
+            ex = (lp[:, 0:1] + r * np.cos(th))[good]
+            ey = (lp[:, 1:2] + r * np.sin(th))[good]
+            lengths = good.sum(axis=1)
+            rec.send_columns(
+                "world/scan", indexes=times(sel),
+                columns=rr.Points2D.columns(positions=np.column_stack([ex, ey])).partition(lengths),
+            )
+            rec.log("world/scan", rr.Points2D.from_fields(radii=0.03, colors=[20, 160, 60]), static=True)
+            counts["scan_rows"] = int(sel.size)
+
+    # Trajectories so far: odometry (dead reckoning, moved to start at the estimate's first
+    # pose), the filter's estimate and the reference.
+    paths: dict[str, np.ndarray] = {}
+    if est is not None:
+        paths["estimate"] = est[:, :2]
+    if data.reference is not None:
+        paths["reference"] = interpolate_poses(data.reference.t, data.reference.xyt, t)[0][:, :2]
+    if scans is not None and scans.odom is not None:
+        odom = interpolate_poses(scans.t, scans.odom, t)[0]
+        if est is not None and np.isfinite(odom[0]).all():
+            from pipeline.geometry import relative
+
+            odom = compose(est[0], relative(odom[0], odom))
+        paths["odometry"] = odom[:, :2]
+    colors = {"estimate": [220, 40, 40], "reference": [30, 120, 230], "odometry": [150, 150, 150]}
+    for name, xy in paths.items():
+        strips = [_prefix(xy, int(k)) for k in steps]
+        keep = np.array([s.shape[0] >= 2 for s in strips])
+        if not keep.any():
+            continue
+        kept = [s for s, k in zip(strips, keep, strict=True) if k]
+        rec.send_columns(
+            f"world/trajectory/{name}", indexes=times(steps[keep]),
+            columns=rr.LineStrips2D.columns(strips=kept).partition(np.ones(len(kept), dtype=np.int64)),
+        )
+        rec.log(f"world/trajectory/{name}", rr.LineStrips2D.from_fields(colors=colors[name], radii=0.02), static=True)
+        counts[f"trajectory_{name}_rows"] = int(keep.sum())
+
+    if est is not None:
+        rec.send_columns(
+            "world/estimate/pose", indexes=times(steps),
+            columns=rr.Arrows2D.columns(origins=est[steps, :2], vectors=0.5 * np.column_stack([np.cos(est[steps, 2]), np.sin(est[steps, 2])])),
+        )
+        rec.log("world/estimate/pose", rr.Arrows2D.from_fields(colors=[220, 40, 40]), static=True)
+        if "cov_xx" in cols:
+            c = np.stack([cols["cov_xx"], cols["cov_xy"], cols["cov_yx"], cols["cov_yy"]], axis=-1).reshape(-1, 2, 2)
+            ells = [_ellipse(est[k, :2], c[k]) for k in steps]
+            rec.send_columns(
+                "world/estimate/covariance", indexes=times(steps),
+                columns=rr.LineStrips2D.columns(strips=ells).partition(np.ones(len(ells), dtype=np.int64)),
+            )
+            rec.log("world/estimate/covariance", rr.LineStrips2D.from_fields(colors=[250, 160, 0], radii=0.015), static=True)
+
+    # The particles of every step the filter kept, thinned to max_particles, coloured by weight.
+    ppath = run / "filter" / "particles.parquet"
+    if ppath.exists() and max_particles > 0:
+        pt = pq.read_table(ppath)
+        step = pt.column("step").to_numpy()
+        px, py, pw = (pt.column(c).to_numpy() for c in ("x", "y", "weight"))
+        bounds = np.flatnonzero(np.diff(step)) + 1
+        starts = np.concatenate([[0], bounds])
+        ends = np.concatenate([bounds, [step.shape[0]]])
+        sel_steps, chunks, lengths, shown = [], [], [], []
+        for a, b in zip(starts, ends, strict=True):
+            k = int(step[a])
+            if k % every:
+                continue
+            idx = np.arange(a, b)
+            if idx.size > max_particles:
+                idx = np.sort(rng.choice(idx, max_particles, replace=False))
+            sel_steps.append(k)
+            chunks.append(idx)
+            lengths.append(idx.size)
+        if chunks:
+            idx = np.concatenate(chunks)
+            rgb = np.concatenate([_weight_colors(pw[c]) for c in chunks])
+            rec.send_columns(
+                "world/particles", indexes=times(np.asarray(sel_steps)),
+                columns=rr.Points2D.columns(positions=np.column_stack([px[idx], py[idx]]), colors=rgb).partition(lengths),
+            )
+            rec.log("world/particles", rr.Points2D.from_fields(radii=0.02), static=True)
+            shown = lengths
+        counts["particle_rows"] = len(shown)
+        counts["particles_shown"] = int(sum(shown))
+
+    # Time series: every scan, sent as columns.
+    series = {k: cols[k] for k in ("ess", "n_particles", "log_likelihood") if k in cols}
+    if est is not None and "reference" in paths:
+        ref = paths["reference"]
+        series["position_error"] = np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1])
+    everything = np.arange(n)
+    for name, v in series.items():
+        v = np.asarray(v, dtype=np.float64)
+        ok = np.isfinite(v)
+        rec.send_columns(f"series/{name}", indexes=times(everything[ok]), columns=rr.Scalars.columns(scalars=v[ok]))
+        rec.log(f"series/{name}", rr.SeriesLines(names=name), static=True)
+    counts["series"] = sorted(series)
+    return counts

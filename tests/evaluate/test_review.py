@@ -1,0 +1,105 @@
+"""``bayeslog review``: read the .rrd back with rerun's own reader and check what is in it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from rerun.chunk import RrdReader
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.maps.mapserver import load_map
+from pipeline.simulate import simulate_log
+from pipeline.stages.convert import write_log
+from pipeline.stages.ingest import ingest
+from pipeline.stages.simulate import OFFICE_MAP
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("review")
+    d = simulate_log(load_map(OFFICE_MAP), np.random.default_rng(5), steps=60)
+    write_log(d, tmp / "s.mcap", "mcap")
+    ingest(tmp / "s.mcap", tmp / "run")
+    run = tmp / "run"
+    assert runner.invoke(app, ["map", "load", str(OFFICE_MAP), str(run)]).exit_code == 0
+    r = runner.invoke(
+        app, ["filter", str(run), "--init", "reference", "--max-particles", "800", "--min-particles", "800", "--every", "5"]
+    )
+    assert r.exit_code == 0, r.output
+    return run
+
+
+def _rows(path: Path) -> dict[tuple[str, bool], int]:
+    """(entity, static) -> rows, from the recording's chunks."""
+    out: dict[tuple[str, bool], int] = {}
+    for ch in RrdReader(path).store().stream().to_chunks():
+        key = (str(ch.entity_path), bool(ch.is_static))
+        out[key] = out.get(key, 0) + ch.num_rows
+    return out
+
+
+def _content(path: Path) -> list[tuple[str, dict[str, list[object]]]]:
+    """Every chunk's columns except rerun's time-based row ids (which no two files share)."""
+    out = []
+    for ch in RrdReader(path).store().stream().to_chunks():
+        rb = ch.to_record_batch()
+        cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if "RowId" not in n}
+        out.append((str(ch.entity_path), cols))
+    return sorted(out, key=lambda e: (e[0], json.dumps(e[1], sort_keys=True, default=str)))
+
+
+def test_recording_holds_the_whole_run(run: Path) -> None:
+    r = runner.invoke(app, ["review", str(run), "--max-particles", "300", "--json"])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    path = run / "review.rrd"
+    assert info["bytes"] == path.stat().st_size > 0
+    assert not list(run.glob("*.tmp"))
+    rows = _rows(path)
+    n = pq.read_table(run / "filter" / "trajectory.parquet").num_rows
+    assert n == 61
+    for static in ("/world/map/occupancy", "/world/map"):
+        assert rows[(static, True)] == 1
+    for per_scan in ("/world/scan", "/world/estimate/pose", "/world/estimate/covariance", "/series/ess", "/series/position_error"):
+        assert rows[(per_scan, False)] == n, per_scan
+    assert rows[("/world/trajectory/estimate", False)] == n - 1  # the first step has no segment yet
+    kept = np.unique(pq.read_table(run / "filter" / "particles.parquet").column("step").to_numpy())
+    assert rows[("/world/particles", False)] == kept.size == 13
+    # 800 particles a kept step, thinned to 300.
+    ch = RrdReader(path).store().stream().filter(content="/world/particles").to_chunks()
+    rb = next(c for c in ch if not c.is_static).to_record_batch()
+    sizes = [len(p) for p in rb.column("Points2D:positions").to_pylist()]
+    assert sizes == [300] * 13
+    assert list(rb.column("scan").to_pylist()) == [int(k) for k in kept]
+    assert RrdReader(path).blueprints(), "the default blueprint is in the file"
+
+
+def test_same_seed_same_content_and_every_thins(run: Path, tmp_path: Path) -> None:
+    a, b, c = tmp_path / "a.rrd", tmp_path / "b.rrd", tmp_path / "c.rrd"
+    for p in (a, b):
+        assert runner.invoke(app, ["review", str(run), "-o", str(p), "--seed", "3", "--max-particles", "300"]).exit_code == 0
+    assert _content(a) == _content(b)
+    env = {**os.environ, "CI": "true"}
+    rerun_cli = Path(sys.executable).parent / "rerun"  # the rerun-sdk wheel ships it
+    assert subprocess.run([str(rerun_cli), "rrd", "compare", str(a), str(b)], env=env, capture_output=True).returncode == 0
+    assert runner.invoke(app, ["review", str(run), "-o", str(c), "--seed", "4", "--max-particles", "300"]).exit_code == 0
+    assert _content(a) != _content(c)  # another thinning of the particles
+    assert runner.invoke(app, ["review", str(run), "-o", str(c), "--every", "10"]).exit_code == 0
+    assert _rows(c)[("/world/scan", False)] == 7  # scans 0, 10, ..., 60
+
+
+def test_bad_input_is_exit_2(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["review", str(tmp_path)])
+    assert r.exit_code == 2 and "not a run directory" in r.output
+    r = runner.invoke(app, ["review", str(tmp_path), "--every", "0"])
+    assert r.exit_code == 2 and "--every" in r.output
