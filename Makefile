@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/sensors.py
 	$(BIN)/python bench/filter.py
 	$(BIN)/python bench/accuracy.py
+	$(BIN)/python bench/review.py
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

@@ -279,6 +279,20 @@ def test_wean_hall_global_localization_agrees_across_seeds(
             grid, poses[100:], s.ranges[100:], s.angles, range_max=s.range_max, mount=s.mount, within=0.2
         )
         assert got >= agreement_floor, (seed, got)  # measured 0.86-0.87 / 0.94-0.95
+        if seed == 1:
+            # evaluate and review on the real log: the reference-free score is the same number.
+            r = runner.invoke(app, ["evaluate", str(run), "--beam-within", "0.2", "--json"])
+            assert r.exit_code == 0, r.output
+            whole = endpoint_agreement(grid, poses, s.ranges, s.angles, range_max=s.range_max, mount=s.mount, within=0.2)
+            assert json.loads(r.stdout)["beam_agreement"]["share"] == pytest.approx(whole, abs=1e-12)
+            assert runner.invoke(app, ["review", str(run), "--max-particles", "2000"]).exit_code == 0
+            from rerun.chunk import RrdReader
+
+            scan_rows = sum(
+                c.num_rows for c in RrdReader(run / "review.rrd").store().stream().filter(content="/world/scan").to_chunks()
+                if not c.is_static
+            )
+            assert scan_rows == poses.shape[0]
     assert np.hypot(*(at_100[0][:2] - at_100[1][:2])) < 0.5  # the same place, seed after seed
 
 
