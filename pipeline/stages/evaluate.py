@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
-from pipeline.errors import BadInputError
+from pipeline.errors import BadConfigError, BadInputError
 from pipeline.evaluate import align_se2, ape, apply_se2, associate, convergence, nees, rpe, stats
 from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table
 
@@ -37,6 +37,12 @@ def evaluate_run(
     RUN/evaluate/metrics.json, errors.parquet and trajectories.png; return the metrics."""
     import pyarrow.parquet as pq
 
+    if delta_unit not in ("m", "frames"):
+        raise BadConfigError(f"--delta-unit {delta_unit!r}: expected m or frames")
+    if not delta > 0 or (delta_unit == "frames" and delta != int(delta)):
+        raise BadConfigError(f"--delta {delta}: expected > 0 (a whole number of frames with --delta-unit frames)")
+    if not max_diff >= 0:
+        raise BadConfigError(f"--max-diff {max_diff}: expected >= 0 s")
     path = run / "filter" / "trajectory.parquet"
     if not path.exists():
         raise BadInputError(path, None, "no filtered trajectory; run `bayeslog filter RUN` first")

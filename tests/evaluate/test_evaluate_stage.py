@@ -89,6 +89,13 @@ def test_tum_reference_is_matched_by_time(run: Path, tmp_path: Path) -> None:
     assert r.exit_code == 2 and "--max-diff" in r.output and "Traceback" not in r.output
 
 
+def test_bad_options_are_exit_2(run: Path) -> None:
+    _fake_filter(run, (0.0, 0.0))
+    for args, word in ((["--delta-unit", "s"], "--delta-unit"), (["--delta", "1.5", "--delta-unit", "frames"], "--delta")):
+        r = runner.invoke(app, ["evaluate", str(run), *args])
+        assert r.exit_code == 2 and word in r.output, r.output
+
+
 def test_without_a_filter_is_exit_2(tmp_path: Path) -> None:
     r = runner.invoke(app, ["evaluate", str(tmp_path)])
     assert r.exit_code == 2 and "bayeslog filter" in r.output
