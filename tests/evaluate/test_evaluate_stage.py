@@ -11,25 +11,16 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.maps.mapserver import load_map
-from pipeline.simulate import simulate_log
-from pipeline.stages.convert import write_log
-from pipeline.stages.ingest import ingest
-from pipeline.stages.simulate import OFFICE_MAP
 from pipeline.store import load_ingest, write_table, write_tum
 from pipeline.types import Poses
+from tests.conftest import simulated_run
 
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("evaluate")
-    d = simulate_log(load_map(OFFICE_MAP), np.random.default_rng(4), steps=120)
-    write_log(d, tmp / "s.mcap", "mcap")
-    ingest(tmp / "s.mcap", tmp / "run")
-    assert runner.invoke(app, ["map", "load", str(OFFICE_MAP), str(tmp / "run")]).exit_code == 0
-    return tmp / "run"
+    return simulated_run(tmp_path_factory.mktemp("evaluate"), seed=4, steps=120)
 
 
 def _fake_filter(run: Path, offset: tuple[float, float], var: float = 0.01) -> np.ndarray:

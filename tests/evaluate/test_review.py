@@ -15,23 +15,14 @@ from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.maps.mapserver import load_map
-from pipeline.simulate import simulate_log
-from pipeline.stages.convert import write_log
-from pipeline.stages.ingest import ingest
-from pipeline.stages.simulate import OFFICE_MAP
+from tests.conftest import simulated_run
 
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    tmp = tmp_path_factory.mktemp("review")
-    d = simulate_log(load_map(OFFICE_MAP), np.random.default_rng(5), steps=60)
-    write_log(d, tmp / "s.mcap", "mcap")
-    ingest(tmp / "s.mcap", tmp / "run")
-    run = tmp / "run"
-    assert runner.invoke(app, ["map", "load", str(OFFICE_MAP), str(run)]).exit_code == 0
+    run = simulated_run(tmp_path_factory.mktemp("review"), seed=5, steps=60)
     r = runner.invoke(
         app, ["filter", str(run), "--init", "reference", "--max-particles", "800", "--min-particles", "800", "--every", "5"]
     )
