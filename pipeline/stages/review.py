@@ -104,14 +104,26 @@ def write_review(
             from pipeline.maps.image import heat_rgb
 
             rec.log("world/likelihood", _grid_transform(rr, grid), static=True)
-            layers = sorted(lk.glob("*.npy"))
-            for p in layers:
+            shown, skipped = 0, 0
+            for p in sorted(lk.glob("*.npy")):
                 a = np.load(p)
                 if a.shape != (grid.height, grid.width):
-                    continue  # a layer on another grid (histogram belief) would be misplaced
-                rgb = np.flipud(heat_rgb(a, span=20.0))
-                rec.log(f"world/likelihood/{p.stem}", rr.Image(rgb, opacity=0.6, draw_order=-5.0), static=True)
-            counts["likelihood_layers"] = len(layers)
+                    skipped += 1  # a layer on another grid (the histogram's belief) would be misplaced
+                    continue
+                image = rr.Image(np.flipud(heat_rgb(a, span=20.0)), opacity=0.6, draw_order=-5.0)
+                kind, _, number = p.stem.rpartition("_")
+                if kind == "scan" and number.isdigit() and data.scans is not None and int(number) < data.scans.t.shape[0]:
+                    # A scan's likelihood map is shown from its scan on, under one entity.
+                    k = int(number)
+                    rec.set_time("scan", sequence=k)
+                    rec.set_time("time", timestamp=(data.scans.t[k : k + 1] * 1e9).astype("datetime64[ns]")[0])
+                    rec.log("world/likelihood/scan", image)
+                else:
+                    rec.log(f"world/likelihood/{p.stem}", image, static=True)
+                shown += 1
+            rec.reset_time()
+            counts["likelihood_layers"] = shown
+            counts["likelihood_layers_skipped"] = skipped
         samples = run / "motion" / "samples.parquet"
         if samples.exists():
             s = pq.read_table(samples)

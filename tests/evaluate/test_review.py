@@ -27,6 +27,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         app, ["filter", str(run), "--init", "reference", "--max-particles", "800", "--min-particles", "800", "--every", "5"]
     )
     assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["likelihood", str(run), "--scan", "0", "--scan", "30", "--headings", "8", "--max-beams", "20"])
+    assert r.exit_code == 0, r.output
     return run
 
 
@@ -73,6 +75,10 @@ def test_recording_holds_the_whole_run(run: Path) -> None:
     assert sizes == [300] * 13
     assert list(rb.column("scan").to_pylist()) == [int(k) for k in kept]
     assert RrdReader(path).blueprints(), "the default blueprint is in the file"
+    # The field is a static layer; each scan's likelihood map sits on the timeline at its scan.
+    assert rows[("/world/likelihood/field", True)] == 1
+    lk = [c for c in RrdReader(path).store().stream().filter(content="/world/likelihood/scan").to_chunks() if not c.is_static]
+    assert sorted(v for c in lk for v in c.to_record_batch().column("scan").to_pylist()) == [0, 30]
 
 
 def test_same_seed_same_content_and_every_thins(run: Path, tmp_path: Path) -> None:
