@@ -30,6 +30,10 @@ def _table(m: dict[str, Any]) -> str:
         rows.append(f"{'fraction converged':<28}{c['fraction_converged']:>12.3f}")
     if m.get("nees") is not None:
         rows.append(f"{'NEES (3 if consistent)':<28}{m['nees']:>12.3f}")
+        d = m["nees_detail"]
+        rows.append(f"{'NEES median':<28}{d['median']:>12.3f}")
+        if d["singular_covariances"]:
+            rows.append(f"{'singular covariances':<28}{d['singular_covariances']:>12d}")
     b = m.get("beam_agreement")
     if b:
         rows.append(f"{'beam agreement':<28}{b['share']:>12.3f}")

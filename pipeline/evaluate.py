@@ -125,13 +125,20 @@ def convergence(t: F64, errors: F64, heading: F64, *, max_error: float = 0.3, ma
     }
 
 
-def nees(est: F64, ref: F64, cov: F64) -> float:
-    """Mean normalised estimation error squared, e^T P^-1 e (3-D: 3 for a consistent filter)."""
+def nees_values(est: F64, ref: F64, cov: F64, *, max_condition: float = 1e10) -> tuple[F64, int]:
+    """Normalised estimation error squared e^T P^-1 e per pose, and how many poses were left out
+    because P was singular (condition number above ``max_condition``): a particle set collapsed
+    onto a few distinct particles has a rank-deficient covariance, whose NEES says nothing."""
     e = np.column_stack([est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1], wrap_angle(est[:, 2] - ref[:, 2])])
-    vals = []
-    for k in range(e.shape[0]):
-        try:
-            vals.append(float(e[k] @ np.linalg.solve(cov[k], e[k])))
-        except np.linalg.LinAlgError:
-            continue
-    return float(np.mean(vals)) if vals else float("nan")
+    c = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    ev = np.linalg.eigvalsh(c)
+    ok = (ev[:, 0] > 0) & (ev[:, 2] <= max_condition * ev[:, 0])
+    vals = np.einsum("ni,ni->n", e[ok], np.linalg.solve(c[ok], e[ok][:, :, None])[:, :, 0]) if ok.any() else np.empty(0)
+    return vals, int((~ok).sum())
+
+
+def nees(est: F64, ref: F64, cov: F64) -> float:
+    """Mean normalised estimation error squared over the poses with a regular covariance
+    (3-D: 3 for a consistent filter; NaN when none is regular)."""
+    vals, _ = nees_values(est, ref, cov)
+    return float(np.mean(vals)) if vals.size else float("nan")

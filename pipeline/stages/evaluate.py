@@ -10,7 +10,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError
-from pipeline.evaluate import align_se2, ape, apply_se2, associate, convergence, nees, rpe, stats
+from pipeline.evaluate import align_se2, ape, apply_se2, associate, convergence, nees_values, rpe, stats
 from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table
 
 
@@ -98,7 +98,14 @@ def evaluate_run(
         names = [f"cov_{p}{q}" for p in "xyt" for q in "xyt"]
         if all(n in cols for n in names):
             cov = np.stack([cols[n] for n in names], axis=-1).reshape(-1, 3, 3)[i]
-            metrics["nees"] = nees(e, r, cov)
+            vals, singular = nees_values(e, r, cov)
+            metrics["nees"] = float(np.mean(vals)) if vals.size else None
+            metrics["nees_detail"] = {
+                "median": float(np.median(vals)) if vals.size else None,
+                "poses": int(vals.size),
+                "singular_covariances": singular,
+                "consistent_mean": 3.0,
+            }
         else:
             metrics["nees"] = None
         te = np.full(t.shape[0], np.nan)

@@ -87,3 +87,15 @@ def test_agrees_with_evo(tmp_path: Path) -> None:
         assert ours.size == len(r.error)
         assert float(np.sqrt(np.mean(ours**2))) == pytest.approx(r.get_statistic(evo_metrics.StatisticsType.rmse), abs=1e-6)
     _ = math
+
+
+def test_nees_leaves_out_singular_covariances() -> None:
+    from pipeline.evaluate import nees_values
+
+    ref = np.zeros((3, 3))
+    est = np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0], [0.3, 0.0, 0.0]])
+    cov = np.repeat(np.diag([0.01, 0.04, 0.01])[None], 3, axis=0)
+    cov[2] = np.diag([0.01, 0.0, 0.01])  # a particle set collapsed onto a line
+    vals, singular = nees_values(est, ref, cov)
+    assert singular == 1
+    assert vals.tolist() == pytest.approx([1.0, 1.0])  # 0.1^2/0.01 and 0.2^2/0.04, by hand
