@@ -11,6 +11,7 @@ from cli.likelihood import likelihood
 from cli.logs import convert, info, ingest
 from cli.maps import app as map_app
 from cli.motion import app as motion_app
+from cli.report import report
 from cli.review import review
 from cli.sensor import app as sensor_app
 from cli.simulate import simulate
@@ -31,6 +32,7 @@ app.command("likelihood")(likelihood)
 app.command("filter")(filter_run)
 app.command("evaluate")(evaluate)
 app.command("review")(review)
+app.command("report")(report)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")
 app.add_typer(sensor_app, name="sensor")
