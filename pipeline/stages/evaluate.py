@@ -75,12 +75,14 @@ def evaluate_run(
                 "check the time base or widen --max-diff",
             )
         e, r = est[i], ref_poses.xyt[j]
-        a = ape(e, r, align=align)
+        # Convergence and NEES judge the filter in the map frame: never after alignment.
+        raw = ape(e, r)
+        g = align_se2(e, r) if align else None
+        a = ape(apply_se2(g, e), r) if g is not None else raw
         metrics["matched"] = int(i.size)
         metrics["unmatched"] = int(t.shape[0] - i.size)
         metrics["aligned"] = align
-        if align:
-            g = align_se2(e, r)
+        if g is not None:
             metrics["alignment"] = {"x": float(g[0]), "y": float(g[1]), "theta_deg": math.degrees(float(g[2]))}
         metrics["ate"] = _summary(a.translation, a.heading)
         try:
@@ -88,8 +90,6 @@ def evaluate_run(
             metrics["rpe"] = {"delta": delta, "unit": delta_unit, "pairs": int(rp.translation.size), **_summary(rp.translation, rp.heading)}
         except BadInputError as err:
             metrics["rpe"] = {"delta": delta, "unit": delta_unit, "pairs": 0, "skipped": err.problem}
-        # Convergence and NEES judge the filter in the map frame: never after alignment.
-        raw = ape(e, r)
         metrics["convergence"] = {
             "within_m": converged_within,
             "within_heading_deg": converged_heading_deg,
@@ -114,8 +114,8 @@ def evaluate_run(
         err_cols.update({"translation_error": te, "heading_error_deg": he})
         ref_xyt = np.full_like(est, np.nan)
         ref_xyt[i] = r
-        if align:
-            est = apply_se2(align_se2(e, r), est)
+        if g is not None:
+            est = apply_se2(g, est)
     else:
         for k in ("ate", "rpe", "convergence", "nees"):
             metrics[k] = None

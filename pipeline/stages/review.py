@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import BadConfigError, BadInputError
-from pipeline.geometry import compose, interpolate_poses
+from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.store import load_ingest
 
 MAX_TRAJECTORY_VERTICES = 400
@@ -200,8 +200,6 @@ def _per_scan(
     if scans is not None and scans.odom is not None:
         odom = interpolate_poses(scans.t, scans.odom, t)[0]
         if est is not None and np.isfinite(odom[0]).all():
-            from pipeline.geometry import relative
-
             odom = compose(est[0], relative(odom[0], odom))
         paths["odometry"] = odom[:, :2]
     colors = {"estimate": [220, 40, 40], "reference": [30, 120, 230], "odometry": [150, 150, 150]}
