@@ -43,6 +43,17 @@ def relative(a: ArrayLike, b: ArrayLike) -> FloatArray:
     return compose(invert(a), b)
 
 
+def beam_endpoints(
+    poses: ArrayLike, ranges: ArrayLike, angles: ArrayLike, mount: ArrayLike = (0.0, 0.0, 0.0)
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Laser poses (N, 3) of robot poses (N, 3) with the laser at ``mount``, and the endpoints'
+    x and y (N, B) of ranges (N, B) along beam angles (B,) of the laser frame."""
+    lp = compose(np.asarray(poses, dtype=np.float64), np.asarray(mount, dtype=np.float64))
+    r = np.asarray(ranges, dtype=np.float64)
+    th = lp[:, 2:3] + np.asarray(angles)[None, :]
+    return lp, lp[:, 0:1] + r * np.cos(th), lp[:, 1:2] + r * np.sin(th)
+
+
 def yaw_from_quaternion(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> FloatArray:
     """Heading (rotation about z) of a unit quaternion."""
     x, y, z, w = (np.asarray(v, dtype=np.float64) for v in (x, y, z, w))

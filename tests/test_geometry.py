@@ -55,3 +55,12 @@ def test_interpolation_exact_hits_and_refusal() -> None:
 
 def test_yaw_from_quaternion() -> None:
     np.testing.assert_allclose(yaw_from_quaternion(0, 0, np.sin(0.35), np.cos(0.35)), 0.7)
+
+
+def test_beam_endpoints_by_hand() -> None:
+    from pipeline.geometry import beam_endpoints
+
+    # Robot at (1, 2) facing +y, laser 0.25 m ahead; beams straight ahead and to the left.
+    lp, ex, ey = beam_endpoints([[1.0, 2.0, np.pi / 2]], [[1.0, 2.0]], [0.0, np.pi / 2], (0.25, 0.0, 0.0))
+    assert np.allclose(lp, [[1.0, 2.25, np.pi / 2]])
+    assert np.allclose(ex, [[1.0, -1.0]]) and np.allclose(ey, [[3.25, 2.25]])

@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from pipeline.geometry import compose
+from pipeline.geometry import beam_endpoints
 from pipeline.types import GridMap
 
 F64 = NDArray[np.float64]
@@ -100,16 +100,13 @@ def build_map(
     """A grid map from scans at known poses (N, 3); ranges (N, B) over beam angles (B,)."""
     model = model or InverseSensorModel()
     clear = min(range_max, clear_range) if clear_range is not None else min(range_max, CLEAR_RANGE)
-    lp = compose(np.asarray(poses, dtype=np.float64), np.asarray(mount))
     r = np.asarray(ranges, dtype=np.float64)
     usable = np.isfinite(r) | np.isposinf(r)
     usable &= ~(r < range_min)
     is_max = np.isposinf(r) | (r >= range_max)
     length = np.where(is_max, clear, np.minimum(r, clear))
     hit = usable & ~is_max & (r <= clear)
-    th = lp[:, 2:3] + np.asarray(angles)[None, :]
-    ex = lp[:, 0:1] + length * np.cos(th)
-    ey = lp[:, 1:2] + length * np.sin(th)
+    lp, ex, ey = beam_endpoints(poses, length, angles, mount)
     use = usable & np.isfinite(length)
     xs = np.concatenate([np.broadcast_to(lp[:, 0:1], ex.shape)[use], ex[use]])
     ys = np.concatenate([np.broadcast_to(lp[:, 1:2], ey.shape)[use], ey[use]])
@@ -154,11 +151,10 @@ def endpoint_agreement(
 
     occ = occupied_mask(grid)
     d = ndimage.distance_transform_edt(~occ) * grid.resolution
-    lp = compose(np.asarray(poses, dtype=np.float64), np.asarray(mount))
     r = np.asarray(ranges, dtype=np.float64)
     ok = np.isfinite(r) & (r < range_max)
-    th = lp[:, 2:3] + np.asarray(angles)[None, :]
-    ex, ey = (lp[:, 0:1] + r * np.cos(th))[ok], (lp[:, 1:2] + r * np.sin(th))[ok]
+    _, ex, ey = beam_endpoints(poses, r, angles, mount)
+    ex, ey = ex[ok], ey[ok]
     rows, cols = world_to_cell(grid, np.stack([ex, ey], axis=-1))
     inside = (rows >= 0) & (cols >= 0) & (rows < grid.height) & (cols < grid.width)
     near = np.zeros(rows.shape, dtype=bool)

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import BadConfigError, BadInputError
-from pipeline.geometry import compose, interpolate_poses, relative
+from pipeline.evaluate import associate
+from pipeline.geometry import beam_endpoints, compose, interpolate_poses, relative
 from pipeline.store import load_ingest
 
 MAX_TRAJECTORY_VERTICES = 400
@@ -170,18 +171,15 @@ def _per_scan(
 
     # The laser endpoints at the estimated pose (odometry when there is no filter).
     if scans is not None:
-        si = np.clip(np.searchsorted(scans.t, t[steps]), 0, scans.t.shape[0] - 1)
-        match = np.abs(scans.t[si] - t[steps]) < 1e-6
-        at = est[steps] if est is not None else scans.odom[si]
-        ok = match & np.isfinite(at).all(axis=1)
-        sel, si, at = steps[ok], si[ok], at[ok]
+        hit, si = associate(t[steps], scans.t, max_diff=1e-6)
+        at = est[steps[hit]] if est is not None else scans.odom[si]
+        ok = np.isfinite(at).all(axis=1)
+        sel, si, at = steps[hit[ok]], si[ok], at[ok]
         if sel.size:
-            lp = compose(at, np.asarray(scans.mount))
             r = np.asarray(scans.ranges[si], dtype=np.float64)
             good = np.isfinite(r) & (r < scans.range_max) & (r > 0)
-            th = lp[:, 2:3] + np.asarray(scans.angles)[None, :]
-            ex = (lp[:, 0:1] + r * np.cos(th))[good]
-            ey = (lp[:, 1:2] + r * np.sin(th))[good]
+            _, ex, ey = beam_endpoints(at, r, scans.angles, scans.mount)
+            ex, ey = ex[good], ey[good]
             lengths = good.sum(axis=1)
             rec.send_columns(
                 "world/scan", indexes=times(sel),

@@ -12,7 +12,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadInputError
-from pipeline.geometry import compose, interpolate_poses
+from pipeline.geometry import beam_endpoints, interpolate_poses
 from pipeline.maps.grid import world_to_cell
 from pipeline.maps.raycast import RayCaster
 from pipeline.sensors.beam import select_beams
@@ -90,10 +90,8 @@ def _fit_field(
     z_max: float,
 ) -> FieldFit:
     lf = LikelihoodField.build(grid, FieldParams(), z_max=z_max)
-    lp = compose(poses, np.asarray(mount))
-    th = lp[:, 2:3] + angles[None, :]
     use = np.isfinite(z) & (z < z_max)
-    ex, ey = lp[:, 0:1] + z * np.cos(th), lp[:, 1:2] + z * np.sin(th)
+    _, ex, ey = beam_endpoints(poses, z, angles, mount)
     r, c = world_to_cell(grid, np.stack([ex[use], ey[use]], axis=-1))
     return fit_likelihood_field(lf.cell_distance(r, c), z_max)
 
