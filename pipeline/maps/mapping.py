@@ -13,6 +13,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from pipeline.geometry import beam_endpoints
+from pipeline.maps.raycast import traversal_start
 from pipeline.types import GridMap
 
 F64 = NDArray[np.float64]
@@ -50,22 +51,10 @@ def _integrate(logodds, touched, ox, oy, ex, ey, hit, l_occ, l_free, clamp):
         if length <= 0:
             continue
         dx, dy = dx / length, dy / length
-        cx, cy = math.floor(x0), math.floor(y0)
+        cx, cy, sx, tmx, tdx, sy, tmy, tdy = traversal_start(x0, y0, dx, dy, 0.0)
         # The endpoint's cell: a hair past the reading, so that a beam that ends exactly on a
         # cell boundary (as a ray cast to a wall does) ends in the wall, from either side.
         gx, gy = math.floor(x1 + 1e-6 * dx), math.floor(y1 + 1e-6 * dy)
-        if dx > 0:
-            sx, tmx, tdx = 1, (cx + 1 - x0) / dx, 1.0 / dx
-        elif dx < 0:
-            sx, tmx, tdx = -1, (x0 - cx) / -dx, -1.0 / dx
-        else:
-            sx, tmx, tdx = 0, math.inf, math.inf
-        if dy > 0:
-            sy, tmy, tdy = 1, (cy + 1 - y0) / dy, 1.0 / dy
-        elif dy < 0:
-            sy, tmy, tdy = -1, (y0 - cy) / -dy, -1.0 / dy
-        else:
-            sy, tmy, tdy = 0, math.inf, math.inf
         t = 0.0
         while t < length and not (cx == gx and cy == gy):
             if 0 <= cx < w and 0 <= cy < h:

@@ -53,6 +53,27 @@ def _map_frame(grid: GridMap, x: ArrayLike, y: ArrayLike, theta: ArrayLike) -> t
 
 
 @njit(inline="always")
+def traversal_start(px, py, dx, dy, t):
+    """Amanatides-Woo set-up at the point (px, py), at parameter t along the unit direction
+    (dx, dy), in cells: the cell, and per axis the step, the parameter of the next boundary and
+    the parameter between boundaries."""
+    cx, cy = math.floor(px), math.floor(py)
+    if dx > 0:
+        sx, tmx, tdx = 1, t + (cx + 1 - px) / dx, 1.0 / dx
+    elif dx < 0:
+        sx, tmx, tdx = -1, t + (px - cx) / -dx, -1.0 / dx
+    else:
+        sx, tmx, tdx = 0, math.inf, math.inf
+    if dy > 0:
+        sy, tmy, tdy = 1, t + (cy + 1 - py) / dy, 1.0 / dy
+    elif dy < 0:
+        sy, tmy, tdy = -1, t + (py - cy) / -dy, -1.0 / dy
+    else:
+        sy, tmy, tdy = 0, math.inf, math.inf
+    return cx, cy, sx, tmx, tdx, sy, tmy, tdy
+
+
+@njit(inline="always")
 def _traverse(dist, gx, gy, dx, dy, t, t_max, stop_dist):
     """Amanatides-Woo from the point at parameter t (cells) along the ray through ``dist``
     (0 = blocked, else the distance to the nearest blocked cell in whole cells); returns
@@ -66,18 +87,7 @@ def _traverse(dist, gx, gy, dx, dy, t, t_max, stop_dist):
         return -1.0, t
     if dist[cy, cx] == 0:
         return t, t
-    if dx > 0:
-        sx, tmx, tdx = 1, t + (cx + 1 - px) / dx, 1.0 / dx
-    elif dx < 0:
-        sx, tmx, tdx = -1, t + (px - cx) / -dx, -1.0 / dx
-    else:
-        sx, tmx, tdx = 0, math.inf, math.inf
-    if dy > 0:
-        sy, tmy, tdy = 1, t + (cy + 1 - py) / dy, 1.0 / dy
-    elif dy < 0:
-        sy, tmy, tdy = -1, t + (py - cy) / -dy, -1.0 / dy
-    else:
-        sy, tmy, tdy = 0, math.inf, math.inf
+    cx, cy, sx, tmx, tdx, sy, tmy, tdy = traversal_start(px, py, dx, dy, t)
     while True:
         if tmx < tmy:
             cx += sx
