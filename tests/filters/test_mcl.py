@@ -115,26 +115,28 @@ def test_kld_bound() -> None:
         MclConfig(min_particles=10, max_particles=5)
 
 
-def test_tracks_the_mit_csail_log_on_a_map_built_from_its_corrected_poses(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def csail(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """FOLDER/a: csail.log (corrected poses as reference) with the map built from it; FOLDER/b:
+    the raw mit-csail.clf on that map. The tests filter b, each its own way."""
+    from tests.conftest import dataset
+
+    folder = tmp_path_factory.mktemp("csail")
+    corrected, raw = dataset("mit-csail/csail.log"), dataset("mit-csail/mit-csail.clf")
+    a, b = folder / "a", folder / "b"
+    assert runner.invoke(app, ["ingest", str(corrected), "-o", str(a), "--reference-from-laser", "-q"]).exit_code == 0
+    assert runner.invoke(app, ["map", "build", str(a)]).exit_code == 0
+    assert runner.invoke(app, ["ingest", str(raw), "-o", str(b), "-q"]).exit_code == 0
+    assert runner.invoke(app, ["map", "load", str(a / "map" / "map.yaml"), str(b)]).exit_code == 0
+    return folder
+
+
+def test_tracks_the_mit_csail_log_on_a_map_built_from_its_corrected_poses(csail: Path) -> None:
     from pipeline.sources.base import ReadOptions
     from pipeline.stages.ingest import read_log
     from tests.conftest import dataset
 
-    corrected, raw = dataset("mit-csail/csail.log"), dataset("mit-csail/mit-csail.clf")
-    assert (
-        runner.invoke(
-            app, ["ingest", str(corrected), "-o", str(tmp_path / "a"), "--reference-from-laser", "-q"]
-        ).exit_code
-        == 0
-    )
-    assert runner.invoke(app, ["map", "build", str(tmp_path / "a")]).exit_code == 0
-    assert runner.invoke(app, ["ingest", str(raw), "-o", str(tmp_path / "b"), "-q"]).exit_code == 0
-    assert (
-        runner.invoke(
-            app, ["map", "load", str(tmp_path / "a" / "map" / "map.yaml"), str(tmp_path / "b")]
-        ).exit_code
-        == 0
-    )
+    corrected = dataset("mit-csail/csail.log")
     ref = read_log(corrected, options=ReadOptions(reference_from_laser=True)).data.reference
     assert ref is not None
     common = [
@@ -153,9 +155,9 @@ def test_tracks_the_mit_csail_log_on_a_map_built_from_its_corrected_poses(tmp_pa
         ["--init", "pose", "--x", "-0.204", "--y", "0.073", "--theta", "-0.768"],
         ["--init", "reference", "--reference", str(corrected)],
     ):
-        r = runner.invoke(app, ["filter", str(tmp_path / "b"), *init, *common])
+        r = runner.invoke(app, ["filter", str(csail / "b"), *init, *common])
         assert r.exit_code == 0, r.output
-        t = pq.read_table(tmp_path / "b" / "filter" / "trajectory.parquet")
+        t = pq.read_table(csail / "b" / "filter" / "trajectory.parquet")
         tt, x, y = (t.column(c).to_numpy() for c in ("t", "x", "y"))
         idx = np.searchsorted(tt, ref.t)
         assert np.array_equal(tt[idx], ref.t)  # the 686 corrected poses share the raw scans' stamps
@@ -296,29 +298,15 @@ def test_wean_hall_global_localization_agrees_across_seeds(
     assert np.hypot(*(at_100[0][:2] - at_100[1][:2])) < 0.5  # the same place, seed after seed
 
 
-def test_mit_csail_global_localization_with_the_beam_prior(tmp_path: Path) -> None:
+def test_mit_csail_global_localization_with_the_beam_prior(csail: Path) -> None:
     from pipeline.sources.base import ReadOptions
     from pipeline.stages.ingest import read_log
     from tests.conftest import dataset
 
-    corrected, raw = dataset("mit-csail/csail.log"), dataset("mit-csail/mit-csail.clf")
-    assert (
-        runner.invoke(
-            app, ["ingest", str(corrected), "-o", str(tmp_path / "a"), "--reference-from-laser", "-q"]
-        ).exit_code
-        == 0
-    )
-    assert runner.invoke(app, ["map", "build", str(tmp_path / "a")]).exit_code == 0
-    assert runner.invoke(app, ["ingest", str(raw), "-o", str(tmp_path / "b"), "-q"]).exit_code == 0
-    assert (
-        runner.invoke(
-            app, ["map", "load", str(tmp_path / "a" / "map" / "map.yaml"), str(tmp_path / "b")]
-        ).exit_code
-        == 0
-    )
+    corrected = dataset("mit-csail/csail.log")
     args = [
         "filter",
-        str(tmp_path / "b"),
+        str(csail / "b"),
         "--init",
         "global",
         "--global-init",
@@ -346,7 +334,7 @@ def test_mit_csail_global_localization_with_the_beam_prior(tmp_path: Path) -> No
     assert json.loads(r.stdout)["diverged"] is False
     ref = read_log(corrected, options=ReadOptions(reference_from_laser=True)).data.reference
     assert ref is not None
-    t = pq.read_table(tmp_path / "b" / "filter" / "trajectory.parquet")
+    t = pq.read_table(csail / "b" / "filter" / "trajectory.parquet")
     tt, x, y = (t.column(c).to_numpy() for c in ("t", "x", "y"))
     idx = np.searchsorted(tt, ref.t)
     e = np.hypot(x[idx] - ref.x, y[idx] - ref.y)
