@@ -7,7 +7,8 @@ import json
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any, ParamSpec, TypeVar
+from pathlib import Path
+from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
@@ -61,3 +62,35 @@ def progress(description: str, total: int | None, *, quiet: bool) -> Iterator[Ca
     ) as bar:
         task = bar.add_task(description, total=total)
         yield lambda n: bar.update(task, completed=n)
+
+
+ConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--config",
+        help="A TOML file with a section per stage ([ingest] [map] [motion] [sensor] [filter] [evaluate] [review]); `bayeslog config` prints the defaults.",
+        rich_help_panel="Configuration",
+    ),
+]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="section.key=value over the config file (repeatable), e.g. --set filter.particles=2000.",
+        rich_help_panel="Configuration",
+    ),
+]
+
+
+def user_config(config: Path | None, set_: list[str] | None, flags: dict[str, Any] | None = None) -> Any:
+    """The user's partial config: the file, then ``--set``, then the command's own flags
+    (``{"section.key": value}``; None means the flag was not given)."""
+    from pipeline.config import check_value, user_layers
+
+    out = user_layers(config, set_ or [])
+    for dotted, value in (flags or {}).items():
+        if value is None:
+            continue
+        section, key = dotted.split(".", 1)
+        out.setdefault(section, {})[key] = check_value(section, key, value, "option for ")
+    return out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 
+from cli.datasets import app as datasets_app
 from cli.demo import demo
 from cli.evaluate import evaluate
 from cli.filter import filter_run
@@ -13,6 +14,7 @@ from cli.maps import app as map_app
 from cli.motion import app as motion_app
 from cli.report import report
 from cli.review import review
+from cli.run import config, run
 from cli.sensor import app as sensor_app
 from cli.simulate import simulate
 
@@ -33,9 +35,12 @@ app.command("filter")(filter_run)
 app.command("evaluate")(evaluate)
 app.command("review")(review)
 app.command("report")(report)
+app.command("run")(run)
+app.command("config")(config)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")
 app.add_typer(sensor_app, name="sensor")
+app.add_typer(datasets_app, name="datasets")
 
 
 @app.callback()

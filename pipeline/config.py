@@ -1,76 +1,250 @@
 """Typed configuration: a section per stage, TOML in, ``--set section.key=value`` overrides.
 
-Only the sections the stages so far read are here: ``[sensor]`` (the beam model's
-parameters, as ``sensor fit`` writes them) and ``[motion]`` (the odometry model's noise).
-Unknown sections and keys are errors that name them.
+Every key has a type (that of its default), an allowed range or set of choices, and one line
+of help; ``bayeslog config`` prints them. Layers are applied in order: the defaults, then
+what a fit wrote into the run (``RUN/motion/fit.toml``, ``RUN/sensor/params.toml``), then
+the user's config file, then ``--set``: a key the user sets is always the one used, and a
+fit fills in only the keys the user left alone.
+
+A layer is a *partial* config ({section: {key: value}}) whose values have been checked;
+``effective`` lays partials over the defaults.
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pipeline.errors import BadConfigError, BadInputError
 
-SECTIONS: dict[str, dict[str, Any]] = {
-    "sensor": {
-        "z_hit": 0.85,
-        "z_short": 0.05,
-        "z_max": 0.05,
-        "z_rand": 0.05,
-        "sigma_hit": 0.2,
-        "lambda_short": 0.1,
-        "max_width": 0.05,
+Config = dict[str, dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class Key:
+    """One setting: its default (which gives its type), the allowed values, and why it exists."""
+
+    default: bool | int | float | str
+    help: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] | None = None
+    lo_open: bool = False  # ``lo`` itself is not allowed (e.g. a standard deviation > 0)
+
+    def allowed(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(self.choices)
+        if isinstance(self.default, bool):
+            return "true or false"
+        if isinstance(self.default, str):
+            return "a string"
+        kind = "an integer" if isinstance(self.default, int) else "a number"
+        if self.lo is None and self.hi is None:
+            return kind
+        if self.hi is None:
+            return f"{kind} {'>' if self.lo_open else '>='} {_num(self.lo)}"
+        lo = "-inf" if self.lo is None else _num(self.lo)
+        return f"{kind} in {'(' if self.lo_open else '['}{lo}, {_num(self.hi)}]"
+
+
+def _num(x: float | None) -> str:
+    assert x is not None
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+
+def _k(default: bool | int | float | str, help: str, lo: float | None = None, hi: float | None = None,
+       *, choices: tuple[str, ...] | None = None, lo_open: bool = False) -> Key:
+    return Key(default, help, lo, hi, choices, lo_open)
+
+
+_P = 1.0  # probabilities: [0, 1]
+
+SECTIONS: dict[str, dict[str, Key]] = {
+    "ingest": {
+        "format": _k("auto", "input format; auto guesses from the suffix and the first bytes",
+                     choices=("auto", "ros1", "ros2", "mcap", "carmen", "cmu", "mines")),
+        "scan_topic": _k("", "LaserScan topic or CARMEN laser message (FLASER, ROBOTLASER1, ...); empty: the only one"),
+        "odom_topic": _k("", "Odometry topic; empty: the only one"),
+        "reference_topic": _k("", "ground-truth poses (Odometry, PoseStamped); empty: none unless obvious"),
+        "cmd_vel_topic": _k("", "velocity commands (Twist, TwistStamped); empty: none unless obvious"),
+        "base_frame": _k("", "robot base frame; empty: the odometry's child frame"),
+        "max_range": _k(0.0, "laser range limit [m]; 0: the one the log states", 0.0, 1000.0),
+        "skip_bad": _k(False, "skip (and count) unreadable messages instead of stopping"),
+        "reference_from_laser": _k(False, "CARMEN: take the laser lines' poses as the reference (corrected logs)"),
+        "wheel_radius": _k(0.0, "wheel radius [m] for encoder logs; 0: the format's default", 0.0, 10.0),
+        "wheel_separation": _k(0.0, "wheel separation [m] for encoder logs; 0: the format's default", 0.0, 10.0),
+        "ticks_per_revolution": _k(0.0, "encoder ticks per wheel turn; 0: the format's default", 0.0),
+    },
+    "map": {
+        "source": _k("auto", "auto: --map/map.file if given, else the log's map, else built from the reference",
+                     choices=("auto", "file", "log", "build")),
+        "file": _k("", "a map_server YAML, ROS map or CMU .dat to load (what --map gives)"),
+        "build_poses": _k("reference", "poses to build the map from: reference, odometry, or a TUM file"),
+        "resolution": _k(0.05, "cell size of a built map [m]", 0.001, 10.0),
     },
     "motion": {
-        "model": "odometry",
-        "noise": "normal",
-        "alpha1": 0.2,
-        "alpha2": 0.2,
-        "alpha3": 0.2,
-        "alpha4": 0.2,
+        "model": _k("odometry", "motion model (Probabilistic Robotics ch. 5)", choices=("odometry", "velocity")),
+        "noise": _k("normal", "noise law of the motion model", choices=("normal", "triangular")),
+        "alpha1": _k(0.2, "odometry noise: rotation from rotation (nav2 odom_alpha1)", 0.0),
+        "alpha2": _k(0.2, "rotation from translation (nav2 odom_alpha2)", 0.0),
+        "alpha3": _k(0.2, "translation from translation (nav2 odom_alpha3)", 0.0),
+        "alpha4": _k(0.2, "translation from rotation (nav2 odom_alpha4)", 0.0),
+        "fit": _k(False, "fit alpha1..alpha4 to the reference poses (when the log has them) for the filter"),
+        "sample_particles": _k(1000, "particles of motion sample", 1, 10_000_000),
+        "sample_every": _k(10, "keep the samples of every K-th step", 1),
+        "seed": _k(0, "seed of motion sample", 0),
+    },
+    "sensor": {
+        "model": _k("field", "the filter's measurement model: likelihood field (fast) or beam (ray casting)",
+                    choices=("field", "beam")),
+        "max_beams": _k(60, "beams used per scan by the sensor model (fit and filter)", 1, 100_000),
+        "z_hit": _k(0.85, "beam model: weight of the measurement noise", 0.0, _P),
+        "z_short": _k(0.05, "beam model: weight of unexpected objects", 0.0, _P),
+        "z_max": _k(0.05, "beam model: weight of max-range readings", 0.0, _P),
+        "z_rand": _k(0.05, "beam model: weight of random readings", 0.0, _P),
+        "sigma_hit": _k(0.2, "beam model: measurement noise [m]", 0.0, 100.0, lo_open=True),
+        "lambda_short": _k(0.1, "beam model: rate of unexpected objects [1/m]", 0.0, 1000.0, lo_open=True),
+        "max_width": _k(0.05, "beam model: width of the max-range point mass [m]", 0.0, 10.0, lo_open=True),
+        "field_z_hit": _k(0.95, "likelihood field: weight of the Gaussian around the nearest wall", 0.0, _P),
+        "field_z_rand": _k(0.05, "likelihood field: weight of random readings", 0.0, _P),
+        "field_sigma_hit": _k(0.2, "likelihood field: standard deviation [m] (nav2 sigma_hit)", 0.0, 100.0,
+                              lo_open=True),
+        "fit": _k(False, "fit the sensor model to the reference poses (when the log has them) for the filter"),
+    },
+    "filter": {
+        "method": _k("mcl", "Monte Carlo localization or grid (histogram) localization", choices=("mcl", "histogram")),
+        "init": _k("global", "global: anywhere in free space; pose: filter.x/y/theta; reference: the first reference pose",
+                   choices=("global", "pose", "reference")),
+        "x": _k(math.nan, "initial x [m] with init = pose"),
+        "y": _k(math.nan, "initial y [m] with init = pose"),
+        "theta": _k(math.nan, "initial heading [rad] with init = pose"),
+        "std_xy": _k(0.25, "a pose start's standard deviation [m]", 0.0, 100.0),
+        "std_theta": _k(0.26, "a pose start's standard deviation in heading [rad]", 0.0, 10.0),
+        "global_init": _k("uniform", "global start: uniform, or beam (the beam model's best poses for the first scan)",
+                          choices=("uniform", "beam")),
+        "global_particles": _k(50_000, "particles of a global start, before KLD-sampling shrinks the set", 1, 100_000_000),
+        "particles": _k(5000, "most particles (KLD-sampling's upper bound; nav2 max_particles)", 1, 100_000_000),
+        "min_particles": _k(500, "fewest particles (nav2 min_particles)", 1, 100_000_000),
+        "resampler": _k("low_variance", "resampling scheme",
+                        choices=("low_variance", "systematic", "stratified", "multinomial", "residual")),
+        "update_min_d": _k(0.25, "update after this much travel [m] (nav2 update_min_d)", 0.0, 1000.0),
+        "update_min_a": _k(0.2, "... or this much turn [rad] (nav2 update_min_a)", 0.0, 10.0),
+        "recovery_alpha_slow": _k(0.0, "augmented MCL: slow average's rate; 0: off", 0.0, 1.0),
+        "recovery_alpha_fast": _k(0.0, "augmented MCL: fast average's rate; 0: off", 0.0, 1.0),
+        "resolution": _k(0.2, "histogram: cell size [m]", 0.001, 100.0),
+        "headings": _k(36, "histogram: heading bins", 1, 3600),
+        "seed": _k(0, "the same seed gives bit-identical outputs", 0),
+        "every": _k(10, "keep the particles of every K-th scan (for the review)", 1),
+        "fail_on_divergence": _k(False, "exit 1 when the filter stops explaining the scans"),
+    },
+    "evaluate": {
+        "reference": _k("", "reference trajectory: empty for the run's, or a TUM file"),
+        "align": _k(False, "SE(2)-align the estimate to the reference before the ATE"),
+        "max_diff": _k(0.01, "largest stamp difference to pair poses [s]", 0.0, 1000.0),
+        "delta": _k(1.0, "RPE step", 0.0, lo_open=True),
+        "delta_unit": _k("m", "RPE step unit: metres of path or frames", choices=("m", "frames")),
+        "converged_within": _k(0.3, "converged: position error below this [m]", 0.0, 1000.0, lo_open=True),
+        "converged_heading": _k(10.0, "... and heading error below this [deg]", 0.0, 180.0, lo_open=True),
+        "beam_within": _k(0.1, "beam agreement: endpoint within this of a wall [m]", 0.0, 100.0, lo_open=True),
+    },
+    "review": {
+        "enabled": _k(True, "write RUN/review.rrd"),
+        "every": _k(1, "log every K-th scan", 1),
+        "max_particles": _k(2000, "particles drawn per kept step (thinned with the seed)", 1, 100_000_000),
+        "seed": _k(0, "seed of the thinning", 0),
     },
 }
 
+# Keys users reach for in the wrong section, and where they live.
+_HINTS = {
+    ("filter", "alpha1"): "the filter's motion noise is motion.alpha1..alpha4",
+    ("filter", "alpha2"): "the filter's motion noise is motion.alpha1..alpha4",
+    ("filter", "alpha3"): "the filter's motion noise is motion.alpha1..alpha4",
+    ("filter", "alpha4"): "the filter's motion noise is motion.alpha1..alpha4",
+    ("filter", "sigma_hit"): "the likelihood field's sigma is sensor.field_sigma_hit",
+    ("filter", "max_beams"): "beams per scan are sensor.max_beams",
+    ("filter", "max_particles"): "the upper bound is filter.particles",
+    ("filter", "model"): "the measurement model is sensor.model",
+}
 
-def defaults() -> dict[str, dict[str, Any]]:
-    return {k: dict(v) for k, v in SECTIONS.items()}
+
+def defaults() -> Config:
+    """Every section with its defaults."""
+    return {s: {k: key.default for k, key in keys.items()} for s, keys in SECTIONS.items()}
 
 
-def _coerce(section: str, key: str, value: Any, where: str) -> Any:
-    default = SECTIONS[section][key]
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise BadConfigError(f"{where}{section}.{key} = {value!r}: expected a string")
+def check_value(section: str, key: str, value: Any, where: str = "") -> Any:
+    """``value`` as the key's type, or a BadConfigError naming the key and what is allowed."""
+    if section not in SECTIONS:
+        raise BadConfigError(f"{where}[{section}]: unknown section; expected one of {', '.join(SECTIONS)}")
+    keys = SECTIONS[section]
+    if key not in keys:
+        hint = _HINTS.get((section, key))
+        raise BadConfigError(
+            f"{where}{section}.{key}: unknown key; "
+            + (f"{hint}" if hint else f"expected one of {', '.join(keys)}")
+        )
+    spec = keys[key]
+    bad = BadConfigError(f"{where}{section}.{key} = {value!r}: expected {spec.allowed()}")
+    d = spec.default
+    if isinstance(d, bool):
+        if not isinstance(value, bool):
+            raise bad
         return value
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise BadConfigError(f"{where}{section}.{key} = {value!r}: expected a number") from None
+    if isinstance(d, str):
+        if not isinstance(value, str) or (spec.choices is not None and value not in spec.choices):
+            raise bad
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise bad
+    if isinstance(d, int):
+        if isinstance(value, float) and not value.is_integer():
+            raise bad
+        value = int(value)
+    else:
+        value = float(value)
+        if math.isinf(value) or (math.isnan(value) and not math.isnan(float(d))):
+            raise bad
+    if not math.isnan(value):
+        if spec.lo is not None and (value < spec.lo or (spec.lo_open and value == spec.lo)):
+            raise bad
+        if spec.hi is not None and value > spec.hi:
+            raise bad
+    return value
 
 
-def merge(
-    base: dict[str, dict[str, Any]], extra: dict[str, Any], where: str = ""
-) -> dict[str, dict[str, Any]]:
-    """``base`` updated by ``extra`` ({section: {key: value}}), every key checked."""
-    out = {k: dict(v) for k, v in base.items()}
-    for section, keys in extra.items():
-        if section not in SECTIONS:
-            if isinstance(keys, dict):
-                continue  # sections of later stages pass through untouched
-            raise BadConfigError(f"{where}{section}: unknown key at the top level")
+REPORT_TABLE = "fitted"
+
+
+def check_partial(raw: dict[str, Any], where: str = "") -> Config:
+    """A checked partial config from a parsed TOML document or ``--set`` items.
+
+    A ``[section.fitted]`` sub-table (what a fit wrote about itself) is skipped: a fit's
+    output is a config file that also says how the fit went.
+    """
+    out: Config = {}
+    for section, keys in raw.items():
         if not isinstance(keys, dict):
-            raise BadConfigError(f"{where}[{section}] must be a table")
+            raise BadConfigError(f"{where}{section}: a key outside any [section]; expected a table")
         for key, value in keys.items():
-            if key not in SECTIONS[section]:
-                if isinstance(value, dict):
-                    continue  # sub-tables such as [motion.fit] are reports, not settings
-                raise BadConfigError(
-                    f"{where}{section}.{key}: unknown key; expected one of {', '.join(SECTIONS[section])}"
-                )
-            out[section][key] = _coerce(section, key, value, where)
+            if key == REPORT_TABLE and isinstance(value, dict):
+                continue
+            out.setdefault(section, {})[key] = check_value(section, key, value, where)
+        if section not in SECTIONS:  # an empty unknown table
+            raise BadConfigError(f"{where}[{section}]: unknown section; expected one of {', '.join(SECTIONS)}")
     return out
+
+
+def effective(*layers: Config) -> Config:
+    """The defaults with each partial laid over them in order."""
+    conf = defaults()
+    for layer in layers:
+        for section, keys in layer.items():
+            conf[section].update(keys)
+    return conf
 
 
 def load_toml(path: Path) -> dict[str, Any]:
@@ -78,31 +252,72 @@ def load_toml(path: Path) -> dict[str, Any]:
         return tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise BadInputError(path, None, "no such config file") from None
+    except IsADirectoryError:
+        raise BadInputError(path, None, "is a folder, expected a TOML file") from None
     except tomllib.TOMLDecodeError as err:
         raise BadInputError(path, None, f"not valid TOML: {err}") from None
 
 
-def parse_set(items: list[str]) -> dict[str, dict[str, Any]]:
-    """``section.key=value`` strings as a nested dict (values parsed as TOML, else strings)."""
-    out: dict[str, dict[str, Any]] = {}
+def load_partial(path: Path) -> Config:
+    """A TOML config file as a checked partial."""
+    return check_partial(load_toml(path), f"{path}: ")
+
+
+def parse_set(items: list[str]) -> Config:
+    """``section.key=value`` strings as a checked partial (values read as TOML, else as strings)."""
+    raw: dict[str, dict[str, Any]] = {}
     for item in items:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
+        lhs, eq, rhs = item.partition("=")
+        section, dot, key = lhs.strip().partition(".")
+        if not eq or not dot or not section or not key:
             raise BadConfigError(f"--set {item}: expected section.key=value")
-        lhs, rhs = item.split("=", 1)
-        section, key = lhs.strip().split(".", 1)
         try:
-            value = tomllib.loads(f"v = {rhs}")["v"]
+            value = tomllib.loads(f"v = {rhs.strip()}")["v"]
         except tomllib.TOMLDecodeError:
-            value = rhs
-        out.setdefault(section, {})[key] = value
+            value = rhs.strip()
+        raw.setdefault(section, {})[key.strip()] = value
+    return check_partial(raw, "--set ")
+
+
+def user_layers(config: Path | None = None, overrides: list[str] | None = None) -> Config:
+    """What the user asked for: the config file, then ``--set``, as one partial."""
+    out: Config = {}
+    for layer in ([load_partial(config)] if config is not None else []) + [parse_set(overrides or [])]:
+        for section, keys in layer.items():
+            out.setdefault(section, {}).update(keys)
     return out
 
 
-def resolve(config: Path | None = None, overrides: list[str] | None = None) -> dict[str, dict[str, Any]]:
+def resolve(config: Path | None = None, overrides: list[str] | None = None) -> Config:
     """Defaults, then the config file, then ``--set``."""
-    conf = defaults()
-    if config is not None:
-        conf = merge(conf, load_toml(config), f"{config}: ")
-    if overrides:
-        conf = merge(conf, parse_set(overrides), "--set ")
-    return conf
+    return effective(user_layers(config, overrides))
+
+
+def section_toml(section: str, values: dict[str, Any]) -> str:
+    """One ``[section]`` as TOML text."""
+    return f"[{section}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in values.items())
+
+
+def toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else repr(v)
+    return repr(v)
+
+
+def describe_defaults() -> str:
+    """Every section and key with its default and a comment: what ``bayeslog config`` prints."""
+    lines = [
+        "# bayeslog configuration: the defaults. Copy what you change into a file for --config,",
+        "# or give it on the command line as --set section.key=value. Unknown keys are errors.",
+    ]
+    for section, keys in SECTIONS.items():
+        lines.append("")
+        lines.append(f"[{section}]")
+        for name, spec in keys.items():
+            lines.append(f"# {spec.help} ({spec.allowed()})")
+            lines.append(f"{name} = {toml_value(spec.default)}")
+    return "\n".join(lines) + "\n"

@@ -28,6 +28,7 @@ from pipeline.motion.fast import sample_odometry
 from pipeline.motion.odometry import check_alpha, odometry_controls
 from pipeline.sensors.beam import select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
+from pipeline.sensors.params import BeamParams
 from pipeline.types import GridMap
 
 F64 = NDArray[np.float64]
@@ -62,6 +63,7 @@ class MclConfig:
     measurement: str = "field"  # or "beam": weigh by the beam model (ray casting every particle's beams)
     init_std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))  # a pose start's covariance (std)
     global_headings: int = 72
+    beam: BeamParams | None = None  # measurement = "beam": its mixture (None: the defaults with sigma_hit)
 
     def __post_init__(self) -> None:
         if self.min_particles < 1 or self.max_particles < self.min_particles:
@@ -180,7 +182,6 @@ class Mcl:
         and heading bin, weighted by those scores. The likelihood field's updates go on from there."""
         from pipeline.maps.raycast import RangeTable, RayCaster
         from pipeline.sensors.beam import beam_log_likelihood_table
-        from pipeline.sensors.params import BeamParams
 
         c = self.cfg
         free = free_mask(self.grid, c.free_threshold)
@@ -247,14 +248,13 @@ class Mcl:
             )
         from pipeline.maps.raycast import RayCaster
         from pipeline.sensors.beam import beam_log_likelihood_fast
-        from pipeline.sensors.params import BeamParams
 
         if self._caster is None:
             self._caster = RayCaster.build(self.grid)
         assert isinstance(self._caster, RayCaster)
         z_max = self.likelihood_field.z_max
         z_exp = self._caster.cast_scan(self.particles, angles, max_range=z_max, mount=self.mount)
-        return beam_log_likelihood_fast(z, z_exp, z_max, BeamParams(sigma_hit=self.cfg.sigma_hit))
+        return beam_log_likelihood_fast(z, z_exp, z_max, self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit))
 
     def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
         t0 = time.perf_counter()

@@ -52,6 +52,11 @@ class BeamParams:
             raise BadConfigError(f"sensor.{unknown[0]}: unknown key; expected {', '.join(sorted(known))}")
         return cls(**{k: float(v) for k, v in d.items()})
 
+    @classmethod
+    def from_section(cls, sensor: dict[str, Any]) -> BeamParams:
+        """The beam model's keys of a ``[sensor]`` config section (the others are ignored)."""
+        return cls(**{f.name: float(sensor[f.name]) for f in fields(cls) if f.name in sensor})
+
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
 
@@ -71,3 +76,8 @@ class FieldParams:
             )
         if not self.sigma_hit > 0:
             raise BadConfigError(f"sensor field sigma_hit = {self.sigma_hit}: must be > 0")
+
+    @classmethod
+    def from_section(cls, sensor: dict[str, Any]) -> FieldParams:
+        """The ``field_*`` keys of a ``[sensor]`` config section."""
+        return cls(**{f.name: float(sensor[f"field_{f.name}"]) for f in fields(cls) if f"field_{f.name}" in sensor})

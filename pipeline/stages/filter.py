@@ -332,3 +332,65 @@ def run_histogram(
             save_npy(b.astype(np.float32), out / f"belief_{step_i:05d}.npy")
             save_heat_png(np.where(np.isfinite(b), b, np.nan), out / f"belief_{step_i:05d}.png", span=30.0)
     return meta
+
+
+def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
+    """The filter's settings from the ``[filter]``, ``[motion]`` and ``[sensor]`` sections."""
+    from pipeline.sensors.params import BeamParams, FieldParams
+
+    fi, mo, se = conf["filter"], conf["motion"], conf["sensor"]
+    field = FieldParams.from_section(se)
+    return MclConfig(
+        min_particles=fi["min_particles"],
+        max_particles=fi["particles"],
+        global_particles=fi["global_particles"],
+        global_init=fi["global_init"],
+        measurement=se["model"],
+        init_std=(fi["std_xy"], fi["std_xy"], fi["std_theta"]),
+        alpha=(mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"]),
+        noise=mo["noise"],
+        sigma_hit=field.sigma_hit,
+        z_hit=field.z_hit,
+        z_rand=field.z_rand,
+        beam=BeamParams.from_section(se),
+        max_beams=se["max_beams"],
+        resampler=fi["resampler"],
+        update_min_d=fi["update_min_d"],
+        update_min_a=fi["update_min_a"],
+        recovery_alpha_slow=fi["recovery_alpha_slow"],
+        recovery_alpha_fast=fi["recovery_alpha_fast"],
+    )
+
+
+def filter_from_config(run: Path, conf: dict[str, dict[str, Any]], *, belief_every: int = 0) -> dict[str, Any]:
+    """``run_filter`` or ``run_histogram`` as the effective config says."""
+    import math
+
+    fi = conf["filter"]
+    pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
+    reference = None
+    if fi["method"] == "histogram":
+        mo, se = conf["motion"], conf["sensor"]
+        return run_histogram(
+            run,
+            resolution=fi["resolution"],
+            headings=fi["headings"],
+            alpha=(mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"]),
+            sigma_hit=se["field_sigma_hit"],
+            max_beams=se["max_beams"],
+            init=fi["init"],
+            pose=pose,
+            reference=reference,
+            belief_every=belief_every,
+            update_min_d=fi["update_min_d"],
+            update_min_a=fi["update_min_a"],
+        )
+    return run_filter(
+        run,
+        cfg=mcl_config(conf),
+        seed=fi["seed"],
+        init=fi["init"],
+        pose=pose,
+        reference=reference,
+        every=fi["every"],
+    )

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 import tomllib
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -116,13 +117,8 @@ def likelihood_maps(
         if not 0 <= i < len(s):
             raise BadConfigError(f"--scan {i}: the run has scans 0..{len(s) - 1}")
     fitted = _fitted(run)
-    ff = fitted.get("likelihood_field", {})
-    field = LikelihoodField.build(grid, FieldParams(**ff) if ff else FieldParams(), z_max=s.range_max)
-    beam = (
-        BeamParams.from_dict({k: v for k, v in fitted.items() if not isinstance(v, dict)})
-        if fitted
-        else BeamParams()
-    )
+    field = LikelihoodField.build(grid, FieldParams.from_section(fitted), z_max=s.range_max)
+    beam = BeamParams.from_section(fitted)
     free = free_mask(grid)
     table = None
     if model == "beam":
@@ -170,7 +166,7 @@ def likelihood_maps(
             "model": model,
             "headings": headings,
             "max_beams": max_beams,
-            "sensor": beam.to_dict() if model == "beam" else ff or FieldParams().__dict__,
+            "sensor": beam.to_dict() if model == "beam" else asdict(FieldParams.from_section(fitted)),
             "scans": results,
             "timings": {"total_s": time.perf_counter() - t0},
         }

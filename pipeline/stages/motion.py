@@ -316,7 +316,7 @@ def motion_toml(result: dict[str, Any]) -> str:
     ]
     lines += [f"alpha{i} = {result[f'alpha{i}']!r}" for i in range(1, 5)]
     lines.append("")
-    lines.append("[motion.fit]")
+    lines.append("[motion.fitted]")
     lines.append(f"n_motions = {result['n_motions']}")
     for law in NOISE_LAWS:
         if law in result["log_likelihood"]:

@@ -22,7 +22,7 @@ COLUMNS = (
 )
 
 
-def _get(m: dict[str, Any], path: tuple[str, ...]) -> Any:
+def metric(m: dict[str, Any], path: tuple[str, ...]) -> Any:
     v: Any = m
     for k in path:
         if not isinstance(v, dict) or v.get(k) is None:
@@ -48,7 +48,7 @@ def collect_report(runs: list[Path]) -> tuple[list[dict[str, Any]], list[str]]:
             raise BadInputError(path, "stage", "expected the metrics of `bayeslog evaluate`")
         row: dict[str, Any] = {"run": str(run), "poses": m.get("poses"), "reference": m.get("reference") is not None}
         for name, key in COLUMNS:
-            row[name] = _get(m, key)
+            row[name] = metric(m, key)
         rows.append(row)
     return rows, skipped
 

@@ -32,7 +32,7 @@ def simulate(
     if steps < 2:
         raise BadConfigError(f"--steps {steps}: must be at least 2")
     conf = resolve(config, overrides)
-    beam = BeamParams.from_dict(conf["sensor"])
+    beam = BeamParams.from_section(conf["sensor"])
     m = conf["motion"]
     alpha = (m["alpha1"], m["alpha2"], m["alpha3"], m["alpha4"])
     fmt = output_format(out, format)

@@ -1,0 +1,117 @@
+"""``bayeslog run`` (every stage, skipping what is up to date) and ``bayeslog config``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+
+RUN_ARG = Annotated[Path, typer.Option("-o", "--out", help="The run directory (RUN/ingest, RUN/map, ... RUN/review.rrd).")]
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The end-of-run text: a line per stage, the key metrics, where the recording is."""
+    lines = [f"run {summary['run']} ({summary['seconds']:.1f} s)"]
+    for st in summary["stages"]:
+        extra = f"{st['seconds']:.1f} s" if st["status"] == "ran" else ""
+        why = f"  ({st['why']})" if st["why"] and st["status"] != "up to date" else ""
+        lines.append(f"  {st['stage']:<9} {st['status']:<10} {extra:>8}{why}")
+    m = summary["metrics"]
+
+    def f(v: Any, unit: str = "", fmt: str = ".3f") -> str:
+        if v is None:
+            return "-"
+        if isinstance(v, bool):
+            return "yes" if v else "no"
+        return f"{v:{fmt}}{unit}"
+
+    lines.append(
+        f"  ATE RMSE {f(m['ate_rmse_m'], ' m')}, max {f(m['ate_max_m'], ' m')}, heading RMSE "
+        f"{f(m['ate_heading_rmse_deg'], ' deg', '.2f')}, RPE RMSE {f(m['rpe_rmse_m'], ' m')}; converged "
+        f"{f(m['converged'])} (after {f(m['time_to_converge_s'], ' s', '.1f')}); beam agreement {f(m['beam_agreement'])}"
+    )
+    if summary["diverged"]:
+        lines.append("  the filter DIVERGED: see RUN/filter/meta.json")
+    if summary["review"]:
+        lines.append(f"  review: rerun {summary['review']}")
+    return "\n".join(lines)
+
+
+@handle_errors
+def run(
+    log: Annotated[Path, typer.Argument(help="A ROS 1 .bag, ROS 2 bag directory, .mcap, CARMEN or CMU log.")],
+    out: RUN_ARG,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    map_path: Annotated[
+        Path | None,
+        typer.Option("--map", help="A map to localize in (map_server YAML, CMU .dat); same as --set map.file=..."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Rerun every stage, even those up to date.")] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no summary.")] = False,
+) -> None:
+    """Ingest, map, motion, sensor fit (if asked), filter, evaluate and review a log in one go.
+
+    A stage is skipped when its outputs are newer than its inputs and it was run with the
+    same config and code version (recorded in its meta.json); --force reruns them all.
+    Exit 1 when the filter diverged and filter.fail_on_divergence is set (after writing all).
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from pipeline.stages.run import RAN, RUNNING, STAGES, StageReport, run_pipeline
+
+    user = user_config(config, set_)
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        disable=quiet or not console.is_terminal,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("run", total=len(STAGES))
+        done = 0
+
+        def show(rep: StageReport) -> None:
+            nonlocal done
+            if rep.status == RUNNING:
+                bar.update(task, description=f"{rep.name} ({rep.why})")
+                return
+            done += 1
+            bar.update(task, completed=done)
+            if console.is_terminal and not quiet:
+                took = f" {rep.seconds:.1f} s" if rep.status == RAN else ""
+                bar.console.print(f"{rep.name}: {rep.status}{took}")
+
+        summary = run_pipeline(log, out, user=user, map_path=map_path, force=force, progress=show)
+    if json_out:
+        emit_json(summary)
+    elif not quiet:
+        typer.echo(format_summary(summary))
+
+
+@handle_errors
+def config(
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Print every config key with its default and a comment; with --config/--set, the
+    effective values instead (checked: an unknown key or a value out of range is an error)."""
+    from pipeline.config import SECTIONS, describe_defaults, effective, toml_value
+
+    if config is None and not set_:
+        typer.echo(describe_defaults(), nl=False)
+        return
+    conf = effective(user_config(config, set_))
+    lines = ["# bayeslog configuration: effective values (defaults, then --config, then --set)"]
+    for section, keys in SECTIONS.items():
+        lines += ["", f"[{section}]"]
+        lines += [f"{k} = {toml_value(conf[section][k])}  # {spec.help}" for k, spec in keys.items()]
+    typer.echo("\n".join(lines))

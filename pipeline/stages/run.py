@@ -1,0 +1,407 @@
+"""``bayeslog run``: every stage in order, skipping those whose outputs are up to date.
+
+A stage is up to date when its outputs exist, are all newer than its inputs, and its
+``meta.json`` records the same effective config and code version (the ``pipeline`` key,
+written after the stage succeeds). Make's rule, plus the config Make cannot see.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipeline import __version__
+from pipeline.config import Config, effective, load_partial
+from pipeline.errors import BadConfigError, BadInputError, DivergedError
+from pipeline.store import write_json
+
+STAGES = ("ingest", "map", "motion", "sensor", "filter", "evaluate", "review")
+
+RAN, SKIPPED, NOT_ASKED, RUNNING = "ran", "up to date", "not run", "running"
+
+
+@dataclass
+class StageReport:
+    """What happened to one stage."""
+
+    name: str
+    status: str  # RAN, SKIPPED or NOT_ASKED
+    why: str = ""
+    seconds: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+Progress = Callable[[StageReport], None]
+
+
+def _meta_path(run: Path, stage: str) -> Path:
+    return run / stage / "meta.json"
+
+
+def _files(paths: list[Path]) -> list[Path]:
+    """Files of ``paths``, folders expanded (a ROS 2 bag is a folder)."""
+    out: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            out += sorted(q for q in p.rglob("*") if q.is_file())
+        else:
+            out.append(p)
+    return out
+
+
+def _canonical(record: dict[str, Any]) -> str:
+    # nan != nan: compare the JSON text, which spells NaN the same way every time.
+    return json.dumps(record, sort_keys=True, default=str)
+
+
+def check_up_to_date(run: Path, stage: str, record: dict[str, Any], inputs: list[Path], outputs: list[Path]) -> str | None:
+    """None when the stage can be skipped, else why it must run."""
+    meta_path = _meta_path(run, stage)
+    if not meta_path.exists():
+        return "not run yet"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return "its meta.json is unreadable"
+    old = meta.get("pipeline")
+    if not isinstance(old, dict):
+        return "not run by `bayeslog run`"
+    if old.get("version") != record["version"]:
+        return f"code version {old.get('version')} -> {record['version']}"
+    if _canonical(old.get("config", {})) != _canonical(record["config"]):
+        changed = _changed_keys(old.get("config", {}), record["config"])
+        return "config changed: " + ", ".join(changed) if changed else "config changed"
+    if _canonical(old.get("inputs", [])) != _canonical(record["inputs"]):
+        return "its inputs are other files"
+    missing = [p for p in outputs if not p.exists()]
+    if missing:
+        return f"{missing[0].relative_to(run) if missing[0].is_relative_to(run) else missing[0]} is missing"
+    ins = [p for p in _files(inputs) if p.exists()]
+    if len(ins) < len(_files([p for p in inputs if p.exists()])) or any(not p.exists() for p in inputs):
+        return "an input is missing"
+    newest_in = max((p.stat().st_mtime_ns for p in ins), default=0)
+    oldest_out = min(p.stat().st_mtime_ns for p in outputs)
+    if newest_in > oldest_out:
+        return "an input is newer than its outputs"
+    return None
+
+
+def _changed_keys(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    out = []
+    for section in sorted(set(old) | set(new)):
+        a, b = old.get(section, {}), new.get(section, {})
+        if not isinstance(a, dict) or not isinstance(b, dict):
+            if _canonical({"v": a}) != _canonical({"v": b}):
+                out.append(section)
+            continue
+        for k in sorted(set(a) | set(b)):
+            if _canonical({"v": a.get(k)}) != _canonical({"v": b.get(k)}):
+                out.append(f"{section}.{k}")
+    return out
+
+
+def stamp(run: Path, stage: str, record: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
+    """Record in the stage's meta.json what it was run with (after it succeeded)."""
+    path = _meta_path(run, stage)
+    meta: dict[str, Any] = {}
+    if path.exists():
+        meta = json.loads(path.read_text())
+    else:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    meta.update(extra or {})
+    meta["pipeline"] = record
+    write_json(path, meta)
+
+
+def _opt(v: Any) -> Any:
+    """The config's way of saying 'guess' ('' or 0) as the readers' None."""
+    return None if v in ("", 0, 0.0) else v
+
+
+def read_options(ingest: dict[str, Any]) -> Any:
+    from pipeline.sources.base import ReadOptions
+
+    return ReadOptions(
+        scan_topic=_opt(ingest["scan_topic"]),
+        odom_topic=_opt(ingest["odom_topic"]),
+        reference_topic=_opt(ingest["reference_topic"]),
+        cmd_vel_topic=_opt(ingest["cmd_vel_topic"]),
+        base_frame=_opt(ingest["base_frame"]),
+        max_range=_opt(ingest["max_range"]),
+        skip_bad=ingest["skip_bad"],
+        reference_from_laser=ingest["reference_from_laser"],
+        wheel_radius=_opt(ingest["wheel_radius"]),
+        wheel_separation=_opt(ingest["wheel_separation"]),
+        ticks_per_revolution=_opt(ingest["ticks_per_revolution"]),
+    )
+
+
+def fitted_layer(run: Path, conf_user: Config) -> Config:
+    """What the asked-for fits wrote into the run, as a partial config."""
+    asked = effective(conf_user)
+    out: Config = {}
+    for section, path in (("motion", run / "motion" / "fit.toml"), ("sensor", run / "sensor" / "params.toml")):
+        if asked[section]["fit"] and path.exists():
+            out.update({s: v for s, v in load_partial(path).items() if s == section})
+    return out
+
+
+def run_pipeline(
+    log: Path,
+    run: Path,
+    *,
+    user: Config | None = None,
+    map_path: Path | None = None,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Every stage on ``log`` into ``run``; returns the summary (stages, key metrics, paths).
+
+    ``user`` is the user's checked partial config (file and ``--set``); ``map_path`` is
+    ``--map`` and wins over ``map.file``. Raises DivergedError at the end, with every
+    output written, when the filter diverged and ``filter.fail_on_divergence`` is set.
+    """
+    from pipeline.stages.evaluate import evaluate_run
+    from pipeline.stages.filter import filter_from_config
+    from pipeline.stages.ingest import ingest
+    from pipeline.stages.map import build_into_run, load_into_run
+    from pipeline.stages.motion import fit_motion, fit_result, motion_pairs_from_run, sample_motion, write_fit
+    from pipeline.stages.review import write_review
+    from pipeline.stages.sensor import fit_sensor
+
+    user = user or {}
+    if not log.exists():
+        raise BadInputError(log, None, "no such log")
+    reports: list[StageReport] = []
+    t_all = time.perf_counter()
+
+    def do(stage: str, record_conf: dict[str, Any], inputs: list[Path], outputs: list[Path],
+           work: Callable[[], dict[str, Any] | None]) -> dict[str, Any] | None:
+        record = {
+            "version": __version__,
+            "config": record_conf,
+            "inputs": [str(p) for p in inputs],
+        }
+        why = "--force" if force else check_up_to_date(run, stage, record, inputs, outputs)
+        if why is None:
+            rep = StageReport(stage, SKIPPED)
+            reports.append(rep)
+            if progress:
+                progress(rep)
+            return None
+        if progress:
+            progress(StageReport(stage, RUNNING, why))
+        t0 = time.perf_counter()
+        info = work() or {}
+        stamp(run, stage, record, info.pop("_meta", None))
+        rep = StageReport(stage, RAN, why, time.perf_counter() - t0, info)
+        reports.append(rep)
+        if progress:
+            progress(rep)
+        return info
+
+    def not_run(stage: str, why: str) -> None:
+        rep = StageReport(stage, NOT_ASKED, why)
+        reports.append(rep)
+        if progress:
+            progress(rep)
+
+    ing = run / "ingest"
+    conf = effective(user)
+
+    # ingest
+    def _ingest() -> dict[str, Any]:
+        fmt = conf["ingest"]["format"]
+        meta = ingest(log, run, options=read_options(conf["ingest"]), format=None if fmt == "auto" else fmt)
+        return {"counts": meta.get("counts", {}), "skipped": meta.get("skipped", {}).get("total", 0)}
+
+    do("ingest", {"ingest": conf["ingest"], "log": str(log.resolve())}, [log], [ing / "meta.json", ing / "scans.parquet"], _ingest)
+    ingest_meta = json.loads((ing / "meta.json").read_text())
+    has_reference = (ing / "reference.parquet").exists()
+    has_odometry = (ing / "odometry.parquet").exists()
+
+    # map
+    mconf = conf["map"]
+    source = mconf["source"]
+    given = map_path or (Path(mconf["file"]) if mconf["file"] else None)
+    if source == "auto":
+        if given is not None:
+            source = "file"
+        elif ingest_meta.get("topics", {}).get("map"):
+            source = "log"
+        elif has_reference:
+            source = "build"
+        else:
+            raise BadInputError(
+                log, None, "no map: the log has none and no reference poses to build one; give --map MAP.yaml"
+            )
+    map_outputs = [run / "map" / "map.yaml", run / "map" / "map.pgm"]
+    if source == "file":
+        if given is None:
+            raise BadConfigError("map.source = file needs --map MAP or map.file")
+        if not given.exists():
+            raise BadInputError(given, None, "no such map file")
+        map_inputs = [given] + _map_companions(given)
+        do("map", {"map": {"source": "file", "file": str(given.resolve())}}, map_inputs, map_outputs,
+           lambda: {"_meta": None, **_counts(load_into_run(given, run))})
+    elif source == "log":
+        if not ingest_meta.get("topics", {}).get("map"):
+            raise BadInputError(log, None, "map.source = log, but the log has no map; give --map MAP")
+        # ingest wrote RUN/map/ itself; the stage only checks and records it
+        do("map", {"map": {"source": "log"}}, [log], map_outputs, lambda: {"how": "from the log"})
+    else:
+        poses = mconf["build_poses"]
+        map_inputs = [ing / "scans.parquet"] + ([ing / "reference.parquet"] if poses == "reference" else [])
+        if poses not in ("reference", "odometry"):
+            map_inputs.append(Path(poses))
+        do("map", {"map": {"source": "build", "build_poses": poses, "resolution": mconf["resolution"]}},
+           map_inputs, map_outputs,
+           lambda: _counts(build_into_run(run, poses=poses, resolution=mconf["resolution"])))
+    map_files = map_outputs
+
+    # motion: sampling, and the fit when asked and possible
+    mo = conf["motion"]
+    motion_inputs = [ing / "scans.parquet"] + ([ing / "odometry.parquet"] if has_odometry else [])
+    fit_motion_now = mo["fit"] and has_reference
+    if fit_motion_now:
+        motion_inputs.append(ing / "reference.parquet")
+
+    def _motion() -> dict[str, Any]:
+        alpha = (mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"])
+        meta = sample_motion(run, model=mo["model"], noise=mo["noise"], alpha=alpha if mo["model"] == "odometry" else None,
+                             particles=mo["sample_particles"], every=mo["sample_every"], seed=mo["seed"])
+        info: dict[str, Any] = {"controls": meta["counts"]["controls"]}
+        if fit_motion_now:
+            u, truth = motion_pairs_from_run(run, "reference")
+            result = fit_result(fit_motion(u, truth), {"run": str(run), "reference": "reference"})
+            write_fit(run, result)
+            info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 5)}
+        return info
+
+    motion_out = [run / "motion" / "samples.parquet", run / "motion" / "controls.parquet"]
+    if fit_motion_now:
+        motion_out.append(run / "motion" / "fit.toml")
+    do("motion", {"motion": mo, "fit": fit_motion_now}, motion_inputs, motion_out, _motion)
+
+    # sensor fit
+    se = conf["sensor"]
+    if se["fit"] and has_reference:
+        do("sensor", {"sensor": {"fit": True, "max_beams": se["max_beams"]}},
+           [ing / "scans.parquet", ing / "reference.parquet", *map_files], [run / "sensor" / "params.toml"],
+           lambda: {k: v for k, v in fit_sensor(run, max_beams=se["max_beams"]).items() if k in ("sensor", "likelihood_field")})
+    elif se["fit"]:
+        not_run("sensor", "sensor.fit is set but the log has no reference poses")
+    else:
+        not_run("sensor", "sensor.fit is not set")
+
+    # filter, with the fits' values under the user's own
+    conf = effective(fitted_layer(run, user), user)
+    fi = conf["filter"]
+    filter_inputs = [ing / "scans.parquet", *map_files]
+    if has_reference and fi["init"] == "reference":
+        filter_inputs.append(ing / "reference.parquet")
+    if conf["motion"]["fit"] and (run / "motion" / "fit.toml").exists():
+        filter_inputs.append(run / "motion" / "fit.toml")
+    if conf["sensor"]["fit"] and (run / "sensor" / "params.toml").exists():
+        filter_inputs.append(run / "sensor" / "params.toml")
+    filter_record = {
+        "filter": {k: v for k, v in fi.items() if k != "fail_on_divergence"},
+        "motion": {k: conf["motion"][k] for k in ("noise", "alpha1", "alpha2", "alpha3", "alpha4")},
+        "sensor": {k: v for k, v in conf["sensor"].items() if k != "fit"},
+    }
+
+    def _filter() -> dict[str, Any]:
+        meta = filter_from_config(run, conf)
+        return {"updates": meta["counts"].get("updates"), "diverged": bool(meta.get("diverged"))}
+
+    do("filter", filter_record, filter_inputs,
+       [run / "filter" / "trajectory.parquet", run / "filter" / "trajectory.tum"], _filter)
+    filter_meta = json.loads((run / "filter" / "meta.json").read_text())
+
+    # evaluate
+    ev = conf["evaluate"]
+    eval_inputs = [run / "filter" / "trajectory.parquet", *map_files]
+    ref_file = Path(ev["reference"]) if ev["reference"] else None
+    if ref_file is not None:
+        eval_inputs.append(ref_file)
+    elif has_reference:
+        eval_inputs.append(ing / "reference.parquet")
+
+    def _evaluate() -> dict[str, Any]:
+        evaluate_run(run, reference=ref_file, align=ev["align"], max_diff=ev["max_diff"], delta=ev["delta"],
+                     delta_unit=ev["delta_unit"], converged_within=ev["converged_within"],
+                     converged_heading_deg=ev["converged_heading"], beam_within=ev["beam_within"])
+        return {}
+
+    do("evaluate", {"evaluate": ev}, eval_inputs, [run / "evaluate" / "metrics.json"], _evaluate)
+
+    # review
+    rv = conf["review"]
+    rrd = run / "review.rrd"
+    if rv["enabled"]:
+        review_inputs = [ing / "scans.parquet", run / "filter" / "trajectory.parquet", *map_files]
+        # what the review shows when it is there (a histogram run has no particles)
+        review_inputs += [p for p in (run / "filter" / "particles.parquet", run / "motion" / "samples.parquet") if p.exists()]
+        lik = run / "likelihood"
+        if lik.exists():
+            review_inputs.append(lik)
+
+        def _review() -> dict[str, Any]:
+            info = write_review(run, rrd, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"])
+            return {"_meta": {"stage": "review", "version": __version__, **info}, "bytes": rrd.stat().st_size}
+
+        do("review", {"review": {k: v for k, v in rv.items() if k != "enabled"}}, review_inputs,
+           [rrd], _review)
+    else:
+        not_run("review", "review.enabled is false")
+
+    metrics = json.loads((run / "evaluate" / "metrics.json").read_text())
+    summary = {
+        "log": str(log),
+        "run": str(run),
+        "stages": [
+            {"stage": r.name, "status": r.status, "why": r.why, "seconds": round(r.seconds, 3), **r.info}
+            for r in reports
+        ],
+        "ran": [r.name for r in reports if r.status == RAN],
+        "skipped": [r.name for r in reports if r.status == SKIPPED],
+        "metrics": key_metrics(metrics),
+        "diverged": bool(filter_meta.get("diverged")),
+        "review": str(rrd) if rv["enabled"] and rrd.exists() else None,
+        "seconds": round(time.perf_counter() - t_all, 3),
+    }
+    if summary["diverged"] and conf["filter"]["fail_on_divergence"]:
+        raise DivergedError(f"{run / 'filter'}: the filter diverged (every output written)")
+    return summary
+
+
+def _counts(meta: dict[str, Any]) -> dict[str, Any]:
+    return {k: meta[k] for k in ("width", "height", "resolution") if k in meta}
+
+
+def _map_companions(path: Path) -> list[Path]:
+    """The image a map_server YAML names (its change must rerun the map stage too)."""
+    if path.suffix not in (".yaml", ".yml"):
+        return []
+    try:
+        from ruamel.yaml import YAML
+
+        doc = YAML(typ="safe").load(path.read_text())
+        image = doc.get("image") if isinstance(doc, dict) else None
+    except Exception:  # the map loader will name the problem
+        return []
+    if not isinstance(image, str):
+        return []
+    p = Path(image)
+    return [p if p.is_absolute() else path.parent / p]
+
+
+def key_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The figures ``report`` tabulates (None where the run has no such metric)."""
+    from pipeline.stages.report import COLUMNS, metric
+
+    return {name: metric(metrics, key) for name, key in COLUMNS}
