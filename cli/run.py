@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -40,6 +42,43 @@ def format_summary(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@contextmanager
+def stage_progress(*, quiet: bool) -> Iterator[Callable[[Any], None]]:
+    """One progress display across the stages (stderr, a terminal only): the bar says which
+    stage runs and why; a line stays for each stage done."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from pipeline.stages.run import RAN, RUNNING, STAGES, StageReport
+
+    console = Console(stderr=True)
+    live = not quiet and console.is_terminal
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        disable=not live,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("run", total=len(STAGES))
+        done = 0
+
+        def show(rep: StageReport) -> None:
+            nonlocal done
+            if rep.status == RUNNING:
+                bar.update(task, description=f"{rep.name} ({rep.why})")
+                return
+            done += 1
+            bar.update(task, completed=done)
+            if live:
+                took = f" {rep.seconds:.1f} s" if rep.status == RAN else ""
+                bar.console.print(f"{rep.name}: {rep.status}{took}")
+
+        yield show
+
+
 @handle_errors
 def run(
     log: Annotated[Path, typer.Argument(help="A ROS 1 .bag, ROS 2 bag directory, .mcap, CARMEN or CMU log.")],
@@ -60,36 +99,10 @@ def run(
     same config and code version (recorded in its meta.json); --force reruns them all.
     Exit 1 when the filter diverged and filter.fail_on_divergence is set (after writing all).
     """
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from pipeline.stages.run import RAN, RUNNING, STAGES, StageReport, run_pipeline
+    from pipeline.stages.run import run_pipeline
 
     user = user_config(config, set_)
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        disable=quiet or not console.is_terminal,
-        transient=True,
-    ) as bar:
-        task = bar.add_task("run", total=len(STAGES))
-        done = 0
-
-        def show(rep: StageReport) -> None:
-            nonlocal done
-            if rep.status == RUNNING:
-                bar.update(task, description=f"{rep.name} ({rep.why})")
-                return
-            done += 1
-            bar.update(task, completed=done)
-            if console.is_terminal and not quiet:
-                took = f" {rep.seconds:.1f} s" if rep.status == RAN else ""
-                bar.console.print(f"{rep.name}: {rep.status}{took}")
-
+    with stage_progress(quiet=quiet) as show:
         summary = run_pipeline(log, out, user=user, map_path=map_path, force=force, progress=show)
     if json_out:
         emit_json(summary)
