@@ -1,0 +1,183 @@
+"""``bayeslog run``: every stage end to end, per log format; skipping what is up to date."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.config import SECTIONS, check_partial, defaults, describe_defaults, effective, parse_set
+from pipeline.errors import BadConfigError
+from pipeline.stages.run import STAGES, run_pipeline
+from pipeline.stages.simulate import OFFICE_MAP, simulate
+
+runner = CliRunner()
+
+# Truth of the simulated logs (the demo's), and settings that localize on them quickly.
+TRUTH = ["sensor.sigma_hit=0.05", "sensor.z_hit=0.75", "sensor.z_short=0.1", "sensor.z_rand=0.1",
+         "motion.alpha1=0.05", "motion.alpha2=0.01", "motion.alpha3=0.02", "motion.alpha4=0.002"]
+FAST = ["sensor.fit=true", "motion.fit=true", "sensor.max_beams=90", "filter.global_init=beam",
+        "filter.global_particles=30000", "filter.particles=3000", "filter.update_min_d=0.1",
+        "filter.update_min_a=0.1", "review.every=5", "review.max_particles=200"]
+
+
+def _log(folder: Path, fmt: str, *, seed: int = 3, steps: int = 150) -> Path:
+    out = folder / {"ros1": "s.bag", "ros2": "s_ros2", "mcap": "s.mcap", "carmen": "s.clf"}[fmt]
+    simulate(OFFICE_MAP, out, format=fmt, seed=seed, steps=steps, overrides=TRUTH)
+    return out
+
+
+def _run(log: Path, run: Path, *extra: str) -> dict:
+    return run_pipeline(log, run, user=parse_set([*FAST, *extra]), map_path=OFFICE_MAP)
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "ros2", "mcap", "carmen"])
+def test_run_end_to_end_in_every_format(tmp_path: Path, fmt: str) -> None:
+    log = _log(tmp_path, fmt)
+    r = runner.invoke(app, ["run", str(log), "-o", str(tmp_path / "run"), "--map", str(OFFICE_MAP),
+                            "--json", *(a for s in FAST for a in ("--set", s))])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout)
+    assert summary["ran"] == list(STAGES)
+    m = summary["metrics"]
+    # Global localization with the fitted models on a 30 s log: measured 0.02-0.03 m.
+    assert m["converged"] is True
+    assert m["ate_rmse_m"] < 0.08 and m["ate_heading_rmse_deg"] < 2.0
+    assert m["beam_agreement"] > 0.6
+    run = tmp_path / "run"
+    for p in ("ingest/scans.parquet", "map/map.yaml", "motion/samples.parquet", "motion/fit.toml",
+              "sensor/params.toml", "filter/trajectory.tum", "evaluate/metrics.json", "review.rrd"):
+        assert (run / p).exists(), p
+    # The fits found the simulator's truth, and the filter used them (the user set none of them).
+    fit = tomllib.loads((run / "sensor" / "params.toml").read_text())["sensor"]
+    assert fit["sigma_hit"] == pytest.approx(0.05, rel=0.15)
+    used = json.loads((run / "filter" / "meta.json").read_text())["pipeline"]["config"]
+    assert used["sensor"]["field_sigma_hit"] == fit["field_sigma_hit"]
+    motion = tomllib.loads((run / "motion" / "fit.toml").read_text())["motion"]
+    assert used["motion"]["alpha3"] == motion["alpha3"]
+
+
+def test_second_run_skips_and_one_key_reruns_only_what_follows(tmp_path: Path) -> None:
+    log = _log(tmp_path, "mcap", steps=100)
+    run = tmp_path / "run"
+    first = _run(log, run)
+    assert first["ran"] == list(STAGES)
+    stamps = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    again = _run(log, run)
+    assert again["ran"] == [] and again["skipped"] == list(STAGES)
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == stamps
+    assert again["metrics"] == first["metrics"]
+    # A filter key: the filter and what reads its output.
+    assert _run(log, run, "filter.particles=2000")["ran"] == ["filter", "evaluate", "review"]
+    # A review key: the review alone.
+    assert _run(log, run, "filter.particles=2000", "review.every=3")["ran"] == ["review"]
+    # An evaluation key: the evaluation alone (the review does not read it).
+    assert _run(log, run, "filter.particles=2000", "review.every=3", "evaluate.max_diff=0.02")["ran"] == ["evaluate"]
+    # A motion key the user sets over the fit: motion sampling, the filter and after.
+    r = _run(log, run, "filter.particles=2000", "review.every=3", "evaluate.max_diff=0.02", "motion.alpha1=0.1")
+    assert r["ran"] == ["motion", "filter", "evaluate", "review"]
+    used = json.loads((run / "filter" / "meta.json").read_text())["pipeline"]["config"]["motion"]
+    assert used["alpha1"] == 0.1
+    # An input file touched: everything from there on.
+    os.utime(log)
+    assert _run(log, run)["ran"] == list(STAGES)
+    # --force reruns all, up to date or not.
+    r = run_pipeline(log, run, user=parse_set(FAST), map_path=OFFICE_MAP, force=True)
+    assert r["ran"] == list(STAGES) and all(s["why"] == "--force" for s in r["stages"])
+
+
+def test_a_corrupt_log_exits_2_and_keeps_the_good_outputs(tmp_path: Path) -> None:
+    log = _log(tmp_path, "mcap", steps=60)
+    run = tmp_path / "run"
+    _run(log, run, "review.enabled=false")
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    data = log.read_bytes()
+    log.write_bytes(data[: len(data) // 2] + b"\x00garbage" * 64)
+    r = runner.invoke(app, ["run", str(log), "-o", str(run), "--map", str(OFFICE_MAP),
+                            *(a for s in FAST for a in ("--set", s)), "--set", "review.enabled=false"])
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and str(log) in lines[0] and "Traceback" not in r.output
+    after = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    assert after == before
+
+
+def test_without_a_map_or_reference_it_says_what_to_give(tmp_path: Path) -> None:
+    log = _log(tmp_path, "carmen", steps=30)
+    text = "\n".join(ln for ln in log.read_text().splitlines() if not ln.startswith("TRUEPOS"))
+    log.write_text(text + "\n")
+    r = runner.invoke(app, ["run", str(log), "-o", str(tmp_path / "run")])
+    assert r.exit_code == 2
+    assert "no map" in r.stderr and "--map" in r.stderr
+
+
+def test_config_file_errors_name_the_key_and_the_range(tmp_path: Path) -> None:
+    log = _log(tmp_path, "mcap", steps=30)
+    cases = {
+        "[filter]\nparticles = 0\n": "filter.particles = 0: expected an integer in [1, 100000000]",
+        "[filter]\nparticels = 10\n": "filter.particels: unknown key; expected one of method,",
+        "[filter]\nalpha1 = 0.1\n": "filter.alpha1: unknown key; the filter's motion noise is motion.alpha1",
+        "[filtre]\nparticles = 10\n": "[filtre]: unknown section",
+        "[motion]\nnoise = \"cauchy\"\n": "motion.noise = 'cauchy': expected one of normal, triangular",
+        "[review]\nenabled = 1\n": "review.enabled = 1: expected true or false",
+        "[sensor]\nsigma_hit = 0\n": "sensor.sigma_hit = 0: expected a number in (0, 100]",
+        "particles = 3\n": "particles: a key outside any [section]",
+        "[filter\n": "not valid TOML",
+    }
+    for text, expected in cases.items():
+        conf = tmp_path / "c.toml"
+        conf.write_text(text)
+        r = runner.invoke(app, ["run", str(log), "-o", str(tmp_path / "run"), "--config", str(conf)])
+        assert r.exit_code == 2, text
+        assert str(conf) in r.stderr and expected in r.stderr, (text, r.stderr)
+    r = runner.invoke(app, ["run", str(log), "-o", str(tmp_path / "run"), "--set", "filter.seed=-1"])
+    assert r.exit_code == 2 and "--set filter.seed = -1: expected an integer >= 0" in r.stderr
+    assert not (tmp_path / "run").exists()  # nothing was started on a bad config
+
+
+def test_config_prints_defaults_that_read_back_as_the_defaults() -> None:
+    r = runner.invoke(app, ["config"])
+    assert r.exit_code == 0
+    text = r.stdout
+    assert text == describe_defaults()
+    back = effective(check_partial(tomllib.loads(text)))
+    same = json.dumps(back, sort_keys=True) == json.dumps(defaults(), sort_keys=True)
+    assert same
+    for section, keys in SECTIONS.items():
+        assert f"[{section}]" in text
+        for name, spec in keys.items():
+            assert f"# {spec.help}" in text, name
+    # --set shows the effective value
+    r = runner.invoke(app, ["config", "--set", "filter.particles=1234"])
+    assert "particles = 1234" in r.stdout
+
+
+def test_set_values_are_read_as_toml_and_checked() -> None:
+    p = parse_set(["filter.particles=2000", "filter.method=histogram", "map.file=/x/m.yaml",
+                   "filter.x=nan", "review.enabled=false", "motion.alpha1=1"])
+    assert p["filter"] == {"particles": 2000, "method": "histogram", "x": p["filter"]["x"]}
+    assert math.isnan(p["filter"]["x"])
+    assert p["map"]["file"] == "/x/m.yaml" and p["review"]["enabled"] is False
+    assert p["motion"]["alpha1"] == 1.0 and isinstance(p["motion"]["alpha1"], float)
+    for bad in ("filter.particles=1.5", "filter.particles", "particles=3", "filter.method=pf"):
+        with pytest.raises(BadConfigError):
+            parse_set([bad])
+
+
+def test_diverging_with_fail_on_divergence_exits_1_after_writing_everything(tmp_path: Path) -> None:
+    log = _log(tmp_path, "mcap", steps=60)
+    # A pose start in the wrong room, held tight: the scans cannot be explained.
+    args = ["run", str(log), "-o", str(tmp_path / "run"), "--map", str(OFFICE_MAP), "--set", "filter.init=pose",
+            "--set", "filter.x=2.0", "--set", "filter.y=2.0", "--set", "filter.theta=0.0",
+            "--set", "filter.std_xy=0.01", "--set", "filter.std_theta=0.01", "--set", "filter.update_min_d=0.0",
+            "--set", "filter.fail_on_divergence=true", "--set", "review.enabled=false"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 1, r.output
+    assert "diverged" in r.stderr
+    assert (tmp_path / "run" / "evaluate" / "metrics.json").exists()
