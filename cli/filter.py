@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
 
 P = "Particles"
 M = "Models"
@@ -17,14 +17,14 @@ M = "Models"
 def filter_run(
     run: Annotated[Path, typer.Argument(help="A run with a map (RUN/map/) and scans with odometry.")],
     method: Annotated[
-        str, typer.Option("--method", help="mcl (Monte Carlo) or histogram (grid localization).")
-    ] = "mcl",
+        str | None, typer.Option("--method", help="mcl (Monte Carlo) or histogram (grid localization).")
+    ] = None,
     resolution: Annotated[
-        float, typer.Option("--resolution", help="Histogram cell size [m].", rich_help_panel="Histogram")
-    ] = 0.2,
+        float | None, typer.Option("--resolution", help="Histogram cell size [m].", rich_help_panel="Histogram")
+    ] = None,
     headings: Annotated[
-        int, typer.Option("--headings", help="Histogram heading bins.", rich_help_panel="Histogram")
-    ] = 36,
+        int | None, typer.Option("--headings", help="Histogram heading bins.", rich_help_panel="Histogram")
+    ] = None,
     belief_every: Annotated[
         int,
         typer.Option(
@@ -34,12 +34,12 @@ def filter_run(
         ),
     ] = 0,
     init: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--init",
             help="global (uniform over free space), pose (--x --y --theta), or reference (the first reference pose).",
         ),
-    ] = "global",
+    ] = None,
     x: Annotated[float | None, typer.Option("--x", help="Initial x [m] with --init pose.")] = None,
     y: Annotated[float | None, typer.Option("--y", help="Initial y [m].")] = None,
     theta: Annotated[float | None, typer.Option("--theta", help="Initial heading [rad].")] = None,
@@ -50,133 +50,104 @@ def filter_run(
             help="With --init reference: 'reference' (the run's), a TUM file, or a log with corrected poses.",
         ),
     ] = None,
-    min_particles: Annotated[int, typer.Option("--min-particles", rich_help_panel=P)] = 500,
-    max_particles: Annotated[int, typer.Option("--max-particles", rich_help_panel=P)] = 5000,
+    min_particles: Annotated[int | None, typer.Option("--min-particles", rich_help_panel=P)] = None,
+    max_particles: Annotated[int | None, typer.Option("--max-particles", rich_help_panel=P)] = None,
     measurement: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--model",
             help="Sensor model: field (likelihood field) or beam (ray casting; slower).",
             rich_help_panel=M,
         ),
-    ] = "field",
+    ] = None,
     std_xy: Annotated[
-        float,
+        float | None,
         typer.Option(
             "--std-xy",
             help="With --init pose/reference: the start's standard deviation [m].",
             rich_help_panel=P,
         ),
-    ] = 0.25,
+    ] = None,
     std_theta: Annotated[
-        float, typer.Option("--std-theta", help="... and in heading [rad].", rich_help_panel=P)
-    ] = 0.26,
+        float | None, typer.Option("--std-theta", help="... and in heading [rad].", rich_help_panel=P)
+    ] = None,
     global_init: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--global-init",
             help="uniform, or beam: start from the poses the beam model likes best for the first scan.",
             rich_help_panel=P,
         ),
-    ] = "uniform",
+    ] = None,
     global_particles: Annotated[
-        int,
+        int | None,
         typer.Option("--global-particles", help="The first set of a global localization.", rich_help_panel=P),
-    ] = 50_000,
+    ] = None,
     resampler: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--resampler",
             help="low_variance, systematic, stratified, multinomial, residual.",
             rich_help_panel=P,
         ),
-    ] = "low_variance",
+    ] = None,
     alpha: Annotated[
-        str,
+        str | None,
         typer.Option("--alpha", help="Odometry noise alpha1..alpha4 (nav2's convention).", rich_help_panel=M),
-    ] = "0.2,0.2,0.2,0.2",
+    ] = None,
     sigma_hit: Annotated[
-        float, typer.Option("--sigma-hit", help="Likelihood field sigma [m].", rich_help_panel=M)
-    ] = 0.2,
-    max_beams: Annotated[int, typer.Option("--max-beams", rich_help_panel=M)] = 60,
+        float | None, typer.Option("--sigma-hit", help="Likelihood field sigma [m].", rich_help_panel=M)
+    ] = None,
+    max_beams: Annotated[int | None, typer.Option("--max-beams", rich_help_panel=M)] = None,
     update_min_d: Annotated[
-        float, typer.Option("--update-min-d", help="Update after this much travel [m].", rich_help_panel=M)
-    ] = 0.25,
+        float | None, typer.Option("--update-min-d", help="Update after this much travel [m].", rich_help_panel=M)
+    ] = None,
     update_min_a: Annotated[
-        float, typer.Option("--update-min-a", help="... or this much turn [rad].", rich_help_panel=M)
-    ] = 0.2,
-    recovery_alpha_slow: Annotated[float, typer.Option("--recovery-alpha-slow", rich_help_panel=M)] = 0.0,
-    recovery_alpha_fast: Annotated[float, typer.Option("--recovery-alpha-fast", rich_help_panel=M)] = 0.0,
-    seed: Annotated[int, typer.Option("--seed", help="The same seed gives bit-identical outputs.")] = 0,
-    every: Annotated[int, typer.Option("--every", help="Keep the particles of every K-th scan.")] = 10,
+        float | None, typer.Option("--update-min-a", help="... or this much turn [rad].", rich_help_panel=M)
+    ] = None,
+    recovery_alpha_slow: Annotated[float | None, typer.Option("--recovery-alpha-slow", rich_help_panel=M)] = None,
+    recovery_alpha_fast: Annotated[float | None, typer.Option("--recovery-alpha-fast", rich_help_panel=M)] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="The same seed gives bit-identical outputs.")] = None,
+    every: Annotated[int | None, typer.Option("--every", help="Keep the particles of every K-th scan.")] = None,
     fail_on_divergence: Annotated[
-        bool, typer.Option("--fail-on-divergence", help="Exit 1 if the filter stops explaining the scans.")
-    ] = False,
+        bool | None, typer.Option("--fail-on-divergence", help="Exit 1 if the filter stops explaining the scans.")
+    ] = None,
     json_out: Annotated[bool, typer.Option("--json")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
-    """Monte Carlo localization over the run's scans: RUN/filter/trajectory.parquet|tum, particles.parquet."""
-    from pipeline.errors import BadConfigError
-    from pipeline.filters.mcl import MclConfig
-    from pipeline.stages.filter import run_filter
+    """Monte Carlo localization over the run's scans: RUN/filter/trajectory.parquet|tum, particles.parquet.
+
+    Options not given come from --config / --set ([filter], [motion], [sensor]; `bayeslog config`)."""
+    from pipeline.config import effective
+    from pipeline.stages.filter import filter_from_config
     from pipeline.stages.motion import parse_alpha
+    from pipeline.stages.run import fitted_layer
 
-    if method not in ("mcl", "histogram"):
-        raise BadConfigError(f"--method {method}: expected mcl or histogram")
-    a = parse_alpha(alpha, "odometry")
-    cfg = MclConfig(
-        min_particles=min_particles,
-        max_particles=max_particles,
-        global_particles=global_particles,
-        global_init=global_init,
-        measurement=measurement,
-        init_std=(std_xy, std_xy, std_theta),
-        alpha=(a[0], a[1], a[2], a[3]),
-        sigma_hit=sigma_hit,
-        max_beams=max_beams,
-        resampler=resampler,
-        update_min_d=update_min_d,
-        update_min_a=update_min_a,
-        recovery_alpha_slow=recovery_alpha_slow,
-        recovery_alpha_fast=recovery_alpha_fast,
-    )
-    pose = (x, y, theta) if x is not None and y is not None and theta is not None else None
-    if method == "histogram":
-        from pipeline.stages.filter import run_histogram
-
-        a4 = parse_alpha(alpha, "odometry")
-        meta = run_histogram(
-            run,
-            resolution=resolution,
-            headings=headings,
-            alpha=(a4[0], a4[1], a4[2], a4[3]),
-            sigma_hit=sigma_hit,
-            max_beams=max_beams,
-            init=init,
-            pose=pose,
-            reference=reference,
-            belief_every=belief_every,
-            update_min_d=update_min_d,
-            update_min_a=update_min_a,
-        )
-        if json_out:
-            emit_json(meta)
-        else:
-            typer.echo(f"histogram filter: {meta['counts']['updates']} updates -> {run / 'filter'}", err=True)
-        return
-    meta = run_filter(
-        run,
-        cfg=cfg,
-        seed=seed,
-        init=init,
-        pose=pose,
-        reference=reference,
-        every=every,
-        fail_on_divergence=fail_on_divergence,
-    )
+    a = parse_alpha(alpha, "odometry") if alpha is not None else (None,) * 4
+    flags = {
+        "filter.method": method, "filter.resolution": resolution, "filter.headings": headings, "filter.init": init,
+        "filter.x": x, "filter.y": y, "filter.theta": theta, "filter.min_particles": min_particles,
+        "filter.particles": max_particles, "filter.std_xy": std_xy, "filter.std_theta": std_theta,
+        "filter.global_init": global_init, "filter.global_particles": global_particles,
+        "filter.resampler": resampler, "filter.update_min_d": update_min_d, "filter.update_min_a": update_min_a,
+        "filter.recovery_alpha_slow": recovery_alpha_slow, "filter.recovery_alpha_fast": recovery_alpha_fast,
+        "filter.seed": seed, "filter.every": every, "filter.fail_on_divergence": fail_on_divergence,
+        "sensor.model": measurement, "sensor.field_sigma_hit": sigma_hit, "sensor.sigma_hit": sigma_hit,
+        "sensor.max_beams": max_beams,
+        **{f"motion.alpha{i + 1}": a[i] for i in range(4)},
+    }
+    user = user_config(config, set_, flags)
+    conf = effective(fitted_layer(run, user), user)
+    meta = filter_from_config(run, conf, reference=reference, belief_every=belief_every,
+                              fail_on_divergence=conf["filter"]["fail_on_divergence"])
     if json_out:
         emit_json(meta)
         return
     c = meta["counts"]
+    if conf["filter"]["method"] == "histogram":
+        typer.echo(f"histogram filter: {c['updates']} updates -> {run / 'filter'}", err=True)
+        return
     typer.echo(
         f"filtered {c['scans']} scans ({c['updates']} updates, {c['resamples']} resamples, "
         f"{meta['timings']['per_update_ms']:.1f} ms an update){'; DIVERGED' if meta['diverged'] else ''} -> {run / 'filter'}",

@@ -362,13 +362,21 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
     )
 
 
-def filter_from_config(run: Path, conf: dict[str, dict[str, Any]], *, belief_every: int = 0) -> dict[str, Any]:
-    """``run_filter`` or ``run_histogram`` as the effective config says."""
+def filter_from_config(
+    run: Path,
+    conf: dict[str, dict[str, Any]],
+    *,
+    reference: str | None = None,
+    belief_every: int = 0,
+    fail_on_divergence: bool = False,
+) -> dict[str, Any]:
+    """``run_filter`` or ``run_histogram`` as the effective config says.
+
+    ``reference``: where ``init = reference`` takes its first pose (None: the run's own)."""
     import math
 
     fi = conf["filter"]
     pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
-    reference = None
     if fi["method"] == "histogram":
         mo, se = conf["motion"], conf["sensor"]
         return run_histogram(
@@ -393,4 +401,5 @@ def filter_from_config(run: Path, conf: dict[str, dict[str, Any]], *, belief_eve
         pose=pose,
         reference=reference,
         every=fi["every"],
+        fail_on_divergence=fail_on_divergence,
     )

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
@@ -128,11 +129,22 @@ def test_convert_by_suffix_and_refuses_to_overwrite(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "cannot tell the output format" in r.stderr
 
 
-def test_demo_runs(tmp_path: Path) -> None:
+def test_demo_runs_the_whole_pipeline_and_a_second_demo_skips_it(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["demo", "-o", str(tmp_path / "demo"), "--json"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout)
+    assert summary["ran"] == ["ingest", "map", "motion", "sensor", "filter", "evaluate", "review"]
+    m = summary["metrics"]
+    # Measured: ATE RMSE 0.026 m, heading 0.63 deg, converged from the first scan.
+    assert m["converged"] and m["ate_rmse_m"] < 0.05 and m["ate_heading_rmse_deg"] < 1.5
+    stages = {s["stage"]: s for s in summary["stages"]}
+    # The fits find the simulator's truth again (sigma_hit 0.05, alpha3 0.02).
+    assert stages["sensor"]["sensor"]["sigma_hit"] == pytest.approx(0.05, rel=0.1)
+    assert stages["motion"]["fit"]["alpha3"] == pytest.approx(0.02, rel=0.25)
+    assert Path(summary["review"]).stat().st_size > 10_000
     r = runner.invoke(app, ["demo", "-o", str(tmp_path / "demo")])
     assert r.exit_code == 0, r.output
-    assert (tmp_path / "demo" / "run" / "ingest" / "scans.parquet").exists()
-    assert "format:    mcap" in r.stdout
+    assert r.stdout.count("up to date") == 7 and "ATE RMSE 0.0" in r.stdout and "rerun " in r.stdout
 
 
 def test_ingest_real_bag_through_cli(tmp_path: Path) -> None:
