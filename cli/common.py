@@ -92,5 +92,5 @@ def user_config(config: Path | None, set_: list[str] | None, flags: dict[str, An
         if value is None:
             continue
         section, key = dotted.split(".", 1)
-        out.setdefault(section, {})[key] = check_value(section, key, value, "option for ")
+        out.setdefault(section, {})[key] = check_value(section, key, value)
     return out

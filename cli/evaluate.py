@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
 
 R = "Reference"
 T = "Thresholds"
@@ -48,32 +48,42 @@ def evaluate(
         typer.Option("--reference", "-r", help="A TUM file of reference poses (default: the run's reference).", rich_help_panel=R),
     ] = None,
     align: Annotated[
-        bool, typer.Option("--align", help="SE(2)-align the estimate to the reference before the ATE.", rich_help_panel=R)
-    ] = False,
+        bool | None, typer.Option("--align", help="SE(2)-align the estimate to the reference before the ATE.", rich_help_panel=R)
+    ] = None,
     max_diff: Annotated[
-        float, typer.Option("--max-diff", help="Largest time difference when matching poses [s].", rich_help_panel=R)
-    ] = 0.01,
-    delta: Annotated[float, typer.Option("--delta", help="RPE pair spacing.", rich_help_panel=R)] = 1.0,
+        float | None, typer.Option("--max-diff", help="Largest time difference when matching poses [s].", rich_help_panel=R)
+    ] = None,
+    delta: Annotated[float | None, typer.Option("--delta", help="RPE pair spacing.", rich_help_panel=R)] = None,
     delta_unit: Annotated[
-        str, typer.Option("--delta-unit", help="RPE spacing in m (path length) or frames.", rich_help_panel=R)
-    ] = "m",
+        str | None, typer.Option("--delta-unit", help="RPE spacing in m (path length) or frames.", rich_help_panel=R)
+    ] = None,
     converged_within: Annotated[
-        float, typer.Option("--converged-within", help="Converged: position error at most this [m].", rich_help_panel=T)
-    ] = 0.3,
+        float | None, typer.Option("--converged-within", help="Converged: position error at most this [m].", rich_help_panel=T)
+    ] = None,
     converged_heading: Annotated[
-        float, typer.Option("--converged-heading", help="Converged: heading error at most this [deg].", rich_help_panel=T)
-    ] = 10.0,
+        float | None, typer.Option("--converged-heading", help="Converged: heading error at most this [deg].", rich_help_panel=T)
+    ] = None,
     beam_within: Annotated[
-        float, typer.Option("--beam-within", help="Beam agreement: endpoint within this of an occupied cell [m].", rich_help_panel=T)
-    ] = 0.1,
+        float | None, typer.Option("--beam-within", help="Beam agreement: endpoint within this of an occupied cell [m].", rich_help_panel=T)
+    ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
     """Score the filter's trajectory: ATE, RPE, convergence, NEES, beam agreement -> RUN/evaluate/."""
+    from pipeline.config import effective
     from pipeline.stages.evaluate import evaluate_run
 
+    flags = {"evaluate.reference": None if reference is None else str(reference), "evaluate.align": align,
+             "evaluate.max_diff": max_diff, "evaluate.delta": delta, "evaluate.delta_unit": delta_unit,
+             "evaluate.converged_within": converged_within, "evaluate.converged_heading": converged_heading,
+             "evaluate.beam_within": beam_within}
+    ev = effective(user_config(config, set_, flags))["evaluate"]
     m = evaluate_run(
-        run, reference=reference, align=align, max_diff=max_diff, delta=delta, delta_unit=delta_unit,
-        converged_within=converged_within, converged_heading_deg=converged_heading, beam_within=beam_within,
+        run, reference=Path(ev["reference"]) if ev["reference"] else None, align=ev["align"],
+        max_diff=ev["max_diff"], delta=ev["delta"], delta_unit=ev["delta_unit"],
+        converged_within=ev["converged_within"], converged_heading_deg=ev["converged_heading"],
+        beam_within=ev["beam_within"],
     )
     if json_out:
         emit_json(m)

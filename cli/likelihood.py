@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
 
 
 @handle_errors
@@ -17,18 +17,22 @@ def likelihood(
         list[int] | None, typer.Option("--scan", help="Scan index (repeatable); default the first.")
     ] = None,
     model: Annotated[
-        str, typer.Option("--model", help="field (likelihood field) or beam (ray casting; slower).")
-    ] = "field",
+        str | None, typer.Option("--model", help="field (likelihood field) or beam (ray casting; slower).")
+    ] = None,
     headings: Annotated[
         int, typer.Option("--headings", help="Headings tried per cell; the best is kept.")
     ] = 72,
-    max_beams: Annotated[int, typer.Option("--max-beams", help="Beams used per scan.")] = 60,
+    max_beams: Annotated[int | None, typer.Option("--max-beams", help="Beams used per scan.")] = None,
     json_out: Annotated[bool, typer.Option("--json")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
     """Write the map's likelihood field and, per scan, log P(z | x, y, theta*, m) over the free cells."""
+    from pipeline.config import effective
     from pipeline.stages.likelihood import likelihood_maps
 
-    meta = likelihood_maps(run, scans=scan, model=model, headings=headings, max_beams=max_beams)
+    se = effective(user_config(config, set_, {"sensor.model": model, "sensor.max_beams": max_beams}))["sensor"]
+    meta = likelihood_maps(run, scans=scan, model=se["model"], headings=headings, max_beams=se["max_beams"])
     if json_out:
         emit_json(meta)
         return

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors, progress
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, progress, user_config
 
 if TYPE_CHECKING:
     from pipeline.sources.base import ReadOptions
@@ -206,28 +206,26 @@ def ingest(
         bool, typer.Option("--json", help="Print meta.json's counts as JSON on stdout.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress, no summary.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
-    """Read a log into RUN/ingest/: odometry, scans, reference poses, meta.json (and RUN/map/)."""
-    from pipeline.stages.ingest import ingest as run_ingest
+    """Read a log into RUN/ingest/: odometry, scans, reference poses, meta.json (and RUN/map/).
 
-    opts = _options(
-        scan_topic,
-        odom_topic,
-        reference_topic,
-        cmd_vel_topic,
-        base_frame,
-        max_range,
-        skip_bad,
-        reference_from_laser,
-    )
-    opts = dataclasses.replace(
-        opts,
-        wheel_radius=wheel_radius,
-        wheel_separation=wheel_separation,
-        ticks_per_revolution=ticks_per_rev,
-        left_joint=left_joint,
-        right_joint=right_joint,
-    )
+    Options not given come from --config / --set ([ingest]; `bayeslog config`)."""
+    from pipeline.config import effective
+    from pipeline.stages.ingest import ingest as run_ingest
+    from pipeline.stages.ingest import read_options
+
+    flags = {
+        "ingest.format": format, "ingest.scan_topic": scan_topic, "ingest.odom_topic": odom_topic,
+        "ingest.reference_topic": reference_topic, "ingest.cmd_vel_topic": cmd_vel_topic,
+        "ingest.base_frame": base_frame, "ingest.max_range": max_range, "ingest.skip_bad": skip_bad or None,
+        "ingest.reference_from_laser": reference_from_laser or None, "ingest.wheel_radius": wheel_radius,
+        "ingest.wheel_separation": wheel_separation, "ingest.ticks_per_revolution": ticks_per_rev,
+    }
+    section = effective(user_config(config, set_, flags))["ingest"]
+    opts = dataclasses.replace(read_options(section), left_joint=left_joint, right_joint=right_joint)
+    format = None if section["format"] == "auto" else section["format"]
     with progress(f"ingest {log.name}", None, quiet=quiet) as tick:
         meta = run_ingest(log, out, options=opts, format=format, progress=tick)
     counts = meta["counts"]

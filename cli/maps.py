@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
 
 app = typer.Typer(
     help="The run's occupancy grid map: load one, or build one from known poses.", no_args_is_help=True
@@ -45,20 +45,25 @@ def load(
 def build(
     run: Annotated[Path, typer.Argument(help="A run with scans and poses.")],
     poses: Annotated[
-        str, typer.Option("--poses", help="reference (the run's), odometry, or a TUM file.")
-    ] = "reference",
-    resolution: Annotated[float, typer.Option("--resolution", help="Cell size [m].")] = 0.05,
+        str | None, typer.Option("--poses", help="reference (the run's), odometry, or a TUM file.")
+    ] = None,
+    resolution: Annotated[float | None, typer.Option("--resolution", help="Cell size [m].")] = None,
     clear_range: Annotated[
         float | None, typer.Option("--clear-range", help="How far beams clear free space [m] (default 5).")
     ] = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the map's size, counts and endpoint agreement.")
     ] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
     """Occupancy grid mapping with known poses (log-odds, inverse sensor model) into RUN/map/."""
+    from pipeline.config import effective
     from pipeline.stages.map import build_into_run
 
-    meta = build_into_run(run, poses=poses, resolution=resolution, clear_range=clear_range)
+    mp = effective(user_config(config, set_, {"map.build_poses": poses, "map.resolution": resolution}))["map"]
+    poses = mp["build_poses"]
+    meta = build_into_run(run, poses=poses, resolution=mp["resolution"], clear_range=clear_range)
     if json_out:
         emit_json(meta)
         return

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, fail, handle_errors
+from cli.common import ConfigOpt, SetOpt, emit_json, fail, handle_errors, user_config
 
 app = typer.Typer(
     help="Motion models: sample clouds from a run's controls; fit the odometry noise.", no_args_is_help=True
@@ -26,15 +26,15 @@ ALPHA_HELP = (
 def sample(
     run: Annotated[Path, typer.Argument(help="The run directory (after `bayeslog ingest`).")],
     model: Annotated[
-        str, typer.Option("--model", help="odometry or velocity.", rich_help_panel="Model")
-    ] = "odometry",
+        str | None, typer.Option("--model", help="odometry or velocity.", rich_help_panel="Model")
+    ] = None,
     noise: Annotated[
-        str, typer.Option("--noise", help="normal or triangular.", rich_help_panel="Model")
-    ] = "normal",
+        str | None, typer.Option("--noise", help="normal or triangular.", rich_help_panel="Model")
+    ] = None,
     alpha: Annotated[str | None, typer.Option("--alpha", help=ALPHA_HELP, rich_help_panel="Model")] = None,
-    particles: Annotated[int, typer.Option("--particles", "-n", help="Samples propagated.")] = 1000,
-    every: Annotated[int, typer.Option("--every", help="Keep every K-th step in samples.parquet.")] = 1,
-    seed: Annotated[int, typer.Option("--seed", help="Seed: the same seed gives the same samples.")] = 0,
+    particles: Annotated[int | None, typer.Option("--particles", "-n", help="Samples propagated.")] = None,
+    every: Annotated[int | None, typer.Option("--every", help="Keep every K-th step in samples.parquet.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed: the same seed gives the same samples.")] = None,
     velocity_source: Annotated[
         str,
         typer.Option(
@@ -53,18 +53,29 @@ def sample(
     ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print the spread per kept step as JSON.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
     """Propagate N samples from the first pose through the controls between scans; print the spread."""
+    from pipeline.config import effective
     from pipeline.stages.motion import parse_alpha, sample_motion
 
+    flags: dict[str, object] = {"motion.model": model, "motion.noise": noise, "motion.sample_particles": particles,
+                                "motion.sample_every": every, "motion.seed": seed}
+    mo = effective(user_config(config, set_, flags))["motion"]
+    # [motion] holds the odometry model's alpha1..alpha4; the velocity model's six come from --alpha
+    if mo["model"] == "odometry" and alpha is None:
+        alphas: tuple[float, ...] | None = tuple(mo[f"alpha{i}"] for i in range(1, 5))
+    else:
+        alphas = parse_alpha(alpha, mo["model"])
     meta = sample_motion(
         run,
-        model=model,
-        noise=noise,
-        alpha=parse_alpha(alpha, model),
-        particles=particles,
-        every=every,
-        seed=seed,
+        model=mo["model"],
+        noise=mo["noise"],
+        alpha=alphas,
+        particles=mo["sample_particles"],
+        every=mo["sample_every"],
+        seed=mo["seed"],
         velocity_source=velocity_source,
         backwards=backwards,
     )

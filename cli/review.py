@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
 
 T = "Thinning"
 
@@ -18,20 +18,25 @@ def review(
     output: Annotated[
         Path | None, typer.Option("--output", "-o", help="The .rrd to write (default RUN/review.rrd).")
     ] = None,
-    every: Annotated[int, typer.Option("--every", help="Keep every K-th scan.", rich_help_panel=T)] = 1,
+    every: Annotated[int | None, typer.Option("--every", help="Keep every K-th scan.", rich_help_panel=T)] = None,
     max_particles: Annotated[
-        int, typer.Option("--max-particles", help="Particles shown per kept step (0: none).", rich_help_panel=T)
-    ] = 2000,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the particle thinning.", rich_help_panel=T)] = 0,
+        int | None, typer.Option("--max-particles", help="Particles shown per kept step (0: none).", rich_help_panel=T)
+    ] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed of the particle thinning.", rich_help_panel=T)] = None,
     open_viewer: Annotated[
         bool, typer.Option("--open", help="Spawn the rerun viewer on the file when one is installed.")
     ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print what went into the recording as JSON.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
     """Write a rerun .rrd of the run: map, likelihood layers, scans, particles, poses, trajectories, series."""
+    from pipeline.config import effective
     from pipeline.stages.review import write_review
 
-    info = write_review(run, output, every=every, max_particles=max_particles, seed=seed)
+    flags = {"review.every": every, "review.max_particles": max_particles, "review.seed": seed}
+    rv = effective(user_config(config, set_, flags))["review"]
+    info = write_review(run, output, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"])
     if json_out:
         emit_json(info)
     else:

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
 
 app = typer.Typer(
     help="Sensor models: learn their parameters from scans at known poses.", no_args_is_help=True
@@ -21,14 +21,18 @@ def fit(
     poses: Annotated[
         str, typer.Option("--poses", help="'reference' (the run's reference poses) or a TUM file.")
     ] = "reference",
-    max_beams: Annotated[int, typer.Option("--max-beams", help="Beams used per scan (spread evenly).")] = 60,
+    max_beams: Annotated[int | None, typer.Option("--max-beams", help="Beams used per scan (spread evenly).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the fitted parameters as JSON.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
 ) -> None:
     """EM for z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short (table 6.2); ML for the
     likelihood field; writes RUN/sensor/params.toml and a nav2_amcl YAML block."""
+    from pipeline.config import effective
     from pipeline.stages.sensor import fit_sensor
 
-    result = fit_sensor(run, poses=poses, max_beams=max_beams)
+    se = effective(user_config(config, set_, {"sensor.max_beams": max_beams}))["sensor"]
+    result = fit_sensor(run, poses=poses, max_beams=se["max_beams"])
     if json_out:
         emit_json(result)
         return

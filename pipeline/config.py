@@ -94,7 +94,7 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "alpha4": _k(0.2, "translation from rotation (nav2 odom_alpha4)", 0.0),
         "fit": _k(False, "fit alpha1..alpha4 to the reference poses (when the log has them) for the filter"),
         "sample_particles": _k(1000, "particles of motion sample", 1, 10_000_000),
-        "sample_every": _k(10, "keep the samples of every K-th step", 1),
+        "sample_every": _k(1, "keep the samples of every K-th step", 1),
         "seed": _k(0, "seed of motion sample", 0),
     },
     "sensor": {
@@ -153,7 +153,7 @@ SECTIONS: dict[str, dict[str, Key]] = {
     "review": {
         "enabled": _k(True, "write RUN/review.rrd"),
         "every": _k(1, "log every K-th scan", 1),
-        "max_particles": _k(2000, "particles drawn per kept step (thinned with the seed)", 1, 100_000_000),
+        "max_particles": _k(2000, "particles drawn per kept step (thinned with the seed; 0: none)", 0, 100_000_000),
         "seed": _k(0, "seed of the thinning", 0),
     },
 }

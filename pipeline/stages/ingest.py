@@ -173,3 +173,25 @@ def _meta(log: Path, loaded: LoadedLog, options: ReadOptions, sha: str | None) -
             "odometry will refuse this run"
         )
     return meta
+
+
+def _opt(v: Any) -> Any:
+    """The config's way of saying 'guess' ('' or 0) as the readers' None."""
+    return None if v in ("", 0, 0.0) else v
+
+
+def read_options(ingest: dict[str, Any]) -> ReadOptions:
+    """The reader's options from an ``[ingest]`` config section."""
+    return ReadOptions(
+        scan_topic=_opt(ingest["scan_topic"]),
+        odom_topic=_opt(ingest["odom_topic"]),
+        reference_topic=_opt(ingest["reference_topic"]),
+        cmd_vel_topic=_opt(ingest["cmd_vel_topic"]),
+        base_frame=_opt(ingest["base_frame"]),
+        max_range=_opt(ingest["max_range"]),
+        skip_bad=ingest["skip_bad"],
+        reference_from_laser=ingest["reference_from_laser"],
+        wheel_radius=_opt(ingest["wheel_radius"]),
+        wheel_separation=_opt(ingest["wheel_separation"]),
+        ticks_per_revolution=_opt(ingest["ticks_per_revolution"]),
+    )

@@ -117,29 +117,6 @@ def stamp(run: Path, stage: str, record: dict[str, Any], extra: dict[str, Any] |
     write_json(path, meta)
 
 
-def _opt(v: Any) -> Any:
-    """The config's way of saying 'guess' ('' or 0) as the readers' None."""
-    return None if v in ("", 0, 0.0) else v
-
-
-def read_options(ingest: dict[str, Any]) -> Any:
-    from pipeline.sources.base import ReadOptions
-
-    return ReadOptions(
-        scan_topic=_opt(ingest["scan_topic"]),
-        odom_topic=_opt(ingest["odom_topic"]),
-        reference_topic=_opt(ingest["reference_topic"]),
-        cmd_vel_topic=_opt(ingest["cmd_vel_topic"]),
-        base_frame=_opt(ingest["base_frame"]),
-        max_range=_opt(ingest["max_range"]),
-        skip_bad=ingest["skip_bad"],
-        reference_from_laser=ingest["reference_from_laser"],
-        wheel_radius=_opt(ingest["wheel_radius"]),
-        wheel_separation=_opt(ingest["wheel_separation"]),
-        ticks_per_revolution=_opt(ingest["ticks_per_revolution"]),
-    )
-
-
 def fitted_layer(run: Path, conf_user: Config) -> Config:
     """What the asked-for fits wrote into the run, as a partial config."""
     asked = effective(conf_user)
@@ -167,7 +144,7 @@ def run_pipeline(
     """
     from pipeline.stages.evaluate import evaluate_run
     from pipeline.stages.filter import filter_from_config
-    from pipeline.stages.ingest import ingest
+    from pipeline.stages.ingest import ingest, read_options
     from pipeline.stages.map import build_into_run, load_into_run
     from pipeline.stages.motion import fit_motion, fit_result, motion_pairs_from_run, sample_motion, write_fit
     from pipeline.stages.review import write_review

@@ -181,3 +181,28 @@ def test_diverging_with_fail_on_divergence_exits_1_after_writing_everything(tmp_
     assert r.exit_code == 1, r.output
     assert "diverged" in r.stderr
     assert (tmp_path / "run" / "evaluate" / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("command", [["ingest"], ["map", "build"], ["motion", "sample"], ["sensor", "fit"],
+                                     ["likelihood"], ["filter"], ["evaluate"], ["review"], ["simulate"], ["run"],
+                                     ["config"]])
+def test_every_stage_command_takes_config_and_set(command: list[str]) -> None:
+    r = runner.invoke(app, [*command, "--help"])
+    assert r.exit_code == 0 and "--config" in r.stdout and "--set" in r.stdout
+
+
+def test_a_stage_command_reads_the_config_and_its_own_flags_win(tmp_path: Path) -> None:
+    from tests.conftest import simulated_run
+
+    run = simulated_run(tmp_path, seed=2, steps=40)
+    conf = tmp_path / "c.toml"
+    conf.write_text("[filter]\nparticles = 700\nmin_particles = 100\ninit = \"reference\"\n[motion]\nalpha1 = 0.07\n")
+    r = runner.invoke(app, ["filter", str(run), "--config", str(conf), "--set", "filter.seed=5", "--json"])
+    assert r.exit_code == 0, r.output
+    cfg = json.loads(r.stdout)["config"]
+    assert cfg["max_particles"] == 700 and cfg["min_particles"] == 100 and cfg["alpha"][0] == 0.07
+    r = runner.invoke(app, ["filter", str(run), "--config", str(conf), "--max-particles", "800", "--json"])
+    assert json.loads(r.stdout)["config"]["max_particles"] == 800
+    r = runner.invoke(app, ["evaluate", str(run), "--set", "evaluate.converged_within=0.01", "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["convergence"]["within_m"] == 0.01
