@@ -28,11 +28,19 @@ def list_datasets(
     *,
     dir_: DirOption = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the datasets as JSON.")] = False,
+    names: Annotated[
+        bool, typer.Option("--names", help="Only the names of the datasets `bayeslog run` can take (they have a config).")
+    ] = False,
 ) -> None:
     """Every dataset of the manifest: format, size, whether it is in the cache, map, reference."""
     from pipeline.datasets import is_fetched, load_manifest, local_path, map_path
 
     datasets = load_manifest()
+    if names:
+        for d in datasets:
+            if d.config:
+                typer.echo(d.name)
+        return
     if json_out:
         emit_json([_row(d, is_fetched(d, dir_), local_path(d, dir_), map_path(d, dir_)) for d in datasets])
         return
@@ -92,6 +100,34 @@ def fetch(
         with progress(d.name, d.size, quiet=quiet) as update:
             path = fetch_dataset(d, dir_, mirror=mirror, progress=update)
         typer.echo(str(path))
+
+
+@app.command("config")
+@handle_errors
+def config(
+    name: Annotated[str, typer.Argument(help="A dataset name (see `bayeslog datasets list`).")],
+    *,
+    dir_: DirOption = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write the TOML here (atomically) instead of stdout.")] = None,
+) -> None:
+    """The config that suits a dataset, for `bayeslog run --config` (its map as map.file)."""
+    import os
+
+    from pipeline.config import section_toml
+    from pipeline.datasets import find, run_config
+
+    d = find(name)
+    conf = run_config(d, dir_)
+    text = f"# bayeslog run config for dataset {d.name} (datasets/manifest.toml)\n" + "".join(
+        "\n" + section_toml(section, keys) for section, keys in conf.items()
+    )
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, out)
 
 
 @app.command("path")

@@ -20,7 +20,7 @@ import urllib.error
 import urllib.parse
 import urllib.request
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -47,6 +47,7 @@ _ENTRY_KEYS: dict[str, tuple[type, bool]] = {
     "map": (str, False),
     "reference": (str, False),
     "ingest": (list, False),
+    "config": (dict, False),
     "notes": (str, False),
 }
 _FILE_KEYS: dict[str, type] = {"path": str, "sha256": str, "size": int, "url": str}
@@ -75,6 +76,7 @@ class Dataset:
     reference: str | None = None
     ingest: tuple[str, ...] = ()
     notes: str | None = None
+    config: dict[str, dict[str, Any]] = field(default_factory=dict)  # a partial bayeslog config: what suits it
 
     @property
     def size(self) -> int:
@@ -83,8 +85,10 @@ class Dataset:
 
 
 def load_manifest(path: Path | None = None) -> list[Dataset]:
-    """Every dataset of the manifest (default: the project's ``datasets/manifest.toml``), checked."""
-    source = MANIFEST if path is None else path
+    """Every dataset of the manifest, checked (default: $BAYESLOG_MANIFEST, else the project's
+    ``datasets/manifest.toml``: a lab keeps its own logs in a manifest of the same form)."""
+    env = os.environ.get("BAYESLOG_MANIFEST")
+    source = path if path is not None else Path(env) if env else MANIFEST
     try:
         raw = tomllib.loads(source.read_text(encoding="utf-8"))
     except OSError as err:
@@ -263,7 +267,33 @@ def _dataset(raw: Any, i: int, source: Path) -> Dataset:
         reference=raw.get("reference"),
         ingest=tuple(ingest),
         notes=raw.get("notes"),
+        config=_config(raw.get("config", {}), source, f"{where}, config"),
     )
+
+
+def _config(raw: dict[str, Any], source: Path, where: str) -> dict[str, dict[str, Any]]:
+    from pipeline.config import check_partial
+
+    try:
+        return check_partial(raw)
+    except BadConfigError as err:
+        raise BadInputError(source, where, str(err)) from err
+
+
+def run_config(ds: Dataset, dir: Path | None = None) -> dict[str, dict[str, Any]]:
+    """The partial config ``bayeslog run`` needs for the dataset: its own ``config`` table,
+    its ``ingest`` options as ``[ingest]`` keys, and its map's local path as ``map.file``."""
+    from pipeline.config import check_value
+
+    out = {section: dict(keys) for section, keys in ds.config.items()}
+    for option in ds.ingest:
+        key, _, value = option.removeprefix("--").partition("=")
+        key = key.replace("-", "_")
+        out.setdefault("ingest", {})[key] = check_value("ingest", key, value if value else True, f"dataset {ds.name!r}: ")
+    m = map_path(ds, dir)
+    if m is not None:
+        out.setdefault("map", {}).setdefault("file", str(m.resolve()))
+    return out
 
 
 def _data_file(raw: Any, source: Path, where: str) -> DataFile:
