@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 
+from cli.batch import batch
 from cli.datasets import app as datasets_app
 from cli.demo import demo
 from cli.evaluate import evaluate
@@ -36,6 +37,7 @@ app.command("evaluate")(evaluate)
 app.command("review")(review)
 app.command("report")(report)
 app.command("run")(run)
+app.command("batch")(batch)
 app.command("config")(config)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")

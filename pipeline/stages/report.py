@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,9 +54,13 @@ def collect_report(runs: list[Path]) -> tuple[list[dict[str, Any]], list[str]]:
     return rows, skipped
 
 
-def format_table(rows: list[dict[str, Any]]) -> str:
-    """Fixed-width text, one line per run; '-' where a run has no such metric."""
-    names = ["run", "poses", *(n for n, _ in COLUMNS)]
+def format_table(rows: list[dict[str, Any]], *, columns: Sequence[str] | None = None) -> str:
+    """Fixed-width text, one line per run; '-' where a run has no such metric.
+
+    ``columns``: the keys to show, in order (default: run, poses and the metrics); ``batch``
+    adds its status and sweep columns.
+    """
+    names = list(columns) if columns is not None else ["run", "poses", *(n for n, _ in COLUMNS)]
 
     def cell(v: Any) -> str:
         if v is None:
@@ -66,6 +71,6 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             return f"{v:.4g}"
         return str(v)
 
-    table = [names, *([cell(r[n]) for n in names] for r in rows)]
+    table = [names, *([cell(r.get(n)) for n in names] for r in rows)]
     widths = [max(len(line[i]) for line in table) for i in range(len(names))]
     return "\n".join("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True))) for line in table)
