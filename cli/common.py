@@ -68,7 +68,7 @@ ConfigOpt = Annotated[
     Path | None,
     typer.Option(
         "--config",
-        help="A TOML file with a section per stage ([ingest] [map] [motion] [sensor] [filter] [evaluate] [review]); `bayeslog config` prints the defaults.",
+        help="A TOML file with a section per stage (ingest, map, motion, sensor, filter, evaluate, review); `bayeslog config` prints the defaults.",
         rich_help_panel="Configuration",
     ),
 ]

@@ -69,7 +69,7 @@ def check_up_to_date(run: Path, stage: str, record: dict[str, Any], inputs: list
         return "its meta.json is unreadable"
     old = meta.get("pipeline")
     if not isinstance(old, dict):
-        return "not run by `bayeslog run`"
+        return "its meta.json was written by another command"
     if old.get("version") != record["version"]:
         return f"code version {old.get('version')} -> {record['version']}"
     if _canonical(old.get("config", {})) != _canonical(record["config"]):

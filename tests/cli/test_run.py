@@ -206,3 +206,13 @@ def test_a_stage_command_reads_the_config_and_its_own_flags_win(tmp_path: Path) 
     r = runner.invoke(app, ["evaluate", str(run), "--set", "evaluate.converged_within=0.01", "--json"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["convergence"]["within_m"] == 0.01
+
+
+def test_the_readme_config_reference_lists_every_key_with_its_default() -> None:
+    from pipeline.config import toml_value
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    for section, keys in SECTIONS.items():
+        for name, spec in keys.items():
+            row = f"| `{section}.{name}` | `{toml_value(spec.default)}` | {spec.allowed()} |"
+            assert row in readme, row
