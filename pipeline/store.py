@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -35,10 +36,8 @@ def stage_dir(run: Path, name: str, *, keep: tuple[str, ...] = ()) -> Iterator[P
     does not (e.g. ``motion fit``'s result beside ``motion sample``'s); they are carried over.
     """
     run.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=run))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-{_owner()}-", dir=run))
+    os.chmod(tmp, 0o777 & ~_umask())
     try:
         yield tmp
     except BaseException:
@@ -51,17 +50,67 @@ def stage_dir(run: Path, name: str, *, keep: tuple[str, ...] = ()) -> Iterator[P
                 shutil.copy2(src, tmp / src.name)
     old = None
     if final.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{name}.old-", dir=run))
+        old = Path(tempfile.mkdtemp(prefix=f".{name}.old-{_owner()}-", dir=run))
         os.replace(final, old / name)
     os.replace(tmp, final)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+def _owner() -> str:
+    # Who made a temporary folder: a process killed mid-stage leaves one, and only a process
+    # on the same host can tell that its maker is gone.
+    return f"{socket.gethostname()}-{os.getpid()}"
+
+
+def remove_stale_temporaries(run: Path) -> list[Path]:
+    """Remove the temporary folders of stages whose process died on this host (a killed
+    worker, a power cut); returns what was removed. Folders of live processes are kept."""
+    removed: list[Path] = []
+    if not run.is_dir():
+        return removed
+    host = socket.gethostname()
+    for p in run.glob(".*.*-*-*"):
+        _, _, rest = p.name.partition(".tmp-") if ".tmp-" in p.name else p.name.partition(".old-")
+        if not rest or not p.is_dir():
+            continue
+        owner, _, _random = rest.rpartition("-")
+        maker, _, pid = owner.rpartition("-")
+        if maker != host or not pid.isdigit() or _alive(int(pid)):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
-    os.replace(tmp, path)
+    """``obj`` as JSON at ``path``, atomically (a temporary name of its own, then rename)."""
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = Path(name)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _json_default(o: Any) -> Any:

@@ -17,7 +17,7 @@ from typing import Any
 from pipeline import __version__
 from pipeline.config import Config, effective, load_partial
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
-from pipeline.store import write_json
+from pipeline.store import remove_stale_temporaries, write_json
 
 STAGES = ("ingest", "map", "motion", "sensor", "filter", "evaluate", "review")
 
@@ -153,6 +153,7 @@ def run_pipeline(
     user = user or {}
     if not log.exists():
         raise BadInputError(log, None, "no such log")
+    stale = remove_stale_temporaries(run)
     reports: list[StageReport] = []
     t_all = time.perf_counter()
 
@@ -350,6 +351,7 @@ def run_pipeline(
         "diverged": bool(filter_meta.get("diverged")),
         "review": str(rrd) if rv["enabled"] and rrd.exists() else None,
         "seconds": round(time.perf_counter() - t_all, 3),
+        "removed_temporaries": [str(p) for p in stale],
     }
     if summary["diverged"] and conf["filter"]["fail_on_divergence"]:
         raise DivergedError(f"{run / 'filter'}: the filter diverged (every output written)")

@@ -216,3 +216,25 @@ def test_the_readme_config_reference_lists_every_key_with_its_default() -> None:
         for name, spec in keys.items():
             row = f"| `{section}.{name}` | `{toml_value(spec.default)}` | {spec.allowed()} |"
             assert row in readme, row
+
+
+def test_a_killed_stage_s_temporary_folder_is_removed_by_the_next_run(tmp_path: Path) -> None:
+    import socket
+    import subprocess
+
+    log = _log(tmp_path, "mcap", steps=30)
+    run = tmp_path / "run"
+    _run(log, run, "review.enabled=false")
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    host = socket.gethostname()
+    stale = run / f".filter.tmp-{host}-{dead.pid}-abc123"
+    stale.mkdir()
+    (stale / "trajectory.parquet").write_bytes(b"half")
+    alive = run / f".filter.tmp-{host}-{os.getpid()}-def456"  # a live process's: kept
+    alive.mkdir()
+    other = run / f".filter.tmp-elsewhere-{dead.pid}-ghi789"  # another host's: cannot tell, kept
+    other.mkdir()
+    summary = _run(log, run, "review.enabled=false")
+    assert summary["removed_temporaries"] == [str(stale)]
+    assert not stale.exists() and alive.exists() and other.exists()
