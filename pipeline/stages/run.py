@@ -143,7 +143,7 @@ def run_pipeline(
     output written, when the filter diverged and ``filter.fail_on_divergence`` is set.
     """
     from pipeline.stages.evaluate import evaluate_run
-    from pipeline.stages.filter import filter_from_config
+    from pipeline.stages.filter import filter_from_config, mcl_config
     from pipeline.stages.ingest import ingest, read_options
     from pipeline.stages.map import build_into_run, load_into_run
     from pipeline.stages.motion import fit_motion, fit_result, motion_pairs_from_run, sample_motion, write_fit
@@ -190,6 +190,9 @@ def run_pipeline(
 
     ing = run / "ingest"
     conf = effective(user)
+    # Keys that must agree with each other (weights summing to 1, min <= max particles):
+    # checked before any stage runs, not when the filter starts.
+    mcl_config(conf)
 
     # ingest
     def _ingest() -> dict[str, Any]:
