@@ -82,15 +82,29 @@ SetOpt = Annotated[
 ]
 
 
-def user_config(config: Path | None, set_: list[str] | None, flags: dict[str, Any] | None = None) -> Any:
+def user_config(
+    config: Path | None,
+    set_: list[str] | None,
+    flags: dict[str, Any] | None = None,
+    *,
+    names: dict[str, str] | None = None,
+) -> Any:
     """The user's partial config: the file, then ``--set``, then the command's own flags
-    (``{"section.key": value}``; None means the flag was not given)."""
-    from pipeline.config import check_value, user_layers
+    (``{"section.key": value}``; None means the flag was not given). ``names``: the option
+    that sets a key where it is not ``--key-with-dashes``, for the error message."""
+    from pipeline.config import SECTIONS, check_value, user_layers
+    from pipeline.errors import BadConfigError
 
     out = user_layers(config, set_ or [])
     for dotted, value in (flags or {}).items():
         if value is None:
             continue
         section, key = dotted.split(".", 1)
-        out.setdefault(section, {})[key] = check_value(section, key, value)
+        try:
+            out.setdefault(section, {})[key] = check_value(section, key, value)
+        except BadConfigError:
+            option = (names or {}).get(dotted, "--" + key.replace("_", "-"))
+            raise BadConfigError(
+                f"{option} {value}: expected {SECTIONS[section][key].allowed()} ({dotted})"
+            ) from None
     return out

@@ -137,7 +137,9 @@ def filter_run(
         "sensor.max_beams": max_beams,
         **{f"motion.alpha{i + 1}": a[i] for i in range(4)},
     }
-    user = user_config(config, set_, flags)
+    names = {"filter.particles": "--max-particles", "sensor.model": "--model", "sensor.field_sigma_hit": "--sigma-hit",
+             "sensor.sigma_hit": "--sigma-hit", **{f"motion.alpha{i}": "--alpha" for i in range(1, 5)}}
+    user = user_config(config, set_, flags, names=names)
     conf = effective(fitted_layer(run, user), user)
     meta = filter_from_config(run, conf, reference=reference, belief_every=belief_every,
                               fail_on_divergence=conf["filter"]["fail_on_divergence"])

@@ -223,7 +223,7 @@ def ingest(
         "ingest.reference_from_laser": reference_from_laser or None, "ingest.wheel_radius": wheel_radius,
         "ingest.wheel_separation": wheel_separation, "ingest.ticks_per_revolution": ticks_per_rev,
     }
-    section = effective(user_config(config, set_, flags))["ingest"]
+    section = effective(user_config(config, set_, flags, names={"ingest.ticks_per_revolution": "--ticks-per-rev"}))["ingest"]
     opts = dataclasses.replace(read_options(section), left_joint=left_joint, right_joint=right_joint)
     format = None if section["format"] == "auto" else section["format"]
     with progress(f"ingest {log.name}", None, quiet=quiet) as tick:

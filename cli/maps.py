@@ -61,7 +61,8 @@ def build(
     from pipeline.config import effective
     from pipeline.stages.map import build_into_run
 
-    mp = effective(user_config(config, set_, {"map.build_poses": poses, "map.resolution": resolution}))["map"]
+    mp = effective(user_config(config, set_, {"map.build_poses": poses, "map.resolution": resolution},
+                                 names={"map.build_poses": "--poses"}))["map"]
     poses = mp["build_poses"]
     meta = build_into_run(run, poses=poses, resolution=mp["resolution"], clear_range=clear_range)
     if json_out:

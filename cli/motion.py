@@ -62,7 +62,8 @@ def sample(
 
     flags: dict[str, object] = {"motion.model": model, "motion.noise": noise, "motion.sample_particles": particles,
                                 "motion.sample_every": every, "motion.seed": seed}
-    mo = effective(user_config(config, set_, flags))["motion"]
+    names = {"motion.sample_particles": "--particles", "motion.sample_every": "--every", "motion.seed": "--seed"}
+    mo = effective(user_config(config, set_, flags, names=names))["motion"]
     # [motion] holds the odometry model's alpha1..alpha4; the velocity model's six come from --alpha
     if mo["model"] == "odometry" and alpha is None:
         alphas: tuple[float, ...] | None = tuple(mo[f"alpha{i}"] for i in range(1, 5))

@@ -89,7 +89,7 @@ def test_empty_log_is_exit_2(tmp_path: Path) -> None:
 
 def test_unknown_format_is_exit_2(tmp_path: Path) -> None:
     r = runner.invoke(app, ["ingest", str(_log(tmp_path)), "-o", str(tmp_path / "r"), "--format", "rosbag9"])
-    assert r.exit_code == 2 and "ingest.format = 'rosbag9': expected one of auto, ros1, ros2, mcap, carmen, cmu" in r.stderr
+    assert r.exit_code == 2 and "--format rosbag9: expected one of auto, ros1, ros2, mcap, carmen, cmu" in r.stderr
 
 
 def test_failed_ingest_keeps_the_last_good_output(tmp_path: Path) -> None:

@@ -98,8 +98,8 @@ def test_same_seed_same_samples_and_velocity_model(run: Path) -> None:
         (["--alpha", "0.1,-0.2,0.1,0.1"], "alpha2 = -0.2: must be a finite number >= 0"),
         (["--alpha", "0.1,nan,0.1,0.1"], "alpha2 = nan"),
         (["--alpha", "0.1,0.1"], "alpha: expected 4 values, got 2"),
-        (["--noise", "cauchy"], "motion.noise = 'cauchy': expected one of normal, triangular"),
-        (["--model", "ackermann"], "motion.model = 'ackermann': expected one of odometry, velocity"),
+        (["--noise", "cauchy"], "--noise cauchy: expected one of normal, triangular"),
+        (["--model", "ackermann"], "--model ackermann: expected one of odometry, velocity"),
     ],
 )
 def test_bad_options_exit_2_and_write_nothing(run: Path, args: list[str], words: str) -> None:
