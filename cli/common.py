@@ -44,14 +44,13 @@ def emit_json(obj: Any) -> None:
     sys.stdout.write(json.dumps(obj, indent=2, default=_json_default) + "\n")
 
 
-@contextmanager
-def progress(description: str, total: int | None, *, quiet: bool) -> Iterator[Callable[[int], None]]:
-    """A progress bar on stderr when it is a terminal; silent otherwise or with --quiet."""
+def progress_bar(*, quiet: bool) -> Any:
+    """A rich Progress on stderr: drawn when stderr is a terminal, silent otherwise or with --quiet."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     console = Console(stderr=True)
-    with Progress(
+    return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -59,7 +58,13 @@ def progress(description: str, total: int | None, *, quiet: bool) -> Iterator[Ca
         console=console,
         disable=quiet or not console.is_terminal,
         transient=True,
-    ) as bar:
+    )
+
+
+@contextmanager
+def progress(description: str, total: int | None, *, quiet: bool) -> Iterator[Callable[[int], None]]:
+    """A progress bar on stderr when it is a terminal; silent otherwise or with --quiet."""
+    with progress_bar(quiet=quiet) as bar:
         task = bar.add_task(description, total=total)
         yield lambda n: bar.update(task, completed=n)
 

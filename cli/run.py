@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, progress_bar, user_config
 
 RUN_ARG = Annotated[Path, typer.Option("-o", "--out", help="The run directory (RUN/ingest, RUN/map, ... RUN/review.rrd).")]
 
@@ -46,22 +46,10 @@ def format_summary(summary: dict[str, Any]) -> str:
 def stage_progress(*, quiet: bool) -> Iterator[Callable[[Any], None]]:
     """One progress display across the stages (stderr, a terminal only): the bar says which
     stage runs and why; a line stays for each stage done."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from pipeline.stages.run import RAN, RUNNING, STAGES, StageReport
 
-    console = Console(stderr=True)
-    live = not quiet and console.is_terminal
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        disable=not live,
-        transient=True,
-    ) as bar:
+    with progress_bar(quiet=quiet) as bar:
+        live = not bar.disable
         task = bar.add_task("run", total=len(STAGES))
         done = 0
 
