@@ -34,6 +34,11 @@ from pipeline.types import GridMap
 F64 = NDArray[np.float64]
 
 
+# Most candidate cells a beam-model global start scores (a range table of 360 float32
+# directions each: 400,000 cells are 580 MB). MIT CSAIL at 5 cm has 326,000.
+GLOBAL_BEAM_MAX_CELLS = 400_000
+
+
 @dataclass(frozen=True)
 class MclConfig:
     """The filter's settings (defaults: nav2_amcl's, where the concept is the same)."""
@@ -181,37 +186,70 @@ class Mcl:
         start at the best ``global_particles`` / 10 of those poses, jittered within their cell
         and heading bin, weighted by those scores. The likelihood field's updates go on from there."""
         from pipeline.maps.raycast import RangeTable, RayCaster
-        from pipeline.sensors.beam import beam_log_likelihood_table
+        from pipeline.sensors.beam import beam_log_likelihood_table, laser_cell_offset
 
         c = self.cfg
         free = free_mask(self.grid, c.free_threshold)
-        rc = np.argwhere(free)
-        table = RangeTable.build(RayCaster.build(self.grid), free, max_range=self.likelihood_field.z_max)
+        # A large fine map (the TurtleBot's: 1.5 M free cells of 3 cm) would need a range
+        # table of many GB: the table then holds every s-th cell (a lattice), the robot's
+        # candidate cells are those that put the laser on the lattice, and the jitter below
+        # spreads each over its s x s block.
+        stride = max(1, math.ceil(math.sqrt(int(free.sum()) / GLOBAL_BEAM_MAX_CELLS)))
+        cast_from = free
+        if stride > 1:
+            cast_from = np.zeros_like(free)
+            cast_from[::stride, ::stride] = free[::stride, ::stride]
+        lat = np.argwhere(cast_from)
+        table = RangeTable.build(RayCaster.build(self.grid), cast_from, max_range=self.likelihood_field.z_max)
         beams = select_beams(self.angles.shape[0], c.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
         headings = np.linspace(-np.pi, np.pi, c.global_headings, endpoint=False)
-        ll = np.stack(
-            [
-                beam_log_likelihood_table(
-                    table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], BeamParams(), mount=self.mount
-                )
-                for h in headings
-            ],
-            axis=1,
-        )
+        # per heading: the robot's candidate cells and their scores
+        cells: list[NDArray[np.integer]] = []
+        scores: list[F64] = []
+        for h in headings:
+            if stride == 1:
+                rc = lat
+            else:
+                dr, dc = laser_cell_offset(self.grid, float(h), self.mount)
+                rc = lat - (dr, dc)
+                inside = (rc >= 0).all(axis=1) & (rc[:, 0] < free.shape[0]) & (rc[:, 1] < free.shape[1])
+                rc = rc[inside]
+                rc = rc[free[rc[:, 0], rc[:, 1]]].astype(np.int32)  # 72 headings of them are kept
+            cells.append(rc)
+            scores.append(beam_log_likelihood_table(
+                table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], BeamParams(), mount=self.mount
+            ))
         n = max(c.global_particles, c.max_particles)
-        keep = max(1, min(n // 10, ll.size))
-        flat = np.argpartition(ll.ravel(), -keep)[-keep:]
-        cell, k = np.unravel_index(flat, ll.shape)
+        if stride == 1:  # one (cells x headings) table, as the candidates are the same cells
+            ll = np.stack(scores, axis=1).ravel()
+            keep = max(1, min(n // 10, ll.size))
+            flat = np.argpartition(ll, -keep)[-keep:]
+            cell, k = np.unravel_index(flat, (lat.shape[0], headings.shape[0]))
+            best_rc = lat[cell]
+        else:
+            ll = np.concatenate(scores)
+            keep = max(1, min(n // 10, ll.size))
+            flat = np.argpartition(ll, -keep)[-keep:]
+            starts = np.cumsum([0] + [len(x) for x in scores])
+            k = np.searchsorted(starts, flat, side="right") - 1
+            best_rc = np.empty((flat.shape[0], 2), dtype=np.int64)
+            for h in np.unique(k):  # only the kept candidates' cells, not all of them again
+                mine = k == h
+                best_rc[mine] = cells[h][flat[mine] - starts[h]]
         pick = self.rng.integers(0, keep, n)
-        xy = cell_centres(self.grid, rc[cell[pick], 0], rc[cell[pick], 1])
-        xy += self.rng.uniform(-0.5, 0.5, (n, 2)) * self.grid.resolution
+        # jittered within the cell (and, on a lattice, over the block it stands for), in
+        # cell coordinates so that a rotated map's axes are respected
+        at = best_rc[pick] + self.rng.uniform(-0.5, 0.5, (n, 2))[:, ::-1]  # (x, y) jitter as (col, row)
+        if stride > 1:
+            at += self.rng.integers(0, stride, (n, 2)) - stride // 2
+        xy = cell_centres(self.grid, at[:, 0], at[:, 1])
         th = headings[k[pick]] + self.rng.uniform(-0.5, 0.5, n) * (2 * np.pi / c.global_headings)
         self.particles = np.column_stack([xy, wrap_angle(th)])
         # The beam model's scores are the prior weights: the first update then weighs the
         # candidates by both models, and the field alone cannot pull the belief to a place
         # the beam model ruled out.
-        lw = ll.ravel()[flat][pick]
+        lw = ll[flat][pick]
         self.logw = lw - logsumexp(lw)
 
     def init_pose(self, pose: F64, std: tuple[float, float, float] | None = None) -> None:

@@ -275,7 +275,11 @@ class RangeTable:
         xy = cell_centres(g, rc[:, 0], rc[:, 1])
         poses = np.column_stack([xy, np.full(rc.shape[0], g.origin[2])])
         a = np.arange(directions) * (2 * np.pi / directions)
-        table = caster.cast_scan(poses, a, max_range=max_range).astype(np.float32)
+        table = np.empty((rc.shape[0], directions), dtype=np.float32)
+        # in blocks: the caster returns float64, which for a whole large map would double
+        # the table's memory for nothing
+        for i in range(0, rc.shape[0], 20_000):
+            table[i : i + 20_000] = caster.cast_scan(poses[i : i + 20_000], a, max_range=max_range)
         return cls(g, index, table, max_range)
 
     @property

@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
 from pipeline.sensors.params import BeamParams
+from pipeline.types import GridMap
 
 F64 = NDArray[np.float64]
 
@@ -141,6 +142,15 @@ def _table_ll_kernel(index, table, rows, cols, dr, dc, j0, dj, logp, inv_step, o
         out[i] = total
 
 
+def laser_cell_offset(grid: GridMap, heading: float, mount: tuple[float, float, float]) -> tuple[int, int]:
+    """(rows, cols) from a robot's cell to its laser's, the robot facing ``heading`` (world)."""
+    th_map = heading - grid.origin[2]
+    mx, my, _ = mount
+    dc = round((math.cos(th_map) * mx - math.sin(th_map) * my) / grid.resolution)
+    dr = round((math.sin(th_map) * mx + math.cos(th_map) * my) / grid.resolution)
+    return int(dr), int(dc)
+
+
 def beam_log_likelihood_table(
     table: object,
     rows: NDArray[np.int64],
@@ -165,9 +175,8 @@ def beam_log_likelihood_table(
     zz = np.where(np.isinf(zz) | (zz > table.max_range), table.max_range, zz)[ok]
     a = a[ok]
     th_map = heading - g.origin[2]  # the heading in the map's frame
-    mx, my, mth = mount
-    dc = round((math.cos(th_map) * mx - math.sin(th_map) * my) / g.resolution)
-    dr = round((math.sin(th_map) * mx + math.cos(th_map) * my) / g.resolution)
+    mth = mount[2]
+    dr, dc = laser_cell_offset(g, heading, mount)
     step = 2 * math.pi / table.directions
     j0 = round((th_map + mth) / step) % table.directions
     dj = np.round(a / step).astype(np.int64) % table.directions

@@ -373,3 +373,33 @@ def test_beam_model_measurement_tracks_too(run: Path) -> None:
     }
     e = position_errors(run)
     assert float(np.sqrt(np.nanmean(e**2))) <= 0.08
+
+
+def test_a_beam_global_start_on_a_large_map_scores_a_lattice_and_still_localizes(
+    run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The office has 70,340 free cells; with room for 10,000 the range table holds every
+    3rd cell (a 15 cm lattice) and the start still finds the robot (measured: all the weight
+    within 0.3 m of the truth, as without the lattice)."""
+    import pipeline.filters.mcl as mcl
+    from pipeline.geometry import interpolate_poses
+    from pipeline.maps.grid import free_mask
+    from pipeline.store import load_ingest
+
+    monkeypatch.setattr(mcl, "GLOBAL_BEAM_MAX_CELLS", 10_000)
+    grid = load_map(OFFICE_MAP)
+    s = load_ingest(run).scans
+    assert s is not None and int(free_mask(grid, 0.15).sum()) == 70_340
+    cfg = MclConfig(global_init="beam", global_particles=20_000, max_particles=2000, max_beams=120, sigma_hit=0.05)
+    f = mcl.Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
+                      rng=np.random.default_rng(0))
+    ref = load_ingest(run).reference
+    assert ref is not None
+    truth = interpolate_poses(ref.t, ref.xyt, s.t)[0][0]
+    f.init_global_beam(s.ranges[0])
+    w = np.exp(f.logw)
+    near = np.hypot(f.particles[:, 0] - truth[0], f.particles[:, 1] - truth[1]) < 0.3
+    # Most of the weight is near the true start; particles fill the blocks, not only lattice points.
+    assert w[near].sum() > 0.9
+    cells = np.floor((f.particles[:, :2] - grid.origin[:2]) / grid.resolution).astype(int)
+    assert ((cells % 3) != 0).any(axis=1).mean() > 0.5
