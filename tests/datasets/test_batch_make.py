@@ -112,6 +112,6 @@ def test_the_real_manifest_names_its_runnable_datasets() -> None:
     r = subprocess.run([str(BAYESLOG), "datasets", "list", "--names"], capture_output=True, text=True,
                        env={k: v for k, v in os.environ.items() if k != "BAYESLOG_MANIFEST"})
     assert r.returncode == 0
-    assert r.stdout.split() == ["mit-csail-corrected", "intel-gfs", "wean-hall-1", "wean-hall-3"]
+    assert r.stdout.split() == ["mit-csail-corrected", "intel-gfs", "wean-hall-1", "wean-hall-3", "turtlebot4-mac"]
     r = subprocess.run([str(BAYESLOG), "datasets", "config", "wean-hall-1"], capture_output=True, text=True)
     assert r.returncode == 0 and 'global_init = "beam"' in r.stdout and "wean.dat" in r.stdout
