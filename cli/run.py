@@ -56,7 +56,7 @@ def stage_progress(*, quiet: bool) -> Iterator[Callable[[Any], None]]:
         def show(rep: StageReport) -> None:
             nonlocal done
             if rep.status == RUNNING:
-                bar.update(task, description=f"{rep.name} ({rep.why})")
+                bar.update(task, description=f"{rep.name}: running ({rep.why})")
                 return
             done += 1
             bar.update(task, completed=done)
