@@ -25,8 +25,9 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from pipeline.errors import BadConfigError, BadInputError
+from pipeline.resources import datasets_dir
 
-MANIFEST = Path(__file__).resolve().parents[1] / "datasets" / "manifest.toml"
+MANIFEST = datasets_dir() / "manifest.toml"
 ENV_DIR = "BAYESLOG_DATA"
 ENV_MIRROR = "BAYESLOG_DATASETS_MIRROR"
 TIMEOUT_S = 60.0

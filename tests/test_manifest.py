@@ -66,3 +66,21 @@ def test_manifest_covers_every_log_in_the_shared_folder() -> None:
     }
     logs -= {"wean-hall/wean.dat"}  # a map, not a log
     assert logs <= listed
+
+
+def test_an_installed_bayeslog_finds_its_data_in_share(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """A non-editable install has no checkout: the wheel's data-files hold what the code reads
+    from datasets/ (measured: `pip wheel .` puts the four files in .data/data/share/...)."""
+    import sys
+    import tomllib
+
+    import pipeline.resources as resources
+
+    root = Path(__file__).resolve().parents[1]
+    assert resources.datasets_dir() == root / "datasets"
+    monkeypatch.setattr(resources, "_CHECKOUT", tmp_path / "no-checkout")
+    assert resources.datasets_dir() == Path(sys.prefix) / "share" / "bayeslog" / "datasets"
+    shipped = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["data-files"]
+    files = shipped["share/bayeslog/datasets"]
+    for name in ("manifest.toml", "office.yaml", "office.pgm", "batch.mk"):
+        assert f"datasets/{name}" in files and (root / "datasets" / name).exists()

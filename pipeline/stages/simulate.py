@@ -10,12 +10,13 @@ import numpy as np
 from pipeline.config import resolve
 from pipeline.errors import BadConfigError
 from pipeline.maps.mapserver import load_map
+from pipeline.resources import datasets_dir
 from pipeline.sensors.params import BeamParams
 from pipeline.simulate import simulate_log
 from pipeline.stages.convert import output_format, write_log
 
 #: The map the project ships (drawn by :func:`pipeline.maps.draw.office_floor`).
-OFFICE_MAP = Path(__file__).resolve().parents[2] / "datasets" / "office.yaml"
+OFFICE_MAP = datasets_dir() / "office.yaml"
 
 
 def simulate(
