@@ -105,14 +105,7 @@ def config(
 ) -> None:
     """Print every config key with its default and a comment; with --config/--set, the
     effective values instead (checked: an unknown key or a value out of range is an error)."""
-    from pipeline.config import SECTIONS, describe_defaults, effective, toml_value
+    from pipeline.config import describe, effective
 
-    if config is None and not set_:
-        typer.echo(describe_defaults(), nl=False)
-        return
-    conf = effective(user_config(config, set_))
-    lines = ["# bayeslog configuration: effective values (defaults, then --config, then --set)"]
-    for section, keys in SECTIONS.items():
-        lines += ["", f"[{section}]"]
-        lines += [f"{k} = {toml_value(conf[section][k])}  # {spec.help}" for k, spec in keys.items()]
-    typer.echo("\n".join(lines))
+    values = None if config is None and not set_ else effective(user_config(config, set_))
+    typer.echo(describe(values), nl=False)

@@ -308,10 +308,13 @@ def toml_value(v: Any) -> str:
     return repr(v)
 
 
-def describe_defaults() -> str:
-    """Every section and key with its default and a comment: what ``bayeslog config`` prints."""
+def describe(values: Config | None = None) -> str:
+    """Every section and key with a comment, and its default (or ``values``' value): what
+    ``bayeslog config`` prints, a TOML file that reads back as those values."""
     lines = [
-        "# bayeslog configuration: the defaults. Copy what you change into a file for --config,",
+        "# bayeslog configuration: the defaults. Copy what you change into a file for --config,"
+        if values is None
+        else "# bayeslog configuration: effective values (defaults, then --config, then --set).",
         "# or give it on the command line as --set section.key=value. Unknown keys are errors.",
     ]
     for section, keys in SECTIONS.items():
@@ -319,5 +322,10 @@ def describe_defaults() -> str:
         lines.append(f"[{section}]")
         for name, spec in keys.items():
             lines.append(f"# {spec.help} ({spec.allowed()})")
-            lines.append(f"{name} = {toml_value(spec.default)}")
+            lines.append(f"{name} = {toml_value(spec.default if values is None else values[section][name])}")
     return "\n".join(lines) + "\n"
+
+
+def describe_defaults() -> str:
+    """Every key with its default and a comment."""
+    return describe()

@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 import shutil
 import socket
 import tempfile
@@ -70,17 +71,17 @@ def remove_stale_temporaries(run: Path) -> list[Path]:
     if not run.is_dir():
         return removed
     host = socket.gethostname()
-    for p in run.glob(".*.*-*-*"):
-        _, _, rest = p.name.partition(".tmp-") if ".tmp-" in p.name else p.name.partition(".old-")
-        if not rest or not p.is_dir():
-            continue
-        owner, _, _random = rest.rpartition("-")
-        maker, _, pid = owner.rpartition("-")
-        if maker != host or not pid.isdigit() or _alive(int(pid)):
+    for p in run.iterdir():
+        # stage_dir's names: .<stage>.tmp-<host>-<pid>-<random> (or .old-); mkdtemp's random has no '-'
+        m = _TEMPORARY.fullmatch(p.name)
+        if m is None or not p.is_dir() or m["host"] != host or _alive(int(m["pid"])):
             continue
         shutil.rmtree(p, ignore_errors=True)
         removed.append(p)
     return removed
+
+
+_TEMPORARY = re.compile(r"\.[^.]+\.(?:tmp|old)-(?P<host>.+)-(?P<pid>\d+)-[^-]+")
 
 
 def _alive(pid: int) -> bool:

@@ -59,6 +59,14 @@ def _start_pose(
     return np.array([ref.x[0], ref.y[0], ref.theta[0]]), float(ref.t[0])  # type: ignore[return-value]
 
 
+def _pose_columns(a: np.ndarray) -> dict[str, Any]:
+    """trajectory.parquet's t, x, y, theta and 3 x 3 covariance from rows [t, x, y, theta, cov (9), ...]."""
+    cols: dict[str, Any] = {"t": a[:, 0], "x": a[:, 1], "y": a[:, 2], "theta": a[:, 3]}
+    for j, name in enumerate(f"cov_{p}{q}" for p in "xyt" for q in "xyt"):
+        cols[name] = a[:, 4 + j]
+    return cols
+
+
 def run_filter(
     run: Path,
     *,
@@ -152,10 +160,7 @@ def run_filter(
             kept.append((len(rows) - 1, mcl.particles.copy(), np.exp(mcl.logw)))
     t_done = time.perf_counter()
     a = np.asarray(rows)
-    cov_names = [f"cov_{p}{q}" for p in "xyt" for q in "xyt"]
-    cols: dict[str, Any] = {"t": a[:, 0], "x": a[:, 1], "y": a[:, 2], "theta": a[:, 3]}
-    for j, n in enumerate(cov_names):
-        cols[n] = a[:, 4 + j]
+    cols = _pose_columns(a)
     cols.update(
         {
             "n_particles": a[:, 13].astype(np.int64),
@@ -292,9 +297,7 @@ def run_histogram(
         if belief_every and n % belief_every == 0:
             beliefs.append((int(i), hf.marginal_xy()))
     a = np.asarray(rows)
-    cols: dict[str, Any] = {"t": a[:, 0], "x": a[:, 1], "y": a[:, 2], "theta": a[:, 3]}
-    for j, nm in enumerate(f"cov_{p}{q}" for p in "xyt" for q in "xyt"):
-        cols[nm] = a[:, 4 + j]
+    cols = _pose_columns(a)
     cols.update(
         {
             "mode_x": a[:, 13],

@@ -80,10 +80,9 @@ def check_up_to_date(run: Path, stage: str, record: dict[str, Any], inputs: list
     missing = [p for p in outputs if not p.exists()]
     if missing:
         return f"{missing[0].relative_to(run) if missing[0].is_relative_to(run) else missing[0]} is missing"
-    ins = [p for p in _files(inputs) if p.exists()]
-    if len(ins) < len(_files([p for p in inputs if p.exists()])) or any(not p.exists() for p in inputs):
+    if any(not p.exists() for p in inputs):
         return "an input is missing"
-    newest_in = max((p.stat().st_mtime_ns for p in ins), default=0)
+    newest_in = max((p.stat().st_mtime_ns for p in _files(inputs)), default=0)
     oldest_out = min(p.stat().st_mtime_ns for p in outputs)
     if newest_in > oldest_out:
         return "an input is newer than its outputs"
@@ -228,7 +227,7 @@ def run_pipeline(
             raise BadInputError(given, None, "no such map file")
         map_inputs = [given] + _map_companions(given)
         do("map", {"map": {"source": "file", "file": str(given.resolve())}}, map_inputs, map_outputs,
-           lambda: {"_meta": None, **_counts(load_into_run(given, run))})
+           lambda: _counts(load_into_run(given, run)))
     elif source == "log":
         if not ingest_meta.get("topics", {}).get("map"):
             raise BadInputError(log, None, "map.source = log, but the log has no map; give --map MAP")
@@ -362,7 +361,8 @@ def run_pipeline(
 
 
 def _counts(meta: dict[str, Any]) -> dict[str, Any]:
-    return {k: meta[k] for k in ("width", "height", "resolution") if k in meta}
+    """The map's size for the summary (the map stage's meta.json has it under counts)."""
+    return {k: v for k, v in meta.get("counts", {}).items() if k in ("width", "height", "resolution")}
 
 
 def _map_companions(path: Path) -> list[Path]:
