@@ -63,6 +63,11 @@ def stage_progress(*, quiet: bool) -> Iterator[Callable[[Any], None]]:
             if live:
                 took = f" {rep.seconds:.1f} s" if rep.status == RAN else ""
                 bar.console.print(f"{rep.name}: {rep.status}{took}")
+            for note in rep.info.get("notes", []) if not quiet else []:
+                if live:
+                    bar.console.print(f"note: {rep.name}: {note}", markup=False, highlight=False)
+                else:
+                    typer.echo(f"note: {rep.name}: {note}", err=True)
 
         yield show
 
@@ -92,6 +97,8 @@ def run(
     user = user_config(config, set_)
     with stage_progress(quiet=quiet) as show:
         summary = run_pipeline(log, out, user=user, map_path=map_path, force=force, progress=show)
+    for warning in summary["warnings"]:
+        typer.echo(f"bayeslog: warning: {warning}", err=True)
     if json_out:
         emit_json(summary)
     elif not quiet:

@@ -30,6 +30,46 @@ def associate(t_est: F64, t_ref: F64, *, max_diff: float = 0.01) -> tuple[NDArra
     return i.astype(np.int64), near[i].astype(np.int64)
 
 
+def scan_rows(t_est: F64, t_scan: F64, candidates: NDArray[np.bool_] | None = None) -> NDArray[np.int64] | None:
+    """For each estimated pose, the row of the scan it was estimated at; None if the
+    estimates are not the scans (or the ``candidates`` among them) in order.
+
+    A filter writes one pose per scan it used, with the scan's own stamp, in scan order: the
+    estimates are the candidate scans (those with odometry) or all of them, else any in-order
+    subsequence whose stamps are the scans' exactly. This holds when stamps repeat, where a
+    search by time cannot tell the scans apart.
+    """
+    t_est = np.asarray(t_est, dtype=np.float64)
+    t_scan = np.asarray(t_scan, dtype=np.float64)
+    if candidates is not None:
+        rows = np.flatnonzero(candidates)
+        if rows.shape[0] == t_est.shape[0] and np.array_equal(t_scan[rows], t_est):
+            return rows.astype(np.int64)
+    if t_scan.shape[0] == t_est.shape[0] and np.array_equal(t_scan, t_est):
+        return np.arange(t_est.shape[0], dtype=np.int64)
+    out = np.empty(t_est.shape[0], dtype=np.int64)
+    j, n = 0, t_scan.shape[0]
+    scan = t_scan.tolist()
+    for k, t in enumerate(t_est.tolist()):
+        while j < n and scan[j] != t:
+            j += 1
+        if j == n:
+            return None
+        out[k] = j
+        j += 1
+    return out
+
+
+def associate_rows(
+    rows: NDArray[np.int64], ref_at_scan: F64
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Index pairs (est, scan row) of the estimates whose scan has a reference pose: the
+    pairing for a reference that comes from the scans' own log lines."""
+    ok = np.isfinite(np.asarray(ref_at_scan)[rows]).all(axis=1)
+    i = np.flatnonzero(ok).astype(np.int64)
+    return i, rows[i]
+
+
 def align_se2(est: F64, ref: F64) -> F64:
     """The rigid SE(2) motion (x, y, theta) that best maps est's positions onto ref's
     (least squares, Umeyama without scale)."""

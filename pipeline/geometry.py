@@ -121,6 +121,24 @@ def interpolate_poses(
     return out, valid
 
 
+def poses_at_rows(
+    t: ArrayLike, poses: ArrayLike, t_query: ArrayLike, start: int = 0
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """A pose trail at the stamps of rows ``start:start + len(t_query)`` of another table.
+
+    When the trail's own rows ``start:start + len(t_query)`` carry exactly those stamps
+    (both tables come from the same records: a log whose laser lines hold the reference),
+    they are taken row for row, which stays right where stamps repeat; otherwise this is
+    :func:`interpolate_poses`.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    tq = np.asarray(t_query, dtype=np.float64)
+    n = tq.shape[0]
+    if t.shape[0] >= start + n and np.array_equal(t[start : start + n], tq):
+        return np.array(np.asarray(poses, dtype=np.float64)[start : start + n]), np.ones(n, dtype=bool)
+    return interpolate_poses(t, poses, tq)
+
+
 def _scale_twist(d: FloatArray, s: FloatArray) -> FloatArray:
     """exp(s * log(d)) in SE(2): a fraction s of the constant-twist motion d."""
     th = d[..., 2]

@@ -246,9 +246,9 @@ def scans_table(s: Scans, reference: Poses | None = None) -> pa.Table:
     """The scans.parquet table: ranges as list<float32>, odometry (and reference) at each scan."""
     ref = None
     if reference is not None and len(reference) > 0:
-        from pipeline.geometry import interpolate_poses
+        from pipeline.geometry import poses_at_rows
 
-        ref = interpolate_poses(reference.t, reference.xyt, s.t)[0]
+        ref = poses_at_rows(reference.t, reference.xyt, s.t)[0]
     return _scan_columns(s.t, s.ranges, s.odom, ref)
 
 

@@ -79,6 +79,10 @@ class ReadReport:
     time_base: str = "epoch"
     notes: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
+    #: How the log's stamps were checked and, if its clock was degenerate, what replaced it.
+    stamps: dict[str, Any] | None = None
+    #: The reference poses are the scans' own (the same log lines): pair them by scan.
+    reference_per_scan: bool = False
 
 
 class LogReader(Protocol):

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from pipeline.errors import BadInputError
-from pipeline.geometry import interpolate_poses, wrap_angle
+from pipeline.geometry import interpolate_poses, poses_at_rows, wrap_angle
 from pipeline.types import GridMap, LogData, Poses, Scans, Twists
 
 #: A record this much older than its stream's newest is an error; younger ones are reordered.
@@ -233,7 +233,7 @@ class LogBuilder:
         """Odometry (explicit or interpolated) and reference at the scans ``rows``."""
         explicit = np.stack([np.asarray(self._scan.cols[k][rows]) for k in ("ox", "oy", "oth")], axis=-1)
         return self._resolve_odom(t, explicit, self._finish_poses(self._odom))[0], (
-            self._reference_at(t, self._finish_poses(self._ref)) if self._sink_with_ref else None
+            self._reference_at(t, self._finish_poses(self._ref), rows.start) if self._sink_with_ref else None
         )
 
     @staticmethod
@@ -249,8 +249,11 @@ class LogBuilder:
         return scan_odom, need, refused
 
     @staticmethod
-    def _reference_at(t: np.ndarray, reference: Poses) -> np.ndarray:
-        return interpolate_poses(reference.t, reference.xyt, t)[0]
+    def _reference_at(t: np.ndarray, reference: Poses, start: int = 0) -> np.ndarray:
+        """The reference at the scans ``start:start + len(t)``: row for row when the reference
+        has a pose at each of those scans' stamps in the same rows (a log whose laser lines
+        carry the reference: right even where stamps repeat), else interpolated."""
+        return poses_at_rows(reference.t, reference.xyt, t, start)[0]
 
     def _finish_sink(
         self, t: np.ndarray, odom: np.ndarray, order: np.ndarray | None, reference: Poses | None

@@ -19,8 +19,9 @@ import os
 import re
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from pipeline.errors import AmbiguousTopicError, BadInputError
 from pipeline.geometry import compose, relative, wrap_angle
 from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
 from pipeline.sources.builder import BeamGeometry, LogBuilder
+from pipeline.sources.stamps import WRAP_STAMP, StampCheck, check_stamps, line_order_times, nominal_rate
 from pipeline.sources.textlog import iter_lines
 from pipeline.types import LogData
 
@@ -44,6 +46,8 @@ LASER_KINDS = (
 )
 FLASER_DEFAULT_MAX_RANGE = 80.0  # SICK LMS 2xx: readings at 81.83 / 81.91 m mean "no return"
 _KIND = re.compile(r"^[A-Z][A-Z0-9_]*$")
+#: Messages that carry a timestamp (and so take part in the log's clock).
+TIMED_KINDS = frozenset(("ODOM", "TRUEPOS", "ROBOTVELOCITY", *LASER_KINDS))
 
 
 @dataclass(frozen=True)
@@ -318,13 +322,18 @@ class CarmenReader:
     def __init__(self, path: Path) -> None:
         self.path = path
 
-    def _kinds(self) -> Counter[str]:
+    def _kinds(self) -> tuple[Counter[str], _Clock]:
+        """Message counts, and every timed line's kind, number and stamp (read cheaply)."""
         counts: Counter[str] = Counter()
-        for _, line in iter_lines(self.path, on_truncation=[]):
+        clock = _Clock()
+        for lineno, line in iter_lines(self.path, on_truncation=[]):
             head = line.split(None, 1)
             if head and not head[0].startswith("#"):
-                counts[head[0]] += 1
-        return counts
+                kind = head[0]
+                counts[kind] += 1
+                if kind in TIMED_KINDS:
+                    clock.add(kind, lineno, line)
+        return counts, clock
 
     def _choose_laser(self, counts: Counter[str], options: ReadOptions) -> tuple[str | None, str]:
         if options.scan_topic is not None:
@@ -347,9 +356,10 @@ class CarmenReader:
         return present[0], why
 
     def info(self, options: ReadOptions) -> LogInfo:
-        counts = self._kinds()
+        counts, clock = self._kinds()
         laser, why = self._choose_laser(counts, options)
         gfs = counts.get("NEFF", 0) > 0
+        timing = clock.timing(_used_kinds(counts, laser, gfs), laser, options.reorder_tolerance)
         t_min, t_max = math.inf, -math.inf
         for _, line in iter_lines(self.path, on_truncation=[]):
             try:
@@ -398,12 +408,17 @@ class CarmenReader:
         )
         if gfs:
             info.notes.append("GMapping output: laser poses are corrected; no raw odometry")
+        if timing.note:
+            info.notes.append(timing.note)
         return info
 
     def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
-        counts = self._kinds()
+        counts, clock = self._kinds()
         laser, why = self._choose_laser(counts, options)
         gfs = counts.get("NEFF", 0) > 0
+        used = _used_kinds(counts, laser, gfs)
+        timing = clock.timing(used, laser, options.reorder_tolerance)
+        retime = timing.times
         laser_as_reference = gfs or options.reference_from_laser
         builder.reference_expected = laser_as_reference or counts.get("TRUEPOS", 0) > 0
         params: dict[str, str] = {}
@@ -420,6 +435,10 @@ class CarmenReader:
                 continue
             if rec is None:
                 continue
+            if retime is not None and isinstance(rec, Odom | Laser | TruePos | Velocity):
+                t_line = retime.get(lineno)
+                if t_line is not None:
+                    rec = replace(rec, t=t_line)
             if isinstance(rec, Param):
                 params[rec.name] = rec.value
             elif isinstance(rec, Odom):
@@ -451,10 +470,12 @@ class CarmenReader:
         }
         if counts.get("TRUEPOS"):
             report.topics["reference"] = "TRUEPOS"
+        elif laser_as_reference and laser:
+            report.topics["reference"] = f"{laser} poses"
+            # Each reference pose is a scan's own: evaluate pairs them by scan, not by stamp.
+            report.reference_per_scan = True
         if counts.get("ROBOTVELOCITY"):
             report.topics["cmd_vel"] = "ROBOTVELOCITY"
-        elif laser_as_reference:
-            report.topics["reference"] = f"{laser} poses"
         report.time_base = "epoch" if first_t is not None and first_t > 1e8 else "log_start"
         report.extra = {
             "dialect": "gmapping" if gfs else "carmen",
@@ -467,6 +488,9 @@ class CarmenReader:
                 "GMapping output: laser poses are corrected and serve as both odometry and "
                 "reference; its ODOM lines echo those poses with unreliable stamps and are not used"
             )
+        report.stamps = timing.record
+        if timing.note:
+            report.notes.append(timing.note)
         return report
 
     def _add_laser(
@@ -520,3 +544,93 @@ class CarmenReader:
             p("side_offset", 0.0),
             p("angular_offset", math.pi if side == "rear" else 0.0),
         )
+
+
+# -- the log's clock --------------------------------------------------------------------
+
+
+def _quick_stamp(line: str) -> float:
+    """A line's ipc timestamp without parsing it: the tail is ``ts`` or ``ts host logger_ts``."""
+    tail = line.rsplit(None, 3)
+    try:
+        if len(tail) == 4:
+            try:
+                float(tail[2])
+            except ValueError:  # a host name: the three-field tail
+                return float(tail[1])
+        return float(tail[-1])
+    except ValueError:
+        return math.nan
+
+
+def _used_kinds(counts: Counter[str], laser: str | None, gfs: bool) -> list[str]:
+    """The timed messages whose stamps end up in the run (GMapping's ODOM echo does not)."""
+    used = [laser] if laser else []
+    if counts.get("ODOM") and not gfs:
+        used.append("ODOM")
+    used += [k for k in ("TRUEPOS", "ROBOTVELOCITY") if counts.get(k)]
+    return used
+
+
+@dataclass
+class _Timing:
+    """What the clock check found: per-stream checks, and new times by line if it failed."""
+
+    checks: dict[str, StampCheck]
+    times: dict[int, float] | None = None
+    record: dict[str, Any] = field(default_factory=dict)
+    note: str = ""
+
+
+@dataclass
+class _Clock:
+    """Every timed line's kind, line number and stamp, in line order."""
+
+    kinds: list[str] = field(default_factory=list)
+    lines: list[int] = field(default_factory=list)
+    stamps: list[float] = field(default_factory=list)
+
+    def add(self, kind: str, lineno: int, line: str) -> None:
+        self.kinds.append(kind)
+        self.lines.append(lineno)
+        self.stamps.append(_quick_stamp(line))
+
+    def timing(self, used: list[str], anchor: str | None, tolerance: float) -> _Timing:
+        """Check each used stream's stamps; if one is degenerate, time every used line by its
+        line order (the ``anchor`` stream, the scans, at its nominal rate)."""
+        kinds = np.asarray(self.kinds, dtype=object)
+        stamps = np.asarray(self.stamps, dtype=np.float64)
+        lines = np.asarray(self.lines, dtype=np.int64)
+        keep = np.isin(kinds, used) if used else np.zeros(kinds.shape[0], dtype=bool)
+        kinds, stamps, lines = kinds[keep], stamps[keep], lines[keep]
+        checks = {k: check_stamps(stamps[kinds == k], tolerance=tolerance) for k in used}
+        record: dict[str, Any] = {"clock": "ok", "streams": {k: c.to_dict() for k, c in checks.items()}}
+        bad = {k: c for k, c in checks.items() if c.degenerate}
+        if not bad:
+            return _Timing(checks, None, record)
+        base = anchor if anchor in used else used[0]
+        is_anchor = kinds == base
+        rate, how = nominal_rate(stamps[is_anchor])
+        first = float(stamps[0]) if stamps.shape[0] else 0.0
+        start = first if math.isfinite(first) and 0 <= first < WRAP_STAMP else 0.0
+        times = line_order_times(np.flatnonzero(is_anchor), int(stamps.shape[0]), rate=rate, start=start)
+        record.update(
+            {
+                "clock": "degenerate",
+                "fallback": "line order",
+                "anchor": base,
+                "rate_hz": rate,
+                "rate_from": how,
+                "start": start,
+                "retimed": int(times.shape[0]),
+            }
+        )
+        what = "; ".join(f"{k}: {c.describe()}" for k, c in bad.items())
+        others = ", the others spread evenly between them" if len(used) > 1 else ""
+        note = (
+            f"stamps: {what}; the log's clock cannot order its records, so its "
+            f"{times.shape[0]} timed lines ({', '.join(used)}) are timed by line order: "
+            f"{base} at {rate:.4g} Hz ({how}){others}, from {start:.6f} s"
+        )
+        record["note"] = note
+        return _Timing(checks, dict(zip(lines.tolist(), times.tolist(), strict=True)), record, note)

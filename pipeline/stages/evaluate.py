@@ -10,8 +10,27 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError
-from pipeline.evaluate import align_se2, ape, apply_se2, associate, convergence, nees_values, rpe, stats
-from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table
+from pipeline.evaluate import (
+    align_se2,
+    ape,
+    apply_se2,
+    associate,
+    associate_rows,
+    convergence,
+    nees_values,
+    rpe,
+    scan_rows,
+    stats,
+)
+from pipeline.store import (
+    load_ingest,
+    load_scan_poses,
+    read_meta,
+    read_tum,
+    stage_dir,
+    write_json,
+    write_table,
+)
 
 
 def _summary(e: Any, heading: np.ndarray) -> dict[str, float]:
@@ -52,13 +71,21 @@ def evaluate_run(
     est = np.column_stack([cols["x"], cols["y"], cols["theta"]]).astype(np.float64)
     raw_est = est
     data = load_ingest(run)
+    # Which scan each estimate belongs to (filters write one pose per scan, in order).
+    rows = None
+    if data.scans is not None:
+        rows = scan_rows(t, data.scans.t, np.asarray(np.isfinite(data.scans.odom).all(axis=1)))
 
+    ref_at_scan = None
     if reference is not None:
         ref_poses = read_tum(reference)
         ref_name = str(reference)
     elif data.reference is not None:
         ref_poses = data.reference
         ref_name = f"{run / 'ingest'} reference"
+        if read_meta(run).get("reference_per_scan"):
+            # The reference poses come from the scans' own log lines: pair by scan, not by stamp.
+            ref_at_scan = load_scan_poses(run)[2]
     else:
         ref_poses = None
         ref_name = None
@@ -67,14 +94,26 @@ def evaluate_run(
     err_cols: dict[str, Any] = {"t": t}
     ref_xyt = None
     if ref_poses is not None:
-        i, j = associate(t, ref_poses.t, max_diff=max_diff)
-        if i.size < 2:
-            raise BadInputError(
-                Path(ref_name or ""), None,
-                f"only {i.size} of {t.shape[0]} estimated poses have a reference pose within {max_diff} s; "
-                "check the time base or widen --max-diff",
-            )
-        e, r = est[i], ref_poses.xyt[j]
+        if ref_at_scan is not None and rows is not None:
+            i, j = associate_rows(rows, ref_at_scan)
+            r = ref_at_scan[j]
+            metrics["association"] = "by scan: the reference is the scans' own poses"
+            if i.size < 2:
+                raise BadInputError(
+                    run / "ingest" / "scans.parquet", None,
+                    f"only {i.size} of {t.shape[0]} estimated poses are at a scan with a reference pose",
+                )
+        else:
+            i, j = associate(t, ref_poses.t, max_diff=max_diff)
+            r = ref_poses.xyt[j]
+            metrics["association"] = f"by time, within {max_diff} s"
+            if i.size < 2:
+                raise BadInputError(
+                    Path(ref_name or ""), None,
+                    f"only {i.size} of {t.shape[0]} estimated poses have a reference pose within {max_diff} s; "
+                    "check the time base or widen --max-diff",
+                )
+        e = est[i]
         # Convergence and NEES judge the filter in the map frame: never after alignment.
         raw = ape(e, r)
         g = align_se2(e, r) if align else None
@@ -120,7 +159,7 @@ def evaluate_run(
         for k in ("ate", "rpe", "convergence", "nees"):
             metrics[k] = None
 
-    metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, within=beam_within)
+    metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, rows, within=beam_within)
     with stage_dir(run, "evaluate") as folder:
         write_table(folder / "errors.parquet", err_cols)
         write_json(folder / "metrics.json", metrics)
@@ -128,7 +167,9 @@ def evaluate_run(
     return metrics
 
 
-def _beam_agreement(run: Path, data: Any, t: np.ndarray, est: np.ndarray, *, within: float) -> dict[str, Any] | None:
+def _beam_agreement(
+    run: Path, data: Any, t: np.ndarray, est: np.ndarray, rows: np.ndarray | None, *, within: float
+) -> dict[str, Any] | None:
     """The reference-free score: share of non-max-range endpoints within ``within`` of a wall."""
     from pipeline.maps.mapping import endpoint_agreement
     from pipeline.stages.map import run_map
@@ -136,7 +177,10 @@ def _beam_agreement(run: Path, data: Any, t: np.ndarray, est: np.ndarray, *, wit
     if data.scans is None or not (run / "map" / "map.yaml").exists():
         return None
     s = data.scans
-    i, j = associate(t, s.t, max_diff=1e-6)
+    if rows is not None:
+        i, j = np.arange(rows.shape[0]), rows
+    else:
+        i, j = associate(t, s.t, max_diff=1e-6)
     if i.size == 0:
         return None
     grid = run_map(run)

@@ -145,9 +145,12 @@ def _meta(log: Path, loaded: LoadedLog, options: ReadOptions, sha: str | None) -
             "items": loaded.skipped,
         },
         "notes": list(loaded.report.notes),
+        "reference_per_scan": loaded.report.reference_per_scan and data.reference is not None,
         "options": {k: v for k, v in asdict(options).items() if v is not None},
         "reader": loaded.report.extra,
     }
+    if loaded.report.stamps is not None:
+        meta["stamps"] = loaded.report.stamps
     if loaded.scans is None:
         why = "no laser scans found"
         if not loaded.report.topics.get("scans"):

@@ -197,7 +197,12 @@ def run_pipeline(
     def _ingest() -> dict[str, Any]:
         fmt = conf["ingest"]["format"]
         meta = ingest(log, run, options=read_options(conf["ingest"]), format=None if fmt == "auto" else fmt)
-        return {"counts": meta.get("counts", {}), "skipped": meta.get("skipped", {}).get("total", 0)}
+        info = {"counts": meta.get("counts", {}), "skipped": meta.get("skipped", {}).get("total", 0)}
+        stamps = meta.get("stamps") or {}
+        if stamps.get("note"):
+            # What the user must hear about the log (its clock was replaced); cli/ prints it.
+            info["notes"] = [stamps["note"]]
+        return info
 
     do("ingest", {"ingest": conf["ingest"], "log": str(log.resolve())}, [log], [ing / "meta.json", ing / "scans.parquet"], _ingest)
     ingest_meta = json.loads((ing / "meta.json").read_text())
@@ -238,10 +243,14 @@ def run_pipeline(
         map_inputs = [ing / "scans.parquet"] + ([ing / "reference.parquet"] if poses == "reference" else [])
         if poses not in ("reference", "odometry"):
             map_inputs.append(Path(poses))
-        do("map", {"map": {"source": "build", "build_poses": poses, "resolution": mconf["resolution"]}},
+        do("map", {"map": {"source": "build", "build_poses": poses, "resolution": mconf["resolution"],
+                           "hit_band": mconf["hit_band"]}},
            map_inputs, map_outputs,
-           lambda: _counts(build_into_run(run, poses=poses, resolution=mconf["resolution"])))
+           lambda: _counts(build_into_run(run, poses=poses, resolution=mconf["resolution"],
+                                          hit_band=mconf["hit_band"])))
     map_files = map_outputs
+    # A built map that does not explain its scans: said on every run, not only the one that built it.
+    warnings = list(json.loads((run / "map" / "meta.json").read_text()).get("warnings", [])) if source == "build" else []
 
     # motion: sampling, and the fit when asked and possible
     mo = conf["motion"]
@@ -354,6 +363,7 @@ def run_pipeline(
         "review": str(rrd) if rv["enabled"] and rrd.exists() else None,
         "seconds": round(time.perf_counter() - t_all, 3),
         "removed_temporaries": [str(p) for p in stale],
+        "warnings": warnings,
     }
     if summary["diverged"] and conf["filter"]["fail_on_divergence"]:
         raise DivergedError(f"{run / 'filter'}: the filter diverged (every output written)")

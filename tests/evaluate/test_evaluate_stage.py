@@ -90,3 +90,54 @@ def test_bad_options_are_exit_2(run: Path) -> None:
 def test_without_a_filter_is_exit_2(tmp_path: Path) -> None:
     r = runner.invoke(app, ["evaluate", str(tmp_path)])
     assert r.exit_code == 2 and "bayeslog filter" in r.output
+
+
+def test_a_reference_from_another_stream_is_matched_by_time(run: Path) -> None:
+    _fake_filter(run, (0.1, 0.0))
+    m = json.loads(runner.invoke(app, ["evaluate", str(run), "--json"]).stdout)
+    assert m["association"] == "by time, within 0.01 s"
+
+
+def test_the_scans_own_reference_is_paired_by_scan(tmp_path: Path) -> None:
+    """A GMapping log (laser poses = reference) where three scans repeat the stamp before: a
+    search by time can tell neither those scans nor their reference poses apart; the rows can."""
+    from pipeline.stages.ingest import ingest
+
+    lines = []
+    stamps = [10.0 + 0.2 * j for j in range(20)]
+    for j in (1, 7, 13):
+        stamps[j] = stamps[j - 1]
+    for j in range(20):
+        ts = f"{stamps[j]:.1f}"
+        lines.append(f"FLASER 2 1 2 {0.5 * j} 0 0 {0.5 * j} 0 0 {ts} h {ts}\nNEFF 10\n")
+    log = tmp_path / "pairs.gfs.log"
+    log.write_text("".join(lines))
+    meta = ingest(log, tmp_path / "run")
+    assert meta["reference_per_scan"] is True and meta["stamps"]["clock"] == "ok"
+    run = tmp_path / "run"
+    t = load_ingest(run).scans.t  # type: ignore[union-attr]
+    ref = pq.read_table(run / "ingest" / "scans.parquet").column("ref_x").to_numpy()
+    np.testing.assert_array_equal(ref, 0.5 * np.arange(20))  # row by row, not the pair's last
+    x = 0.5 * np.arange(20)
+    cols = {"t": t, "x": x, "y": np.full(20, 0.3), "theta": np.zeros(20)}
+    (run / "filter").mkdir()
+    write_table(run / "filter" / "trajectory.parquet", cols)
+    m = json.loads(runner.invoke(app, ["evaluate", str(run), "--json"]).stdout)
+    assert m["association"].startswith("by scan") and m["matched"] == 20 and m["unmatched"] == 0
+    assert m["ate"]["rmse"] == pytest.approx(0.3, abs=1e-12) and m["ate"]["max"] == pytest.approx(0.3, abs=1e-12)
+    # by time, the second pose of each pair finds its stamp taken: three poses unmatched
+    from pipeline.evaluate import associate
+
+    assert associate(t, t)[0].size == 17
+
+
+def test_scan_rows_follow_the_scans_in_order() -> None:
+    from pipeline.evaluate import scan_rows
+
+    t_scan = np.array([1.0, 1.0, 2.0, 3.0, 3.0])
+    ok = np.array([False, True, True, True, True])
+    assert scan_rows(t_scan[ok], t_scan, ok).tolist() == [1, 2, 3, 4]  # type: ignore[union-attr]
+    assert scan_rows(t_scan, t_scan).tolist() == [0, 1, 2, 3, 4]  # type: ignore[union-attr]
+    assert scan_rows(np.array([2.0, 3.0]), t_scan).tolist() == [2, 3]  # type: ignore[union-attr]
+    assert scan_rows(np.array([3.0, 2.0]), t_scan) is None  # out of order: not the scans
+    assert scan_rows(np.array([2.5]), t_scan) is None

@@ -265,3 +265,178 @@ def test_rawlaser_scans_get_interpolated_odometry(tmp_path: Path) -> None:
     np.testing.assert_allclose(s.odom[0], [0.5, 0.0, 0.0])
     assert np.isnan(s.odom[1]).all()  # after the last odometry: refused, not extrapolated
     assert loaded.stats["scans"]["odometry_extrapolation_refused"] == 1
+
+
+# -- degenerate clocks ------------------------------------------------------------------
+
+
+def _rawlaser(t: str) -> str:
+    return f"RAWLASER1 0 -1.5 3.0 1.5 30.0 0.01 0 3 1 2 3 0 {t} h {t}\n"
+
+
+def test_g_rounded_stamps_fall_back_to_line_order(tmp_path: Path) -> None:
+    # %g keeps 6 digits: 13 ODOM and 12 RAWLASER1 lines, O S O S ... O, the first ten of
+    # each kind at 1.01893e+09. The odometry moves 0.1 m per ODOM line.
+    lines = []
+    for k in range(13):
+        stamp = "1.01893e+09" if k < 10 else "1.01894e+09"
+        lines.append(f"ODOM {0.1 * k:.1f} 0 0 0 0 0 {stamp} h {stamp}\n")
+        if k < 12:
+            lines.append(_rawlaser(stamp))
+    p = _write(tmp_path, "".join(lines))
+    loaded = read_log(p)
+    s, o = loaded.data.scans, loaded.data.odometry
+    assert s is not None and len(s) == 12 and len(o) == 13
+    # No usable step between stamps: scans at the default 10 Hz, each ODOM line halfway
+    # between its neighbouring scans; the first line keeps the log's first stamp.
+    np.testing.assert_allclose(o.t - 1.01893e9, 0.1 * np.arange(13), atol=1e-6)
+    np.testing.assert_allclose(s.t - 1.01893e9, 0.05 + 0.1 * np.arange(12), atol=1e-6)
+    # so the odometry interpolated at each scan is halfway between the lines around it
+    np.testing.assert_allclose(s.odom[:, 0], 0.05 + 0.1 * np.arange(12), atol=1e-6)  # stamps at 1e9: 2e-7 s
+    assert loaded.stats["scans"]["odometry_interpolated"] == 12
+    st = loaded.report.stamps
+    assert st is not None and st["clock"] == "degenerate" and st["fallback"] == "line order"
+    assert st["rate_hz"] == 10.0 and st["anchor"] == "RAWLASER1" and st["retimed"] == 25
+    assert st["streams"]["RAWLASER1"]["repeats"] == 10 and st["streams"]["RAWLASER1"]["longest_run"] == 10
+    assert st["streams"]["ODOM"]["repeats"] == 11
+    assert st["streams"]["ODOM"]["degenerate"] == ["repeats"]
+    assert loaded.data.time_base == "epoch"
+    assert any(n.startswith("stamps: RAWLASER1: 10 of 12 stamps repeat") for n in loaded.report.notes)
+
+
+def test_a_wrap_to_4_29e9_mid_log_keeps_the_good_rate(tmp_path: Path) -> None:
+    # 20 FLASER lines at 5 Hz from 100 s; lines 7 and 13 carry a wrapped 4.29497e+09 (which
+    # today's check calls "time goes backwards" at the line after).
+    stamps = [f"{100.0 + 0.2 * j:.1f}" for j in range(20)]
+    stamps[7] = stamps[13] = "4.29497e+09"
+    body = "".join(
+        f"FLASER 2 1 2 {0.5 * j} 0 0 {0.5 * j} 0 0 {ts} h {ts}\n" for j, ts in enumerate(stamps)
+    )
+    p = _write(tmp_path, body + "NEFF 10\n", name="w.gfs.log")
+    loaded = read_log(p)
+    s = loaded.data.scans
+    assert s is not None and len(s) == 20
+    # the rate comes from the 15 steps between good stamps: 0.2 s; every scan in its place
+    np.testing.assert_allclose(s.t, 100.0 + 0.2 * np.arange(20), atol=1e-9)
+    st = loaded.report.stamps
+    assert st is not None and st["streams"]["FLASER"]["wrapped"] == 2
+    assert st["rate_hz"] == pytest.approx(5.0) and st["start"] == 100.0
+    assert loaded.data.time_base == "log_start"
+    ref = loaded.data.reference
+    assert ref is not None and ref.x.tolist() == [0.5 * j for j in range(20)]
+    assert loaded.report.reference_per_scan
+
+
+def test_negative_stamps_are_timed_from_zero(tmp_path: Path) -> None:
+    # F O F O ...: 12 FLASER at -50 + 0.25 j, an ODOM 0.1 s after each
+    lines = []
+    for j in range(12):
+        t = -50.0 + 0.25 * j
+        lines.append(f"FLASER 2 1 2 {j} 0 0 {j} 0 0 {t} h {t}\n")
+        lines.append(f"ODOM {j + 0.5} 0 0 0 0 0 {t + 0.1:.2f} h {t + 0.1:.2f}\n")
+    p = _write(tmp_path, "".join(lines))
+    loaded = read_log(p)
+    s, o = loaded.data.scans, loaded.data.odometry
+    assert s is not None
+    # 4 Hz from the scans' steps; a negative first stamp is no time base: the log starts at 0
+    np.testing.assert_allclose(s.t, 0.25 * np.arange(12), atol=1e-12)
+    odom_lines = o.t[np.isin(o.x, np.arange(12) + 0.5)]
+    np.testing.assert_allclose(odom_lines, 0.25 * np.arange(12) + 0.125, atol=1e-12)
+    st = loaded.report.stamps
+    assert st is not None and st["streams"]["FLASER"]["negative"] == 12 and st["start"] == 0.0
+    assert st["rate_hz"] == pytest.approx(4.0)
+    assert loaded.data.time_base == "log_start"
+
+
+def test_a_good_log_keeps_its_stamps(tmp_path: Path) -> None:
+    lines = []
+    stamps = [1134864629.895182 + 0.2 * j for j in range(10)]
+    stamps[4], stamps[5] = stamps[5], stamps[4]  # a small reordering: sorted and counted
+    for j, ts in enumerate(stamps):
+        lines.append(f"ODOM {j} 0 0 0 0 0 {ts - 0.05:.6f} h {ts - 0.05:.6f}\n")
+        lines.append(f"FLASER 2 1 2 {j} 0 0 {j} 0 0 {ts:.6f} h {ts:.6f}\n")
+    p = _write(tmp_path, "".join(lines))
+    loaded = read_log(p)
+    s = loaded.data.scans
+    assert s is not None
+    np.testing.assert_array_equal(s.t, np.sort([float(f"{ts:.6f}") for ts in stamps]))
+    assert loaded.stats["scans"]["reordered"] == 1
+    st = loaded.report.stamps
+    assert st is not None and st["clock"] == "ok" and "fallback" not in st
+    assert st["streams"]["FLASER"]["degenerate"] == [] and st["streams"]["FLASER"]["count"] == 10
+    assert not any(n.startswith("stamps") for n in loaded.report.notes)
+
+
+def test_one_bad_stamp_in_a_good_log_is_still_an_error(tmp_path: Path) -> None:
+    body = "".join(f"FLASER 2 1 2 {j} 0 0 {j} 0 0 {10.0 + j} h 0\n" for j in range(8))
+    p = _write(tmp_path, body.replace("FLASER 2 1 2 5 0 0 5 0 0 15.0", "FLASER 2 1 2 5 0 0 5 0 0 3.0"))
+    with pytest.raises(BadInputError, match=r"line 6: scans: time goes backwards by 11 s"):
+        read_log(p)
+    loaded = read_log(p, options=ReadOptions(skip_bad=True))
+    assert loaded.data.scans is not None and len(loaded.data.scans) == 7
+    assert loaded.skip_counts == {"scans time": 1} and loaded.skipped[0]["where"] == "line 6"
+    assert loaded.report.stamps is not None and loaded.report.stamps["clock"] == "ok"
+
+
+def test_degenerate_stamps_reach_meta_json_and_stderr(tmp_path: Path) -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    body = "".join(f"FLASER 2 1 2 {j} 0 0 {j} 0 0 1.13486e+09 h 1.13486e+09\n" for j in range(6))
+    p = _write(tmp_path, body)
+    r = CliRunner().invoke(app, ["ingest", str(p), "-o", str(tmp_path / "run"), "--reference-from-laser"])
+    assert r.exit_code == 0, r.output
+    assert "note: stamps: FLASER: 5 of 6 stamps repeat the one before (up to 6 in a row)" in r.stderr
+    meta = json.loads((tmp_path / "run" / "ingest" / "meta.json").read_text())
+    assert meta["stamps"]["clock"] == "degenerate" and meta["stamps"]["retimed"] == 6
+    assert meta["reference_per_scan"] is True
+    assert any(n.startswith("stamps: FLASER") for n in meta["notes"])
+
+
+def test_real_g_rounded_log_goes_through_and_evaluates_by_scan(tmp_path: Path) -> None:
+    """radish-corrected/csail-corrected: 406 FLASER lines with two distinct %g stamps."""
+    from pipeline.stages.evaluate import evaluate_run
+    from pipeline.stages.ingest import ingest
+    from pipeline.store import load_ingest, load_scan_poses, write_table
+    from tests.conftest import dataset
+
+    log = dataset("radish-corrected/csail-corrected.log.gz")
+    run = tmp_path / "run"
+    meta = ingest(log, run, options=ReadOptions(reference_from_laser=True))
+    st = meta["stamps"]
+    assert st["clock"] == "degenerate" and st["streams"]["FLASER"]["count"] == 406
+    assert st["streams"]["FLASER"]["repeats"] == 404 and st["rate_hz"] == 10.0
+    assert st["start"] == 1134860000.0 and meta["reference_per_scan"] is True
+    t, odom, ref = load_scan_poses(run)
+    np.testing.assert_allclose(np.diff(t), 0.1, atol=1e-6)
+    assert ref is not None and np.array_equal(ref, odom)  # GMapping: the laser poses are both
+    # an estimate = the reference moved 0.25 m in y: paired by scan, every pose, error 0.25 m
+    data = load_ingest(run)
+    assert data.scans is not None
+    cols = {"t": t, "x": ref[:, 0], "y": ref[:, 1] + 0.25, "theta": ref[:, 2]}
+    (run / "filter").mkdir()
+    write_table(run / "filter" / "trajectory.parquet", cols)
+    m = evaluate_run(run)
+    assert m["association"].startswith("by scan") and m["matched"] == 406
+    assert m["ate"]["rmse"] == pytest.approx(0.25, abs=1e-9)
+
+
+def test_streamed_scans_take_their_own_reference_row_by_row(tmp_path: Path) -> None:
+    """3,000 GMapping scans (more than one sink batch), every 100th repeating the stamp before:
+    the reference written while reading is each scan's own pose, and nothing is read twice."""
+    import pyarrow.parquet as pq
+
+    from pipeline.stages.ingest import ingest
+
+    stamps = [100.0 + 0.1 * j for j in range(3000)]
+    for j in range(100, 3000, 100):
+        stamps[j] = stamps[j - 1]
+    body = "".join(f"FLASER 2 1 2 {0.01 * j} 0 0 {0.01 * j} 0 0 {ts:.1f} h 0\nNEFF 3\n" for j, ts in enumerate(stamps))
+    p = _write(tmp_path, body, name="big.gfs.log")
+    meta = ingest(p, tmp_path / "run")
+    assert meta["scans_streamed"] is True and meta["stamps"]["clock"] == "ok"
+    table = pq.read_table(tmp_path / "run" / "ingest" / "scans.parquet")
+    np.testing.assert_array_equal(table.column("ref_x").to_numpy(), 0.01 * np.arange(3000))
