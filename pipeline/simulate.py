@@ -1,11 +1,17 @@
 """A log simulator: a robot driven through a map's free space, with odometry noise from the
 odometry motion model and scans sampled from the beam model at the true poses.
 
-The path visits the map: waypoints spread over the free space (farthest-point sampling),
-joined by shortest paths on a coarse grid kept clear of walls, followed by a pure-pursuit
-controller at a constant speed. Odometry readings are the true motions plus noise scaled by
-the true motion (the odometry density's direction, so ``motion fit`` finds the alphas again);
-each beam reading is drawn from the four-part mixture around the ray-cast range.
+The path visits the map: waypoints spread over the free space (farthest-point sampling), or
+a route given as world points, joined by shortest paths on a coarse grid kept clear of walls,
+followed by a pure-pursuit controller at a constant speed. Odometry readings are the true
+motions plus noise scaled by the true motion (the odometry density's direction, so ``motion
+fit`` finds the alphas again); each beam reading is drawn from the four-part mixture around
+the ray-cast range.
+
+Scenarios that make localization hard on purpose (:func:`simulate_scenario`): a given route
+(on the symmetric maps of :mod:`pipeline.maps.draw`, one that reaches the distinguishing
+feature late), kidnapping (the true pose jumps at one step while the odometry goes on as if
+nothing happened) and reverse driving (segments where the robot backs along the way it came).
 """
 
 from __future__ import annotations
@@ -13,13 +19,17 @@ from __future__ import annotations
 import itertools
 import math
 from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from pipeline.errors import BadConfigError
 from pipeline.geometry import compose, wrap_angle
-from pipeline.maps.grid import cell_centres, free_mask
+from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
 from pipeline.maps.raycast import RayCaster
 from pipeline.motion.deadreckoning import integrate_odometry, integrate_velocity
 from pipeline.motion.noise import sample_normal
@@ -57,11 +67,26 @@ def sample_beam_readings(
     return out.astype(np.float32)
 
 
+#: A given waypoint counts as passed when the true pose comes this close to it (m).
+WAYPOINT_RADIUS = 0.15
+#: Reverse driving runs at this fraction of the forward speed (backing out is slow).
+REVERSE_SPEED = 0.5
+
+
+def _largest_component(clear: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The largest 8-connected part of ``clear``: waypoints in another could not be reached."""
+    labels, n = ndimage.label(clear, structure=np.ones((3, 3)))
+    if n <= 1:
+        return clear
+    sizes = np.bincount(labels.ravel())[1:]
+    return labels == 1 + int(np.argmax(sizes))
+
+
 def _waypoint_path(
     grid: GridMap, clear: NDArray[np.bool_], rng: np.random.Generator, n_waypoints: int
 ) -> F64:
     """A chain of world points through free space visiting spread-out waypoints."""
-    cells = np.argwhere(clear)
+    cells = np.argwhere(_largest_component(clear))
     if cells.shape[0] < 2:
         raise ValueError("the map has no free space wide enough for the robot")
     # Farthest-point sampling of waypoints over the clear cells.
@@ -76,6 +101,41 @@ def _waypoint_path(
         route.extend(seg[1:])
     r = np.asarray(route)
     return cell_centres(grid, r[:, 0], r[:, 1])
+
+
+def route_path(
+    grid: GridMap, clear: NDArray[np.bool_], waypoints: ArrayLike, *, clearance: float
+) -> tuple[F64, list[int]]:
+    """A chain of world points through the given waypoints (K, 2) in order, joined by shortest
+    paths over the ``clear`` cells of ``grid``; and the index in the chain of each waypoint (the
+    chain passes exactly through them)."""
+    wp = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
+    if wp.shape[0] < 2 or not np.isfinite(wp).all():
+        raise BadConfigError(f"waypoints: expected at least 2 finite (x, y) points, got {wp.shape[0]}")
+    rows, cols = world_to_cell(grid, wp)
+    for i, (r, c) in enumerate(zip(rows, cols, strict=True)):
+        inside = 0 <= r < grid.height and 0 <= c < grid.width
+        if not inside or not clear[r, c]:
+            raise BadConfigError(
+                f"waypoint {i} ({wp[i, 0]:g}, {wp[i, 1]:g}): not in free space "
+                f"at least {clearance:g} m from a wall (or outside the map)"
+            )
+    route: list[tuple[int, int]] = [(int(rows[0]), int(cols[0]))]
+    stops = [0]
+    for i in range(1, wp.shape[0]):
+        a, b = (int(rows[i - 1]), int(cols[i - 1])), (int(rows[i]), int(cols[i]))
+        seg = _bfs(clear, a, b)
+        if seg[-1] != b:
+            raise BadConfigError(
+                f"waypoint {i} ({wp[i, 0]:g}, {wp[i, 1]:g}): cannot be reached from waypoint {i - 1} "
+                f"keeping {clearance:g} m from the walls"
+            )
+        route.extend(seg[1:])
+        stops.append(len(route) - 1)
+    r = np.asarray(route)
+    path = cell_centres(grid, r[:, 0], r[:, 1])
+    path[stops] = wp  # through the points themselves, not their cells' centres
+    return path, stops
 
 
 def _bfs(clear: NDArray[np.bool_], start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
@@ -101,32 +161,160 @@ def _bfs(clear: NDArray[np.bool_], start: tuple[int, int], goal: tuple[int, int]
     return path[::-1]
 
 
+def _nearest(path: F64, xy: F64, around: int, window: int = 25) -> int:
+    """The index of the path point nearest ``xy`` within ``window`` of index ``around``."""
+    lo, hi = max(0, around - window), min(path.shape[0], around + window + 1)
+    return lo + int(np.argmin(np.hypot(*(path[lo:hi] - xy).T)))
+
+
+def _landing(path: F64, xy: F64, target: int, distance: float) -> tuple[F64, int] | None:
+    """A pose on the path ``distance`` from ``xy`` (the first such point after ``target``, else
+    the first anywhere), heading along the path; and the index of the path point after it."""
+    d = np.hypot(*(path - xy).T)
+    order = list(range(target, path.shape[0] - 1)) + list(range(0, min(target, path.shape[0] - 1)))
+    for i in order:
+        if (d[i] - distance) * (d[i + 1] - distance) > 0 or d[i] == d[i + 1]:
+            continue
+        a, b = path[i], path[i + 1]
+        # |a + f (b - a) - xy| = distance, 0 <= f <= 1: the root on the segment
+        e, ab = a - xy, b - a
+        qa, qb, qc = ab @ ab, 2 * (e @ ab), e @ e - distance**2
+        disc = math.sqrt(max(qb * qb - 4 * qa * qc, 0.0))
+        roots = [f for f in ((-qb - disc) / (2 * qa), (-qb + disc) / (2 * qa)) if -1e-9 <= f <= 1 + 1e-9]
+        if not roots:
+            continue
+        p = a + min(max(roots[0], 0.0), 1.0) * ab
+        return np.array([p[0], p[1], math.atan2(ab[1], ab[0])]), i + 1
+    return None
+
+
+@dataclass
+class _Drive:
+    truth: F64  # (steps + 1, 3) true poses
+    moved: F64  # (steps + 1, 3) the pose each step's control reached (= truth but at a kidnap)
+    v: F64
+    w: F64
+    waypoint_steps: list[int] = field(default_factory=list)
+    kidnap: dict[str, Any] | None = None
+
+
+def _run_drive(
+    path: F64,
+    start: F64,
+    *,
+    steps: int,
+    dt: float,
+    speed: float,
+    lookahead: float,
+    stops: Sequence[int] = (),
+    backwards: NDArray[np.bool_] | None = None,
+    kidnap_at: int | None = None,
+    kidnap_distance: float = 10.0,
+) -> _Drive:
+    """Pure pursuit along ``path`` at constant speed. ``stops``: path indices the robot must
+    pass within :data:`WAYPOINT_RADIUS` of, in order; ``backwards[k]``: step k backs along the
+    way it came; ``kidnap_at``: at that step the robot is carried ``kidnap_distance`` away (to a
+    point on its path) after its ordinary motion."""
+    truth = np.empty((steps + 1, 3))
+    truth[0] = start
+    moved = truth.copy()
+    v = np.full(steps, speed)
+    w = np.zeros(steps)
+    target = 0
+    pending = list(stops)
+    passed: list[int] = []
+    reversing = False
+    kidnap: dict[str, Any] | None = None
+    # On a given route (tight places: closets, doors) turn almost on the spot; on the
+    # farthest-point tour keep half the speed in turns.
+    slowest = 0.1 if stops else 0.5
+    for k in range(steps):
+        x = truth[k]
+        while pending and math.hypot(*(path[pending[0]] - x[:2])) < WAYPOINT_RADIUS:
+            pending.pop(0)
+            passed.append(k)
+        back = bool(backwards[k]) if backwards is not None else False
+        if back != reversing:  # re-anchor the target where the robot is
+            target = _nearest(path, x[:2], target)
+            reversing = back
+        held = False
+        if reversing:
+            while target > 0 and math.hypot(*(path[target] - x[:2])) < lookahead:
+                target -= 1
+        else:
+            # Advance the target point along the path to the lookahead distance (not past the
+            # next waypoint still to pass).
+            limit = pending[0] if pending else path.shape[0] - 1
+            while target < limit and math.hypot(*(path[target] - x[:2])) < lookahead:
+                target += 1
+            held = bool(pending) and target == pending[0]
+            if not pending and target >= path.shape[0] - 1 and math.hypot(*(path[-1] - x[:2])) < lookahead:
+                path = path[::-1].copy()  # turn back along the route
+                target = 0
+        dx, dy = path[target] - x[:2]
+        dist = math.hypot(dx, dy)
+        s = speed * (REVERSE_SPEED if reversing else 1.0)
+        heading = x[2] + (math.pi if reversing else 0.0)
+        alpha = wrap_angle(math.atan2(dy, dx) - heading)
+        # Towards a waypoint to pass, steer on the arc through it (pure pursuit at its distance).
+        reach = max(min(lookahead, dist), 0.25) if held else lookahead
+        if reversing and target == 0 and dist < lookahead:
+            v[k], w[k] = 0.0, 0.0  # backed to the start of the way: wait
+        else:
+            w[k] = float(np.clip(2.0 * s * math.sin(alpha) / max(reach, 1e-6), -1.5, 1.5))
+            v[k] = s * max(slowest, math.cos(alpha))  # slow down in sharp turns, but keep moving
+            if reversing:
+                v[k] = -v[k]
+        moved[k + 1] = integrate_velocity(x, [v[k]], [w[k]], [dt])[1]
+        truth[k + 1] = moved[k + 1]
+        if kidnap_at is not None and k == kidnap_at:
+            land = _landing(path, moved[k + 1, :2], target, kidnap_distance)
+            if land is None:
+                raise BadConfigError(
+                    f"kidnap at step {k}: no free pose on the robot's route {kidnap_distance:g} m "
+                    f"from where it is ({moved[k + 1, 0]:.2f}, {moved[k + 1, 1]:.2f})"
+                )
+            truth[k + 1], target = land
+            while pending and pending[0] < target:  # waypoints the robot was carried past
+                pending.pop(0)
+                passed.append(-1)
+            kidnap = {
+                "step": k,
+                "from": [float(a) for a in moved[k + 1]],
+                "to": [float(a) for a in truth[k + 1]],
+                "distance": float(math.hypot(*(truth[k + 1, :2] - moved[k + 1, :2]))),
+            }
+    return _Drive(truth, moved, v, w, passed, kidnap)
+
+
 def drive(
     path: F64, start: F64, *, steps: int, dt: float, speed: float, lookahead: float
 ) -> tuple[F64, F64, F64]:
     """Pure pursuit along ``path``: (true poses (steps+1, 3), v, w) at constant speed."""
-    poses = np.empty((steps + 1, 3))
-    poses[0] = start
-    v = np.full(steps, speed)
-    w = np.zeros(steps)
-    target = 0
-    for k in range(steps):
-        x = poses[k]
-        # Advance the target point along the path to the lookahead distance.
-        while target < path.shape[0] - 1 and math.hypot(*(path[target] - x[:2])) < lookahead:
-            target += 1
-        if target >= path.shape[0] - 1 and math.hypot(*(path[-1] - x[:2])) < lookahead:
-            path = path[::-1].copy()  # turn back along the route
-            target = 0
-        dx, dy = path[target] - x[:2]
-        alpha = wrap_angle(math.atan2(dy, dx) - x[2])
-        w[k] = float(np.clip(2.0 * speed * math.sin(alpha) / max(lookahead, 1e-6), -1.5, 1.5))
-        v[k] = speed * max(0.5, math.cos(alpha))  # slow down in sharp turns, but keep moving
-        poses[k + 1] = integrate_velocity(x, [v[k]], [w[k]], [dt])[1]
-    return poses, v, w
+    d = _run_drive(path, start, steps=steps, dt=dt, speed=speed, lookahead=lookahead)
+    return d.truth, d.v, d.w
 
 
-def simulate_log(
+def reverse_segments(
+    steps: int, *, first: int = 100, every: int = 150, length: int = 25
+) -> list[tuple[int, int]]:
+    """Step ranges [start, stop) of reverse driving: ``length`` steps (5 s at dt 0.2) every
+    ``every`` steps from step ``first`` (what ``bayeslog simulate --reverse`` drives)."""
+    return [(a, min(a + length, steps)) for a in range(first, steps, every)]
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A simulated log and what happened in it, as JSON-ready facts: ``waypoint_steps`` (the
+    step at which each given waypoint was passed; -1: carried past it, absent: not reached),
+    ``kidnap`` (``step``: the motion from scan ``step`` to ``step + 1`` ends with the jump;
+    ``from``, ``to``: poses; ``distance``), ``reverse_segments`` ([start, stop) steps)."""
+
+    log: LogData
+    facts: dict[str, Any]
+
+
+def simulate_scenario(
     grid: GridMap,
     rng: np.random.Generator,
     *,
@@ -141,30 +329,71 @@ def simulate_log(
     mount: tuple[float, float, float] = (0.1, 0.0, 0.0),
     clearance: float = 0.35,
     t0: float = 1_700_000_000.0,
-) -> LogData:
-    """A simulated log on ``grid``: odometry, scans at every step, and the truth as reference."""
+    waypoints: ArrayLike | None = None,
+    kidnap_at: int | None = None,
+    kidnap_distance: float = 10.0,
+    reverse: Sequence[tuple[int, int]] = (),
+) -> Simulation:
+    """A simulated log on ``grid``: odometry, a scan at every step, the truth as reference.
+
+    ``waypoints`` (K, 2): world points the robot drives through in order (each passed within
+    :data:`WAYPOINT_RADIUS`), then back and forth along the same way; None: 8 waypoints spread
+    over the free space by farthest-point sampling from a random start. ``kidnap_at``: at that
+    step (0 <= k < steps) the true pose jumps ``kidnap_distance`` m to a free pose on the
+    robot's route (heading along it) while the odometry integrates the step's ordinary motion.
+    ``reverse``: step ranges [start, stop) in which the robot backs along the way it came at
+    :data:`REVERSE_SPEED` times ``speed`` (v < 0), facing the way it drove. The same ``rng``
+    state gives the same log.
+    """
     beam = beam or BeamParams()
     a = check_alpha(alpha, 4)
+    if kidnap_at is not None and not 0 <= kidnap_at < steps:
+        raise BadConfigError(f"kidnap step {kidnap_at}: expected a step in [0, {steps - 1}]")
+    if not (np.isfinite(kidnap_distance) and kidnap_distance > 0):
+        raise BadConfigError(f"kidnap distance {kidnap_distance}: expected a number > 0")
+    backwards = np.zeros(steps, dtype=bool)
+    for seg in reverse:
+        lo, hi = int(seg[0]), int(seg[1])
+        if not 0 <= lo < hi <= steps:
+            raise BadConfigError(f"reverse segment {lo}:{hi}: expected 0 <= start < stop <= {steps}")
+        backwards[lo:hi] = True
     free = free_mask(grid)
     dist = ndimage.distance_transform_edt(free) * grid.resolution
     # Plan on a coarse grid (cells of about 0.2 m) where the robot keeps its clearance.
     k = max(1, round(0.2 / grid.resolution))
     coarse_clear = (dist >= clearance)[::k, ::k]
     coarse = GridMap(np.where(coarse_clear, 0.0, 1.0), grid.resolution * k, grid.origin)
-    path = _waypoint_path(coarse, coarse_clear, rng, n_waypoints=8)
+    stops: list[int] = []
+    if waypoints is None:
+        path = _waypoint_path(coarse, coarse_clear, rng, n_waypoints=8)
+    else:
+        path, stops = route_path(coarse, coarse_clear, waypoints, clearance=clearance)
+        stops = stops[1:]  # the first is where the robot starts
     heading = math.atan2(*(path[min(5, len(path) - 1)] - path[0])[::-1])
-    truth, v, w = drive(
-        path, np.array([path[0, 0], path[0, 1], heading]), steps=steps, dt=dt, speed=speed, lookahead=0.6
+    run = _run_drive(
+        path,
+        np.array([path[0, 0], path[0, 1], heading]),
+        steps=steps,
+        dt=dt,
+        speed=speed,
+        lookahead=0.6,
+        stops=stops,
+        backwards=backwards if backwards.any() else None,
+        kidnap_at=kidnap_at,
+        kidnap_distance=kidnap_distance,
     )
+    truth, v, w = run.truth, run.v, run.w
     t = np.asarray(t0 + dt * np.arange(steps + 1), dtype=np.float64)
-    # Odometry: true controls plus noise scaled by the true motion.
-    true_u = odometry_controls(truth[:-1], truth[1:])
+    # Odometry: the true controls (the motion each step drove, not a kidnapper's jump) plus
+    # noise scaled by the true motion; in reverse a rotation near pi is noise-wise one near 0.
+    true_u = odometry_controls(truth[:-1], run.moved[1:])
     r1, tr, r2 = true_u[:, 0], true_u[:, 1], true_u[:, 2]
+    n1, n2 = (np.minimum(np.abs(r), np.pi - np.abs(r)) for r in (r1, r2))
     noisy = true_u + np.column_stack(
         [
-            sample_normal(a[0] * r1**2 + a[1] * tr**2, rng),
-            sample_normal(a[2] * tr**2 + a[3] * (r1**2 + r2**2), rng),
-            sample_normal(a[0] * r2**2 + a[1] * tr**2, rng),
+            sample_normal(a[0] * n1**2 + a[1] * tr**2, rng),
+            sample_normal(a[2] * tr**2 + a[3] * (n1**2 + n2**2), rng),
+            sample_normal(a[0] * n2**2 + a[1] * tr**2, rng),
         ]
     )
     odom = integrate_odometry(np.zeros(3), noisy)
@@ -176,7 +405,7 @@ def simulate_log(
     cmd = Twists(t[:-1], v, w)
     ov = np.r_[v, v[-1]]
     ow = np.r_[w, w[-1]]
-    return LogData(
+    log = LogData(
         Poses(t, odom[:, 0], odom[:, 1], odom[:, 2], ov, ow),
         scans,
         Poses(t, truth[:, 0], truth[:, 1], truth[:, 2]),
@@ -184,6 +413,43 @@ def simulate_log(
         grid,
         time_base="epoch",
     )
+    facts: dict[str, Any] = {"steps": steps, "dt": dt, "t0": t0, "speed": speed, "max_range": max_range}
+    if waypoints is not None:
+        facts["waypoints"] = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2).tolist()
+        facts["waypoint_steps"] = [0, *run.waypoint_steps]
+    if run.kidnap is not None:
+        facts["kidnap"] = run.kidnap
+    if backwards.any():
+        facts["reverse_segments"] = [[int(lo), int(hi)] for lo, hi in reverse]
+    return Simulation(log, facts)
+
+
+def simulate_log(grid: GridMap, rng: np.random.Generator, **options: Any) -> LogData:
+    """A simulated log on ``grid`` (:func:`simulate_scenario`'s log; the same keyword options)."""
+    return simulate_scenario(grid, rng, **options).log
+
+
+def symmetry_breaks(
+    grid: GridMap,
+    poses: ArrayLike,
+    symmetry: Callable[[F64], F64],
+    *,
+    n_beams: int = 360,
+    fov: float = 2 * math.pi * 359 / 360,
+    max_range: float = 8.0,
+    mount: tuple[float, float, float] = (0.1, 0.0, 0.0),
+    tolerance: float = 0.1,
+    min_beams: int = 3,
+) -> NDArray[np.bool_]:
+    """Per pose: whether the expected scan there and the one at ``symmetry(pose)`` differ (at
+    least ``min_beams`` beams by more than ``tolerance`` m), i.e. whether the distinguishing
+    feature of a symmetric map (or the place its twin would see it) is in view."""
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    angles = np.linspace(-fov / 2, fov / 2, n_beams)
+    caster = RayCaster.build(grid)
+    a = caster.cast_scan(p, angles, max_range=max_range, mount=mount)
+    b = caster.cast_scan(symmetry(p), angles, max_range=max_range, mount=mount)
+    return np.asarray((np.abs(a - b) > tolerance).sum(axis=1) >= min_beams)
 
 
 def laser_poses(poses: F64, mount: tuple[float, float, float]) -> F64:

@@ -10,11 +10,12 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.maps.draw import office_floor
+from pipeline.errors import BadConfigError
+from pipeline.maps.draw import PRESETS, half_turn, office_floor
 from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.maps.mapserver import load_map_server
 from pipeline.sensors.params import BeamParams
-from pipeline.simulate import sample_beam_readings, simulate_log
+from pipeline.simulate import sample_beam_readings, simulate_log, simulate_scenario, symmetry_breaks
 from pipeline.stages.ingest import ingest
 from pipeline.stages.simulate import OFFICE_MAP
 from pipeline.store import load_ingest
@@ -131,3 +132,185 @@ def test_sensor_fit_needs_a_map_and_poses(tmp_path: Path) -> None:
     ingest(tmp_path / "b.mcap", tmp_path / "run")
     r = runner.invoke(app, ["sensor", "fit", str(tmp_path / "run")])
     assert r.exit_code == 2 and "map.yaml: no such map file" in r.stderr
+
+
+# --- Hard scenarios (issue 11): routes on the symmetric maps, kidnapping, reverse driving ---
+
+LOW_NOISE = (0.05, 0.01, 0.02, 0.01)
+MOTION = ["--set", "motion.alpha1=0.05", "--set", "motion.alpha2=0.01"]
+MOTION += ["--set", "motion.alpha3=0.02", "--set", "motion.alpha4=0.01"]
+
+
+def _passes_in_order(xy: np.ndarray, waypoints: list[tuple[float, float]], within: float) -> list[int]:
+    """The first step after the previous waypoint's at which ``xy`` comes within ``within``."""
+    steps, k = [], 0
+    for w in waypoints:
+        near = np.flatnonzero(np.hypot(*(xy[k:] - w).T) < within)
+        assert near.size, f"waypoint {w} not reached after step {k}"
+        k += int(near[0])
+        steps.append(k)
+    return steps
+
+
+@pytest.mark.parametrize("name", ["corridor", "twin-rooms"])
+def test_preset_route_is_driven_in_order_and_the_feature_comes_late(name: str) -> None:
+    preset = PRESETS[name]
+    g = preset.draw()
+    assert preset.route is not None
+    sim = simulate_scenario(g, np.random.default_rng(0), steps=300, waypoints=preset.route)
+    truth = sim.log.reference.xyt  # type: ignore[union-attr]
+    r, c = world_to_cell(g, truth[:, :2])
+    assert free_mask(g)[r, c].all()
+    route = list(preset.route)
+    steps = _passes_in_order(truth[:, :2], route, 0.3)
+    assert steps == sorted(steps) and steps[-1] > steps[0]
+    assert sim.facts["waypoint_steps"][1:] == sorted(sim.facts["waypoint_steps"][1:])
+    # The half-turn twin of the truth sees the same scans until the feature is in view, late.
+    seen = symmetry_breaks(g, truth, lambda p: half_turn(g, p))
+    first = int(np.argmax(seen))
+    assert seen.any() and first > 150 and not seen[:first].any()
+    assert first <= steps[-1] + 5  # ... and it is the route's end that shows it
+    # On the map without the feature the twin is never told apart.
+    bare = preset.draw(feature=False)
+    assert not symmetry_breaks(bare, truth, lambda p: half_turn(bare, p)).any()
+
+
+def test_a_given_route_on_the_office_and_bad_waypoints() -> None:
+    g = office_floor()
+    route = [(2.0, 6.0), (8.0, 6.6), (8.0, 9.5), (13.5, 6.0)]
+    truth = simulate_log(g, np.random.default_rng(0), steps=350, waypoints=route).reference.xyt  # type: ignore[union-attr]
+    _passes_in_order(truth[:, :2], route, 0.3)
+    # A farthest-point tour from the same seed is another path: the route was used.
+    tour = simulate_log(g, np.random.default_rng(0), steps=300).reference.xyt  # type: ignore[union-attr]
+    assert np.hypot(*(tour[:, :2] - route[1]).T).min() > 0.3 or np.abs(tour[0, :2] - route[0]).max() > 0.5
+    with pytest.raises(BadConfigError, match=r"waypoint 1 .*not in free space"):
+        simulate_log(g, np.random.default_rng(0), steps=10, waypoints=[(2.0, 6.0), (0.02, 0.02)])
+
+
+def test_kidnapping_jumps_the_truth_but_not_the_odometry() -> None:
+    g = office_floor()
+    dt, speed = 0.2, 0.4
+    sim = simulate_scenario(
+        g, np.random.default_rng(3), steps=250, alpha=LOW_NOISE, kidnap_at=150, kidnap_distance=10.0
+    )
+    truth, odom = sim.log.reference.xyt, sim.log.odometry.xyt  # type: ignore[union-attr]
+    step = np.hypot(*np.diff(truth[:, :2], axis=0).T)
+    assert step[150] == pytest.approx(10.0, abs=speed * dt)  # the jump, at step 150 ...
+    assert np.delete(step, 150).max() < speed * dt * 1.01  # ... and only there
+    odo = np.hypot(*np.diff(odom[:, :2], axis=0).T)
+    assert odo.max() < speed * dt * 2  # the odometry goes on as if nothing happened
+    k = sim.facts["kidnap"]
+    assert k["step"] == 150 and k["distance"] == pytest.approx(10.0)
+    np.testing.assert_allclose(k["to"], truth[151], atol=1e-12)
+    r, c = world_to_cell(g, truth[:, :2])
+    assert free_mask(g)[r, c].all()
+    # Without the kidnapping the same seed drives on from where the robot was.
+    plain = simulate_log(g, np.random.default_rng(3), steps=250, alpha=LOW_NOISE).reference.xyt  # type: ignore[union-attr]
+    np.testing.assert_array_equal(plain[:151], truth[:151])
+    assert np.hypot(*(plain[151, :2] - truth[151, :2])) > 9.0
+
+
+def test_kidnapping_from_the_cli_is_in_the_truth_sidecar_and_the_reference(tmp_path: Path) -> None:
+    log = tmp_path / "k.mcap"
+    args = [
+        "simulate",
+        "office",
+        "-o",
+        str(log),
+        "--steps",
+        "120",
+        "--kidnap-at",
+        "80",
+        "--kidnap-distance",
+        "8",
+    ]
+    r = runner.invoke(app, [*args, *MOTION, "--set", "sensor.sigma_hit=0.2"])
+    assert r.exit_code == 0, r.output
+    truth = json.loads((tmp_path / "k.mcap.truth.json").read_text())
+    assert truth["kidnapped_at_step"] == 80 and truth["kidnap"]["first_scan_after"] == 81
+    assert truth["sensor"]["sigma_hit"] == 0.2 and truth["map"] == "office"
+    ingest(log, tmp_path / "run")
+    back = load_ingest(tmp_path / "run")
+    assert back.reference is not None
+    jump = np.hypot(*np.diff(back.reference.xyt[:, :2], axis=0).T)
+    assert int(np.argmax(jump)) == 80 and jump[80] == pytest.approx(8.0, abs=0.1)
+    assert np.hypot(*np.diff(back.odometry.xyt[:, :2], axis=0).T).max() < 0.4 * 0.2 * 2
+    assert (tmp_path / "run" / "map" / "map.yaml").exists()  # the log carries its map
+    np.testing.assert_array_equal(
+        load_map_server(tmp_path / "k.mcap.map.yaml").occupancy, office_floor().occupancy
+    )
+
+
+def test_reverse_driving_backs_out_and_the_ingested_odometry_goes_backwards(tmp_path: Path) -> None:
+    log = tmp_path / "r.bag"
+    r = runner.invoke(
+        app,
+        [
+            "simulate",
+            "twin-rooms",
+            "-o",
+            str(log),
+            "--steps",
+            "150",
+            "--reverse-at",
+            "60:90",
+            *MOTION,
+            "--json",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["reverse_segments"] == [[60, 90]]
+    ingest(log, tmp_path / "run")
+    back = load_ingest(tmp_path / "run")
+    assert back.reference is not None and back.cmd_vel is not None
+
+    def along(p: np.ndarray) -> np.ndarray:  # each step's motion along the heading
+        d = np.diff(p[:, :2], axis=0)
+        return d[:, 0] * np.cos(p[:-1, 2]) + d[:, 1] * np.sin(p[:-1, 2])
+
+    rev = np.zeros(150, dtype=bool)
+    rev[60:90] = True
+    truth, odo = along(back.reference.xyt), along(back.odometry.xyt)
+    assert (truth[rev] < 0).all() and (truth[~rev] > 0).all()
+    assert (back.cmd_vel.v[rev] < 0).all() and (back.cmd_vel.v[~rev] > 0).all()
+    assert (odo[rev] < 0).mean() > 0.95 and (odo[~rev] > 0).mean() > 0.95
+    # The robot backs along the way it came: 30 steps back undo about 30 half-speed steps.
+    xy = back.reference.xyt[:, :2]
+    assert np.hypot(*(xy[90] - xy[60])) > 0.8
+
+
+def test_reverse_flag_and_scenario_errors_exit_2(tmp_path: Path) -> None:
+    r = runner.invoke(
+        app, ["simulate", "office", "-o", str(tmp_path / "a.mcap"), "--steps", "260", "--reverse", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["reverse_segments"] == [[100, 125], [250, 260]]
+    for extra, message in [
+        (["--kidnap-at", "400"], "--kidnap-at 400: expected a step in [0, 299]"),
+        (["--reverse-at", "5"], "--reverse-at 5: expected START:STOP"),
+        (["--waypoint", "1;2"], "--waypoint 1;2: expected X,Y"),
+        (["--kidnap-distance", "0"], "--kidnap-distance 0"),
+    ]:
+        r = runner.invoke(
+            app, ["simulate", "corridor", "-o", str(tmp_path / "b.mcap"), "--steps", "300", *extra]
+        )
+        assert r.exit_code == 2 and message in r.stderr, (extra, r.stderr)
+    r = runner.invoke(app, ["simulate", "corridors", "-o", str(tmp_path / "b.mcap")])
+    assert r.exit_code == 2 and "nor a built-in map (one of office, corridor, twin-rooms)" in r.stderr
+    assert not (tmp_path / "b.mcap").exists() and not (tmp_path / "b.mcap.truth.json").exists()
+
+
+def test_hard_logs_are_written_with_their_truth(tmp_path: Path) -> None:
+    from pipeline.stages.scenarios import write_hard_logs
+
+    rows = write_hard_logs(tmp_path, [4], steps=60)
+    names = [r["name"] for r in rows]
+    assert names == ["corridor", "twin-rooms", "office-kidnap", "office-reverse", "office-noisy"]
+    by = {r["name"]: r for r in rows}
+    assert by["office-kidnap"]["kidnapped_at_step"] == 30
+    assert by["office-noisy"]["sensor"]["sigma_hit"] == 0.2 and by["office-noisy"]["sensor"]["z_rand"] == 0.2
+    assert by["office-reverse"]["reverse_segments"] == [[20, 26]]  # scaled to a short log
+    for r in rows:
+        assert Path(r["file"]).exists() and Path(r["truth"]).exists()
+    assert write_hard_logs(tmp_path, [4], steps=60)[2]["kidnap"] == by["office-kidnap"]["kidnap"]  # kept

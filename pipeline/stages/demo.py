@@ -47,7 +47,7 @@ def run_demo(
     log = out / "office.mcap"
     fresh = out / ".office.new.mcap"
     fresh.unlink(missing_ok=True)
-    simulate(OFFICE_MAP, fresh, seed=seed, steps=steps, overrides=TRUTH)
+    simulate(OFFICE_MAP, fresh, seed=seed, steps=steps, overrides=TRUTH, sidecars=False)
     if log.exists() and sha256_of(log) == sha256_of(fresh):
         fresh.unlink()
     else:

@@ -1,0 +1,96 @@
+"""The hard simulated logs (issue 11): logs on which a filter that is not robust gets lost, each
+with its ``LOG.truth.json`` saying what makes it hard and where (steps). ``bench/scenarios.py``
+writes them; a localization benchmark can call :func:`write_hard_logs` for its seeds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pipeline.simulate import reverse_segments
+from pipeline.stages.simulate import simulate
+
+#: Odometry noise of every hard log: the simulator's own (modest) alphas, not the config's
+#: defaults (0.2 each, nav2's), so that what makes a log hard is the scenario.
+MOTION = ["motion.alpha1=0.05", "motion.alpha2=0.01", "motion.alpha3=0.02", "motion.alpha4=0.01"]
+#: The beam model of the noisy log: 0.2 m range noise and 20 % random readings.
+NOISY = [
+    "sensor.z_hit=0.7",
+    "sensor.z_short=0.05",
+    "sensor.z_max=0.05",
+    "sensor.z_rand=0.2",
+    "sensor.sigma_hit=0.2",
+]
+
+
+def csail_map(csail_log: Path, work: Path) -> Path:
+    """The map built from ``csail.log``'s corrected poses (``ingest --reference-from-laser``,
+    then ``map build --poses reference``) in the run ``work``; built once, then reused."""
+    from pipeline.sources.base import ReadOptions
+    from pipeline.stages.ingest import ingest
+    from pipeline.stages.map import build_into_run
+
+    yaml = work / "map" / "map.yaml"
+    if not yaml.exists():
+        ingest(csail_log, work, options=ReadOptions(reference_from_laser=True))
+        build_into_run(work, poses="reference")
+    return yaml
+
+
+def _describe(name: str, r: dict[str, Any]) -> str:
+    if "kidnap" in r:
+        k = r["kidnap"]
+        return f"kidnapped {k['distance']:.1f} m at step {k['step']} (odometry does not jump)"
+    if "reverse_segments" in r:
+        segs = ", ".join(f"{a}-{b}" for a, b in r["reverse_segments"])
+        return f"drives backwards (v < 0) in steps {segs}"
+    if r.get("feature") is not None:
+        return (
+            f"symmetric; the one feature ({r['feature']}) in view only from step "
+            f"{r['feature_in_view_at_step']} ({r['feature_in_view_steps']} steps in all)"
+        )
+    if name.startswith("office-noisy"):
+        s = r["sensor"]
+        return f"range noise sigma_hit {s['sigma_hit']:g} m, z_rand {s['z_rand']:g}"
+    return "a large real map (built from csail.log's corrected poses), farthest-point route"
+
+
+def write_hard_logs(
+    out_dir: Path,
+    seeds: list[int],
+    *,
+    steps: int = 600,
+    csail_log: Path | None = None,
+    format: str = "mcap",
+) -> list[dict[str, Any]]:
+    """Write every hard log for every seed into ``out_dir`` (``NAME-sSEED.mcap`` + its
+    ``.truth.json`` and, on a built-in map, ``.map.yaml``); existing logs are kept (their
+    truth is read back). Without ``csail_log`` the CSAIL log is left out. Returns one row per
+    log: file, map, steps, what makes it hard, and the simulator's facts."""
+    import json
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    # What --reverse drives (5 s back every 30 s from 20 s), scaled down for short logs.
+    backing = reverse_segments(steps, first=min(100, steps // 3), length=min(25, max(2, steps // 10)))
+    scenarios: list[tuple[str, str | Path, dict[str, Any]]] = [
+        ("corridor", "corridor", {}),
+        ("twin-rooms", "twin-rooms", {}),
+        ("office-kidnap", "office", {"kidnap_at": steps // 2, "kidnap_distance": 10.0}),
+        ("office-reverse", "office", {"reverse_at": backing}),
+        ("office-noisy", "office", {"overrides": NOISY}),
+    ]
+    if csail_log is not None:
+        scenarios.append(("csail", csail_map(csail_log, out_dir / "csail-map"), {}))
+    suffix = {"mcap": ".mcap", "ros1": ".bag", "carmen": ".clf"}.get(format, "")
+    rows = []
+    for seed in seeds:
+        for name, map_spec, options in scenarios:
+            out = out_dir / f"{name}-s{seed}{suffix}"
+            truth = out.with_name(out.name + ".truth.json")
+            if out.exists() and truth.exists():
+                r = json.loads(truth.read_text())
+            else:
+                opts = {**options, "overrides": MOTION + options.get("overrides", [])}
+                r = simulate(map_spec, out, format=format, seed=seed, steps=steps, **opts)
+            rows.append({"file": str(out), "name": name, "hard": _describe(name, r), **r})
+    return rows
