@@ -49,7 +49,8 @@ def build(
     ] = None,
     resolution: Annotated[float | None, typer.Option("--resolution", help="Cell size [m].")] = None,
     clear_range: Annotated[
-        float | None, typer.Option("--clear-range", help="How far beams clear free space [m] (default 5).")
+        float | None,
+        typer.Option("--clear-range", help="How far beams without a return clear free space [m] (default 5)."),
     ] = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the map's size, counts and endpoint agreement.")
@@ -64,13 +65,18 @@ def build(
     mp = effective(user_config(config, set_, {"map.build_poses": poses, "map.resolution": resolution},
                                  names={"map.build_poses": "--poses"}))["map"]
     poses = mp["build_poses"]
-    meta = build_into_run(run, poses=poses, resolution=mp["resolution"], clear_range=clear_range)
+    meta = build_into_run(
+        run, poses=poses, resolution=mp["resolution"], clear_range=clear_range, hit_band=mp["hit_band"]
+    )
+    for warning in meta["warnings"]:
+        typer.echo(f"bayeslog: warning: {warning}", err=True)
     if json_out:
         emit_json(meta)
         return
     c = meta["counts"]
     typer.echo(
-        f"built {c['width']} x {c['height']} cells of {c['resolution']} m from {meta['scans_used']} scans at {poses} poses; "
-        f"{meta['endpoint_agreement']:.1%} of endpoints within 10 cm of an occupied cell -> {run / 'map'}",
+        f"built {c['width']} x {c['height']} cells of {c['resolution']} m from {meta['scans_used']} scans at {poses} poses "
+        f"(hit band {meta['hit_band']:.3g} m); {meta['endpoint_agreement']:.1%} of endpoints within "
+        f"{meta['endpoint_agreement_within_m'] * 100:g} cm of an occupied cell -> {run / 'map'}",
         err=True,
     )

@@ -84,6 +84,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "file": _k("", "a map_server YAML, ROS map or CMU .dat to load (what --map gives)"),
         "build_poses": _k("reference", "poses to build the map from: reference, odometry, or a TUM file"),
         "resolution": _k(0.05, "cell size of a built map [m]", 0.001, 10.0),
+        "hit_band": _k(0.0, "range noise of a built map's hit band [m]; 0: measured from the scans (at least half a cell)",
+                       0.0, 10.0),
     },
     "motion": {
         "model": _k("odometry", "motion model (Probabilistic Robotics ch. 5)", choices=("odometry", "velocity")),

@@ -49,12 +49,27 @@ def run_map(run: Path) -> GridMap:
 
 
 def build_into_run(
-    run: Path, *, poses: str = "reference", resolution: float = 0.05, clear_range: float | None = None
+    run: Path,
+    *,
+    poses: str = "reference",
+    resolution: float = 0.05,
+    clear_range: float | None = None,
+    hit_band: float = 0.0,
 ) -> dict[str, Any]:
-    """``bayeslog map build RUN --poses reference|odometry|TUM``: mapping with known poses."""
+    """``bayeslog map build RUN --poses reference|odometry|TUM``: mapping with known poses.
+
+    ``hit_band`` is the range noise (m) the map allows for; 0: measured from the scans. The
+    meta records the band used, the share of endpoints within AGREEMENT_WITHIN of an occupied
+    cell, and ``warnings`` (for cli/ to show) when that share is under AGREEMENT_WARN."""
     from pipeline.errors import BadConfigError, BadInputError
     from pipeline.geometry import interpolate_poses
-    from pipeline.maps.mapping import build_map, endpoint_agreement
+    from pipeline.maps.mapping import (
+        AGREEMENT_WARN,
+        AGREEMENT_WITHIN,
+        build_map,
+        endpoint_agreement,
+        hit_band_used,
+    )
     from pipeline.store import load_ingest, read_tum
 
     if not resolution > 0:
@@ -77,6 +92,9 @@ def build_into_run(
     ok = np.isfinite(at).all(axis=1)
     if ok.sum() == 0:
         raise BadInputError(run / "ingest", None, f"no scan has a pose from {poses}")
+    if not hit_band >= 0:
+        raise BadConfigError(f"map.hit_band {hit_band}: must be >= 0 m (0: measured from the scans)")
+    band = hit_band_used(s.ranges[ok], hit_band, range_min=s.range_min, range_max=s.range_max, resolution=resolution)
     grid = build_map(
         at[ok],
         s.ranges[ok],
@@ -86,8 +104,18 @@ def build_into_run(
         mount=s.mount,
         resolution=resolution,
         clear_range=clear_range,
+        hit_band=band,
     )
-    agreement = endpoint_agreement(grid, at[ok], s.ranges[ok], s.angles, range_max=s.range_max, mount=s.mount)
+    agreement = endpoint_agreement(
+        grid, at[ok], s.ranges[ok], s.angles, range_max=s.range_max, mount=s.mount, within=AGREEMENT_WITHIN
+    )
+    warnings = []
+    if agreement < AGREEMENT_WARN:
+        warnings.append(
+            f"the map built from {poses} poses explains only {agreement:.0%} of the scans' endpoints "
+            f"(within {AGREEMENT_WITHIN:g} m of an occupied cell; expected >= {AGREEMENT_WARN:.0%}): the poses "
+            f"do not fit the scans, or the range noise is larger than the hit band ({band:.3g} m, map.hit_band)"
+        )
     return write_run_map(
         run,
         grid,
@@ -96,6 +124,10 @@ def build_into_run(
             "poses": poses,
             "scans_used": int(ok.sum()),
             "scans_without_pose": int((~ok).sum()),
+            "hit_band": band,
+            "hit_band_from": "config" if hit_band > 0 else "scans",
             "endpoint_agreement": agreement,
+            "endpoint_agreement_within_m": AGREEMENT_WITHIN,
+            "warnings": warnings,
         },
     )

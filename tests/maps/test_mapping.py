@@ -11,11 +11,97 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.maps.draw import office_floor
 from pipeline.maps.grid import occupied_mask, world_to_cell
-from pipeline.maps.mapping import build_map
+from pipeline.maps.mapping import build_map, range_noise
 from pipeline.maps.raycast import RayCaster
+from pipeline.types import GridMap
 from tests.conftest import dataset
 
 runner = CliRunner()
+
+
+def _state(grid: GridMap, xs: np.ndarray, y: float) -> list[str]:
+    """'occ' (p >= 0.65), 'free' (p < 0.5: free evidence outweighs occupied), '?' or 'unknown'
+    of the cells holding the points (x, y) for x in xs."""
+    r, c = world_to_cell(grid, np.column_stack([xs, np.full(len(xs), y)]))
+    p = grid.occupancy[r, c]
+    return ["unknown" if np.isnan(v) else "occ" if v >= 0.65 else "free" if v < 0.5 else "?" for v in p]
+
+
+def test_one_beam_onto_a_wall_marks_the_band_and_clears_before_it() -> None:
+    # Cells of 0.1 m; the robot at the centre of a cell, one beam along +x returning at 1.0 m:
+    # the endpoint x = 1.05 is the centre of its cell. Band sigma = 0.15 m: the cells whose
+    # centres are within 0.15 m of it (x = 0.95, 1.05, 1.15) are occupied, x = 0.85 and 1.25
+    # are not; free evidence only for cells the beam leaves more than 2 sigma = 0.3 m before
+    # the return (x <= 0.75 from the origin at 0.05: the cells centred 0.05 .. 0.65).
+    # (margin 0.95 m plus the band's two cells puts the grid's cell edges on multiples of 0.1 m.)
+    g = build_map(np.array([[0.05, 0.05, 0.0]]), np.array([[1.0]]), np.array([0.0]),
+                  range_max=8.0, resolution=0.1, hit_band=0.15, margin=0.95)
+    xs = np.round(np.arange(0.05, 1.4, 0.1), 2)
+    got = dict(zip(xs.tolist(), _state(g, xs, 0.05), strict=True))
+    assert [x for x, v in got.items() if v == "occ"] == [0.95, 1.05, 1.15]
+    assert [x for x, v in got.items() if v == "free"] == [0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65]
+    assert got[0.75] == got[0.85] == got[1.25] == "unknown"
+    # the rows beside the beam are untouched
+    assert set(_state(g, xs, 0.15)) == {"unknown"}
+    # A band under half a cell is the endpoint's cell alone, and the beam clears up to it.
+    g = build_map(np.array([[0.05, 0.05, 0.0]]), np.array([[1.0]]), np.array([0.0]),
+                  range_max=8.0, resolution=0.1, hit_band=0.01, margin=0.95)
+    got = dict(zip(xs.tolist(), _state(g, xs, 0.05), strict=True))
+    assert [x for x, v in got.items() if v == "occ"] == [1.05]
+    assert all(got[x] == "free" for x in xs if x < 0.95)
+    # A beam with no return (max range) clears up to clear_range and marks nothing.
+    g = build_map(np.array([[0.05, 0.05, 0.0]]), np.array([[8.0]]), np.array([0.0]),
+                  range_max=8.0, resolution=0.1, hit_band=0.15, clear_range=1.0, margin=0.95)
+    st = _state(g, xs, 0.05)
+    assert "occ" not in st and st[:10] == ["free"] * 10
+
+
+def _grazing_scans() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A wall whose face is the line y = 0.02 (inside the row of cells y in [0, 0.05)):
+    three scans look straight at it from 0.5 m away, one scan looks along it from
+    (0, 0.52), its beams meeting the wall 2.8 to 8 m away at incidences of 10 to 3.6 deg."""
+    face = 0.02
+    poses, rows = [], []
+    steep = np.radians(np.linspace(-135, -45, 361))  # 0.25 deg apart
+    graze = np.radians(np.linspace(-10, -3.6, 361))
+    angles = np.concatenate([steep, graze])
+    for x in (2.0, 4.5, 7.0):
+        poses.append([x, face + 0.5, 0.0])
+        r = 0.5 / np.abs(np.sin(steep))
+        rows.append(np.concatenate([r, np.full(graze.size, np.nan)]))  # NaN: no such beam
+    poses.append([0.0, face + 0.5, 0.0])
+    rows.append(np.concatenate([np.full(steep.size, np.nan), 0.5 / np.abs(np.sin(graze))]))
+    return np.array(poses), np.array(rows), angles
+
+
+def test_grazing_beams_do_not_erase_the_wall_they_run_along() -> None:
+    poses, ranges, angles = _grazing_scans()
+    xs = np.arange(3.0, 7.0, 0.05) + 0.025  # the wall cells that both kinds of scans reach
+    # (margin: the grid's rows are then [0, 0.05), [0.05, 0.1), ...; the face inside the first)
+    g = build_map(poses, ranges, angles, range_max=20.0, resolution=0.05, hit_band=0.01, margin=0.97)
+    st = _state(g, xs, 0.02)
+    assert st.count("occ") == len(xs), st
+    # and the row of cells right in front of it (y in [0.05, 0.1)) is free: the wall stays thin.
+    assert _state(g, xs, 0.07).count("free") == len(xs)
+    # Without the correction for incidence (free evidence stopping 2 sigma before every
+    # endpoint, whatever the angle) the grazing beams clear most of that wall.
+    g = build_map(poses, ranges, angles, range_max=20.0, resolution=0.05, hit_band=0.01, margin=0.97,
+                  max_grazing=1.0)
+    assert _state(g, xs, 0.02).count("occ") < 0.5 * len(xs)
+
+
+def test_range_noise_is_measured_from_neighbouring_beams() -> None:
+    rng = np.random.default_rng(1)
+    angles = np.radians(np.linspace(-60, 60, 241))
+    true = 3.0 / np.cos(angles)  # a flat wall 3 m ahead
+    for sigma in (0.01, 0.05, 0.2):
+        r = true + sigma * rng.standard_normal((200, angles.size))
+        # stray readings (5 %) and max-range gaps do not count
+        stray = rng.random(r.shape) < 0.05
+        r[stray] = rng.uniform(0.1, 3.0, stray.sum())
+        r[rng.random(r.shape) < 0.05] = 30.0
+        got = range_noise(r, range_min=0.0, range_max=30.0)
+        assert abs(got - sigma) < 0.15 * sigma, (sigma, got)
 
 
 def test_rebuilds_a_known_map_from_exact_scans() -> None:
@@ -36,9 +122,53 @@ def test_rebuilds_a_known_map_from_exact_scans() -> None:
     r, c = world_to_cell(built, xy)
     seen = np.isfinite(built.occupancy[r, c])
     assert occ[r, c][seen].mean() > 0.9
-    fr = np.column_stack([(free[:, 1] + 0.5) * 0.1, (free[:, 0] + 0.5) * 0.1])
-    r, c = world_to_cell(built, fr)
-    assert occ[r, c].mean() < 0.01
+    # No free cell away from the walls is occupied. The band (half a cell here, the least) also
+    # marks the cells a beam clips just before its endpoint: some free cells next to a wall
+    # (measured: 9.8 % of all free cells; the endpoint-only mapper had none).
+    from scipy import ndimage
+
+    near_wall = ndimage.binary_dilation(g.occupancy == 1, structure=np.ones((3, 3), bool))
+    for cells, limit in ((free[~near_wall[free[:, 0], free[:, 1]]], 0.001), (free, 0.12)):
+        fr = np.column_stack([(cells[:, 1] + 0.5) * 0.1, (cells[:, 0] + 0.5) * 0.1])
+        r, c = world_to_cell(built, fr)
+        assert occ[r, c].mean() < limit
+
+
+def test_a_noisy_log_gets_a_band_from_its_scans_and_a_warning_when_the_map_cannot_explain_them(
+    tmp_path: Path,
+) -> None:
+    from pipeline.config import parse_set
+    from pipeline.stages.run import run_pipeline
+    from pipeline.stages.simulate import OFFICE_MAP, simulate
+
+    log = tmp_path / "noisy.mcap"
+    simulate(OFFICE_MAP, log, format="mcap", seed=2, steps=120, overrides=["sensor.sigma_hit=0.2"])
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
+    # Defaults: the band is measured from the scans (about 0.2 m) and the map explains them.
+    r = runner.invoke(app, ["map", "build", str(run), "--json"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads(r.stdout)
+    assert 0.15 < meta["hit_band"] < 0.35 and meta["hit_band_from"] == "scans"
+    assert meta["endpoint_agreement"] > 0.85 and meta["warnings"] == []
+    assert "warning" not in r.stderr
+    # A band of 2.5 cm (half a cell) on 0.2 m noise: the map does not explain the scans, and says so.
+    r = runner.invoke(app, ["map", "build", str(run), "--set", "map.hit_band=0.025"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((run / "map" / "meta.json").read_text())
+    assert meta["hit_band"] == 0.025 and meta["endpoint_agreement"] < 0.8
+    assert len(meta["warnings"]) == 1 and "map.hit_band" in meta["warnings"][0]
+    lines = [ln for ln in r.stderr.splitlines() if "warning" in ln]
+    assert len(lines) == 1 and lines[0].startswith("bayeslog: warning: ") and "explains only" in lines[0]
+    # bayeslog run builds the map on its way and passes the warning on (every time it runs).
+    conf = ["map.source=build", "map.hit_band=0.025", "review.enabled=false", "filter.init=reference",
+            "filter.particles=200", "filter.min_particles=100", "sensor.max_beams=30"]
+    summary = run_pipeline(log, tmp_path / "full", user=parse_set(conf))
+    assert len(summary["warnings"]) == 1 and "explains only" in summary["warnings"][0]
+    again = run_pipeline(log, tmp_path / "full", user=parse_set(conf))
+    assert "map" in again["skipped"] and again["warnings"] == summary["warnings"]
+    ok = run_pipeline(log, tmp_path / "full", user=parse_set([c for c in conf if "hit_band" not in c]))
+    assert "map" in ok["ran"] and ok["warnings"] == []
 
 
 def test_csail_building_from_corrected_poses(tmp_path: Path) -> None:
@@ -58,7 +188,17 @@ def test_csail_building_from_corrected_poses(tmp_path: Path) -> None:
     )
     r = runner.invoke(app, ["map", "build", str(tmp_path / "run"), "--poses", "reference", "--json"])
     assert r.exit_code == 0, r.output
-    corrected = json.loads(r.stdout)["endpoint_agreement"]
+    meta = json.loads(r.stdout)
+    corrected = meta["endpoint_agreement"]
+    # Issue 11's targets: >= 95 % of the endpoints within 0.2 m of an occupied cell (measured
+    # 0.961; 0.869 with the endpoint-only mapper), with occupied cells <= 5 % of the known ones
+    # (measured 4.5 %: walls one or two cells thick, not a band smeared over everything).
+    c = meta["counts"]
+    known = c["width"] * c["height"] - c["unknown"]
+    assert meta["endpoint_agreement_within_m"] == 0.2
+    assert corrected >= 0.95, corrected
+    assert c["occupied"] <= 0.05 * known, c["occupied"] / known
+    assert meta["warnings"] == []
     # The same building from the raw odometry of the same robot: the walls smear.
     assert (
         runner.invoke(
@@ -67,9 +207,10 @@ def test_csail_building_from_corrected_poses(tmp_path: Path) -> None:
         == 0
     )
     r = runner.invoke(app, ["map", "build", str(tmp_path / "raw"), "--poses", "odometry", "--json"])
-    raw = json.loads(r.stdout)["endpoint_agreement"]
-    # Measured: 0.815 corrected against 0.33 raw.
-    assert corrected > 0.75 and raw < 0.5
+    raw = json.loads(r.stdout)
+    # and the map stage says so
+    assert raw["endpoint_agreement"] < 0.6 and len(raw["warnings"]) == 1
+    assert "bayeslog: warning: the map built from odometry poses explains only" in r.stderr
     assert (tmp_path / "run" / "map" / "map.pgm").exists()
 
 
@@ -84,4 +225,4 @@ def test_radish_corrected_logs_build_clean_maps(tmp_path: Path) -> None:
             == 0
         )
         r = runner.invoke(app, ["map", "build", str(run), "--json"])
-        assert r.exit_code == 0 and json.loads(r.stdout)["endpoint_agreement"] > 0.85  # measured 0.92 / 0.87
+        assert r.exit_code == 0 and json.loads(r.stdout)["endpoint_agreement"] > 0.85  # within 0.2 m (0.92 / 0.87 within 0.1 m, endpoint-only mapper)
