@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +39,8 @@ F64 = NDArray[np.float64]
 # directions each: 400,000 cells are 580 MB). MIT CSAIL at 5 cm has 326,000.
 GLOBAL_BEAM_MAX_CELLS = 400_000
 
+AUTO_INDEPENDENT_BEAMS = 12.0
+
 
 @dataclass(frozen=True)
 class MclConfig:
@@ -52,7 +55,8 @@ class MclConfig:
     sigma_hit: float = 0.2
     z_hit: float = 0.95
     z_rand: float = 0.05
-    likelihood_scale: float = 1.0  # log-likelihoods are divided by this (beams are not independent)
+    max_dist: float = 2.0  # the field's distance cap (nav2 laser_likelihood_max_dist)
+    independent_beams: float = 0.0  # what a scan counts as, in independent beams; 0: auto (see beam_weight)
     resample_ess: float = 0.5
     resampler: str = "low_variance"
     pf_err: float = 0.05
@@ -68,6 +72,20 @@ class MclConfig:
     measurement: str = "field"  # or "beam": weigh by the beam model (ray casting every particle's beams)
     init_std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))  # a pose start's covariance (std)
     global_headings: int = 72
+    # A global start keeps all its particles until one cluster holds this share of the weight
+    # within this radius: KLD-sampling would otherwise shrink the set after the first scan and
+    # drop the modes a later scan would prefer.
+    cluster_radius: float = 0.5
+    cluster_weight: float = 0.9
+    global_ess: float = 0.5  # until then, scans are tempered so that the ESS stays at least this share
+    # Lost: over ``lost_window`` updates the share of beams the estimate explains (endpoint
+    # within 2 sigma_hit of a wall) falls below ``lost_ratio`` x its running average. Then,
+    # with ``relocalize``, a fresh global start (``global_init``), keeping ``relocalize_keep``
+    # of the weight on the particles tracked so far, in case the drop was only clutter.
+    lost_window: int = 5
+    lost_ratio: float = 0.7
+    relocalize: bool = True
+    relocalize_keep: float = 0.25
     beam: BeamParams | None = None  # measurement = "beam": its mixture (None: the defaults with sigma_hit)
 
     def __post_init__(self) -> None:
@@ -77,9 +95,11 @@ class MclConfig:
                 "need 1 <= min_particles <= max_particles"
             )
         check_alpha(self.alpha, 4)
-        for k in ("sigma_hit", "likelihood_scale", "pf_err", "kld_bin_xy", "kld_bin_theta"):
+        for k in ("sigma_hit", "max_dist", "pf_err", "kld_bin_xy", "kld_bin_theta"):
             if not getattr(self, k) > 0:
                 raise BadConfigError(f"filter.{k} = {getattr(self, k)}: must be > 0")
+        if not self.independent_beams >= 0:
+            raise BadConfigError(f"sensor.independent_beams = {self.independent_beams}: must be >= 0")
         if not 0 < self.pf_z < 1 or not 0 <= self.resample_ess <= 1:
             raise BadConfigError("filter.pf_z must be in (0, 1) and filter.resample_ess in [0, 1]")
         resampler(self.resampler)
@@ -95,6 +115,33 @@ def logsumexp(a: F64) -> float:
     if not math.isfinite(m):
         return m
     return m + math.log(float(np.sum(np.exp(a - m))))
+
+
+def beam_weight(used: int, independent_beams: float = 0.0) -> float:
+    """The exponent on a scan's likelihood: beams are not independent (neighbours see the same
+    wall, an unmapped object or a map error spans many of them), so the product over ``used``
+    beams is taken to the power n_eff / used, the scan counting as n_eff independent readings.
+    ``independent_beams`` = 0: n_eff = AUTO_INDEPENDENT_BEAMS (at most ``used``)."""
+    n_eff = independent_beams if independent_beams > 0 else AUTO_INDEPENDENT_BEAMS
+    return min(1.0, n_eff / max(1, used))
+
+
+def tempering_exponent(prior: F64, ll: F64, min_share: float, *, iterations: int = 30) -> float:
+    """The largest beta in [0, 1] whose incremental weights p^beta keep the conditional ESS
+    (Zhou, Johansen & Aston 2016: N (sum W_i w_i)^2 / sum W_i w_i^2, W the normalised prior
+    weights) at least ``min_share`` x N: how much of a scan a particle set can take in at once
+    (bisection; the conditional ESS falls as beta grows)."""
+
+    def share(beta: float) -> float:
+        return math.exp(2 * logsumexp(prior + beta * ll) - logsumexp(prior + 2 * beta * ll))
+
+    if share(1.0) >= min_share:
+        return 1.0
+    lo, hi = 0.0, 1.0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if share(mid) >= min_share else (lo, mid)
+    return lo
 
 
 def kld_particles(k: int, err: float, z_quantile: float) -> float:
@@ -115,6 +162,9 @@ class Estimate:
     log_likelihood: float
     resampled: bool
     updated: bool
+    agreement: float = float("nan")  # share of beams the estimate explains (updates only)
+    lost: bool = False  # this update found the filter lost
+    relocalized: bool = False  # ... and started a global localization again
 
 
 @dataclass
@@ -133,8 +183,16 @@ class Mcl:
     last_odom: F64 | None = None
     w_slow: float = 0.0
     w_fast: float = 0.0
+    #: Particles kept while no cluster dominates (a global start); 0 once one does.
+    hold: int = 0
+    #: The last update's tempering exponent (1: the scan's whole likelihood).
+    beta: float = 1.0
+    #: Beam agreement of the last updates, and its running average while tracking.
+    recent: list[float] = field(default_factory=list)
+    typical: float = float("nan")
     _free_xy: F64 | None = None
     _caster: object | None = None
+    _beam_table: tuple[Any, ...] | None = None
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
@@ -155,7 +213,9 @@ class Mcl:
         from pipeline.sensors.params import FieldParams
 
         lf = LikelihoodField.build(
-            grid, FieldParams(z_hit=cfg.z_hit, z_rand=cfg.z_rand, sigma_hit=cfg.sigma_hit), z_max=range_max
+            grid,
+            FieldParams(z_hit=cfg.z_hit, z_rand=cfg.z_rand, sigma_hit=cfg.sigma_hit, max_dist=cfg.max_dist),
+            z_max=range_max,
         )
         return cls(grid, cfg, lf, np.asarray(angles, dtype=np.float64), mount, range_min, rng)
 
@@ -178,6 +238,7 @@ class Mcl:
         n = max(self.cfg.global_particles, self.cfg.max_particles)
         self.particles = self.random_poses(n)
         self.logw = np.full(n, -math.log(n))
+        self.hold = n
 
     def init_global_beam(self, ranges: NDArray[np.floating]) -> None:
         """A global start informed by the first scan: the beam model (which, unlike the
@@ -189,18 +250,21 @@ class Mcl:
         from pipeline.sensors.beam import beam_log_likelihood_table, laser_cell_offset
 
         c = self.cfg
-        free = free_mask(self.grid, c.free_threshold)
-        # A large fine map (the TurtleBot's: 1.5 M free cells of 3 cm) would need a range
-        # table of many GB: the table then holds every s-th cell (a lattice), the robot's
-        # candidate cells are those that put the laser on the lattice, and the jitter below
-        # spreads each over its s x s block.
-        stride = max(1, math.ceil(math.sqrt(int(free.sum()) / GLOBAL_BEAM_MAX_CELLS)))
-        cast_from = free
-        if stride > 1:
-            cast_from = np.zeros_like(free)
-            cast_from[::stride, ::stride] = free[::stride, ::stride]
-        lat = np.argwhere(cast_from)
-        table = RangeTable.build(RayCaster.build(self.grid), cast_from, max_range=self.likelihood_field.z_max)
+        if self._beam_table is None:
+            free = free_mask(self.grid, c.free_threshold)
+            # A large fine map (the TurtleBot's: 1.5 M free cells of 3 cm) would need a range
+            # table of many GB: the table then holds every s-th cell (a lattice), the robot's
+            # candidate cells are those that put the laser on the lattice, and the jitter below
+            # spreads each over its s x s block.
+            stride = max(1, math.ceil(math.sqrt(int(free.sum()) / GLOBAL_BEAM_MAX_CELLS)))
+            cast_from = free
+            if stride > 1:
+                cast_from = np.zeros_like(free)
+                cast_from[::stride, ::stride] = free[::stride, ::stride]
+            table = RangeTable.build(RayCaster.build(self.grid), cast_from, max_range=self.likelihood_field.z_max)
+            # kept: a relocalization scores its scan against the same table
+            self._beam_table = (free, stride, np.argwhere(cast_from), table)
+        free, stride, lat, table = self._beam_table
         beams = select_beams(self.angles.shape[0], c.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
         headings = np.linspace(-np.pi, np.pi, c.global_headings, endpoint=False)
@@ -249,8 +313,9 @@ class Mcl:
         # The beam model's scores are the prior weights: the first update then weighs the
         # candidates by both models, and the field alone cannot pull the belief to a place
         # the beam model ruled out.
-        lw = ll[flat][pick]
+        lw = ll[flat][pick] * beam_weight(int(np.sum(np.isfinite(z) & (z < self.likelihood_field.z_max))), c.independent_beams)
         self.logw = lw - logsumexp(lw)
+        self.hold = n
 
     def init_pose(self, pose: F64, std: tuple[float, float, float] | None = None) -> None:
         std = std if std is not None else self.cfg.init_std
@@ -298,12 +363,22 @@ class Mcl:
         t0 = time.perf_counter()
         beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
-        ll = self._measurement(z, self.angles[beams]) / self.cfg.likelihood_scale
         used = max(1, int(np.sum(np.isfinite(z) & (z < self.likelihood_field.z_max))))
+        ll = self._measurement(z, self.angles[beams]) * beam_weight(used, self.cfg.independent_beams)
         prior = self.logw
         logw = prior + ll
         total = logsumexp(logw)
         step_ll = float(total)  # log sum w_i p(z | x_i): the scan's likelihood under the belief
+        self.beta = 1.0
+        if self.hold:
+            # A global start's particles are far apart: a sharp likelihood would hand the whole
+            # set to whichever few fell nearest a good-looking place. Until one cluster
+            # dominates, each scan is tempered (p^beta, beta <= 1) so that the set keeps
+            # ``global_ess`` of its particles; the evidence comes in over several scans while
+            # the motion noise moves the particles, and no mode is decided by one scan.
+            self.beta = tempering_exponent(prior, ll, self.cfg.global_ess)
+            logw = prior + self.beta * ll
+            total = logsumexp(logw)
         self.logw = logw - total
         if self.cfg.recovery_alpha_slow > 0:
             # Augmented MCL on the per-beam likelihood under the prior: a scale that does not underflow.
@@ -316,23 +391,81 @@ class Mcl:
                 w_avg if self.w_fast == 0 else self.w_fast + c.recovery_alpha_fast * (w_avg - self.w_fast)
             )
         ess = float(1.0 / np.exp(logsumexp(2 * self.logw)))
+        if self.hold and self.dominant_share() >= self.cfg.cluster_weight:
+            self.hold = 0
         t1 = time.perf_counter()
         self.timings["measurement"] += t1 - t0
         resampled = False
         if (
             resample_allowed and ess < self.cfg.resample_ess * self.particles.shape[0]
-        ) or self.particles.shape[0] > self.cfg.max_particles:
+        ) or self.particles.shape[0] > max(self.cfg.max_particles, self.hold):
             self._resample()
             resampled = True
         self.timings["resampling"] += time.perf_counter() - t1
-        return self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
+        est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
+        est.agreement = self.agreement(est.pose, z, self.angles[beams])
+        est.lost = self._lost(est.agreement)
+        if est.lost and self.cfg.relocalize:
+            self.relocalize(ranges)
+            est.relocalized = True
+        return est
+
+    def agreement(self, pose: F64, z: F64, angles: F64) -> float:
+        """The share of usable beams whose endpoint at ``pose`` lies within 2 sigma_hit of a
+        wall (the field's hits; NaN when no beam is usable)."""
+        from pipeline.geometry import beam_endpoints
+        from pipeline.maps.grid import world_to_cell
+
+        ok = np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
+        if not ok.any():
+            return float("nan")
+        _, ex, ey = beam_endpoints(pose[None, :], z[None, ok], angles[ok], self.mount)
+        r, c = world_to_cell(self.grid, np.stack([ex[0], ey[0]], axis=-1))
+        d = self.likelihood_field.cell_distance(r, c)
+        return float(np.mean(d <= 2 * self.cfg.sigma_hit))
+
+    def _lost(self, a: float) -> bool:
+        """The reference-free test: the window's mean agreement against the running average
+        of the updates that were tracking (a global localization in progress is not lost)."""
+        if self.hold or not math.isfinite(a):
+            self.recent.clear()
+            return False
+        w = self.cfg.lost_window
+        self.recent.append(a)
+        del self.recent[:-w]
+        if len(self.recent) < w:
+            return False
+        m = float(np.mean(self.recent))
+        if not math.isfinite(self.typical):
+            self.typical = m
+            return False
+        if m < self.cfg.lost_ratio * self.typical:
+            self.recent.clear()
+            return True
+        if m >= 0.9 * self.typical:  # a drop on its way is not the map's usual agreement
+            self.typical += 0.05 * (m - self.typical)
+        return False
+
+    def relocalize(self, ranges: NDArray[np.floating]) -> None:
+        """A fresh global start at this scan, the tracked particles kept with ``relocalize_keep``
+        of the weight (if the filter was right after all, they win the next scans back)."""
+        old, old_w = self.particles, self.logw
+        if self.cfg.global_init == "beam":
+            self.init_global_beam(ranges)
+        else:
+            self.init_global()
+        keep = self.cfg.relocalize_keep
+        if keep > 0:
+            self.particles = np.concatenate([self.particles, old])
+            self.logw = np.concatenate([self.logw + math.log(1 - keep), old_w + math.log(keep)])
+            self.hold = self.particles.shape[0]
 
     def _resample(self) -> None:
         w = np.exp(self.logw)
-        pool = self.cfg.max_particles
+        pool = max(self.cfg.max_particles, self.hold)
         idx = resampler(self.cfg.resampler)(w, pool, self.rng)
         cand = self.particles[self.rng.permutation(idx)]
-        n = self._kld_count(cand)
+        n = self.hold if self.hold else self._kld_count(cand)
         new = cand[:n]
         p_random = 0.0
         if self.cfg.recovery_alpha_slow > 0 and self.w_slow > 0:
@@ -344,6 +477,23 @@ class Mcl:
                 new[k] = self.random_poses(int(k.sum()))
         self.particles = np.ascontiguousarray(new)
         self.logw = np.full(n, -math.log(n))
+
+    def dominant_share(self) -> float:
+        """The weight within ``cluster_radius`` of the heaviest place: the particles are binned
+        in squares of that size, and the share is that of the heaviest square's weighted mean's
+        neighbourhood."""
+        r = self.cfg.cluster_radius
+        p, w = self.particles, np.exp(self.logw)
+        bx = np.floor(p[:, 0] / r).astype(np.int64)
+        by = np.floor(p[:, 1] / r).astype(np.int64)
+        key = (bx - bx.min()) * (int(by.max() - by.min()) + 1) + (by - by.min())
+        uniq, inv = np.unique(key, return_inverse=True)
+        mass = np.bincount(inv, weights=w, minlength=uniq.shape[0])
+        top = inv == int(np.argmax(mass))
+        wt = w[top]
+        cx, cy = float(wt @ p[top, 0]) / wt.sum(), float(wt @ p[top, 1]) / wt.sum()
+        near = np.hypot(p[:, 0] - cx, p[:, 1] - cy) <= r
+        return float(w[near].sum())
 
     def _kld_count(self, cand: F64) -> int:
         """The smallest M (between min and max particles) with M >= the KLD bound of the bins

@@ -119,20 +119,23 @@ class FieldFit:
     n_endpoints: int
 
 
-def fit_likelihood_field(distances: ArrayLike, z_max: float) -> FieldFit:
-    """sigma_hit and z_hit (z_rand = 1 - z_hit) maximising sum log(z_hit N(d; 0, s) + z_rand / z_max)
-    over endpoint-to-obstacle distances d (of the non-max-range beams)."""
+def fit_likelihood_field(distances: ArrayLike, *, max_dist: float = 2.0) -> FieldFit:
+    """sigma_hit and z_hit (z_rand = 1 - z_hit) maximising sum log p(d) of the field's density
+    (:meth:`FieldParams.log_density`, distances capped at ``max_dist``) over endpoint-to-obstacle
+    distances d (of the non-max-range beams)."""
     d_all = np.asarray(distances, dtype=np.float64).reshape(-1)
-    d: F64 = d_all[np.isfinite(d_all)]
+    d: F64 = np.minimum(d_all[~np.isnan(d_all)], max_dist)
     if d.shape[0] < 50:
         raise BadInputError(
             None, None, f"only {d.shape[0]} usable endpoints; the field fit needs at least 50"
         )
 
+    def params(x: F64) -> FieldParams:
+        zh = 1.0 / (1.0 + math.exp(-x[1]))
+        return FieldParams(z_hit=zh, z_rand=1.0 - zh, sigma_hit=math.exp(x[0]), max_dist=max_dist)
+
     def nll(x: F64) -> float:
-        s, zh = math.exp(x[0]), 1.0 / (1.0 + math.exp(-x[1]))
-        p = zh * np.exp(-0.5 * (d / s) ** 2) / (math.sqrt(2 * math.pi) * s) + (1 - zh) / z_max
-        return -float(np.log(p).sum())
+        return -float(np.sum(params(x).log_density(d)))
 
     s0 = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))), 1e-3)
     res = optimize.minimize(
@@ -141,5 +144,4 @@ def fit_likelihood_field(distances: ArrayLike, z_max: float) -> FieldFit:
         method="Nelder-Mead",
         options={"xatol": 1e-7, "fatol": 1e-9, "maxiter": 2000},
     )
-    s, zh = math.exp(res.x[0]), 1.0 / (1.0 + math.exp(-res.x[1]))
-    return FieldFit(FieldParams(z_hit=zh, z_rand=1.0 - zh, sigma_hit=s), -float(res.fun), int(d.shape[0]))
+    return FieldFit(params(res.x), -float(res.fun), int(d.shape[0]))

@@ -1,8 +1,9 @@
-"""The likelihood field (Probabilistic Robotics, table 6.3): a scan endpoint's likelihood is
-z_hit N(d; 0, sigma_hit) + z_rand / z_max, d the distance from the endpoint to the nearest
-occupied cell (scipy's Euclidean distance transform). Max-range beams are skipped; endpoints
-in unknown cells, or farther than ``margin`` outside the map, get ``outside`` (by default the
-z_rand / z_max floor). Within the margin the field goes on: the map's edge is where the
+"""The likelihood field (Probabilistic Robotics, table 6.3): a scan endpoint's likelihood is a
+function of d, the distance from the endpoint to the nearest occupied cell (scipy's Euclidean
+distance transform), by :meth:`FieldParams.log_density` (a hit part around the wall and an
+unexplained part, over d capped at ``max_dist``). Max-range beams are skipped; endpoints in
+unknown cells, or farther than ``margin`` outside the map, get ``outside`` (by default the
+unexplained floor). Within the margin the field goes on: the map's edge is where the
 drawing stops, not a wall, and a reading a little beyond a wall on the edge is as likely as
 one a little beyond any other wall."""
 
@@ -21,6 +22,8 @@ from pipeline.sensors.params import FieldParams
 from pipeline.types import GridMap
 
 F64 = NDArray[np.float64]
+
+LOG_P_MIN = -50.0
 
 
 @dataclass(frozen=True)
@@ -51,11 +54,10 @@ class LikelihoodField:
             d = ndimage.distance_transform_edt(~occ) * grid.resolution
         else:
             d = np.full(occ.shape, np.inf)
-        s = params.sigma_hit
-        p = params.z_hit * np.exp(-0.5 * (d / s) ** 2) / (math.sqrt(2 * math.pi) * s) + params.z_rand / z_max
-        log_p = np.log(p)
-        floor = math.log(params.z_rand / z_max) if params.z_rand > 0 else -50.0
-        out = floor if outside is None else outside
+        # A sharp field with no random part would give -inf far from walls: -50 nats is
+        # already beyond anything a particle set can recover from.
+        log_p = np.maximum(params.log_density(d), LOG_P_MIN)
+        out = max(params.floor, LOG_P_MIN) if outside is None else outside
         unknown = np.pad(~np.isfinite(grid.occupancy), pad, constant_values=False)
         log_p[unknown] = out
         # The outermost ring holds the outside value: endpoints beyond it are clamped onto it,

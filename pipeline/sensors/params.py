@@ -6,6 +6,8 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+import numpy as np
+
 from pipeline.errors import BadConfigError
 
 #: Mixture weights must sum to 1 within this.
@@ -63,11 +65,20 @@ class BeamParams:
 
 @dataclass(frozen=True)
 class FieldParams:
-    """The likelihood field's mixture: z_hit N(d; 0, sigma_hit) + z_rand / z_max."""
+    """The likelihood field's mixture, a density over an endpoint's distance d to the nearest
+    wall, capped at ``max_dist``: z_hit 2 N(d; 0, sigma_hit) (a half-normal: the endpoint is on
+    the wall but for noise) + z_rand / max_dist (unexplained: anywhere within the cap).
+
+    The book writes the random part as z_rand / z_max over the reading's range; that makes an
+    unexplained beam of an 80 m SICK scanner cost ~8 nats against ~6 for an 8 m one, so the
+    same clutter weighs differently by scanner. Over the capped distance (nav2's
+    ``laser_likelihood_max_dist``) the cost of an unexplained beam is bounded by
+    log(1 + z_hit 2 max_dist / (z_rand sqrt(2 pi) sigma_hit)), whatever the scanner."""
 
     z_hit: float = 0.95
     z_rand: float = 0.05
     sigma_hit: float = 0.2
+    max_dist: float = 2.0
 
     def __post_init__(self) -> None:
         if self.z_hit < 0 or self.z_rand < 0 or abs(self.z_hit + self.z_rand - 1.0) > SUM_TOLERANCE:
@@ -76,6 +87,21 @@ class FieldParams:
             )
         if not self.sigma_hit > 0:
             raise BadConfigError(f"sensor field sigma_hit = {self.sigma_hit}: must be > 0")
+        if not self.max_dist > 0:
+            raise BadConfigError(f"sensor field max_dist = {self.max_dist}: must be > 0")
+
+    def log_density(self, d: Any) -> Any:
+        """log p(d) for distances d (m; inf where no wall is near), elementwise."""
+        dc = np.minimum(np.asarray(d, dtype=np.float64), self.max_dist)
+        s = self.sigma_hit
+        hit = self.z_hit * 2.0 * np.exp(-0.5 * (dc / s) ** 2) / (math.sqrt(2 * math.pi) * s)
+        with np.errstate(divide="ignore"):
+            return np.log(hit + self.z_rand / self.max_dist)
+
+    @property
+    def floor(self) -> float:
+        """log p of an unexplained endpoint (beyond the cap, in unknown space, off the map)."""
+        return float(self.log_density(math.inf))
 
     @classmethod
     def from_section(cls, sensor: dict[str, Any]) -> FieldParams:

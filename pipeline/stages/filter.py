@@ -127,7 +127,6 @@ def run_filter(
             / (math.sqrt(2 * math.pi) * cfg.sigma_hit)
             + cfg.z_rand / s.range_max
         )
-        / cfg.likelihood_scale
     )
     bad_run, diverged_at = 0, None
     last_est = None

@@ -93,7 +93,7 @@ def _fit_field(
     use = np.isfinite(z) & (z < z_max)
     _, ex, ey = beam_endpoints(poses, z, angles, mount)
     r, c = world_to_cell(grid, np.stack([ex[use], ey[use]], axis=-1))
-    return fit_likelihood_field(lf.cell_distance(r, c), z_max)
+    return fit_likelihood_field(lf.cell_distance(r, c), max_dist=FieldParams().max_dist)
 
 
 def _result(b: BeamFit, f: FieldFit, poses: str, n_scans: int, n_beams: int) -> dict[str, Any]:

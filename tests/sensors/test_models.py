@@ -73,24 +73,28 @@ def test_likelihood_field_by_hand() -> None:
     occ[10, 15] = 1.0  # one obstacle cell, centre (1.55, 1.05) at 0.1 m cells
     occ[0, 0] = np.nan  # one unknown cell
     g = GridMap(occ, 0.1)
-    fp = FieldParams(z_hit=0.9, z_rand=0.1, sigma_hit=0.2)
+    fp = FieldParams(z_hit=0.9, z_rand=0.1, sigma_hit=0.2, max_dist=2.0)
     lf = LikelihoodField.build(g, fp, z_max=5.0)
+    peak = 0.9 * 2 / (math.sqrt(2 * math.pi) * 0.2)  # the half-normal at d = 0
+    floor = 0.1 / 2.0  # z_rand over the 2 m cap
     # A robot at (1.05, 1.05) facing +x; a beam of 0.5 m ends on the obstacle's centre (d = 0).
     ll = lf.log_likelihood([[1.05, 1.05, 0.0]], [0.5], [0.0])
-    assert ll[0] == pytest.approx(math.log(0.9 / (math.sqrt(2 * math.pi) * 0.2) + 0.1 / 5.0), rel=1e-6)
+    assert ll[0] == pytest.approx(math.log(peak + floor), rel=1e-6)
     # 0.3 m: the endpoint cell (1.35, 1.05) is 2 cells from the obstacle.
     d = 0.2
     ll = lf.log_likelihood([[1.05, 1.05, 0.0]], [0.3], [0.0])
-    assert ll[0] == pytest.approx(
-        math.log(0.9 * math.exp(-0.5 * (d / 0.2) ** 2) / (math.sqrt(2 * math.pi) * 0.2) + 0.02), rel=1e-6
-    )
+    assert ll[0] == pytest.approx(math.log(peak * math.exp(-0.5 * (d / 0.2) ** 2) + floor), rel=1e-6)
     # Max-range and NaN beams are skipped; off the map and unknown cells get the floor.
     assert lf.log_likelihood([[1.05, 1.05, 0.0]], [5.0, np.nan], [0.0, 0.1])[0] == 0.0
-    assert lf.log_likelihood([[1.05, 1.05, 0.0]], [3.0], [0.0])[0] == pytest.approx(math.log(0.1 / 5.0))
-    assert lf.log_likelihood([[0.05, 0.05, 0.0]], [0.001], [0.0])[0] == pytest.approx(math.log(0.1 / 5.0))
+    assert lf.log_likelihood([[1.05, 1.05, 0.0]], [3.0], [0.0])[0] == pytest.approx(math.log(floor))
+    assert lf.log_likelihood([[0.05, 0.05, 0.0]], [0.001], [0.0])[0] == pytest.approx(math.log(floor))
+    # The cost of an unexplained beam is bounded, whatever the scanner's range: log(peak/floor).
+    assert fp.floor == pytest.approx(math.log(floor))
+    far = FieldParams(z_hit=0.9, z_rand=0.1, sigma_hit=0.2, max_dist=2.0).log_density([2.5, 50.0])
+    assert far == pytest.approx([math.log(peak * math.exp(-0.5 * 100) + floor)] * 2)
     # Many poses at once, mount included.
     many = lf.log_likelihood([[1.05, 1.05, 0.0], [0.55, 1.05, 0.0]], [0.5], [0.0], mount=(0.5, 0.0, 0.0))
-    assert many[1] == pytest.approx(math.log(0.9 / (math.sqrt(2 * math.pi) * 0.2) + 0.02), rel=1e-6)
+    assert many[1] == pytest.approx(math.log(peak + floor), rel=1e-6)
 
 
 def test_fast_beam_likelihood_is_the_reference() -> None:

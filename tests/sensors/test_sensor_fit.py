@@ -29,12 +29,15 @@ def test_em_recovers_known_parameters() -> None:
 
 def test_field_fit_recovers_sigma_and_weights() -> None:
     rng = np.random.default_rng(1)
-    n, z_max = 50_000, 8.0
+    n = 50_000
     hit = rng.uniform(size=n) < 0.9
-    # |N(0, s)| distances for hits; for random endpoints a spread of distances up to 2 m.
+    # |N(0, s)| distances for hits, uniform over the 2 m cap for unexplained endpoints: the
+    # field's density exactly, so every parameter comes back. Distances beyond the cap (inf:
+    # no wall near) count as at the cap.
     d = np.where(hit, np.abs(rng.normal(0, 0.1, n)), rng.uniform(0, 2.0, n))
-    fit = fit_likelihood_field(d, z_max)
-    # The field's random term is 1/z_max over range, not over distance: only sigma is exactly
-    # identifiable; z_hit comes out near the hit share.
-    assert fit.params.sigma_hit == pytest.approx(0.1 / math.sqrt(1.0), rel=0.1)
-    assert 0.8 < fit.params.z_hit < 1.0
+    fit = fit_likelihood_field(d, max_dist=2.0)
+    assert fit.params.sigma_hit == pytest.approx(0.1, rel=0.03)
+    assert fit.params.z_hit == pytest.approx(0.9, abs=0.01)
+    assert fit.params.max_dist == 2.0
+    far = fit_likelihood_field(np.r_[d, np.full(1000, np.inf)], max_dist=2.0)
+    assert far.params.z_hit < fit.params.z_hit
