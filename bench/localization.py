@@ -1,0 +1,459 @@
+"""Global localization with the defaults a new user gets (issue 11, item 8), over many filter seeds.
+
+Every log of issue 11's item 1 goes through `run_pipeline` (what `bayeslog run LOG [--map MAP] -o RUN`
+does) with no config but what describes the data: `ingest.reference_from_laser` for the corrected CARMEN
+logs, a map, a reference to evaluate against. Only `filter.seed` changes between seeds. The review
+stage is off (`review.enabled = false`: it does not touch the estimate).
+
+    wean-hall-1/3        robotdata1/3.log on wean.dat; judged against wean-hall-consensus/ (no reference)
+    mit-csail-global     mit-csail.clf (raw odometry) on the map built from csail.log, csail.log's poses
+                         as the reference (`evaluate.reference`, a TUM file written from them)
+    mit-csail-tracking   the same from csail.log's first pose: `filter --init reference --reference
+                         csail.log` carries it to the first scan by odometry; here, as `run` has no
+                         --reference, that pose is given as filter.init = pose, x, y, theta
+    aces, csail-corrected, freiburg-079, intel-corrected (radish-corrected/*.log.gz), intel-gfs
+                         reference_from_laser = true: map and reference from the log's own poses
+    turtlebot4-mac       the ROS 2 bag on mac_1st_floor_final.yaml; no reference: judged by the seeds
+                         agreeing with each other (the largest group within 0.5 m of one another)
+    corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim
+                         the hard simulated logs (pipeline.stages.scenarios.write_hard_logs, simulator
+                         seed 0, written once into OUT/hard-logs); their truth is the reference
+
+Per log: runs right (median position error after the first 30 % of the time < 0.5 m, and < 0.5 m from
+some scan to the end), median scans to converge (the first scan from which the error stays < 0.5 m; on
+the kidnap log, before the kidnapping), median ATE RMSE (RUN/evaluate/metrics.json: ate.rmse), median
+beam agreement (beam_agreement.share), median seconds of the filter stage (filter/meta.json), and on the
+kidnap log the median scans from the kidnap step until the error stays < 0.3 m. A run that fails (a
+pipeline error) is a note in its log's row. Then a line per target of the issue. The table is Markdown.
+
+    python bench/localization.py [--seeds 10] [--logs NAME,...] [--out DIR] [-j 1] [--data DIR] [--csv FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import tempfile
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets"
+RADISH = {
+    "aces": "aces-corrected.log.gz",
+    "csail-corrected": "csail-corrected.log.gz",
+    "freiburg-079": "freiburg-079-corrected.log.gz",
+    "intel-corrected": "intel-corrected.log.gz",
+}
+#: The hard simulated logs: bench name -> write_hard_logs' name.
+HARD = {
+    "corridor": "corridor",
+    "twin-rooms": "twin-rooms",
+    "office-kidnap": "office-kidnap",
+    "office-reverse": "office-reverse",
+    "office-noisy": "office-noisy",
+    "csail-sim": "csail",
+}
+LOGS = (
+    "wean-hall-1", "wean-hall-3", "mit-csail-global", "mit-csail-tracking", *RADISH, "intel-gfs",
+    "turtlebot4-mac", *HARD,
+)
+#: Constant for every run; none of them is filter tuning.
+COMMON = ["review.enabled=false"]
+FROM_LASER = ["ingest.reference_from_laser=true"]
+RIGHT_M = 0.5  # a run is in the right place within this [m]
+RECOVERED_M = 0.3  # back after the kidnapping within this [m]
+SETTLE_SHARE = 0.3  # the first 30 % of the time is left out of the right-place test
+TARGET_SCANS = 50
+
+
+# --- preparing the logs (in the main process, once) -------------------------------------------------
+
+
+def csail_reference(data: Path, out: Path) -> tuple[Path, Path]:
+    """The map built from csail.log (cached in OUT/hard-logs/csail-map, where write_hard_logs keeps it)
+    and csail.log's corrected poses as a TUM file."""
+    from pipeline.stages.scenarios import csail_map
+    from pipeline.store import load_ingest, write_tum
+
+    work = out / "hard-logs" / "csail-map"
+    yaml = csail_map(data / "mit-csail" / "csail.log", work)
+    tum = out / "csail-reference.tum"
+    if not tum.exists():
+        ref = load_ingest(work).reference
+        assert ref is not None
+        write_tum(tum, ref)
+    return yaml, tum
+
+
+def tracking_start(clf: Path, tum: Path, out: Path) -> tuple[float, float, float]:
+    """What `filter --init reference --reference csail.log` starts from: the first corrected pose,
+    carried by odometry from its own time to the raw log's first scan with odometry."""
+    from pipeline.geometry import compose, relative
+    from pipeline.stages.ingest import ingest
+    from pipeline.store import load_ingest, read_tum
+
+    work = out / "cache" / "mit-csail-clf"
+    if not (work / "ingest" / "scans.parquet").exists():
+        ingest(clf, work)
+    s = load_ingest(work).scans
+    assert s is not None
+    ref = read_tum(tum)
+    ok = np.isfinite(s.odom).all(axis=1)
+    first, k = int(np.argmax(ok)), int(np.argmin(np.abs(s.t - ref.t[0])))
+    p0 = np.array([ref.x[0], ref.y[0], ref.theta[0]])
+    if ok[k]:
+        p0 = compose(p0, relative(s.odom[k], s.odom[first]))
+    return float(p0[0]), float(p0[1]), float(p0[2])
+
+
+def specs(names: list[str], data: Path, out: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
+    """One spec per log (log, map, --set items, how it is judged); and the logs that could not be
+    prepared, with why."""
+    failed: dict[str, str] = {}
+    out_specs: list[dict[str, Any]] = []
+
+    def add(name: str, log: Path, *, map_path: Path | None = None, sets: list[str] | None = None,
+            judge: str = "reference", consensus: Path | None = None, kidnap_at: int | None = None) -> None:
+        out_specs.append({
+            "name": name, "log": str(log), "map": str(map_path) if map_path else None, "sets": sets or [],
+            "judge": judge, "consensus": str(consensus) if consensus else None, "kidnap_at": kidnap_at,
+        })
+
+    def guarded(wanted: list[str], make: Any) -> Any:
+        try:
+            return make()
+        except Exception as err:  # a missing or bad input file: a row saying so, not a crash
+            for n in wanted:
+                failed[n] = f"preparing: {type(err).__name__}: {err}"
+            return None
+
+    for n in ("wean-hall-1", "wean-hall-3"):
+        if n in names:
+            k = n[-1]
+            add(n, data / "wean-hall" / f"robotdata{k}.log", map_path=data / "wean-hall" / "wean.dat",
+                judge="consensus", consensus=data / "wean-hall-consensus" / f"robotdata{k}.tum")
+    csail_runs = [n for n in ("mit-csail-global", "mit-csail-tracking") if n in names]
+    if csail_runs:
+        got = guarded(csail_runs, lambda: csail_reference(data, out))
+        if got is not None:
+            yaml, tum = got
+            clf = data / "mit-csail" / "mit-csail.clf"
+            ev = [f"evaluate.reference={tum}"]
+            if "mit-csail-global" in names:
+                add("mit-csail-global", clf, map_path=yaml, sets=ev)
+            if "mit-csail-tracking" in names:
+                start = guarded(["mit-csail-tracking"], lambda: tracking_start(clf, tum, out))
+                if start is not None:
+                    pose = ["filter.init=pose", f"filter.x={start[0]!r}", f"filter.y={start[1]!r}",
+                            f"filter.theta={start[2]!r}"]
+                    add("mit-csail-tracking", clf, map_path=yaml, sets=ev + pose)
+    for n, file in RADISH.items():
+        if n in names:
+            add(n, data / "radish-corrected" / file, sets=FROM_LASER)
+    if "intel-gfs" in names:
+        add("intel-gfs", data / "intel" / "intel.gfs.log", sets=FROM_LASER)
+    if "turtlebot4-mac" in names:
+        tb = data / "turtlebot4-mac"
+        add("turtlebot4-mac", tb / "bags" / "macfirst_floor_take_2",
+            map_path=tb / "maps" / "mac_1st_floor_final.yaml", judge="seeds")
+    hard = [n for n in HARD if n in names]
+    if hard:
+        from pipeline.stages.scenarios import write_hard_logs
+
+        csail_log = data / "mit-csail" / "csail.log"
+        rows = guarded(hard, lambda: write_hard_logs(
+            out / "hard-logs", [0], csail_log=csail_log if "csail-sim" in names else None))
+        by_name = {r["name"]: r for r in rows or []}
+        for n in hard:
+            r = by_name.get(HARD[n])
+            if r is None:
+                failed.setdefault(n, "preparing: write_hard_logs wrote no such log")
+                continue
+            map_file = Path(r["map_file"])
+            add(n, Path(r["file"]), map_path=map_file if map_file.is_file() else None,
+                kidnap_at=r.get("kidnapped_at_step"))
+    return out_specs, failed
+
+
+# --- one run (in a worker process when -j > 1) ------------------------------------------------------
+
+
+def run_one(spec: dict[str, Any], seed: int, run: str) -> dict[str, Any]:
+    """`bayeslog run` of one log at one filter seed; what the table needs from it."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from pipeline.config import user_layers
+    from pipeline.errors import BayeslogError
+    from pipeline.evaluate import scan_rows
+    from pipeline.geometry import interpolate_poses
+    from pipeline.stages.run import run_pipeline
+    from pipeline.store import load_ingest, read_tum
+
+    out: dict[str, Any] = {"name": spec["name"], "seed": seed, "run": run, "error": None}
+    path = Path(run)
+    try:
+        user = user_layers(None, [*COMMON, *spec["sets"], f"filter.seed={seed}"])
+        run_pipeline(Path(spec["log"]), path, user=user, map_path=Path(spec["map"]) if spec["map"] else None)
+    except BayeslogError as err:
+        out["error"] = f"exit {err.exit_code}: {err}"
+        return out
+    except Exception as err:  # never a crash of the bench
+        out["error"] = f"{type(err).__name__}: {err} ({traceback.extract_tb(err.__traceback__)[-1].name})"
+        return out
+    metrics = json.loads((path / "evaluate" / "metrics.json").read_text())
+    fmeta = json.loads((path / "filter" / "meta.json").read_text())
+    out["ate_rmse"] = (metrics.get("ate") or {}).get("rmse")
+    out["beam"] = (metrics.get("beam_agreement") or {}).get("share")
+    out["filter_s"] = fmeta.get("timings", {}).get("total_s")
+    traj = pq.read_table(path / "filter" / "trajectory.parquet")
+    t = traj.column("t").to_numpy().astype(np.float64)
+    xy = np.column_stack([traj.column("x").to_numpy(), traj.column("y").to_numpy()]).astype(np.float64)
+    scans = load_ingest(path).scans
+    rows = None
+    if scans is not None:
+        rows = scan_rows(t, scans.t, np.asarray(np.isfinite(scans.odom).all(axis=1)))
+    out["t"], out["xy"] = t, xy
+    out["scan"] = rows if rows is not None else np.arange(t.shape[0])
+    if spec["judge"] == "reference":
+        errs = pq.read_table(path / "evaluate" / "errors.parquet")
+        out["err"] = errs.column("translation_error").to_numpy().astype(np.float64)
+    elif spec["judge"] == "consensus":
+        c = read_tum(Path(spec["consensus"]))
+        ref, ok = interpolate_poses(c.t, c.xyt, t)
+        err = np.hypot(xy[:, 0] - ref[:, 0], xy[:, 1] - ref[:, 1])
+        out["err"] = np.where(ok, err, np.nan)
+    return out
+
+
+# --- judging ----------------------------------------------------------------------------------------
+
+
+def settled(scan: np.ndarray, err: np.ndarray, bound: float, after: int = -1, upto: int | None = None) -> int | None:
+    """The first scan (> after, <= upto) from which the error stays below ``bound`` to ``upto`` (or the
+    end); None if it is not below it at the last scan with an error."""
+    keep = np.isfinite(err) & (scan > after) & (scan <= (upto if upto is not None else scan.max()))
+    s, e = scan[keep], err[keep]
+    if s.size == 0 or e[-1] >= bound:
+        return None
+    bad = np.flatnonzero(e >= bound)
+    return int(s[bad[-1] + 1]) if bad.size else int(s[0])
+
+
+def late(t: np.ndarray) -> np.ndarray:
+    """The poses after the first SETTLE_SHARE of the time."""
+    return t >= t[0] + SETTLE_SHARE * (t[-1] - t[0])
+
+
+def right_place(t: np.ndarray, scan: np.ndarray, err: np.ndarray) -> bool:
+    e = err[late(t) & np.isfinite(err)]
+    return bool(e.size) and float(np.median(e)) < RIGHT_M and settled(scan, err, RIGHT_M) is not None
+
+
+def judge_by_seeds(ok: list[dict[str, Any]]) -> list[int]:
+    """No reference: the largest group of runs within RIGHT_M of one another's median (late) distance;
+    each run's error is then its distance to the group's per-scan median position. Returns the group."""
+    n = len(ok)
+    d = np.full((n, n), np.inf)
+    for a in range(n):
+        for b in range(n):
+            if ok[a]["xy"].shape == ok[b]["xy"].shape:
+                m = late(ok[a]["t"])
+                d[a, b] = float(np.median(np.hypot(*(ok[a]["xy"][m] - ok[b]["xy"][m]).T)))
+    group = max((list(np.flatnonzero(d[a] < RIGHT_M)) for a in range(n)), key=len, default=[])
+    if group:
+        centre = np.median(np.stack([ok[g]["xy"] for g in group]), axis=0)
+        for r in ok:
+            same = r["xy"].shape == centre.shape
+            r["err"] = np.hypot(*(r["xy"] - centre).T) if same else np.full(r["t"].shape, np.nan)
+    return [int(g) for g in group]
+
+
+def median(values: list[float | None]) -> float | None:
+    v = [x for x in values if x is not None]
+    return float(np.median(v)) if v else None
+
+
+def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> dict[str, Any]:
+    """One row of the table from a log's runs."""
+    ok = [r for r in results if r["error"] is None]
+    notes = [f"seed {r['seed']}: {r['error']}" for r in results if r["error"] is not None]
+    group = judge_by_seeds(ok) if spec["judge"] == "seeds" and ok else []
+    k_at = spec.get("kidnap_at")
+    right, conv, recovery = 0, [], []
+    for i, r in enumerate(ok):
+        err = r.get("err")
+        if err is None:
+            continue
+        good = right_place(r["t"], r["scan"], err)
+        right += int(good and (spec["judge"] != "seeds" or i in group))
+        c = settled(r["scan"], err, RIGHT_M, upto=k_at) if k_at is not None else settled(r["scan"], err, RIGHT_M)
+        conv.append(math.inf if c is None else c)
+        r["converged_at"] = c
+        if k_at is not None:
+            back = settled(r["scan"], err, RECOVERED_M, after=k_at)
+            recovery.append(math.inf if back is None else back - k_at)
+    judged = {"reference": "reference", "consensus": "consensus", "seeds": "seeds agree"}[spec["judge"]]
+    return {
+        "log": spec["name"],
+        "judged_by": judged,
+        "runs": n,
+        "right": right,
+        "scans_to_converge": float(np.median(conv)) if conv else None,
+        "worst_scans": max(conv) if conv else None,
+        "ate_rmse_m": median([r.get("ate_rmse") for r in ok]),
+        "beam_agreement": median([r.get("beam") for r in ok]),
+        "filter_s": median([r.get("filter_s") for r in ok]),
+        "recovery_scans": float(np.median(recovery)) if recovery else None,
+        "notes": "; ".join(notes),
+    }
+
+
+# --- output -----------------------------------------------------------------------------------------
+
+
+def fmt(v: Any, spec: str = ".3f") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and math.isinf(v):
+        return "never"
+    return f"{v:{spec}}"
+
+
+HEADER = ("log", "judged by", "runs right", "scans to converge", "ATE RMSE [m]", "beam agreement",
+          "filter [s]", "kidnap recovery [scans]", "notes")
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "|".join("---" for _ in HEADER) + "|"]
+    for r in rows:
+        cells = (r["log"], r["judged_by"], f"{r['right']}/{r['runs']}", fmt(r["scans_to_converge"], ".0f"),
+                 fmt(r["ate_rmse_m"]), fmt(r["beam_agreement"]), fmt(r["filter_s"], ".1f"),
+                 fmt(r["recovery_scans"], ".0f"), r["notes"].replace("|", "/"))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def targets(rows: list[dict[str, Any]], n: int) -> list[str]:
+    by = {r["log"]: r for r in rows}
+
+    def line(what: str, met: bool | None, figure: str) -> str:
+        return f"- {what}: {'not measured' if met is None else 'met' if met else 'NOT met'} ({figure})"
+
+    out = []
+    short = [f"{r['log']} {r['right']}/{r['runs']}" for r in rows if r["right"] < r["runs"]]
+    out.append(line(f"every log right in {n}/{n} seeds", not short if rows else None,
+                    ", ".join(short) if short else f"all {len(rows)} logs"))
+    worst = [(r["worst_scans"], r["log"]) for r in rows if r["worst_scans"] is not None]
+    unjudged = [r["log"] for r in rows if r["worst_scans"] is None]
+    w = max(worst) if worst else None
+    fig = f"slowest run: {fmt(w[0], '.0f')} scans ({w[1]})" if w else "no run judged"
+    if unjudged:
+        fig += "; no figure for " + ", ".join(unjudged)
+    met = w is not None and w[0] <= TARGET_SCANS and not unjudged
+    out.append(line(f"converged within {TARGET_SCANS} scans in every run", met if rows else None, fig))
+
+    def metric(log: str, key: str, what: str, good: Any) -> None:
+        if log not in by:
+            out.append(line(what, None, f"{log} not run"))
+            return
+        v = by[log][key]
+        out.append(line(what, v is not None and good(v), f"{log}: median {fmt(v)}" if v is not None
+                        else f"{log}: no successful run"))
+
+    metric("mit-csail-tracking", "ate_rmse_m", "MIT CSAIL tracking ATE RMSE <= 0.05 m", lambda v: v <= 0.05)
+    metric("turtlebot4-mac", "beam_agreement", "TurtleBot4 beam agreement >= 0.80", lambda v: v >= 0.80)
+    metric("wean-hall-1", "beam_agreement", "Wean Hall 1 beam agreement >= 0.848", lambda v: v >= 0.848)
+    metric("wean-hall-3", "beam_agreement", "Wean Hall 3 beam agreement >= 0.93", lambda v: v >= 0.93)
+    return out
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    keys = ["log", "judged_by", "runs", "right", "scans_to_converge", "ate_rmse_m", "beam_agreement",
+            "filter_s", "recovery_scans", "notes"]
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: cell(r[k]) for k in keys})
+
+
+def cell(v: Any) -> Any:
+    """A CSV cell: 'never' for a run that did not converge, floats to 4 decimals."""
+    if isinstance(v, float):
+        return "never" if math.isinf(v) else round(v, 4)
+    return v
+
+
+# --- main -------------------------------------------------------------------------------------------
+
+
+def bench(names: list[str], seeds: int, out: Path, data: Path, jobs: int) -> list[dict[str, Any]]:
+    todo, failed = specs(names, data, out)
+    tasks = [(s, seed, str(out / "runs" / s["name"] / f"seed-{seed}")) for s in todo for seed in range(seeds)]
+    results: dict[str, list[dict[str, Any]]] = {s["name"]: [] for s in todo}
+
+    def done(r: dict[str, Any], t0: float) -> None:
+        results[r["name"]].append(r)
+        what = r["error"] or (f"ATE RMSE {fmt(r.get('ate_rmse'))} m, beam agreement {fmt(r.get('beam'))}, "
+                              f"filter {fmt(r.get('filter_s'), '.1f')} s")
+        print(f"  {r['name']} seed {r['seed']}: {what} ({time.perf_counter() - t0:.0f} s in all)", file=sys.stderr)
+
+    t0 = time.perf_counter()
+    if jobs <= 1:
+        for task in tasks:
+            done(run_one(*task), t0)
+    else:
+        # spawn, not fork: numba's thread pool does not survive a fork
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(run_one, *task) for task in tasks]
+            for fut in as_completed(futures):
+                done(fut.result(), t0)
+    rows = []
+    for name in names:
+        if name in failed:
+            rows.append({"log": name, "judged_by": "-", "runs": seeds, "right": 0, "scans_to_converge": None,
+                         "worst_scans": None, "ate_rmse_m": None, "beam_agreement": None, "filter_s": None,
+                         "recovery_scans": None, "notes": failed[name]})
+        else:
+            spec = next(s for s in todo if s["name"] == name)
+            rows.append(summarize(spec, sorted(results[name], key=lambda r: r["seed"]), seeds))
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=10, help="filter seeds 0..N-1 (default 10)")
+    ap.add_argument("--logs", default=",".join(LOGS), help="comma-separated, of: " + ", ".join(LOGS))
+    ap.add_argument("--out", type=Path, default=None, help="run directories (default: a temporary one)")
+    ap.add_argument("--data", type=Path, default=DATA, help=f"the shared datasets (default {DATA})")
+    ap.add_argument("-j", "--jobs", type=int, default=1, help="runs at a time, one process each (default 1)")
+    ap.add_argument("--csv", type=Path, default=None, help="also write the table as CSV")
+    args = ap.parse_args()
+    names = [n.strip() for n in args.logs.split(",") if n.strip()]
+    unknown = [n for n in names if n not in LOGS]
+    if unknown or not names or args.seeds < 1:
+        ap.error(f"--logs: unknown {', '.join(unknown)}; choose from {', '.join(LOGS)}" if unknown
+                 else "--seeds must be >= 1 and --logs must name a log")
+    with tempfile.TemporaryDirectory(prefix="bench-localization-") as tmp:
+        out = args.out or Path(tmp)
+        print(f"{len(names)} logs x {args.seeds} seeds, defaults, runs in {out}", file=sys.stderr)
+        rows = bench(names, args.seeds, out, args.data, args.jobs)
+    print(markdown(rows))
+    print()
+    print("\n".join(targets(rows, args.seeds)))
+    if args.csv:
+        write_csv(args.csv, rows)
+
+
+if __name__ == "__main__":
+    main()
