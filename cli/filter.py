@@ -143,6 +143,10 @@ def filter_run(
     conf = effective(fitted_layer(run, user), user)
     meta = filter_from_config(run, conf, reference=reference, belief_every=belief_every,
                               fail_on_divergence=conf["filter"]["fail_on_divergence"])
+    from pipeline.stages.filter import filter_warnings
+
+    for warning in filter_warnings(meta):
+        typer.echo(f"bayeslog: warning: {warning}", err=True)
     if json_out:
         emit_json(meta)
         return

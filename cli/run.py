@@ -36,7 +36,7 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"{f(m['converged'])} (after {f(m['time_to_converge_s'], ' s', '.1f')}); beam agreement {f(m['beam_agreement'])}"
     )
     if summary["diverged"]:
-        lines.append("  the filter DIVERGED: see RUN/filter/meta.json")
+        lines.append("  the filter LOST TRACK (see the warnings, RUN/filter/meta.json: lost_at_scans)")
     if summary["review"]:
         lines.append(f"  review: rerun {summary['review']}")
     return "\n".join(lines)

@@ -114,6 +114,10 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "field_z_rand": _k(0.05, "likelihood field: weight of random readings", 0.0, _P),
         "field_sigma_hit": _k(0.2, "likelihood field: standard deviation [m] (nav2 sigma_hit)", 0.0, 100.0,
                               lo_open=True),
+        "field_max_dist": _k(2.0, "likelihood field: distances capped here [m]: bounds an unexplained beam's cost "
+                             "(nav2 laser_likelihood_max_dist)", 0.0, 100.0, lo_open=True),
+        "independent_beams": _k(0.0, "the scan counts as this many independent beams (its log-likelihood is "
+                                "scaled by this / beams used); 0: 12", 0.0, 100_000.0),
         "fit": _k(False, "fit the sensor model to the reference poses (when the log has them) for the filter"),
     },
     "filter": {
@@ -125,15 +129,26 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "theta": _k(math.nan, "initial heading [rad] with init = pose"),
         "std_xy": _k(0.25, "a pose start's standard deviation [m]", 0.0, 100.0),
         "std_theta": _k(0.26, "a pose start's standard deviation in heading [rad]", 0.0, 10.0),
-        "global_init": _k("uniform", "global start: uniform, or beam (the beam model's best poses for the first scan)",
-                          choices=("uniform", "beam")),
+        "global_init": _k("beam", "global start (and re-localization): beam (the beam model's best poses for the "
+                          "scan), or uniform", choices=("uniform", "beam")),
         "global_particles": _k(50_000, "particles of a global start, before KLD-sampling shrinks the set", 1, 100_000_000),
         "particles": _k(5000, "most particles (KLD-sampling's upper bound; nav2 max_particles)", 1, 100_000_000),
         "min_particles": _k(500, "fewest particles (nav2 min_particles)", 1, 100_000_000),
         "resampler": _k("low_variance", "resampling scheme",
                         choices=("low_variance", "systematic", "stratified", "multinomial", "residual")),
-        "update_min_d": _k(0.25, "update after this much travel [m] (nav2 update_min_d)", 0.0, 1000.0),
-        "update_min_a": _k(0.2, "... or this much turn [rad] (nav2 update_min_a)", 0.0, 10.0),
+        "update_min_d": _k(0.1, "update after this much travel [m] (nav2 update_min_d; nav2's 0.25 is for "
+                           "a robot's CPU, offline more updates localize sooner)", 0.0, 1000.0),
+        "update_min_a": _k(0.1, "... or this much turn [rad] (nav2 update_min_a)", 0.0, 10.0),
+        "global_ess": _k(0.5, "a global start tempers each scan so that this share of the particles stays "
+                         "effective, until one cluster dominates", 0.0, 1.0, lo_open=True),
+        "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,
+                             lo_open=True),
+        "cluster_weight": _k(0.9, "... that share; then KLD-sampling may shrink the set", 0.0, 1.0, lo_open=True),
+        "lost_window": _k(5, "lost: the mean beam agreement of this many updates ...", 1, 10_000),
+        "lost_ratio": _k(0.7, "... falls below this share of its running average", 0.0, 1.0),
+        "relocalize": _k(True, "when lost, start a global localization again (global_init)"),
+        "relocalize_keep": _k(0.25, "... keeping this share of the weight on the particles tracked so far",
+                              0.0, 1.0),
         "recovery_alpha_slow": _k(0.0, "augmented MCL: slow average's rate; 0: off", 0.0, 1.0),
         "recovery_alpha_fast": _k(0.0, "augmented MCL: fast average's rate; 0: off", 0.0, 1.0),
         "resolution": _k(0.2, "histogram: cell size [m]", 0.001, 100.0),

@@ -165,14 +165,21 @@ def convergence(t: F64, errors: F64, heading: F64, *, max_error: float = 0.3, ma
     }
 
 
+def singular_covariances(cov: F64, *, max_condition: float = 1e10) -> NDArray[np.bool_]:
+    """Which 3 x 3 covariances (N, 3, 3) are singular: not positive definite, or a condition
+    number above ``max_condition``."""
+    c = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    ev = np.linalg.eigvalsh(c)
+    return ~((ev[:, 0] > 0) & (ev[:, 2] <= max_condition * ev[:, 0]))
+
+
 def nees_values(est: F64, ref: F64, cov: F64, *, max_condition: float = 1e10) -> tuple[F64, int]:
     """Normalised estimation error squared e^T P^-1 e per pose, and how many poses were left out
     because P was singular (condition number above ``max_condition``): a particle set collapsed
     onto a few distinct particles has a rank-deficient covariance, whose NEES says nothing."""
     e = np.column_stack([est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1], wrap_angle(est[:, 2] - ref[:, 2])])
     c = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    ev = np.linalg.eigvalsh(c)
-    ok = (ev[:, 0] > 0) & (ev[:, 2] <= max_condition * ev[:, 0])
+    ok = ~singular_covariances(c, max_condition=max_condition)
     vals = np.einsum("ni,ni->n", e[ok], np.linalg.solve(c[ok], e[ok][:, :, None])[:, :, 0]) if ok.any() else np.empty(0)
     return vals, int((~ok).sum())
 

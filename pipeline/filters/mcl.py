@@ -41,6 +41,10 @@ GLOBAL_BEAM_MAX_CELLS = 400_000
 
 AUTO_INDEPENDENT_BEAMS = 12.0
 
+#: Lost, whatever the running average: fewer beams than this share fit (a pose 10 m off on the
+#: office map still explains 0.35-0.6 of them within 2 sigma; a wrong map about 0.05).
+LOST_AGREEMENT = 0.25
+
 
 @dataclass(frozen=True)
 class MclConfig:
@@ -65,10 +69,10 @@ class MclConfig:
     kld_bin_theta: float = math.radians(10)
     recovery_alpha_slow: float = 0.0
     recovery_alpha_fast: float = 0.0
-    update_min_d: float = 0.25
-    update_min_a: float = 0.2
+    update_min_d: float = 0.1
+    update_min_a: float = 0.1
     free_threshold: float = 0.15  # cells at most this likely occupied count as free space
-    global_init: str = "uniform"  # or "beam": start from the poses the beam model likes for the first scan
+    global_init: str = "beam"  # or "uniform": start from the poses the beam model likes for the first scan
     measurement: str = "field"  # or "beam": weigh by the beam model (ray casting every particle's beams)
     init_std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))  # a pose start's covariance (std)
     global_headings: int = 72
@@ -436,6 +440,9 @@ class Mcl:
         if len(self.recent) < w:
             return False
         m = float(np.mean(self.recent))
+        if m < LOST_AGREEMENT:  # whatever it was before: hardly a beam fits
+            self.recent.clear()
+            return True
         if not math.isfinite(self.typical):
             self.typical = m
             return False

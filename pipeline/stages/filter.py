@@ -19,14 +19,6 @@ from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_t
 from pipeline.types import Poses
 
 INITS = ("global", "pose", "reference")
-#: Diverged: for this many updates in a row, the scan's mean per-beam log-likelihood stays below
-#: that of an endpoint DIVERGED_DISTANCE from the nearest wall, but at least two sigma_hit
-#: (measured on a simulated log: about +0.1 per beam on the right map, -2.9 on a wrong one; the
-#: threshold at sigma 0.2 m is -1.35). A sharp field (sigma 0.05) on real scans with unmapped
-#: objects would trip a two-sigma threshold on a filter that tracks well.
-DIVERGED_SIGMAS = 2.0
-DIVERGED_DISTANCE = 0.4
-DIVERGED_UPDATES = 20
 
 
 def _start_pose(
@@ -120,15 +112,9 @@ def run_filter(
         mcl.init_pose(start)
     rows: list[list[float]] = []
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
-    floor = (
-        math.log(
-            cfg.z_hit
-            * math.exp(-0.5 * max(DIVERGED_SIGMAS, DIVERGED_DISTANCE / cfg.sigma_hit) ** 2)
-            / (math.sqrt(2 * math.pi) * cfg.sigma_hit)
-            + cfg.z_rand / s.range_max
-        )
-    )
-    bad_run, diverged_at = 0, None
+    lost_at: list[int] = []
+    relocalized_at: list[int] = []
+    agreement: list[float] = []
     last_est = None
     t_filter = time.perf_counter()
     for i in np.flatnonzero(ok):
@@ -138,11 +124,12 @@ def run_filter(
             pose_i = compose(last_est[0], relative(last_est[1], s.odom[i]))
         else:
             last_est = (est.pose, s.odom[i])
-        if est.updated and math.isfinite(est.log_likelihood):
-            per_beam = est.log_likelihood / max(1, min(cfg.max_beams, s.n_beams))
-            bad_run = bad_run + 1 if per_beam < floor else 0
-            if bad_run >= DIVERGED_UPDATES and diverged_at is None:
-                diverged_at = int(i)
+        if est.updated:
+            agreement.append(est.agreement)
+        if est.lost:
+            lost_at.append(int(i))
+        if est.relocalized:
+            relocalized_at.append(int(i))
         rows.append(
             [
                 float(s.t[i]),
@@ -182,8 +169,13 @@ def run_filter(
             "resamples": int(cols["resampled"].sum()),
             "scans_without_odometry": int((~ok).sum()),
         },
-        "diverged": diverged_at is not None,
-        "diverged_at_scan": diverged_at,
+        # Lost: the reference-free test fired (the filter re-localized unless told not to).
+        "diverged": bool(lost_at),
+        "diverged_at_scan": lost_at[0] if lost_at else None,
+        "lost_at_scans": lost_at,
+        "relocalized_at_scans": relocalized_at,
+        "agreement": _agreement_summary(agreement),
+        "collapse": collapse_summary(cols["ess"], cols["n_particles"], a[:, 4:13].reshape(-1, 3, 3), cols["updated"]),
         "timings": {
             "phases_s": dict(mcl.timings),
             "filter_s": t_done - t_filter,
@@ -202,9 +194,60 @@ def run_filter(
             {"step": step, "x": pp[:, 0], "y": pp[:, 1], "theta": pp[:, 2], "weight": ww},
         )
         write_json(folder / "meta.json", meta)
-    if fail_on_divergence and diverged_at is not None:
-        raise DivergedError(f"{run / 'filter'}: the filter diverged at scan {diverged_at} (outputs written)")
+    if fail_on_divergence and lost_at:
+        raise DivergedError(
+            f"{run / 'filter'}: the filter lost track at scan {lost_at[0]}"
+            f"{f' (and {len(lost_at) - 1} more times)' if len(lost_at) > 1 else ''} (outputs written)"
+        )
     return meta
+
+
+#: A particle set has collapsed when its ESS is below this share of its particles (or 2).
+COLLAPSED_ESS = 0.01
+
+
+def collapse_summary(ess: np.ndarray, n: np.ndarray, cov: np.ndarray, updated: np.ndarray) -> dict[str, Any]:
+    """How often the particle set collapsed: updates whose ESS fell below COLLAPSED_ESS of the
+    particles, and poses whose covariance is singular (a set of copies of one particle)."""
+    from pipeline.evaluate import singular_covariances
+
+    u = np.asarray(updated, dtype=bool)
+    low = (ess < np.maximum(2.0, COLLAPSED_ESS * n)) & u
+    return {
+        "updates": int(u.sum()),
+        "low_ess_updates": int(low.sum()),
+        "min_ess": float(np.min(ess[u])) if u.any() else None,
+        "singular_covariances": int(singular_covariances(cov).sum()),
+    }
+
+
+def filter_warnings(meta: dict[str, Any]) -> list[str]:
+    """What a user must hear about a filter run: where it lost track, and particle collapse."""
+    out = []
+    lost = meta.get("lost_at_scans") or []
+    if lost:
+        again = meta.get("relocalized_at_scans") or []
+        out.append(
+            f"filter: lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))}"
+            f"{' ...' if len(lost) > 5 else ''}"
+            + (f"; re-localized {len(again)} time{'s' if len(again) > 1 else ''}" if again else "; not re-localized")
+        )
+    col = meta.get("collapse") or {}
+    if col.get("low_ess_updates"):
+        out.append(
+            f"filter: the particle set collapsed in {col['low_ess_updates']} of {col['updates']} updates "
+            f"(ESS below {COLLAPSED_ESS:.0%} of the particles; min {col['min_ess']:.1f}); "
+            f"{col['singular_covariances']} poses have a singular covariance"
+        )
+    return out
+
+
+def _agreement_summary(a: list[float]) -> dict[str, Any]:
+    v = np.asarray(a, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": None, "min": None}
+    return {"median": float(np.median(v)), "min": float(np.min(v))}
 
 
 def position_errors(run: Path) -> np.ndarray:
@@ -361,6 +404,15 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         update_min_a=fi["update_min_a"],
         recovery_alpha_slow=fi["recovery_alpha_slow"],
         recovery_alpha_fast=fi["recovery_alpha_fast"],
+        max_dist=se["field_max_dist"],
+        independent_beams=se["independent_beams"],
+        global_ess=fi["global_ess"],
+        cluster_radius=fi["cluster_radius"],
+        cluster_weight=fi["cluster_weight"],
+        lost_window=fi["lost_window"],
+        lost_ratio=fi["lost_ratio"],
+        relocalize=fi["relocalize"],
+        relocalize_keep=fi["relocalize_keep"],
     )
 
 

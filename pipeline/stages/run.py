@@ -142,7 +142,7 @@ def run_pipeline(
     output written, when the filter diverged and ``filter.fail_on_divergence`` is set.
     """
     from pipeline.stages.evaluate import evaluate_run
-    from pipeline.stages.filter import filter_from_config, mcl_config
+    from pipeline.stages.filter import filter_from_config, filter_warnings, mcl_config
     from pipeline.stages.ingest import ingest, read_options
     from pipeline.stages.map import build_into_run, load_into_run
     from pipeline.stages.motion import fit_motion, fit_result, motion_pairs_from_run, sample_motion, write_fit
@@ -310,6 +310,7 @@ def run_pipeline(
     do("filter", filter_record, filter_inputs,
        [run / "filter" / "trajectory.parquet", run / "filter" / "trajectory.tum"], _filter)
     filter_meta = json.loads((run / "filter" / "meta.json").read_text())
+    warnings += filter_warnings(filter_meta)
 
     # evaluate
     ev = conf["evaluate"]

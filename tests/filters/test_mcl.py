@@ -225,7 +225,7 @@ def test_divergence_is_reported_and_can_fail_the_run(tmp_path: Path) -> None:
     r = runner.invoke(app, [*args, "--json"])
     assert r.exit_code == 0 and json.loads(r.stdout)["diverged"] is True
     r = runner.invoke(app, [*args, "--fail-on-divergence"])
-    assert r.exit_code == 1 and "diverged at scan" in r.stderr
+    assert r.exit_code == 1 and "lost track at scan" in r.stderr
     assert (tmp_path / "run" / "filter" / "trajectory.parquet").exists()
 
 
