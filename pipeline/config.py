@@ -145,7 +145,7 @@ SECTIONS: dict[str, dict[str, Key]] = {
                              lo_open=True),
         "cluster_weight": _k(0.9, "... that share; then KLD-sampling may shrink the set", 0.0, 1.0, lo_open=True),
         "lost_window": _k(5, "lost: the mean beam agreement of this many updates ...", 1, 10_000),
-        "lost_ratio": _k(0.7, "... falls below this share of its running average", 0.0, 1.0),
+        "lost_ratio": _k(0.8, "... falls below this share of its running average", 0.0, 1.0),
         "relocalize": _k(True, "when lost, start a global localization again (global_init)"),
         "relocalize_keep": _k(0.25, "... keeping this share of the weight on the particles tracked so far",
                               0.0, 1.0),

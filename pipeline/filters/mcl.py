@@ -87,7 +87,7 @@ class MclConfig:
     # with ``relocalize``, a fresh global start (``global_init``), keeping ``relocalize_keep``
     # of the weight on the particles tracked so far, in case the drop was only clutter.
     lost_window: int = 5
-    lost_ratio: float = 0.7
+    lost_ratio: float = 0.8
     relocalize: bool = True
     relocalize_keep: float = 0.25
     beam: BeamParams | None = None  # measurement = "beam": its mixture (None: the defaults with sigma_hit)

@@ -1,0 +1,93 @@
+"""Issue 11's filter for logs nobody tuned: tempering, the beams' weight, cluster dominance,
+the lost test and re-localization after a kidnapping, collapse reports."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent
+from pipeline.maps.mapserver import load_map
+from pipeline.simulate import simulate_scenario
+from pipeline.stages.convert import write_log
+from pipeline.stages.filter import collapse_summary, position_errors
+from pipeline.stages.ingest import ingest
+from pipeline.stages.simulate import OFFICE_MAP
+
+runner = CliRunner()
+
+
+def test_tempering_exponent_by_hand() -> None:
+    # Two particles of equal prior weight, log-likelihoods 0 and -10: with q = exp(-10 beta)
+    # the conditional ESS share is (1 + q)^2 / (2 (1 + q^2)); 0.75 at q = 2 - sqrt(3).
+    prior = np.log([0.5, 0.5])
+    beta = tempering_exponent(prior, np.array([0.0, -10.0]), 0.75)
+    assert beta == pytest.approx(-math.log(2 - math.sqrt(3)) / 10, rel=1e-6)
+    # A flat likelihood takes nothing away: the whole scan goes in.
+    assert tempering_exponent(prior, np.array([-3.0, -3.0]), 0.99) == 1.0
+    # The prior's own unevenness is not the scan's fault: uneven prior, flat scan.
+    assert tempering_exponent(np.log([0.99, 0.01]), np.array([1.0, 1.0]), 0.9) == 1.0
+
+
+def test_beam_weight() -> None:
+    assert beam_weight(60) == pytest.approx(12 / 60)
+    assert beam_weight(6) == 1.0  # never more than the beams there are
+    assert beam_weight(60, 30) == pytest.approx(0.5)
+    assert beam_weight(0) == 1.0
+
+
+def _engine(n: int = 4) -> Mcl:
+    grid = load_map(OFFICE_MAP)
+    return Mcl.build(grid, MclConfig(), angles=np.zeros(1), range_max=8.0, rng=np.random.default_rng(0))
+
+
+def test_dominant_share() -> None:
+    m = _engine()
+    m.particles = np.array([[2.0, 2.0, 0.0]] * 50 + [[12.0, 2.0, 0.0]] * 50) + np.r_[np.zeros((99, 3)), [[0.3, 0, 0]]]
+    m.logw = np.log(np.full(100, 0.01))
+    assert m.dominant_share() == pytest.approx(0.5, abs=0.011)
+    w = np.r_[np.full(50, 0.95 / 50), np.full(50, 0.05 / 50)]
+    m.logw = np.log(w)
+    assert m.dominant_share() == pytest.approx(0.95)
+
+
+def test_collapse_summary() -> None:
+    cov = np.stack([np.eye(3) * 0.01, np.zeros((3, 3)), np.eye(3) * 0.01])
+    s = collapse_summary(np.array([400.0, 1.0, 3.0]), np.array([500, 500, 500]), cov, np.array([True, True, False]))
+    assert s == {"updates": 2, "low_ess_updates": 1, "min_ess": 1.0, "singular_covariances": 1}
+
+
+@pytest.fixture(scope="module", params=[0, 1])
+def kidnapped(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    tmp = tmp_path_factory.mktemp(f"kidnap{request.param}")
+    sim = simulate_scenario(
+        load_map(OFFICE_MAP), np.random.default_rng(request.param), steps=300, kidnap_at=150
+    )
+    write_log(sim.log, tmp / "k.mcap", "mcap")
+    ingest(tmp / "k.mcap", tmp / "run")
+    return tmp / "run", 150
+
+
+def test_a_kidnapped_robot_is_found_again_within_30_scans(kidnapped: tuple[Path, int]) -> None:
+    run, k = kidnapped
+    r = runner.invoke(app, ["filter", str(run), "--init", "reference", "--json", "--seed", "1"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads(r.stdout)
+    # the reference-free test fires soon after the jump, and only then
+    assert meta["diverged"] is True and k < meta["lost_at_scans"][0] <= k + 15
+    assert meta["relocalized_at_scans"][0] == meta["lost_at_scans"][0]
+    e = position_errors(run)
+    assert np.all(e[:k] < 0.3)  # tracking before
+    assert np.all(e[k + 30 :] < 0.3), f"not back within 0.3 m 30 scans after the kidnapping: {np.nanmax(e[k + 30:]):.2f} m"
+    assert "lost track at scan" in r.stderr
+    # told not to re-localize, it stays lost and says so
+    r = runner.invoke(app, ["filter", str(run), "--init", "reference", "--json", "--set", "filter.relocalize=false"])
+    meta = json.loads(r.stdout)
+    assert meta["diverged"] is True and meta["relocalized_at_scans"] == []
+    assert np.nanmedian(position_errors(run)[k + 30 :]) > 3.0
