@@ -38,7 +38,7 @@ def list_datasets(
     datasets = load_manifest()
     if names:
         for d in datasets:
-            if d.config:
+            if d.config or d.map or d.ingest:
                 typer.echo(d.name)
         return
     if json_out:

@@ -367,7 +367,8 @@ def run_pipeline(
         "warnings": warnings,
     }
     if summary["diverged"] and conf["filter"]["fail_on_divergence"]:
-        raise DivergedError(f"{run / 'filter'}: the filter diverged (every output written)")
+        lost = filter_warnings(filter_meta)[0].removeprefix("filter: ")
+        raise DivergedError(f"{run / 'filter'}: the filter {lost} (every output written)")
     return summary
 
 

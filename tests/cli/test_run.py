@@ -175,15 +175,19 @@ def test_set_values_are_read_as_toml_and_checked() -> None:
 
 
 def test_diverging_with_fail_on_divergence_exits_1_after_writing_everything(tmp_path: Path) -> None:
-    log = _log(tmp_path, "mcap", steps=60)
-    # A pose start in the wrong room, held tight: the scans cannot be explained.
-    args = ["run", str(log), "-o", str(tmp_path / "run"), "--map", str(OFFICE_MAP), "--set", "filter.init=pose",
-            "--set", "filter.x=2.0", "--set", "filter.y=2.0", "--set", "filter.theta=0.0",
-            "--set", "filter.std_xy=0.01", "--set", "filter.std_theta=0.01", "--set", "filter.update_min_d=0.0",
-            "--set", "filter.fail_on_divergence=true", "--set", "review.enabled=false"]
+    # The robot is carried 10 m mid-log; told not to re-localize, the filter stays lost.
+    log = tmp_path / "k.mcap"
+    r = runner.invoke(app, ["simulate", "office", "-o", str(log), "--steps", "160", "--seed", "3",
+                            "--kidnap-at", "80"])
+    assert r.exit_code == 0, r.output
+    args = ["run", str(log), "-o", str(tmp_path / "run"), "--map", str(OFFICE_MAP), "--set", "filter.init=reference",
+            "--set", "filter.relocalize=false", "--set", "filter.fail_on_divergence=true",
+            "--set", "review.enabled=false"]
     r = runner.invoke(app, args)
     assert r.exit_code == 1, r.output
-    assert "diverged" in r.stderr
+    assert "the filter lost track at scan" in r.stderr and "not re-localized" in r.stderr
+    meta = json.loads((tmp_path / "run" / "filter" / "meta.json").read_text())
+    assert 80 < meta["lost_at_scans"][0] <= 95 and meta["relocalized_at_scans"] == []
     assert (tmp_path / "run" / "evaluate" / "metrics.json").exists()
 
 

@@ -112,6 +112,10 @@ def test_the_real_manifest_names_its_runnable_datasets() -> None:
     r = subprocess.run([str(BAYESLOG), "datasets", "list", "--names"], capture_output=True, text=True,
                        env={k: v for k, v in os.environ.items() if k != "BAYESLOG_MANIFEST"})
     assert r.returncode == 0
-    assert r.stdout.split() == ["mit-csail-corrected", "intel-gfs", "wean-hall-1", "wean-hall-3", "turtlebot4-mac"]
+    assert r.stdout.split() == ["mit-csail-corrected", "intel-gfs", "aces-corrected", "csail-corrected",
+                                "freiburg-079-corrected", "intel-corrected", "wean-hall-1", "wean-hall-3",
+                                "turtlebot4-mac"]
+    # what describes the data (its map), never tuning: the defaults are for logs nobody tuned
     r = subprocess.run([str(BAYESLOG), "datasets", "config", "wean-hall-1"], capture_output=True, text=True)
-    assert r.returncode == 0 and 'global_init = "beam"' in r.stdout and "wean.dat" in r.stdout
+    assert r.returncode == 0 and "wean.dat" in r.stdout
+    assert "[filter]" not in r.stdout and "[sensor]" not in r.stdout and "[motion]" not in r.stdout
