@@ -164,7 +164,8 @@ def test_a_noisy_log_gets_a_band_from_its_scans_and_a_warning_when_the_map_canno
     conf = ["map.source=build", "map.hit_band=0.025", "review.enabled=false", "filter.init=reference",
             "filter.particles=200", "filter.min_particles=100", "sensor.max_beams=30"]
     summary = run_pipeline(log, tmp_path / "full", user=parse_set(conf))
-    assert len(summary["warnings"]) == 1 and "explains only" in summary["warnings"][0]
+    # (the filter's own warnings, on this map that explains little, come after the map's)
+    assert sum("explains only" in w for w in summary["warnings"]) == 1 and "explains only" in summary["warnings"][0]
     again = run_pipeline(log, tmp_path / "full", user=parse_set(conf))
     assert "map" in again["skipped"] and again["warnings"] == summary["warnings"]
     ok = run_pipeline(log, tmp_path / "full", user=parse_set([c for c in conf if "hit_band" not in c]))
