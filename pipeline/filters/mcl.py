@@ -317,7 +317,7 @@ class Mcl:
         # The beam model's scores are the prior weights: the first update then weighs the
         # candidates by both models, and the field alone cannot pull the belief to a place
         # the beam model ruled out.
-        lw = ll[flat][pick] * beam_weight(int(np.sum(np.isfinite(z) & (z < self.likelihood_field.z_max))), c.independent_beams)
+        lw = ll[flat][pick] * beam_weight(int(self._usable(z).sum()), c.independent_beams)
         self.logw = lw - logsumexp(lw)
         self.hold = n
 
@@ -367,7 +367,7 @@ class Mcl:
         t0 = time.perf_counter()
         beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
-        used = max(1, int(np.sum(np.isfinite(z) & (z < self.likelihood_field.z_max))))
+        used = max(1, int(self._usable(z).sum()))
         ll = self._measurement(z, self.angles[beams]) * beam_weight(used, self.cfg.independent_beams)
         prior = self.logw
         logw = prior + ll
@@ -414,13 +414,17 @@ class Mcl:
             est.relocalized = True
         return est
 
+    def _usable(self, z: F64) -> NDArray[np.bool_]:
+        """The readings a sensor model scores: finite, below the maximum range, above the minimum."""
+        return np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
+
     def agreement(self, pose: F64, z: F64, angles: F64) -> float:
         """The share of usable beams whose endpoint at ``pose`` lies within 2 sigma_hit of a
         wall (the field's hits; NaN when no beam is usable)."""
         from pipeline.geometry import beam_endpoints
         from pipeline.maps.grid import world_to_cell
 
-        ok = np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
+        ok = self._usable(z)
         if not ok.any():
             return float("nan")
         _, ex, ey = beam_endpoints(pose[None, :], z[None, ok], angles[ok], self.mount)

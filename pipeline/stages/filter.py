@@ -195,10 +195,7 @@ def run_filter(
         )
         write_json(folder / "meta.json", meta)
     if fail_on_divergence and lost_at:
-        raise DivergedError(
-            f"{run / 'filter'}: the filter lost track at scan {lost_at[0]}"
-            f"{f' (and {len(lost_at) - 1} more times)' if len(lost_at) > 1 else ''} (outputs written)"
-        )
+        raise DivergedError(f"{run / 'filter'}: the {filter_warnings(meta)[0]} (outputs written)")
     return meta
 
 
@@ -228,14 +225,14 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
     if lost:
         again = meta.get("relocalized_at_scans") or []
         out.append(
-            f"filter: lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))}"
+            f"filter lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))}"
             f"{' ...' if len(lost) > 5 else ''}"
             + (f"; re-localized {len(again)} time{'s' if len(again) > 1 else ''}" if again else "; not re-localized")
         )
     col = meta.get("collapse") or {}
     if col.get("low_ess_updates"):
         out.append(
-            f"filter: the particle set collapsed in {col['low_ess_updates']} of {col['updates']} updates "
+            f"filter's particle set collapsed in {col['low_ess_updates']} of {col['updates']} updates "
             f"(ESS below {COLLAPSED_ESS:.0%} of the particles; min {col['min_ess']:.1f}); "
             f"{col['singular_covariances']} poses have a singular covariance"
         )

@@ -367,8 +367,7 @@ def run_pipeline(
         "warnings": warnings,
     }
     if summary["diverged"] and conf["filter"]["fail_on_divergence"]:
-        lost = filter_warnings(filter_meta)[0].removeprefix("filter: ")
-        raise DivergedError(f"{run / 'filter'}: the filter {lost} (every output written)")
+        raise DivergedError(f"{run / 'filter'}: the {filter_warnings(filter_meta)[0]} (every output written)")
     return summary
 
 
