@@ -17,7 +17,12 @@ def likelihood(
         list[int] | None, typer.Option("--scan", help="Scan index (repeatable); default the first.")
     ] = None,
     model: Annotated[
-        str | None, typer.Option("--model", help="field (likelihood field) or beam (ray casting; slower).")
+        str | None,
+        typer.Option(
+            "--model",
+            help="field (likelihood field) or beam (ray casting; slower). Default: beam when its range table "
+            "fits in memory (it ranks the true pose far better on large maps), else field; sensor.model if set.",
+        ),
     ] = None,
     headings: Annotated[
         int, typer.Option("--headings", help="Headings tried per cell; the best is kept.")
@@ -31,8 +36,12 @@ def likelihood(
     from pipeline.config import effective
     from pipeline.stages.likelihood import likelihood_maps
 
-    se = effective(user_config(config, set_, {"sensor.model": model, "sensor.max_beams": max_beams}))["sensor"]
-    meta = likelihood_maps(run, scans=scan, model=se["model"], headings=headings, max_beams=se["max_beams"])
+    user = user_config(config, set_, {"sensor.model": model, "sensor.max_beams": max_beams})
+    se = effective(user)["sensor"]
+    chosen = se["model"] if "model" in user.get("sensor", {}) else "auto"
+    meta = likelihood_maps(run, scans=scan, model=chosen, headings=headings, max_beams=se["max_beams"])
+    if chosen == "auto":
+        typer.echo(f"bayeslog: note: likelihood with {meta['model_why']}", err=True)
     if json_out:
         emit_json(meta)
         return

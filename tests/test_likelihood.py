@@ -31,10 +31,19 @@ def test_the_true_pose_is_at_the_maximum(tmp_path: Path) -> None:
     assert (errors <= 2 * g.resolution).all(), errors
     # The likelihood field, blind to what lies between laser and endpoint, confuses rooms that
     # look alike: measured, 8 of the 10 within two cells, the other two over 10 m away.
-    r = runner.invoke(app, ["likelihood", str(tmp_path / "run"), "--max-beams", "120", "--json", *scans])
+    r = runner.invoke(
+        app, ["likelihood", str(tmp_path / "run"), "--model", "field", "--max-beams", "120", "--json", *scans]
+    )
     assert r.exit_code == 0, r.output
     errors = np.array([s["error_m"] for s in json.loads(r.stdout)["scans"]])
     assert (errors <= 2 * g.resolution).sum() >= 8
+    # No model named: the beam model, as its range table fits, and the command says why.
+    r = runner.invoke(app, ["likelihood", str(tmp_path / "run"), "--max-beams", "60", "--json", "--scan", "10"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads(r.stdout)
+    assert meta["model"] == "beam" and "range table fits" in meta["model_why"]
+    assert "likelihood with the beam model" in r.stderr
+    assert meta["scans"][0]["error_m"] <= 2 * g.resolution
     folder = tmp_path / "run" / "likelihood"
     lmap = np.load(folder / "scan_00010.npy")
     assert lmap.shape == g.occupancy.shape and np.isnan(lmap[g.occupancy == 1]).all()

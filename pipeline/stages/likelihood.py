@@ -28,7 +28,7 @@ from pipeline.stages.map import run_map
 from pipeline.store import load_ingest, stage_dir, write_json
 from pipeline.types import GridMap, Scans
 
-MODELS = ("field", "beam")
+MODELS = ("auto", "field", "beam")
 #: The pictures show log-likelihoods down to this far below the best (nats); lower is black.
 PNG_SPAN = 60.0
 #: The beam model's range table: directions per cell, and its largest size (float32 entries).
@@ -98,7 +98,7 @@ def likelihood_maps(
     run: Path,
     *,
     scans: list[int] | None = None,
-    model: str = "field",
+    model: str = "auto",
     headings: int = 72,
     max_beams: int = 60,
 ) -> dict[str, Any]:
@@ -121,9 +121,25 @@ def likelihood_maps(
     beam = BeamParams.from_section(fitted)
     free = free_mask(grid)
     table = None
+    n_free = int(free.sum())
+    fits = n_free * TABLE_DIRECTIONS <= MAX_TABLE_ENTRIES
+    why = f"--model {model}"
+    if model == "auto":
+        # The beam model sees what lies between the laser and the endpoint; the field only how
+        # near each endpoint is to some wall, so on a large map with many walls a wrong place
+        # can explain a scan as well as the right one (measured on a log simulated on the MIT
+        # CSAIL map: the field's best cell was 38-48 m off on 2 of 8 scans, the beam model's
+        # within 0.1 m on every one). The beam model when its range table fits.
+        model = "beam" if fits else "field"
+        why = (
+            "the beam model: it sees what lies between the laser and the endpoint (the default when "
+            "its range table fits)"
+            if fits
+            else f"the likelihood field: a beam-model range table of {n_free} free cells would not fit in "
+            f"{MAX_TABLE_ENTRIES * 4 / 1e9:.1f} GB"
+        )
     if model == "beam":
-        n_free = int(free.sum())
-        if n_free * TABLE_DIRECTIONS > MAX_TABLE_ENTRIES:
+        if not fits:
             raise BadConfigError(
                 f"--model beam: the map has {n_free} free cells; a range table of {n_free} x {TABLE_DIRECTIONS} "
                 f"directions would hold {n_free * TABLE_DIRECTIONS * 4 / 1e9:.1f} GB (the limit is "
@@ -164,6 +180,7 @@ def likelihood_maps(
             "stage": "likelihood",
             "version": __version__,
             "model": model,
+            "model_why": why,
             "headings": headings,
             "max_beams": max_beams,
             "sensor": beam.to_dict() if model == "beam" else asdict(FieldParams.from_section(fitted)),
