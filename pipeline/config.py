@@ -147,7 +147,7 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "lost_window": _k(5, "lost: the mean beam agreement of this many updates ...", 1, 10_000),
         "lost_ratio": _k(0.8, "... falls below this share of its running average", 0.0, 1.0),
         "relocalize": _k(True, "when lost, start a global localization again (global_init)"),
-        "relocalize_keep": _k(0.25, "... keeping this share of the weight on the particles tracked so far",
+        "relocalize_keep": _k(0.9, "... keeping this share of the weight on the particles tracked so far",
                               0.0, 1.0),
         "recovery_alpha_slow": _k(0.0, "augmented MCL: slow average's rate; 0: off", 0.0, 1.0),
         "recovery_alpha_fast": _k(0.0, "augmented MCL: fast average's rate; 0: off", 0.0, 1.0),

@@ -45,6 +45,11 @@ AUTO_INDEPENDENT_BEAMS = 12.0
 #: office map still explains 0.35-0.6 of them within 2 sigma; a wrong map about 0.05).
 LOST_AGREEMENT = 0.25
 
+#: A drop in agreement is a loss when one of the beam model's RELOCALIZE_CANDIDATES best poses
+#: for the scan explains at least this much more of it than the estimate does.
+RELOCALIZE_MARGIN = 0.15
+RELOCALIZE_CANDIDATES = 20
+
 
 @dataclass(frozen=True)
 class MclConfig:
@@ -89,7 +94,7 @@ class MclConfig:
     lost_window: int = 5
     lost_ratio: float = 0.8
     relocalize: bool = True
-    relocalize_keep: float = 0.25
+    relocalize_keep: float = 0.9
     beam: BeamParams | None = None  # measurement = "beam": its mixture (None: the defaults with sigma_hit)
 
     def __post_init__(self) -> None:
@@ -148,6 +153,15 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, iterations: int
     return lo
 
 
+def weighted_covariance(p: F64, w: F64) -> tuple[F64, F64]:
+    """The weighted mean pose (circular mean heading) and 3 x 3 covariance of poses (N, 3)
+    with normalised weights ``w``."""
+    mx, my = float(w @ p[:, 0]), float(w @ p[:, 1])
+    mth = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
+    d = np.column_stack([p[:, 0] - mx, p[:, 1] - my, wrap_angle(p[:, 2] - mth)])
+    return np.array([mx, my, mth]), (d * w[:, None]).T @ d
+
+
 def kld_particles(k: int, err: float, z_quantile: float) -> float:
     """Table 8.4's bound: particles needed with k occupied bins."""
     if k <= 1:
@@ -169,6 +183,7 @@ class Estimate:
     agreement: float = float("nan")  # share of beams the estimate explains (updates only)
     lost: bool = False  # this update found the filter lost
     relocalized: bool = False  # ... and started a global localization again
+    doubted: bool = False  # the agreement dropped, but no other place explains the scan better
 
 
 @dataclass
@@ -197,6 +212,7 @@ class Mcl:
     _free_xy: F64 | None = None
     _caster: object | None = None
     _beam_table: tuple[Any, ...] | None = None
+    _kld_pending: bool = False  # the pool awaits the next motion update before KLD cuts it
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
@@ -243,6 +259,7 @@ class Mcl:
         self.particles = self.random_poses(n)
         self.logw = np.full(n, -math.log(n))
         self.hold = n
+        self._kld_pending = False
 
     def init_global_beam(self, ranges: NDArray[np.floating]) -> None:
         """A global start informed by the first scan: the beam model (which, unlike the
@@ -320,6 +337,7 @@ class Mcl:
         lw = ll[flat][pick] * beam_weight(int(self._usable(z).sum()), c.independent_beams)
         self.logw = lw - logsumexp(lw)
         self.hold = n
+        self._kld_pending = False
 
     def init_pose(self, pose: F64, std: tuple[float, float, float] | None = None) -> None:
         std = std if std is not None else self.cfg.init_std
@@ -328,6 +346,7 @@ class Mcl:
         p[:, 2] = wrap_angle(p[:, 2])
         self.particles = p
         self.logw = np.full(n, -math.log(n))
+        self._kld_pending = False
 
     # -- the filter ---------------------------------------------------------------------
     def step(self, odom: F64, ranges: NDArray[np.floating]) -> Estimate:
@@ -344,6 +363,11 @@ class Mcl:
         self.last_odom = odom
         t0 = time.perf_counter()
         self.particles = sample_odometry(self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise)
+        if self._kld_pending:
+            n = self._kld_count(self.particles)  # a random subset: the pool was shuffled
+            self.particles = np.ascontiguousarray(self.particles[:n])
+            self.logw = self.logw[:n] - logsumexp(self.logw[:n])
+            self._kld_pending = False
         self.timings["motion"] += time.perf_counter() - t0
         return self._update(ranges, resample_allowed=True)
 
@@ -408,10 +432,21 @@ class Mcl:
         self.timings["resampling"] += time.perf_counter() - t1
         est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
         est.agreement = self.agreement(est.pose, z, self.angles[beams])
-        est.lost = self._lost(est.agreement)
-        if est.lost and self.cfg.relocalize:
-            self.relocalize(ranges)
-            est.relocalized = True
+        why = self._lost(est.agreement)
+        if why:
+            fresh = self._fresh_start(ranges)
+            # A drop alone may be clutter or a gap in the map: lost only if some other place
+            # explains this scan clearly better (the beam model's best candidates), or if
+            # hardly a beam fits anywhere near the estimate.
+            best = fresh[0][np.argsort(fresh[1])[-RELOCALIZE_CANDIDATES:]]
+            elsewhere = max(self.agreement(b, z, self.angles[beams]) for b in best)
+            confirmed = (
+                why == "floor" or self.cfg.global_init != "beam" or elsewhere >= est.agreement + RELOCALIZE_MARGIN
+            )
+            est.lost, est.doubted = confirmed, not confirmed
+            if confirmed and self.cfg.relocalize:
+                self.relocalize(fresh)
+                est.relocalized = True
         return est
 
     def _usable(self, z: F64) -> NDArray[np.bool_]:
@@ -432,51 +467,70 @@ class Mcl:
         d = self.likelihood_field.cell_distance(r, c)
         return float(np.mean(d <= 2 * self.cfg.sigma_hit))
 
-    def _lost(self, a: float) -> bool:
+    def _lost(self, a: float) -> str | None:
         """The reference-free test: the window's mean agreement against the running average
-        of the updates that were tracking (a global localization in progress is not lost)."""
+        of the updates that were tracking (a global localization in progress is not lost):
+        "floor" (hardly a beam fits), "drop" (well below the running average) or None."""
         if self.hold or not math.isfinite(a):
             self.recent.clear()
-            return False
+            return None
         w = self.cfg.lost_window
         self.recent.append(a)
         del self.recent[:-w]
         if len(self.recent) < w:
-            return False
+            return None
         m = float(np.mean(self.recent))
         if m < LOST_AGREEMENT:  # whatever it was before: hardly a beam fits
             self.recent.clear()
-            return True
+            return "floor"
         if not math.isfinite(self.typical):
             self.typical = m
-            return False
+            return None
         if m < self.cfg.lost_ratio * self.typical:
             self.recent.clear()
-            return True
+            return "drop"
         if m >= 0.9 * self.typical:  # a drop on its way is not the map's usual agreement
             self.typical += 0.05 * (m - self.typical)
-        return False
+        return None
 
-    def relocalize(self, ranges: NDArray[np.floating]) -> None:
-        """A fresh global start at this scan, the tracked particles kept with ``relocalize_keep``
-        of the weight (if the filter was right after all, they win the next scans back)."""
-        old, old_w = self.particles, self.logw
+    def _fresh_start(self, ranges: NDArray[np.floating]) -> tuple[F64, F64]:
+        """The particles and log weights a global start (``global_init``) at this scan would
+        have; the engine's own set is left as it was."""
+        kept = self.particles, self.logw, self.hold
         if self.cfg.global_init == "beam":
             self.init_global_beam(ranges)
         else:
             self.init_global()
+        fresh = self.particles, self.logw
+        self.particles, self.logw, self.hold = kept
+        return fresh
+
+    def relocalize(self, fresh: tuple[F64, F64]) -> None:
+        """Start again from ``fresh`` (a global start's particles and log weights), the tracked
+        particles kept with ``relocalize_keep`` of the weight (if the filter was right after
+        all, they win the next scans back)."""
+        old, old_w = self.particles, self.logw
+        self.particles, self.logw = fresh
+        self._kld_pending = False
         keep = self.cfg.relocalize_keep
         if keep > 0:
             self.particles = np.concatenate([self.particles, old])
             self.logw = np.concatenate([self.logw + math.log(1 - keep), old_w + math.log(keep)])
-            self.hold = self.particles.shape[0]
+        self.hold = self.particles.shape[0]
 
     def _resample(self) -> None:
         w = np.exp(self.logw)
         pool = max(self.cfg.max_particles, self.hold)
         idx = resampler(self.cfg.resampler)(w, pool, self.rng)
         cand = self.particles[self.rng.permutation(idx)]
-        n = self.hold if self.hold else self._kld_count(cand)
+        # KLD-sampling counts the bins the *predicted* particles occupy (table 8.4 samples the
+        # motion model before binning): the whole pool is kept, and the next motion update
+        # spreads it before the count cuts it down. Counting the resampled copies instead
+        # would take a collapsed set's few bins for the belief, and keep too few particles to
+        # cover the motion noise of the next step (a sparse log with nav2's default alphas
+        # lost track that way).
+        n = self.hold if self.hold else pool
+        self._kld_pending = not self.hold
         new = cand[:n]
         p_random = 0.0
         if self.cfg.recovery_alpha_slow > 0 and self.w_slow > 0:
@@ -490,9 +544,12 @@ class Mcl:
         self.logw = np.full(n, -math.log(n))
 
     def dominant_share(self) -> float:
-        """The weight within ``cluster_radius`` of the heaviest place: the particles are binned
-        in squares of that size, and the share is that of the heaviest square's weighted mean's
-        neighbourhood."""
+        """The weight within ``cluster_radius`` of the heaviest place (:meth:`dominant_cluster`)."""
+        return float(np.exp(self.logw)[self.dominant_cluster()].sum())
+
+    def dominant_cluster(self) -> NDArray[np.bool_]:
+        """The particles within ``cluster_radius`` of the heaviest place: the particles are
+        binned in squares of that size, and the place is the heaviest square's weighted mean."""
         r = self.cfg.cluster_radius
         p, w = self.particles, np.exp(self.logw)
         bx = np.floor(p[:, 0] / r).astype(np.int64)
@@ -503,8 +560,7 @@ class Mcl:
         top = inv == int(np.argmax(mass))
         wt = w[top]
         cx, cy = float(wt @ p[top, 0]) / wt.sum(), float(wt @ p[top, 1]) / wt.sum()
-        near = np.hypot(p[:, 0] - cx, p[:, 1] - cy) <= r
-        return float(w[near].sum())
+        return np.asarray(np.hypot(p[:, 0] - cx, p[:, 1] - cy) <= r)
 
     def _kld_count(self, cand: F64) -> int:
         """The smallest M (between min and max particles) with M >= the KLD bound of the bins
@@ -538,12 +594,12 @@ class Mcl:
     ) -> Estimate:
         w = np.exp(self.logw)
         p = self.particles
-        mx, my = float(w @ p[:, 0]), float(w @ p[:, 1])
-        mth = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
-        d = np.column_stack([p[:, 0] - mx, p[:, 1] - my, wrap_angle(p[:, 2] - mth)])
-        cov = (d * w[:, None]).T @ d
+        mean, cov = weighted_covariance(p, w)
+        if self.hold:
+            # Several hypotheses: the pose is the heaviest one's (the mean of them all may lie
+            # in a wall between them); the covariance stays that of the whole set.
+            near = self.dominant_cluster()
+            mean = weighted_covariance(p[near], w[near] / w[near].sum())[0]
         if ess is None:
             ess = float(1.0 / np.sum(w * w))
-        return Estimate(
-            np.array([mx, my, mth]), cov, int(p.shape[0]), ess, log_likelihood, resampled, updated
-        )
+        return Estimate(mean, cov, int(p.shape[0]), ess, log_likelihood, resampled, updated)

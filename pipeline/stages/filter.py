@@ -114,6 +114,7 @@ def run_filter(
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
     lost_at: list[int] = []
     relocalized_at: list[int] = []
+    doubted_at: list[int] = []
     agreement: list[float] = []
     last_est = None
     t_filter = time.perf_counter()
@@ -130,6 +131,8 @@ def run_filter(
             lost_at.append(int(i))
         if est.relocalized:
             relocalized_at.append(int(i))
+        if est.doubted:
+            doubted_at.append(int(i))
         rows.append(
             [
                 float(s.t[i]),
@@ -174,6 +177,8 @@ def run_filter(
         "diverged_at_scan": lost_at[0] if lost_at else None,
         "lost_at_scans": lost_at,
         "relocalized_at_scans": relocalized_at,
+        # the agreement dropped there, but no other place explained the scan clearly better
+        "doubted_at_scans": doubted_at,
         "agreement": _agreement_summary(agreement),
         "collapse": collapse_summary(cols["ess"], cols["n_particles"], a[:, 4:13].reshape(-1, 3, 3), cols["updated"]),
         "timings": {
