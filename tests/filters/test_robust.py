@@ -91,3 +91,20 @@ def test_a_kidnapped_robot_is_found_again_within_30_scans(kidnapped: tuple[Path,
     meta = json.loads(r.stdout)
     assert meta["diverged"] is True and meta["relocalized_at_scans"] == []
     assert np.nanmedian(position_errors(run)[k + 30 :]) > 3.0
+
+
+def test_kld_counts_the_predicted_particles_not_the_resampled_copies() -> None:
+    grid = load_map(OFFICE_MAP)
+    cfg = MclConfig(min_particles=100, max_particles=5000, global_init="uniform")
+    m = Mcl.build(grid, cfg, angles=np.zeros(1), range_max=8.0, rng=np.random.default_rng(0))
+    # a collapsed set: copies of one pose, one KLD bin
+    m.particles = np.tile([5.0, 5.0, 0.0], (1000, 1))
+    m.logw = np.full(1000, -math.log(1000))
+    assert m._kld_count(m.particles) == 100  # what counting the copies would keep
+    m._resample()
+    assert m.particles.shape[0] == 5000  # the pool waits for the motion update
+    m.last_odom = np.array([0.0, 0.0, 0.0])
+    # 1 m and 0.8 rad with alphas 0.2: the predicted set spreads over many bins
+    est = m.step(np.array([1.0, 0.0, 0.8]), np.array([np.nan]))
+    assert est.updated and 100 < m.particles.shape[0] <= 5000
+    assert m.particles.shape[0] == m._kld_count(m.particles)
