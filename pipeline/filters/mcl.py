@@ -398,6 +398,11 @@ class Mcl:
         total = logsumexp(logw)
         step_ll = float(total)  # log sum w_i p(z | x_i): the scan's likelihood under the belief
         self.beta = 1.0
+        if self.hold and self.dominant_share(logw - total) >= self.cfg.cluster_weight:
+            # With the whole scan, one cluster dominates: the global localization is decided
+            # (judged on the scan's full evidence: a tempered set alone could stay below the
+            # share for ever when the motion noise spreads it again every step).
+            self.hold = 0
         if self.hold:
             # A global start's particles are far apart: a sharp likelihood would hand the whole
             # set to whichever few fell nearest a good-looking place. Until one cluster
@@ -419,8 +424,6 @@ class Mcl:
                 w_avg if self.w_fast == 0 else self.w_fast + c.recovery_alpha_fast * (w_avg - self.w_fast)
             )
         ess = float(1.0 / np.exp(logsumexp(2 * self.logw)))
-        if self.hold and self.dominant_share() >= self.cfg.cluster_weight:
-            self.hold = 0
         t1 = time.perf_counter()
         self.timings["measurement"] += t1 - t0
         resampled = False
@@ -543,15 +546,17 @@ class Mcl:
         self.particles = np.ascontiguousarray(new)
         self.logw = np.full(n, -math.log(n))
 
-    def dominant_share(self) -> float:
-        """The weight within ``cluster_radius`` of the heaviest place (:meth:`dominant_cluster`)."""
-        return float(np.exp(self.logw)[self.dominant_cluster()].sum())
+    def dominant_share(self, logw: F64 | None = None) -> float:
+        """The weight within ``cluster_radius`` of the heaviest place (:meth:`dominant_cluster`),
+        under the particles' log weights or ``logw`` (normalised)."""
+        w = np.exp(self.logw if logw is None else logw)
+        return float(w[self.dominant_cluster(logw)].sum())
 
-    def dominant_cluster(self) -> NDArray[np.bool_]:
+    def dominant_cluster(self, logw: F64 | None = None) -> NDArray[np.bool_]:
         """The particles within ``cluster_radius`` of the heaviest place: the particles are
         binned in squares of that size, and the place is the heaviest square's weighted mean."""
         r = self.cfg.cluster_radius
-        p, w = self.particles, np.exp(self.logw)
+        p, w = self.particles, np.exp(self.logw if logw is None else logw)
         bx = np.floor(p[:, 0] / r).astype(np.int64)
         by = np.floor(p[:, 1] / r).astype(np.int64)
         key = (bx - bx.min()) * (int(by.max() - by.min()) + 1) + (by - by.min())
