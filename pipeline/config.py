@@ -94,6 +94,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "alpha2": _k(0.2, "rotation from translation (nav2 odom_alpha2)", 0.0),
         "alpha3": _k(0.2, "translation from translation (nav2 odom_alpha3)", 0.0),
         "alpha4": _k(0.2, "translation from rotation (nav2 odom_alpha4)", 0.0),
+        "backwards": _k(True, "the filter's odometry noise scales with a rotation's distance from 0 or pi, as nav2's "
+                        "differential model (reverse driving and turns in place are not huge rotations); false: the book's"),
         "fit": _k(False, "fit alpha1..alpha4 to the reference poses (when the log has them) for the filter"),
         "sample_particles": _k(1000, "particles of motion sample", 1, 10_000_000),
         "sample_every": _k(1, "keep the samples of every K-th step", 1),
@@ -143,6 +145,7 @@ SECTIONS: dict[str, dict[str, Key]] = {
                          "effective, until one cluster dominates", 0.0, 1.0, lo_open=True),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,
                              lo_open=True),
+        "cluster_angle": _k(0.5, "... and within this of its heading [rad]", 0.0, 3.15, lo_open=True),
         "cluster_weight": _k(0.9, "... that share; then KLD-sampling may shrink the set", 0.0, 1.0, lo_open=True),
         "lost_window": _k(5, "lost: the mean beam agreement of this many updates ...", 1, 10_000),
         "lost_ratio": _k(0.8, "... falls below this share of its running average", 0.0, 1.0),

@@ -60,6 +60,10 @@ class MclConfig:
     global_particles: int = 50_000  # the first set of a global localization, then KLD down
     alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.2)
     noise: str = "normal"
+    # The odometry noise of a rotation near pi is that of one near 0 (nav2's differential model):
+    # with the book's, a turn in place whose odometry drifts 5 cm backwards (rot1 = pi) spreads
+    # the particles by 2 m at nav2's alphas, and a corridor's doors alias.
+    backwards: bool = True
     max_beams: int = 60
     sigma_hit: float = 0.2
     z_hit: float = 0.95
@@ -82,9 +86,11 @@ class MclConfig:
     init_std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))  # a pose start's covariance (std)
     global_headings: int = 72
     # A global start keeps all its particles until one cluster holds this share of the weight
-    # within this radius: KLD-sampling would otherwise shrink the set after the first scan and
-    # drop the modes a later scan would prefer.
+    # within this radius and heading: KLD-sampling would otherwise shrink the set after the
+    # first scan and drop the modes a later scan would prefer. (Position alone would take a
+    # pose and its half turn for one place: two rooms that mirror each other meet at a door.)
     cluster_radius: float = 0.5
+    cluster_angle: float = 0.5
     cluster_weight: float = 0.9
     global_ess: float = 0.5  # until then, scans are tempered so that the ESS stays at least this share
     # Lost: over ``lost_window`` updates the share of beams the estimate explains (endpoint
@@ -362,7 +368,9 @@ class Mcl:
         u = odometry_controls(self.last_odom, odom)
         self.last_odom = odom
         t0 = time.perf_counter()
-        self.particles = sample_odometry(self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise)
+        self.particles = sample_odometry(
+            self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise, backwards=self.cfg.backwards
+        )
         if self._kld_pending:
             n = self._kld_count(self.particles)  # a random subset: the pool was shuffled
             self.particles = np.ascontiguousarray(self.particles[:n])
@@ -553,19 +561,22 @@ class Mcl:
         return float(w[self.dominant_cluster(logw)].sum())
 
     def dominant_cluster(self, logw: F64 | None = None) -> NDArray[np.bool_]:
-        """The particles within ``cluster_radius`` of the heaviest place: the particles are
-        binned in squares of that size, and the place is the heaviest square's weighted mean."""
-        r = self.cfg.cluster_radius
+        """The particles within ``cluster_radius`` and ``cluster_angle`` of the heaviest place:
+        the particles are binned in cells of those sizes, and the place is the heaviest cell's
+        weighted mean."""
+        r, a = self.cfg.cluster_radius, self.cfg.cluster_angle
         p, w = self.particles, np.exp(self.logw if logw is None else logw)
         bx = np.floor(p[:, 0] / r).astype(np.int64)
         by = np.floor(p[:, 1] / r).astype(np.int64)
-        key = (bx - bx.min()) * (int(by.max() - by.min()) + 1) + (by - by.min())
-        uniq, inv = np.unique(key, return_inverse=True)
-        mass = np.bincount(inv, weights=w, minlength=uniq.shape[0])
+        bt = np.floor((wrap_angle(p[:, 2]) + np.pi) / a).astype(np.int64)
+        bx, by = bx - bx.min(), by - by.min()
+        key = (bx * (int(by.max()) + 1) + by) * (int(bt.max()) + 1) + bt
+        _, inv = np.unique(key, return_inverse=True)
+        mass = np.bincount(inv, weights=w)
         top = inv == int(np.argmax(mass))
-        wt = w[top]
-        cx, cy = float(wt @ p[top, 0]) / wt.sum(), float(wt @ p[top, 1]) / wt.sum()
-        return np.asarray(np.hypot(p[:, 0] - cx, p[:, 1] - cy) <= r)
+        centre, _ = weighted_covariance(p[top], w[top] / w[top].sum())
+        near = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) <= r
+        return np.asarray(near & (np.abs(wrap_angle(p[:, 2] - centre[2])) <= a))
 
     def _kld_count(self, cand: F64) -> int:
         """The smallest M (between min and max particles) with M >= the KLD bound of the bins

@@ -36,8 +36,11 @@ def sample_odometry(
     rng: np.random.Generator,
     *,
     noise: str | NoiseLaw = "normal",
+    backwards: bool = False,
 ) -> F64:
-    """Table 5.6 for every particle in x (N, 3); u is one control (3,) or one per particle."""
+    """Table 5.6 for every particle in x (N, 3); u is one control (3,) or one per particle.
+    ``backwards``: reverse driving gets forward-sized rotation noise (as
+    :func:`pipeline.motion.odometry.sample_motion_model_odometry`)."""
     from pipeline.motion.kernels import odometry_sample
 
     law = noise_law(noise)
@@ -45,7 +48,7 @@ def sample_odometry(
     x = np.ascontiguousarray(x, dtype=np.float64)
     uu = np.ascontiguousarray(np.asarray(u, dtype=np.float64).reshape(-1, 3))
     out = np.empty_like(x)
-    odometry_sample(x, uu, a, draw_key(rng), _law_code(law), out)
+    odometry_sample(x, uu, a, draw_key(rng), _law_code(law), backwards, out)
     return out
 
 

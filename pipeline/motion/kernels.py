@@ -127,9 +127,19 @@ def standard_draws(key: np.uint64, law: int, n: int) -> np.ndarray:
     return out
 
 
+@njit(inline="always")
+def _fold(rot: float, backwards: bool) -> float:
+    """The rotation the noise scales with: with ``backwards``, one near pi (reverse driving)
+    counts as near 0 (nav2's differential model)."""
+    if not backwards:
+        return rot
+    r = abs(rot)
+    return min(r, math.pi - r)
+
+
 @njit(parallel=True, cache=True)
 def odometry_sample(
-    x: np.ndarray, u: np.ndarray, alpha: np.ndarray, key: np.uint64, law: int, out: np.ndarray
+    x: np.ndarray, u: np.ndarray, alpha: np.ndarray, key: np.uint64, law: int, backwards: bool, out: np.ndarray
 ) -> None:
     """Table 5.6: out[i] = x[i] moved by u[i] (u[0] for all if u has one row), with noise."""
     n = x.shape[0]
@@ -138,11 +148,12 @@ def odometry_sample(
     for i in prange(n):
         k = i * stride
         rot1, trans, rot2 = u[k, 0], u[k, 1], u[k, 2]
+        n1, n2 = _fold(rot1, backwards), _fold(rot2, backwards)
         z0, z1, z2 = _draws(key, i, law)
         t2 = trans * trans
-        r1 = rot1 - math.sqrt(a1 * rot1 * rot1 + a2 * t2) * z0
-        tr = trans - math.sqrt(a3 * t2 + a4 * (rot1 * rot1 + rot2 * rot2)) * z1
-        r2 = rot2 - math.sqrt(a1 * rot2 * rot2 + a2 * t2) * z2
+        r1 = rot1 - math.sqrt(a1 * n1 * n1 + a2 * t2) * z0
+        tr = trans - math.sqrt(a3 * t2 + a4 * (n1 * n1 + n2 * n2)) * z1
+        r2 = rot2 - math.sqrt(a1 * n2 * n2 + a2 * t2) * z2
         h = x[i, 2] + r1
         out[i, 0] = x[i, 0] + tr * math.cos(h)
         out[i, 1] = x[i, 1] + tr * math.sin(h)

@@ -21,7 +21,7 @@ from pipeline.motion.fit import (
     fit_odometry_alphas,
 )
 from pipeline.motion.noise import NOISE_LAWS, noise_law
-from pipeline.motion.odometry import check_alpha, odometry_controls, sample_motion_model_odometry
+from pipeline.motion.odometry import check_alpha, odometry_controls
 from pipeline.motion.velocity import velocity_controls
 from pipeline.store import (
     load_cmd_vel,
@@ -191,10 +191,7 @@ def sample_motion(
     for k in range(m):
         if model == "odometry":
             u = np.array([c.values["rot1"][k], c.values["trans"][k], c.values["rot2"][k]])
-            if backwards:  # the folded-noise variant has no kernel; the numpy reference serves
-                x = sample_motion_model_odometry(x, u, a, rng, noise=noise, backwards=True)
-            else:
-                x = sample_odometry(x, u, a, rng, noise=noise)
+            x = sample_odometry(x, u, a, rng, noise=noise, backwards=backwards)
         else:
             u = np.array([c.values["v"][k], c.values["w"][k]])
             x = sample_velocity(x, u, float(c.dt[k]), a, rng, noise=noise)

@@ -26,21 +26,23 @@ class FixedKey:
         return self.key
 
 
-@pytest.mark.parametrize("law", ["normal", "triangular"])
-def test_odometry_kernel_is_the_reference_formula(law: str) -> None:
+@pytest.mark.parametrize(("law", "backwards"), [("normal", False), ("triangular", False), ("normal", True)])
+def test_odometry_kernel_is_the_reference_formula(law: str, backwards: bool) -> None:
     rng = np.random.default_rng(0)
     n = 5000
     x = np.column_stack([rng.normal(0, 2, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
-    u = np.column_stack([rng.normal(0, 0.3, n), rng.uniform(0, 1, n), rng.normal(0, 0.3, n)])
-    out = sample_odometry(x, u, ALPHA, FixedKey(99), noise=law)  # type: ignore[arg-type]
+    u = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n), rng.uniform(-np.pi, np.pi, n)])
+    out = sample_odometry(x, u, ALPHA, FixedKey(99), noise=law, backwards=backwards)  # type: ignore[arg-type]
     z = standard_draws(np.uint64(99), NORMAL if law == "normal" else TRIANGULAR, n)
     r1, t, r2 = u[:, 0], u[:, 1], u[:, 2]
+    # backwards: the noise scales with the rotation's distance from 0 or pi, whichever is nearer
+    n1, n2 = (np.minimum(np.abs(r), np.pi - np.abs(r)) if backwards else r for r in (r1, r2))
     a1, a2, a3, a4 = ALPHA
     noisy = np.column_stack(
         [
-            r1 - np.sqrt(a1 * r1**2 + a2 * t**2) * z[:, 0],
-            t - np.sqrt(a3 * t**2 + a4 * (r1**2 + r2**2)) * z[:, 1],
-            r2 - np.sqrt(a1 * r2**2 + a2 * t**2) * z[:, 2],
+            r1 - np.sqrt(a1 * n1**2 + a2 * t**2) * z[:, 0],
+            t - np.sqrt(a3 * t**2 + a4 * (n1**2 + n2**2)) * z[:, 1],
+            r2 - np.sqrt(a1 * n2**2 + a2 * t**2) * z[:, 2],
         ]
     )
     ref = apply_odometry_controls(x, noisy)
