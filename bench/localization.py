@@ -26,7 +26,14 @@ beam agreement (beam_agreement.share), median seconds of the filter stage (filte
 kidnap log the median scans from the kidnap step until the error stays < 0.3 m. A run that fails (a
 pipeline error) is a note in its log's row. Then a line per target of the issue. The table is Markdown.
 
+On the symmetric logs (corridor, twin-rooms) the truth is decidable only once the distinguishing
+feature is in view (`feature_in_view_at_step` of the log's truth): their scans to converge are counted
+from that step.
+
     python bench/localization.py [--seeds 10] [--logs NAME,...] [--out DIR] [-j 1] [--data DIR] [--csv FILE]
+                                 [--set KEY=VALUE ...]
+
+`--set` (repeatable) is given to every run: measure a setting over every log before making it a default.
 """
 
 from __future__ import annotations
@@ -114,17 +121,22 @@ def tracking_start(clf: Path, tum: Path, out: Path) -> tuple[float, float, float
     return float(p0[0]), float(p0[1]), float(p0[2])
 
 
-def specs(names: list[str], data: Path, out: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
+def specs(
+    names: list[str], data: Path, out: Path, extra: list[str] | None = None
+) -> tuple[list[dict[str, Any]], dict[str, str]]:
     """One spec per log (log, map, --set items, how it is judged); and the logs that could not be
-    prepared, with why."""
+    prepared, with why. ``extra``: --set items for every run."""
+    extra = extra or []
     failed: dict[str, str] = {}
     out_specs: list[dict[str, Any]] = []
 
     def add(name: str, log: Path, *, map_path: Path | None = None, sets: list[str] | None = None,
-            judge: str = "reference", consensus: Path | None = None, kidnap_at: int | None = None) -> None:
+            judge: str = "reference", consensus: Path | None = None, kidnap_at: int | None = None,
+            decidable_at: int | None = None) -> None:
         out_specs.append({
-            "name": name, "log": str(log), "map": str(map_path) if map_path else None, "sets": sets or [],
-            "judge": judge, "consensus": str(consensus) if consensus else None, "kidnap_at": kidnap_at,
+            "name": name, "log": str(log), "map": str(map_path) if map_path else None,
+            "sets": [*(sets or []), *extra], "judge": judge, "consensus": str(consensus) if consensus else None,
+            "kidnap_at": kidnap_at, "decidable_at": decidable_at,
         })
 
     def guarded(wanted: list[str], make: Any) -> Any:
@@ -179,7 +191,7 @@ def specs(names: list[str], data: Path, out: Path) -> tuple[list[dict[str, Any]]
                 continue
             map_file = Path(r["map_file"])
             add(n, Path(r["file"]), map_path=map_file if map_file.is_file() else None,
-                kidnap_at=r.get("kidnapped_at_step"))
+                kidnap_at=r.get("kidnapped_at_step"), decidable_at=r.get("feature_in_view_at_step"))
     return out_specs, failed
 
 
@@ -297,7 +309,7 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
         good = right_place(r["t"], r["scan"], err)
         right += int(good and (spec["judge"] != "seeds" or i in group))
         c = settled(r["scan"], err, RIGHT_M, upto=k_at) if k_at is not None else settled(r["scan"], err, RIGHT_M)
-        conv.append(math.inf if c is None else c)
+        conv.append(math.inf if c is None else max(0, c - (spec.get("decidable_at") or 0)))
         r["converged_at"] = c
         if k_at is not None:
             back = settled(r["scan"], err, RECOVERED_M, after=k_at)
@@ -397,8 +409,10 @@ def cell(v: Any) -> Any:
 # --- main -------------------------------------------------------------------------------------------
 
 
-def bench(names: list[str], seeds: int, out: Path, data: Path, jobs: int) -> list[dict[str, Any]]:
-    todo, failed = specs(names, data, out)
+def bench(
+    names: list[str], seeds: int, out: Path, data: Path, jobs: int, extra: list[str] | None = None
+) -> list[dict[str, Any]]:
+    todo, failed = specs(names, data, out, extra)
     tasks = [(s, seed, str(out / "runs" / s["name"] / f"seed-{seed}")) for s in todo for seed in range(seeds)]
     results: dict[str, list[dict[str, Any]]] = {s["name"]: [] for s in todo}
 
@@ -438,6 +452,8 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=DATA, help=f"the shared datasets (default {DATA})")
     ap.add_argument("-j", "--jobs", type=int, default=1, help="runs at a time, one process each (default 1)")
     ap.add_argument("--csv", type=Path, default=None, help="also write the table as CSV")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config setting for every run (repeatable); the table is then not the defaults'")
     args = ap.parse_args()
     names = [n.strip() for n in args.logs.split(",") if n.strip()]
     unknown = [n for n in names if n not in LOGS]
@@ -446,8 +462,9 @@ def main() -> None:
                  else "--seeds must be >= 1 and --logs must name a log")
     with tempfile.TemporaryDirectory(prefix="bench-localization-") as tmp:
         out = args.out or Path(tmp)
-        print(f"{len(names)} logs x {args.seeds} seeds, defaults, runs in {out}", file=sys.stderr)
-        rows = bench(names, args.seeds, out, args.data, args.jobs)
+        how = "with " + " ".join(args.sets) if args.sets else "defaults"
+        print(f"{len(names)} logs x {args.seeds} seeds, {how}, runs in {out}", file=sys.stderr)
+        rows = bench(names, args.seeds, out, args.data, args.jobs, args.sets)
     print(markdown(rows))
     print()
     print("\n".join(targets(rows, args.seeds)))

@@ -118,6 +118,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
                               lo_open=True),
         "field_max_dist": _k(2.0, "likelihood field: distances capped here [m]: bounds an unexplained beam's cost "
                              "(nav2 laser_likelihood_max_dist)", 0.0, 100.0, lo_open=True),
+        "field_refit": _k(True, "while tracking, the filter refits field_sigma_hit and field_z_hit to its last "
+                          "updates' endpoints (a global start uses the configured ones)"),
         "independent_beams": _k(0.0, "the scan counts as this many independent beams (its log-likelihood is "
                                 "scaled by this / beams used); 0: 12", 0.0, 100_000.0),
         "fit": _k(False, "fit the sensor model to the reference poses (when the log has them) for the filter"),

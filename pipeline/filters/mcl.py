@@ -50,6 +50,14 @@ LOST_AGREEMENT = 0.25
 RELOCALIZE_MARGIN = 0.15
 RELOCALIZE_CANDIDATES = 20
 
+#: The online refit of the field (``refit``): every FIT_EVERY updates while tracking, over the
+#: endpoints of the last FIT_WINDOW updates at the estimate, once at least FIT_MIN are there.
+FIT_EVERY = 10
+FIT_WINDOW = 50
+FIT_MIN = 500
+#: ... and sigma_hit at least this many cells: the field's distances are between cell centres.
+FIT_MIN_CELLS = 2.0
+
 
 @dataclass(frozen=True)
 class MclConfig:
@@ -70,6 +78,10 @@ class MclConfig:
     z_rand: float = 0.05
     max_dist: float = 2.0  # the field's distance cap (nav2 laser_likelihood_max_dist)
     independent_beams: float = 0.0  # what a scan counts as, in independent beams; 0: auto (see beam_weight)
+    # While tracking, sigma_hit and z_hit are refitted (maximum likelihood) to the endpoints at
+    # the estimate: the configured ones are a broad start that a global localization needs, the
+    # map and scanner at hand are often far sharper (MIT CSAIL's: 3-5 cm against 0.2 m).
+    refit: bool = True
     resample_ess: float = 0.5
     resampler: str = "low_variance"
     pf_err: float = 0.05
@@ -219,6 +231,12 @@ class Mcl:
     _caster: object | None = None
     _beam_table: tuple[Any, ...] | None = None
     _kld_pending: bool = False  # the pool awaits the next motion update before KLD cuts it
+    _configured: LikelihoodField | None = None  # the field of the configured mixture (refit)
+    _endpoints: list[F64] = field(default_factory=list)  # endpoint distances of recent updates
+    _since_fit: int = 0
+    #: The refits so far: (update, sigma_hit, z_hit).
+    fits: list[tuple[int, float, float]] = field(default_factory=list)
+    updates: int = 0
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
@@ -458,7 +476,62 @@ class Mcl:
             if confirmed and self.cfg.relocalize:
                 self.relocalize(fresh)
                 est.relocalized = True
+        self.updates += 1
+        if self.cfg.refit and self.cfg.measurement == "field":
+            self._refit(est, z, self.angles[beams])
         return est
+
+    def _refit(self, est: Estimate, z: F64, angles: F64) -> None:
+        """Refit the field's sigma_hit and z_hit to the recent endpoints at the estimate while
+        tracking; a global localization (a start, a re-localization) goes back to the configured
+        mixture, whose breadth it needs."""
+        from pipeline.sensors.fit import fit_likelihood_field
+        from pipeline.sensors.params import FieldParams
+
+        if self._configured is None:
+            self._configured = self.likelihood_field
+        if self.hold or est.lost:
+            self._endpoints.clear()
+            self._since_fit = 0
+            if self.likelihood_field is not self._configured:
+                self.likelihood_field = self._configured
+                self.fits.append((self.updates, self.cfg.sigma_hit, self.cfg.z_hit))
+            return
+        self._endpoints.append(self.endpoint_distances(est.pose, z, angles))
+        del self._endpoints[:-FIT_WINDOW]
+        self._since_fit += 1
+        d = np.concatenate(self._endpoints)
+        if self._since_fit < FIT_EVERY or d.shape[0] < FIT_MIN:
+            return
+        self._since_fit = 0
+        # Below a cell the field is a step function of the quantized distance; beyond a quarter
+        # of the cap the fit is taking clutter for walls.
+        fit = fit_likelihood_field(d, max_dist=self.cfg.max_dist, min_sigma=FIT_MIN_CELLS * self.grid.resolution).params
+        sigma = min(fit.sigma_hit, 0.25 * self.cfg.max_dist)
+        z_hit = min(max(fit.z_hit, 0.5), 0.99)
+        if self.fits and self.likelihood_field is not self._configured:
+            _, s0, z0 = self.fits[-1]
+            if abs(sigma / s0 - 1) < 0.05 and abs(z_hit - z0) < 0.01:
+                return  # not worth a new field
+        params = FieldParams(z_hit=z_hit, z_rand=1.0 - z_hit, sigma_hit=sigma, max_dist=self.cfg.max_dist)
+        self.likelihood_field = self._configured.with_params(params)
+        self.fits.append((self.updates, sigma, z_hit))
+
+    def endpoint_distances(self, pose: F64, z: F64, angles: F64) -> F64:
+        """The distance [m] from each usable beam's endpoint at ``pose`` to the nearest wall
+        (inf off the map and in unknown cells: what the field calls unexplained)."""
+        from pipeline.geometry import beam_endpoints
+        from pipeline.maps.grid import world_to_cell
+
+        ok = self._usable(z)
+        _, ex, ey = beam_endpoints(pose[None, :], z[None, ok], angles[ok], self.mount)
+        r, c = world_to_cell(self.grid, np.stack([ex[0], ey[0]], axis=-1))
+        d = self.likelihood_field.cell_distance(r, c)
+        h, w = self.grid.occupancy.shape
+        inside = (r >= 0) & (c >= 0) & (r < h) & (c < w)
+        known = np.zeros(d.shape, dtype=bool)
+        known[inside] = np.isfinite(self.grid.occupancy[r[inside], c[inside]])
+        return np.where(known & np.isfinite(d), d, np.inf)
 
     def _usable(self, z: F64) -> NDArray[np.bool_]:
         """The readings a sensor model scores: finite, below the maximum range, above the minimum."""

@@ -119,10 +119,11 @@ class FieldFit:
     n_endpoints: int
 
 
-def fit_likelihood_field(distances: ArrayLike, *, max_dist: float = 2.0) -> FieldFit:
+def fit_likelihood_field(distances: ArrayLike, *, max_dist: float = 2.0, min_sigma: float = 0.0) -> FieldFit:
     """sigma_hit and z_hit (z_rand = 1 - z_hit) maximising sum log p(d) of the field's density
     (:meth:`FieldParams.log_density`, distances capped at ``max_dist``) over endpoint-to-obstacle
-    distances d (of the non-max-range beams)."""
+    distances d (of the non-max-range beams); sigma_hit at least ``min_sigma`` (distances
+    between cell centres are quantized: most hits are 0, and sigma would go to 0)."""
     d_all = np.asarray(distances, dtype=np.float64).reshape(-1)
     d: F64 = np.minimum(d_all[~np.isnan(d_all)], max_dist)
     if d.shape[0] < 50:
@@ -132,12 +133,12 @@ def fit_likelihood_field(distances: ArrayLike, *, max_dist: float = 2.0) -> Fiel
 
     def params(x: F64) -> FieldParams:
         zh = 1.0 / (1.0 + math.exp(-x[1]))
-        return FieldParams(z_hit=zh, z_rand=1.0 - zh, sigma_hit=math.exp(x[0]), max_dist=max_dist)
+        return FieldParams(z_hit=zh, z_rand=1.0 - zh, sigma_hit=min_sigma + math.exp(x[0]), max_dist=max_dist)
 
     def nll(x: F64) -> float:
         return -float(np.sum(params(x).log_density(d)))
 
-    s0 = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))), 1e-3)
+    s0 = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))) - min_sigma, 1e-3)
     res = optimize.minimize(
         nll,
         [math.log(s0), 2.0],

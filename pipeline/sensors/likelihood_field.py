@@ -10,7 +10,7 @@ one a little beyond any other wall."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit, prange
@@ -36,6 +36,9 @@ class LikelihoodField:
     outside: float  # log-likelihood of an endpoint off the map or in unknown space
     z_max: float
     pad: int = 0
+    _cache: list[tuple[F64, NDArray[np.intp], NDArray[np.bool_]]] = field(
+        default_factory=list, repr=False, compare=False
+    )
 
     @classmethod
     def build(
@@ -66,6 +69,26 @@ class LikelihoodField:
         d = np.pad(d, 1, constant_values=np.inf)
         pad += 1
         return cls(grid, log_p.astype(np.float32), d.astype(np.float32), float(out), z_max, pad)
+
+    def with_params(self, params: FieldParams) -> LikelihoodField:
+        """The same field (distances, unknown cells) under another mixture; endpoints off the
+        map or in unknown space get its floor."""
+        levels, inverse, unknown = self._levels()
+        out = max(params.floor, LOG_P_MIN)
+        table = np.maximum(params.log_density(levels), LOG_P_MIN).astype(np.float32)
+        log_p = table[inverse]
+        log_p[unknown] = out
+        return LikelihoodField(self.grid, log_p, self.distance, float(out), self.z_max, self.pad, self._cache)
+
+    def _levels(self) -> tuple[F64, NDArray[np.intp], NDArray[np.bool_]]:
+        """The distinct distances (a grid's are few), each cell's index into them, and the
+        unknown cells (with the outside ring): built once, shared by the fields derived."""
+        if not self._cache:
+            levels, inverse = np.unique(self.distance, return_inverse=True)
+            unknown = np.pad(~np.isfinite(self.grid.occupancy), self.pad - 1, constant_values=False)
+            self._cache.append((levels.astype(np.float64), inverse.reshape(self.distance.shape),
+                                np.pad(unknown, 1, constant_values=True)))
+        return self._cache[0]
 
     def cell_distance(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> F64:
         """Distances (m) at grid cells (the map's own indices; NaN beyond the padding)."""

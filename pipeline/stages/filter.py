@@ -181,6 +181,9 @@ def run_filter(
         "doubted_at_scans": doubted_at,
         "agreement": _agreement_summary(agreement),
         "collapse": collapse_summary(cols["ess"], cols["n_particles"], a[:, 4:13].reshape(-1, 3, 3), cols["updated"]),
+        # sensor.field_refit: the field's mixture from each update on (the configured one again
+        # at a global start); the last is what the filter ended with
+        "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
         "timings": {
             "phases_s": dict(mcl.timings),
             "filter_s": t_done - t_filter,
@@ -409,6 +412,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         recovery_alpha_fast=fi["recovery_alpha_fast"],
         max_dist=se["field_max_dist"],
         independent_beams=se["independent_beams"],
+        refit=se["field_refit"],
         global_ess=fi["global_ess"],
         cluster_radius=fi["cluster_radius"],
         cluster_angle=fi["cluster_angle"],

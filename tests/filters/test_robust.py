@@ -108,3 +108,32 @@ def test_kld_counts_the_predicted_particles_not_the_resampled_copies() -> None:
     est = m.step(np.array([1.0, 0.0, 0.8]), np.array([np.nan]))
     assert est.updated and 100 < m.particles.shape[0] <= 5000
     assert m.particles.shape[0] == m._kld_count(m.particles)
+
+
+@pytest.mark.parametrize(("range_sigma", "lo", "hi"), [(0.02, 0.1, 0.11), (0.3, 0.12, 0.4)])
+def test_the_field_is_refitted_while_tracking(range_sigma: float, lo: float, hi: float) -> None:
+    """A scanner far sharper than the configured 0.2 m gets a sharp field (and a better track);
+    a noisy one a broad field; a global start goes back to the configured field."""
+    from pipeline.sensors.params import BeamParams
+
+    grid = load_map(OFFICE_MAP)
+    beam = BeamParams(z_hit=0.9, z_short=0.04, z_max=0.03, z_rand=0.03, sigma_hit=range_sigma)
+    sim = simulate_scenario(grid, np.random.default_rng(3), steps=250, beam=beam)
+    log, ref = sim.log, sim.log.reference
+    assert ref is not None
+    errors = {}
+    for refit in (False, True):
+        m = Mcl.build(grid, MclConfig(refit=refit), angles=log.scans.angles, range_max=log.scans.range_max,
+                      mount=log.scans.mount, rng=np.random.default_rng(0))
+        m.init_pose(ref.xyt[0], (0.05, 0.05, 0.05))
+        est = np.array([m.step(o, r).pose for o, r in zip(log.scans.odom, log.scans.ranges, strict=True)])
+        errors[refit] = float(np.sqrt(np.mean(np.sum((est[:, :2] - ref.xyt[:, :2]) ** 2, axis=1))))
+    assert m.fits, "never refitted"
+    _, sigma, z_hit = m.fits[-1]
+    assert lo <= sigma <= hi and 0.5 <= z_hit <= 0.99
+    assert m.likelihood_field.log_p.max() != m._configured.log_p.max()  # type: ignore[union-attr]
+    if range_sigma < 0.05:
+        assert errors[True] < errors[False]
+    m.init_global()
+    m.step(log.scans.odom[-1] + [0.5, 0, 0], log.scans.ranges[-1])
+    assert m.likelihood_field is m._configured

@@ -97,6 +97,19 @@ def test_likelihood_field_by_hand() -> None:
     assert many[1] == pytest.approx(math.log(peak + floor), rel=1e-6)
 
 
+def test_likelihood_field_with_other_params_is_a_new_build() -> None:
+    occ = np.zeros((30, 40))
+    occ[5:8, 10:30] = 1.0
+    occ[20:, :4] = np.nan
+    g = GridMap(occ, 0.05, (1.0, -2.0, 0.3))
+    a = LikelihoodField.build(g, FieldParams(sigma_hit=0.2), z_max=8.0)
+    sharp = FieldParams(z_hit=0.8, z_rand=0.2, sigma_hit=0.04)
+    b, c = a.with_params(sharp), LikelihoodField.build(g, sharp, z_max=8.0)
+    np.testing.assert_allclose(b.log_p, c.log_p, atol=1e-6)
+    assert b.outside == c.outside and b.pad == c.pad
+    assert np.abs(b.log_p - a.log_p).max() > 1.0  # it did change
+
+
 def test_fast_beam_likelihood_is_the_reference() -> None:
     from pipeline.sensors.beam import beam_log_likelihood_fast
 

@@ -39,3 +39,7 @@ def test_field_fit_recovers_sigma_and_weights() -> None:
     assert fit.params.max_dist == 2.0
     far = fit_likelihood_field(np.r_[d, np.full(1000, np.inf)], max_dist=2.0)
     assert far.params.z_hit < fit.params.z_hit
+    # Distances between cell centres: most hits are exactly 0, and sigma would go to 0.
+    cells = np.round(np.abs(rng.normal(0, 0.02, 3000)) / 0.05) * 0.05
+    floored = fit_likelihood_field(cells, max_dist=2.0, min_sigma=0.05)
+    assert 0.05 <= floored.params.sigma_hit < 0.06
