@@ -5,16 +5,23 @@
                     a naive numpy MCL (one array operation per line of the book's tables) beside it
     whole log       wean-hall/robotdata1.log (713 scans, 135 s) at 10,000 particles and all 180 beams,
                     as a multiple of real time
-Targets: <= 4 ms an update on 2 cores; >= 30x real time on the whole log.
+    baseline        the same update (from a global start, and tracking from a pose) with this checkout's
+                    code and with the code at --against (default e287ed4, where issue 11 was measured),
+                    each in its own process, alternating, medians over the rounds
+Targets: <= 4 ms an update on 2 cores; >= 30x real time on the whole log; issue 11: an update no
+slower than the code at e287ed4 measured beside it.
 
-    python bench/filter.py [--repeat 7]
+    python bench/filter.py [--repeat 7] [--against COMMIT] [--rounds 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +36,59 @@ from pipeline.sources.base import ReadOptions
 from pipeline.stages.ingest import read_log
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "wean-hall"
+ROOT = Path(__file__).resolve().parents[1]
+
+#: One update's median [ms] at N particles x 180 beams on Wean Hall, with the ``pipeline`` package of
+#: the tree ROOT_DIR (argv[1]); only the engine API both trees share.
+TIMER = """
+import json, statistics, sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from pipeline.filters.mcl import Mcl, MclConfig
+from pipeline.maps.mapserver import load_cmu_map
+from pipeline.sources.base import ReadOptions
+from pipeline.stages.ingest import read_log
+data, n, repeat = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+grid = load_cmu_map(__import__("pathlib").Path(data) / "wean.dat")
+s = read_log(__import__("pathlib").Path(data) / "robotdata1.log", options=ReadOptions()).data.scans
+cfg = MclConfig(min_particles=n, max_particles=n, global_particles=n, max_beams=180, resample_ess=1.0,
+                update_min_d=0.0, update_min_a=0.0, sigma_hit=0.1, alpha=(0.05, 0.05, 0.05, 0.05))
+out = {}
+for start in ("global", "pose"):
+    mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
+                    rng=np.random.default_rng(0))
+    if start == "global":
+        mcl.init_global()
+    else:
+        mcl.init_pose(np.array([38.0, 42.0, 1.57]))
+    mcl.step(s.odom[0], s.ranges[0])
+    times = []
+    for k in range(1, repeat + 1):
+        mcl.last_odom = s.odom[k] - np.array([0.1, 0.0, 0.0])
+        t0 = time.perf_counter()
+        mcl.step(s.odom[k], s.ranges[k])
+        times.append(time.perf_counter() - t0)
+    out[start] = 1e3 * statistics.median(times)
+print(json.dumps(out))
+"""
+
+
+def baseline(commit: str, n: int, repeat: int, rounds: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Median update times [ms] (global start, tracking) of this checkout and of ``commit``, each
+    timed in a fresh process (its numba kernels compiled there), alternating over ``rounds``."""
+    with tempfile.TemporaryDirectory() as d:
+        old = Path(d) / "old"
+        old.mkdir()
+        tar = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "pipeline"], check=True, capture_output=True)
+        subprocess.run(["tar", "-x", "-C", str(old)], input=tar.stdout, check=True)
+        got: dict[str, list[dict[str, float]]] = {"ours": [], "old": []}
+        for _ in range(rounds):
+            for who, root in (("ours", ROOT), ("old", old)):
+                r = subprocess.run([sys.executable, "-c", TIMER, str(root), str(DATA), str(n), str(repeat)],
+                                   check=True, capture_output=True, text=True)
+                got[who].append(json.loads(r.stdout.strip().splitlines()[-1]))
+    med = {w: {k: statistics.median(x[k] for x in v) for k in ("global", "pose")} for w, v in got.items()}
+    return med["ours"], med["old"]
 
 
 def naive_update(mcl: Mcl, u: np.ndarray, ranges: np.ndarray, rng: np.random.Generator) -> None:
@@ -55,6 +115,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--particles", type=int, default=10_000)
+    ap.add_argument("--against", default="e287ed4", help="the commit whose update time is measured beside ours")
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     n = args.particles
     grid = load_cmu_map(DATA / "wean.dat")
@@ -121,6 +183,10 @@ def main() -> None:
         f"whole robotdata1.log ({len(s)} scans, {duration:.0f} s of data, {meta['counts']['updates']} updates) at {n} particles: "
         f"{wall:.2f} s, {duration / wall:.0f}x real time (target >= 30)"
     )
+    ours_b, old_b = baseline(args.against, n, args.repeat, args.rounds)
+    for k, what in (("global", "from a global start"), ("pose", "tracking")):
+        print(f"one update {what}, {n} particles x 180 beams: {ours_b[k]:.2f} ms; the code at {args.against} "
+              f"{old_b[k]:.2f} ms beside it, x{old_b[k] / ours_b[k]:.2f} (target >= 1)")
     _ = math
 
 

@@ -292,7 +292,7 @@ class Mcl:
         start at the best ``global_particles`` / 10 of those poses, jittered within their cell
         and heading bin, weighted by those scores. The likelihood field's updates go on from there."""
         from pipeline.maps.raycast import RangeTable, RayCaster
-        from pipeline.sensors.beam import beam_log_likelihood_table, laser_cell_offset
+        from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, laser_cell_offset
 
         c = self.cfg
         if self._beam_table is None:
@@ -313,6 +313,7 @@ class Mcl:
         beams = select_beams(self.angles.shape[0], c.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
         headings = np.linspace(-np.pi, np.pi, c.global_headings, endpoint=False)
+        log_table = beam_log_table(z, table.max_range, BeamParams())  # the same for every heading
         # per heading: the robot's candidate cells and their scores
         cells: list[NDArray[np.integer]] = []
         scores: list[F64] = []
@@ -327,7 +328,8 @@ class Mcl:
                 rc = rc[free[rc[:, 0], rc[:, 1]]].astype(np.int32)  # 72 headings of them are kept
             cells.append(rc)
             scores.append(beam_log_likelihood_table(
-                table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], BeamParams(), mount=self.mount
+                table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], BeamParams(), mount=self.mount,
+                log_table=log_table,
             ))
         n = max(c.global_particles, c.max_particles)
         if stride == 1:  # one (cells x headings) table, as the candidates are the same cells

@@ -142,6 +142,16 @@ def _table_ll_kernel(index, table, rows, cols, dr, dc, j0, dj, logp, inv_step, o
         out[i] = total
 
 
+def beam_log_table(z: ArrayLike, max_range: float, p: BeamParams) -> F64:
+    """log p(z_k | z* = m TABLE_STEP) for the scan's non-NaN readings k (in order) and every m up
+    to ``max_range``: what :func:`beam_log_likelihood_table` looks expected ranges up in."""
+    zz = np.asarray(z, dtype=np.float64)
+    zz = np.where(np.isinf(zz) | (zz > max_range), max_range, zz)[~np.isnan(zz)]
+    grid_z = np.arange(math.ceil(max_range / TABLE_STEP) + 1) * TABLE_STEP
+    with np.errstate(divide="ignore"):
+        return np.log(beam_density(zz[:, None], grid_z[None, :], max_range, p))
+
+
 def laser_cell_offset(grid: GridMap, heading: float, mount: tuple[float, float, float]) -> tuple[int, int]:
     """(rows, cols) from a robot's cell to its laser's, the robot facing ``heading`` (world)."""
     th_map = heading - grid.origin[2]
@@ -161,10 +171,12 @@ def beam_log_likelihood_table(
     p: BeamParams,
     *,
     mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    log_table: F64 | None = None,
 ) -> F64:
     """The beam model from a :class:`~pipeline.maps.raycast.RangeTable`: robot at the centres
     of cells (rows, cols) facing ``heading``; the laser's position snapped to the nearest cell,
-    each beam's direction to the nearest table direction, the expected range to TABLE_STEP."""
+    each beam's direction to the nearest table direction, the expected range to TABLE_STEP.
+    ``log_table``: :func:`beam_log_table` of the scan, when many headings score the same scan."""
     from pipeline.maps.raycast import RangeTable
 
     assert isinstance(table, RangeTable)
@@ -180,9 +192,7 @@ def beam_log_likelihood_table(
     step = 2 * math.pi / table.directions
     j0 = round((th_map + mth) / step) % table.directions
     dj = np.round(a / step).astype(np.int64) % table.directions
-    grid_z = np.arange(math.ceil(table.max_range / TABLE_STEP) + 1) * TABLE_STEP
-    with np.errstate(divide="ignore"):
-        logp = np.log(beam_density(zz[:, None], grid_z[None, :], table.max_range, p))
+    logp = log_table if log_table is not None else beam_log_table(z, table.max_range, p)
     out = np.empty(rows.shape[0])
     _table_ll_kernel(
         table.index, table.ranges, rows, cols, int(dr), int(dc), int(j0), dj, logp, 1.0 / TABLE_STEP, out

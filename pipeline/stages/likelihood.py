@@ -21,7 +21,7 @@ from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.grid import cell_centres, free_mask, occupied_mask
 from pipeline.maps.image import save_heat_png, save_npy
 from pipeline.maps.raycast import RangeTable, RayCaster
-from pipeline.sensors.beam import beam_log_likelihood_table, select_beams
+from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.stages.map import run_map
@@ -71,6 +71,7 @@ def scan_likelihood(
         table = RangeTable.build(
             RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=scans.range_max
         )
+    log_table = beam_log_table(z, table.max_range, beam) if table is not None and beam is not None else None
     for th in np.linspace(-np.pi, np.pi, headings, endpoint=False):
         if model == "field":
             assert field is not None
@@ -78,7 +79,9 @@ def scan_likelihood(
             ll = field.log_likelihood(poses, z, a, mount=scans.mount, range_min=scans.range_min)
         else:
             assert table is not None and beam is not None
-            ll = beam_log_likelihood_table(table, rc[:, 0], rc[:, 1], th, z, a, beam, mount=scans.mount)
+            ll = beam_log_likelihood_table(
+                table, rc[:, 0], rc[:, 1], th, z, a, beam, mount=scans.mount, log_table=log_table
+            )
         better = ll > best
         best[better], best_th[better] = ll[better], th
     out = np.full(grid.occupancy.shape, np.nan, dtype=np.float32)
