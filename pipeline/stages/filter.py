@@ -209,6 +209,8 @@ def run_filter(
 
 #: A particle set has collapsed when its ESS is below this share of its particles (or 2).
 COLLAPSED_ESS = 0.01
+#: ... and the run is warned of when at least this share of its poses has a singular covariance.
+COLLAPSE_WARN_SHARE = 0.01
 
 
 def collapse_summary(ess: np.ndarray, n: np.ndarray, cov: np.ndarray, updated: np.ndarray) -> dict[str, Any]:
@@ -238,11 +240,14 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             + (f"; re-localized {len(again)} time{'s' if len(again) > 1 else ''}" if again else "; not re-localized")
         )
     col = meta.get("collapse") or {}
-    if col.get("low_ess_updates"):
+    # A low ESS alone is the rule when the motion noise is much broader than the scan's evidence
+    # (nav2's alphas on a sharp scanner: the track is fine); singular covariances mean the set
+    # is copies of a few particles, and the uncertainty the filter reports says nothing.
+    if col.get("updates") and col.get("singular_covariances", 0) >= COLLAPSE_WARN_SHARE * col["updates"]:
         out.append(
-            f"filter's particle set collapsed in {col['low_ess_updates']} of {col['updates']} updates "
-            f"(ESS below {COLLAPSED_ESS:.0%} of the particles; min {col['min_ess']:.1f}); "
-            f"{col['singular_covariances']} poses have a singular covariance"
+            f"filter's particle set collapsed: {col['singular_covariances']} of {col['updates']} poses have a "
+            f"singular covariance (copies of a few particles: their uncertainty says nothing); ESS below "
+            f"{COLLAPSED_ESS:.0%} of the particles in {col['low_ess_updates']} updates (min {col['min_ess']:.1f})"
         )
     return out
 

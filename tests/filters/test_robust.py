@@ -16,7 +16,7 @@ from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent
 from pipeline.maps.mapserver import load_map
 from pipeline.simulate import simulate_scenario
 from pipeline.stages.convert import write_log
-from pipeline.stages.filter import collapse_summary, position_errors
+from pipeline.stages.filter import collapse_summary, filter_warnings, position_errors
 from pipeline.stages.ingest import ingest
 from pipeline.stages.simulate import OFFICE_MAP
 
@@ -61,6 +61,11 @@ def test_collapse_summary() -> None:
     cov = np.stack([np.eye(3) * 0.01, np.zeros((3, 3)), np.eye(3) * 0.01])
     s = collapse_summary(np.array([400.0, 1.0, 3.0]), np.array([500, 500, 500]), cov, np.array([True, True, False]))
     assert s == {"updates": 2, "low_ess_updates": 1, "min_ess": 1.0, "singular_covariances": 1}
+    # A low ESS alone (broad motion noise, sharp scans) is no warning; singular covariances are.
+    low = {"updates": 1000, "low_ess_updates": 990, "min_ess": 1.0, "singular_covariances": 9}
+    assert filter_warnings({"collapse": low}) == []
+    warned = filter_warnings({"collapse": {**low, "singular_covariances": 10}})
+    assert len(warned) == 1 and "10 of 1000 poses have a singular covariance" in warned[0]
 
 
 @pytest.fixture(scope="module", params=[0, 1])
