@@ -21,7 +21,8 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
 
 Per log: runs right (median position error after the first 30 % of the time < 0.5 m, and < 0.5 m from
 some scan to the end), median scans to converge (the first scan from which the error stays < 0.5 m; on
-the kidnap log, before the kidnapping), median ATE RMSE (RUN/evaluate/metrics.json: ate.rmse), median
+the kidnap log, before the kidnapping; counted from the first scan that has an error, as MIT CSAIL's
+reference starts at scan 61), median ATE RMSE (RUN/evaluate/metrics.json: ate.rmse), median
 beam agreement (beam_agreement.share), median seconds of the filter stage (filter/meta.json), and on the
 kidnap log the median scans from the kidnap step until the error stays < 0.3 m. A run that fails (a
 pipeline error) is a note in its log's row. Then a line per target of the issue. The table is Markdown.
@@ -302,6 +303,7 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
     group = judge_by_seeds(ok) if spec["judge"] == "seeds" and ok else []
     k_at = spec.get("kidnap_at")
     right, conv, recovery = 0, [], []
+    firsts: set[int] = set()
     for i, r in enumerate(ok):
         err = r.get("err")
         if err is None:
@@ -309,7 +311,13 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
         good = right_place(r["t"], r["scan"], err)
         right += int(good and (spec["judge"] != "seeds" or i in group))
         c = settled(r["scan"], err, RIGHT_M, upto=k_at) if k_at is not None else settled(r["scan"], err, RIGHT_M)
-        conv.append(math.inf if c is None else max(0, c - (spec.get("decidable_at") or 0)))
+        # counted from the first scan that can be judged (MIT CSAIL's reference starts at scan 61), or
+        # on a symmetric log from the step its feature comes into view
+        judged = r["scan"][np.isfinite(err)]
+        first = int(judged[0]) if judged.size else 0
+        if first > 0:
+            firsts.add(first)
+        conv.append(math.inf if c is None else max(0, c - max(first, spec.get("decidable_at") or 0)))
         r["converged_at"] = c
         if k_at is not None:
             back = settled(r["scan"], err, RECOVERED_M, after=k_at)
@@ -326,7 +334,8 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
         "beam_agreement": median([r.get("beam") for r in ok]),
         "filter_s": median([r.get("filter_s") for r in ok]),
         "recovery_scans": float(np.median(recovery)) if recovery else None,
-        "notes": "; ".join(notes),
+        "notes": "; ".join(notes + ([f"judged from scan {min(firsts)}"] if firsts else [])
+                           + ([f"counted from step {spec['decidable_at']}"] if spec.get("decidable_at") else [])),
     }
 
 
