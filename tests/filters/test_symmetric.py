@@ -4,10 +4,10 @@ right one (2 filter seeds per map)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
-
-from pathlib import Path
 
 from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.geometry import wrap_angle
