@@ -173,11 +173,15 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, iterations: int
 
 def weighted_covariance(p: F64, w: F64) -> tuple[F64, F64]:
     """The weighted mean pose (circular mean heading) and 3 x 3 covariance of poses (N, 3)
-    with normalised weights ``w``."""
+    with normalised weights ``w``; the covariance unbiased for reliability weights (divided by
+    1 - sum w^2, i.e. 1 - 1/ESS): a set whose weight sits on a few particles (a sharp scan after
+    broad motion noise) would otherwise report a spread several times too small."""
     mx, my = float(w @ p[:, 0]), float(w @ p[:, 1])
     mth = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
     d = np.column_stack([p[:, 0] - mx, p[:, 1] - my, wrap_angle(p[:, 2] - mth)])
-    return np.array([mx, my, mth]), (d * w[:, None]).T @ d
+    cov = (d * w[:, None]).T @ d
+    spare = 1.0 - float(w @ w)
+    return np.array([mx, my, mth]), cov / spare if spare > 1e-9 else cov
 
 
 def kld_particles(k: int, err: float, z_quantile: float) -> float:

@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent
+from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent, weighted_covariance
 from pipeline.maps.mapserver import load_map
 from pipeline.simulate import simulate_scenario
 from pipeline.stages.convert import write_log
@@ -45,6 +45,20 @@ def test_beam_weight() -> None:
 def _engine(n: int = 4) -> Mcl:
     grid = load_map(OFFICE_MAP)
     return Mcl.build(grid, MclConfig(), angles=np.zeros(1), range_max=8.0, rng=np.random.default_rng(0))
+
+
+def test_weighted_covariance_is_unbiased_for_reliability_weights() -> None:
+    # Two equal weights at x = -1 and 1: the sample variance with n = 2 is 2 (not the plug-in 1).
+    mean, cov = weighted_covariance(np.array([[-1.0, 0.0, 0.1], [1.0, 0.0, -0.1]]), np.array([0.5, 0.5]))
+    np.testing.assert_allclose(mean, [0.0, 0.0, 0.0], atol=1e-12)
+    assert cov[0, 0] == pytest.approx(2.0) and cov[2, 2] == pytest.approx(0.02) and cov[1, 1] == 0.0
+    # Weights (0.9, 0.1): plug-in variance 4 (0.9)(0.1) = 0.36, over 1 - 0.82 = 0.18: 2.
+    _, cov = weighted_covariance(np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), np.array([0.9, 0.1]))
+    assert cov[0, 0] == pytest.approx(2.0)
+    # Many equal weights: the plug-in estimate times N / (N - 1).
+    x = np.random.default_rng(0).normal(0, 1, (1000, 3))
+    _, cov = weighted_covariance(x, np.full(1000, 1e-3))
+    np.testing.assert_allclose(cov[:2, :2], np.cov(x[:, :2].T), rtol=1e-9)
 
 
 def test_dominant_share() -> None:
