@@ -50,6 +50,10 @@ LOST_AGREEMENT = 0.25
 RELOCALIZE_MARGIN = 0.15
 RELOCALIZE_CANDIDATES = 20
 
+#: log p(x | m) of a particle whose motion crossed a wall (the book's 0, kept finite so that a
+#: set whose every particle crossed one, a map error, is left as it was).
+WALL_LOG_PENALTY = -30.0
+
 #: The online refit of the field (``refit``): every FIT_EVERY updates while tracking, over the
 #: endpoints of the last FIT_WINDOW updates at the estimate, once at least FIT_MIN are there.
 FIT_EVERY = 10
@@ -72,6 +76,10 @@ class MclConfig:
     # with the book's, a turn in place whose odometry drifts 5 cm backwards (rot1 = pi) spreads
     # the particles by 2 m at nav2's alphas, and a corridor's doors alias.
     backwards: bool = True
+    # A particle whose motion crosses an occupied cell is all but ruled out (motion and maps,
+    # section 5.6): in a cluttered room the scans can favour the room next door, and broad
+    # motion noise would otherwise carry the estimate through the wall.
+    walls: bool = True
     max_beams: int = 60
     sigma_hit: float = 0.2
     z_hit: float = 0.95
@@ -236,6 +244,7 @@ class Mcl:
     _beam_table: tuple[Any, ...] | None = None
     _kld_pending: bool = False  # the pool awaits the next motion update before KLD cuts it
     _configured: LikelihoodField | None = None  # the field of the configured mixture (refit)
+    _walls: NDArray[np.uint8] | None = None  # occupied cells, for ``walls``
     _endpoints: list[F64] = field(default_factory=list)  # endpoint distances of recent updates
     _since_fit: int = 0
     #: The refits so far: (update, sigma_hit, z_hit).
@@ -392,9 +401,17 @@ class Mcl:
         u = odometry_controls(self.last_odom, odom)
         self.last_odom = odom
         t0 = time.perf_counter()
+        before = self.particles
         self.particles = sample_odometry(
             self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise, backwards=self.cfg.backwards
         )
+        if self.cfg.walls:
+            from pipeline.motion.walls import path_blocked, wall_cells
+
+            if self._walls is None:
+                self._walls = wall_cells(self.grid)
+            blocked = path_blocked(self._walls, self.grid, before, self.particles)
+            self.logw = self.logw + np.where(blocked, WALL_LOG_PENALTY, 0.0)
         if self._kld_pending:
             n = self._kld_count(self.particles)  # a random subset: the pool was shuffled
             self.particles = np.ascontiguousarray(self.particles[:n])
@@ -466,7 +483,8 @@ class Mcl:
             resampled = True
         self.timings["resampling"] += time.perf_counter() - t1
         est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
-        est.agreement = self.agreement(est.pose, z, self.angles[beams])
+        d, known = self._endpoint_cells(est.pose, z, self.angles[beams])
+        est.agreement = self._agreement(d)
         why = self._lost(est.agreement)
         if why:
             fresh = self._fresh_start(ranges)
@@ -484,12 +502,13 @@ class Mcl:
                 est.relocalized = True
         self.updates += 1
         if self.cfg.refit and self.cfg.measurement == "field":
-            self._refit(est, z, self.angles[beams])
+            # what the field calls unexplained: off the map, in unknown cells
+            self._refit(est, np.where(known & np.isfinite(d), d, np.inf))
         return est
 
-    def _refit(self, est: Estimate, z: F64, angles: F64) -> None:
-        """Refit the field's sigma_hit and z_hit to the recent endpoints at the estimate while
-        tracking; a global localization (a start, a re-localization) goes back to the configured
+    def _refit(self, est: Estimate, distances: F64) -> None:
+        """Refit the field's sigma_hit and z_hit to the recent endpoints' ``distances`` to the
+        nearest wall at the estimate while tracking; a global localization (a start, a re-localization) goes back to the configured
         mixture, whose breadth it needs."""
         from pipeline.sensors.fit import fit_likelihood_field
         from pipeline.sensors.params import FieldParams
@@ -503,12 +522,12 @@ class Mcl:
                 self.likelihood_field = self._configured
                 self.fits.append((self.updates, self.cfg.sigma_hit, self.cfg.z_hit))
             return
-        self._endpoints.append(self.endpoint_distances(est.pose, z, angles))
+        self._endpoints.append(distances)
         del self._endpoints[:-FIT_WINDOW]
         self._since_fit += 1
-        d = np.concatenate(self._endpoints)
-        if self._since_fit < FIT_EVERY or d.shape[0] < FIT_MIN:
+        if self._since_fit < FIT_EVERY or sum(e.shape[0] for e in self._endpoints) < FIT_MIN:
             return
+        d = np.concatenate(self._endpoints)
         self._since_fit = 0
         # Below a cell the field is a step function of the quantized distance; beyond a quarter
         # of the cap the fit is taking clutter for walls.
@@ -523,9 +542,21 @@ class Mcl:
         self.likelihood_field = self._configured.with_params(params)
         self.fits.append((self.updates, sigma, z_hit))
 
-    def endpoint_distances(self, pose: F64, z: F64, angles: F64) -> F64:
-        """The distance [m] from each usable beam's endpoint at ``pose`` to the nearest wall
-        (inf off the map and in unknown cells: what the field calls unexplained)."""
+    def _usable(self, z: F64) -> NDArray[np.bool_]:
+        """The readings a sensor model scores: finite, below the maximum range, above the minimum."""
+        return np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
+
+    def agreement(self, pose: F64, z: F64, angles: F64) -> float:
+        """The share of usable beams whose endpoint at ``pose`` lies within 2 sigma_hit of a
+        wall (the field's hits; NaN when no beam is usable)."""
+        return self._agreement(self._endpoint_cells(pose, z, angles)[0])
+
+    def _agreement(self, d: F64) -> float:
+        return float(np.mean(d <= 2 * self.cfg.sigma_hit)) if d.size else float("nan")
+
+    def _endpoint_cells(self, pose: F64, z: F64, angles: F64) -> tuple[F64, NDArray[np.bool_]]:
+        """For each usable beam's endpoint at ``pose``: the distance [m] from its cell to the
+        nearest wall (NaN beyond the field), and whether its cell is known on the map."""
         from pipeline.geometry import beam_endpoints
         from pipeline.maps.grid import world_to_cell
 
@@ -537,25 +568,7 @@ class Mcl:
         inside = (r >= 0) & (c >= 0) & (r < h) & (c < w)
         known = np.zeros(d.shape, dtype=bool)
         known[inside] = np.isfinite(self.grid.occupancy[r[inside], c[inside]])
-        return np.where(known & np.isfinite(d), d, np.inf)
-
-    def _usable(self, z: F64) -> NDArray[np.bool_]:
-        """The readings a sensor model scores: finite, below the maximum range, above the minimum."""
-        return np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
-
-    def agreement(self, pose: F64, z: F64, angles: F64) -> float:
-        """The share of usable beams whose endpoint at ``pose`` lies within 2 sigma_hit of a
-        wall (the field's hits; NaN when no beam is usable)."""
-        from pipeline.geometry import beam_endpoints
-        from pipeline.maps.grid import world_to_cell
-
-        ok = self._usable(z)
-        if not ok.any():
-            return float("nan")
-        _, ex, ey = beam_endpoints(pose[None, :], z[None, ok], angles[ok], self.mount)
-        r, c = world_to_cell(self.grid, np.stack([ex[0], ey[0]], axis=-1))
-        d = self.likelihood_field.cell_distance(r, c)
-        return float(np.mean(d <= 2 * self.cfg.sigma_hit))
+        return d, known
 
     def _lost(self, a: float) -> str | None:
         """The reference-free test: the window's mean agreement against the running average

@@ -419,6 +419,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         independent_beams=se["independent_beams"],
         refit=se["field_refit"],
         global_ess=fi["global_ess"],
+        walls=fi["walls"],
         cluster_radius=fi["cluster_radius"],
         cluster_angle=fi["cluster_angle"],
         cluster_weight=fi["cluster_weight"],
