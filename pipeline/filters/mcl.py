@@ -23,13 +23,15 @@ from scipy.stats import norm
 
 from pipeline.errors import BadConfigError
 from pipeline.filters.resampling import resampler
-from pipeline.geometry import relative, wrap_angle
-from pipeline.maps.grid import cell_centres, free_mask
+from pipeline.geometry import beam_endpoints, relative, wrap_angle
+from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
 from pipeline.motion.fast import sample_odometry
 from pipeline.motion.odometry import check_alpha, odometry_controls
+from pipeline.motion.walls import path_blocked, wall_cells
 from pipeline.sensors.beam import select_beams
+from pipeline.sensors.fit import fit_likelihood_field
 from pipeline.sensors.likelihood_field import LikelihoodField
-from pipeline.sensors.params import BeamParams
+from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.types import GridMap
 
 F64 = NDArray[np.float64]
@@ -267,8 +269,6 @@ class Mcl:
         mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
         rng: np.random.Generator,
     ) -> Mcl:
-        from pipeline.sensors.params import FieldParams
-
         lf = LikelihoodField.build(
             grid,
             FieldParams(z_hit=cfg.z_hit, z_rand=cfg.z_rand, sigma_hit=cfg.sigma_hit, max_dist=cfg.max_dist),
@@ -406,8 +406,6 @@ class Mcl:
             self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise, backwards=self.cfg.backwards
         )
         if self.cfg.walls:
-            from pipeline.motion.walls import path_blocked, wall_cells
-
             if self._walls is None:
                 self._walls = wall_cells(self.grid)
             blocked = path_blocked(self._walls, self.grid, before, self.particles)
@@ -508,11 +506,8 @@ class Mcl:
 
     def _refit(self, est: Estimate, distances: F64) -> None:
         """Refit the field's sigma_hit and z_hit to the recent endpoints' ``distances`` to the
-        nearest wall at the estimate while tracking; a global localization (a start, a re-localization) goes back to the configured
-        mixture, whose breadth it needs."""
-        from pipeline.sensors.fit import fit_likelihood_field
-        from pipeline.sensors.params import FieldParams
-
+        nearest wall at the estimate while tracking; a global localization (a start, a
+        re-localization) goes back to the configured mixture, whose breadth it needs."""
         if self._configured is None:
             self._configured = self.likelihood_field
         if self.hold or est.lost:
@@ -557,9 +552,6 @@ class Mcl:
     def _endpoint_cells(self, pose: F64, z: F64, angles: F64) -> tuple[F64, NDArray[np.bool_]]:
         """For each usable beam's endpoint at ``pose``: the distance [m] from its cell to the
         nearest wall (NaN beyond the field), and whether its cell is known on the map."""
-        from pipeline.geometry import beam_endpoints
-        from pipeline.maps.grid import world_to_cell
-
         ok = self._usable(z)
         _, ex, ey = beam_endpoints(pose[None, :], z[None, ok], angles[ok], self.mount)
         r, c = world_to_cell(self.grid, np.stack([ex[0], ey[0]], axis=-1))
