@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from scipy.stats import norm
 
 from pipeline.errors import BadConfigError
+from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.resampling import resampler
 from pipeline.geometry import beam_endpoints, relative, wrap_angle
 from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
@@ -179,19 +180,6 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, iterations: int
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if share(mid) >= min_share else (lo, mid)
     return lo
-
-
-def weighted_covariance(p: F64, w: F64) -> tuple[F64, F64]:
-    """The weighted mean pose (circular mean heading) and 3 x 3 covariance of poses (N, 3)
-    with normalised weights ``w``; the covariance unbiased for reliability weights (divided by
-    1 - sum w^2, i.e. 1 - 1/ESS): a set whose weight sits on a few particles (a sharp scan after
-    broad motion noise) would otherwise report a spread several times too small."""
-    mx, my = float(w @ p[:, 0]), float(w @ p[:, 1])
-    mth = math.atan2(float(w @ np.sin(p[:, 2])), float(w @ np.cos(p[:, 2])))
-    d = np.column_stack([p[:, 0] - mx, p[:, 1] - my, wrap_angle(p[:, 2] - mth)])
-    cov = (d * w[:, None]).T @ d
-    spare = 1.0 - float(w @ w)
-    return np.array([mx, my, mth]), cov / spare if spare > 1e-9 else cov
 
 
 def kld_particles(k: int, err: float, z_quantile: float) -> float:
@@ -617,7 +605,9 @@ class Mcl:
         w = np.exp(self.logw)
         pool = max(self.cfg.max_particles, self.hold)
         idx = resampler(self.cfg.resampler)(w, pool, self.rng)
-        cand = self.particles[self.rng.permutation(idx)]
+        # shuffled only when KLD-sampling will keep a prefix of the pool (it must be a random subset)
+        subset = not self.hold and self.cfg.min_particles < self.cfg.max_particles
+        cand = self.particles[self.rng.permutation(idx) if subset else idx]
         # KLD-sampling counts the bins the *predicted* particles occupy (table 8.4 samples the
         # motion model before binning): the whole pool is kept, and the next motion update
         # spreads it before the count cuts it down. Counting the resampled copies instead
@@ -648,19 +638,8 @@ class Mcl:
         """The particles within ``cluster_radius`` and ``cluster_angle`` of the heaviest place:
         the particles are binned in cells of those sizes, and the place is the heaviest cell's
         weighted mean."""
-        r, a = self.cfg.cluster_radius, self.cfg.cluster_angle
-        p, w = self.particles, np.exp(self.logw if logw is None else logw)
-        bx = np.floor(p[:, 0] / r).astype(np.int64)
-        by = np.floor(p[:, 1] / r).astype(np.int64)
-        bt = np.floor((wrap_angle(p[:, 2]) + np.pi) / a).astype(np.int64)
-        bx, by = bx - bx.min(), by - by.min()
-        key = (bx * (int(by.max()) + 1) + by) * (int(bt.max()) + 1) + bt
-        _, inv = np.unique(key, return_inverse=True)
-        mass = np.bincount(inv, weights=w)
-        top = inv == int(np.argmax(mass))
-        centre, _ = weighted_covariance(p[top], w[top] / w[top].sum())
-        near = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) <= r
-        return np.asarray(near & (np.abs(wrap_angle(p[:, 2] - centre[2])) <= a))
+        w = np.exp(self.logw if logw is None else logw)
+        return heaviest_cluster(self.particles, w, self.cfg.cluster_radius, self.cfg.cluster_angle)
 
     def _kld_count(self, cand: F64) -> int:
         """The smallest M (between min and max particles) with M >= the KLD bound of the bins

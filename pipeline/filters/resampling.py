@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from pipeline.errors import BadConfigError
@@ -27,12 +28,26 @@ def _normalised(weights: ArrayLike) -> NDArray[np.float64]:
 
 
 def _search(cdf: NDArray[np.float64], u: NDArray[np.float64]) -> Indices:
-    return np.minimum(np.searchsorted(cdf, u, side="right"), cdf.shape[0] - 1).astype(np.int64)
+    """For each of the ascending pointers ``u``, the first index whose cumulative weight exceeds
+    it (the last where rounding leaves the total below a pointer): one merge of the two sorted
+    sequences, not a binary search per pointer."""
+    out = np.empty(u.shape[0], dtype=np.int64)
+    _merge_kernel(np.ascontiguousarray(cdf), np.ascontiguousarray(u, dtype=np.float64), out)
+    return out
+
+
+@njit(cache=True)
+def _merge_kernel(cdf, u, out):
+    j, last = 0, cdf.shape[0] - 1
+    for m in range(u.shape[0]):
+        while j < last and cdf[j] <= u[m]:
+            j += 1
+        out[m] = j
 
 
 def multinomial_resample(weights: ArrayLike, n: int, rng: np.random.Generator) -> Indices:
     w = _normalised(weights)
-    return np.sort(_search(np.cumsum(w), rng.uniform(size=n)))
+    return _search(np.cumsum(w), np.sort(rng.uniform(size=n)))
 
 
 def stratified_resample(weights: ArrayLike, n: int, rng: np.random.Generator) -> Indices:
@@ -52,7 +67,7 @@ def residual_resample(weights: ArrayLike, n: int, rng: np.random.Generator) -> I
     rest = n - int(counts.sum())
     if rest > 0:
         r = n * w - counts
-        counts += np.bincount(_search(np.cumsum(r / r.sum()), rng.uniform(size=rest)), minlength=w.shape[0])
+        counts += np.bincount(_search(np.cumsum(r / r.sum()), np.sort(rng.uniform(size=rest))), minlength=w.shape[0])
     return np.repeat(np.arange(w.shape[0], dtype=np.int64), counts)
 
 

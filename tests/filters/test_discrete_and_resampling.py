@@ -46,3 +46,17 @@ def test_low_variance_keeps_deterministic_shares() -> None:
     assert effective_sample_size(np.ones(10)) == pytest.approx(10.0)
     with pytest.raises(BadConfigError, match="unknown resampling scheme"):
         resampler("magic")
+
+
+def test_pointer_merge_is_a_binary_search() -> None:
+    """The resamplers' merge gives what searchsorted(side="right") gives, zero weights and a total
+    short of the last pointer included."""
+    from pipeline.filters.resampling import _search
+
+    rng = np.random.default_rng(3)
+    w = rng.uniform(size=200) * (rng.uniform(size=200) < 0.6)
+    cdf = np.cumsum(w / w.sum()) * (1 - 1e-12)
+    u = np.sort(np.concatenate([rng.uniform(size=500), [0.0, 1.0], cdf[[5, 50]]]))
+    expect = np.minimum(np.searchsorted(cdf, u, side="right"), cdf.shape[0] - 1)
+    np.testing.assert_array_equal(_search(cdf, u), expect)
+    assert (w[_search(cdf, u[:-1])] > 0).all()  # a zero weight is never drawn

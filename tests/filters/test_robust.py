@@ -12,7 +12,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent, weighted_covariance
+from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent
+from pipeline.filters.moments import weighted_covariance
 from pipeline.maps.mapserver import load_map
 from pipeline.simulate import simulate_scenario
 from pipeline.stages.convert import write_log
@@ -156,3 +157,19 @@ def test_the_field_is_refitted_while_tracking(range_sigma: float, lo: float, hi:
     m.init_global()
     m.step(log.scans.odom[-1] + [0.5, 0, 0], log.scans.ranges[-1])
     assert m.likelihood_field is m._configured
+
+
+def test_heaviest_cluster_sorted_and_dense_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Three clumps (weights 0.5, 0.3, 0.2): the heaviest one's particles, whichever way the
+    cells are counted, and its heading across the -pi/pi seam."""
+    import pipeline.filters.moments as mom
+
+    rng = np.random.default_rng(5)
+    centres = np.array([[10.0, 5.0, np.pi - 0.05], [-20.0, 3.0, 0.0], [4.0, 40.0, 1.0]])
+    p = np.concatenate([c + rng.normal(0, [0.05, 0.05, 0.03], size=(k, 3)) for c, k in zip(centres, (500, 300, 200))])
+    p[:, 2] = (p[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    w = np.full(1000, 1e-3)
+    dense = mom.heaviest_cluster(p, w, 0.5, 0.5)
+    monkeypatch.setattr(mom, "DENSE_CELLS", 1)
+    np.testing.assert_array_equal(mom.heaviest_cluster(p, w, 0.5, 0.5), dense)
+    assert dense[:500].all() and not dense[500:].any()
