@@ -255,11 +255,12 @@ class RayCaster:
 class RangeTable:
     """Expected ranges precomputed from every free cell's centre in ``directions`` directions
     (evenly spaced, map frame): casting a scan from a cell becomes a lookup, the beam's
-    direction rounded to the nearest table direction (2 pi / directions apart)."""
+    direction rounded to the nearest table direction (2 pi / directions apart). One direction's
+    ranges from every cell are contiguous: a scan is scored beam by beam over many cells."""
 
     grid: GridMap
     index: NDArray[np.int64]  # (H, W): row in ``ranges`` of each free cell, -1 elsewhere
-    ranges: NDArray[np.float32]  # (n_cells, directions)
+    ranges: NDArray[np.float32]  # (directions, n_cells)
     max_range: float
 
     @classmethod
@@ -275,13 +276,13 @@ class RangeTable:
         xy = cell_centres(g, rc[:, 0], rc[:, 1])
         poses = np.column_stack([xy, np.full(rc.shape[0], g.origin[2])])
         a = np.arange(directions) * (2 * np.pi / directions)
-        table = np.empty((rc.shape[0], directions), dtype=np.float32)
+        table = np.empty((directions, rc.shape[0]), dtype=np.float32)
         # in blocks: the caster returns float64, which for a whole large map would double
         # the table's memory for nothing
         for i in range(0, rc.shape[0], 20_000):
-            table[i : i + 20_000] = caster.cast_scan(poses[i : i + 20_000], a, max_range=max_range)
+            table[:, i : i + 20_000] = caster.cast_scan(poses[i : i + 20_000], a, max_range=max_range).T
         return cls(g, index, table, max_range)
 
     @property
     def directions(self) -> int:
-        return int(self.ranges.shape[1])
+        return int(self.ranges.shape[0])

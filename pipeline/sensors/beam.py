@@ -121,25 +121,36 @@ def beam_log_likelihood_fast(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: Be
 TABLE_STEP = 0.01
 
 
+#: Robot cells a thread scores together, beam by beam: the block's sums stay in L1 and one
+#: beam's row of the log table in L2, and a beam's expected ranges are read in cell order.
+TABLE_BLOCK = 2048
+
+
 @njit(parallel=True, cache=True)
 def _table_ll_kernel(index, table, rows, cols, dr, dc, j0, dj, logp, inv_step, out):
     """Beam log-likelihood of one scan from robot cells (rows, cols) at one heading: the laser
     sits (dr, dc) cells away, beam k looks along table direction (j0 + dj[k]) mod D, and
     ``logp[k, m]`` is log p(z_k | z* = m step)."""
     h, w = index.shape
-    d = table.shape[1]
+    d = table.shape[0]
     top = logp.shape[1] - 1
-    for i in prange(rows.shape[0]):
-        r, c = rows[i] + dr, cols[i] + dc
-        if r < 0 or c < 0 or r >= h or c >= w or index[r, c] < 0:
-            out[i] = -math.inf  # the laser would be inside a wall or off the map
-            continue
-        row = index[r, c]
-        total = 0.0
+    n = rows.shape[0]
+    for b in prange((n + TABLE_BLOCK - 1) // TABLE_BLOCK):
+        lo, hi = b * TABLE_BLOCK, min(n, (b + 1) * TABLE_BLOCK)
+        at = np.empty(hi - lo, dtype=np.int64)
+        total = np.zeros(hi - lo)
+        for i in range(lo, hi):
+            r, c = rows[i] + dr, cols[i] + dc
+            # -1: the laser would be inside a wall or off the map
+            at[i - lo] = index[r, c] if 0 <= r < h and 0 <= c < w else -1
         for k in range(dj.shape[0]):
-            m = min(int(table[row, (j0 + dj[k]) % d] * inv_step + 0.5), top)
-            total += logp[k, m]
-        out[i] = total
+            expected = table[(j0 + dj[k]) % d]
+            lk = logp[k]
+            for i in range(hi - lo):
+                if at[i] >= 0:
+                    total[i] += lk[min(int(expected[at[i]] * inv_step + 0.5), top)]
+        for i in range(hi - lo):
+            out[lo + i] = total[i] if at[i] >= 0 else -math.inf
 
 
 def beam_log_table(z: ArrayLike, max_range: float, p: BeamParams) -> F64:
