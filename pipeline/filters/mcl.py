@@ -73,7 +73,7 @@ class MclConfig:
     min_particles: int = 500
     max_particles: int = 5000
     global_particles: int = 50_000  # the first set of a global localization, then KLD down
-    alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.2)
+    alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.05, 0.05)  # motion.alpha1..4's defaults
     noise: str = "normal"
     # The odometry noise of a rotation near pi is that of one near 0 (nav2's differential model):
     # with the book's, a turn in place whose odometry drifts 5 cm backwards (rot1 = pi) spreads

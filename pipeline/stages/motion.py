@@ -38,8 +38,8 @@ from pipeline.store import (
 MODELS = ("odometry", "velocity")
 FIT_FILES = ("fit.toml", "fit.json")
 VELOCITY_SOURCES = ("auto", "cmd_vel", "twist", "poses")
-#: nav2_amcl's defaults for alpha1..alpha4.
-DEFAULT_ODOMETRY_ALPHA = (0.2, 0.2, 0.2, 0.2)
+#: motion.alpha1..alpha4's defaults (nav2_amcl's rotation noise, a quarter of its translation noise).
+DEFAULT_ODOMETRY_ALPHA = (0.2, 0.2, 0.05, 0.05)
 DEFAULT_VELOCITY_ALPHA = (0.1, 0.01, 0.01, 0.1, 0.01, 0.01)
 
 
