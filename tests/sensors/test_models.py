@@ -120,3 +120,33 @@ def test_fast_beam_likelihood_is_the_reference() -> None:
     np.testing.assert_allclose(
         beam_log_likelihood_fast(z, z_exp, 10.0, P), beam_log_likelihood(z, z_exp, 10.0, P), rtol=1e-10
     )
+
+
+def test_range_table_beam_model_is_the_cast_one() -> None:
+    """The table-driven beam model (blocked kernel) against the beam model on expected ranges cast
+    from the same cells: beams along table directions, no mount, z* rounded to the table's step;
+    a cell whose laser would sit in a wall scores -inf."""
+    from pipeline.maps.draw import office_floor
+    from pipeline.maps.grid import cell_centres, free_mask
+    from pipeline.maps.raycast import RangeTable, RayCaster
+    from pipeline.sensors.beam import TABLE_STEP, beam_log_likelihood_fast, beam_log_likelihood_table
+
+    g = office_floor()
+    caster = RayCaster.build(g)
+    free = free_mask(g, 0.25)
+    table = RangeTable.build(caster, free, max_range=8.0)
+    rng = np.random.default_rng(4)
+    rc = np.argwhere(free)[rng.choice(int(free.sum()), 5000, replace=False)]  # > 2 blocks of cells
+    rows = np.concatenate([rc[:, 0], [0]]).astype(np.int64)  # the map's border: not free
+    cols = np.concatenate([rc[:, 1], [0]]).astype(np.int64)
+    heading = np.deg2rad(37.0)
+    angles = np.deg2rad(np.arange(-90.0, 91.0, 5.0))
+    z = rng.uniform(0.1, 9.0, angles.shape[0])
+    got = beam_log_likelihood_table(table, rows, cols, heading, z, angles, P)
+    xy = cell_centres(g, rc[:, 0], rc[:, 1])
+    poses = np.column_stack([xy, np.full(xy.shape[0], heading)])
+    z_exp = caster.cast_scan(poses, angles, max_range=8.0).astype(np.float32).astype(np.float64)
+    z_exp = np.minimum(np.floor(z_exp / TABLE_STEP + 0.5), round(8.0 / TABLE_STEP)) * TABLE_STEP
+    want = beam_log_likelihood_fast(np.minimum(z, 8.0), z_exp, 8.0, P)
+    np.testing.assert_allclose(got[:-1], want, rtol=1e-6, atol=1e-6)
+    assert got[-1] == -np.inf
