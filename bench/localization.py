@@ -437,7 +437,10 @@ def bench(
             done(run_one(*task), t0)
     else:
         # spawn, not fork: numba's thread pool does not survive a fork
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+        from pipeline.batch import share_cores
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=share_cores,
+                                 initargs=(jobs,)) as pool:
             futures = [pool.submit(run_one, *task) for task in tasks]
             for fut in as_completed(futures):
                 done(fut.result(), t0)

@@ -270,6 +270,16 @@ def run_batch(
     return _run_local(tasks, args, workers=workers, retries=retries, progress=progress)
 
 
+def share_cores(workers: int) -> None:
+    """In one of ``workers`` processes on this machine: numba's parallel kernels use this process's
+    share of the cores. Each would otherwise start a thread per core, and with more threads than
+    cores every parallel region may wait for a descheduled thread."""
+    import numba
+
+    most = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]  # the pool's size, fixed at import
+    numba.set_num_threads(max(1, min(most, (os.cpu_count() or 1) // max(1, workers))))
+
+
 def _run_local(tasks: Sequence[Task], args: tuple[Any, ...], *, workers: int, retries: int,
                progress: Progress | None) -> list[Row]:
     import multiprocessing
@@ -292,7 +302,7 @@ def _run_local(tasks: Sequence[Task], args: tuple[Any, ...], *, workers: int, re
         if progress:
             progress(row)
 
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=share_cores, initargs=(workers,))
     running: dict[Future[Row], int] = {}
     try:
         while todo or running:
@@ -311,7 +321,8 @@ def _run_local(tasks: Sequence[Task], args: tuple[Any, ...], *, workers: int, re
                 settle(running.pop(fut), fut)
             if broken:
                 pool.shutdown(wait=False, cancel_futures=True)
-                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=share_cores,
+                                           initargs=(workers,))
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
     return [r for r in rows if r is not None]

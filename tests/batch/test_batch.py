@@ -306,3 +306,15 @@ def test_dask_batch_survives_a_killed_worker(long_log: Path, tmp_path: Path) -> 
     assert all((Path(row["run"]) / "evaluate" / "metrics.json").exists() for row in saved)
     # the task that lost its worker was run again, to the end, by the one left
     assert int(saved[lost]["pid"]) == pids[next(a for a in pids if a != victim)]
+
+
+def test_a_worker_of_two_uses_its_share_of_the_cores() -> None:
+    """share_cores(k) in a fresh process: numba's parallel regions get cpu_count // k threads
+    (at least 1), however many cores numba's pool was started with."""
+    code = (
+        "import numba; from pipeline.batch import share_cores; "
+        "share_cores(2); a = numba.get_num_threads(); share_cores(10_000); print(a, numba.get_num_threads())"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == [str(max(1, (os.cpu_count() or 1) // 2)), "1"]
