@@ -33,6 +33,8 @@ def weighted_covariance(p: F64, w: F64) -> tuple[F64, F64]:
 @njit(cache=True)
 def _wrap(a: float) -> float:
     # a branch, not a floor modulo: headings are rarely more than a turn out of range
+    if not -4 * math.pi < a < 4 * math.pi:  # far out, infinite or NaN: no loop
+        return (a + math.pi) % (2 * math.pi) - math.pi
     while a >= math.pi:
         a -= 2 * math.pi
     while a < -math.pi:

@@ -166,10 +166,23 @@ def test_heaviest_cluster_sorted_and_dense_agree(monkeypatch: pytest.MonkeyPatch
 
     rng = np.random.default_rng(5)
     centres = np.array([[10.0, 5.0, np.pi - 0.05], [-20.0, 3.0, 0.0], [4.0, 40.0, 1.0]])
-    p = np.concatenate([c + rng.normal(0, [0.05, 0.05, 0.03], size=(k, 3)) for c, k in zip(centres, (500, 300, 200))])
+    p = np.concatenate([c + rng.normal(0, [0.05, 0.05, 0.03], size=(k, 3)) for c, k in zip(centres, (500, 300, 200), strict=True)])
     p[:, 2] = (p[:, 2] + np.pi) % (2 * np.pi) - np.pi
     w = np.full(1000, 1e-3)
     dense = mom.heaviest_cluster(p, w, 0.5, 0.5)
     monkeypatch.setattr(mom, "DENSE_CELLS", 1)
     np.testing.assert_array_equal(mom.heaviest_cluster(p, w, 0.5, 0.5), dense)
     assert dense[:500].all() and not dense[500:].any()
+
+
+def test_moments_take_headings_of_any_size() -> None:
+    """Headings many turns out of range give the moments of their wrapped values; an infinite
+    one gives NaN, not a hang."""
+    p = np.array([[0.0, 0.0, 0.1 + 40 * np.pi], [1.0, 0.0, -0.1 - 6 * np.pi], [2.0, 1.0, 0.3]])
+    w = np.array([0.2, 0.3, 0.5])
+    wrapped = p.copy()
+    wrapped[:, 2] = (wrapped[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    for a, b in zip(weighted_covariance(p, w), weighted_covariance(wrapped, w), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    p[0, 2] = np.inf
+    assert np.isnan(weighted_covariance(p, w)[1][2, 2])
