@@ -62,8 +62,12 @@ WALL_LOG_PENALTY = -30.0
 FIT_EVERY = 10
 FIT_WINDOW = 50
 FIT_MIN = 500
-#: ... and sigma_hit at least this many cells: the field's distances are between cell centres.
-FIT_MIN_CELLS = 2.0
+#: ... and sigma_hit at least a cell (the field's distances are between cell centres: below a cell
+#: it is a step function) and at least FIT_MIN_SIGMA [m]: the fit is taken over the estimate's own
+#: endpoints, and a field sharper than the map's walls are drawn would take the estimate's error
+#: for the map's (a 5 cm floor on MIT CSAIL's 5 cm map gave its tracking a NEES of 2.9-3.1, on
+#: the code before the covariance's correction; 0.1 m gives 1.9).
+FIT_MIN_SIGMA = 0.1
 
 
 @dataclass(frozen=True)
@@ -514,7 +518,7 @@ class Mcl:
         self._since_fit = 0
         # Below a cell the field is a step function of the quantized distance; beyond a quarter
         # of the cap the fit is taking clutter for walls.
-        fit = fit_likelihood_field(d, max_dist=self.cfg.max_dist, min_sigma=FIT_MIN_CELLS * self.grid.resolution).params
+        fit = fit_likelihood_field(d, max_dist=self.cfg.max_dist, min_sigma=max(self.grid.resolution, FIT_MIN_SIGMA)).params
         sigma = min(fit.sigma_hit, 0.25 * self.cfg.max_dist)
         z_hit = min(max(fit.z_hit, 0.5), 0.99)
         if self.fits and self.likelihood_field is not self._configured:
