@@ -12,10 +12,13 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from pipeline.motion.kernels import wrap_scalar
+
 F64 = NDArray[np.float64]
 
-#: Most cells of the dense (x, y, heading) histogram of :func:`heaviest_cluster`; a larger box
-#: (a set spread over a very large map) is sorted instead.
+#: Most cells of the dense (x, y, heading) histogram of :func:`heaviest_cluster` (and at most 16
+#: per particle: zeroing it must not cost more than the sort); a larger box (a set spread over a
+#: very large map) is sorted instead.
 DENSE_CELLS = 1 << 22
 
 
@@ -28,18 +31,6 @@ def weighted_covariance(p: F64, w: F64) -> tuple[F64, F64]:
     cov = np.empty((3, 3))
     _moments_kernel(np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(w, dtype=np.float64), mean, cov)
     return mean, cov
-
-
-@njit(cache=True)
-def _wrap(a: float) -> float:
-    # a branch, not a floor modulo: headings are rarely more than a turn out of range
-    if not -4 * math.pi < a < 4 * math.pi:  # far out, infinite or NaN: no loop
-        return (a + math.pi) % (2 * math.pi) - math.pi
-    while a >= math.pi:
-        a -= 2 * math.pi
-    while a < -math.pi:
-        a += 2 * math.pi
-    return a
 
 
 @njit(cache=True)
@@ -58,7 +49,7 @@ def _moments_kernel(p, w, mean, cov):
     for i in range(n):
         d[0] = p[i, 0] - mx
         d[1] = p[i, 1] - my
-        d[2] = _wrap(p[i, 2] - mth)
+        d[2] = wrap_scalar(p[i, 2] - mth)
         for a in range(3):
             for b in range(a, 3):
                 c[a, b] += w[i] * d[a] * d[b]
@@ -76,7 +67,7 @@ def heaviest_cluster(p: F64, w: F64, radius: float, angle: float) -> NDArray[np.
     out = np.empty(p.shape[0], dtype=np.bool_)
     _cluster_kernel(
         np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(w, dtype=np.float64), radius, angle,
-        DENSE_CELLS, out,
+        min(DENSE_CELLS, 16 * p.shape[0]), out,
     )
     return out
 
@@ -90,7 +81,7 @@ def _cluster_kernel(p, w, r, a, dense, out):
     for i in range(n):
         bx[i] = math.floor(p[i, 0] / r)
         by[i] = math.floor(p[i, 1] / r)
-        bt[i] = math.floor((_wrap(p[i, 2]) + math.pi) / a)
+        bt[i] = math.floor((wrap_scalar(p[i, 2]) + math.pi) / a)
     x0, y0 = bx.min(), by.min()
     ny, nt = by.max() - y0 + 1, bt.max() + 1
     key = ((bx - x0) * ny + (by - y0)) * nt + bt
@@ -123,4 +114,4 @@ def _cluster_kernel(p, w, r, a, dense, out):
     mth = math.atan2(sn, cs)
     # ... and every particle near it, in the cell or not.
     for i in range(n):
-        out[i] = math.hypot(p[i, 0] - mx, p[i, 1] - my) <= r and abs(_wrap(p[i, 2] - mth)) <= a
+        out[i] = math.hypot(p[i, 0] - mx, p[i, 1] - my) <= r and abs(wrap_scalar(p[i, 2] - mth)) <= a

@@ -26,7 +26,8 @@ _SQRT6_2 = math.sqrt(6.0) / 2.0
 
 
 @njit(inline="always")
-def _wrap(a: float) -> float:
+def wrap_scalar(a: float) -> float:
+    """One angle wrapped to [-pi, pi) inside a kernel (in range: untouched; else a floor modulo)."""
     if -math.pi <= a < math.pi:
         return a
     return (a + math.pi) % TWO_PI - math.pi
@@ -157,7 +158,7 @@ def odometry_sample(
         h = x[i, 2] + r1
         out[i, 0] = x[i, 0] + tr * math.cos(h)
         out[i, 1] = x[i, 1] + tr * math.sin(h)
-        out[i, 2] = _wrap(h + r2)
+        out[i, 2] = wrap_scalar(h + r2)
 
 
 @njit(inline="always")
@@ -188,7 +189,7 @@ def velocity_sample(
         mid = x[i, 2] + half
         out[i, 0] = x[i, 0] + chord * math.cos(mid)
         out[i, 1] = x[i, 1] + chord * math.sin(mid)
-        out[i, 2] = _wrap(x[i, 2] + 2.0 * half + g * dt)
+        out[i, 2] = wrap_scalar(x[i, 2] + 2.0 * half + g * dt)
 
 
 @njit(parallel=True, cache=True)
@@ -209,8 +210,8 @@ def odometry_log_density_normal(
         dx = x_t[i, 0] - x_prev[i, 0]
         dy = x_t[i, 1] - x_prev[i, 1]
         th = math.hypot(dx, dy)
-        r1h = 0.0 if th < pure_rotation else _wrap(math.atan2(dy, dx) - x_prev[i, 2])
-        r2h = _wrap(x_t[i, 2] - x_prev[i, 2] - r1h)
+        r1h = 0.0 if th < pure_rotation else wrap_scalar(math.atan2(dy, dx) - x_prev[i, 2])
+        r2h = wrap_scalar(x_t[i, 2] - x_prev[i, 2] - r1h)
         t2 = th * th
         v1 = a1 * r1h * r1h + a2 * t2
         vt = a3 * t2 + a4 * (r1h * r1h + r2h * r2h)
@@ -218,9 +219,9 @@ def odometry_log_density_normal(
         if v1 <= 0.0 or vt <= 0.0 or v2 <= 0.0:
             out[i] = -math.inf  # a point mass, which floating point misses
             continue
-        e1 = _wrap(rot1 - r1h)
+        e1 = wrap_scalar(rot1 - r1h)
         et = trans - th
-        e2 = _wrap(rot2 - r2h)
+        e2 = wrap_scalar(rot2 - r2h)
         out[i] = -0.5 * (
             e1 * e1 / v1
             + et * et / vt

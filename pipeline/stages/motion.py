@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
+from pipeline.config import SECTIONS
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.geometry import interpolate_poses, relative
 from pipeline.motion.fast import sample_odometry, sample_velocity
@@ -39,7 +40,7 @@ MODELS = ("odometry", "velocity")
 FIT_FILES = ("fit.toml", "fit.json")
 VELOCITY_SOURCES = ("auto", "cmd_vel", "twist", "poses")
 #: motion.alpha1..alpha4's defaults (nav2_amcl's rotation noise, a quarter of its translation noise).
-DEFAULT_ODOMETRY_ALPHA = (0.2, 0.2, 0.05, 0.05)
+DEFAULT_ODOMETRY_ALPHA = tuple(float(SECTIONS["motion"][f"alpha{i}"].default) for i in range(1, 5))
 DEFAULT_VELOCITY_ALPHA = (0.1, 0.01, 0.01, 0.1, 0.01, 0.01)
 
 

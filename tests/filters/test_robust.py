@@ -186,3 +186,12 @@ def test_moments_take_headings_of_any_size() -> None:
         np.testing.assert_allclose(a, b, atol=1e-9)
     p[0, 2] = np.inf
     assert np.isnan(weighted_covariance(p, w)[1][2, 2])
+
+
+def test_the_engine_s_defaults_are_the_config_s() -> None:
+    """MclConfig() and what the config's defaults give agree on the motion noise (one default)."""
+    from pipeline.config import defaults
+    from pipeline.stages.filter import mcl_config
+    from pipeline.stages.motion import DEFAULT_ODOMETRY_ALPHA
+
+    assert MclConfig().alpha == mcl_config(defaults()).alpha == DEFAULT_ODOMETRY_ALPHA
