@@ -124,6 +124,11 @@ def fit(
         Path | None, typer.Option("-o", "--out", help="Write the [motion] config section to this TOML file.")
     ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    backwards: Annotated[
+        bool,
+        typer.Option("--backwards/--book", help="nav2's differential model, reverse driving folded (the "
+                     "filter's default, motion.backwards), or the book's table 5.5."),
+    ] = True,
 ) -> None:
     """Fit alpha1..alpha4 of the odometry model by maximum likelihood of the reference motions.
 
@@ -159,7 +164,7 @@ def fit(
         assert run is not None
         u, truth = motion_pairs_from_run(run, reference)
         source = {"run": str(run), "reference": reference}
-    result = fit_result(fit_motion(u, truth, noise=noise), source)
+    result = fit_result(fit_motion(u, truth, noise=noise, backwards=backwards), source, backwards=backwards)
     if run is not None:
         write_fit(run, result)
     if out is not None:

@@ -123,6 +123,13 @@ SECTIONS: dict[str, dict[str, Key]] = {
                           "updates' endpoints (a global start uses the configured ones)"),
         "independent_beams": _k(0.0, "the scan counts as this many independent beams (its log-likelihood is "
                                 "scaled by this / beams used); 0: 12", 0.0, 100_000.0),
+        "do_beamskip": _k(False, "likelihood field, while tracking: skip the beams the belief does not explain "
+                          "(nav2 do_beamskip)"),
+        "beam_skip_distance": _k(0.5, "... a beam is explained where its endpoint is within this of a wall [m]",
+                                 0.0, 100.0, lo_open=True),
+        "beam_skip_threshold": _k(0.3, "... for at least this share of the belief", 0.0, 1.0),
+        "beam_skip_error_threshold": _k(0.9, "... but if more than this share of the beams would be skipped, "
+                                        "every beam is scored", 0.0, 1.0),
         "fit": _k(False, "fit the sensor model to the reference poses (when the log has them) for the filter"),
     },
     "filter": {

@@ -31,7 +31,7 @@ from pipeline.motion.odometry import check_alpha, odometry_controls
 from pipeline.motion.walls import path_blocked, wall_cells
 from pipeline.sensors.beam import select_beams
 from pipeline.sensors.fit import fit_likelihood_field
-from pipeline.sensors.likelihood_field import LikelihoodField
+from pipeline.sensors.likelihood_field import LikelihoodField, beam_skip_mask
 from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.types import GridMap
 
@@ -52,6 +52,14 @@ LOST_AGREEMENT = 0.25
 #: for the scan explains at least this much more of it than the estimate does.
 RELOCALIZE_MARGIN = 0.15
 RELOCALIZE_CANDIDATES = 20
+#: ... and the map contradicts the estimate more than that place: a larger share of the beams
+#: passes through a wall (reads CONTRADICTION_SIGMAS sigma_hit past the cast range). A beam that
+#: stops short is an object the map lacks (the beam model's z_short); one that goes through a wall
+#: is not. Freiburg 079's cluttered room (scans 1120-1250) leaves only 5-40 % of the beams near a
+#: wall at the true pose but sends 0-8 % through one, while the room 22 m away that explains more
+#: of them sends 0-41 % through; a robot carried 10 m sends 40-50 % through at the tracked pose.
+CONTRADICTION_MARGIN = 0.05
+CONTRADICTION_SIGMAS = 3.0
 
 #: log p(x | m) of a particle whose motion crossed a wall (the book's 0, kept finite so that a
 #: set whose every particle crossed one, a map error, is left as it was).
@@ -128,6 +136,14 @@ class MclConfig:
     lost_ratio: float = 0.8
     relocalize: bool = True
     relocalize_keep: float = 0.9
+    # nav2_amcl's beam skipping (likelihood field, while tracking): a beam near a wall
+    # (beam_skip_distance) for less than beam_skip_threshold of the belief is not scored, unless
+    # more than beam_skip_error_threshold of the beams would be skipped. Off as in nav2: on the 16
+    # logs of bench/localization.py (3 seeds) it changed no log's figures beyond the seeds' spread.
+    do_beamskip: bool = False
+    beam_skip_distance: float = 0.5
+    beam_skip_threshold: float = 0.3
+    beam_skip_error_threshold: float = 0.9
     beam: BeamParams | None = None  # measurement = "beam": its mixture (None: the defaults with sigma_hit)
 
     def __post_init__(self) -> None:
@@ -410,12 +426,24 @@ class Mcl:
         self.timings["motion"] += time.perf_counter() - t0
         return self._update(ranges, resample_allowed=True)
 
-    def _measurement(self, z: F64, angles: F64) -> F64:
-        """log p(z | x_i, m) of every particle, by the chosen sensor model."""
+    def _measurement(self, z: F64, angles: F64) -> tuple[F64, int]:
+        """log p(z | x_i, m) of every particle, by the chosen sensor model, and how many beams
+        it scored."""
+        used = int(self._usable(z).sum())
+        if self.cfg.measurement == "field" and self.cfg.do_beamskip and not self.hold:
+            # Only while tracking: a global start's particles are far apart, and no beam is
+            # explained by much of the belief.
+            lp, dist = self.likelihood_field.beam_log_likelihoods(
+                self.particles, z, angles, mount=self.mount, range_min=self.range_min
+            )
+            keep = beam_skip_mask(dist <= self.cfg.beam_skip_distance, np.exp(self.logw),
+                                  threshold=self.cfg.beam_skip_threshold,
+                                  error_threshold=self.cfg.beam_skip_error_threshold)
+            return lp[:, keep].sum(axis=1, dtype=np.float64), int(keep.sum())
         if self.cfg.measurement == "field":
             return self.likelihood_field.log_likelihood(
                 self.particles, z, angles, mount=self.mount, range_min=self.range_min
-            )
+            ), used
         from pipeline.maps.raycast import RayCaster
         from pipeline.sensors.beam import beam_log_likelihood_fast
 
@@ -424,14 +452,15 @@ class Mcl:
         assert isinstance(self._caster, RayCaster)
         z_max = self.likelihood_field.z_max
         z_exp = self._caster.cast_scan(self.particles, angles, max_range=z_max, mount=self.mount)
-        return beam_log_likelihood_fast(z, z_exp, z_max, self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit))
+        return beam_log_likelihood_fast(z, z_exp, z_max, self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)), used
 
     def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
         t0 = time.perf_counter()
         beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
-        used = max(1, int(self._usable(z).sum()))
-        ll = self._measurement(z, self.angles[beams]) * beam_weight(used, self.cfg.independent_beams)
+        ll, used = self._measurement(z, self.angles[beams])
+        used = max(1, used)
+        ll = ll * beam_weight(used, self.cfg.independent_beams)
         prior = self.logw
         logw = prior + ll
         total = logsumexp(logw)
@@ -481,11 +510,16 @@ class Mcl:
             # A drop alone may be clutter or a gap in the map: lost only if some other place
             # explains this scan clearly better (the beam model's best candidates), or if
             # hardly a beam fits anywhere near the estimate.
+            # A place elsewhere must also be contradicted less by the map (fewer beams through
+            # its walls): a scan the map does not contradict at the estimate is clutter.
+            ang = self.angles[beams]
             best = fresh[0][np.argsort(fresh[1])[-RELOCALIZE_CANDIDATES:]]
-            elsewhere = max(self.agreement(b, z, self.angles[beams]) for b in best)
-            confirmed = (
-                why == "floor" or self.cfg.global_init != "beam" or elsewhere >= est.agreement + RELOCALIZE_MARGIN
-            )
+            fits = np.array([self.agreement(b, z, ang) for b in best])
+            through = self.contradiction(np.vstack([est.pose[None, :], best]), z, ang)
+            clearer = through[1:] <= through[0] - CONTRADICTION_MARGIN
+            if why == "drop":
+                clearer &= fits >= est.agreement + RELOCALIZE_MARGIN
+            confirmed = self.cfg.global_init != "beam" or bool(clearer.any())
             est.lost, est.doubted = confirmed, not confirmed
             if confirmed and self.cfg.relocalize:
                 self.relocalize(fresh)
@@ -532,6 +566,22 @@ class Mcl:
     def _usable(self, z: F64) -> NDArray[np.bool_]:
         """The readings a sensor model scores: finite, below the maximum range, above the minimum."""
         return np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
+
+    def contradiction(self, poses: F64, z: F64, angles: F64) -> F64:
+        """Per pose, the share of usable beams that read more than CONTRADICTION_SIGMAS x
+        sigma_hit (and a cell) past the range cast on the map: beams through a wall."""
+        from pipeline.maps.raycast import RayCaster
+
+        ok = self._usable(z)
+        if not ok.any():
+            return np.zeros(poses.shape[0])
+        if self._caster is None:
+            self._caster = RayCaster.build(self.grid)
+        assert isinstance(self._caster, RayCaster)
+        z_max = self.likelihood_field.z_max
+        expected = self._caster.cast_scan(poses, angles[ok], max_range=z_max, mount=self.mount)
+        tol = max(CONTRADICTION_SIGMAS * self.cfg.sigma_hit, self.grid.resolution)
+        return np.asarray(np.mean(z[ok][None, :] > expected + tol, axis=1), dtype=np.float64)
 
     def agreement(self, pose: F64, z: F64, angles: F64) -> float:
         """The share of usable beams whose endpoint at ``pose`` lies within 2 sigma_hit of a

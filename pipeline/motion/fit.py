@@ -17,7 +17,7 @@ from scipy import optimize
 
 from pipeline.errors import BadInputError
 from pipeline.motion.noise import NOISE_LAWS, noise_law
-from pipeline.motion.odometry import log_motion_model_odometry, odometry_controls
+from pipeline.motion.odometry import folded_controls, log_motion_model_odometry, odometry_controls
 
 F64 = NDArray[np.float64]
 ALPHA_FLOOR = 1e-9  # alphas are bounded below by this
@@ -52,13 +52,15 @@ def fit_odometry_alphas(
     true_motion: ArrayLike,
     *,
     noise: str = "normal",
-    backwards: bool = False,
+    backwards: bool = True,
     min_variance: float = MIN_VARIANCE,
 ) -> OdometryFit:
     """alpha1..4 maximising sum log p(true motion | u) under the odometry model.
 
     ``u``: odometry controls (M, 3); ``true_motion``: the same motions' true relative poses
-    (dx, dy, dtheta) in the robot frame (M, 3).
+    (dx, dy, dtheta) in the robot frame (M, 3). ``backwards``: nav2's differential model, which
+    the filter uses by default (reverse driving folded, see ``log_motion_model_odometry``);
+    False: the book's, where a step that the noise turned around costs a half turn of rotation.
     """
     law = noise_law(noise)
     u = np.asarray(u, dtype=np.float64).reshape(-1, 3)
@@ -83,7 +85,7 @@ def fit_odometry_alphas(
             total = float(ll.sum())
         return 1e300 if not np.isfinite(total) else -total
 
-    start = _start(u, truth, law.name)
+    start = _start(u, truth, law.name, backwards)
     if law.name == "normal":
         res = optimize.minimize(
             nll, np.log(start), method="L-BFGS-B", bounds=[(np.log(ALPHA_FLOOR), 5.0)] * 4
@@ -110,26 +112,34 @@ def fit_odometry_alphas(
     return OdometryFit(law.name, alpha, ll, int(u.shape[0]), bool(res.success), unexplained)  # type: ignore[arg-type]
 
 
-def _start(u: F64, truth: F64, noise: str) -> F64:
-    """Method-of-moments alphas: least squares of squared residuals on the variance terms."""
+def _start(u: F64, truth: F64, noise: str, backwards: bool) -> F64:
+    """Method-of-moments alphas: least squares of squared residuals on the variance terms (the
+    residuals the likelihood takes: folded with ``backwards``)."""
     hat = motions_to_controls(truth)
+    turns = np.ones(u.shape[0], dtype=bool)  # the pairs whose rotations are compared one by one
+    if backwards:
+        u, hat, short = folded_controls(u, hat)
+        turns = ~short
     res = np.stack([u[:, 0] - hat[:, 0], u[:, 1] - hat[:, 1], u[:, 2] - hat[:, 2]], axis=1)
     res[:, [0, 2]] = (res[:, [0, 2]] + np.pi) % (2 * np.pi) - np.pi
-    r1, t, r2 = hat[:, 0] ** 2, hat[:, 1] ** 2, hat[:, 2] ** 2
+    rot = np.abs(hat[:, [0, 2]])
+    if backwards:  # the variances' rotation is folded too (a turn near pi is noise-wise near 0)
+        rot = np.minimum(rot, np.pi - rot)
+    r1, t, r2 = rot[:, 0] ** 2, hat[:, 1] ** 2, rot[:, 1] ** 2
     rows = np.vstack(
         [
-            np.column_stack([r1, t, 0 * t, 0 * t]),
+            np.column_stack([r1, t, 0 * t, 0 * t])[turns],
             np.column_stack([0 * t, 0 * t, t, r1 + r2]),
-            np.column_stack([r2, t, 0 * t, 0 * t]),
+            np.column_stack([r2, t, 0 * t, 0 * t])[turns],
         ]
     )
-    target = np.concatenate([res[:, 0] ** 2, res[:, 1] ** 2, res[:, 2] ** 2])
+    target = np.concatenate([res[turns, 0] ** 2, res[:, 1] ** 2, res[turns, 2] ** 2])
     sol = optimize.nnls(rows, target)[0]
     scale = 3.0 if noise == "triangular" else 1.0
     return np.maximum(sol * scale, 1e-6)
 
 
-def fit_all_noise_laws(u: ArrayLike, true_motion: ArrayLike, *, backwards: bool = False) -> list[OdometryFit]:
+def fit_all_noise_laws(u: ArrayLike, true_motion: ArrayLike, *, backwards: bool = True) -> list[OdometryFit]:
     """The fit for every noise law, best log-likelihood first."""
     fits = [fit_odometry_alphas(u, true_motion, noise=n, backwards=backwards) for n in NOISE_LAWS]
     return sorted(fits, key=lambda f: -f.log_likelihood)

@@ -114,6 +114,29 @@ def sample_motion_model_odometry(
     return apply_odometry_controls(x, noisy)
 
 
+def signed_controls(u: ArrayLike) -> F64:
+    """Controls with the translation signed: a motion whose first rotation points more than
+    pi/2 away from the heading is driven in reverse, (rot1 - pi, -trans, rot2 + pi), the same
+    pose reached. A robot backing out and one whose odometry noise flips a small step's
+    direction are then a small residual apart, not a half turn."""
+    c = np.array(u, dtype=np.float64)
+    back = np.abs(c[..., 0]) > np.pi / 2
+    c[..., 0] = np.where(back, wrap_angle(c[..., 0] - np.pi), c[..., 0])
+    c[..., 1] = np.where(back, -c[..., 1], c[..., 1])
+    c[..., 2] = np.where(back, wrap_angle(c[..., 2] + np.pi), c[..., 2])
+    return c
+
+
+def folded_controls(u: F64, hat: F64) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """The reading ``u`` and the hypothesis ``hat`` signed (:func:`signed_controls`), and where
+    either is a pure rotation (translation below PURE_ROTATION: rot1 is 0 by convention, or the
+    direction of a step that the noise alone made): there only the whole turn, rot1 + rot2, can
+    be compared."""
+    us, hs = signed_controls(u), signed_controls(hat)
+    short = (np.abs(us[..., 1]) < PURE_ROTATION) | (np.abs(hs[..., 1]) < PURE_ROTATION)
+    return us, hs, np.asarray(short)
+
+
 def log_motion_model_odometry(
     x_t: ArrayLike,
     u: ArrayLike,
@@ -128,17 +151,29 @@ def log_motion_model_odometry(
 
     ``min_variance`` is added to every variance: the book's model gives a motion of zero
     a zero variance (a point mass), which data with finite precision cannot meet.
+
+    With ``backwards`` (nav2's corrected differential model) the controls are compared signed
+    (:func:`signed_controls`): reverse driving, and noise that flips a short step's direction,
+    are not read as a half turn of rotation noise.
     """
     law = noise_law(noise)
     a = check_alpha(alpha, 4)
     u = np.asarray(u, dtype=np.float64)
     hat = odometry_controls(x_prev, x_t)
+    short = None
+    if backwards:
+        u, hat, short = folded_controls(np.broadcast_to(u, hat.shape), hat)
+    # the variances square the translation: its sign does not matter there
     v1, vt, v2 = (v + min_variance for v in _variances(hat, a, backwards))
-    return sum_log_factors(
+    rotation = sum_log_factors(
         law.log_prob(wrap_angle(u[..., 0] - hat[..., 0]), v1),
-        law.log_prob(u[..., 1] - hat[..., 1], vt),
         law.log_prob(wrap_angle(u[..., 2] - hat[..., 2]), v2),
     )
+    if short is not None and short.any():
+        # the whole turn carries both rotations' noise (exactly so for the normal law)
+        turn = law.log_prob(wrap_angle(u[..., 0] + u[..., 2] - hat[..., 0] - hat[..., 2]), v1 + v2)
+        rotation = np.where(short, turn, rotation)
+    return sum_log_factors(rotation, law.log_prob(u[..., 1] - hat[..., 1], vt))
 
 
 def sum_log_factors(*logs: F64) -> F64:

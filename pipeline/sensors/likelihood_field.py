@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -99,6 +100,39 @@ class LikelihoodField:
         out[inside] = self.distance[r[inside], c[inside]]
         return out
 
+    def _kernel_args(self, poses: ArrayLike, ranges: ArrayLike, angles: ArrayLike, *,
+                     mount: tuple[float, float, float], range_min: float) -> tuple[Any, ...]:
+        """The kernels' arguments after the field: poses, the usable beams' ranges and angles,
+        the mount, the padded field's origin and 1 / resolution."""
+        r = np.asarray(ranges, dtype=np.float64)
+        a = np.asarray(angles, dtype=np.float64)
+        ok = np.isfinite(r) & (r < self.z_max) & (r >= range_min)
+        x = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 3))
+        ox, oy, oyaw = self.grid.origin
+        # The padded field's origin: ``pad`` cells before the map's, along the map's axes.
+        off = self.pad * self.grid.resolution
+        ox, oy = ox - off * (math.cos(oyaw) - math.sin(oyaw)), oy - off * (math.sin(oyaw) + math.cos(oyaw))
+        return (x, np.ascontiguousarray(r[ok]), np.ascontiguousarray(a[ok]), mount[0], mount[1], mount[2],
+                ox, oy, oyaw, 1.0 / self.grid.resolution)
+
+    def beam_log_likelihoods(
+        self,
+        poses: ArrayLike,
+        ranges: ArrayLike,
+        angles: ArrayLike,
+        *,
+        mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        range_min: float = 0.0,
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Per pose (N) and usable beam (K): log p(z_k | x, m) and the endpoint's distance to
+        the nearest wall [m] (inf off the field), each (N, K)."""
+        x, r, a, mx, my, mth, ox, oy, oyaw, inv = self._kernel_args(poses, ranges, angles, mount=mount,
+                                                                    range_min=range_min)
+        lp = np.empty((x.shape[0], r.shape[0]), dtype=np.float32)
+        dist = np.empty_like(lp)
+        _field_beams_kernel(self.log_p, self.distance, x, r, a, mx, my, mth, ox, oy, oyaw, inv, lp, dist)
+        return lp, dist
+
     def log_likelihood(
         self,
         poses: ArrayLike,
@@ -109,57 +143,73 @@ class LikelihoodField:
         range_min: float = 0.0,
     ) -> F64:
         """sum over usable beams of log p(z_k | x, m) for each pose (N, 3) -> (N,)."""
-        r = np.asarray(ranges, dtype=np.float64)
-        a = np.asarray(angles, dtype=np.float64)
-        ok = np.isfinite(r) & (r < self.z_max) & (r >= range_min)
-        x = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 3))
+        x, r, a, mx, my, mth, ox, oy, oyaw, inv = self._kernel_args(poses, ranges, angles, mount=mount,
+                                                                    range_min=range_min)
         out = np.empty(x.shape[0])
-        ox, oy, oyaw = self.grid.origin
-        # The padded field's origin: ``pad`` cells before the map's, along the map's axes.
-        off = self.pad * self.grid.resolution
-        ox, oy = ox - off * (math.cos(oyaw) - math.sin(oyaw)), oy - off * (math.sin(oyaw) + math.cos(oyaw))
-        _field_kernel(
-            self.log_p,
-            x,
-            np.ascontiguousarray(r[ok]),
-            np.ascontiguousarray(a[ok]),
-            mount[0],
-            mount[1],
-            mount[2],
-            ox,
-            oy,
-            oyaw,
-            1.0 / self.grid.resolution,
-            np.float32(self.outside),
-            out,
-        )
+        _field_kernel(self.log_p, x, r, a, mx, my, mth, ox, oy, oyaw, inv, np.float32(self.outside), out)
         return out
 
 
-@njit(parallel=True, cache=True, fastmath=True)
-def _field_kernel(log_p, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, outside, out):
-    h, w = log_p.shape
-    co, so = math.cos(-oyaw), math.sin(-oyaw)
-    # Beam endpoints in the robot frame, in cells, once for all poses.
+def beam_skip_mask(near: NDArray[np.bool_], weights: F64, *, threshold: float, error_threshold: float) -> NDArray[np.bool_]:
+    """The beams to score (nav2_amcl's beam skipping, ``do_beamskip``): those whose endpoint lies
+    near a wall (``near``, (N, K)) for at least ``threshold`` of the belief (``weights``, (N,),
+    normalised; nav2 counts particles). A beam the belief does not explain is an object the map
+    lacks, and would pull the particles that happen to explain it. If more than ``error_threshold``
+    of the beams would be skipped, every beam is scored: the belief is more likely wrong than the
+    scan mostly clutter."""
+    share = weights @ near if near.size else np.zeros(near.shape[1])
+    keep = share >= threshold
+    if keep.size and (~keep).sum() > error_threshold * keep.size:
+        return np.ones(keep.shape, dtype=bool)
+    return np.asarray(keep)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _robot_endpoints(r, a, mx, my, mth, inv_res):
+    """Beam endpoints in the robot frame, in cells (once for all poses)."""
     n = r.shape[0]
     ex = np.empty(n)
     ey = np.empty(n)
     for k in range(n):
         ex[k] = (r[k] * math.cos(a[k] + mth) + mx) * inv_res
         ey[k] = (r[k] * math.sin(a[k] + mth) + my) * inv_res
+    return ex, ey
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _grid_pose(x, y, theta, ox, oy, oyaw, co, so, inv_res):
+    """A pose in the field's frame and units: its cell coordinates and heading's cos, sin
+    (``co``, ``so``: of -oyaw)."""
+    dx, dy = x - ox, y - oy
+    th = theta - oyaw
+    return (co * dx - so * dy) * inv_res, (so * dx + co * dy) * inv_res, math.cos(th), math.sin(th)
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def _field_kernel(log_p, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, outside, out):
+    h, w = log_p.shape
+    ex, ey = _robot_endpoints(r, a, mx, my, mth, inv_res)
+    co, so = math.cos(-oyaw), math.sin(-oyaw)
     for i in prange(poses.shape[0]):
-        # The pose in the grid's frame and units.
-        dx, dy = poses[i, 0] - ox, poses[i, 1] - oy
-        gx0 = (co * dx - so * dy) * inv_res
-        gy0 = (so * dx + co * dy) * inv_res
-        th = poses[i, 2] - oyaw
-        c, s = math.cos(th), math.sin(th)
+        gx0, gy0, c, s = _grid_pose(poses[i, 0], poses[i, 1], poses[i, 2], ox, oy, oyaw, co, so, inv_res)
         total = 0.0
-        for k in range(n):
-            gx = gx0 + c * ex[k] - s * ey[k]
-            gy = gy0 + s * ex[k] + c * ey[k]
+        for k in range(r.shape[0]):
             # Clamped onto the outside ring when off the field (min/max also catch NaN poses).
-            ix = min(max(int(gx), 0), w - 1)
-            iy = min(max(int(gy), 0), h - 1)
+            ix = min(max(int(gx0 + c * ex[k] - s * ey[k]), 0), w - 1)
+            iy = min(max(int(gy0 + s * ex[k] + c * ey[k]), 0), h - 1)
             total += log_p[iy, ix]
         out[i] = total
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def _field_beams_kernel(log_p, dist, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, lp_out, d_out):
+    h, w = log_p.shape
+    ex, ey = _robot_endpoints(r, a, mx, my, mth, inv_res)
+    co, so = math.cos(-oyaw), math.sin(-oyaw)
+    for i in prange(poses.shape[0]):
+        gx0, gy0, c, s = _grid_pose(poses[i, 0], poses[i, 1], poses[i, 2], ox, oy, oyaw, co, so, inv_res)
+        for k in range(r.shape[0]):
+            ix = min(max(int(gx0 + c * ex[k] - s * ey[k]), 0), w - 1)
+            iy = min(max(int(gy0 + s * ex[k] + c * ey[k]), 0), h - 1)
+            lp_out[i, k] = log_p[iy, ix]
+            d_out[i, k] = dist[iy, ix]

@@ -427,6 +427,10 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         lost_ratio=fi["lost_ratio"],
         relocalize=fi["relocalize"],
         relocalize_keep=fi["relocalize_keep"],
+        do_beamskip=se["do_beamskip"],
+        beam_skip_distance=se["beam_skip_distance"],
+        beam_skip_threshold=se["beam_skip_threshold"],
+        beam_skip_error_threshold=se["beam_skip_error_threshold"],
     )
 
 

@@ -281,19 +281,21 @@ def read_motions(path: Path) -> np.ndarray:
     return read_number_rows(path, 3, "dx dy dtheta")
 
 
-def fit_motion(u: np.ndarray, truth: np.ndarray, *, noise: str | None = None) -> list[OdometryFit]:
-    """The fits (all laws, or one), best first."""
+def fit_motion(u: np.ndarray, truth: np.ndarray, *, noise: str | None = None, backwards: bool = True) -> list[OdometryFit]:
+    """The fits (all laws, or one), best first; ``backwards``: nav2's differential model (the
+    filter's default, ``motion.backwards``) or the book's."""
     if noise is None:
-        return fit_all_noise_laws(u, truth)
+        return fit_all_noise_laws(u, truth, backwards=backwards)
     noise_law(noise)
-    return [fit_odometry_alphas(u, truth, noise=noise)]
+    return [fit_odometry_alphas(u, truth, noise=noise, backwards=backwards)]
 
 
-def fit_result(fits: list[OdometryFit], source: dict[str, Any]) -> dict[str, Any]:
+def fit_result(fits: list[OdometryFit], source: dict[str, Any], *, backwards: bool = True) -> dict[str, Any]:
     best = fits[0]
     out: dict[str, Any] = {f"alpha{i + 1}": a for i, a in enumerate(best.alpha)}
     out["noise"] = best.noise
     out["model"] = "odometry"
+    out["backwards"] = backwards
     out["log_likelihood"] = {f.noise: f.log_likelihood for f in fits}
     out["unexplained_pairs"] = {f.noise: f.unexplained for f in fits}
     out["n_motions"] = best.n_motions
@@ -311,6 +313,7 @@ def motion_toml(result: dict[str, Any]) -> str:
         "[motion]",
         'model = "odometry"',
         f'noise = "{result["noise"]}"',
+        f'backwards = {"true" if result.get("backwards", True) else "false"}',
     ]
     lines += [f"alpha{i} = {result[f'alpha{i}']!r}" for i in range(1, 5)]
     lines.append("")

@@ -266,7 +266,8 @@ def run_pipeline(
         info: dict[str, Any] = {"controls": meta["counts"]["controls"]}
         if fit_motion_now:
             u, truth = motion_pairs_from_run(run, "reference")
-            result = fit_result(fit_motion(u, truth), {"run": str(run), "reference": "reference"})
+            result = fit_result(fit_motion(u, truth, backwards=mo["backwards"]),
+                                {"run": str(run), "reference": "reference"}, backwards=mo["backwards"])
             write_fit(run, result)
             info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 5)}
         return info

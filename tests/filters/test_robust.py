@@ -195,3 +195,53 @@ def test_the_engine_s_defaults_are_the_config_s() -> None:
     from pipeline.stages.motion import DEFAULT_ODOMETRY_ALPHA
 
     assert MclConfig().alpha == mcl_config(defaults()).alpha == DEFAULT_ODOMETRY_ALPHA
+
+
+def _walled_engine(**cfg: object) -> Mcl:
+    """A 10 m x 10 m free room (0.1 m cells) with a wall along x = 5 m; beams along +x."""
+    from pipeline.types import GridMap
+
+    occ = np.zeros((100, 100))
+    occ[:, 50] = 1.0
+    grid = GridMap(occ, 0.1)
+    return Mcl.build(grid, MclConfig(**cfg), angles=np.zeros(4), range_max=8.0,  # type: ignore[arg-type]
+                     rng=np.random.default_rng(0))
+
+
+def test_contradiction_counts_beams_through_walls_not_short_ones() -> None:
+    """From x = 2 m facing the wall at 5 m (its cells start at 5.0): a reading of 3 m fits, 1.5 m is
+    an object the map lacks (short, no contradiction), 4 m and 6 m go through the wall; 3 sigma_hit
+    (0.6 m) past the cast range is the line."""
+    m = _walled_engine()
+    z = np.array([3.0, 1.5, 4.0, 6.0])
+    poses = np.array([[2.0, 5.0, 0.0], [4.5, 5.0, 0.0], [2.0, 5.0, math.pi]])
+    through = m.contradiction(poses, z, np.zeros(4))
+    # from 4.5 m the wall is 0.5 m away: all four go through; facing away, no wall is in range
+    np.testing.assert_allclose(through, [0.5, 1.0, 0.0])
+
+
+def test_beam_skip_mask_by_hand() -> None:
+    from pipeline.sensors.likelihood_field import beam_skip_mask
+
+    near = np.array([[True, False, True], [True, False, False], [True, True, False], [False, False, False]])
+    w = np.array([0.4, 0.3, 0.2, 0.1])
+    # shares of the belief near a wall: 0.9, 0.2, 0.4
+    keep = beam_skip_mask(near, w, threshold=0.3, error_threshold=0.9)
+    np.testing.assert_array_equal(keep, [True, False, True])
+    # two of three skipped is more than 0.5: every beam is scored
+    assert beam_skip_mask(near, w, threshold=0.5, error_threshold=0.5).all()
+
+
+def test_beam_skipping_leaves_out_what_the_belief_does_not_explain() -> None:
+    """With do_beamskip, a beam that no particle puts near a wall adds nothing; without, it costs
+    every particle the field's floor."""
+    on, off = _walled_engine(do_beamskip=True), _walled_engine(do_beamskip=False)
+    for m in (on, off):
+        m.init_pose(np.array([2.0, 5.0, 0.0]), (0.05, 0.05, 0.01))
+    z = np.array([3.0, 3.0, 3.0, 1.0])  # three beams on the wall, one at an unmapped object
+    ll_on, used_on = on._measurement(z, np.zeros(4))
+    ll_off, used_off = off._measurement(z, np.zeros(4))
+    assert (used_on, used_off) == (3, 4)
+    lp, _ = off.likelihood_field.beam_log_likelihoods(off.particles, z, np.zeros(4))
+    np.testing.assert_allclose(ll_on, lp[:, :3].sum(axis=1), rtol=1e-6)
+    np.testing.assert_allclose(ll_off, lp.sum(axis=1), rtol=1e-5)

@@ -55,7 +55,7 @@ def test_real_motion_pairs_fit_to_finite_positive_alphas() -> None:
     for fit in fits.values():
         assert all(np.isfinite(a) and a > 0 for a in fit.alpha)
         direct = log_motion_model_odometry(
-            ref, u, np.zeros_like(ref), fit.alpha, noise=fit.noise, min_variance=MIN_VARIANCE
+            ref, u, np.zeros_like(ref), fit.alpha, noise=fit.noise, backwards=True, min_variance=MIN_VARIANCE
         ).sum()
         assert (
             fit.log_likelihood == pytest.approx(direct, rel=1e-9) or fit.log_likelihood == direct == -np.inf
@@ -72,3 +72,53 @@ def test_too_few_pairs_is_refused() -> None:
 
     with pytest.raises(BadInputError, match="at least 8"):
         fit_odometry_alphas(np.zeros((3, 3)), np.zeros((3, 3)))
+
+
+def _simulated_pairs(seed: int, alpha: tuple[float, float, float, float], *, reverse: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(odometry controls, true motions) between the scans of a log `bayeslog simulate` would
+    write on the office map (the real simulator; few beams, as only the motion is fitted)."""
+    from pipeline.geometry import relative
+    from pipeline.maps.mapserver import load_map_server
+    from pipeline.motion.odometry import odometry_controls
+    from pipeline.simulate import reverse_segments, simulate_scenario
+    from pipeline.stages.simulate import OFFICE_MAP
+
+    steps = 1500
+    sim = simulate_scenario(load_map_server(OFFICE_MAP), np.random.default_rng(seed), steps=steps, alpha=alpha,
+                            n_beams=8, reverse=reverse_segments(steps) if reverse else ())
+    s, ref = sim.log.scans, sim.log.reference
+    assert s is not None and s.odom is not None and ref is not None
+    truth = np.column_stack([ref.x, ref.y, ref.theta])
+    return odometry_controls(s.odom[:-1], s.odom[1:]), relative(truth[:-1], truth[1:])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_reverse_driving_is_fitted_as_nav2_folds_it(seed: int) -> None:
+    """Issue 12's case: nav2's default noise (0.2 each), backing out every 150 steps, and turns in
+    place whose translation noise flips a step's direction. nav2's folded model recovers every
+    alpha within 25 %; the book's reads each flipped step as a half turn of rotation noise."""
+    truth_alpha = (0.2, 0.2, 0.2, 0.2)
+    u, truth = _simulated_pairs(seed, truth_alpha, reverse=True)
+    folded = fit_odometry_alphas(u, truth)
+    np.testing.assert_allclose(folded.alpha, truth_alpha, rtol=0.25)
+    book = fit_odometry_alphas(u, truth, backwards=False)
+    assert max(book.alpha) > 10 * max(truth_alpha)  # measured: alpha2 59-119
+
+
+def test_a_step_the_noise_turned_around_is_a_small_residual() -> None:
+    """By hand: the truth drives 4 cm forward, the odometry read 3 cm backwards (rot1 = pi). Folded,
+    that is a 7 cm translation residual; the book's model sees a half-turn rot1 residual."""
+    from pipeline.motion.odometry import log_motion_model_odometry, signed_controls
+
+    np.testing.assert_allclose(signed_controls([np.pi, 0.03, -np.pi]), [0.0, -0.03, 0.0], atol=1e-12)
+    np.testing.assert_allclose(signed_controls([0.1, 0.03, 0.2]), [0.1, 0.03, 0.2])
+    alpha = np.array([0.2, 0.2, 0.2, 0.2])
+    truth = np.array([0.04, 0.0, 0.0])
+    u = np.array([np.pi, 0.03, -np.pi])  # what odometry_controls gives for a 3 cm step back
+    folded = log_motion_model_odometry(truth, u, np.zeros(3), alpha, backwards=True, min_variance=1e-10)
+    # rot1 and rot2: residual 0, variance alpha2 t^2 + 1e-10; trans: residual -0.07, variance alpha3 t^2
+    v_rot, v_t = 0.2 * 0.04**2 + 1e-10, 0.2 * 0.04**2 + 1e-10
+    by_hand = 2 * (-0.5 * np.log(2 * np.pi * v_rot)) - 0.5 * np.log(2 * np.pi * v_t) - 0.07**2 / (2 * v_t)
+    assert float(folded) == pytest.approx(by_hand, rel=1e-9)
+    book = log_motion_model_odometry(truth, u, np.zeros(3), alpha, backwards=False, min_variance=1e-10)
+    assert float(book) < by_hand - 1000
