@@ -31,8 +31,8 @@ def fit(
     from pipeline.config import effective
     from pipeline.stages.sensor import fit_sensor
 
-    se = effective(user_config(config, set_, {"sensor.max_beams": max_beams}))["sensor"]
-    result = fit_sensor(run, poses=poses, max_beams=se["max_beams"])
+    conf = effective(user_config(config, set_, {"sensor.max_beams": max_beams}))
+    result = fit_sensor(run, poses=poses, max_beams=conf["sensor"]["max_beams"], config=conf)
     if json_out:
         emit_json(result)
         return

@@ -14,6 +14,7 @@ from pipeline.errors import BadConfigError, BadInputError, DivergedError
 from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.maps.grid import free_mask, world_to_cell
+from pipeline.nav2 import amcl_parameters, write_amcl_yaml
 from pipeline.stages.map import run_map
 from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table, write_tum
 from pipeline.types import Poses
@@ -202,6 +203,7 @@ def run_filter(
             {"step": step, "x": pp[:, 0], "y": pp[:, 1], "theta": pp[:, 2], "weight": ww},
         )
         write_json(folder / "meta.json", meta)
+        write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=nav2_comments(mcl.fits))
     if fail_on_divergence and lost_at:
         raise DivergedError(f"{run / 'filter'}: the {filter_warnings(meta)[0]} (outputs written)")
     return meta
@@ -211,6 +213,17 @@ def run_filter(
 COLLAPSED_ESS = 0.01
 #: ... and the run is warned of when at least this share of its poses has a singular covariance.
 COLLAPSE_WARN_SHARE = 0.01
+
+
+def nav2_comments(fits: list[tuple[int, float, float]]) -> list[str]:
+    """The header of RUN/filter/nav2_amcl.yaml: what it is, and the field the refit ended with."""
+    out = ["nav2_amcl parameters for what bayeslog's filter ran with (RUN/filter/meta.json: config),",
+           "in nav2's names; paste under your amcl node. Frames and topics are your robot's."]
+    if fits:
+        _, sigma, z_hit = fits[-1]
+        out.append(f"The field refitted online (sensor.field_refit) ended at sigma_hit {sigma:.4g}, z_hit {z_hit:.4g}, "
+                   f"z_rand {1 - z_hit:.4g}: nav2 does not refit, start from these on this robot and map.")
+    return out
 
 
 def collapse_summary(ess: np.ndarray, n: np.ndarray, cov: np.ndarray, updated: np.ndarray) -> dict[str, Any]:

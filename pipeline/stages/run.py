@@ -282,7 +282,8 @@ def run_pipeline(
     if se["fit"] and has_reference:
         do("sensor", {"sensor": {"fit": True, "max_beams": se["max_beams"]}},
            [ing / "scans.parquet", ing / "reference.parquet", *map_files], [run / "sensor" / "params.toml"],
-           lambda: {k: v for k, v in fit_sensor(run, max_beams=se["max_beams"]).items() if k in ("sensor", "likelihood_field")})
+           lambda: {k: v for k, v in fit_sensor(run, max_beams=se["max_beams"], config=conf).items()
+                   if k in ("sensor", "likelihood_field")})
     elif se["fit"]:
         not_run("sensor", "sensor.fit is set but the log has no reference poses")
     else:

@@ -3,7 +3,6 @@ run's scans at known poses, into RUN/sensor/."""
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from pipeline.errors import BadInputError
 from pipeline.geometry import beam_endpoints, interpolate_poses
 from pipeline.maps.grid import world_to_cell
 from pipeline.maps.raycast import RayCaster
+from pipeline.nav2 import amcl_parameters, write_amcl_yaml
 from pipeline.sensors.beam import select_beams
 from pipeline.sensors.fit import BeamFit, FieldFit, fit_beam_model, fit_likelihood_field
 from pipeline.sensors.likelihood_field import LikelihoodField
@@ -40,8 +40,16 @@ def scan_poses(run: Path, poses: str, t: np.ndarray, ref: np.ndarray | None) -> 
 
 
 def fit_sensor(
-    run: Path, *, poses: str = "reference", max_beams: int = 60, max_readings: int = 200_000
+    run: Path,
+    *,
+    poses: str = "reference",
+    max_beams: int = 60,
+    max_readings: int = 200_000,
+    config: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
+    """Fit both sensor models at the scans' ``poses``; write RUN/sensor/ (params.toml, meta.json
+    and nav2_amcl.yaml: ``config``'s filter, by default bayeslog's defaults, with the fitted
+    mixtures and, where ``motion fit`` wrote RUN/motion/fit.json, the fitted alphas)."""
     t0 = time.perf_counter()
     data = load_ingest(run)
     s = data.scans
@@ -68,7 +76,8 @@ def fit_sensor(
     result = _result(beam_fit, field_fit, poses, rows.shape[0], beams.shape[0])
     with stage_dir(run, "sensor") as folder:
         (folder / "params.toml").write_text(params_toml(result))
-        (folder / "nav2_amcl.yaml").write_text(nav2_yaml(result))
+        params, comments = nav2_parameters(run, result, config)
+        write_amcl_yaml(folder / "nav2_amcl.yaml", params, comments=comments)
         write_json(
             folder / "meta.json",
             {
@@ -141,18 +150,32 @@ def params_toml(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def nav2_yaml(result: dict[str, Any]) -> str:
-    """A nav2_amcl parameter block, ready to paste."""
-    s = result["sensor"]
+def nav2_parameters(
+    run: Path, result: dict[str, Any], config: dict[str, dict[str, Any]] | None
+) -> tuple[dict[str, Any], list[str]]:
+    """nav2_amcl's parameters for ``config``'s filter with the fitted sensor models (and the fitted
+    alphas when RUN/motion/fit.json holds them), and the file's header lines."""
+    import dataclasses
+    import json
+
+    from pipeline.config import defaults
+    from pipeline.sensors.params import BeamParams
+    from pipeline.stages.filter import mcl_config
+
+    cfg = mcl_config(config or defaults())
     f = result["likelihood_field"]
-    return (
-        "# Fitted by bayeslog sensor fit. Beam model parameters for laser_model_type: beam;\n"
-        "# for likelihood_field use the z_hit / z_rand / sigma_hit of the field fit below.\n"
-        'amcl:\n  ros__parameters:\n    laser_model_type: "beam"\n'
-        + "".join(f"    {k}: {v:.6g}\n" for k, v in s.items())
-        + f"    # likelihood_field: z_hit {f['z_hit']:.6g}, z_rand {f['z_rand']:.6g}, sigma_hit {f['sigma_hit']:.6g}\n"
-    )
+    cfg = dataclasses.replace(cfg, z_hit=f["z_hit"], z_rand=f["z_rand"], sigma_hit=f["sigma_hit"],
+                              beam=BeamParams(**result["sensor"]))
+    comments = ["nav2_amcl parameters: the beam model and the likelihood field as bayeslog sensor fit",
+                f"fitted them at the scans' {result['poses']} poses; laser_model_type is the filter's "
+                f"(sensor.model {cfg.measurement!r})."]
+    fit = run / "motion" / "fit.json"
+    if fit.is_file():
+        m = json.loads(fit.read_text())
+        cfg = dataclasses.replace(cfg, alpha=(float(m["alpha1"]), float(m["alpha2"]), float(m["alpha3"]),
+                                              float(m["alpha4"])))
+        comments.append("alpha1..alpha4: bayeslog motion fit's (RUN/motion/fit.json).")
+    else:
+        comments.append("alpha1..alpha4: the config's (no RUN/motion/fit.json).")
+    return amcl_parameters(cfg), comments
 
-
-def _fmt(v: float) -> str:
-    return f"{v:.4g}" if math.isfinite(v) else str(v)
