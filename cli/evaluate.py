@@ -66,13 +66,18 @@ def evaluate(
     beam_within: Annotated[
         float | None, typer.Option("--beam-within", help="Beam agreement: endpoint within this of an occupied cell [m].", rich_help_panel=T)
     ] = None,
+    estimate: Annotated[
+        Path | None,
+        typer.Option("--estimate", help="Score this TUM file (another tool's estimate) instead of the filter's "
+                     "trajectory -> RUN/evaluate-STEM/.", rich_help_panel=R),
+    ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Score the filter's trajectory: ATE, RPE, convergence, NEES, beam agreement -> RUN/evaluate/."""
+    """Score the filter's trajectory (or --estimate): ATE, RPE, convergence, NEES, beam agreement -> RUN/evaluate/."""
     from pipeline.config import effective
-    from pipeline.stages.evaluate import evaluate_run
+    from pipeline.stages.evaluate import evaluate_folder, evaluate_run
 
     flags = {"evaluate.reference": None if reference is None else str(reference), "evaluate.align": align,
              "evaluate.max_diff": max_diff, "evaluate.delta": delta, "evaluate.delta_unit": delta_unit,
@@ -83,10 +88,10 @@ def evaluate(
         run, reference=Path(ev["reference"]) if ev["reference"] else None, align=ev["align"],
         max_diff=ev["max_diff"], delta=ev["delta"], delta_unit=ev["delta_unit"],
         converged_within=ev["converged_within"], converged_heading_deg=ev["converged_heading"],
-        beam_within=ev["beam_within"],
+        beam_within=ev["beam_within"], estimate=estimate,
     )
     if json_out:
         emit_json(m)
         return
     typer.echo(_table(m))
-    typer.echo(f"-> {run / 'evaluate'}", err=True)
+    typer.echo(f"-> {run / evaluate_folder(estimate)}", err=True)

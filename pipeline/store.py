@@ -268,6 +268,8 @@ def write_ingest(folder: Path, data: LogData, *, scans_written: bool = False) ->
     if data.reference is not None:
         _write_table(poses_table(data.reference), folder / "reference.parquet")
         written["reference"] = "reference.parquet"
+        write_tum(folder / "reference.tum", data.reference)  # for evo, as it is
+        written["reference_tum"] = "reference.tum"
     if data.cmd_vel is not None:
         c = data.cmd_vel
         _write_table(_table({"t": c.t, "v": c.v, "w": c.w}), folder / "cmd_vel.parquet")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -51,10 +52,14 @@ def evaluate_run(
     converged_within: float = 0.3,
     converged_heading_deg: float = 10.0,
     beam_within: float = 0.1,
+    estimate: Path | None = None,
 ) -> dict[str, Any]:
     """Compare RUN/filter/trajectory.parquet with the run's reference (or a TUM file); write
-    RUN/evaluate/metrics.json, errors.parquet and trajectories.png; return the metrics."""
-    import pyarrow.parquet as pq
+    RUN/evaluate/metrics.json, errors.parquet and trajectories.png; return the metrics.
+
+    ``estimate``: score that TUM file instead (somebody else's estimate, e.g. nav2's recorded
+    /amcl_pose as evo writes it), by the same metrics, into RUN/evaluate-STEM/; its poses are
+    paired with the reference by time, and there is no NEES (a TUM file has no covariance)."""
 
     if delta_unit not in ("m", "frames"):
         raise BadConfigError(f"--delta-unit {delta_unit!r}: expected m or frames")
@@ -62,18 +67,15 @@ def evaluate_run(
         raise BadConfigError(f"--delta {delta}: expected > 0 (a whole number of frames with --delta-unit frames)")
     if not max_diff >= 0:
         raise BadConfigError(f"--max-diff {max_diff}: expected >= 0 s")
-    path = run / "filter" / "trajectory.parquet"
-    if not path.exists():
-        raise BadInputError(path, None, "no filtered trajectory; run `bayeslog filter RUN` first")
-    table = pq.read_table(path)
-    cols = {n: table.column(n).to_numpy() for n in table.column_names}
+    cols = _estimate_columns(run, estimate)
     t = cols["t"].astype(np.float64)
     est = np.column_stack([cols["x"], cols["y"], cols["theta"]]).astype(np.float64)
     raw_est = est
     data = load_ingest(run)
-    # Which scan each estimate belongs to (filters write one pose per scan, in order).
+    # Which scan each estimate belongs to (filters write one pose per scan, in order; another
+    # tool's estimate is paired by time).
     rows = None
-    if data.scans is not None:
+    if data.scans is not None and estimate is None:
         rows = scan_rows(t, data.scans.t, np.asarray(np.isfinite(data.scans.odom).all(axis=1)))
 
     ref_at_scan = None
@@ -83,14 +85,15 @@ def evaluate_run(
     elif data.reference is not None:
         ref_poses = data.reference
         ref_name = f"{run / 'ingest'} reference"
-        if read_meta(run).get("reference_per_scan"):
+        if read_meta(run).get("reference_per_scan") and estimate is None:
             # The reference poses come from the scans' own log lines: pair by scan, not by stamp.
             ref_at_scan = load_scan_poses(run)[2]
     else:
         ref_poses = None
         ref_name = None
 
-    metrics: dict[str, Any] = {"stage": "evaluate", "version": __version__, "reference": ref_name, "poses": int(t.shape[0])}
+    metrics: dict[str, Any] = {"stage": "evaluate", "version": __version__, "reference": ref_name, "poses": int(t.shape[0]),
+                               "estimate": str(estimate) if estimate is not None else str(run / "filter" / "trajectory.parquet")}
     err_cols: dict[str, Any] = {"t": t}
     ref_xyt = None
     if ref_poses is not None:
@@ -159,16 +162,43 @@ def evaluate_run(
         for k in ("ate", "rpe", "convergence", "nees"):
             metrics[k] = None
 
-    metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, rows, within=beam_within)
-    with stage_dir(run, "evaluate") as folder:
+    metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, rows, within=beam_within,
+                                                interpolate=estimate is not None)
+    with stage_dir(run, evaluate_folder(estimate)) as folder:
         write_table(folder / "errors.parquet", err_cols)
         write_json(folder / "metrics.json", metrics)
         _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t)
     return metrics
 
 
+def evaluate_folder(estimate: Path | None) -> str:
+    """The run's folder for the metrics: ``evaluate`` for the filter's trajectory,
+    ``evaluate-STEM`` for a TUM file's (STEM: its name without the suffix, safe characters)."""
+    if estimate is None:
+        return "evaluate"
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", estimate.stem).strip("._") or "estimate"
+    return f"evaluate-{stem}"
+
+
+def _estimate_columns(run: Path, estimate: Path | None) -> dict[str, np.ndarray]:
+    """The estimate's columns: the filter's trajectory (with covariances), or a TUM file's poses."""
+    import pyarrow.parquet as pq
+
+    if estimate is not None:
+        p = read_tum(estimate)
+        if p.t.shape[0] < 2:
+            raise BadInputError(estimate, None, f"{p.t.shape[0]} poses; an estimate to score needs at least 2")
+        return {"t": p.t, "x": p.x, "y": p.y, "theta": p.theta}
+    path = run / "filter" / "trajectory.parquet"
+    if not path.exists():
+        raise BadInputError(path, None, "no filtered trajectory; run `bayeslog filter RUN` first")
+    table = pq.read_table(path)
+    return {n: table.column(n).to_numpy() for n in table.column_names}
+
+
 def _beam_agreement(
-    run: Path, data: Any, t: np.ndarray, est: np.ndarray, rows: np.ndarray | None, *, within: float
+    run: Path, data: Any, t: np.ndarray, est: np.ndarray, rows: np.ndarray | None, *, within: float,
+    interpolate: bool = False,
 ) -> dict[str, Any] | None:
     """The reference-free score: share of non-max-range endpoints within ``within`` of a wall."""
     from pipeline.maps.mapping import endpoint_agreement
@@ -179,12 +209,21 @@ def _beam_agreement(
     s = data.scans
     if rows is not None:
         i, j = np.arange(rows.shape[0]), rows
+        at = est[i]
+    elif interpolate:
+        # another tool's estimate, at its own times: carried to the scans within its span
+        from pipeline.geometry import interpolate_poses
+
+        at_all, ok = interpolate_poses(t, est, s.t)
+        j = np.flatnonzero(ok)
+        i, at = j, at_all[j]
     else:
         i, j = associate(t, s.t, max_diff=1e-6)
+        at = est[i]
     if i.size == 0:
         return None
     grid = run_map(run)
-    share = endpoint_agreement(grid, est[i], s.ranges[j], s.angles, range_max=s.range_max, mount=s.mount, within=within)
+    share = endpoint_agreement(grid, at, s.ranges[j], s.angles, range_max=s.range_max, mount=s.mount, within=within)
     return {"within_m": within, "share": share, "scans": int(i.size)}
 
 

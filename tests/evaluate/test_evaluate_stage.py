@@ -141,3 +141,42 @@ def test_scan_rows_follow_the_scans_in_order() -> None:
     assert scan_rows(np.array([2.0, 3.0]), t_scan).tolist() == [2, 3]  # type: ignore[union-attr]
     assert scan_rows(np.array([3.0, 2.0]), t_scan) is None  # out of order: not the scans
     assert scan_rows(np.array([2.5]), t_scan) is None
+
+
+def test_the_reference_is_exported_as_tum_for_evo(run: Path) -> None:
+    from pipeline.store import read_tum
+
+    ref = load_ingest(run).reference
+    assert ref is not None
+    back = read_tum(run / "ingest" / "reference.tum")
+    np.testing.assert_allclose(back.t, ref.t, atol=1e-9)
+    np.testing.assert_allclose(back.xyt, ref.xyt, atol=1e-6)
+
+
+def test_another_tool_s_estimate_is_scored_by_the_same_metrics(run: Path, tmp_path: Path) -> None:
+    """--estimate: a TUM file at its own times (here 7 Hz, not the scans' 5 Hz), the reference moved
+    by 0.15 m; scored into RUN/evaluate-amcl_pose/, the filter's RUN/evaluate/ left as it was."""
+    _fake_filter(run, (0.0, 0.0))
+    assert runner.invoke(app, ["evaluate", str(run)]).exit_code == 0
+    before = (run / "evaluate" / "metrics.json").read_bytes()
+    ref = load_ingest(run).reference
+    assert ref is not None
+    t = np.arange(ref.t[0], ref.t[-1], 1 / 7)
+    xyt = np.column_stack([np.interp(t, ref.t, ref.xyt[:, k]) for k in range(3)])
+    tum = tmp_path / "amcl_pose.tum"
+    write_tum(tum, Poses(t, xyt[:, 0] + 0.15, xyt[:, 1], xyt[:, 2]))
+    r = runner.invoke(app, ["evaluate", str(run), "--estimate", str(tum), "--max-diff", "0.2", "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    # pairs one to one, nearest in time (as evo associates): about one per reference pose; the
+    # estimate, interpolated, differs from its pair by the robot's motion over the gap (<= 0.1 s)
+    assert m["estimate"] == str(tum) and m["matched"] >= ref.t.shape[0] - 2
+    assert m["matched"] + m["unmatched"] == t.shape[0]
+    assert m["ate"]["median"] == pytest.approx(0.15, abs=0.06) and m["nees"] is None
+    assert m["beam_agreement"]["scans"] > 100  # carried to the scans by interpolation
+    assert json.loads((run / "evaluate-amcl_pose" / "metrics.json").read_text())["ate"] == m["ate"]
+    assert (run / "evaluate" / "metrics.json").read_bytes() == before
+    bad = tmp_path / "bad.tum"
+    bad.write_text("1.0 2.0 3.0\n")
+    r = runner.invoke(app, ["evaluate", str(run), "--estimate", str(bad)])
+    assert r.exit_code == 2 and "bad.tum" in r.output and "Traceback" not in r.output
