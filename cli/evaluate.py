@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, emit_json, fail, handle_errors, user_config
 
 R = "Reference"
 T = "Thresholds"
@@ -71,13 +71,24 @@ def evaluate(
         typer.Option("--estimate", help="Score this TUM file (another tool's estimate) instead of the filter's "
                      "trajectory -> RUN/evaluate-STEM/.", rich_help_panel=R),
     ] = None,
+    estimate_topic: Annotated[
+        str | None,
+        typer.Option("--estimate-topic", help="Score the estimate `ingest --estimate-topic` kept from this topic "
+                     "(RUN/ingest/estimate.parquet) -> RUN/evaluate-TOPIC/.", rich_help_panel=R),
+    ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
     """Score the filter's trajectory (or --estimate): ATE, RPE, convergence, NEES, beam agreement -> RUN/evaluate/."""
     from pipeline.config import effective
-    from pipeline.stages.evaluate import evaluate_folder, evaluate_run
+    from pipeline.stages.evaluate import evaluate_folder, evaluate_run, recorded_estimate
+
+    if estimate is not None and estimate_topic is not None:
+        raise fail("give --estimate or --estimate-topic, not both")
+    name = None
+    if estimate_topic is not None:
+        estimate, name = recorded_estimate(run, estimate_topic)
 
     flags = {"evaluate.reference": None if reference is None else str(reference), "evaluate.align": align,
              "evaluate.max_diff": max_diff, "evaluate.delta": delta, "evaluate.delta_unit": delta_unit,
@@ -88,10 +99,10 @@ def evaluate(
         run, reference=Path(ev["reference"]) if ev["reference"] else None, align=ev["align"],
         max_diff=ev["max_diff"], delta=ev["delta"], delta_unit=ev["delta_unit"],
         converged_within=ev["converged_within"], converged_heading_deg=ev["converged_heading"],
-        beam_within=ev["beam_within"], estimate=estimate,
+        beam_within=ev["beam_within"], estimate=estimate, name=name,
     )
     if json_out:
         emit_json(m)
         return
     typer.echo(_table(m))
-    typer.echo(f"-> {run / evaluate_folder(estimate)}", err=True)
+    typer.echo(f"-> {run / evaluate_folder(estimate, name)}", err=True)

@@ -66,6 +66,11 @@ RefTopic = Annotated[
         "--reference-topic", help="Ground-truth poses (Odometry, PoseStamped).", rich_help_panel=TOPICS
     ),
 ]
+EstTopic = Annotated[
+    str | None,
+    typer.Option("--estimate-topic", help="Another localizer's poses to keep for `evaluate --estimate-topic` "
+                 "(e.g. /amcl_pose) -> RUN/ingest/estimate.parquet.", rich_help_panel=TOPICS),
+]
 CmdTopic = Annotated[
     str | None,
     typer.Option("--cmd-vel-topic", help="Velocity commands (Twist, TwistStamped).", rich_help_panel=TOPICS),
@@ -192,6 +197,7 @@ def ingest(
     scan_topic: ScanTopic = None,
     odom_topic: OdomTopic = None,
     reference_topic: RefTopic = None,
+    estimate_topic: EstTopic = None,
     cmd_vel_topic: CmdTopic = None,
     base_frame: BaseFrame = None,
     max_range: MaxRange = None,
@@ -219,7 +225,7 @@ def ingest(
     flags = {
         "ingest.format": format, "ingest.scan_topic": scan_topic, "ingest.odom_topic": odom_topic,
         "ingest.reference_topic": reference_topic, "ingest.cmd_vel_topic": cmd_vel_topic,
-        "ingest.base_frame": base_frame, "ingest.max_range": max_range, "ingest.skip_bad": skip_bad or None,
+        "ingest.estimate_topic": estimate_topic, "ingest.base_frame": base_frame, "ingest.max_range": max_range, "ingest.skip_bad": skip_bad or None,
         "ingest.reference_from_laser": reference_from_laser or None, "ingest.wheel_radius": wheel_radius,
         "ingest.wheel_separation": wheel_separation, "ingest.ticks_per_revolution": ticks_per_rev,
     }

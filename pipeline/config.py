@@ -70,6 +70,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "odom_topic": _k("", "Odometry topic; empty: the only one"),
         "reference_topic": _k("", "ground-truth poses (Odometry, PoseStamped); empty: none unless obvious"),
         "cmd_vel_topic": _k("", "velocity commands (Twist, TwistStamped); empty: none unless obvious"),
+        "estimate_topic": _k("", "another localizer's poses to score (e.g. /amcl_pose: PoseWithCovarianceStamped, "
+                             "PoseStamped, Odometry), kept as RUN/ingest/estimate.parquet; empty: none"),
         "base_frame": _k("", "robot base frame; empty: the odometry's child frame"),
         "max_range": _k(0.0, "laser range limit [m]; 0: the one the log states", 0.0, 1000.0),
         "skip_bad": _k(False, "skip (and count) unreadable messages instead of stopping"),

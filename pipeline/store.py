@@ -270,6 +270,11 @@ def write_ingest(folder: Path, data: LogData, *, scans_written: bool = False) ->
         written["reference"] = "reference.parquet"
         write_tum(folder / "reference.tum", data.reference)  # for evo, as it is
         written["reference_tum"] = "reference.tum"
+    if data.estimate is not None:
+        _write_table(poses_table(data.estimate), folder / "estimate.parquet")
+        write_tum(folder / "estimate.tum", data.estimate)
+        written["estimate"] = "estimate.parquet"
+        written["estimate_tum"] = "estimate.tum"
     if data.cmd_vel is not None:
         c = data.cmd_vel
         _write_table(_table({"t": c.t, "v": c.v, "w": c.w}), folder / "cmd_vel.parquet")
@@ -333,7 +338,9 @@ def load_ingest(run: Path) -> LogData:
     if (folder / "cmd_vel.parquet").exists():
         c = _read(folder / "cmd_vel.parquet")
         cmd_vel = Twists(*(c.column(n).to_numpy() for n in ("t", "v", "w")))
-    return LogData(odometry, scans, reference, cmd_vel, None, time_base=meta.get("time_base", "epoch"))
+    estimate = _poses(_read(folder / "estimate.parquet")) if (folder / "estimate.parquet").exists() else None
+    return LogData(odometry, scans, reference, cmd_vel, None, time_base=meta.get("time_base", "epoch"),
+                   estimate=estimate)
 
 
 def _read_columns(path: Path, columns: list[str] | None = None) -> pa.Table:

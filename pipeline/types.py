@@ -153,3 +153,5 @@ class LogData:
     cmd_vel: Twists | None = None
     map: GridMap | None = None
     time_base: str = "epoch"  # or "log_start"
+    #: somebody else's estimate recorded in the log (e.g. nav2's /amcl_pose), kept to be scored
+    estimate: Poses | None = None

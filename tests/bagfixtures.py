@@ -200,3 +200,14 @@ def joint_state(b: BagFixture, topic: str, t: float, names: list[str], positions
         effort=np.zeros(0),
     )
     b.add(topic, "sensor_msgs/msg/JointState", t, msg)
+
+
+def pose_with_covariance_stamped(b: BagFixture, topic: str, t: float, x: float, y: float, yaw: float) -> None:
+    """What nav2's amcl publishes on /amcl_pose."""
+    T = b.T
+    pose = T["geometry_msgs/msg/PoseWithCovariance"](
+        pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=b.quat(yaw)),
+        covariance=np.eye(6).reshape(-1) * 0.01,
+    )
+    b.add(topic, "geometry_msgs/msg/PoseWithCovarianceStamped", t,
+          T["geometry_msgs/msg/PoseWithCovarianceStamped"](header=b.header(t, "map"), pose=pose))

@@ -19,6 +19,7 @@ class ReadOptions:
     scan_topic: str | None = None
     odom_topic: str | None = None
     reference_topic: str | None = None
+    estimate_topic: str | None = None  # another localizer's poses, kept as RUN/ingest/estimate.parquet
     cmd_vel_topic: str | None = None
     base_frame: str | None = None
     odom_frame: str | None = None

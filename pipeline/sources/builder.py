@@ -125,6 +125,7 @@ class LogBuilder:
         self.reorder_tolerance = reorder_tolerance
         self._odom = _Stream("odometry", cols={"x": [], "y": [], "theta": [], "v": [], "w": []})
         self._ref = _Stream("reference", cols={"x": [], "y": [], "theta": []})
+        self._est = _Stream("estimate", cols={"x": [], "y": [], "theta": []})
         self._twist = _Stream("cmd_vel", cols={"v": [], "w": []})
         self._scan = _Stream("scans", cols={"ox": [], "oy": [], "oth": []})
         # In memory, ranges go straight into one growing float32 block (no final stack);
@@ -349,9 +350,15 @@ class LogBuilder:
             self.has_velocity = True
 
     def add_reference(self, t: float, x: float, y: float, theta: float, *, where: Where) -> None:
-        if not self._check_time(self._ref, t, where):
+        self._add_pose(self._ref, t, x, y, theta, where)
+
+    def add_estimate(self, t: float, x: float, y: float, theta: float, *, where: Where) -> None:
+        """A pose of another localizer's estimate (``--estimate-topic``), kept as it came."""
+        self._add_pose(self._est, t, x, y, theta, where)
+
+    def _add_pose(self, s: _Stream, t: float, x: float, y: float, theta: float, where: Where) -> None:
+        if not self._check_time(s, t, where):
             return
-        s = self._ref
         s.t.append(t)
         s.cols["x"].append(x)
         s.cols["y"].append(y)
@@ -494,9 +501,12 @@ class LogBuilder:
         stats["odometry"] = {"count": len(odom), "reordered": self._odom.reordered}
         if reference is not None:
             stats["reference"] = {"count": len(reference), "reordered": self._ref.reordered}
+        estimate = self._finish_poses(self._est) if self._est.t else None
+        if estimate is not None:
+            stats["estimate"] = {"count": len(estimate), "reordered": self._est.reordered}
         if cmd_vel is not None:
             stats["cmd_vel"] = {"count": len(cmd_vel), "reordered": self._twist.reordered}
-        data = LogData(odom, scans, reference, cmd_vel, self.map, time_base=time_base)
+        data = LogData(odom, scans, reference, cmd_vel, self.map, time_base=time_base, estimate=estimate)
         return data, stats
 
     @staticmethod

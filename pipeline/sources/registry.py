@@ -19,6 +19,9 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
 #: Every format name and how to open it; unknown names are refused.
+#: The formats with topics (read by rosbags).
+BAG_FORMATS = ("ros1", "ros2", "mcap")
+
 READERS: dict[str, Callable[[Path], LogReader]] = {
     "ros1": lambda p: RosbagReader(p, "ros1"),
     "ros2": lambda p: RosbagReader(p, "ros2"),

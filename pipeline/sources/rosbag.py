@@ -287,6 +287,12 @@ def select_topics(path: Path, conns: list[Conn], options: ReadOptions) -> Select
                 topics["reference"], why["reference"] = name, f"named {name}: taken as ground truth"
                 break
 
+    if options.estimate_topic:
+        named("estimate", options.estimate_topic, REFERENCE_TYPES, "--estimate-topic")
+        if topics.get("reference") == options.estimate_topic:
+            raise BadInputError(path, f"--estimate-topic {options.estimate_topic}",
+                                "is the reference too; an estimate is scored against a different stream")
+
     if options.scan_topic:
         named("scans", options.scan_topic, (LASER_SCAN,), "--scan-topic")
     else:
@@ -318,7 +324,7 @@ def select_topics(path: Path, conns: list[Conn], options: ReadOptions) -> Select
     elif options.odom_topic:
         named("odometry", options.odom_topic, (ODOMETRY,), "--odom-topic")
     else:
-        cands = [t for t in by_type.get(ODOMETRY, []) if t != topics.get("reference")]
+        cands = [t for t in by_type.get(ODOMETRY, []) if t not in (topics.get("reference"), topics.get("estimate"))]
         if len(cands) > 1:
             raise AmbiguousTopicError(path, "odometry", cands, "--odom-topic")
         if cands:
@@ -500,6 +506,8 @@ class RosbagReader:
                         tree.add(parent, child, transform_matrix((tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w)))
                 elif role == "reference":
                     handlers.reference(msg, msgtype, t_ns, where)
+                elif role == "estimate":
+                    handlers.reference(msg, msgtype, t_ns, where, estimate=True)
                 elif role == "cmd_vel":
                     handlers.cmd_vel(msg, msgtype, t_ns, where)
                 elif role == "map":
@@ -707,10 +715,10 @@ class _Handlers:
         t = t_ns * 1e-9 if m.sec == 0 and m.nanosec == 0 else m.sec + m.nanosec * 1e-9
         self.b.add_odometry(t, m.x, m.y, _yaw((m.qx, m.qy, m.qz, m.qw)), m.v, m.w, where=where)
 
-    def reference(self, msg: Any, msgtype: str, t_ns: int, where: Where) -> None:
+    def reference(self, msg: Any, msgtype: str, t_ns: int, where: Where, *, estimate: bool = False) -> None:
         pose = msg.pose.pose if msgtype != POSE_STAMPED else msg.pose
         q = pose.orientation
-        self.b.add_reference(
+        (self.b.add_estimate if estimate else self.b.add_reference)(
             _stamp(msg.header, t_ns),
             pose.position.x,
             pose.position.y,

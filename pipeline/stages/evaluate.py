@@ -53,13 +53,15 @@ def evaluate_run(
     converged_heading_deg: float = 10.0,
     beam_within: float = 0.1,
     estimate: Path | None = None,
+    name: str | None = None,
 ) -> dict[str, Any]:
     """Compare RUN/filter/trajectory.parquet with the run's reference (or a TUM file); write
     RUN/evaluate/metrics.json, errors.parquet and trajectories.png; return the metrics.
 
     ``estimate``: score that TUM file instead (somebody else's estimate, e.g. nav2's recorded
     /amcl_pose as evo writes it), by the same metrics, into RUN/evaluate-STEM/; its poses are
-    paired with the reference by time, and there is no NEES (a TUM file has no covariance)."""
+    paired with the reference by time, and there is no NEES (a TUM file has no covariance).
+    ``name``: the folder's STEM instead of the file's."""
 
     if delta_unit not in ("m", "frames"):
         raise BadConfigError(f"--delta-unit {delta_unit!r}: expected m or frames")
@@ -164,20 +166,34 @@ def evaluate_run(
 
     metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, rows, within=beam_within,
                                                 interpolate=estimate is not None)
-    with stage_dir(run, evaluate_folder(estimate)) as folder:
+    with stage_dir(run, evaluate_folder(estimate, name)) as folder:
         write_table(folder / "errors.parquet", err_cols)
         write_json(folder / "metrics.json", metrics)
         _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t)
     return metrics
 
 
-def evaluate_folder(estimate: Path | None) -> str:
+def evaluate_folder(estimate: Path | None, name: str | None = None) -> str:
     """The run's folder for the metrics: ``evaluate`` for the filter's trajectory,
-    ``evaluate-STEM`` for a TUM file's (STEM: its name without the suffix, safe characters)."""
+    ``evaluate-STEM`` for a TUM file's (STEM: ``name`` or the file's name without the suffix,
+    in safe characters)."""
     if estimate is None:
         return "evaluate"
-    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", estimate.stem).strip("._") or "estimate"
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", name or estimate.stem).strip("._") or "estimate"
     return f"evaluate-{stem}"
+
+
+def recorded_estimate(run: Path, topic: str) -> tuple[Path, str]:
+    """The TUM file ``ingest --estimate-topic`` wrote for ``topic``, and the folder name it is
+    scored under; an error naming what to do when the run kept no estimate or another topic's."""
+    kept = read_meta(run).get("topics", {}).get("estimate")
+    path = run / "ingest" / "estimate.tum"
+    if kept is None or not path.exists():
+        raise BadInputError(run / "ingest", f"--estimate-topic {topic}",
+                            "the run kept no estimate; ingest the log with --estimate-topic " + topic)
+    if kept != topic:
+        raise BadInputError(run / "ingest", f"--estimate-topic {topic}", f"the run kept {kept}, not {topic}")
+    return path, topic
 
 
 def _estimate_columns(run: Path, estimate: Path | None) -> dict[str, np.ndarray]:

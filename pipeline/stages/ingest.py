@@ -13,7 +13,7 @@ from pipeline import __version__
 from pipeline.errors import BadInputError
 from pipeline.sources.base import ReadOptions, ReadReport
 from pipeline.sources.builder import LogBuilder, ScanSink, ScanSummary
-from pipeline.sources.registry import guess_format, open_reader
+from pipeline.sources.registry import BAG_FORMATS, guess_format, open_reader
 from pipeline.store import ScanTableWriter, sha256_of, stage_dir, write_ingest, write_json
 from pipeline.types import LogData
 
@@ -55,6 +55,9 @@ def read_log(
     """
     options = options or ReadOptions()
     fmt = format or guess_format(path)
+    if options.estimate_topic and fmt not in BAG_FORMATS:
+        raise BadInputError(path, f"--estimate-topic {options.estimate_topic}",
+                            f"a {fmt} log has no topics; an estimate topic is read from ROS bags and MCAP files")
     reader = open_reader(path, fmt)
     builder = LogBuilder(
         path, skip_bad=options.skip_bad, reorder_tolerance=options.reorder_tolerance, progress=progress
@@ -189,6 +192,7 @@ def read_options(ingest: dict[str, Any]) -> ReadOptions:
         scan_topic=_opt(ingest["scan_topic"]),
         odom_topic=_opt(ingest["odom_topic"]),
         reference_topic=_opt(ingest["reference_topic"]),
+        estimate_topic=_opt(ingest["estimate_topic"]),
         cmd_vel_topic=_opt(ingest["cmd_vel_topic"]),
         base_frame=_opt(ingest["base_frame"]),
         max_range=_opt(ingest["max_range"]),

@@ -277,3 +277,40 @@ def test_joint_state_wheel_odometry(kind: str, tmp_path: Path) -> None:
     assert loaded.report.extra["wheel_encoders"]["samples"] == 9
     with pytest.raises(BadInputError, match="no joint 'left'"):
         read_log(bag, options=ReadOptions(wheel_radius=0.1, wheel_separation=0.4, left_joint="left"))
+
+
+@pytest.mark.parametrize("kind", ["ros1", "ros2-mcap"])
+def test_a_recorded_amcl_pose_is_kept_and_scored_as_an_estimate(kind: str, tmp_path: Path) -> None:
+    """issue 12: nav2's /amcl_pose in a bag is another localizer's estimate, not the reference: kept
+    by ``ingest --estimate-topic`` and scored by ``evaluate --estimate-topic`` against /ground_truth."""
+    import pyarrow.parquet as pq
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from tests.bagfixtures import pose_stamped, pose_with_covariance_stamped
+
+    b = straight_run(kind)
+    for i in range(21):
+        t = 100.0 + 0.1 * i
+        x, y = 0.5 * (t - 100), 0.1 * (t - 100)
+        pose_stamped(b, "/ground_truth", t, x, y, 0.2)
+        if i % 2 == 0:  # amcl at 5 Hz, 0.3 m off along y
+            pose_with_covariance_stamped(b, "/amcl_pose", t + 0.01, x + 0.005, y + 0.3, 0.2)
+    bag = b.write(tmp_path / suffix(kind))
+    runner = CliRunner()
+    run = tmp_path / "run"
+    r = runner.invoke(app, ["ingest", str(bag), "-o", str(run), "--estimate-topic", "/amcl_pose", "-q"])
+    assert r.exit_code == 0, r.output
+    est = pq.read_table(run / "ingest" / "estimate.parquet").to_pandas()
+    assert len(est) == 11 and np.allclose(est.y - 0.1 * (est.t - 100), 0.3, atol=1e-3)
+    assert (run / "ingest" / "estimate.tum").exists() and (run / "ingest" / "reference.tum").exists()
+    r = runner.invoke(app, ["evaluate", str(run), "--estimate-topic", "/amcl_pose", "--max-diff", "0.05", "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    # paired with the reference 0.01 s earlier: the robot's 0.0051 m over it, and the 0.3 m offset
+    assert m["matched"] == 11 and m["ate"]["rmse"] == pytest.approx(0.3, abs=0.002)
+    assert (run / "evaluate-amcl_pose" / "metrics.json").exists()
+    r = runner.invoke(app, ["evaluate", str(run), "--estimate-topic", "/other"])
+    assert r.exit_code == 2 and "/amcl_pose" in r.output
+    with pytest.raises(BadInputError, match="no such topic"):
+        read_log(bag, options=ReadOptions(estimate_topic="/nope"))
