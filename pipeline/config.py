@@ -172,6 +172,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "headings": _k(36, "histogram: heading bins", 1, 3600),
         "seed": _k(0, "the same seed gives bit-identical outputs", 0),
         "every": _k(10, "keep the particles of every K-th scan (for the review)", 1),
+        "smoother_lag": _k(10, "also write the fixed-lag smoothed trajectory (RUN/filter/smoothed.*): each update's "
+                           "pose from the particles of this many updates later, traced back; 0: off", 0, 1000),
         "fail_on_divergence": _k(False, "exit 1 when the filter stops explaining the scans"),
     },
     "evaluate": {

@@ -253,6 +253,12 @@ class Mcl:
     _caster: object | None = None
     _beam_table: tuple[Any, ...] | None = None
     _kld_pending: bool = False  # the pool awaits the next motion update before KLD cuts it
+    #: The genealogy (for smoothing): the current particles' indices into the last update's set
+    #: (None: no lineage, after a start or a re-localization; -1: a particle injected at random).
+    _anc: NDArray[np.int64] | None = None
+    #: The last update's particles (their states at that update), normalised log weights after
+    #: its measurement, and their ancestors in the update before (see ``_anc``).
+    last_update: tuple[F64, F64, NDArray[np.int64] | None] | None = None
     _configured: LikelihoodField | None = None  # the field of the configured mixture (refit)
     _walls: NDArray[np.uint8] | None = None  # occupied cells, for ``walls``
     _endpoints: list[F64] = field(default_factory=list)  # endpoint distances of recent updates
@@ -304,6 +310,7 @@ class Mcl:
         self.particles = self.random_poses(n)
         self.logw = np.full(n, -math.log(n))
         self.hold = n
+        self._anc = None
         self._kld_pending = False
 
     def init_global_beam(self, ranges: NDArray[np.floating]) -> None:
@@ -385,6 +392,7 @@ class Mcl:
         self.logw = lw - logsumexp(lw)
         self.hold = n
         self._kld_pending = False
+        self._anc = None
 
     def init_pose(self, pose: F64, std: tuple[float, float, float] | None = None) -> None:
         std = std if std is not None else self.cfg.init_std
@@ -394,6 +402,7 @@ class Mcl:
         self.particles = p
         self.logw = np.full(n, -math.log(n))
         self._kld_pending = False
+        self._anc = None
 
     # -- the filter ---------------------------------------------------------------------
     def step(self, odom: F64, ranges: NDArray[np.floating]) -> Estimate:
@@ -423,6 +432,8 @@ class Mcl:
             self.particles = np.ascontiguousarray(self.particles[:n])
             self.logw = self.logw[:n] - logsumexp(self.logw[:n])
             self._kld_pending = False
+            if self._anc is not None:
+                self._anc = self._anc[:n]
         self.timings["motion"] += time.perf_counter() - t0
         return self._update(ranges, resample_allowed=True)
 
@@ -481,6 +492,8 @@ class Mcl:
             logw = prior + self.beta * ll
             total = logsumexp(logw)
         self.logw = logw - total
+        self.last_update = (self.particles, self.logw, self._anc)
+        self._anc = np.arange(self.particles.shape[0])
         if self.cfg.recovery_alpha_slow > 0:
             # Augmented MCL on the per-beam likelihood under the prior: a scale that does not underflow.
             w_avg = float(np.exp(logsumexp(prior + ll / used)))
@@ -633,13 +646,13 @@ class Mcl:
     def _fresh_start(self, ranges: NDArray[np.floating]) -> tuple[F64, F64]:
         """The particles and log weights a global start (``global_init``) at this scan would
         have; the engine's own set is left as it was."""
-        kept = self.particles, self.logw, self.hold
+        kept = self.particles, self.logw, self.hold, self._anc
         if self.cfg.global_init == "beam":
             self.init_global_beam(ranges)
         else:
             self.init_global()
         fresh = self.particles, self.logw
-        self.particles, self.logw, self.hold = kept
+        self.particles, self.logw, self.hold, self._anc = kept
         return fresh
 
     def relocalize(self, fresh: tuple[F64, F64]) -> None:
@@ -649,6 +662,7 @@ class Mcl:
         old, old_w = self.particles, self.logw
         self.particles, self.logw = fresh
         self._kld_pending = False
+        self._anc = None
         keep = self.cfg.relocalize_keep
         if keep > 0:
             self.particles = np.concatenate([self.particles, old])
@@ -661,7 +675,8 @@ class Mcl:
         idx = resampler(self.cfg.resampler)(w, pool, self.rng)
         # shuffled only when KLD-sampling will keep a prefix of the pool (it must be a random subset)
         subset = not self.hold and self.cfg.min_particles < self.cfg.max_particles
-        cand = self.particles[self.rng.permutation(idx) if subset else idx]
+        picked = self.rng.permutation(idx) if subset else idx
+        cand = self.particles[picked]
         # KLD-sampling counts the bins the *predicted* particles occupy (table 8.4 samples the
         # motion model before binning): the whole pool is kept, and the next motion update
         # spreads it before the count cuts it down. Counting the resampled copies instead
@@ -671,6 +686,7 @@ class Mcl:
         n = self.hold if self.hold else pool
         self._kld_pending = not self.hold
         new = cand[:n]
+        anc = None if self._anc is None else self._anc[picked[:n]]
         p_random = 0.0
         if self.cfg.recovery_alpha_slow > 0 and self.w_slow > 0:
             p_random = max(0.0, 1.0 - self.w_fast / self.w_slow)
@@ -679,6 +695,9 @@ class Mcl:
             if k.any():
                 new = new.copy()
                 new[k] = self.random_poses(int(k.sum()))
+                if anc is not None:
+                    anc = np.where(k, -1, anc)
+        self._anc = anc
         self.particles = np.ascontiguousarray(new)
         self.logw = np.full(n, -math.log(n))
 

@@ -12,6 +12,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
 from pipeline.filters.mcl import Mcl, MclConfig
+from pipeline.filters.smoothing import FixedLagSmoother
 from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
@@ -70,8 +71,10 @@ def run_filter(
     reference: str | None = None,
     every: int = 10,
     fail_on_divergence: bool = False,
+    smoother_lag: int = 10,
 ) -> dict[str, Any]:
-    """Filter every scan of the run; write RUN/filter/."""
+    """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
+    fixed-lag smoothed trajectory, smoothed.parquet and smoothed.tum)."""
     t_start = time.perf_counter()
     cfg = cfg or MclConfig()
     if init not in INITS:
@@ -118,9 +121,15 @@ def run_filter(
     doubted_at: list[int] = []
     agreement: list[float] = []
     last_est = None
+    smoother = FixedLagSmoother(smoother_lag) if smoother_lag > 0 else None
+    update_rows: list[int] = []  # the row of each update
+    smoothed: dict[int, np.ndarray] = {}  # update -> smoothed pose
     t_filter = time.perf_counter()
     for i in np.flatnonzero(ok):
         est = mcl.step(s.odom[i], s.ranges[i])
+        if est.updated and smoother is not None and mcl.last_update is not None:
+            update_rows.append(len(rows))
+            smoothed.update(smoother.push(*mcl.last_update))
         pose_i = est.pose
         if not est.updated and last_est is not None:
             pose_i = compose(last_est[0], relative(last_est[1], s.odom[i]))
@@ -148,6 +157,8 @@ def run_filter(
         )
         if len(rows) % every == 1 or every == 1:
             kept.append((len(rows) - 1, mcl.particles.copy(), np.exp(mcl.logw)))
+    if smoother is not None:
+        smoothed.update(smoother.flush())
     t_done = time.perf_counter()
     a = np.asarray(rows)
     cols = _pose_columns(a)
@@ -204,6 +215,10 @@ def run_filter(
         )
         write_json(folder / "meta.json", meta)
         write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=nav2_comments(mcl.fits))
+        if smoother is not None:
+            sm = smoothed_trajectory(cols["t"], s.odom[ok], update_rows, smoothed)
+            write_table(folder / "smoothed.parquet", {"t": cols["t"], "x": sm[:, 0], "y": sm[:, 1], "theta": sm[:, 2]})
+            write_tum(folder / "smoothed.tum", Poses(cols["t"], sm[:, 0], sm[:, 1], sm[:, 2]))
     if fail_on_divergence and lost_at:
         raise DivergedError(f"{run / 'filter'}: the {filter_warnings(meta)[0]} (outputs written)")
     return meta
@@ -213,6 +228,24 @@ def run_filter(
 COLLAPSED_ESS = 0.01
 #: ... and the run is warned of when at least this share of its poses has a singular covariance.
 COLLAPSE_WARN_SHARE = 0.01
+
+
+def smoothed_trajectory(t: np.ndarray, odom: np.ndarray, update_rows: list[int],
+                        smoothed: dict[int, np.ndarray]) -> np.ndarray:
+    """A pose per row: the smoothed pose at each update's row, carried by odometry to the rows
+    between updates (as the filter's own poses are); NaN before the first update."""
+    out = np.full((t.shape[0], 3), np.nan)
+    known = np.zeros(t.shape[0], dtype=bool)
+    for k, r in enumerate(update_rows):
+        if k in smoothed:
+            out[r], known[r] = smoothed[k], True
+    last = -1
+    for r in range(t.shape[0]):
+        if known[r]:
+            last = r
+        elif last >= 0:
+            out[r] = compose(out[last], relative(odom[last], odom[r]))
+    return out
 
 
 def nav2_comments(fits: list[tuple[int, float, float]]) -> list[str]:
@@ -487,4 +520,5 @@ def filter_from_config(
         reference=reference,
         every=fi["every"],
         fail_on_divergence=fail_on_divergence,
+        smoother_lag=fi["smoother_lag"],
     )
