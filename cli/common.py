@@ -81,7 +81,7 @@ SetOpt = Annotated[
     list[str] | None,
     typer.Option(
         "--set",
-        help="section.key=value over the config file (repeatable), e.g. --set filter.particles=2000.",
+        help="section.key=value over the config file (repeatable), e.g. --set filter.max_particles=2000.",
         rich_help_panel="Configuration",
     ),
 ]

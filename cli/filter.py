@@ -128,7 +128,7 @@ def filter_run(
     flags = {
         "filter.method": method, "filter.resolution": resolution, "filter.headings": headings, "filter.init": init,
         "filter.x": x, "filter.y": y, "filter.theta": theta, "filter.min_particles": min_particles,
-        "filter.particles": max_particles, "filter.std_xy": std_xy, "filter.std_theta": std_theta,
+        "filter.max_particles": max_particles, "filter.std_xy": std_xy, "filter.std_theta": std_theta,
         "filter.global_init": global_init, "filter.global_particles": global_particles,
         "filter.resampler": resampler, "filter.update_min_d": update_min_d, "filter.update_min_a": update_min_a,
         "filter.recovery_alpha_slow": recovery_alpha_slow, "filter.recovery_alpha_fast": recovery_alpha_fast,
@@ -137,7 +137,7 @@ def filter_run(
         "sensor.max_beams": max_beams,
         **{f"motion.alpha{i + 1}": a[i] for i in range(4)},
     }
-    names = {"filter.particles": "--max-particles", "sensor.model": "--model", "sensor.field_sigma_hit": "--sigma-hit",
+    names = {"filter.max_particles": "--max-particles", "sensor.model": "--model", "sensor.field_sigma_hit": "--sigma-hit",
              "sensor.sigma_hit": "--sigma-hit", **{f"motion.alpha{i}": "--alpha" for i in range(1, 5)}}
     user = user_config(config, set_, flags, names=names)
     conf = effective(fitted_layer(run, user), user)

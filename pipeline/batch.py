@@ -46,7 +46,7 @@ class Task:
 
     log: Path  # absolute
     run: Path  # absolute: RUNS/name
-    name: str  # the run directory relative to RUNS, e.g. "office/filter.particles-1000"
+    name: str  # the run directory relative to RUNS, e.g. "office/filter.max_particles-1000"
     overrides: dict[str, Any]  # the sweep point: {"section.key": checked value}
 
 
@@ -134,7 +134,7 @@ def _log_names(logs: Sequence[Path]) -> list[str]:
 
 
 def _point_names(grid: Sequence[dict[str, Any]]) -> list[str]:
-    """A folder name per sweep point, ``filter.particles-1000+motion.alpha1-0.1``: Make can
+    """A folder name per sweep point, ``filter.max_particles-1000+motion.alpha1-0.1``: Make can
     name it as a target (no ``=``, ``,``, ``:`` or spaces)."""
     names = [_safe("+".join(f"{k}-{_text(v)}" for k, v in point.items())) for point in grid]
     counts = Counter(names)

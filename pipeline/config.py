@@ -146,7 +146,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "global_init": _k("beam", "global start (and re-localization): beam (the beam model's best poses for the "
                           "scan), or uniform", choices=("uniform", "beam")),
         "global_particles": _k(50_000, "particles of a global start, before KLD-sampling shrinks the set", 1, 100_000_000),
-        "particles": _k(5000, "most particles (KLD-sampling's upper bound; nav2 max_particles)", 1, 100_000_000),
+        "max_particles": _k(5000, "most particles while tracking (KLD-sampling's upper bound; nav2's name, whose "
+                            "default is 2000)", 1, 100_000_000),
         "min_particles": _k(500, "fewest particles (nav2 min_particles)", 1, 100_000_000),
         "resampler": _k("low_variance", "resampling scheme",
                         choices=("low_variance", "systematic", "stratified", "multinomial", "residual")),
@@ -202,7 +203,7 @@ _HINTS = {
     ("filter", "alpha4"): "the filter's motion noise is motion.alpha1..alpha4",
     ("filter", "sigma_hit"): "the likelihood field's sigma is sensor.field_sigma_hit",
     ("filter", "max_beams"): "beams per scan are sensor.max_beams",
-    ("filter", "max_particles"): "the upper bound is filter.particles",
+    ("filter", "particles"): "renamed filter.max_particles, nav2's name",
     ("filter", "model"): "the measurement model is sensor.model",
 }
 

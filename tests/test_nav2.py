@@ -99,7 +99,7 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_the_filter_writes_what_it_ran_with(simulated: Path) -> None:
     r = runner.invoke(app, ["filter", str(simulated), "--init", "reference", "--set", "motion.alpha1=0.15",
-                            "--set", "filter.particles=1500", "--json"])
+                            "--set", "filter.max_particles=1500", "--json"])
     assert r.exit_code == 0, r.output
     text = (simulated / "filter" / "nav2_amcl.yaml").read_text()
     params = check_against_nav2(text)

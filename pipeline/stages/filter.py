@@ -443,7 +443,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
     field = FieldParams.from_section(se)
     return MclConfig(
         min_particles=fi["min_particles"],
-        max_particles=fi["particles"],
+        max_particles=fi["max_particles"],
         global_particles=fi["global_particles"],
         global_init=fi["global_init"],
         measurement=se["model"],

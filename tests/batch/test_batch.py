@@ -26,7 +26,7 @@ runner = CliRunner()
 DASK = Path(sys.executable).with_name("dask")
 # short runs: a small global start, no recording
 FAST = ["--set", "filter.global_particles=5000", "--set", "review.enabled=false"]
-SWEEP = ["--sweep", "filter.particles=1000,2000"]
+SWEEP = ["--sweep", "filter.max_particles=1000,2000"]
 
 
 @pytest.fixture(scope="module")
@@ -55,14 +55,14 @@ def _metas(runs: Path) -> dict[Path, int]:
     return {p: p.stat().st_mtime_ns for p in runs.glob("*/*/*/meta.json")}
 
 
-EXPECTED = {f"log{i}/filter.particles-{p}" for i in range(2) for p in (1000, 2000)}
+EXPECTED = {f"log{i}/filter.max_particles-{p}" for i in range(2) for p in (1000, 2000)}
 
 
 def _check_four_runs(runs: Path, stdout: str) -> list[dict[str, str]]:
     """Four run directories with metrics, a four-row table with the sweep, batch.csv."""
     assert {str(p.parent.parent.relative_to(runs)) for p in runs.glob("*/*/evaluate/metrics.json")} == EXPECTED
     header, rows = _table(stdout)
-    assert header[:3] == ["run", "status", "filter.particles"] and "ate_rmse_m" in header and "worker" in header
+    assert header[:3] == ["run", "status", "filter.max_particles"] and "ate_rmse_m" in header and "worker" in header
     assert len(rows) == 4 and all(r[1] == "ok" for r in rows)
     assert sorted(r[2] for r in rows) == ["1000", "1000", "2000", "2000"]
     saved = _csv(runs / "batch.csv")
@@ -98,8 +98,8 @@ def test_bad_usage_is_exit_2_naming_it(logs: list[Path], tmp_path: Path) -> None
     r = runner.invoke(app, _batch(logs, runs, "--sweep", "filter.alpha1=0.1,0.2"))
     assert r.exit_code == 2
     assert "--sweep filter.alpha1: unknown key" in r.stderr and "motion.alpha1" in r.stderr
-    r = runner.invoke(app, _batch(logs, runs, "--sweep", "filter.particles=1000,0"))
-    assert r.exit_code == 2 and "filter.particles = 0" in r.stderr
+    r = runner.invoke(app, _batch(logs, runs, "--sweep", "filter.max_particles=1000,0"))
+    assert r.exit_code == 2 and "filter.max_particles = 0" in r.stderr
     r = runner.invoke(app, _batch([*logs, tmp_path / "nope.mcap"], runs))
     assert r.exit_code == 2 and "nope.mcap: no such log" in r.stderr
     assert not runs.exists()  # nothing ran

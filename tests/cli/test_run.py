@@ -23,7 +23,7 @@ runner = CliRunner()
 TRUTH = ["sensor.sigma_hit=0.05", "sensor.z_hit=0.75", "sensor.z_short=0.1", "sensor.z_rand=0.1",
          "motion.alpha1=0.05", "motion.alpha2=0.01", "motion.alpha3=0.02", "motion.alpha4=0.002"]
 FAST = ["sensor.fit=true", "motion.fit=true", "sensor.max_beams=90", "filter.global_init=beam",
-        "filter.global_particles=30000", "filter.particles=3000", "filter.update_min_d=0.1",
+        "filter.global_particles=30000", "filter.max_particles=3000", "filter.update_min_d=0.1",
         "filter.update_min_a=0.1", "review.every=5", "review.max_particles=200"]
 
 
@@ -74,13 +74,13 @@ def test_second_run_skips_and_one_key_reruns_only_what_follows(tmp_path: Path) -
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == stamps
     assert again["metrics"] == first["metrics"]
     # A filter key: the filter and what reads its output.
-    assert _run(log, run, "filter.particles=2000")["ran"] == ["filter", "evaluate", "review"]
+    assert _run(log, run, "filter.max_particles=2000")["ran"] == ["filter", "evaluate", "review"]
     # A review key: the review alone.
-    assert _run(log, run, "filter.particles=2000", "review.every=3")["ran"] == ["review"]
+    assert _run(log, run, "filter.max_particles=2000", "review.every=3")["ran"] == ["review"]
     # An evaluation key: the evaluation alone (the review does not read it).
-    assert _run(log, run, "filter.particles=2000", "review.every=3", "evaluate.max_diff=0.02")["ran"] == ["evaluate"]
+    assert _run(log, run, "filter.max_particles=2000", "review.every=3", "evaluate.max_diff=0.02")["ran"] == ["evaluate"]
     # A motion key the user sets over the fit: motion sampling, the filter and after.
-    r = _run(log, run, "filter.particles=2000", "review.every=3", "evaluate.max_diff=0.02", "motion.alpha1=0.1")
+    r = _run(log, run, "filter.max_particles=2000", "review.every=3", "evaluate.max_diff=0.02", "motion.alpha1=0.1")
     assert r["ran"] == ["motion", "filter", "evaluate", "review"]
     used = json.loads((run / "filter" / "meta.json").read_text())["pipeline"]["config"]["motion"]
     assert used["alpha1"] == 0.1
@@ -120,7 +120,7 @@ def test_without_a_map_or_reference_it_says_what_to_give(tmp_path: Path) -> None
 def test_config_file_errors_name_the_key_and_the_range(tmp_path: Path) -> None:
     log = _log(tmp_path, "mcap", steps=30)
     cases = {
-        "[filter]\nparticles = 0\n": "filter.particles = 0: expected an integer in [1, 100000000]",
+        "[filter]\nmax_particles = 0\n": "filter.max_particles = 0: expected an integer in [1, 100000000]",
         "[filter]\nparticels = 10\n": "filter.particels: unknown key; expected one of method,",
         "[filter]\nalpha1 = 0.1\n": "filter.alpha1: unknown key; the filter's motion noise is motion.alpha1",
         "[filtre]\nparticles = 10\n": "[filtre]: unknown section",
@@ -130,7 +130,7 @@ def test_config_file_errors_name_the_key_and_the_range(tmp_path: Path) -> None:
         "particles = 3\n": "particles: a key outside any [section]",
         "[filter\n": "not valid TOML",
         "[sensor]\nz_hit = 0.5\n": "sensor.z_hit + z_short + z_max + z_rand = 0.65",
-        "[filter]\nmin_particles = 900\nparticles = 800\n": "min_particles = 900, max_particles = 800",
+        "[filter]\nmin_particles = 900\nmax_particles = 800\n": "min_particles = 900, max_particles = 800",
     }
     for text, expected in cases.items():
         conf = tmp_path / "c.toml"
@@ -158,18 +158,18 @@ def test_config_prints_defaults_that_read_back_as_the_defaults() -> None:
         for name, spec in keys.items():
             assert f"# {spec.help}" in text, name
     # --set shows the effective value
-    r = runner.invoke(app, ["config", "--set", "filter.particles=1234"])
+    r = runner.invoke(app, ["config", "--set", "filter.max_particles=1234"])
     assert "particles = 1234" in r.stdout
 
 
 def test_set_values_are_read_as_toml_and_checked() -> None:
-    p = parse_set(["filter.particles=2000", "filter.method=histogram", "map.file=/x/m.yaml",
+    p = parse_set(["filter.max_particles=2000", "filter.method=histogram", "map.file=/x/m.yaml",
                    "filter.x=nan", "review.enabled=false", "motion.alpha1=1"])
-    assert p["filter"] == {"particles": 2000, "method": "histogram", "x": p["filter"]["x"]}
+    assert p["filter"] == {"max_particles": 2000, "method": "histogram", "x": p["filter"]["x"]}
     assert math.isnan(p["filter"]["x"])
     assert p["map"]["file"] == "/x/m.yaml" and p["review"]["enabled"] is False
     assert p["motion"]["alpha1"] == 1.0 and isinstance(p["motion"]["alpha1"], float)
-    for bad in ("filter.particles=1.5", "filter.particles", "particles=3", "filter.method=pf"):
+    for bad in ("filter.max_particles=1.5", "filter.max_particles", "particles=3", "filter.method=pf"):
         with pytest.raises(BadConfigError):
             parse_set([bad])
 
@@ -204,7 +204,7 @@ def test_a_stage_command_reads_the_config_and_its_own_flags_win(tmp_path: Path) 
 
     run = simulated_run(tmp_path, seed=2, steps=40)
     conf = tmp_path / "c.toml"
-    conf.write_text("[filter]\nparticles = 700\nmin_particles = 100\ninit = \"reference\"\n[motion]\nalpha1 = 0.07\n")
+    conf.write_text("[filter]\nmax_particles = 700\nmin_particles = 100\ninit = \"reference\"\n[motion]\nalpha1 = 0.07\n")
     r = runner.invoke(app, ["filter", str(run), "--config", str(conf), "--set", "filter.seed=5", "--json"])
     assert r.exit_code == 0, r.output
     cfg = json.loads(r.stdout)["config"]
@@ -246,3 +246,12 @@ def test_a_killed_stage_s_temporary_folder_is_removed_by_the_next_run(tmp_path: 
     summary = _run(log, run, "review.enabled=false")
     assert summary["removed_temporaries"] == [str(stale)]
     assert not stale.exists() and alive.exists() and other.exists()
+
+
+def test_a_key_renamed_to_nav2_s_name_is_exit_2_naming_the_new_one(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["config", "--set", "filter.particles=2000"])
+    assert r.exit_code == 2 and "filter.max_particles" in r.output and "Traceback" not in r.output
+    c = tmp_path / "old.toml"
+    c.write_text("[filter]\nparticles = 2000\n")
+    r = runner.invoke(app, ["config", "--config", str(c)])
+    assert r.exit_code == 2 and "renamed filter.max_particles" in r.output

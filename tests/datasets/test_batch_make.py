@@ -21,7 +21,7 @@ CONFIG = """
 [dataset.config.filter]
 global_init = "beam"
 global_particles = 20000
-particles = 2000
+max_particles = 2000
 update_min_d = 0.1
 update_min_a = 0.1
 

@@ -162,7 +162,7 @@ def test_a_noisy_log_gets_a_band_from_its_scans_and_a_warning_when_the_map_canno
     assert len(lines) == 1 and lines[0].startswith("bayeslog: warning: ") and "explains only" in lines[0]
     # bayeslog run builds the map on its way and passes the warning on (every time it runs).
     conf = ["map.source=build", "map.hit_band=0.025", "review.enabled=false", "filter.init=reference",
-            "filter.particles=200", "filter.min_particles=100", "sensor.max_beams=30"]
+            "filter.max_particles=200", "filter.min_particles=100", "sensor.max_beams=30"]
     summary = run_pipeline(log, tmp_path / "full", user=parse_set(conf))
     # (the filter's own warnings, on this map that explains little, come after the map's)
     assert sum("explains only" in w for w in summary["warnings"]) == 1 and "explains only" in summary["warnings"][0]
