@@ -16,7 +16,7 @@ app = typer.Typer(
 ALPHA_HELP = (
     "Noise parameters, comma-separated: alpha1..alpha4 for the odometry model, the book's and "
     "nav2_amcl's convention (variances alpha1 rot^2 + alpha2 trans^2, alpha3 trans^2 + alpha4 rot^2: "
-    "paste them into amcl's odom_alpha1..4 and back); alpha1..alpha6 for the velocity model. "
+    "paste them into nav2_amcl's alpha1..alpha4, ROS 1 amcl's odom_alpha1..4, and back); alpha1..alpha6 for the velocity model. "
     "Default: nav2's 0.2,0.2,0.2,0.2 / 0.1,0.01,0.01,0.1,0.01,0.01."
 )
 

@@ -92,11 +92,11 @@ SECTIONS: dict[str, dict[str, Key]] = {
     "motion": {
         "model": _k("odometry", "motion model (Probabilistic Robotics ch. 5)", choices=("odometry", "velocity")),
         "noise": _k("normal", "noise law of the motion model", choices=("normal", "triangular")),
-        "alpha1": _k(0.2, "odometry noise: rotation from rotation (nav2 odom_alpha1)", 0.0),
-        "alpha2": _k(0.2, "rotation from translation (nav2 odom_alpha2)", 0.0),
-        "alpha3": _k(0.05, "translation from translation (nav2 odom_alpha3; nav2's 0.2 lets a set drift along "
+        "alpha1": _k(0.2, "odometry noise: rotation from rotation (nav2 alpha1; ROS 1 amcl odom_alpha1)", 0.0),
+        "alpha2": _k(0.2, "rotation from translation (nav2 alpha2)", 0.0),
+        "alpha3": _k(0.05, "translation from translation (nav2 alpha3; nav2's 0.2 lets a set drift along "
                      "a corridor)", 0.0),
-        "alpha4": _k(0.05, "translation from rotation (nav2 odom_alpha4; 0.2 in nav2)", 0.0),
+        "alpha4": _k(0.05, "translation from rotation (nav2 alpha4; 0.2 in nav2)", 0.0),
         "backwards": _k(True, "the filter's odometry noise scales with a rotation's distance from 0 or pi, as nav2's "
                         "differential model (reverse driving and turns in place are not huge rotations); false: the book's"),
         "fit": _k(False, "fit alpha1..alpha4 to the reference poses (when the log has them) for the filter"),

@@ -308,7 +308,7 @@ def motion_toml(result: dict[str, Any]) -> str:
     """The fit as the ``[motion]`` config section later stages read."""
     lines = [
         "# Odometry motion model fitted by bayeslog (maximum likelihood, table 5.5).",
-        "# alpha1..alpha4 as nav2_amcl / amcl odom_alpha1..4: variances",
+        "# alpha1..alpha4 as nav2_amcl's alpha1..alpha4 (ROS 1 amcl: odom_alpha1..4): variances",
         "#   rot: alpha1 rot^2 + alpha2 trans^2;  trans: alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)",
         "[motion]",
         'model = "odometry"',
