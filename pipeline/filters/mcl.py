@@ -521,10 +521,10 @@ class Mcl:
         if why:
             fresh = self._fresh_start(ranges)
             # A drop alone may be clutter or a gap in the map: lost only if some other place
-            # explains this scan clearly better (the beam model's best candidates), or if
-            # hardly a beam fits anywhere near the estimate.
-            # A place elsewhere must also be contradicted less by the map (fewer beams through
-            # its walls): a scan the map does not contradict at the estimate is clutter.
+            # (the beam model's best candidates) is contradicted less by the map (fewer beams
+            # through its walls; a scan the map does not contradict at the estimate is clutter)
+            # and, for a drop, explains this scan clearly better too; for "floor" (hardly a beam
+            # fits near the estimate) the contradiction alone decides.
             ang = self.angles[beams]
             best = fresh[0][np.argsort(fresh[1])[-RELOCALIZE_CANDIDATES:]]
             fits = np.array([self.agreement(b, z, ang) for b in best])
