@@ -146,8 +146,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "global_init": _k("beam", "global start (and re-localization): beam (the beam model's best poses for the "
                           "scan), or uniform", choices=("uniform", "beam")),
         "global_particles": _k(50_000, "particles of a global start, before KLD-sampling shrinks the set", 1, 100_000_000),
-        "max_particles": _k(5000, "most particles while tracking (KLD-sampling's upper bound; nav2's name, whose "
-                            "default is 2000)", 1, 100_000_000),
+        "max_particles": _k(5000, "most particles while tracking (KLD-sampling's upper bound; nav2's name; nav2's "
+                            "2000 lost ACES for 367 scans, 3 seeds)", 1, 100_000_000),
         "min_particles": _k(500, "fewest particles (nav2 min_particles)", 1, 100_000_000),
         "resampler": _k("low_variance", "resampling scheme",
                         choices=("low_variance", "systematic", "stratified", "multinomial", "residual")),
