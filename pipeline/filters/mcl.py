@@ -455,15 +455,21 @@ class Mcl:
             return self.likelihood_field.log_likelihood(
                 self.particles, z, angles, mount=self.mount, range_min=self.range_min
             ), used
-        from pipeline.maps.raycast import RayCaster
         from pipeline.sensors.beam import beam_log_likelihood_fast
+
+        z_exp = self._cast(self.particles, angles)
+        params = self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)
+        return beam_log_likelihood_fast(z, z_exp, self.likelihood_field.z_max, params), used
+
+    def _cast(self, poses: F64, angles: F64) -> F64:
+        """(N, B) ranges the map gives the beams at ``angles`` from ``poses`` (the ray caster is
+        built on first use)."""
+        from pipeline.maps.raycast import RayCaster
 
         if self._caster is None:
             self._caster = RayCaster.build(self.grid)
         assert isinstance(self._caster, RayCaster)
-        z_max = self.likelihood_field.z_max
-        z_exp = self._caster.cast_scan(self.particles, angles, max_range=z_max, mount=self.mount)
-        return beam_log_likelihood_fast(z, z_exp, z_max, self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)), used
+        return self._caster.cast_scan(poses, angles, max_range=self.likelihood_field.z_max, mount=self.mount)
 
     def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
         t0 = time.perf_counter()
@@ -583,16 +589,10 @@ class Mcl:
     def contradiction(self, poses: F64, z: F64, angles: F64) -> F64:
         """Per pose, the share of usable beams that read more than CONTRADICTION_SIGMAS x
         sigma_hit (and a cell) past the range cast on the map: beams through a wall."""
-        from pipeline.maps.raycast import RayCaster
-
         ok = self._usable(z)
         if not ok.any():
             return np.zeros(poses.shape[0])
-        if self._caster is None:
-            self._caster = RayCaster.build(self.grid)
-        assert isinstance(self._caster, RayCaster)
-        z_max = self.likelihood_field.z_max
-        expected = self._caster.cast_scan(poses, angles[ok], max_range=z_max, mount=self.mount)
+        expected = self._cast(poses, angles[ok])
         tol = max(CONTRADICTION_SIGMAS * self.cfg.sigma_hit, self.grid.resolution)
         return np.asarray(np.mean(z[ok][None, :] > expected + tol, axis=1), dtype=np.float64)
 

@@ -18,10 +18,10 @@ ROS1_MAGIC = b"#ROSBAG V2.0"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
-#: Every format name and how to open it; unknown names are refused.
 #: The formats with topics (read by rosbags).
 BAG_FORMATS = ("ros1", "ros2", "mcap")
 
+#: Every format name and how to open it; unknown names are refused.
 READERS: dict[str, Callable[[Path], LogReader]] = {
     "ros1": lambda p: RosbagReader(p, "ros1"),
     "ros2": lambda p: RosbagReader(p, "ros2"),

@@ -505,9 +505,9 @@ class RosbagReader:
                             continue
                         tree.add(parent, child, transform_matrix((tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w)))
                 elif role == "reference":
-                    handlers.reference(msg, msgtype, t_ns, where)
+                    handlers.pose(msg, msgtype, t_ns, where, builder.add_reference)
                 elif role == "estimate":
-                    handlers.reference(msg, msgtype, t_ns, where, estimate=True)
+                    handlers.pose(msg, msgtype, t_ns, where, builder.add_estimate)
                 elif role == "cmd_vel":
                     handlers.cmd_vel(msg, msgtype, t_ns, where)
                 elif role == "map":
@@ -715,10 +715,12 @@ class _Handlers:
         t = t_ns * 1e-9 if m.sec == 0 and m.nanosec == 0 else m.sec + m.nanosec * 1e-9
         self.b.add_odometry(t, m.x, m.y, _yaw((m.qx, m.qy, m.qz, m.qw)), m.v, m.w, where=where)
 
-    def reference(self, msg: Any, msgtype: str, t_ns: int, where: Where, *, estimate: bool = False) -> None:
+    def pose(self, msg: Any, msgtype: str, t_ns: int, where: Where, add: Callable[..., None]) -> None:
+        """A pose message (Odometry, PoseStamped, PoseWithCovarianceStamped) into ``add``: the
+        builder's reference or estimate stream."""
         pose = msg.pose.pose if msgtype != POSE_STAMPED else msg.pose
         q = pose.orientation
-        (self.b.add_estimate if estimate else self.b.add_reference)(
+        add(
             _stamp(msg.header, t_ns),
             pose.position.x,
             pose.position.y,
