@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from cli.batch import batch
+from cli.calibrate import calibrate
 from cli.datasets import app as datasets_app
 from cli.demo import demo
 from cli.evaluate import evaluate
@@ -39,6 +40,7 @@ app.command("report")(report)
 app.command("run")(run)
 app.command("batch")(batch)
 app.command("config")(config)
+app.command("calibrate")(calibrate)
 app.add_typer(motion_app, name="motion")
 app.add_typer(map_app, name="map")
 app.add_typer(sensor_app, name="sensor")

@@ -31,22 +31,51 @@ def weighted_pose_mean(poses: F64, w: F64) -> F64:
     return np.array([float(w @ poses[:, 0]), float(w @ poses[:, 1]), th])
 
 
-def trace_back(weights: F64, ancestors: list[I64 | None], poses: list[F64]) -> list[F64]:
-    """Smoothed means of ``poses[j]`` for every j, under the weights of the last set: the last
-    set's particles traced back through ``ancestors[m]`` (indices of set m's particles into set
-    m - 1; -1: none, that particle's weight is dropped from the earlier sets). Returns one mean
-    per set, in order."""
-    idx = np.arange(poses[-1].shape[0])
-    w = weights
-    out = [weighted_pose_mean(poses[-1], w)]
-    for m in range(len(poses) - 1, 0, -1):
+def trace_indices(n: int, ancestors: list[I64 | None]) -> list[I64]:
+    """For every held set j, the index into set j of the ancestor there of each of the last
+    set's ``n`` particles (-1: that lineage ends before j), traced back through ``ancestors[m]``
+    (indices of set m's particles into set m - 1; -1: none)."""
+    idx = np.arange(n)
+    out = [idx]
+    for m in range(len(ancestors) - 1, 0, -1):
         a = ancestors[m]
         assert a is not None
-        keep = idx >= 0
-        idx = np.where(keep, a[np.where(keep, idx, 0)], -1)
-        w = np.where(idx >= 0, w, 0.0)
-        out.append(weighted_pose_mean(poses[m - 1][np.maximum(idx, 0)], w))
+        idx = np.where(idx >= 0, a[np.maximum(idx, 0)], -1)
+        out.append(idx)
     return out[::-1]
+
+
+def trace_back(weights: F64, ancestors: list[I64 | None], poses: list[F64]) -> list[F64]:
+    """Smoothed means of ``poses[j]`` for every j, under the weights of the last set (see
+    :func:`trace_indices`; a particle whose lineage ends is dropped from the earlier sets).
+    Returns one mean per set, in order."""
+    if len(poses) == 1:
+        return [weighted_pose_mean(poses[0], weights)]
+    idx = trace_indices(poses[-1].shape[0], ancestors)
+    return [weighted_pose_mean(p[np.maximum(i, 0)], np.where(i >= 0, weights, 0.0)) for p, i in zip(poses, idx, strict=True)]
+
+
+@dataclass(frozen=True)
+class SmoothedPair:
+    """Samples of p(x_k, x_k+1 | z_1..k+1+L): the poses at update k and k + 1 of the last set's
+    particles' ancestors, with their weights (normalised; duplicates merged)."""
+
+    update: int
+    before: F64
+    after: F64
+    weight: F64
+
+
+def _pair(update: int, weights: F64, idx: list[I64], poses: list[F64]) -> SmoothedPair | None:
+    """Update ``update``'s pair from the traced indices of its set (0) and the next (1)."""
+    ok = (idx[0] >= 0) & (idx[1] >= 0) & (weights > 0)
+    if not ok.any():
+        return None
+    key = idx[0][ok] * (poses[1].shape[0] + 1) + idx[1][ok]
+    uniq, inv = np.unique(key, return_inverse=True)
+    w = np.bincount(inv, weights=weights[ok])
+    i0, i1 = uniq // (poses[1].shape[0] + 1), uniq % (poses[1].shape[0] + 1)
+    return SmoothedPair(update, poses[0][i0], poses[1][i1], w / w.sum())
 
 
 @dataclass
@@ -57,6 +86,9 @@ class FixedLagSmoother:
     once an update has ``lag`` later ones, or its lineage ends."""
 
     lag: int
+    #: also keep each emitted update's :class:`SmoothedPair` with the next (in ``pairs``)
+    keep_pairs: bool = False
+    pairs: list[SmoothedPair] = field(default_factory=list)
     _poses: deque[F64] = field(default_factory=deque)
     _ancestors: deque[I64 | None] = field(default_factory=deque)
     _first: int = 0  # the update number of the oldest held set
@@ -75,8 +107,14 @@ class FixedLagSmoother:
         w = np.exp(logw - logw.max())
         self._last_w = w / w.sum()
         if len(self._poses) > self.lag:
-            means = trace_back(self._last_w, list(self._ancestors), list(self._poses))
+            poses = list(self._poses)
+            means = trace_back(self._last_w, list(self._ancestors), poses)
             done.append((self._first, means[0]))
+            if self.keep_pairs and len(poses) > 1:
+                idx = trace_indices(poses[-1].shape[0], list(self._ancestors))
+                pair = _pair(self._first, self._last_w, idx[:2], poses[:2])
+                if pair is not None:
+                    self.pairs.append(pair)
             self._poses.popleft()
             self._ancestors.popleft()
             self._ancestors[0] = None  # the oldest held set's lineage before it is not needed
@@ -87,8 +125,15 @@ class FixedLagSmoother:
         """The held updates, smoothed under the last set's weights (shorter lags)."""
         if not self._poses:
             return []
-        means = trace_back(self._last_w, list(self._ancestors), list(self._poses))
+        poses = list(self._poses)
+        means = trace_back(self._last_w, list(self._ancestors), poses)
         out = [(self._first + k, m) for k, m in enumerate(means)]
+        if self.keep_pairs and len(poses) > 1:
+            idx = trace_indices(poses[-1].shape[0], list(self._ancestors))
+            for k in range(len(poses) - 1):
+                pair = _pair(self._first + k, self._last_w, idx[k:k + 2], poses[k:k + 2])
+                if pair is not None:
+                    self.pairs.append(pair)
         self._poses.clear()
         self._ancestors.clear()
         return out

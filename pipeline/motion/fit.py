@@ -54,8 +54,13 @@ def fit_odometry_alphas(
     noise: str = "normal",
     backwards: bool = True,
     min_variance: float = MIN_VARIANCE,
+    weights: ArrayLike | None = None,
+    reading_scaled: bool = False,
 ) -> OdometryFit:
-    """alpha1..4 maximising sum log p(true motion | u) under the odometry model.
+    """alpha1..4 maximising sum log p(true motion | u) under the odometry model (each pair's
+    term times its ``weights`` entry, when given: samples of a posterior over the true motion,
+    the M-step of an EM). ``reading_scaled``: the sampler's direction (see
+    ``log_motion_model_odometry``), for motions the filter's own motion update drew.
 
     ``u``: odometry controls (M, 3); ``true_motion``: the same motions' true relative poses
     (dx, dy, dtheta) in the robot frame (M, 3). ``backwards``: nav2's differential model, which
@@ -69,8 +74,11 @@ def fit_odometry_alphas(
         raise BadInputError(
             None, None, f"{u.shape[0]} odometry motions but {truth.shape[0]} reference motions"
         )
-    keep = np.isfinite(u).all(axis=1) & np.isfinite(truth).all(axis=1)
-    u, truth = u[keep], truth[keep]
+    w = np.ones(u.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    if w.shape[0] != u.shape[0] or not (np.isfinite(w) & (w >= 0)).all():
+        raise BadInputError(None, None, f"{w.shape[0]} weights for {u.shape[0]} motions, or weights < 0")
+    keep = np.isfinite(u).all(axis=1) & np.isfinite(truth).all(axis=1) & (w > 0)
+    u, truth, w = u[keep], truth[keep], w[keep]
     if u.shape[0] < 8:
         raise BadInputError(
             None, None, f"only {u.shape[0]} usable motion pairs; at least 8 are needed to fit 4 alphas"
@@ -79,13 +87,14 @@ def fit_odometry_alphas(
 
     def nll(log_alpha: F64) -> float:
         ll = log_motion_model_odometry(
-            truth, u, origin, np.exp(log_alpha), noise=law, backwards=backwards, min_variance=min_variance
+            truth, u, origin, np.exp(log_alpha), noise=law, backwards=backwards, min_variance=min_variance,
+            reading_scaled=reading_scaled,
         )
         with np.errstate(invalid="ignore"):
-            total = float(ll.sum())
+            total = float(ll @ w)
         return 1e300 if not np.isfinite(total) else -total
 
-    start = _start(u, truth, law.name, backwards)
+    start = _start(u, truth, law.name, backwards, w, reading_scaled)
     if law.name == "normal":
         res = optimize.minimize(
             nll, np.log(start), method="L-BFGS-B", bounds=[(np.log(ALPHA_FLOOR), 5.0)] * 4
@@ -105,16 +114,17 @@ def fit_odometry_alphas(
         )
     alpha = tuple(float(a) for a in np.exp(res.x))
     per_pair = log_motion_model_odometry(
-        truth, u, origin, np.asarray(alpha), noise=law, backwards=backwards, min_variance=min_variance
+        truth, u, origin, np.asarray(alpha), noise=law, backwards=backwards, min_variance=min_variance,
+        reading_scaled=reading_scaled,
     )
     unexplained = int(np.isneginf(per_pair).sum())
-    ll = -np.inf if unexplained else float(per_pair.sum())
+    ll = -np.inf if unexplained else float(per_pair @ w)
     return OdometryFit(law.name, alpha, ll, int(u.shape[0]), bool(res.success), unexplained)  # type: ignore[arg-type]
 
 
-def _start(u: F64, truth: F64, noise: str, backwards: bool) -> F64:
-    """Method-of-moments alphas: least squares of squared residuals on the variance terms (the
-    residuals the likelihood takes: folded with ``backwards``)."""
+def _start(u: F64, truth: F64, noise: str, backwards: bool, w: F64, reading_scaled: bool = False) -> F64:
+    """Method-of-moments alphas: least squares (weighted by ``w``) of squared residuals on the
+    variance terms (the residuals the likelihood takes: folded with ``backwards``)."""
     hat = motions_to_controls(truth)
     turns = np.ones(u.shape[0], dtype=bool)  # the pairs whose rotations are compared one by one
     if backwards:
@@ -122,10 +132,11 @@ def _start(u: F64, truth: F64, noise: str, backwards: bool) -> F64:
         turns = ~short
     res = np.stack([u[:, 0] - hat[:, 0], u[:, 1] - hat[:, 1], u[:, 2] - hat[:, 2]], axis=1)
     res[:, [0, 2]] = (res[:, [0, 2]] + np.pi) % (2 * np.pi) - np.pi
-    rot = np.abs(hat[:, [0, 2]])
+    sized = u if reading_scaled else hat  # what the variances scale with
+    rot = np.abs(sized[:, [0, 2]])
     if backwards:  # the variances' rotation is folded too (a turn near pi is noise-wise near 0)
         rot = np.minimum(rot, np.pi - rot)
-    r1, t, r2 = rot[:, 0] ** 2, hat[:, 1] ** 2, rot[:, 1] ** 2
+    r1, t, r2 = rot[:, 0] ** 2, sized[:, 1] ** 2, rot[:, 1] ** 2
     rows = np.vstack(
         [
             np.column_stack([r1, t, 0 * t, 0 * t])[turns],
@@ -134,7 +145,8 @@ def _start(u: F64, truth: F64, noise: str, backwards: bool) -> F64:
         ]
     )
     target = np.concatenate([res[turns, 0] ** 2, res[:, 1] ** 2, res[turns, 2] ** 2])
-    sol = optimize.nnls(rows, target)[0]
+    sw = np.sqrt(np.concatenate([w[turns], w, w[turns]]))
+    sol = optimize.nnls(rows * sw[:, None], target * sw)[0]
     scale = 3.0 if noise == "triangular" else 1.0
     return np.maximum(sol * scale, 1e-6)
 

@@ -146,8 +146,13 @@ def log_motion_model_odometry(
     noise: str | NoiseLaw = "normal",
     backwards: bool = False,
     min_variance: float = 0.0,
+    reading_scaled: bool = False,
 ) -> F64:
     """log p(x_t | u, x_prev): table 5.5 in log space, all three factors, angles wrapped.
+
+    ``reading_scaled``: the variances scale with the odometry reading ``u``, not with the true
+    motion: the density of what the sampler (table 5.6, the filter's motion update) draws, whose
+    noise is sized by the reading. The two agree while the noise is small beside the motion.
 
     ``min_variance`` is added to every variance: the book's model gives a motion of zero
     a zero variance (a point mass), which data with finite precision cannot meet.
@@ -164,7 +169,7 @@ def log_motion_model_odometry(
     if backwards:
         u, hat, short = folded_controls(np.broadcast_to(u, hat.shape), hat)
     # the variances square the translation: its sign does not matter there
-    v1, vt, v2 = (v + min_variance for v in _variances(hat, a, backwards))
+    v1, vt, v2 = (v + min_variance for v in _variances(u if reading_scaled else hat, a, backwards))
     rotation = sum_log_factors(
         law.log_prob(wrap_angle(u[..., 0] - hat[..., 0]), v1),
         law.log_prob(wrap_angle(u[..., 2] - hat[..., 2]), v2),

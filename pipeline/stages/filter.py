@@ -61,6 +61,35 @@ def _pose_columns(a: np.ndarray) -> dict[str, Any]:
     return cols
 
 
+def start_belief(
+    mcl: Mcl, run: Path, scans: Any, ok: Any, *, init: str, pose: tuple[float, float, float] | None,
+    reference: str | None,
+) -> None:
+    """The filter's first belief: a global start (``mcl.cfg.global_init``) or a pose's."""
+    s, grid = scans, mcl.grid
+    start = _start_pose(run, init, pose, reference, float(s.t[0]))
+    first = int(np.argmax(ok))
+    if start is None and mcl.cfg.global_init == "beam":
+        mcl.init_global_beam(s.ranges[first])
+    elif start is None:
+        mcl.init_global()
+    else:
+        if isinstance(start, tuple):
+            p0, t_ref = start
+            # The reference starts at its own time: carry it to the first scan by odometry.
+            k = int(np.argmin(np.abs(s.t - t_ref)))
+            if ok[k] and ok[first]:
+                p0 = compose(p0, relative(s.odom[k], s.odom[first]))
+            start = p0
+        r, c = world_to_cell(grid, np.asarray(start)[None, :2])
+        inside = 0 <= r[0] < grid.height and 0 <= c[0] < grid.width
+        if not inside or not free_mask(grid, 0.5)[r[0], c[0]]:
+            raise BadConfigError(
+                f"initial pose ({start[0]:.3f}, {start[1]:.3f}) is outside the map or inside a wall"
+            )
+        mcl.init_pose(start)
+
+
 def run_filter(
     run: Path,
     *,
@@ -93,27 +122,7 @@ def run_filter(
     mcl = Mcl.build(
         grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
     )
-    start = _start_pose(run, init, pose, reference, float(s.t[0]))
-    first = int(np.argmax(ok))
-    if start is None and cfg.global_init == "beam":
-        mcl.init_global_beam(s.ranges[first])
-    elif start is None:
-        mcl.init_global()
-    else:
-        if isinstance(start, tuple):
-            p0, t_ref = start
-            # The reference starts at its own time: carry it to the first scan by odometry.
-            k = int(np.argmin(np.abs(s.t - t_ref)))
-            if ok[k] and ok[first]:
-                p0 = compose(p0, relative(s.odom[k], s.odom[first]))
-            start = p0
-        r, c = world_to_cell(grid, np.asarray(start)[None, :2])
-        inside = 0 <= r[0] < grid.height and 0 <= c[0] < grid.width
-        if not inside or not free_mask(grid, 0.5)[r[0], c[0]]:
-            raise BadConfigError(
-                f"initial pose ({start[0]:.3f}, {start[1]:.3f}) is outside the map or inside a wall"
-            )
-        mcl.init_pose(start)
+    start_belief(mcl, run, s, ok, init=init, pose=pose, reference=reference)
     rows: list[list[float]] = []
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
     lost_at: list[int] = []

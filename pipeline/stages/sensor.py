@@ -60,19 +60,12 @@ def fit_sensor(
     if data.reference is not None:
         ref_at_scans = interpolate_poses(data.reference.t, data.reference.xyt, s.t)[0]
     at = scan_poses(run, poses, s.t, ref_at_scans)
-    ok = np.isfinite(at).all(axis=1)
-    beams = select_beams(s.n_beams, max_beams)
-    rows = np.flatnonzero(ok)
-    per_scan = max(1, beams.shape[0])
-    if rows.shape[0] * per_scan > max_readings:
-        rows = rows[np.linspace(0, rows.shape[0] - 1, max_readings // per_scan).astype(int)]
+    rows = np.flatnonzero(np.isfinite(at).all(axis=1))
     if rows.shape[0] == 0:
         raise BadInputError(run / "ingest", None, "no scan has a pose to fit at")
-    caster = RayCaster.build(grid)
-    z = s.ranges[np.ix_(rows, beams)].astype(np.float64)
-    z_exp = caster.cast_scan(at[rows], s.angles[beams], max_range=s.range_max, mount=s.mount)
-    beam_fit = fit_beam_model(z, z_exp, s.range_max)
-    field_fit = _fit_field(grid, at[rows], z, s.angles[beams], s.mount, s.range_max)
+    beam_fit, field_fit, rows, beams = fit_sensor_models(
+        grid, s, at, rows, max_beams=max_beams, max_readings=max_readings
+    )
     result = _result(beam_fit, field_fit, poses, rows.shape[0], beams.shape[0])
     with stage_dir(run, "sensor") as folder:
         (folder / "params.toml").write_text(params_toml(result))
@@ -88,6 +81,23 @@ def fit_sensor(
             },
         )
     return result
+
+
+def fit_sensor_models(
+    grid: Any, s: Any, at: np.ndarray, rows: np.ndarray, *, max_beams: int, max_readings: int
+) -> tuple[BeamFit, FieldFit, np.ndarray, np.ndarray]:
+    """Both sensor models fitted to the scans ``rows`` of ``s`` at the poses ``at`` (a row per
+    scan), thinned evenly to at most ``max_readings`` readings; also the rows and beams used."""
+    beams = select_beams(s.n_beams, max_beams)
+    per_scan = max(1, beams.shape[0])
+    if rows.shape[0] * per_scan > max_readings:
+        rows = rows[np.linspace(0, rows.shape[0] - 1, max_readings // per_scan).astype(int)]
+    caster = RayCaster.build(grid)
+    z = s.ranges[np.ix_(rows, beams)].astype(np.float64)
+    z_exp = caster.cast_scan(at[rows], s.angles[beams], max_range=s.range_max, mount=s.mount)
+    beam_fit = fit_beam_model(z, z_exp, s.range_max)
+    field_fit = _fit_field(grid, at[rows], z, s.angles[beams], s.mount, s.range_max)
+    return beam_fit, field_fit, rows, beams
 
 
 def _fit_field(

@@ -79,3 +79,32 @@ def test_the_smoothed_trajectory_is_closer_to_the_truth(seed: int, tmp_path: Pat
     assert errors["smoothed"] < 0.95 * errors["trajectory"], errors
     tum = read_tum(run / "filter" / "smoothed.tum")
     assert tum.t.shape[0] == len(t)
+
+
+def test_smoothed_pairs_by_hand() -> None:
+    # The hand example above. Lag 1: update 0's pair is traced from set 1's weights, update 1's
+    # from set 2's. Lag 2: update 0's pair from set 2's, where set 2's particles 0 and 1 descend
+    # from the same pair (set 0's 2, set 1's 0): merged, weight 0.75.
+    poses = [np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]]), np.array([[2.1, 0, 0], [2.2, 0, 0]]),
+             np.array([[3.0, 0, 0], [3.2, 0, 0], [9.0, 0, 0]])]
+    ancestors = [None, np.array([2, 2]), np.array([0, 0, 1])]
+    weights = [np.full(3, 1 / 3), np.array([0.9, 0.1]), np.array([0.5, 0.25, 0.25])]
+    pairs = {}
+    for lag in (1, 2):
+        s = FixedLagSmoother(lag=lag, keep_pairs=True)
+        for p, a, w in zip(poses, ancestors, weights, strict=True):
+            s.push(p, np.log(w), a)
+        s.flush()
+        pairs[lag] = s.pairs
+    first, second = pairs[1]
+    assert (first.update, second.update) == (0, 1)
+    np.testing.assert_allclose(first.before[:, 0], [2.0, 2.0])
+    np.testing.assert_allclose(first.after[:, 0], [2.1, 2.2])
+    np.testing.assert_allclose(first.weight, [0.9, 0.1])
+    np.testing.assert_allclose(second.before[:, 0], [2.1, 2.1, 2.2])
+    np.testing.assert_allclose(second.after[:, 0], [3.0, 3.2, 9.0])
+    np.testing.assert_allclose(second.weight, [0.5, 0.25, 0.25])
+    first = pairs[2][0]
+    assert first.update == 0
+    np.testing.assert_allclose(first.after[:, 0], [2.1, 2.2])
+    np.testing.assert_allclose(first.weight, [0.75, 0.25])

@@ -122,3 +122,33 @@ def test_a_step_the_noise_turned_around_is_a_small_residual() -> None:
     assert float(folded) == pytest.approx(by_hand, rel=1e-9)
     book = log_motion_model_odometry(truth, u, np.zeros(3), alpha, backwards=False, min_variance=1e-10)
     assert float(book) < by_hand - 1000
+
+
+def test_the_reading_scaled_fit_recovers_the_samplers_alphas() -> None:
+    """What the filter's sampler draws (table 5.6: noise sized by the reading) is fitted back by
+    the reading-scaled density within 10 %; the book's direction (sized by the true motion) is
+    far off on the same draws, which is why calibration weighs its samples to the book's."""
+    from pipeline.motion.fast import sample_odometry
+
+    rng = np.random.default_rng(0)
+    alpha = (0.1, 0.05, 0.1, 0.02)
+    us, truths = [], []
+    for _ in range(400):
+        u = np.array([rng.normal(0, 0.1), rng.uniform(0.03, 0.1), rng.normal(0, 0.1)])
+        truths.append(sample_odometry(np.zeros((50, 3)), u, alpha, rng, backwards=True))
+        us.append(np.broadcast_to(u, (50, 3)))
+    u_all, t_all = np.concatenate(us), np.concatenate(truths)
+    np.testing.assert_allclose(fit_odometry_alphas(u_all, t_all, reading_scaled=True).alpha, alpha, rtol=0.10)
+    book = fit_odometry_alphas(u_all, t_all).alpha
+    assert abs(book[3] / alpha[3] - 1) > 1.0  # measured: 0.17 against 0.02
+
+
+def test_a_weight_counts_as_that_many_copies() -> None:
+    u, truth = simulate(300, np.random.default_rng(5))
+    w = np.random.default_rng(6).integers(0, 4, 300)
+    by_weight = fit_odometry_alphas(u, truth, weights=w.astype(float))
+    copies = fit_odometry_alphas(np.repeat(u, w, axis=0), np.repeat(truth, w, axis=0))
+    np.testing.assert_allclose(by_weight.alpha, copies.alpha, rtol=1e-3)
+    assert by_weight.log_likelihood == pytest.approx(copies.log_likelihood, rel=1e-6)
+    with pytest.raises(Exception, match="weights"):
+        fit_odometry_alphas(u, truth, weights=-np.ones(300))

@@ -1,0 +1,202 @@
+"""``bayeslog calibrate``: the odometry alphas and both sensor models fitted to a run's scans and
+map with no reference poses, into RUN/calibrate/.
+
+Rounds alternate (a) localizing with the current alphas (pipeline.filters.calibration: every scan
+an update, a fixed-lag smoother over the particle history), (b) fitting the sensor models (EM for
+the beam mixture, maximum likelihood for the likelihood field) at the smoothed poses of the scans
+where the filter was confident, and (c) fitting the alphas to the smoothed particle pairs, until
+the alphas and sigma_hit stop moving.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline import __version__
+from pipeline.config import Config, section_toml
+from pipeline.errors import BadInputError
+from pipeline.filters.calibration import motion_samples, smoothed_pass
+from pipeline.filters.mcl import Mcl
+from pipeline.motion.fit import fit_odometry_alphas
+from pipeline.nav2 import amcl_parameters, write_amcl_yaml
+from pipeline.sensors.params import BeamParams
+from pipeline.stages.filter import mcl_config, start_belief
+from pipeline.stages.map import run_map
+from pipeline.stages.sensor import fit_sensor_models
+from pipeline.store import load_ingest, stage_dir, write_json
+
+#: Converged: no alpha moved by more than this factor (a pass's own noise moves them by about 10 %), and sigma_hit (the field's and the
+#: beam model's) by no more than SIGMA_TOLERANCE, from one round to the next.
+ALPHA_TOLERANCE = 1.2
+SIGMA_TOLERANCE = 0.05
+#: Particles of the later rounds' passes (a fixed count: KLD-sampling would thin the pairs).
+E_STEP_PARTICLES = 2000
+#: Updates whose pairs the alpha fit needs at least.
+MIN_CONFIDENT = 20
+
+Progress = Callable[[int, int, dict[str, Any]], None]
+
+
+def calibrate(
+    run: Path,
+    conf: Config,
+    *,
+    rounds: int = 5,
+    lag: int = 10,
+    max_readings: int = 200_000,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Calibrate the run's models (``conf``: the effective config, whose filter localizes and whose
+    alphas start the rounds); write RUN/calibrate/ (params.toml, meta.json, nav2_amcl.yaml)."""
+    t_start = time.perf_counter()
+    data = load_ingest(run)
+    s = data.scans
+    if s is None or len(s) == 0:
+        raise BadInputError(run / "ingest", None, "the run has no scans to calibrate with")
+    ok = np.isfinite(s.odom).all(axis=1)
+    if ok.sum() < MIN_CONFIDENT:
+        raise BadInputError(run / "ingest", None, f"{int(ok.sum())} scans have odometry; calibrate needs {MIN_CONFIDENT}")
+    grid = run_map(run)
+    base = dataclasses.replace(mcl_config(conf), update_min_d=0.0, update_min_a=0.0)
+    fi = conf["filter"]
+    pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
+    alpha: tuple[float, float, float, float] = base.alpha
+    fitted = alpha
+    history: list[dict[str, Any]] = []
+    converged = False
+    beam_fit = field_fit = None
+    start: tuple[int, np.ndarray] | None = None  # (row, smoothed pose) where round 1 was first confident
+    for r in range(rounds):
+        t0 = time.perf_counter()
+        cfg = dataclasses.replace(base, alpha=alpha)
+        rows = np.flatnonzero(ok)
+        if start is not None and beam_fit is not None:
+            # Later rounds track from where the first was sure, weighing by the fitted beam model
+            # (the scans' generative model: the likelihood field's posterior is off by more than
+            # EM can tell from the motion, 2.7 against 1.2 cm on a simulated log) with every beam
+            # counted as independent: the E-step needs the model's own posterior (a scan tempered
+            # to 12 beams leaves the motion prior in charge, and EM keeps the alphas it started
+            # from).
+            cfg = dataclasses.replace(cfg, measurement="beam", beam=beam_fit.params, refit=False,
+                                      independent_beams=float(cfg.max_beams),
+                                      min_particles=E_STEP_PARTICLES, max_particles=E_STEP_PARTICLES)
+            rows = rows[rows >= start[0]]
+        mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
+                        rng=np.random.default_rng(fi["seed"]))
+        if start is None:
+            start_belief(mcl, run, s, ok, init=fi["init"], pose=pose, reference=None)
+        else:
+            mcl.init_pose(start[1], (0.05, 0.05, 0.02))
+        sp = smoothed_pass(mcl, s.odom, s.ranges, rows, lag=lag)
+        sure = sp.confident & np.isfinite(sp.smoothed).all(axis=1)
+        u, truth, w = motion_samples(sp, s.odom)
+        if int(sure.sum()) < MIN_CONFIDENT or w.size == 0:
+            raise BadInputError(
+                run / "ingest", None,
+                f"the filter was confident at {int(sure.sum())} of {sp.rows.shape[0]} scans; calibrate needs "
+                f"{MIN_CONFIDENT} (does it localize on this map? try bayeslog filter first)",
+            )
+        fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w)
+        if start is None:
+            first = int(np.argmax(sure))
+            start = (int(sp.rows[first]), sp.smoothed[first])
+        at = np.full((s.ranges.shape[0], 3), np.nan)
+        at[sp.rows[sure]] = sp.smoothed[sure]
+        beam_fit, field_fit, used, _ = fit_sensor_models(
+            grid, s, at, sp.rows[sure], max_beams=cfg.max_beams, max_readings=max_readings
+        )
+        entry = {
+            "round": r + 1,
+            "alpha": list(fit.alpha),
+            "alpha_before": list(alpha),
+            "beam": dataclasses.asdict(beam_fit.params),
+            "field": {"z_hit": field_fit.params.z_hit, "z_rand": field_fit.params.z_rand,
+                      "sigma_hit": field_fit.params.sigma_hit},
+            "log_likelihood": float(np.sum(sp.log_likelihood[np.isfinite(sp.log_likelihood)])),
+            "beam_agreement": float(np.nanmedian(sp.agreement)) if np.isfinite(sp.agreement).any() else None,
+            "confident_scans": int(sure.sum()),
+            "scans": int(sp.rows.shape[0]),
+            "lost": sp.lost,
+            "motion_samples": int(w.size),
+            "sensor_scans": int(used.shape[0]),
+            "seconds": time.perf_counter() - t0,
+        }
+        history.append(entry)
+        moved = max(abs(math.log(max(a, 1e-12) / max(b, 1e-12))) for a, b in zip(fit.alpha, alpha, strict=True))
+        sigma_moved = _sigma_change(history)
+        alpha = fitted = fit.alpha
+        if r >= 2:
+            # EM creeps where the scans say little about one step's motion (each round moves the
+            # alphas by a like share of the way): over-relaxed, twice the step in log space.
+            a1, a2, a3, a4 = (math.exp(2 * math.log(a) - math.log(b))
+                              for a, b in zip(fit.alpha, history[-1]["alpha_before"], strict=True))
+            alpha = (a1, a2, a3, a4)
+            entry["alpha_next"] = list(alpha)
+        if progress is not None:
+            progress(r + 1, rounds, entry)
+        if r > 0 and moved < math.log(ALPHA_TOLERANCE) and sigma_moved < SIGMA_TOLERANCE:
+            converged = True
+            break
+    assert beam_fit is not None and field_fit is not None
+    final = history[-1]
+    alpha = fitted  # the last M-step's (not the extrapolation that would have started another round)
+    result = {
+        "motion": {"alpha1": alpha[0], "alpha2": alpha[1], "alpha3": alpha[2], "alpha4": alpha[3],
+                   "noise": base.noise, "backwards": base.backwards},
+        "sensor": {**final["beam"], **{f"field_{k}": v for k, v in final["field"].items()}},
+    }
+    meta = {
+        "stage": "calibrate",
+        "version": __version__,
+        "converged": converged,
+        "rounds": history,
+        "result": result,
+        "seed": fi["seed"],
+        "init": fi["init"],
+        "lag": lag,
+        "timings": {"total_s": time.perf_counter() - t_start},
+    }
+    cfg = dataclasses.replace(
+        base, alpha=alpha, update_min_d=conf["filter"]["update_min_d"], update_min_a=conf["filter"]["update_min_a"],
+        sigma_hit=field_fit.params.sigma_hit, z_hit=field_fit.params.z_hit, z_rand=field_fit.params.z_rand,
+        beam=BeamParams(**final["beam"]),
+    )
+    with stage_dir(run, "calibrate") as folder:
+        (folder / "params.toml").write_text(params_toml(result, meta))
+        write_json(folder / "meta.json", meta)
+        write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=[
+            "nav2_amcl parameters calibrated by bayeslog calibrate (no reference poses): alpha1..alpha4",
+            "from the filter's smoothed particle pairs, the sensor models at its confident poses",
+            f"({len(history)} rounds, {'converged' if converged else 'NOT converged'}; RUN/calibrate/meta.json).",
+        ])
+    return meta
+
+
+def _sigma_change(history: list[dict[str, Any]]) -> float:
+    """The largest relative change of the two sigma_hit between the last two rounds (inf: one round)."""
+    if len(history) < 2:
+        return math.inf
+    a, b = history[-2], history[-1]
+    return max(abs(b["field"]["sigma_hit"] / a["field"]["sigma_hit"] - 1),
+               abs(b["beam"]["sigma_hit"] / a["beam"]["sigma_hit"] - 1))
+
+
+def params_toml(result: dict[str, Any], meta: dict[str, Any]) -> str:
+    """RUN/calibrate/params.toml: a config file of the usual form (``--config`` takes it)."""
+    last = meta["rounds"][-1]
+    head = [
+        "# Calibrated by bayeslog calibrate without reference poses: alpha1..alpha4 (nav2's names) by EM over",
+        "# the filter's fixed-lag smoothed particle pairs, per scan; the beam model (EM, table 6.2) and the",
+        "# likelihood field (field_*, maximum likelihood) at its poses where it was confident.",
+        f"# {len(meta['rounds'])} rounds, {'converged' if meta['converged'] else 'NOT converged'}; last round: "
+        f"log-likelihood {last['log_likelihood']:.1f}, beam agreement {last['beam_agreement']:.3f}.",
+    ]
+    return "\n".join(head) + "\n" + section_toml("motion", result["motion"]) + "\n" + section_toml(
+        "sensor", result["sensor"])
