@@ -9,6 +9,15 @@ Schön, Wills and Ninness 2011, with a fixed-lag smoother in place of a forward-
 simulator). The filter's own means would not do: they carry the filter's lag, and a mean hides
 the posterior's spread, which EM needs to count.
 
+The model is the filter's own: its sampler (table 5.6) sizes the noise by the odometry reading,
+so the M-step fits the density in that direction (``reading_scaled``), which is also nav2's. The
+book's density (table 5.5, what ``motion fit`` and ``simulate`` take) sizes it by the true motion;
+the two agree while the noise is small beside the motion (simulated at alphas 0.05, 0.01, 0.02,
+0.005, 800 steps, fitted at the truth: 0.051, 0.0103, 0.0187, 0.0025 against 0.055, 0.0101,
+0.0194, 0.009), and part ways when it is not (0.1, 0.05, 0.1, 0.02: 0.127, 0.050, 0.103, 0.019
+against 0.43, 0.027, 0.114, 0.36). Weighing the sampler's draws to the book's density instead
+(importance weights p / q) did not recover the book's alphas even with the scans ignored.
+
 The filter updates at every scan here (update_min_d = update_min_a = 0), so that the fitted
 alphas are per scan, as ``motion fit`` finds them against reference poses.
 """
@@ -44,10 +53,7 @@ class SmoothedPass:
 def smoothed_pass(mcl: Mcl, odom: F64, ranges: NDArray[np.floating], rows: NDArray[np.int64], *,
                   lag: int) -> SmoothedPass:
     """Step ``mcl`` (its first belief set) over the scans ``rows`` of ``odom`` and ``ranges``,
-    keeping each update's smoothed pose and smoothed pairs; ``mcl`` should update at every scan.
-    The motion samples are weighted to the book's density (``Mcl.density_weights``): the pairs
-    are then samples of the model whose alphas the M-step fits."""
-    mcl.density_weights = True
+    keeping each update's smoothed pose and smoothed pairs; ``mcl`` should update at every scan."""
     smoother = FixedLagSmoother(max(1, lag), keep_pairs=True)
     k_rows: list[int] = []
     confident: list[bool] = []

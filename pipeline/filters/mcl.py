@@ -266,11 +266,6 @@ class Mcl:
     #: The refits so far: (update, sigma_hit, z_hit).
     fits: list[tuple[int, float, float]] = field(default_factory=list)
     updates: int = 0
-    #: Weigh each motion sample by p(x' | x, u) / q(x' | x, u): the book's density (table 5.5,
-    #: noise sized by the true motion, as ``motion fit`` and ``simulate`` take it) over the
-    #: sampler's (table 5.6, sized by the reading): the set then targets the model whose alphas
-    #: ``motion fit`` reports. Calibration needs it; the two agree while the noise is small.
-    density_weights: bool = False
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
@@ -427,8 +422,6 @@ class Mcl:
         self.particles = sample_odometry(
             self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise, backwards=self.cfg.backwards
         )
-        if self.density_weights:
-            self.logw = self.logw + self._density_ratio(before, self.particles, u)
         if self.cfg.walls:
             if self._walls is None:
                 self._walls = wall_cells(self.grid)
@@ -443,21 +436,6 @@ class Mcl:
                 self._anc = self._anc[:n]
         self.timings["motion"] += time.perf_counter() - t0
         return self._update(ranges, resample_allowed=True)
-
-    def _density_ratio(self, before: F64, after: F64, u: F64) -> F64:
-        """log p(after | before, u) - log q(after | before, u) (see ``density_weights``)."""
-        from pipeline.motion.fit import MIN_VARIANCE
-        from pipeline.motion.odometry import log_motion_model_odometry
-
-        c = self.cfg
-        p, q = (
-            log_motion_model_odometry(after, u, before, c.alpha, noise=c.noise, backwards=c.backwards,
-                                      min_variance=MIN_VARIANCE, reading_scaled=by_reading)
-            for by_reading in (False, True)
-        )
-        with np.errstate(invalid="ignore"):
-            r = p - q
-        return np.where(np.isfinite(r), r, WALL_LOG_PENALTY)
 
     def _measurement(self, z: F64, angles: F64) -> tuple[F64, int]:
         """log p(z | x_i, m) of every particle, by the chosen sensor model, and how many beams

@@ -103,7 +103,7 @@ def calibrate(
                 f"the filter was confident at {int(sure.sum())} of {sp.rows.shape[0]} scans; calibrate needs "
                 f"{MIN_CONFIDENT} (does it localize on this map? try bayeslog filter first)",
             )
-        fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w)
+        fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w, reading_scaled=True)
         if start is None:
             first = int(np.argmax(sure))
             start = (int(sp.rows[first]), sp.smoothed[first])
@@ -132,12 +132,16 @@ def calibrate(
         moved = max(abs(math.log(max(a, 1e-12) / max(b, 1e-12))) for a, b in zip(fit.alpha, alpha, strict=True))
         sigma_moved = _sigma_change(history)
         alpha = fitted = fit.alpha
-        if r >= 2:
-            # EM creeps where the scans say little about one step's motion (each round moves the
-            # alphas by a like share of the way): over-relaxed, twice the step in log space.
-            a1, a2, a3, a4 = (math.exp(2 * math.log(a) - math.log(b))
-                              for a, b in zip(fit.alpha, history[-1]["alpha_before"], strict=True))
-            alpha = (a1, a2, a3, a4)
+        if r >= 1:
+            # EM creeps where one scan says little about one step's motion (each round moves an
+            # alpha by a like share of the way): an alpha that moved the same way as in the round
+            # before starts the next round twice as far along (in log space; over-relaxed EM).
+            prev = history[-2]
+            nxt = []
+            for a, b, a0, b0 in zip(fit.alpha, alpha, prev["alpha"], prev["alpha_before"], strict=True):
+                step, before = math.log(a / b), math.log(a0 / b0)
+                nxt.append(math.exp(math.log(a) + step) if step * before > 0 else a)
+            alpha = (nxt[0], nxt[1], nxt[2], nxt[3])
             entry["alpha_next"] = list(alpha)
         if progress is not None:
             progress(r + 1, rounds, entry)
