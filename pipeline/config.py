@@ -177,6 +177,12 @@ SECTIONS: dict[str, dict[str, Key]] = {
                            "pose from the particles of this many updates later, traced back; 0: off", 0, 1000),
         "fail_on_divergence": _k(False, "exit 1 when the filter stops explaining the scans"),
     },
+    "calibrate": {
+        "enabled": _k(False, "bayeslog run: calibrate the alphas and sensor models without reference poses "
+                      "(RUN/calibrate/) and filter with them (the fits from reference poses, and your own keys, win)"),
+        "rounds": _k(5, "most rounds of localize / fit", 1, 50),
+        "lag": _k(10, "the smoother's lag [scans]", 1, 200),
+    },
     "evaluate": {
         "reference": _k("", "reference trajectory: empty for the run's, or a TUM file"),
         "align": _k(False, "SE(2)-align the estimate to the reference before the ATE"),

@@ -19,7 +19,7 @@ from pipeline.config import Config, effective, load_partial
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
 from pipeline.store import remove_stale_temporaries, write_json
 
-STAGES = ("ingest", "map", "motion", "sensor", "filter", "evaluate", "review")
+STAGES = ("ingest", "map", "motion", "sensor", "calibrate", "filter", "evaluate", "review")
 
 RAN, SKIPPED, NOT_ASKED, RUNNING = "ran", "up to date", "not run", "running"
 
@@ -120,9 +120,13 @@ def fitted_layer(run: Path, conf_user: Config) -> Config:
     """What the asked-for fits wrote into the run, as a partial config."""
     asked = effective(conf_user)
     out: Config = {}
+    calibrated = run / "calibrate" / "params.toml"
+    if asked["calibrate"]["enabled"] and calibrated.exists():
+        out.update({s: v for s, v in load_partial(calibrated).items() if s in ("motion", "sensor")})
     for section, path in (("motion", run / "motion" / "fit.toml"), ("sensor", run / "sensor" / "params.toml")):
         if asked[section]["fit"] and path.exists():
-            out.update({s: v for s, v in load_partial(path).items() if s == section})
+            fitted = load_partial(path).get(section, {})
+            out[section] = {**out.get(section, {}), **fitted}
     return out
 
 
@@ -134,8 +138,10 @@ def run_pipeline(
     map_path: Path | None = None,
     force: bool = False,
     progress: Progress | None = None,
+    until: str | None = None,
 ) -> dict[str, Any]:
     """Every stage on ``log`` into ``run``; returns the summary (stages, key metrics, paths).
+    ``until = "calibrate"``: stop after the calibrate stage (what ``bayeslog calibrate LOG`` runs).
 
     ``user`` is the user's checked partial config (file and ``--set``); ``map_path`` is
     ``--map`` and wins over ``map.file``. Raises DivergedError at the end, with every
@@ -289,6 +295,24 @@ def run_pipeline(
     else:
         not_run("sensor", "sensor.fit is not set")
 
+    # calibrate (no reference poses needed)
+    ca = conf["calibrate"]
+    if ca["enabled"]:
+        from pipeline.stages.calibrate import calibrate
+
+        def _calibrate() -> dict[str, Any]:
+            meta = calibrate(run, conf, rounds=ca["rounds"], lag=ca["lag"])
+            return {"rounds": len(meta["rounds"]), "converged": meta["converged"], **meta["result"]}
+
+        do("calibrate", {"calibrate": ca, "filter": conf["filter"], "motion": conf["motion"], "sensor": conf["sensor"]},
+           [ing / "scans.parquet", *map_files], [run / "calibrate" / "params.toml"], _calibrate)
+    else:
+        not_run("calibrate", "calibrate.enabled is false")
+    if until == "calibrate":
+        return {"log": str(log), "run": str(run), "seconds": round(time.perf_counter() - t_all, 3),
+                "stages": [{"stage": r.name, "status": r.status, "why": r.why, "seconds": round(r.seconds, 3), **r.info}
+                           for r in reports], "warnings": warnings, "removed_temporaries": [str(p) for p in stale]}
+
     # filter, with the fits' values under the user's own
     conf = effective(fitted_layer(run, user), user)
     fi = conf["filter"]
@@ -299,6 +323,8 @@ def run_pipeline(
         filter_inputs.append(run / "motion" / "fit.toml")
     if conf["sensor"]["fit"] and (run / "sensor" / "params.toml").exists():
         filter_inputs.append(run / "sensor" / "params.toml")
+    if conf["calibrate"]["enabled"] and (run / "calibrate" / "params.toml").exists():
+        filter_inputs.append(run / "calibrate" / "params.toml")
     filter_record = {
         "filter": {k: v for k, v in fi.items() if k != "fail_on_divergence"},
         "motion": {k: conf["motion"][k] for k in ("noise", "alpha1", "alpha2", "alpha3", "alpha4")},

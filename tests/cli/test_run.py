@@ -14,8 +14,12 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.config import SECTIONS, check_partial, defaults, describe_defaults, effective, parse_set
 from pipeline.errors import BadConfigError
-from pipeline.stages.run import STAGES, run_pipeline
+from pipeline.stages.run import STAGES as ALL_STAGES
+from pipeline.stages.run import run_pipeline
 from pipeline.stages.simulate import OFFICE_MAP, simulate
+
+#: What a run does unless asked for more (calibrate.enabled is off by default).
+STAGES = [s for s in ALL_STAGES if s != "calibrate"]
 
 runner = CliRunner()
 

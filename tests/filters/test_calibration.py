@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from pathlib import Path
 
 import pytest
@@ -13,7 +14,6 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.config import load_partial
 from pipeline.stages.ingest import ingest
-from pipeline.stages.map import load_into_run
 from pipeline.stages.simulate import OFFICE_MAP
 from pipeline.store import load_ingest
 
@@ -23,31 +23,33 @@ TRUE_SIGMA = 0.05
 
 
 @pytest.fixture(scope="module")
-def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    """`bayeslog calibrate LOG --map MAP -o RUN` on a 400-step office log; the run and the --set
+    items of its start."""
     tmp = tmp_path_factory.mktemp("calibrate")
     log = tmp / "sim.mcap"
     noise = [f"motion.alpha{i + 1}={a}" for i, a in enumerate(TRUE_ALPHA)] + [f"sensor.sigma_hit={TRUE_SIGMA}"]
     r = runner.invoke(app, ["simulate", str(OFFICE_MAP), "-o", str(log), "--seed", "2", "--steps", "400",
                             *[x for kv in noise for x in ("--set", kv)]])
     assert r.exit_code == 0, r.output
-    run = tmp / "run"
-    ingest(log, run)
-    load_into_run(OFFICE_MAP, run)
-    ref = load_ingest(run).reference
+    ingest(log, tmp / "peek")
+    ref = load_ingest(tmp / "peek").reference
     assert ref is not None
     # the start is given (a global start works too, and costs more); nothing else of the reference is used
     x, y, th = ref.xyt[0]
-    r = runner.invoke(app, ["calibrate", str(run), "--rounds", "4", "-q", "--set", "filter.init=pose",
-                            "--set", f"filter.x={x}", "--set", f"filter.y={y}", "--set", f"filter.theta={th}"])
+    start = ["--set", "filter.init=pose", "--set", f"filter.x={x}", "--set", f"filter.y={y}", "--set", f"filter.theta={th}"]
+    run = tmp / "run"
+    r = runner.invoke(app, ["calibrate", str(log), "--map", str(OFFICE_MAP), "-o", str(run), "--rounds", "4", "-q", *start])
     assert r.exit_code == 0, r.output
-    assert "round 4: alpha" in r.output or "converged" in r.output
-    return run
+    assert "round 4: alpha" in r.output or "converged after" in r.output
+    assert (run / "map" / "map.yaml").exists() and not (run / "filter").exists()  # it stops after calibrate
+    return run, start
 
 
-def test_the_sensor_models_are_recovered(calibrated: Path) -> None:
+def test_the_sensor_models_are_recovered(calibrated: tuple[Path, list[str]]) -> None:
     """The simulator's beam mixture is the default one (0.85, 0.05, 0.05, 0.05) with sigma 0.05:
     measured at 400 steps, round 4: z weights within 0.004, sigma_hit 0.0495, the field's 0.0484."""
-    conf = load_partial(calibrated / "calibrate" / "params.toml")  # a config file of the usual form
+    conf = load_partial(calibrated[0] / "calibrate" / "params.toml")  # a config file of the usual form
     s = conf["sensor"]
     for k, truth in (("z_hit", 0.85), ("z_short", 0.05), ("z_max", 0.05), ("z_rand", 0.05)):
         assert abs(s[k] - truth) < 0.03, (k, s[k])
@@ -55,24 +57,35 @@ def test_the_sensor_models_are_recovered(calibrated: Path) -> None:
     assert abs(s["field_sigma_hit"] / TRUE_SIGMA - 1) < 0.15
 
 
-def test_the_alphas_move_to_the_truth_round_by_round(calibrated: Path) -> None:
+def test_the_alphas_move_to_the_truth_round_by_round(calibrated: tuple[Path, list[str]]) -> None:
     """Round 1 localizes with the default alphas (0.2, 0.2, 0.05, 0.05) and a tempered scan, and
     finds them 3-7x too high; EM then brings them down. Measured on this 400-step log after 4
     rounds: 0.040, 0.0143, 0.0176, 0.014 (fitted at the true poses: 0.071, 0.0103, 0.023, 0.0077);
     bench/calibrate.py measures the recovery on longer logs over seeds."""
-    meta = json.loads((calibrated / "calibrate" / "meta.json").read_text())
+    run = calibrated[0]
+    meta = json.loads((run / "calibrate" / "meta.json").read_text())
     first, last = meta["rounds"][0]["alpha"], meta["rounds"][-1]["alpha"]
     for i in range(4):
         assert abs(math.log(last[i] / TRUE_ALPHA[i])) < abs(math.log(first[i] / TRUE_ALPHA[i])), (i, first, last)
         assert 1 / 3 < last[i] / TRUE_ALPHA[i] < 3, (i, last)
-    conf = load_partial(calibrated / "calibrate" / "params.toml")
+    conf = load_partial(run / "calibrate" / "params.toml")
     assert [conf["motion"][f"alpha{i}"] for i in range(1, 5)] == pytest.approx(last)
-    nav2 = YAML(typ="safe").load((calibrated / "calibrate" / "nav2_amcl.yaml").read_text())
+    nav2 = YAML(typ="safe").load((run / "calibrate" / "nav2_amcl.yaml").read_text())
     p = nav2["amcl"]["ros__parameters"]
     assert p["alpha1"] == pytest.approx(last[0]) and p["sigma_hit"] == pytest.approx(conf["sensor"]["field_sigma_hit"])
 
 
-def test_a_run_without_a_map_is_refused(tmp_path: Path) -> None:
-    r = runner.invoke(app, ["calibrate", str(tmp_path / "nothing")])
-    assert r.exit_code == 2
-    assert "Traceback" not in r.output
+def test_a_run_directory_is_calibrated_in_place(calibrated: tuple[Path, list[str]], tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    shutil.copytree(calibrated[0], run)
+    r = runner.invoke(app, ["calibrate", str(run), "--rounds", "1", "--json", *calibrated[1]])
+    assert r.exit_code == 0, r.output
+    meta = json.loads(r.stdout)
+    assert len(meta["rounds"]) == 1 and meta["converged"] is False  # one round cannot tell
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["calibrate", str(tmp_path / "nothing.mcap"), "-o", str(tmp_path / "run")])
+    assert r.exit_code == 2 and "Traceback" not in r.output and "no such log" in r.output, r.output
+    r = runner.invoke(app, ["calibrate", str(tmp_path / "nothing.mcap")])
+    assert r.exit_code == 2 and "-o RUN" in r.output, r.output
