@@ -180,7 +180,7 @@ SECTIONS: dict[str, dict[str, Key]] = {
     "calibrate": {
         "enabled": _k(False, "bayeslog run: calibrate the alphas and sensor models without reference poses "
                       "(RUN/calibrate/) and filter with them (the fits from reference poses, and your own keys, win)"),
-        "rounds": _k(5, "most rounds of localize / fit", 1, 50),
+        "rounds": _k(10, "most rounds of localize / fit", 1, 50),
         "lag": _k(10, "the smoother's lag [scans]", 1, 200),
     },
     "evaluate": {

@@ -26,15 +26,17 @@ from pipeline.filters.calibration import motion_samples, smoothed_pass
 from pipeline.filters.mcl import Mcl
 from pipeline.motion.fit import fit_odometry_alphas
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
+from pipeline.sensors.beam import beam_density
+from pipeline.sensors.correlation import effective_beams
 from pipeline.sensors.params import BeamParams
 from pipeline.stages.filter import mcl_config, start_belief
 from pipeline.stages.map import run_map
 from pipeline.stages.sensor import fit_sensor_models
 from pipeline.store import load_ingest, stage_dir, write_json
 
-#: Converged: no alpha moved by more than this factor (a pass's own noise moves them by about 10 %), and sigma_hit (the field's and the
+#: Converged: no alpha moved by more than this factor, and sigma_hit (the field's and the
 #: beam model's) by no more than SIGMA_TOLERANCE, from one round to the next.
-ALPHA_TOLERANCE = 1.2
+ALPHA_TOLERANCE = 1.1
 SIGMA_TOLERANCE = 0.05
 #: Particles of the later rounds' passes (a fixed count: KLD-sampling would thin the pairs).
 E_STEP_PARTICLES = 2000
@@ -48,7 +50,7 @@ def calibrate(
     run: Path,
     conf: Config,
     *,
-    rounds: int = 5,
+    rounds: int = 10,
     lag: int = 10,
     max_readings: int = 200_000,
     progress: Progress | None = None,
@@ -72,20 +74,23 @@ def calibrate(
     history: list[dict[str, Any]] = []
     converged = False
     beam_fit = field_fit = None
+    n_eff: float | None = None  # what the last round's scans were worth, in independent beams
     start: tuple[int, np.ndarray] | None = None  # (row, smoothed pose) where round 1 was first confident
     for r in range(rounds):
         t0 = time.perf_counter()
         cfg = dataclasses.replace(base, alpha=alpha)
         rows = np.flatnonzero(ok)
-        if start is not None and beam_fit is not None:
+        if start is not None and beam_fit is not None and n_eff is not None:
             # Later rounds track from where the first was sure, weighing by the fitted beam model
             # (the scans' generative model: the likelihood field's posterior is off by more than
-            # EM can tell from the motion, 2.7 against 1.2 cm on a simulated log) with every beam
-            # counted as independent: the E-step needs the model's own posterior (a scan tempered
-            # to 12 beams leaves the motion prior in charge, and EM keeps the alphas it started
-            # from).
+            # EM can tell from the motion, 2.7 against 1.2 cm on a simulated log), each scan counted
+            # as the independent beams its correlation says it is worth (pipeline.sensors.correlation):
+            # the E-step needs the model's own posterior. The filter's fixed 12 leaves the motion
+            # prior in charge on a simulated log whose beams are independent, and EM keeps the
+            # alphas it started from; all beams as independent on the TurtleBot's, whose errors are
+            # not, let the scans' errors pass for motion noise (alpha3 0.05 -> 0.31 in 8 rounds).
             cfg = dataclasses.replace(cfg, measurement="beam", beam=beam_fit.params, refit=False,
-                                      independent_beams=float(cfg.max_beams),
+                                      independent_beams=n_eff,
                                       min_particles=E_STEP_PARTICLES, max_particles=E_STEP_PARTICLES)
             rows = rows[rows >= start[0]]
         mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
@@ -109,9 +114,11 @@ def calibrate(
             start = (int(sp.rows[first]), sp.smoothed[first])
         at = np.full((s.ranges.shape[0], 3), np.nan)
         at[sp.rows[sure]] = sp.smoothed[sure]
-        beam_fit, field_fit, used, _ = fit_sensor_models(
-            grid, s, at, sp.rows[sure], max_beams=cfg.max_beams, max_readings=max_readings
-        )
+        fits = fit_sensor_models(grid, s, at, sp.rows[sure], max_beams=cfg.max_beams, max_readings=max_readings)
+        beam_fit, field_fit, used = fits.beam, fits.field, fits.rows
+        with np.errstate(divide="ignore"):
+            per_beam = np.log(beam_density(fits.z, fits.z_exp, s.range_max, beam_fit.params))
+        n_eff = effective_beams(np.where(np.isfinite(fits.z), per_beam, np.nan))
         entry = {
             "round": r + 1,
             "alpha": list(fit.alpha),
@@ -121,6 +128,8 @@ def calibrate(
                       "sigma_hit": field_fit.params.sigma_hit},
             "log_likelihood": float(np.sum(sp.log_likelihood[np.isfinite(sp.log_likelihood)])),
             "beam_agreement": float(np.nanmedian(sp.agreement)) if np.isfinite(sp.agreement).any() else None,
+            "independent_beams": n_eff,
+            "independent_beams_used": cfg.independent_beams or None,
             "confident_scans": int(sure.sum()),
             "scans": int(sp.rows.shape[0]),
             "lost": sp.lost,

@@ -4,6 +4,7 @@ run's scans at known poses, into RUN/sensor/."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,10 +64,8 @@ def fit_sensor(
     rows = np.flatnonzero(np.isfinite(at).all(axis=1))
     if rows.shape[0] == 0:
         raise BadInputError(run / "ingest", None, "no scan has a pose to fit at")
-    beam_fit, field_fit, rows, beams = fit_sensor_models(
-        grid, s, at, rows, max_beams=max_beams, max_readings=max_readings
-    )
-    result = _result(beam_fit, field_fit, poses, rows.shape[0], beams.shape[0])
+    fits = fit_sensor_models(grid, s, at, rows, max_beams=max_beams, max_readings=max_readings)
+    result = _result(fits.beam, fits.field, poses, fits.rows.shape[0], fits.beams.shape[0])
     with stage_dir(run, "sensor") as folder:
         (folder / "params.toml").write_text(params_toml(result))
         params, comments = nav2_parameters(run, result, config)
@@ -83,11 +82,23 @@ def fit_sensor(
     return result
 
 
+@dataclass(frozen=True)
+class SensorFits:
+    """Both models' fits, and the scans (rows), beams, readings z and cast ranges z_exp they used."""
+
+    beam: BeamFit
+    field: FieldFit
+    rows: np.ndarray
+    beams: np.ndarray
+    z: np.ndarray
+    z_exp: np.ndarray
+
+
 def fit_sensor_models(
     grid: Any, s: Any, at: np.ndarray, rows: np.ndarray, *, max_beams: int, max_readings: int
-) -> tuple[BeamFit, FieldFit, np.ndarray, np.ndarray]:
+) -> SensorFits:
     """Both sensor models fitted to the scans ``rows`` of ``s`` at the poses ``at`` (a row per
-    scan), thinned evenly to at most ``max_readings`` readings; also the rows and beams used."""
+    scan), thinned evenly to at most ``max_readings`` readings."""
     beams = select_beams(s.n_beams, max_beams)
     per_scan = max(1, beams.shape[0])
     if rows.shape[0] * per_scan > max_readings:
@@ -97,7 +108,7 @@ def fit_sensor_models(
     z_exp = caster.cast_scan(at[rows], s.angles[beams], max_range=s.range_max, mount=s.mount)
     beam_fit = fit_beam_model(z, z_exp, s.range_max)
     field_fit = _fit_field(grid, at[rows], z, s.angles[beams], s.mount, s.range_max)
-    return beam_fit, field_fit, rows, beams
+    return SensorFits(beam_fit, field_fit, rows, beams, z, z_exp)
 
 
 def _fit_field(
