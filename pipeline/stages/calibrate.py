@@ -70,7 +70,6 @@ def calibrate(
     fi = conf["filter"]
     pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
     alpha: tuple[float, float, float, float] = base.alpha
-    fitted = alpha
     history: list[dict[str, Any]] = []
     converged = False
     beam_fit = field_fit = None
@@ -140,18 +139,7 @@ def calibrate(
         history.append(entry)
         moved = max(abs(math.log(max(a, 1e-12) / max(b, 1e-12))) for a, b in zip(fit.alpha, alpha, strict=True))
         sigma_moved = _sigma_change(history)
-        alpha = fitted = fit.alpha
-        if r >= 1:
-            # EM creeps where one scan says little about one step's motion (each round moves an
-            # alpha by a like share of the way): an alpha that moved the same way as in the round
-            # before starts the next round twice as far along (in log space; over-relaxed EM).
-            prev = history[-2]
-            nxt = []
-            for a, b, a0, b0 in zip(fit.alpha, alpha, prev["alpha"], prev["alpha_before"], strict=True):
-                step, before = math.log(a / b), math.log(a0 / b0)
-                nxt.append(math.exp(math.log(a) + step) if step * before > 0 else a)
-            alpha = (nxt[0], nxt[1], nxt[2], nxt[3])
-            entry["alpha_next"] = list(alpha)
+        alpha = fit.alpha
         if progress is not None:
             progress(r + 1, rounds, entry)
         if r > 0 and moved < math.log(ALPHA_TOLERANCE) and sigma_moved < SIGMA_TOLERANCE:
@@ -159,7 +147,6 @@ def calibrate(
             break
     assert beam_fit is not None and field_fit is not None
     final = history[-1]
-    alpha = fitted  # the last M-step's (not the extrapolation that would have started another round)
     result = {
         "motion": {"alpha1": alpha[0], "alpha2": alpha[1], "alpha3": alpha[2], "alpha4": alpha[3],
                    "noise": base.noise, "backwards": base.backwards},
