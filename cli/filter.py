@@ -56,7 +56,8 @@ def filter_run(
         str | None,
         typer.Option(
             "--model",
-            help="Sensor model: field (likelihood field) or beam (ray casting; slower).",
+            help="Sensor model (nav2's laser_model_type): likelihood_field, likelihood_field_prob (with "
+            "sensor.do_beamskip) or beam (ray casting; slower).",
             rich_help_panel=M,
         ),
     ] = None,

@@ -20,8 +20,8 @@ def likelihood(
         str | None,
         typer.Option(
             "--model",
-            help="field (likelihood field) or beam (ray casting; slower). Default: beam when its range table "
-            "fits in memory (it ranks the true pose far better on large maps), else field; sensor.model if set.",
+            help="likelihood_field or beam (ray casting; slower). Default: beam when its range table "
+            "fits in memory (it ranks the true pose far better on large maps), else the field; sensor.model if set.",
         ),
     ] = None,
     headings: Annotated[
@@ -38,7 +38,7 @@ def likelihood(
 
     user = user_config(config, set_, {"sensor.model": model, "sensor.max_beams": max_beams})
     se = effective(user)["sensor"]
-    chosen = se["model"] if "model" in user.get("sensor", {}) else "auto"
+    chosen = ("beam" if se["model"] == "beam" else "field") if "model" in user.get("sensor", {}) else "auto"
     meta = likelihood_maps(run, scans=scan, model=chosen, headings=headings, max_beams=se["max_beams"])
     if chosen == "auto":
         typer.echo(f"bayeslog: note: likelihood with {meta['model_why']}", err=True)

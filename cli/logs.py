@@ -225,7 +225,7 @@ def ingest(
     flags = {
         "ingest.format": format, "ingest.scan_topic": scan_topic, "ingest.odom_topic": odom_topic,
         "ingest.reference_topic": reference_topic, "ingest.cmd_vel_topic": cmd_vel_topic,
-        "ingest.estimate_topic": estimate_topic, "ingest.base_frame": base_frame, "ingest.max_range": max_range, "ingest.skip_bad": skip_bad or None,
+        "ingest.estimate_topic": estimate_topic, "ingest.base_frame": base_frame, "ingest.laser_max_range": max_range, "ingest.skip_bad": skip_bad or None,
         "ingest.reference_from_laser": reference_from_laser or None, "ingest.wheel_radius": wheel_radius,
         "ingest.wheel_separation": wheel_separation, "ingest.ticks_per_revolution": ticks_per_rev,
     }

@@ -73,7 +73,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "estimate_topic": _k("", "another localizer's poses to score (e.g. /amcl_pose: PoseWithCovarianceStamped, "
                              "PoseStamped, Odometry), kept as RUN/ingest/estimate.parquet; empty: none"),
         "base_frame": _k("", "robot base frame; empty: the odometry's child frame"),
-        "max_range": _k(0.0, "laser range limit [m]; 0: the one the log states", 0.0, 1000.0),
+        "laser_max_range": _k(0.0, "laser range limit [m]; 0: the one the log states (nav2 laser_max_range, "
+                              "whose -1 is this 0)", 0.0, 1000.0),
         "skip_bad": _k(False, "skip (and count) unreadable messages instead of stopping"),
         "reference_from_laser": _k(False, "CARMEN: take the laser lines' poses as the reference (corrected logs)"),
         "wheel_radius": _k(0.0, "wheel radius [m] for encoder logs; 0: the format's default", 0.0, 10.0),
@@ -105,8 +106,9 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "seed": _k(0, "seed of motion sample", 0),
     },
     "sensor": {
-        "model": _k("field", "the filter's measurement model: likelihood field (fast) or beam (ray casting)",
-                    choices=("field", "beam")),
+        "model": _k("likelihood_field", "the filter's measurement model, nav2's laser_model_type: likelihood_field "
+                    "(fast), likelihood_field_prob (the same, with do_beamskip) or beam (ray casting)",
+                    choices=("likelihood_field", "likelihood_field_prob", "beam")),
         "max_beams": _k(60, "beams used per scan by the sensor model (fit and filter)", 1, 100_000),
         "z_hit": _k(0.85, "beam model: weight of the measurement noise", 0.0, _P),
         "z_short": _k(0.05, "beam model: weight of unexpected objects", 0.0, _P),
@@ -125,8 +127,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
                           "updates' endpoints (a global start uses the configured ones)"),
         "independent_beams": _k(0.0, "the scan counts as this many independent beams (its log-likelihood is "
                                 "scaled by this / beams used); 0: 12", 0.0, 100_000.0),
-        "do_beamskip": _k(False, "likelihood field, while tracking: skip the beams the belief does not explain "
-                          "(nav2 do_beamskip)"),
+        "do_beamskip": _k(False, "model likelihood_field_prob, while tracking: skip the beams the belief does not "
+                          "explain (nav2 do_beamskip)"),
         "beam_skip_distance": _k(0.5, "... a beam is explained where its endpoint is within this of a wall [m]",
                                  0.0, 100.0, lo_open=True),
         "beam_skip_threshold": _k(0.3, "... for at least this share of the belief", 0.0, 1.0),
@@ -211,6 +213,12 @@ _HINTS = {
     ("filter", "max_beams"): "beams per scan are sensor.max_beams",
     ("filter", "particles"): "renamed filter.max_particles, nav2's name",
     ("filter", "model"): "the measurement model is sensor.model",
+    ("ingest", "max_range"): "renamed ingest.laser_max_range, nav2's name",
+}
+
+# Values renamed to nav2's, and what they are now.
+_VALUE_HINTS = {
+    ("sensor", "model", "field"): "renamed likelihood_field, nav2's laser_model_type",
 }
 
 
@@ -239,6 +247,9 @@ def check_value(section: str, key: str, value: Any, where: str = "") -> Any:
         return value
     if isinstance(d, str):
         if not isinstance(value, str) or (spec.choices is not None and value not in spec.choices):
+            hint = _VALUE_HINTS.get((section, key, value)) if isinstance(value, str) else None
+            if hint:
+                raise BadConfigError(f"{where}{section}.{key} = {value!r}: {hint}")
             raise bad
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):

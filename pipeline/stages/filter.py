@@ -444,6 +444,15 @@ def run_histogram(
     return meta
 
 
+def beam_skipping(se: dict[str, Any]) -> bool:
+    """Whether the filter skips beams: as in nav2, only the likelihood_field_prob model does."""
+    if se["do_beamskip"] and se["model"] != "likelihood_field_prob":
+        raise BadConfigError(
+            f"sensor.do_beamskip = true needs sensor.model = likelihood_field_prob (as in nav2), not {se['model']!r}"
+        )
+    return bool(se["do_beamskip"])
+
+
 def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
     """The filter's settings from the ``[filter]``, ``[motion]`` and ``[sensor]`` sections."""
     from pipeline.sensors.params import BeamParams, FieldParams
@@ -455,7 +464,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         max_particles=fi["max_particles"],
         global_particles=fi["global_particles"],
         global_init=fi["global_init"],
-        measurement=se["model"],
+        measurement="beam" if se["model"] == "beam" else "field",
         init_std=(fi["std_xy"], fi["std_xy"], fi["std_theta"]),
         alpha=(mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"]),
         noise=mo["noise"],
@@ -482,7 +491,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         lost_ratio=fi["lost_ratio"],
         relocalize=fi["relocalize"],
         relocalize_keep=fi["relocalize_keep"],
-        do_beamskip=se["do_beamskip"],
+        do_beamskip=beam_skipping(se),
         beam_skip_distance=se["beam_skip_distance"],
         beam_skip_threshold=se["beam_skip_threshold"],
         beam_skip_error_threshold=se["beam_skip_error_threshold"],

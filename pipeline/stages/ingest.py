@@ -195,7 +195,7 @@ def read_options(ingest: dict[str, Any]) -> ReadOptions:
         estimate_topic=_opt(ingest["estimate_topic"]),
         cmd_vel_topic=_opt(ingest["cmd_vel_topic"]),
         base_frame=_opt(ingest["base_frame"]),
-        max_range=_opt(ingest["max_range"]),
+        max_range=_opt(ingest["laser_max_range"]),
         skip_bad=ingest["skip_bad"],
         reference_from_laser=ingest["reference_from_laser"],
         wheel_radius=_opt(ingest["wheel_radius"]),

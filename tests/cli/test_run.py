@@ -259,3 +259,20 @@ def test_a_key_renamed_to_nav2_s_name_is_exit_2_naming_the_new_one(tmp_path: Pat
     c.write_text("[filter]\nparticles = 2000\n")
     r = runner.invoke(app, ["config", "--config", str(c)])
     assert r.exit_code == 2 and "renamed filter.max_particles" in r.output
+    # and the others renamed to nav2's: a key, and a value
+    r = runner.invoke(app, ["config", "--set", "ingest.max_range=30"])
+    assert r.exit_code == 2 and "renamed ingest.laser_max_range" in r.output
+    r = runner.invoke(app, ["config", "--set", "sensor.model=field"])
+    assert r.exit_code == 2 and "renamed likelihood_field" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["config", "--set", "ingest.laser_max_range=30", "--set", "sensor.model=likelihood_field_prob"])
+    assert r.exit_code == 0 and "laser_max_range = 30.0" in r.output
+
+
+def test_beam_skipping_is_nav2_s_likelihood_field_prob() -> None:
+    from pipeline.stages.filter import mcl_config
+
+    with pytest.raises(BadConfigError, match="likelihood_field_prob"):
+        mcl_config(effective(parse_set(["sensor.do_beamskip=true"])))
+    cfg = mcl_config(effective(parse_set(["sensor.do_beamskip=true", "sensor.model=likelihood_field_prob"])))
+    assert cfg.measurement == "field" and cfg.do_beamskip
+    assert mcl_config(effective(parse_set(["sensor.model=beam"]))).measurement == "beam"
