@@ -38,6 +38,8 @@ def load(
         f"{c['occupied']} occupied, {c['free']} free, {c['unknown']} unknown -> {run / 'map'}",
         err=True,
     )
+    for warning in meta["warnings"]:
+        typer.echo(f"bayeslog: warning: {warning}", err=True)
 
 
 @app.command("build")

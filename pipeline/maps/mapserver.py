@@ -128,8 +128,21 @@ def _load_yaml(path: Path) -> dict[str, Any]:
     return doc
 
 
+#: The grey map_saver writes for unknown cells (p = 0.196 in trinary mode, not negated).
+MAP_SAVER_UNKNOWN = 205
+#: Warn when at least this share of a map's cells are that grey and read as free.
+GREY_FREE_WARN = 0.01
+
+
 def load_map_server(yaml_path: Path) -> GridMap:
     """A map_server YAML + image as a grid of occupancy probabilities."""
+    return load_map_server_checked(yaml_path)[0]
+
+
+def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
+    """:func:`load_map_server`, and what a user should hear about the map: a free_thresh above
+    0.196 reads map_saver's unknown grey (205) as free space, where particles then start and
+    through which the field sees no walls (the TurtleBot4 map, free_thresh 0.25: 1.22 M cells)."""
     doc = _load_yaml(yaml_path)
 
     def key(name: str, default: Any = None) -> Any:
@@ -173,7 +186,15 @@ def load_map_server(yaml_path: Path) -> GridMap:
         raise BadInputError(image, None, "only PGM images are read (convert others to PGM)")
     pix = np.flipud(read_pgm(image)).astype(np.float64)
     occ = _occupancy(pix, mode, negate, occ_t, free_t)
-    return GridMap(occ, resolution, (ox, oy, oyaw))
+    warnings = []
+    grey = (pix == MAP_SAVER_UNKNOWN) & (occ == 0.0)
+    if not negate and mode != "raw" and grey.sum() >= GREY_FREE_WARN * pix.size:
+        warnings.append(
+            f"{yaml_path}: free_thresh {free_t:g} reads {int(grey.sum())} cells of grey {MAP_SAVER_UNKNOWN} "
+            f"(map_saver's unknown) as free space ({grey.mean():.0%} of the map); set free_thresh to 0.196 or "
+            "less to keep them unknown"
+        )
+    return GridMap(occ, resolution, (ox, oy, oyaw)), warnings
 
 
 def _occupancy(pix: np.ndarray, mode: str, negate: int, occ_t: float, free_t: float) -> np.ndarray:

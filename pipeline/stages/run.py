@@ -255,8 +255,9 @@ def run_pipeline(
            lambda: _counts(build_into_run(run, poses=poses, resolution=mconf["resolution"],
                                           hit_band=mconf["hit_band"])))
     map_files = map_outputs
-    # A built map that does not explain its scans: said on every run, not only the one that built it.
-    warnings = list(json.loads((run / "map" / "meta.json").read_text()).get("warnings", [])) if source == "build" else []
+    # A built map that does not explain its scans, a loaded one that reads unknown grey as free: said on
+    # every run, not only the one that made the map.
+    warnings = list(json.loads((run / "map" / "meta.json").read_text()).get("warnings", []))
 
     # motion: sampling, and the fit when asked and possible
     mo = conf["motion"]

@@ -134,3 +134,25 @@ def test_map_load_cli(tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["map", "load", str(y), str(tmp_path / "run2")])
     assert r.exit_code == 2 and "nothere.pgm, which does not exist" in r.stderr
     assert not (tmp_path / "run2" / "map").exists()
+
+
+def test_a_free_thresh_that_reads_map_saver_s_unknown_grey_as_free_is_warned_of(tmp_path: Path) -> None:
+    from pipeline.maps.mapserver import load_map_server_checked
+
+    _pgm(tmp_path / "m.pgm", PIX)  # one cell of 205 in six
+    grid, warnings = load_map_server_checked(_yaml(tmp_path / "t.yaml"))  # free_thresh 0.25: 205 (p 0.196) is free
+    assert grid.occupancy[1, 2] == 0.0
+    assert len(warnings) == 1 and "reads 1 cells of grey 205" in warnings[0] and "0.196" in warnings[0]
+    lower = tmp_path / "low.yaml"
+    lower.write_text(_yaml(tmp_path / "x.yaml").read_text().replace("free_thresh: 0.25", "free_thresh: 0.19"))
+    grid, warnings = load_map_server_checked(lower)
+    assert np.isnan(grid.occupancy[1, 2]) and warnings == []
+    r = CliRunner().invoke(app, ["map", "load", str(tmp_path / "t.yaml"), str(tmp_path / "run")])
+    assert r.exit_code == 0 and "warning:" in r.stderr and "free_thresh 0.25" in r.stderr
+
+
+def test_the_turtlebot_map_is_warned_of() -> None:
+    from pipeline.maps.mapserver import load_map_server_checked
+
+    _, warnings = load_map_server_checked(dataset("turtlebot4-mac/maps/mac_1st_floor_final.yaml"))
+    assert len(warnings) == 1 and "reads 1220114 cells of grey 205" in warnings[0]
