@@ -73,8 +73,10 @@ def calibrate(
             raise BadConfigError(f"{source} is a log: give the run directory with -o RUN")
         run = out
         with stage_progress(quiet=quiet) as show:
-            run_pipeline(source, run, user={**user, "calibrate": {**user.get("calibrate", {}), "enabled": True}},
-                         map_path=map_path, progress=show, until="calibrate")
+            summary = run_pipeline(source, run, user={**user, "calibrate": {**user.get("calibrate", {}), "enabled": True}},
+                                   map_path=map_path, progress=show, until="calibrate")
+        for warning in summary["warnings"]:
+            typer.echo(f"bayeslog: warning: {warning}", err=True)
         meta = json.loads((run / "calibrate" / "meta.json").read_text())
     if json_out:
         emit_json(meta)
@@ -83,6 +85,6 @@ def calibrate(
         for e in meta["rounds"]:
             typer.echo(round_line(e))
     n = len(meta["rounds"])
-    state = "converged" if meta["converged"] else f"NOT converged in {n} rounds (raise --rounds)"
+    state = "converged" if meta["converged"] else "NOT converged (raise --rounds)"
     typer.echo(f"{state} after {n} rounds; {meta['timings']['total_s']:.1f} s")
     typer.echo(f"wrote {run / 'calibrate'}/params.toml and nav2_amcl.yaml", err=True)
