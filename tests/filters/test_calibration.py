@@ -48,7 +48,7 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str
 
 def test_the_sensor_models_are_recovered(calibrated: tuple[Path, list[str]]) -> None:
     """The simulator's beam mixture is the default one (0.85, 0.05, 0.05, 0.05) with sigma 0.05:
-    measured at 400 steps, round 4: z weights within 0.004, sigma_hit 0.0495, the field's 0.0484."""
+    measured at 400 steps, round 4: z weights within 0.004, sigma_hit 0.0495, the field's 0.0486."""
     conf = load_partial(calibrated[0] / "calibrate" / "params.toml")  # a config file of the usual form
     s = conf["sensor"]
     for k, truth in (("z_hit", 0.85), ("z_short", 0.05), ("z_max", 0.05), ("z_rand", 0.05)):
@@ -59,9 +59,9 @@ def test_the_sensor_models_are_recovered(calibrated: tuple[Path, list[str]]) -> 
 
 def test_the_alphas_move_to_the_truth_round_by_round(calibrated: tuple[Path, list[str]]) -> None:
     """Round 1 localizes with the default alphas (0.2, 0.2, 0.05, 0.05) and a tempered scan, and
-    finds them 3-7x too high; EM then brings them down. Measured on this 400-step log after 4
-    rounds: 0.040, 0.0143, 0.0176, 0.014 (fitted at the true poses: 0.071, 0.0103, 0.023, 0.0077);
-    bench/calibrate.py measures the recovery on longer logs over seeds."""
+    finds them 3-14x too high; EM then brings them down. Measured on this 400-step log after 4
+    rounds: 0.0488, 0.0259, 0.0214, 0.0112 (fitted at the true poses: 0.071, 0.0103, 0.023, 0.0077;
+    EM takes 8-10 rounds); bench/calibrate.py measures the recovery on 800-step logs over seeds."""
     run = calibrated[0]
     meta = json.loads((run / "calibrate" / "meta.json").read_text())
     first, last = meta["rounds"][0]["alpha"], meta["rounds"][-1]["alpha"]
