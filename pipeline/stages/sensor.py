@@ -183,13 +183,14 @@ def nav2_parameters(
     from pipeline.sensors.params import BeamParams
     from pipeline.stages.filter import mcl_config
 
-    cfg = mcl_config(config or defaults())
+    conf = config or defaults()
+    cfg = mcl_config(conf)
     f = result["likelihood_field"]
     cfg = dataclasses.replace(cfg, z_hit=f["z_hit"], z_rand=f["z_rand"], sigma_hit=f["sigma_hit"],
                               beam=BeamParams(**result["sensor"]))
     comments = ["nav2_amcl parameters: the beam model and the likelihood field as bayeslog sensor fit",
                 f"fitted them at the scans' {result['poses']} poses; laser_model_type is the filter's "
-                f"(sensor.model {cfg.measurement!r})."]
+                f"(sensor.model {conf['sensor']['model']!r})."]
     fit = run / "motion" / "fit.json"
     if fit.is_file():
         m = json.loads(fit.read_text())
