@@ -32,7 +32,7 @@ def test_the_true_pose_is_at_the_maximum(tmp_path: Path) -> None:
     # The likelihood field, blind to what lies between laser and endpoint, confuses rooms that
     # look alike: measured, 8 of the 10 within two cells, the other two over 10 m away.
     r = runner.invoke(
-        app, ["likelihood", str(tmp_path / "run"), "--model", "field", "--max-beams", "120", "--json", *scans]
+        app, ["likelihood", str(tmp_path / "run"), "--model", "likelihood_field", "--max-beams", "120", "--json", *scans]
     )
     assert r.exit_code == 0, r.output
     errors = np.array([s["error_m"] for s in json.loads(r.stdout)["scans"]])

@@ -93,7 +93,7 @@ def test_second_run_skips_and_one_key_reruns_only_what_follows(tmp_path: Path) -
     assert _run(log, run)["ran"] == list(STAGES)
     # --force reruns all, up to date or not.
     r = run_pipeline(log, run, user=parse_set(FAST), map_path=OFFICE_MAP, force=True)
-    assert r["ran"] == list(STAGES) and all(s["why"] == "--force" for s in r["stages"])
+    assert r["ran"] == list(STAGES) and all(s["why"] == "--force" for s in r["stages"] if s["status"] == "ran")
 
 
 def test_a_corrupt_log_exits_2_and_keeps_the_good_outputs(tmp_path: Path) -> None:

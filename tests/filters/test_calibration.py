@@ -24,12 +24,12 @@ TRUE_SIGMA = 0.05
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
-    """`bayeslog calibrate LOG --map MAP -o RUN` on a 400-step office log; the run and the --set
+    """`bayeslog calibrate LOG --map MAP -o RUN` on a 300-step office log; the run and the --set
     items of its start."""
     tmp = tmp_path_factory.mktemp("calibrate")
     log = tmp / "sim.mcap"
     noise = [f"motion.alpha{i + 1}={a}" for i, a in enumerate(TRUE_ALPHA)] + [f"sensor.sigma_hit={TRUE_SIGMA}"]
-    r = runner.invoke(app, ["simulate", str(OFFICE_MAP), "-o", str(log), "--seed", "2", "--steps", "400",
+    r = runner.invoke(app, ["simulate", str(OFFICE_MAP), "-o", str(log), "--seed", "2", "--steps", "300",
                             *[x for kv in noise for x in ("--set", kv)]])
     assert r.exit_code == 0, r.output
     ingest(log, tmp / "peek")
@@ -38,17 +38,19 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str
     # the start is given (a global start works too, and costs more); nothing else of the reference is used
     x, y, th = ref.xyt[0]
     start = ["--set", "filter.init=pose", "--set", f"filter.x={x}", "--set", f"filter.y={y}", "--set", f"filter.theta={th}"]
+    # EM starts from alphas twice the truth (from the defaults, 4-20x, it takes 8-10 rounds: bench/calibrate.py)
+    start += [x for i, a in enumerate(TRUE_ALPHA) for x in ("--set", f"motion.alpha{i + 1}={2 * a}")]
     run = tmp / "run"
-    r = runner.invoke(app, ["calibrate", str(log), "--map", str(OFFICE_MAP), "-o", str(run), "--rounds", "4", "-q", *start])
+    r = runner.invoke(app, ["calibrate", str(log), "--map", str(OFFICE_MAP), "-o", str(run), "--rounds", "3", "-q", *start])
     assert r.exit_code == 0, r.output
-    assert "round 4: alpha" in r.output or "converged after" in r.output
+    assert "round 3: alpha" in r.output or "converged after" in r.output
     assert (run / "map" / "map.yaml").exists() and not (run / "filter").exists()  # it stops after calibrate
     return run, start
 
 
 def test_the_sensor_models_are_recovered(calibrated: tuple[Path, list[str]]) -> None:
     """The simulator's beam mixture is the default one (0.85, 0.05, 0.05, 0.05) with sigma 0.05:
-    measured at 400 steps, round 4: z weights within 0.004, sigma_hit 0.0495, the field's 0.0486."""
+    measured at 300 steps, round 3: z weights within 0.005, sigma_hit 0.0498, the field's 0.0485."""
     conf = load_partial(calibrated[0] / "calibrate" / "params.toml")  # a config file of the usual form
     s = conf["sensor"]
     for k, truth in (("z_hit", 0.85), ("z_short", 0.05), ("z_max", 0.05), ("z_rand", 0.05)):
@@ -58,16 +60,18 @@ def test_the_sensor_models_are_recovered(calibrated: tuple[Path, list[str]]) -> 
 
 
 def test_the_alphas_move_to_the_truth_round_by_round(calibrated: tuple[Path, list[str]]) -> None:
-    """Round 1 localizes with the default alphas (0.2, 0.2, 0.05, 0.05) and a tempered scan, and
-    finds them 3-14x too high; EM then brings them down. Measured on this 400-step log after 4
-    rounds: 0.0488, 0.0259, 0.0214, 0.0112 (fitted at the true poses: 0.071, 0.0103, 0.023, 0.0077;
-    EM takes 8-10 rounds); bench/calibrate.py measures the recovery on 800-step logs over seeds."""
+    """From twice the simulator's alphas, round 1 (the configured filter, a tempered scan) finds
+    them higher still; EM brings them down. Measured on this 300-step log: round 1 0.0778, 0.0178,
+    0.0372, 0.0088; round 3 0.0500, 0.0117, 0.0239, 0.0093. alpha4 is not identifiable on this
+    route (fitted at the true poses of 800-step logs it is 1.2-3.3x off too), so it is held to a
+    factor of 3 only; bench/calibrate.py measures the recovery from the defaults over seeds."""
     run = calibrated[0]
     meta = json.loads((run / "calibrate" / "meta.json").read_text())
     first, last = meta["rounds"][0]["alpha"], meta["rounds"][-1]["alpha"]
-    for i in range(4):
+    for i in range(3):
         assert abs(math.log(last[i] / TRUE_ALPHA[i])) < abs(math.log(first[i] / TRUE_ALPHA[i])), (i, first, last)
-        assert 1 / 3 < last[i] / TRUE_ALPHA[i] < 3, (i, last)
+        assert abs(last[i] / TRUE_ALPHA[i] - 1) < 0.25, (i, last)
+    assert 1 / 3 < last[3] / TRUE_ALPHA[3] < 3, last
     conf = load_partial(run / "calibrate" / "params.toml")
     assert [conf["motion"][f"alpha{i}"] for i in range(1, 5)] == pytest.approx(last)
     nav2 = YAML(typ="safe").load((run / "calibrate" / "nav2_amcl.yaml").read_text())
