@@ -93,3 +93,21 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "Traceback" not in r.output and "no such log" in r.output, r.output
     r = runner.invoke(app, ["calibrate", str(tmp_path / "nothing.mcap")])
     assert r.exit_code == 2 and "-o RUN" in r.output, r.output
+
+
+def test_a_run_with_calibrate_enabled_filters_with_the_calibrated_values(tmp_path: Path) -> None:
+    """fitted_layer: RUN/calibrate/params.toml when calibrate.enabled, under the reference fits
+    (motion fit's alphas win) and the user's own keys."""
+    from pipeline.config import parse_set
+    from pipeline.stages.run import fitted_layer
+
+    (tmp_path / "calibrate").mkdir()
+    (tmp_path / "calibrate" / "params.toml").write_text(
+        "[motion]\nalpha1 = 0.01\nalpha2 = 0.02\n[sensor]\nfield_sigma_hit = 0.03\nz_hit = 0.7\n")
+    (tmp_path / "motion").mkdir()
+    (tmp_path / "motion" / "fit.toml").write_text("[motion]\nalpha2 = 0.5\n")
+    assert fitted_layer(tmp_path, parse_set([])) == {}
+    got = fitted_layer(tmp_path, parse_set(["calibrate.enabled=true"]))
+    assert got == {"motion": {"alpha1": 0.01, "alpha2": 0.02}, "sensor": {"field_sigma_hit": 0.03, "z_hit": 0.7}}
+    got = fitted_layer(tmp_path, parse_set(["calibrate.enabled=true", "motion.fit=true"]))
+    assert got["motion"] == {"alpha1": 0.01, "alpha2": 0.5} and got["sensor"]["z_hit"] == 0.7
