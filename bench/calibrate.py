@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import time
@@ -157,12 +156,8 @@ def case_turtlebot(data: Path, out: Path, seeds: int, rounds: int) -> list[dict[
 
 def case_csail(data: Path, out: Path, rounds: int) -> list[dict[str, Any]]:
     from bench.localization import csail_reference, tracking_start
-    from pipeline.geometry import interpolate_poses, relative
-    from pipeline.motion.fit import fit_odometry_alphas
-    from pipeline.motion.odometry import odometry_controls
     from pipeline.stages.ingest import ingest
     from pipeline.stages.map import load_into_run
-    from pipeline.store import load_ingest, read_tum
 
     yaml, tum = csail_reference(data, out)
     clf = data / "mit-csail" / "mit-csail.clf"
@@ -173,16 +168,8 @@ def case_csail(data: Path, out: Path, rounds: int) -> list[dict[str, Any]]:
     meta = calibrate_run(run, ["filter.init=pose", f"filter.x={x}", f"filter.y={y}", f"filter.theta={th}"], rounds)
     res = meta["result"]
     alpha = [res["motion"][f"alpha{i}"] for i in range(1, 5)]
-    # motion fit at csail.log's corrected poses, for the raw log's scans (its stamps)
-    s = load_ingest(run).scans
-    assert s is not None
-    ref = read_tum(tum)
-    at, _ = interpolate_poses(ref.t, ref.xyt, s.t)
-    ok = np.isfinite(at).all(axis=1) & np.isfinite(s.odom).all(axis=1)
-    o, r = s.odom[ok], at[ok]
-    u, t = odometry_controls(o[:-1], o[1:]), relative(r[:-1], r[1:])
-    fits = {"book": list(fit_odometry_alphas(u, t).alpha),
-            "sampler": list(fit_odometry_alphas(u, t, reading_scaled=True).alpha)}
+    # motion fit at csail.log's corrected poses, interpolated at the raw log's scans
+    fits = motion_fits(run, str(tum))
     row = {
         "case": "mit-csail", "alpha": alpha, "motion_fit_book": fits["book"], "motion_fit_sampler": fits["sampler"],
         "vs_motion_fit": ratios(alpha, fits["book"]), "vs_motion_fit_sampler": ratios(alpha, fits["sampler"]),
@@ -233,7 +220,7 @@ def main() -> int:
             worst = max(abs(x / y - 1) for x, y in zip(r["alpha"], r["motion_fit_book"], strict=True))
             print(f"- MIT CSAIL alphas within 30 % of motion fit's: {'met' if worst <= 0.3 else 'NOT met'} (worst {worst:.0%})")
     print(f"({time.perf_counter() - t0:.0f} s in all)")
-    return 0 if math.isfinite(t0) else 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -49,10 +49,13 @@ def trace_back(weights: F64, ancestors: list[I64 | None], poses: list[F64]) -> l
     """Smoothed means of ``poses[j]`` for every j, under the weights of the last set (see
     :func:`trace_indices`; a particle whose lineage ends is dropped from the earlier sets).
     Returns one mean per set, in order."""
-    if len(poses) == 1:
-        return [weighted_pose_mean(poses[0], weights)]
     idx = trace_indices(poses[-1].shape[0], ancestors)
-    return [weighted_pose_mean(p[np.maximum(i, 0)], np.where(i >= 0, weights, 0.0)) for p, i in zip(poses, idx, strict=True)]
+    return [_traced_mean(p, i, weights) for p, i in zip(poses, idx, strict=True)]
+
+
+def _traced_mean(poses: F64, idx: I64, weights: F64) -> F64:
+    """The mean of ``poses`` at the traced indices ``idx``, under the last set's ``weights``."""
+    return weighted_pose_mean(poses[np.maximum(idx, 0)], np.where(idx >= 0, weights, 0.0))
 
 
 @dataclass(frozen=True)
@@ -108,10 +111,10 @@ class FixedLagSmoother:
         self._last_w = w / w.sum()
         if len(self._poses) > self.lag:
             poses = list(self._poses)
-            means = trace_back(self._last_w, list(self._ancestors), poses)
-            done.append((self._first, means[0]))
+            # only the oldest set is emitted: its mean, and its pair with the next
+            idx = trace_indices(poses[-1].shape[0], list(self._ancestors))
+            done.append((self._first, _traced_mean(poses[0], idx[0], self._last_w)))
             if self.keep_pairs and len(poses) > 1:
-                idx = trace_indices(poses[-1].shape[0], list(self._ancestors))
                 pair = _pair(self._first, self._last_w, idx[:2], poses[:2])
                 if pair is not None:
                     self.pairs.append(pair)
@@ -126,10 +129,9 @@ class FixedLagSmoother:
         if not self._poses:
             return []
         poses = list(self._poses)
-        means = trace_back(self._last_w, list(self._ancestors), poses)
-        out = [(self._first + k, m) for k, m in enumerate(means)]
+        idx = trace_indices(poses[-1].shape[0], list(self._ancestors))
+        out = [(self._first + k, _traced_mean(p, i, self._last_w)) for k, (p, i) in enumerate(zip(poses, idx, strict=True))]
         if self.keep_pairs and len(poses) > 1:
-            idx = trace_indices(poses[-1].shape[0], list(self._ancestors))
             for k in range(len(poses) - 1):
                 pair = _pair(self._first + k, self._last_w, idx[k:k + 2], poses[k:k + 2])
                 if pair is not None:
