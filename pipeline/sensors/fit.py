@@ -135,8 +135,13 @@ def fit_likelihood_field(distances: ArrayLike, *, max_dist: float = 2.0, min_sig
         zh = 1.0 / (1.0 + math.exp(-x[1]))
         return FieldParams(z_hit=zh, z_rand=1.0 - zh, sigma_hit=min_sigma + math.exp(x[0]), max_dist=max_dist)
 
+    # The distances come from a distance transform (whole-cell offsets, then capped): a few
+    # hundred values repeat over thousands of endpoints, so the likelihood is summed over the
+    # distinct ones, each times its count (the same sum, an order of magnitude fewer logs).
+    values, counts = np.unique(d, return_counts=True)
+
     def nll(x: F64) -> float:
-        return -float(np.sum(params(x).log_density(d)))
+        return -float(np.dot(counts, params(x).log_density(values)))
 
     s0 = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))) - min_sigma, 1e-3)
     res = optimize.minimize(
