@@ -139,30 +139,19 @@ def test_tracks_the_mit_csail_log_on_a_map_built_from_its_corrected_poses(csail:
     corrected = dataset("mit-csail/csail.log")
     ref = read_log(corrected, options=ReadOptions(reference_from_laser=True)).data.reference
     assert ref is not None
-    common = [
-        "--sigma-hit",
-        "0.05",
-        "--max-beams",
-        "120",
-        "--update-min-d",
-        "0.1",
-        "--update-min-a",
-        "0.1",
-        "--max-particles",
-        "2000",
-    ]
     for init in (
         ["--init", "pose", "--x", "-0.204", "--y", "0.073", "--theta", "-0.768"],
         ["--init", "reference", "--reference", str(corrected)],
     ):
-        r = runner.invoke(app, ["filter", str(csail / "b"), *init, *common])
+        r = runner.invoke(app, ["filter", str(csail / "b"), *init])  # the defaults a user gets
         assert r.exit_code == 0, r.output
+        assert "DIVERGED" not in r.output
         t = pq.read_table(csail / "b" / "filter" / "trajectory.parquet")
         tt, x, y = (t.column(c).to_numpy() for c in ("t", "x", "y"))
         idx = np.searchsorted(tt, ref.t)
         assert np.array_equal(tt[idx], ref.t)  # the 686 corrected poses share the raw scans' stamps
         rmse = float(np.sqrt(np.mean((x[idx] - ref.x) ** 2 + (y[idx] - ref.y) ** 2)))
-        assert rmse <= 0.08, (init[1], rmse)  # measured 0.043 and 0.044
+        assert rmse <= 0.06, (init[1], rmse)  # issue 11's target is 0.05 (the bench's median over 10 seeds: 0.045)
 
 
 def test_histogram_agrees_with_mcl_within_its_resolution(run: Path) -> None:
