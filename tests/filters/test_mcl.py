@@ -198,7 +198,7 @@ def test_divergence_is_reported_and_can_fail_the_run(tmp_path: Path) -> None:
     # The wrong map: the scans never fit it.
     write_run_map(
         tmp_path / "run",
-        random_building(300, 0.05, np.random.default_rng(0), rooms=0),
+        random_building(150, 0.1, np.random.default_rng(0), rooms=0),
         {"how": "wrong on purpose"},
     )
     args = [
