@@ -155,6 +155,10 @@ def filter_run(
     if conf["filter"]["method"] == "histogram":
         typer.echo(f"histogram filter: {c['updates']} updates -> {run / 'filter'}", err=True)
         return
+    robot = meta.get("robot_model") or {}
+    if robot.get("chosen") and robot.get("robot_model_type") == "omni":
+        typer.echo(f"bayeslog: the odometry drives sideways for {100 * robot['lateral_share']:.0f} % of its travel: "
+                   "nav2's omni motion model (motion.robot_model_type = auto)", err=True)
     typer.echo(
         f"filtered {c['scans']} scans ({c['updates']} updates, {c['resamples']} resamples, "
         f"{meta['timings']['per_update_ms']:.1f} ms an update){'; DIVERGED' if meta['diverged'] else ''} -> {run / 'filter'}",

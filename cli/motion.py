@@ -79,6 +79,8 @@ def sample(
         seed=mo["seed"],
         velocity_source=velocity_source,
         backwards=backwards,
+        robot_model=mo["robot_model_type"],
+        alpha5=mo["alpha5"],
     )
     if json_out:
         emit_json({"config": meta["config"], "spread": meta["spread"]})
@@ -129,13 +131,21 @@ def fit(
         typer.Option("--backwards/--book", help="nav2's differential model, reverse driving folded (the "
                      "filter's default, motion.backwards), or the book's table 5.5."),
     ] = True,
+    robot_model_type: Annotated[
+        str,
+        typer.Option("--robot-model-type", help="differential (alpha1..4), omni (nav2's omni model: alpha1..5) "
+                     "or auto: omni when the odometry drives sideways (30 degrees or more off its heading) for over 20 % of its travel."),
+    ] = "auto",
 ) -> None:
-    """Fit alpha1..alpha4 of the odometry model by maximum likelihood of the reference motions.
+    """Fit alpha1..alpha4 of the odometry model (alpha1..alpha5 of the omni model) by maximum
+    likelihood of the reference motions.
 
     The fit assumes odometry = true motion + noise whose variance is scaled by the true
     motion (the density's direction, table 5.5), not by the reading (the sampler's).
     """
     from pipeline.motion.fit import motions_to_controls
+    from pipeline.motion.omni import LATERAL_SHARE_OMNI, choose_robot_model, lateral_share
+    from pipeline.motion.omni import robot_model_type as robot_model_type_name
     from pipeline.stages.motion import (
         fit_motion,
         fit_result,
@@ -144,6 +154,7 @@ def fit(
         read_motions,
         write_fit,
     )
+    from pipeline.store import load_scan_poses
 
     if reference is None:
         raise fail(
@@ -164,7 +175,14 @@ def fit(
         assert run is not None
         u, truth = motion_pairs_from_run(run, reference)
         source = {"run": str(run), "reference": reference}
-    result = fit_result(fit_motion(u, truth, noise=noise, backwards=backwards), source, backwards=backwards)
+    if run is not None:
+        robot = choose_robot_model(robot_model_type, load_scan_poses(run)[1])[0]
+    elif robot_model_type == "auto":
+        robot = "omni" if lateral_share(u) > LATERAL_SHARE_OMNI else "differential"
+    else:
+        robot = robot_model_type_name(robot_model_type)
+    result = fit_result(fit_motion(u, truth, noise=noise, backwards=backwards, robot_model=robot), source,
+                        backwards=backwards)
     if run is not None:
         write_fit(run, result)
     if out is not None:
@@ -174,9 +192,11 @@ def fit(
     if json_out:
         emit_json(result)
         return
-    typer.echo(f"noise law: {result['noise']}   motions: {result['n_motions']}")
-    for i in range(1, 5):
-        typer.echo(f"alpha{i} = {result[f'alpha{i}']:.6g}")
+    typer.echo(f"noise law: {result['noise']}   motions: {result['n_motions']}   "
+               f"robot_model_type: {result['robot_model_type']}")
+    for i in range(1, 6):
+        if f"alpha{i}" in result:
+            typer.echo(f"alpha{i} = {result[f'alpha{i}']:.6g}")
     for law, ll in result["log_likelihood"].items():
         extra = (
             f"  ({result['unexplained_pairs'][law]} motions outside the law's support)"

@@ -98,9 +98,15 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "alpha3": _k(0.05, "translation from translation (nav2 alpha3; nav2's 0.2 lets a set drift along "
                      "a corridor)", 0.0),
         "alpha4": _k(0.05, "translation from rotation (nav2 alpha4; 0.2 in nav2)", 0.0),
+        "alpha5": _k(0.2, "omni model: strafe from translation (nav2 alpha5)", 0.0),
+        "robot_model_type": _k("auto", "odometry model, nav2's robot_model_type: differential, omni (a holonomic "
+                               "base: noise along, across and in turn) or auto (omni when the odometry moves "
+                               "sideways, 30 degrees or more off its heading, for over 20 % of its travel); nav2's plugin names are taken too",
+                               choices=("auto", "differential", "omni", "nav2_amcl::DifferentialMotionModel",
+                                        "nav2_amcl::OmniMotionModel")),
         "backwards": _k(True, "the filter's odometry noise scales with a rotation's distance from 0 or pi, as nav2's "
                         "differential model (reverse driving and turns in place are not huge rotations); false: the book's"),
-        "fit": _k(False, "fit alpha1..alpha4 to the reference poses (when the log has them) for the filter"),
+        "fit": _k(False, "fit alpha1..alpha4 (and alpha5 with the omni model) to the reference poses (when the log has them) for the filter"),
         "sample_particles": _k(1000, "particles of motion sample", 1, 10_000_000),
         "sample_every": _k(1, "keep the samples of every K-th step", 1),
         "seed": _k(0, "seed of motion sample", 0),

@@ -16,11 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.filters.mcl import MclConfig
+from pipeline.motion.omni import NAV2_ROBOT_MODEL_TYPE
 from pipeline.sensors.params import BeamParams
-
-#: nav2's robot_model_type for the odometry model bayeslog's filter samples (Humble and later
-#: name the motion model plugins; "differential" was Foxy's).
-DIFFERENTIAL = "nav2_amcl::DifferentialMotionModel"
 
 #: nav2's laser_model_type for each of bayeslog's ``sensor.model`` values; with ``do_beamskip``
 #: the field is nav2's ``likelihood_field_prob`` (the only nav2 model that skips beams).
@@ -36,12 +33,13 @@ def amcl_parameters(cfg: MclConfig, *, laser_max_range: float = -1.0, laser_min_
     model = "likelihood_field_prob" if field and cfg.do_beamskip else LASER_MODEL[cfg.measurement]
     a1, a2, a3, a4 = (float(a) for a in cfg.alpha)
     return {
-        "robot_model_type": DIFFERENTIAL,
+        # Humble and later name the motion model plugins ("differential" was Foxy's)
+        "robot_model_type": NAV2_ROBOT_MODEL_TYPE["omni" if cfg.robot_model == "omni" else "differential"],
         "alpha1": a1,
         "alpha2": a2,
         "alpha3": a3,
         "alpha4": a4,
-        "alpha5": 0.2,  # the omnidirectional model's; nav2's default, unused by the differential one
+        "alpha5": float(cfg.alpha5),  # the omni model's; unused by the differential one
         "laser_model_type": model,
         # the likelihood field uses z_hit, z_rand and sigma_hit; the beam model all six
         "z_hit": float(cfg.z_hit if field else beam.z_hit),

@@ -34,6 +34,7 @@ from pipeline.maps.raycast import RayCaster
 from pipeline.motion.deadreckoning import integrate_odometry, integrate_velocity
 from pipeline.motion.noise import sample_normal
 from pipeline.motion.odometry import check_alpha, odometry_controls
+from pipeline.motion.omni import sample_motion_model_omni
 from pipeline.sensors.params import BeamParams
 from pipeline.types import GridMap, LogData, Poses, Scans, Twists
 
@@ -71,6 +72,8 @@ def sample_beam_readings(
 WAYPOINT_RADIUS = 0.15
 #: Reverse driving runs at this fraction of the forward speed (backing out is slow).
 REVERSE_SPEED = 0.5
+#: A simulated holonomic base swings its heading +-90 degrees off its way over this period (s).
+OMNI_PERIOD = 20.0
 
 
 def _largest_component(clear: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -333,6 +336,8 @@ def simulate_scenario(
     kidnap_at: int | None = None,
     kidnap_distance: float = 10.0,
     reverse: Sequence[tuple[int, int]] = (),
+    robot: str = "differential",
+    alpha5: float = 0.02,
 ) -> Simulation:
     """A simulated log on ``grid``: odometry, a scan at every step, the truth as reference.
 
@@ -342,8 +347,10 @@ def simulate_scenario(
     step (0 <= k < steps) the true pose jumps ``kidnap_distance`` m to a free pose on the
     robot's route (heading along it) while the odometry integrates the step's ordinary motion.
     ``reverse``: step ranges [start, stop) in which the robot backs along the way it came at
-    :data:`REVERSE_SPEED` times ``speed`` (v < 0), facing the way it drove. The same ``rng``
-    state gives the same log.
+    :data:`REVERSE_SPEED` times ``speed`` (v < 0), facing the way it drove. ``robot="omni"``:
+    a holonomic base on the same route, its heading swinging up to 90 degrees off the way it
+    drives (a period of :data:`OMNI_PERIOD` s), its odometry noisy by nav2's omni model
+    (alpha1..alpha4 and ``alpha5``). The same ``rng`` state gives the same log.
     """
     beam = beam or BeamParams()
     a = check_alpha(alpha, 4)
@@ -383,19 +390,33 @@ def simulate_scenario(
         kidnap_distance=kidnap_distance,
     )
     truth, v, w = run.truth, run.v, run.w
+    moved = run.moved
     t = np.asarray(t0 + dt * np.arange(steps + 1), dtype=np.float64)
+    if robot == "omni":
+        swing = 0.5 * np.pi * np.sin(2 * np.pi * dt * np.arange(steps + 1) / OMNI_PERIOD)
+        truth = truth + np.column_stack([np.zeros((steps + 1, 2)), swing])
+        truth[:, 2] = wrap_angle(truth[:, 2])
+        moved = moved + np.column_stack([np.zeros((steps + 1, 2)), swing])
+        moved[:, 2] = wrap_angle(moved[:, 2])
+        w = np.diff(np.unwrap(truth[:, 2])) / dt
+    elif robot != "differential":
+        raise BadConfigError(f"robot {robot!r}: expected differential or omni")
     # Odometry: the true controls (the motion each step drove, not a kidnapper's jump) plus
     # noise scaled by the true motion; in reverse a rotation near pi is noise-wise one near 0.
-    true_u = odometry_controls(truth[:-1], run.moved[1:])
-    r1, tr, r2 = true_u[:, 0], true_u[:, 1], true_u[:, 2]
-    n1, n2 = (np.minimum(np.abs(r), np.pi - np.abs(r)) for r in (r1, r2))
-    noisy = true_u + np.column_stack(
-        [
-            sample_normal(a[0] * n1**2 + a[1] * tr**2, rng),
-            sample_normal(a[2] * tr**2 + a[3] * (n1**2 + n2**2), rng),
-            sample_normal(a[0] * n2**2 + a[1] * tr**2, rng),
-        ]
-    )
+    true_u = odometry_controls(truth[:-1], moved[1:])
+    if robot == "omni":
+        noisy_motion = sample_motion_model_omni(np.zeros_like(true_u), true_u, [*a, alpha5], rng)
+        noisy = odometry_controls(np.zeros_like(true_u), noisy_motion)
+    else:
+        r1, tr, r2 = true_u[:, 0], true_u[:, 1], true_u[:, 2]
+        n1, n2 = (np.minimum(np.abs(r), np.pi - np.abs(r)) for r in (r1, r2))
+        noisy = true_u + np.column_stack(
+            [
+                sample_normal(a[0] * n1**2 + a[1] * tr**2, rng),
+                sample_normal(a[2] * tr**2 + a[3] * (n1**2 + n2**2), rng),
+                sample_normal(a[0] * n2**2 + a[1] * tr**2, rng),
+            ]
+        )
     odom = integrate_odometry(np.zeros(3), noisy)
     angles = np.linspace(-fov / 2, fov / 2, n_beams)  # default: a 360-degree scanner, 1 degree apart
     caster = RayCaster.build(grid)
@@ -419,6 +440,8 @@ def simulate_scenario(
         facts["waypoint_steps"] = [0, *run.waypoint_steps]
     if run.kidnap is not None:
         facts["kidnap"] = run.kidnap
+    if robot == "omni":
+        facts["robot"] = "omni"
     if backwards.any():
         facts["reverse_segments"] = [[int(lo), int(hi)] for lo, hi in reverse]
     return Simulation(log, facts)

@@ -126,3 +126,40 @@ def test_the_sensor_fit_file_holds_the_fitted_models_and_alphas(simulated: Path)
     params = check_against_nav2((simulated / "sensor" / "nav2_amcl.yaml").read_text())
     assert params["laser_model_type"] == "beam"
     assert params["sigma_hit"] == pytest.approx(fit["sensor"]["sigma_hit"])
+
+
+def test_a_holonomic_base_gets_the_omni_model_end_to_end(tmp_path: Path) -> None:
+    # A base that drives its route facing up to 90 degrees off it (bayeslog simulate with
+    # robot_model_type omni): the defaults (auto) take the omni model, track it, and the nav2
+    # file says so; motion fit recovers alpha1..alpha5 from the reference.
+    truth = ["motion.alpha1=0.05", "motion.alpha2=0.01", "motion.alpha3=0.02", "motion.alpha4=0.01",
+             "motion.alpha5=0.02"]
+    args = ["simulate", str(OFFICE_MAP), "-o", str(tmp_path / "omni.mcap"), "--seed", "3", "--steps", "400",
+            "--set", "motion.robot_model_type=omni"]
+    r = runner.invoke(app, [*args, *(x for kv in truth for x in ("--set", kv))])
+    assert r.exit_code == 0, r.output
+    ingest(tmp_path / "omni.mcap", tmp_path / "run")
+    assert runner.invoke(app, ["map", "load", str(OFFICE_MAP), str(tmp_path / "run")]).exit_code == 0
+    r = runner.invoke(app, ["filter", str(tmp_path / "run"), "--init", "reference", "--json"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((tmp_path / "run" / "filter" / "meta.json").read_text())
+    assert meta["robot_model"]["robot_model_type"] == "omni" and meta["robot_model"]["chosen"]
+    assert meta["robot_model"]["lateral_share"] > 0.5  # measured 0.75
+    params = check_against_nav2((tmp_path / "run" / "filter" / "nav2_amcl.yaml").read_text())
+    assert params["robot_model_type"] == "nav2_amcl::OmniMotionModel" and params["alpha5"] == 0.2
+    r = runner.invoke(app, ["evaluate", str(tmp_path / "run"), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["ate"]["rmse"] < 0.1  # measured 0.050
+    r = runner.invoke(app, ["motion", "fit", str(tmp_path / "run"), "--reference", "reference", "--json"])
+    assert r.exit_code == 0, r.output
+    fit = json.loads(r.stdout)
+    assert fit["robot_model_type"] == "omni"
+    # measured 0.0487, 0.00975, 0.0223, 0.00936, 0.0186 (400 motions)
+    assert [fit[f"alpha{i}"] for i in range(1, 6)] == pytest.approx([0.05, 0.01, 0.02, 0.01, 0.02], rel=0.25)
+    # the differential model forced on the same log: a sideways step reads as a quarter turn
+    r = runner.invoke(app, ["motion", "fit", str(tmp_path / "run"), "--reference", "reference",
+                            "--robot-model-type", "differential", "--json"])
+    assert r.exit_code == 0, r.output
+    diff = json.loads(r.stdout)
+    assert diff["robot_model_type"] == "differential"
+    assert diff["log_likelihood"]["normal"] < fit["log_likelihood"]["normal"] - 100

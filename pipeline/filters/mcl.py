@@ -26,7 +26,7 @@ from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.resampling import resampler
 from pipeline.geometry import beam_endpoints, relative, wrap_angle
 from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
-from pipeline.motion.fast import sample_odometry
+from pipeline.motion.fast import sample_odometry, sample_omni
 from pipeline.motion.odometry import check_alpha, odometry_controls
 from pipeline.motion.walls import path_blocked, wall_cells
 from pipeline.sensors.beam import select_beams
@@ -86,6 +86,10 @@ class MclConfig:
     max_particles: int = 5000
     global_particles: int = 50_000  # the first set of a global localization, then KLD down
     alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.05, 0.05)  # motion.alpha1..4's defaults
+    # nav2's robot_model_type: "differential" or "omni" (alpha1..4 and alpha5, noise along,
+    # across and in turn); the stage resolves "auto" from the log's odometry before the filter runs.
+    robot_model: str = "differential"
+    alpha5: float = 0.2
     noise: str = "normal"
     # The odometry noise of a rotation near pi is that of one near 0 (nav2's differential model):
     # with the book's, a turn in place whose odometry drifts 5 cm backwards (rot1 = pi) spreads
@@ -152,7 +156,9 @@ class MclConfig:
                 f"filter.min_particles = {self.min_particles}, max_particles = {self.max_particles}: "
                 "need 1 <= min_particles <= max_particles"
             )
-        check_alpha(self.alpha, 4)
+        check_alpha((*self.alpha, self.alpha5), 5)
+        if self.robot_model not in ("differential", "omni", "auto"):
+            raise BadConfigError(f"motion.robot_model_type = {self.robot_model!r}: expected differential or omni")
         for k in ("sigma_hit", "max_dist", "pf_err", "kld_bin_xy", "kld_bin_theta"):
             if not getattr(self, k) > 0:
                 raise BadConfigError(f"filter.{k} = {getattr(self, k)}: must be > 0")
@@ -419,9 +425,14 @@ class Mcl:
         self.last_odom = odom
         t0 = time.perf_counter()
         before = self.particles
-        self.particles = sample_odometry(
-            self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise, backwards=self.cfg.backwards
-        )
+        if self.cfg.robot_model == "omni":
+            self.particles = sample_omni(self.particles, u, (*self.cfg.alpha, self.cfg.alpha5), self.rng, noise=self.cfg.noise)
+        elif self.cfg.robot_model == "differential":
+            self.particles = sample_odometry(
+                self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise, backwards=self.cfg.backwards
+            )
+        else:
+            raise BadConfigError("motion.robot_model_type = auto: resolve it from the log (choose_robot_model) first")
         if self.cfg.walls:
             if self._walls is None:
                 self._walls = wall_cells(self.grid)

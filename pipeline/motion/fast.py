@@ -52,6 +52,22 @@ def sample_odometry(
     return out
 
 
+def sample_omni(
+    x: ArrayLike, u: ArrayLike, alpha: ArrayLike, rng: np.random.Generator, *, noise: str | NoiseLaw = "normal"
+) -> F64:
+    """nav2's omni model (:func:`pipeline.motion.omni.sample_motion_model_omni`) for every
+    particle in x (N, 3); u is one control (3,) or one per particle; alpha1..alpha5."""
+    from pipeline.motion.kernels import omni_sample
+
+    law = noise_law(noise)
+    a = check_alpha(alpha, 5)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    uu = np.ascontiguousarray(np.asarray(u, dtype=np.float64).reshape(-1, 3))
+    out = np.empty_like(x)
+    omni_sample(x, uu, a, draw_key(rng), _law_code(law), out)
+    return out
+
+
 def sample_velocity(
     x: ArrayLike,
     u: ArrayLike,

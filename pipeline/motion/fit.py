@@ -16,8 +16,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import optimize
 
 from pipeline.errors import BadInputError
+from pipeline.geometry import wrap_angle
 from pipeline.motion.noise import NOISE_LAWS, noise_law
 from pipeline.motion.odometry import folded_controls, log_motion_model_odometry, odometry_controls
+from pipeline.motion.omni import log_motion_model_omni
 
 F64 = NDArray[np.float64]
 ALPHA_FLOOR = 1e-9  # alphas are bounded below by this
@@ -32,13 +34,15 @@ class OdometryFit:
     """The maximum-likelihood alphas of one noise law."""
 
     noise: str
-    alpha: tuple[float, float, float, float]
+    alpha: tuple[float, ...]  # alpha1..4 (differential) or alpha1..5 (omni)
     log_likelihood: float
     n_motions: int
     converged: bool
     #: Pairs the law gives density 0 at these alphas (a bounded law's support is exceeded):
     #: then the log-likelihood is -inf, and says that this law cannot explain the data.
     unexplained: int = 0
+    #: The motion model: ``differential`` or ``omni`` (nav2's ``robot_model_type``).
+    model: str = "differential"
 
 
 def motions_to_controls(relative: ArrayLike) -> F64:
@@ -56,8 +60,10 @@ def fit_odometry_alphas(
     min_variance: float = MIN_VARIANCE,
     weights: ArrayLike | None = None,
     reading_scaled: bool = False,
+    model: str = "differential",
 ) -> OdometryFit:
-    """alpha1..4 maximising sum log p(true motion | u) under the odometry model (each pair's
+    """alpha1..4 (``model`` ``differential``) or alpha1..5 (``omni``, nav2's omni model, where
+    ``backwards`` does not apply) maximising sum log p(true motion | u) under the odometry model (each pair's
     term times its ``weights`` entry, when given: samples of a posterior over the true motion,
     the M-step of an EM). ``reading_scaled``: the sampler's direction (see
     ``log_motion_model_odometry``), for motions the filter's own motion update drew.
@@ -79,25 +85,34 @@ def fit_odometry_alphas(
         raise BadInputError(None, None, f"{w.shape[0]} weights for {u.shape[0]} motions, or weights < 0")
     keep = np.isfinite(u).all(axis=1) & np.isfinite(truth).all(axis=1) & (w > 0)
     u, truth, w = u[keep], truth[keep], w[keep]
-    if u.shape[0] < 8:
+    n_alpha = 5 if model == "omni" else 4
+    if u.shape[0] < 2 * n_alpha:
         raise BadInputError(
-            None, None, f"only {u.shape[0]} usable motion pairs; at least 8 are needed to fit 4 alphas"
+            None, None,
+            f"only {u.shape[0]} usable motion pairs; at least {2 * n_alpha} are needed to fit {n_alpha} alphas",
         )
     origin = np.zeros_like(truth)
 
-    def nll(log_alpha: F64) -> float:
-        ll = log_motion_model_odometry(
-            truth, u, origin, np.exp(log_alpha), noise=law, backwards=backwards, min_variance=min_variance,
+    def log_density(alpha: F64) -> F64:
+        if model == "omni":
+            return log_motion_model_omni(
+                truth, u, origin, alpha, noise=law, min_variance=min_variance, reading_scaled=reading_scaled
+            )
+        return log_motion_model_odometry(
+            truth, u, origin, alpha, noise=law, backwards=backwards, min_variance=min_variance,
             reading_scaled=reading_scaled,
         )
+
+    def nll(log_alpha: F64) -> float:
+        ll = log_density(np.exp(log_alpha))
         with np.errstate(invalid="ignore"):
             total = float(ll @ w)
         return 1e300 if not np.isfinite(total) else -total
 
-    start = _start(u, truth, law.name, backwards, w, reading_scaled)
+    start = (_start_omni if model == "omni" else _start)(u, truth, law.name, backwards, w, reading_scaled)
     if law.name == "normal":
         res = optimize.minimize(
-            nll, np.log(start), method="L-BFGS-B", bounds=[(np.log(ALPHA_FLOOR), 5.0)] * 4
+            nll, np.log(start), method="L-BFGS-B", bounds=[(np.log(ALPHA_FLOOR), 5.0)] * n_alpha
         )
         if not res.success:
             res = optimize.minimize(
@@ -113,13 +128,10 @@ def fit_odometry_alphas(
             nll, x0, method="Nelder-Mead", options={"maxiter": 8000, "xatol": 1e-6, "fatol": 1e-6}
         )
     alpha = tuple(float(a) for a in np.exp(res.x))
-    per_pair = log_motion_model_odometry(
-        truth, u, origin, np.asarray(alpha), noise=law, backwards=backwards, min_variance=min_variance,
-        reading_scaled=reading_scaled,
-    )
+    per_pair = log_density(np.asarray(alpha))
     unexplained = int(np.isneginf(per_pair).sum())
     ll = -np.inf if unexplained else float(per_pair @ w)
-    return OdometryFit(law.name, alpha, ll, int(u.shape[0]), bool(res.success), unexplained)  # type: ignore[arg-type]
+    return OdometryFit(law.name, alpha, ll, int(u.shape[0]), bool(res.success), unexplained, model)
 
 
 def _start(u: F64, truth: F64, noise: str, backwards: bool, w: F64, reading_scaled: bool = False) -> F64:
@@ -151,7 +163,29 @@ def _start(u: F64, truth: F64, noise: str, backwards: bool, w: F64, reading_scal
     return np.maximum(sol * scale, 1e-6)
 
 
-def fit_all_noise_laws(u: ArrayLike, true_motion: ArrayLike, *, backwards: bool = True) -> list[OdometryFit]:
+def _start_omni(u: F64, truth: F64, noise: str, backwards: bool, w: F64, reading_scaled: bool = False) -> F64:
+    """Method-of-moments alpha1..5 of the omni model: least squares of the squared residuals
+    along, across and in turn on their variance terms (``backwards`` does not apply)."""
+    b = u[:, 0]
+    c, s = np.cos(b), np.sin(b)
+    along, across = truth[:, 0] * c + truth[:, 1] * s, truth[:, 0] * s - truth[:, 1] * c
+    turn = wrap_angle(truth[:, 2])
+    res_t, res_r = along - u[:, 1], wrap_angle(turn - u[:, 0] - u[:, 2])
+    t = (u[:, 1] if reading_scaled else np.hypot(truth[:, 0], truth[:, 1])) ** 2
+    r = (wrap_angle(u[:, 0] + u[:, 2]) if reading_scaled else turn) ** 2
+    z = 0 * t
+    rows = np.vstack(
+        [np.column_stack([z, z, t, r, z]), np.column_stack([z, z, z, r, t]), np.column_stack([r, t, z, z, z])]
+    )
+    target = np.concatenate([res_t**2, across**2, res_r**2])
+    sw = np.sqrt(np.concatenate([w, w, w]))
+    sol = optimize.nnls(rows * sw[:, None], target * sw)[0]
+    return np.maximum(sol * (3.0 if noise == "triangular" else 1.0), 1e-6)
+
+
+def fit_all_noise_laws(
+    u: ArrayLike, true_motion: ArrayLike, *, backwards: bool = True, model: str = "differential"
+) -> list[OdometryFit]:
     """The fit for every noise law, best log-likelihood first."""
-    fits = [fit_odometry_alphas(u, true_motion, noise=n, backwards=backwards) for n in NOISE_LAWS]
+    fits = [fit_odometry_alphas(u, true_motion, noise=n, backwards=backwards, model=model) for n in NOISE_LAWS]
     return sorted(fits, key=lambda f: -f.log_likelihood)

@@ -161,6 +161,28 @@ def odometry_sample(
         out[i, 2] = wrap_scalar(h + r2)
 
 
+@njit(parallel=True, cache=True)
+def omni_sample(x: np.ndarray, u: np.ndarray, alpha: np.ndarray, key: np.uint64, law: int, out: np.ndarray) -> None:
+    """nav2's omni model for every particle (u[0] for all if u has one row): noise along and
+    across the reading's bearing rot1 and on the turn rot1 + rot2."""
+    n = x.shape[0]
+    stride = 0 if u.shape[0] == 1 else 1
+    a1, a2, a3, a4, a5 = alpha[0], alpha[1], alpha[2], alpha[3], alpha[4]
+    for i in prange(n):
+        k = i * stride
+        bearing, trans = u[k, 0], u[k, 1]
+        rot = wrap_scalar(u[k, 0] + u[k, 2])
+        t2, r2 = trans * trans, rot * rot
+        z0, z1, z2 = _draws(key, i, law)
+        tr = trans + math.sqrt(a3 * t2 + a4 * r2) * z0
+        st = math.sqrt(a4 * r2 + a5 * t2) * z1
+        b = x[i, 2] + bearing
+        c, s = math.cos(b), math.sin(b)
+        out[i, 0] = x[i, 0] + tr * c + st * s
+        out[i, 1] = x[i, 1] + tr * s - st * c
+        out[i, 2] = wrap_scalar(x[i, 2] + rot + math.sqrt(a1 * r2 + a2 * t2) * z2)
+
+
 @njit(inline="always")
 def _sinc(x: float) -> float:
     if abs(x) < 1e-8:

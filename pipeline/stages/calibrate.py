@@ -23,13 +23,13 @@ from pipeline import __version__
 from pipeline.config import Config, section_toml
 from pipeline.errors import BadInputError
 from pipeline.filters.calibration import motion_samples, smoothed_pass
-from pipeline.filters.mcl import Mcl
+from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.motion.fit import fit_odometry_alphas
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
 from pipeline.sensors.beam import beam_density
 from pipeline.sensors.correlation import effective_beams
 from pipeline.sensors.params import BeamParams
-from pipeline.stages.filter import mcl_config, start_belief
+from pipeline.stages.filter import mcl_config, start_belief, with_robot_model
 from pipeline.stages.map import run_map
 from pipeline.stages.sensor import fit_sensor_models
 from pipeline.store import load_ingest, stage_dir, write_json
@@ -66,10 +66,11 @@ def calibrate(
     if ok.sum() < MIN_CONFIDENT:
         raise BadInputError(run / "ingest", None, f"{int(ok.sum())} scans have odometry; calibrate needs {MIN_CONFIDENT}")
     grid = run_map(run)
-    base = dataclasses.replace(mcl_config(conf), update_min_d=0.0, update_min_a=0.0)
+    base, robot = with_robot_model(dataclasses.replace(mcl_config(conf), update_min_d=0.0, update_min_a=0.0), s.odom[ok])
+    omni = base.robot_model == "omni"
     fi = conf["filter"]
     pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
-    alpha: tuple[float, float, float, float] = base.alpha
+    alpha: tuple[float, ...] = (*base.alpha, base.alpha5) if omni else base.alpha  # alpha1..4 (and alpha5)
     history: list[dict[str, Any]] = []
     converged = False
     beam_fit = field_fit = None
@@ -77,7 +78,7 @@ def calibrate(
     start: tuple[int, np.ndarray] | None = None  # (row, smoothed pose) where round 1 was first confident
     for r in range(rounds):
         t0 = time.perf_counter()
-        cfg = dataclasses.replace(base, alpha=alpha)
+        cfg = with_alphas(base, alpha)
         rows = np.flatnonzero(ok)
         if start is not None and beam_fit is not None and n_eff is not None:
             # Later rounds track from where the first was sure, weighing by the fitted beam model
@@ -107,7 +108,8 @@ def calibrate(
                 f"the filter was confident at {int(sure.sum())} of {sp.rows.shape[0]} scans; calibrate needs "
                 f"{MIN_CONFIDENT} (does it localize on this map? try bayeslog filter first)",
             )
-        fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w, reading_scaled=True)
+        fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w, reading_scaled=True,
+                                  model=cfg.robot_model)
         if start is None:
             first = int(np.argmax(sure))
             start = (int(sp.rows[first]), sp.smoothed[first])
@@ -148,8 +150,8 @@ def calibrate(
     assert beam_fit is not None and field_fit is not None
     final = history[-1]
     result = {
-        "motion": {"alpha1": alpha[0], "alpha2": alpha[1], "alpha3": alpha[2], "alpha4": alpha[3],
-                   "noise": base.noise, "backwards": base.backwards},
+        "motion": {**{f"alpha{i + 1}": a for i, a in enumerate(alpha)}, "noise": base.noise,
+                   "backwards": base.backwards, **({"robot_model_type": "omni"} if omni else {})},
         "sensor": {**final["beam"], **{f"field_{k}": v for k, v in final["field"].items()}},
     }
     meta = {
@@ -161,10 +163,11 @@ def calibrate(
         "seed": fi["seed"],
         "init": fi["init"],
         "lag": lag,
+        "robot_model": robot,
         "timings": {"total_s": time.perf_counter() - t_start},
     }
     cfg = dataclasses.replace(
-        base, alpha=alpha, update_min_d=conf["filter"]["update_min_d"], update_min_a=conf["filter"]["update_min_a"],
+        with_alphas(base, alpha), update_min_d=conf["filter"]["update_min_d"], update_min_a=conf["filter"]["update_min_a"],
         sigma_hit=field_fit.params.sigma_hit, z_hit=field_fit.params.z_hit, z_rand=field_fit.params.z_rand,
         beam=BeamParams(**final["beam"]),
     )
@@ -172,11 +175,17 @@ def calibrate(
         (folder / "params.toml").write_text(params_toml(result, meta))
         write_json(folder / "meta.json", meta)
         write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=[
-            "nav2_amcl parameters calibrated by bayeslog calibrate (no reference poses): alpha1..alpha4",
+            f"nav2_amcl parameters calibrated by bayeslog calibrate (no reference poses): alpha1..alpha{len(alpha)}",
             "from the filter's smoothed particle pairs, the sensor models at its confident poses",
             f"({len(history)} rounds, {'converged' if converged else 'NOT converged'}; RUN/calibrate/meta.json).",
         ])
     return meta
+
+
+def with_alphas(cfg: MclConfig, alpha: tuple[float, ...]) -> MclConfig:
+    """``cfg`` with alpha1..alpha4 (and alpha5, for the omni model) from ``alpha``."""
+    a1, a2, a3, a4 = alpha[:4]
+    return dataclasses.replace(cfg, alpha=(a1, a2, a3, a4), alpha5=alpha[4] if len(alpha) > 4 else cfg.alpha5)
 
 
 def _sigma_change(history: list[dict[str, Any]]) -> float:
@@ -192,7 +201,7 @@ def params_toml(result: dict[str, Any], meta: dict[str, Any]) -> str:
     """RUN/calibrate/params.toml: a config file of the usual form (``--config`` takes it)."""
     last = meta["rounds"][-1]
     head = [
-        "# Calibrated by bayeslog calibrate without reference poses: alpha1..alpha4 (nav2's names) by EM over",
+        "# Calibrated by bayeslog calibrate without reference poses: alpha1..alpha4 (alpha5: omni; nav2's names) by EM over",
         "# the filter's fixed-lag smoothed particle pairs, per scan; the beam model (EM, table 6.2) and the",
         "# likelihood field (field_*, maximum likelihood) at its poses where it was confident.",
         f"# {len(meta['rounds'])} rounds, {'converged' if meta['converged'] else 'NOT converged'}; last round: "

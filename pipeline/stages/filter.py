@@ -15,6 +15,7 @@ from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.filters.smoothing import FixedLagSmoother
 from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.maps.grid import free_mask, world_to_cell
+from pipeline.motion.omni import ROBOT_MODEL_TYPES, choose_robot_model
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
 from pipeline.stages.map import run_map
 from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table, write_tum
@@ -59,6 +60,16 @@ def _pose_columns(a: np.ndarray) -> dict[str, Any]:
     for j, name in enumerate(f"cov_{p}{q}" for p in "xyt" for q in "xyt"):
         cols[name] = a[:, 4 + j]
     return cols
+
+
+def with_robot_model(cfg: MclConfig, odom: Any) -> tuple[MclConfig, dict[str, Any]]:
+    """``cfg`` with ``auto`` resolved from the log's odometry poses (N, 3), and what was
+    found (for meta.json): the model and the odometry's sideways share of its translation."""
+    import dataclasses
+
+    model, share = choose_robot_model(cfg.robot_model, odom)
+    info = {"robot_model_type": model, "chosen": cfg.robot_model == "auto", "lateral_share": round(share, 4)}
+    return dataclasses.replace(cfg, robot_model=model), info
 
 
 def start_belief(
@@ -118,6 +129,7 @@ def run_filter(
     ok = np.isfinite(s.odom).all(axis=1)
     if ok.sum() < 1:
         raise BadInputError(run / "ingest", None, "no scan has an odometry pose; the filter needs odometry")
+    cfg, robot = with_robot_model(cfg, s.odom[ok])
     rng = np.random.default_rng(seed)
     mcl = Mcl.build(
         grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
@@ -187,6 +199,8 @@ def run_filter(
         "seed": seed,
         "init": init,
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.__dict__.items()},
+        # motion.robot_model_type: the odometry model, and the sideways share that chose it
+        "robot_model": robot,
         "counts": {
             "scans": int(ok.sum()),
             "updates": int(cols["updated"].sum()),
@@ -467,6 +481,8 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         measurement="beam" if se["model"] == "beam" else "field",
         init_std=(fi["std_xy"], fi["std_xy"], fi["std_theta"]),
         alpha=(mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"]),
+        alpha5=mo["alpha5"],
+        robot_model=ROBOT_MODEL_TYPES.get(mo["robot_model_type"], mo["robot_model_type"]),
         noise=mo["noise"],
         backwards=mo["backwards"],
         sigma_hit=field.sigma_hit,

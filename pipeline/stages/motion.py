@@ -14,7 +14,7 @@ from pipeline import __version__
 from pipeline.config import SECTIONS
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.geometry import interpolate_poses, relative
-from pipeline.motion.fast import sample_odometry, sample_velocity
+from pipeline.motion.fast import sample_odometry, sample_omni, sample_velocity
 from pipeline.motion.fit import (
     MIN_VARIANCE,
     OdometryFit,
@@ -23,6 +23,7 @@ from pipeline.motion.fit import (
 )
 from pipeline.motion.noise import NOISE_LAWS, noise_law
 from pipeline.motion.odometry import check_alpha, odometry_controls
+from pipeline.motion.omni import choose_robot_model
 from pipeline.motion.velocity import velocity_controls
 from pipeline.store import (
     load_cmd_vel,
@@ -171,12 +172,22 @@ def sample_motion(
     seed: int = 0,
     velocity_source: str = "auto",
     backwards: bool = False,
+    robot_model: str = "differential",
+    alpha5: float = 0.2,
 ) -> dict[str, Any]:
-    """Propagate ``particles`` samples through the controls; write RUN/motion/."""
+    """Propagate ``particles`` samples through the controls; write RUN/motion/.
+
+    ``robot_model`` (odometry model): ``differential``, ``omni`` (nav2's omni model, with
+    ``alpha5``) or ``auto`` (omni when the run's odometry moves sideways)."""
     t0 = time.perf_counter()
     noise_law(noise)
     a = alpha if alpha is not None else parse_alpha(None, model)
     check_alpha(a, 4 if model == "odometry" else 6)
+    lateral = None
+    if model == "odometry":
+        robot_model, lateral = choose_robot_model(robot_model, load_scan_poses(run)[1])
+        if robot_model == "omni":
+            a = (*a[:4], float(check_alpha([alpha5], 1)[0]))
     if particles < 1:
         raise BadConfigError(f"--particles {particles}: must be at least 1")
     if every < 1:
@@ -192,7 +203,10 @@ def sample_motion(
     for k in range(m):
         if model == "odometry":
             u = np.array([c.values["rot1"][k], c.values["trans"][k], c.values["rot2"][k]])
-            x = sample_odometry(x, u, a, rng, noise=noise, backwards=backwards)
+            if robot_model == "omni":
+                x = sample_omni(x, u, a, rng, noise=noise)
+            else:
+                x = sample_odometry(x, u, a, rng, noise=noise, backwards=backwards)
         else:
             u = np.array([c.values["v"][k], c.values["w"][k]])
             x = sample_velocity(x, u, float(c.dt[k]), a, rng, noise=noise)
@@ -228,6 +242,8 @@ def sample_motion(
                 "every": every,
                 "velocity_source": str(c.values["source"][0]) if model == "velocity" and m else None,
                 "backwards": backwards,
+                "robot_model_type": robot_model if model == "odometry" else None,
+                "lateral_share": lateral,
             },
             "seed": seed,
             "inputs": {"log": ingest_meta.get("source"), "sha256": ingest_meta.get("sha256")},
@@ -281,13 +297,17 @@ def read_motions(path: Path) -> np.ndarray:
     return read_number_rows(path, 3, "dx dy dtheta")
 
 
-def fit_motion(u: np.ndarray, truth: np.ndarray, *, noise: str | None = None, backwards: bool = True) -> list[OdometryFit]:
+def fit_motion(
+    u: np.ndarray, truth: np.ndarray, *, noise: str | None = None, backwards: bool = True,
+    robot_model: str = "differential",
+) -> list[OdometryFit]:
     """The fits (all laws, or one), best first; ``backwards``: nav2's differential model (the
-    filter's default, ``motion.backwards``) or the book's."""
+    filter's default, ``motion.backwards``) or the book's; ``robot_model``: ``differential``
+    (alpha1..4) or ``omni`` (alpha1..5, nav2's omni model)."""
     if noise is None:
-        return fit_all_noise_laws(u, truth, backwards=backwards)
+        return fit_all_noise_laws(u, truth, backwards=backwards, model=robot_model)
     noise_law(noise)
-    return [fit_odometry_alphas(u, truth, noise=noise, backwards=backwards)]
+    return [fit_odometry_alphas(u, truth, noise=noise, backwards=backwards, model=robot_model)]
 
 
 def fit_result(fits: list[OdometryFit], source: dict[str, Any], *, backwards: bool = True) -> dict[str, Any]:
@@ -295,6 +315,7 @@ def fit_result(fits: list[OdometryFit], source: dict[str, Any], *, backwards: bo
     out: dict[str, Any] = {f"alpha{i + 1}": a for i, a in enumerate(best.alpha)}
     out["noise"] = best.noise
     out["model"] = "odometry"
+    out["robot_model_type"] = best.model
     out["backwards"] = backwards
     out["log_likelihood"] = {f.noise: f.log_likelihood for f in fits}
     out["unexplained_pairs"] = {f.noise: f.unexplained for f in fits}
@@ -310,12 +331,15 @@ def motion_toml(result: dict[str, Any]) -> str:
         "# Odometry motion model fitted by bayeslog (maximum likelihood, table 5.5).",
         "# alpha1..alpha4 as nav2_amcl's alpha1..alpha4 (ROS 1 amcl: odom_alpha1..4): variances",
         "#   rot: alpha1 rot^2 + alpha2 trans^2;  trans: alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)",
+        "# (robot_model_type omni: nav2's omni model, trans: alpha3 trans^2 + alpha4 rot^2,",
+        "#   strafe: alpha4 rot^2 + alpha5 trans^2, rot: alpha1 rot^2 + alpha2 trans^2)",
         "[motion]",
         'model = "odometry"',
         f'noise = "{result["noise"]}"',
         f'backwards = {"true" if result.get("backwards", True) else "false"}',
+        f'robot_model_type = "{result.get("robot_model_type", "differential")}"',
     ]
-    lines += [f"alpha{i} = {result[f'alpha{i}']!r}" for i in range(1, 5)]
+    lines += [f"alpha{i} = {result[f'alpha{i}']!r}" for i in range(1, 6) if f"alpha{i}" in result]
     lines.append("")
     lines.append("[motion.fitted]")
     lines.append(f"n_motions = {result['n_motions']}")

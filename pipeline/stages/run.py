@@ -147,6 +147,7 @@ def run_pipeline(
     ``--map`` and wins over ``map.file``. Raises DivergedError at the end, with every
     output written, when the filter diverged and ``filter.fail_on_divergence`` is set.
     """
+    from pipeline.motion.omni import choose_robot_model
     from pipeline.stages.evaluate import evaluate_run
     from pipeline.stages.filter import filter_from_config, filter_warnings, mcl_config
     from pipeline.stages.ingest import ingest, read_options
@@ -154,6 +155,7 @@ def run_pipeline(
     from pipeline.stages.motion import fit_motion, fit_result, motion_pairs_from_run, sample_motion, write_fit
     from pipeline.stages.review import write_review
     from pipeline.stages.sensor import fit_sensor
+    from pipeline.store import load_scan_poses
 
     user = user or {}
     if not log.exists():
@@ -269,14 +271,16 @@ def run_pipeline(
     def _motion() -> dict[str, Any]:
         alpha = (mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"])
         meta = sample_motion(run, model=mo["model"], noise=mo["noise"], alpha=alpha if mo["model"] == "odometry" else None,
-                             particles=mo["sample_particles"], every=mo["sample_every"], seed=mo["seed"])
+                             particles=mo["sample_particles"], every=mo["sample_every"], seed=mo["seed"],
+                             robot_model=mo["robot_model_type"], alpha5=mo["alpha5"])
         info: dict[str, Any] = {"controls": meta["counts"]["controls"]}
         if fit_motion_now:
             u, truth = motion_pairs_from_run(run, "reference")
-            result = fit_result(fit_motion(u, truth, backwards=mo["backwards"]),
+            robot = meta["config"]["robot_model_type"] or choose_robot_model(mo["robot_model_type"], load_scan_poses(run)[1])[0]
+            result = fit_result(fit_motion(u, truth, backwards=mo["backwards"], robot_model=robot),
                                 {"run": str(run), "reference": "reference"}, backwards=mo["backwards"])
             write_fit(run, result)
-            info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 5)}
+            info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 6) if f"alpha{i}" in result}
         return info
 
     motion_out = [run / "motion" / "samples.parquet", run / "motion" / "controls.parquet"]
@@ -328,7 +332,7 @@ def run_pipeline(
         filter_inputs.append(run / "calibrate" / "params.toml")
     filter_record = {
         "filter": {k: v for k, v in fi.items() if k != "fail_on_divergence"},
-        "motion": {k: conf["motion"][k] for k in ("noise", "alpha1", "alpha2", "alpha3", "alpha4")},
+        "motion": {k: conf["motion"][k] for k in ("noise", "robot_model_type", "alpha1", "alpha2", "alpha3", "alpha4", "alpha5")},
         "sensor": {k: v for k, v in conf["sensor"].items() if k != "fit"},
     }
 

@@ -21,7 +21,7 @@ from pipeline.sensors.fit import BeamFit, FieldFit, fit_beam_model, fit_likeliho
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import FieldParams
 from pipeline.stages.map import run_map
-from pipeline.store import load_ingest, read_tum, stage_dir, write_json
+from pipeline.store import load_ingest, load_scan_poses, read_tum, stage_dir, write_json
 
 
 def scan_poses(run: Path, poses: str, t: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
@@ -181,7 +181,7 @@ def nav2_parameters(
 
     from pipeline.config import defaults
     from pipeline.sensors.params import BeamParams
-    from pipeline.stages.filter import mcl_config
+    from pipeline.stages.filter import mcl_config, with_robot_model
 
     conf = config or defaults()
     cfg = mcl_config(conf)
@@ -195,9 +195,11 @@ def nav2_parameters(
     if fit.is_file():
         m = json.loads(fit.read_text())
         cfg = dataclasses.replace(cfg, alpha=(float(m["alpha1"]), float(m["alpha2"]), float(m["alpha3"]),
-                                              float(m["alpha4"])))
-        comments.append("alpha1..alpha4: bayeslog motion fit's (RUN/motion/fit.json).")
+                                              float(m["alpha4"])), alpha5=float(m.get("alpha5", cfg.alpha5)),
+                                  robot_model=m.get("robot_model_type", "differential"))
+        comments.append("alpha1..alpha5: bayeslog motion fit's (RUN/motion/fit.json).")
     else:
-        comments.append("alpha1..alpha4: the config's (no RUN/motion/fit.json).")
+        cfg = with_robot_model(cfg, load_scan_poses(run)[1])[0]
+        comments.append("alpha1..alpha5: the config's (no RUN/motion/fit.json).")
     return amcl_parameters(cfg), comments
 

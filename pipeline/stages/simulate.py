@@ -14,6 +14,7 @@ from pipeline.config import resolve
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.draw import PRESETS, MapPreset, half_turn
 from pipeline.maps.mapserver import load_map, save_map_server
+from pipeline.motion.omni import robot_model_type
 from pipeline.resources import datasets_dir
 from pipeline.sensors.params import BeamParams
 from pipeline.simulate import reverse_segments, simulate_scenario, symmetry_breaks
@@ -99,6 +100,8 @@ def simulate(
     beam = BeamParams.from_section(conf["sensor"])
     m = conf["motion"]
     alpha = (m["alpha1"], m["alpha2"], m["alpha3"], m["alpha4"])
+    # motion.robot_model_type = omni: a holonomic base (auto simulates a differential one)
+    robot = "omni" if m["robot_model_type"] != "auto" and robot_model_type(m["robot_model_type"]) == "omni" else "differential"
     fmt = output_format(out, format)
     grid, preset = choose_map(map_path)
     if out.exists():
@@ -115,6 +118,8 @@ def simulate(
         kidnap_at=kidnap_at,
         kidnap_distance=kidnap_distance,
         reverse=segments,
+        robot=robot,
+        alpha5=m["alpha5"],
     )
     data = sim.log
     facts = dict(sim.facts)
@@ -138,7 +143,8 @@ def simulate(
         "seed": seed,
         "steps": steps,
         "sensor": beam.to_dict(),
-        "motion": {"alpha1": alpha[0], "alpha2": alpha[1], "alpha3": alpha[2], "alpha4": alpha[3]},
+        "motion": {"alpha1": alpha[0], "alpha2": alpha[1], "alpha3": alpha[2], "alpha4": alpha[3],
+                   **({"alpha5": m["alpha5"], "robot_model_type": "omni"} if robot == "omni" else {})},
         "scans": len(data.scans) if data.scans is not None else 0,
         "kidnapped_at_step": facts["kidnap"]["step"] if "kidnap" in facts else None,
         **facts,
