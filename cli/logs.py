@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -184,6 +185,14 @@ def info(
         lines.append(f"  {s.name:<{width}}  {s.type:<{twidth}}  {s.count:>8}  {role}")
     for role in ("scans", "odometry", "reference", "cmd_vel", "map"):
         lines.append(f"{role + ':':<10} {summary.roles.get(role, 'none')}")
+    f = summary.frames
+    if f:
+        odom = f"{f['odom']} -> {f['base']} (odometry)" if "odom" in f and "base" in f else f.get("base", "-")
+        lines.append(f"frames:    {odom}; laser {f.get('laser', '-')}")
+    if summary.laser_mount is not None:
+        x, y, yaw = summary.laser_mount
+        lines.append(f"laser:     mounted at x {x:.3f} m, y {y:.3f} m, yaw {math.degrees(yaw):.1f} deg on "
+                     f"{f.get('base', 'the base')} (from the log's TF)")
     for note in summary.notes:
         lines.append(f"note:      {note}")
     typer.echo("\n".join(lines))

@@ -57,6 +57,10 @@ class LogInfo:
     streams: list[StreamInfo] = field(default_factory=list)
     roles: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: The frames the streams name (odom, base, laser), where the log has frames.
+    frames: dict[str, str] = field(default_factory=dict)
+    #: The laser's pose on the base (x [m], y [m], yaw [rad]) from the log's transforms.
+    laser_mount: tuple[float, float, float] | None = None
 
     @property
     def duration(self) -> float | None:

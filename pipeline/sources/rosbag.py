@@ -357,6 +357,10 @@ def select_topics(path: Path, conns: list[Conn], options: ReadOptions) -> Select
     return Selection(topics, why, odom_from_tf)
 
 
+#: ``info`` reads this many /tf messages (besides every /tf_static) for the laser mount.
+INFO_TF_MESSAGES = 50
+
+
 class RosbagReader:
     """ROS 1 / ROS 2 / MCAP reader."""
 
@@ -402,7 +406,55 @@ class RosbagReader:
             info.notes.append(f"rosbags could not open it ({bag.index_problem}); read by {bag.read_by}")
         if bag.damage:
             info.notes.append(f"file is damaged: {bag.damage}")
+        self._frames(sel, options, info)
         return info
+
+    def _frames(self, sel: Any, options: ReadOptions, info: LogInfo) -> None:
+        """The frames of the first scan and odometry message and the laser's mount on the base,
+        from the transforms up to then (static ones, and the first INFO_TF_MESSAGES of /tf)."""
+        wanted = {sel.topics[r] for r in ("scans", "odometry") if r in sel.topics}
+        tf_topics = {t for t in sel.topics.get("tf", "").split(",") if t}
+        if "scans" not in sel.topics:
+            return
+        frames: dict[str, str] = {}
+        tree = TransformTree()
+        bag = _Bag(self.path, skip_bad=True)
+        dynamic = 0
+        try:
+            for topic, msgtype, _t, (deserialize, raw, _cdr) in bag.messages(wanted | tf_topics):
+                try:
+                    msg = deserialize(raw, msgtype)
+                except Exception:  # a summary: an undecodable message is ingest's to report
+                    continue
+                if topic in tf_topics:
+                    static = topic.rstrip("/").endswith("tf_static")
+                    dynamic += not static
+                    for tr in msg.transforms:
+                        tt, q = tr.transform.translation, tr.transform.rotation
+                        tree.add(tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"),
+                                 transform_matrix((tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w)))
+                elif topic == sel.topics.get("scans"):
+                    frames.setdefault("laser", msg.header.frame_id.lstrip("/"))
+                elif hasattr(msg, "child_frame_id"):
+                    frames.setdefault("odom", msg.header.frame_id.lstrip("/"))
+                    frames.setdefault("base", msg.child_frame_id.lstrip("/"))
+                if len(frames) >= (3 if "odometry" in sel.topics else 1) and (not tf_topics or dynamic >= INFO_TF_MESSAGES):
+                    break
+        finally:
+            bag.close()
+        if options.base_frame:
+            frames["base"] = options.base_frame
+        info.frames = frames
+        base, laser = frames.get("base", "base_link"), frames.get("laser")
+        m = tree.lookup(base, laser) if laser else None
+        if m is None:
+            if laser:
+                info.notes.append(f"no transform from {base} to {laser}: the laser mount will be taken as identity")
+            return
+        (mx, my, myaw), flipped = planar(m)
+        info.laser_mount = (mx, my, myaw)
+        if flipped:
+            info.notes.append(f"{laser} is mounted upside down: ingest mirrors the beam angles")
 
     def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
         bag = _Bag(self.path, skip_bad=options.skip_bad)

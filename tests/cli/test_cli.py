@@ -42,6 +42,15 @@ def test_info_text(tmp_path: Path) -> None:
     r = runner.invoke(app, ["info", str(_log(tmp_path, "room.bag", "ros1"))])
     assert r.exit_code == 0
     assert "format:    ros1" in r.stdout and "/scan" in r.stdout and "-> scans" in r.stdout
+    assert "frames:" in r.stdout
+
+
+def test_info_prints_the_turtlebot_s_laser_mount() -> None:
+    r = runner.invoke(app, ["info", str(dataset("turtlebot4-mac/bags/macfirst_floor_take_2"))])
+    assert r.exit_code == 0, r.output
+    assert "frames:    odom -> base_link (odometry); laser rplidar_link" in r.stdout
+    # the rplidar sits turned a quarter turn on the base (the TF ingest also reads)
+    assert "laser:     mounted at x 0.004 m, y 0.000 m, yaw 90.0 deg on base_link" in r.stdout
 
 
 def test_ingest_writes_the_run_directory(tmp_path: Path) -> None:

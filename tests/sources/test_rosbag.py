@@ -53,6 +53,19 @@ def straight_run(
 
 
 @pytest.mark.parametrize("kind", KINDS)
+def test_info_names_the_frames_and_the_laser_mount_from_tf(kind: str, tmp_path: Path) -> None:
+    from pipeline.sources.registry import guess_format, open_reader
+
+    bag = straight_run(kind).write(tmp_path / suffix(kind))
+    info = open_reader(bag, guess_format(bag)).info(ReadOptions())
+    assert info.frames == {"laser": "laser", "odom": "odom", "base": "base_link"}
+    # base_link -> laser_mount (0.2, 0, 0.3) -> laser (0, 0.05, 0) turned 0.1 rad: what ingest takes
+    assert info.laser_mount is not None
+    np.testing.assert_allclose(info.laser_mount, (0.2, 0.05, 0.1), atol=1e-9)
+    np.testing.assert_allclose(info.laser_mount, read_log(bag, options=ReadOptions()).data.scans.mount, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind", KINDS)
 def test_ingest_values_round_trip(kind: str, tmp_path: Path) -> None:
     bag = straight_run(kind).write(tmp_path / suffix(kind))
     meta = ingest(bag, tmp_path / "run")
