@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import norm
+from scipy.special import ndtri  # the standard normal quantile; scipy.stats costs a second to import
 
 from pipeline.errors import BadConfigError
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
@@ -212,7 +212,7 @@ def kld_particles(k: int, err: float, z_quantile: float) -> float:
     """Table 8.4's bound: particles needed with k occupied bins."""
     if k <= 1:
         return 1.0
-    z = norm.ppf(z_quantile)
+    z = float(ndtri(z_quantile))
     a = 2.0 / (9.0 * (k - 1))
     return (k - 1) / (2.0 * err) * (1.0 - a + math.sqrt(a) * z) ** 3
 
@@ -739,7 +739,7 @@ class Mcl:
         new_bin = np.zeros(cand.shape[0], dtype=np.int64)
         new_bin[first] = 1
         k = np.cumsum(new_bin)  # bins occupied by the first m+1 candidates
-        z = norm.ppf(c.pf_z)
+        z = float(ndtri(c.pf_z))
         km1 = np.maximum(k - 1, 1).astype(np.float64)
         a = 2.0 / (9.0 * km1)
         bound = np.where(k > 1, km1 / (2.0 * c.pf_err) * (1.0 - a + np.sqrt(a) * z) ** 3, 1.0)
