@@ -15,8 +15,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/bayeslog demo -o runs/demo
 
+# Two test processes, numba single-threaded in each: on 2 cores the tests' small parallel loops
+# spend more on threads than they gain (7.9 min against 13).
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	NUMBA_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) tests
 
 lint: $(STAMP)
 	$(BIN)/ruff check cli pipeline tests bench
