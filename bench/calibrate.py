@@ -1,7 +1,8 @@
 """`bayeslog calibrate` against what it should find (issue 12, item 1), no reference poses used.
 
     sim          office-map logs simulated with known noise (alphas 0.05, 0.01, 0.02, 0.005; the
-                 default beam mixture with sigma_hit 0.05), one per seed: the calibrated alphas and
+                 default beam mixture with sigma_hit 0.05), turning in place every 100 steps
+                 (`simulate --spin`: else alpha4 is hardly observable; --no-spin), one per seed: the calibrated alphas and
                  sensor models against the simulator's, and against `motion fit` at the true poses
                  (both directions: the book's, noise sized by the true motion, and the sampler's)
     turtlebot4   the ROS 2 bag on its map: beam agreement of `filter --config RUN/calibrate/params.toml`
@@ -63,7 +64,7 @@ def ratios(a: list[float], b: list[float] | tuple[float, ...]) -> str:
     return ", ".join(f"{x / y:.2f}" for x, y in zip(a, b, strict=True))
 
 
-def case_sim(out: Path, seeds: int, steps: int, rounds: int) -> list[dict[str, Any]]:
+def case_sim(out: Path, seeds: int, steps: int, rounds: int, spin: bool = True) -> list[dict[str, Any]]:
     from pipeline.config import parse_set
     from pipeline.stages.ingest import ingest
     from pipeline.stages.map import load_into_run
@@ -77,7 +78,7 @@ def case_sim(out: Path, seeds: int, steps: int, rounds: int) -> list[dict[str, A
         log = work / "sim.mcap"
         work.mkdir(parents=True, exist_ok=True)
         if not log.exists():
-            simulate(OFFICE_MAP, log, seed=seed, steps=steps, overrides=noise, sidecars=False)
+            simulate(OFFICE_MAP, log, seed=seed, steps=steps, overrides=noise, spin=spin, sidecars=False)
         run = work / "run"
         ingest(log, run)
         load_into_run(OFFICE_MAP, run)
@@ -192,6 +193,8 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--no-spin", action="store_true",
+                    help="simulated logs without turns in place (alpha4 is then hardly observable)")
     a = ap.parse_args()
     out = a.out or Path(tempfile.mkdtemp(prefix="bench-calibrate-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -200,7 +203,7 @@ def main() -> int:
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     if "sim" in cases:
-        rows += case_sim(out, a.seeds, a.steps, a.rounds)
+        rows += case_sim(out, a.seeds, a.steps, a.rounds, spin=not a.no_spin)
     if "turtlebot4" in cases:
         rows += case_turtlebot(a.data, out, a.seeds, a.rounds)
     if "mit-csail" in cases:

@@ -76,6 +76,20 @@ def simulate(
             rich_help_panel=S,
         ),
     ] = None,
+    spin: Annotated[
+        bool,
+        typer.Option(
+            "--spin",
+            help="Turn in place (a whole turn, 16 steps) every 100 steps from step 50, left and right by turns: "
+            "what makes alpha4 (translation noise from rotation) observable to a calibration.",
+            rich_help_panel=S,
+        ),
+    ] = False,
+    spin_at: Annotated[
+        list[str] | None,
+        typer.Option("--spin-at", metavar="START:STOP", help="Turn in place in these steps (repeatable).",
+                     rich_help_panel=S),
+    ] = None,
     config: Annotated[
         Path | None,
         typer.Option(
@@ -113,6 +127,8 @@ def simulate(
         kidnap_distance=kidnap_distance,
         reverse=reverse,
         reverse_at=[parse_segment(s) for s in reverse_at or []],
+        spin=spin,
+        spin_at=[parse_segment(s, "--spin-at") for s in spin_at or []],
     )
     if json_out:
         emit_json(result)
@@ -123,6 +139,8 @@ def simulate(
         notes.append(f"kidnapped at step {k['step']} by {k['distance']:.1f} m")
     if result.get("reverse_segments"):
         notes.append(f"reverse in {len(result['reverse_segments'])} segments")
+    if result.get("spin_segments"):
+        notes.append(f"{len(result['spin_segments'])} turns in place")
     if result.get("feature_in_view_at_step") is not None:
         notes.append(f"feature in view from step {result['feature_in_view_at_step']}")
     extra = f"; {', '.join(notes)}" if notes else ""

@@ -72,6 +72,9 @@ def sample_beam_readings(
 WAYPOINT_RADIUS = 0.15
 #: Reverse driving runs at this fraction of the forward speed (backing out is slow).
 REVERSE_SPEED = 0.5
+#: A spin in place: one whole turn in SPIN_STEPS steps of 0.2 s (about 2 rad/s).
+SPIN_STEPS = 16
+SPIN_RATE = 2 * math.pi / (SPIN_STEPS * 0.2)
 #: A simulated holonomic base swings its heading +-90 degrees off its way over this period (s).
 OMNI_PERIOD = 20.0
 
@@ -211,13 +214,15 @@ def _run_drive(
     lookahead: float,
     stops: Sequence[int] = (),
     backwards: NDArray[np.bool_] | None = None,
+    spinning: NDArray[np.int8] | None = None,
     kidnap_at: int | None = None,
     kidnap_distance: float = 10.0,
 ) -> _Drive:
     """Pure pursuit along ``path`` at constant speed. ``stops``: path indices the robot must
     pass within :data:`WAYPOINT_RADIUS` of, in order; ``backwards[k]``: step k backs along the
-    way it came; ``kidnap_at``: at that step the robot is carried ``kidnap_distance`` away (to a
-    point on its path) after its ordinary motion."""
+    way it came; ``spinning[k]``: step k turns in place (+1 left, -1 right) at :data:`SPIN_RATE`;
+    ``kidnap_at``: at that step the robot is carried ``kidnap_distance`` away (to a point on its
+    path) after its ordinary motion."""
     truth = np.empty((steps + 1, 3))
     truth[0] = start
     moved = truth.copy()
@@ -236,6 +241,11 @@ def _run_drive(
         while pending and math.hypot(*(path[pending[0]] - x[:2])) < WAYPOINT_RADIUS:
             pending.pop(0)
             passed.append(k)
+        if spinning is not None and spinning[k]:
+            v[k], w[k] = 0.0, float(spinning[k]) * SPIN_RATE
+            moved[k + 1] = integrate_velocity(x, [0.0], [w[k]], [dt])[1]
+            truth[k + 1] = moved[k + 1]
+            continue
         back = bool(backwards[k]) if backwards is not None else False
         if back != reversing:  # re-anchor the target where the robot is
             target = _nearest(path, x[:2], target)
@@ -298,6 +308,12 @@ def drive(
     return d.truth, d.v, d.w
 
 
+def spin_segments(steps: int, *, first: int = 50, every: int = 100, length: int = SPIN_STEPS) -> list[tuple[int, int]]:
+    """Step ranges [start, stop) of turning in place: ``length`` steps (one whole turn at dt 0.2)
+    every ``every`` steps from step ``first`` (what ``bayeslog simulate --spin`` drives)."""
+    return [(a, min(a + length, steps)) for a in range(first, steps, every)]
+
+
 def reverse_segments(
     steps: int, *, first: int = 100, every: int = 150, length: int = 25
 ) -> list[tuple[int, int]]:
@@ -338,6 +354,7 @@ def simulate_scenario(
     reverse: Sequence[tuple[int, int]] = (),
     robot: str = "differential",
     alpha5: float = 0.02,
+    spin: Sequence[tuple[int, int]] = (),
 ) -> Simulation:
     """A simulated log on ``grid``: odometry, a scan at every step, the truth as reference.
 
@@ -347,7 +364,9 @@ def simulate_scenario(
     step (0 <= k < steps) the true pose jumps ``kidnap_distance`` m to a free pose on the
     robot's route (heading along it) while the odometry integrates the step's ordinary motion.
     ``reverse``: step ranges [start, stop) in which the robot backs along the way it came at
-    :data:`REVERSE_SPEED` times ``speed`` (v < 0), facing the way it drove. ``robot="omni"``:
+    :data:`REVERSE_SPEED` times ``speed`` (v < 0), facing the way it drove. ``spin``: step ranges
+    in which the robot turns in place at :data:`SPIN_RATE`, left and right by turns (a segment of
+    :data:`SPIN_STEPS` steps at dt 0.2 is one whole turn). ``robot="omni"``:
     a holonomic base on the same route, its heading swinging up to 90 degrees off the way it
     drives (a period of :data:`OMNI_PERIOD` s), its odometry noisy by nav2's omni model
     (alpha1..alpha4 and ``alpha5``). The same ``rng`` state gives the same log.
@@ -364,6 +383,12 @@ def simulate_scenario(
         if not 0 <= lo < hi <= steps:
             raise BadConfigError(f"reverse segment {lo}:{hi}: expected 0 <= start < stop <= {steps}")
         backwards[lo:hi] = True
+    spinning = np.zeros(steps, dtype=np.int8)
+    for i, seg in enumerate(spin):
+        lo, hi = int(seg[0]), int(seg[1])
+        if not 0 <= lo < hi <= steps:
+            raise BadConfigError(f"spin segment {lo}:{hi}: expected 0 <= start < stop <= {steps}")
+        spinning[lo:hi] = 1 if i % 2 == 0 else -1
     free = free_mask(grid)
     dist = ndimage.distance_transform_edt(free) * grid.resolution
     # Plan on a coarse grid (cells of about 0.2 m) where the robot keeps its clearance.
@@ -386,6 +411,7 @@ def simulate_scenario(
         lookahead=0.6,
         stops=stops,
         backwards=backwards if backwards.any() else None,
+        spinning=spinning if spinning.any() else None,
         kidnap_at=kidnap_at,
         kidnap_distance=kidnap_distance,
     )
@@ -442,6 +468,8 @@ def simulate_scenario(
         facts["kidnap"] = run.kidnap
     if robot == "omni":
         facts["robot"] = "omni"
+    if spinning.any():
+        facts["spin_segments"] = [[int(lo), int(hi)] for lo, hi in spin]
     if backwards.any():
         facts["reverse_segments"] = [[int(lo), int(hi)] for lo, hi in reverse]
     return Simulation(log, facts)

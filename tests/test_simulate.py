@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipeline.errors import BadConfigError
+from pipeline.geometry import wrap_angle
 from pipeline.maps.draw import PRESETS, half_turn, office_floor
 from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.maps.mapserver import load_map_server
@@ -314,3 +315,27 @@ def test_hard_logs_are_written_with_their_truth(tmp_path: Path) -> None:
     for r in rows:
         assert Path(r["file"]).exists() and Path(r["truth"]).exists()
     assert write_hard_logs(tmp_path, [4], steps=60)[2]["kidnap"] == by["office-kidnap"]["kidnap"]  # kept
+
+
+def test_spinning_turns_a_whole_turn_in_place_and_the_odometry_says_so(tmp_path: Path) -> None:
+    noise = ["--set", "motion.alpha1=0.05", "--set", "motion.alpha4=0.001"]  # 1.2 cm a spin step
+    r = runner.invoke(app, ["simulate", "office", "-o", str(tmp_path / "s.mcap"), "--steps", "160", "--spin",
+                            *noise, "--json"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["spin_segments"] == [[50, 66], [150, 160]]
+    ingest(tmp_path / "s.mcap", tmp_path / "run")
+    log = load_ingest(tmp_path / "run")
+    truth = log.reference.xyt
+    # 16 steps of 2 pi / 3.2 s: one whole turn on the spot, left (the second segment turns right)
+    np.testing.assert_allclose(truth[50:67, :2], np.repeat(truth[50:51, :2], 17, axis=0), atol=1e-12)
+    turned = np.sum(wrap_angle(np.diff(truth[50:67, 2])))
+    assert turned == pytest.approx(2 * np.pi, abs=1e-9)
+    assert np.sum(wrap_angle(np.diff(truth[150:161, 2]))) == pytest.approx(-10 * 2 * np.pi / 16, abs=1e-9)
+    # the odometry turns too, and hardly moves (translation noise from rotation only)
+    o = log.odometry.xyt
+    assert np.all(np.hypot(*np.diff(o[50:67, :2], axis=0).T) < 0.05)
+    assert np.sum(wrap_angle(np.diff(o[50:67, 2]))) == pytest.approx(2 * np.pi, abs=1.0)  # 0.35 rad std
+    r = runner.invoke(app, ["simulate", "office", "-o", str(tmp_path / "b.mcap"), "--steps", "100",
+                            "--spin-at", "90:120"])
+    assert r.exit_code == 2 and "--spin-at 90:120: expected 0 <= START < STOP <= 100" in r.stderr

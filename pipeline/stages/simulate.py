@@ -17,7 +17,7 @@ from pipeline.maps.mapserver import load_map, save_map_server
 from pipeline.motion.omni import robot_model_type
 from pipeline.resources import datasets_dir
 from pipeline.sensors.params import BeamParams
-from pipeline.simulate import reverse_segments, simulate_scenario, symmetry_breaks
+from pipeline.simulate import reverse_segments, simulate_scenario, spin_segments, symmetry_breaks
 from pipeline.stages.convert import output_format, write_log
 from pipeline.store import write_json
 from pipeline.types import GridMap
@@ -76,6 +76,8 @@ def simulate(
     kidnap_distance: float = 10.0,
     reverse: bool = False,
     reverse_at: Sequence[tuple[int, int]] = (),
+    spin: bool = False,
+    spin_at: Sequence[tuple[int, int]] = (),
     sidecars: bool = True,
 ) -> dict[str, Any]:
     """Simulate ``steps`` steps on the map (a file, or a name in :data:`PRESETS`) and write the
@@ -84,7 +86,9 @@ def simulate(
 
     ``waypoints``: the route (default: the preset's, else spread over the free space);
     ``kidnap_at``: the step whose motion ends ``kidnap_distance`` m away; ``reverse``: back out
-    for 25 steps every 150 from step 100; ``reverse_at``: explicit [start, stop) step ranges.
+    for 25 steps every 150 from step 100; ``reverse_at``: explicit [start, stop) step ranges;
+    ``spin``: a whole turn in place (16 steps) every 100 steps from step 50, ``spin_at``: explicit
+    ranges (a log that turns in place makes alpha4, translation noise from rotation, observable).
     Scan k is taken at step k's pose (k = 0..steps). ``sidecars=False``: the log alone.
     """
     if steps < 2:
@@ -93,9 +97,10 @@ def simulate(
         raise BadConfigError(f"--kidnap-at {kidnap_at}: expected a step in [0, {steps - 1}]")
     if not kidnap_distance > 0:
         raise BadConfigError(f"--kidnap-distance {kidnap_distance}: expected a number > 0 (m)")
-    for a, b in reverse_at:
-        if not 0 <= a < b <= steps:
-            raise BadConfigError(f"--reverse-at {a}:{b}: expected 0 <= START < STOP <= {steps}")
+    for option, segs in (("--reverse-at", reverse_at), ("--spin-at", spin_at)):
+        for a, b in segs:
+            if not 0 <= a < b <= steps:
+                raise BadConfigError(f"{option} {a}:{b}: expected 0 <= START < STOP <= {steps}")
     conf = resolve(config, overrides)
     beam = BeamParams.from_section(conf["sensor"])
     m = conf["motion"]
@@ -120,6 +125,7 @@ def simulate(
         reverse=segments,
         robot=robot,
         alpha5=m["alpha5"],
+        spin=sorted({*spin_at, *(spin_segments(steps) if spin else [])}),
     )
     data = sim.log
     facts = dict(sim.facts)
