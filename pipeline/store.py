@@ -368,6 +368,11 @@ def load_scan_poses(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | Non
     return col("t"), odom, ref
 
 
+def load_reference(run: Path) -> Poses:
+    """The run's reference poses (RUN/ingest/reference.parquet)."""
+    return _poses(_read(run / INGEST / "reference.parquet"))
+
+
 def load_odometry(run: Path) -> Poses:
     """The run's odometry table."""
     return _poses(_read(run / INGEST / "odometry.parquet"))

@@ -28,6 +28,7 @@ from pipeline.motion.velocity import velocity_controls
 from pipeline.store import (
     load_cmd_vel,
     load_odometry,
+    load_reference,
     load_scan_poses,
     read_meta,
     read_number_rows,
@@ -269,20 +270,48 @@ def _spread(step: int, t: float, x: np.ndarray) -> dict[str, float]:
 # -- fit --------------------------------------------------------------------------------
 
 
+#: The reference is interpolated at a scan only between two of its poses at most this far apart
+#: (s); a sparser one (a corrected log's or a SLAM system's keyframes) is taken only at the scans
+#: it has a pose for. Interpolated across its gaps it invents motion: on MIT CSAIL (csail.log's
+#: poses every 2-4 scans) the sampler-direction fit read alpha1 = 148 from the pairs it made.
+MAX_REFERENCE_GAP = 0.25
+#: A scan has the reference's own pose when one is this close in time (s).
+REFERENCE_MATCH = 1e-3
+
+
+def reference_at_scans(t_ref: np.ndarray, poses: np.ndarray, t_scan: np.ndarray) -> np.ndarray:
+    """The reference pose at each scan (NaN where there is none): its own pose within
+    :data:`REFERENCE_MATCH`, else interpolated between poses at most :data:`MAX_REFERENCE_GAP` apart."""
+    t_ref = np.asarray(t_ref, dtype=np.float64)
+    out, ok = interpolate_poses(t_ref, poses, t_scan)
+    if t_ref.shape[0] < 2:
+        return out
+    hi = np.clip(np.searchsorted(t_ref, t_scan), 1, t_ref.shape[0] - 1)
+    own = (np.abs(t_ref[hi] - t_scan) <= REFERENCE_MATCH) | (np.abs(t_ref[hi - 1] - t_scan) <= REFERENCE_MATCH)
+    close = (t_ref[hi] - t_ref[hi - 1]) <= MAX_REFERENCE_GAP
+    out[~(ok & (own | close))] = np.nan
+    return out
+
+
 def motion_pairs_from_run(run: Path, reference: str) -> tuple[np.ndarray, np.ndarray]:
-    """(odometry controls, true relative motions) between consecutive scans of a run.
+    """(odometry controls, true relative motions) between consecutive scans of a run that have
+    a reference pose (:func:`reference_at_scans`: a sparse reference pairs its own poses).
 
     ``reference``: the word ``reference`` (the run's own reference poses) or a TUM file.
     """
-    t, odom, ref = load_scan_poses(run)
+    t, odom, at_scans = load_scan_poses(run)
     if reference == "reference":
-        if ref is None:
+        if at_scans is None:
             raise BadInputError(
                 run / "ingest", None, "the run has no reference poses; give a TUM file with --reference"
             )
+        traj = load_reference(run)
+        # a log whose laser lines carry the reference has it row for row (stamps may repeat)
+        same_rows = traj.t.shape == t.shape and np.array_equal(traj.t, t)
+        ref = at_scans if same_rows else reference_at_scans(traj.t, traj.xyt, t)
     else:
         traj = read_tum(Path(reference))
-        ref, _ = interpolate_poses(traj.t, traj.xyt, t)
+        ref = reference_at_scans(traj.t, traj.xyt, t)
     ok = np.isfinite(odom).all(axis=1) & np.isfinite(ref).all(axis=1)
     o, r = odom[ok], ref[ok]
     if o.shape[0] < 2:

@@ -172,3 +172,35 @@ def test_velocity_source_auto_prefers_commands(run: Path) -> None:
             == 0
         )
         assert json.loads((run / "motion" / "meta.json").read_text())["config"]["velocity_source"] == src
+
+
+def test_a_sparse_reference_is_paired_at_its_own_poses(tmp_path: Path) -> None:
+    from pipeline.stages.motion import reference_at_scans
+    from pipeline.store import load_ingest, write_tum
+    from pipeline.types import Poses
+
+    # by hand: poses at 0, 0.1 (a dense stretch) and 1.0 s (a gap); scans at 0.05, 0.5, 1.0
+    at = reference_at_scans(np.array([0.0, 0.1, 1.0]), np.array([[0, 0, 0], [0.1, 0, 0], [1.0, 0, 0.0]]),
+                            np.array([0.05, 0.5, 1.0]))
+    np.testing.assert_allclose(at[0], [0.05, 0, 0], atol=1e-12)  # interpolated: 0.1 s apart
+    assert np.isnan(at[1]).all()  # in a 0.9 s gap: not invented
+    np.testing.assert_allclose(at[2], [1.0, 0, 0])  # its own pose
+    # A simulated log's truth kept at every 4th scan (0.8 s apart), as a SLAM system's keyframes:
+    # the fit pairs those scans (each pair over 4 scans of odometry), and finds the simulator's
+    # alphas as the dense truth does, not the inflated ones interpolation made.
+    r = runner.invoke(app, ["simulate", "office", "-o", str(tmp_path / "s.mcap"), "--steps", "800", "--seed", "2",
+                            *(x for kv in ("motion.alpha1=0.05", "motion.alpha2=0.01", "motion.alpha3=0.02",
+                                           "motion.alpha4=0.005") for x in ("--set", kv))])
+    assert r.exit_code == 0, r.output
+    ingest(tmp_path / "s.mcap", tmp_path / "run")
+    ref = load_ingest(tmp_path / "run").reference
+    write_tum(tmp_path / "key.tum", Poses(ref.t[::4], ref.x[::4], ref.y[::4], ref.theta[::4]))
+    r = runner.invoke(app, ["motion", "fit", str(tmp_path / "run"), "--reference", str(tmp_path / "key.tum"),
+                            "--noise", "normal", "--json"])
+    assert r.exit_code == 0, r.output
+    fit = json.loads(r.stdout)
+    assert fit["n_motions"] == 200
+    # Four steps' independent noise in one pair of four times the motion: a quarter of the
+    # per-step alphas (a random walk). Measured: alpha1 0.0100, alpha3 0.00463 (the dense truth:
+    # 0.0464, 0.0210); interpolated between the keyframes as before, alpha1 came out 0.550.
+    assert fit["alpha3"] == pytest.approx(0.02 / 4, rel=0.3) and fit["alpha1"] < 0.05 / 2
