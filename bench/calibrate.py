@@ -35,6 +35,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 TRUE_ALPHA = (0.05, 0.01, 0.02, 0.005)
 TRUE_SIGMA = 0.05
+PER_SCAN = ["filter.update_min_d=0", "filter.update_min_a=0"]
+#: MIT CSAIL is calibrated with an update every CSAIL_STEP m of odometry (no turn threshold), and
+#: `motion fit` pairs csail.log's poses at least that far apart: both alphas per CSAIL_STEP.
+CSAIL_STEP = 0.5
 TRUE_Z = {"z_hit": 0.85, "z_short": 0.05, "z_max": 0.05, "z_rand": 0.05}
 
 
@@ -45,11 +49,26 @@ def calibrate_run(run: Path, sets: list[str], rounds: int) -> dict[str, Any]:
     return calibrate(run, effective(parse_set(sets)), rounds=rounds)
 
 
-def motion_fits(run: Path, reference: str) -> dict[str, list[float]]:
-    from pipeline.motion.fit import fit_odometry_alphas
+def motion_fits(run: Path, reference: str, *, min_step: float = 0.0) -> dict[str, list[float]]:
+    """`motion fit` at the reference (both directions); ``min_step`` > 0: the pairs merged until
+    each spans at least that much odometry translation (the calibration's update spacing)."""
+    from pipeline.geometry import compose
+    from pipeline.motion.fit import fit_odometry_alphas, motions_to_controls
+    from pipeline.motion.odometry import apply_odometry_controls
     from pipeline.stages.motion import motion_pairs_from_run
 
     u, t = motion_pairs_from_run(run, reference)
+    if min_step > 0:
+        merged_u, merged_t = [], []
+        odo, ref, moved = np.zeros(3), np.zeros(3), 0.0
+        for uk, tk in zip(u, t, strict=True):
+            odo, ref = apply_odometry_controls(odo, uk), compose(ref, tk)
+            moved += abs(uk[1])
+            if moved >= min_step:
+                merged_u.append(motions_to_controls(odo)[0])
+                merged_t.append(ref)
+                odo, ref, moved = np.zeros(3), np.zeros(3), 0.0
+        u, t = np.asarray(merged_u), np.asarray(merged_t)
     return {
         "book": list(fit_odometry_alphas(u, t).alpha),
         "sampler": list(fit_odometry_alphas(u, t, reading_scaled=True).alpha),
@@ -82,7 +101,8 @@ def case_sim(out: Path, seeds: int, steps: int, rounds: int, spin: bool = True) 
         run = work / "run"
         ingest(log, run)
         load_into_run(OFFICE_MAP, run)
-        meta = calibrate_run(run, [], rounds)
+        # an update at every scan: the alphas per step, as the simulator's noise
+        meta = calibrate_run(run, PER_SCAN, rounds)
         res = meta["result"]
         alpha = [res["motion"][f"alpha{i}"] for i in range(1, 5)]
         at_truth = motion_fits(run, "reference")
@@ -166,11 +186,13 @@ def case_csail(data: Path, out: Path, rounds: int) -> list[dict[str, Any]]:
     run = out / "mit-csail"
     ingest(clf, run)
     load_into_run(yaml, run)
-    meta = calibrate_run(run, ["filter.init=pose", f"filter.x={x}", f"filter.y={y}", f"filter.theta={th}"], rounds)
+    spacing = [f"filter.update_min_d={CSAIL_STEP}", "filter.update_min_a=10"]
+    meta = calibrate_run(run, ["filter.init=pose", f"filter.x={x}", f"filter.y={y}", f"filter.theta={th}", *spacing],
+                         rounds)
     res = meta["result"]
     alpha = [res["motion"][f"alpha{i}"] for i in range(1, 5)]
-    # motion fit at csail.log's corrected poses, interpolated at the raw log's scans
-    fits = motion_fits(run, str(tum))
+    # motion fit at csail.log's corrected poses (at its own poses), pairs at least CSAIL_STEP of odometry apart
+    fits = motion_fits(run, str(tum), min_step=CSAIL_STEP)
     row = {
         "case": "mit-csail", "alpha": alpha, "motion_fit_book": fits["book"], "motion_fit_sampler": fits["sampler"],
         "vs_motion_fit": ratios(alpha, fits["book"]), "vs_motion_fit_sampler": ratios(alpha, fits["sampler"]),

@@ -18,8 +18,9 @@ the two agree while the noise is small beside the motion (simulated at alphas 0.
 against 0.43, 0.027, 0.114, 0.36). Weighing the sampler's draws to the book's density instead
 (importance weights p / q) did not recover the book's alphas even with the scans ignored.
 
-The filter updates at every scan here (update_min_d = update_min_a = 0), so that the fitted
-alphas are per scan, as ``motion fit`` finds them against reference poses.
+The filter updates as configured (``filter.update_min_d``, ``update_min_a``), so that the alphas
+are per update, as the filter and nav2 apply them; with both 0, per scan (as a simulator's per
+step noise, or ``motion fit`` against a reference at every scan).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ F64 = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class SmoothedPass:
-    """One pass of the filter over a log, every scan an update."""
+    """One pass of the filter over a log."""
 
     rows: NDArray[np.int64]  # the scan of each update
     smoothed: F64  # (K, 3) the fixed-lag smoothed pose of each update (NaN: none)
@@ -53,7 +54,7 @@ class SmoothedPass:
 def smoothed_pass(mcl: Mcl, odom: F64, ranges: NDArray[np.floating], rows: NDArray[np.int64], *,
                   lag: int) -> SmoothedPass:
     """Step ``mcl`` (its first belief set) over the scans ``rows`` of ``odom`` and ``ranges``,
-    keeping each update's smoothed pose and smoothed pairs; ``mcl`` should update at every scan."""
+    keeping each update's smoothed pose and smoothed pairs (of consecutive updates)."""
     smoother = FixedLagSmoother(max(1, lag), keep_pairs=True)
     k_rows: list[int] = []
     confident: list[bool] = []

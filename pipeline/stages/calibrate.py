@@ -66,7 +66,10 @@ def calibrate(
     if ok.sum() < MIN_CONFIDENT:
         raise BadInputError(run / "ingest", None, f"{int(ok.sum())} scans have odometry; calibrate needs {MIN_CONFIDENT}")
     grid = run_map(run)
-    base, robot = with_robot_model(dataclasses.replace(mcl_config(conf), update_min_d=0.0, update_min_a=0.0), s.odom[ok])
+    # The filter's own update spacing (filter.update_min_d, update_min_a): the alphas are per update,
+    # as the filter and nav2 apply them (over m scans of independent noise a per-scan alpha is m
+    # times too large for one update of the whole motion).
+    base, robot = with_robot_model(mcl_config(conf), s.odom[ok])
     omni = base.robot_model == "omni"
     fi = conf["filter"]
     pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
@@ -167,7 +170,7 @@ def calibrate(
         "timings": {"total_s": time.perf_counter() - t_start},
     }
     cfg = dataclasses.replace(
-        with_alphas(base, alpha), update_min_d=conf["filter"]["update_min_d"], update_min_a=conf["filter"]["update_min_a"],
+        with_alphas(base, alpha),
         sigma_hit=field_fit.params.sigma_hit, z_hit=field_fit.params.z_hit, z_rand=field_fit.params.z_rand,
         beam=BeamParams(**final["beam"]),
     )

@@ -40,6 +40,8 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str
     start = ["--set", "filter.init=pose", "--set", f"filter.x={x}", "--set", f"filter.y={y}", "--set", f"filter.theta={th}"]
     # EM starts from alphas twice the truth (from the defaults, 4-20x, it takes 8-10 rounds: bench/calibrate.py)
     start += [x for i, a in enumerate(TRUE_ALPHA) for x in ("--set", f"motion.alpha{i + 1}={2 * a}")]
+    # an update at every scan: the alphas per scan, as the simulator's noise is per step
+    start += ["--set", "filter.update_min_d=0", "--set", "filter.update_min_a=0"]
     run = tmp / "run"
     r = runner.invoke(app, ["calibrate", str(log), "--map", str(OFFICE_MAP), "-o", str(run), "--rounds", "3", "-q", *start])
     assert r.exit_code == 0, r.output
