@@ -163,3 +163,6 @@ def test_a_holonomic_base_gets_the_omni_model_end_to_end(tmp_path: Path) -> None
     diff = json.loads(r.stdout)
     assert diff["robot_model_type"] == "differential"
     assert diff["log_likelihood"]["normal"] < fit["log_likelihood"]["normal"] - 100
+    # the histogram filter has the differential model only: it says so rather than ignore the omni one
+    r = runner.invoke(app, ["filter", str(tmp_path / "run"), "--method", "histogram", "--init", "reference"])
+    assert r.exit_code == 2 and "the histogram filter has the differential motion model only" in r.stderr

@@ -18,7 +18,15 @@ from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.motion.omni import ROBOT_MODEL_TYPES, choose_robot_model
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
 from pipeline.stages.map import run_map
-from pipeline.store import load_ingest, read_tum, stage_dir, write_json, write_table, write_tum
+from pipeline.store import (
+    load_ingest,
+    load_scan_poses,
+    read_tum,
+    stage_dir,
+    write_json,
+    write_table,
+    write_tum,
+)
 from pipeline.types import Poses
 
 INITS = ("global", "pose", "reference")
@@ -531,6 +539,13 @@ def filter_from_config(
     pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
     if fi["method"] == "histogram":
         mo, se = conf["motion"], conf["sensor"]
+        model, share = choose_robot_model(mo["robot_model_type"], load_scan_poses(run)[1])
+        if model == "omni":
+            raise BadConfigError(
+                f"the histogram filter has the differential motion model only, and this log's odometry drives "
+                f"sideways for {100 * share:.0f} % of its travel (the omni model's); use filter.method = mcl, or "
+                "motion.robot_model_type = differential to filter it as a differential base"
+            )
         return run_histogram(
             run,
             resolution=fi["resolution"],
