@@ -108,7 +108,7 @@ def calibrate(
         if int(sure.sum()) < MIN_CONFIDENT or w.size == 0:
             raise BadInputError(
                 run / "ingest", None,
-                f"the filter was confident at {int(sure.sum())} of {sp.rows.shape[0]} scans; calibrate needs "
+                f"the filter was confident at {int(sure.sum())} of {sp.rows.shape[0]} updates; calibrate needs "
                 f"{MIN_CONFIDENT} (does it localize on this map? try bayeslog filter first)",
             )
         fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w, reading_scaled=True,
