@@ -78,6 +78,8 @@ def calibrate(
         for warning in summary["warnings"]:
             typer.echo(f"bayeslog: warning: {warning}", err=True)
         meta = json.loads((run / "calibrate" / "meta.json").read_text())
+    for warning in meta.get("warnings", []):
+        typer.echo(f"bayeslog: warning: {warning}", err=True)
     if json_out:
         emit_json(meta)
         return

@@ -33,6 +33,8 @@ def fit(
 
     conf = effective(user_config(config, set_, {"sensor.max_beams": max_beams}))
     result = fit_sensor(run, poses=poses, max_beams=conf["sensor"]["max_beams"], config=conf)
+    for warning in result["warnings"]:
+        typer.echo(f"bayeslog: warning: {warning}", err=True)
     if json_out:
         emit_json(result)
         return

@@ -24,6 +24,12 @@ from pipeline.sensors.params import BeamParams, FieldParams
 F64 = NDArray[np.float64]
 
 
+#: The beam fit's floors for sigma_hit and lambda_short: a parameter that ends on one is not
+#: estimated, only bounded (say so: a nav2 user would paste it as a measurement).
+SIGMA_FLOOR = 1e-4
+LAMBDA_FLOOR = 1e-4
+
+
 @dataclass(frozen=True)
 class BeamFit:
     params: BeamParams
@@ -31,6 +37,18 @@ class BeamFit:
     log_likelihood_after: float
     iterations: int
     n_readings: int
+
+    @property
+    def at_bounds(self) -> list[str]:
+        """What a user must hear about the fit: the parameters that ended on their floors."""
+        out = []
+        if self.params.lambda_short <= LAMBDA_FLOOR * (1 + 1e-9):
+            out.append(f"the beam model's lambda_short sits on its floor {LAMBDA_FLOOR:g} (not estimated): the short "
+                       f"readings (z_short {self.params.z_short:.3g}) are spread evenly up to the expected range, "
+                       "not piled up in front of the laser; nav2 takes it as it is, but it is a bound, not a fit")
+        if self.params.sigma_hit <= SIGMA_FLOOR * (1 + 1e-9):
+            out.append(f"the beam model's sigma_hit sits on its floor {SIGMA_FLOOR:g} (not estimated)")
+        return out
 
 
 def _log_likelihood(z: F64, z_exp: F64, z_max: float, p: BeamParams) -> float:
@@ -79,8 +97,8 @@ def fit_beam_model(
             z_short=float(w[1]),
             z_max=float(w[2]),
             z_rand=float(1.0 - w[0] - w[1] - w[2]),
-            sigma_hit=max(sigma, 1e-4),
-            lambda_short=max(lam, 1e-4),
+            sigma_hit=max(sigma, SIGMA_FLOOR),
+            lambda_short=max(lam, LAMBDA_FLOOR),
             max_width=p.max_width,
         )
         new = _log_likelihood(zr, ze, z_max, p)

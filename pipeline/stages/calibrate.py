@@ -167,6 +167,7 @@ def calibrate(
         "init": fi["init"],
         "lag": lag,
         "robot_model": robot,
+        "warnings": beam_fit.at_bounds,
         "timings": {"total_s": time.perf_counter() - t_start},
     }
     cfg = dataclasses.replace(

@@ -147,6 +147,7 @@ def _result(b: BeamFit, f: FieldFit, poses: str, n_scans: int, n_beams: int) -> 
         "scans": n_scans,
         "beams_per_scan": n_beams,
         "poses": poses,
+        "warnings": b.at_bounds,
     }
 
 

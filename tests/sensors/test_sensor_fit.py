@@ -43,3 +43,19 @@ def test_field_fit_recovers_sigma_and_weights() -> None:
     cells = np.round(np.abs(rng.normal(0, 0.02, 3000)) / 0.05) * 0.05
     floored = fit_likelihood_field(cells, max_dist=2.0, min_sigma=0.05)
     assert 0.05 <= floored.params.sigma_hit < 0.06
+
+
+def test_a_parameter_left_on_its_floor_is_said() -> None:
+    # Unexpected objects anywhere in front of the wall, evenly (no pile-up near the laser): the
+    # truncated exponential's best rate is 0, and the fit stops at its floor. That is a bound,
+    # not an estimate, and the fit says so; a fit that estimates everything says nothing.
+    rng = np.random.default_rng(3)
+    n = 60_000
+    z_exp = rng.uniform(1.0, 7.0, n)
+    kind = rng.uniform(size=n)
+    z = np.where(kind < 0.8, rng.normal(z_exp, 0.1), np.where(kind < 0.95, rng.uniform(0, z_exp), rng.uniform(0, 8.0, n)))
+    flat = fit_beam_model(np.clip(z, 0, 8.0), z_exp, 8.0)
+    assert flat.params.lambda_short == pytest.approx(1e-4)
+    assert len(flat.at_bounds) == 1 and "lambda_short sits on its floor" in flat.at_bounds[0]
+    peaked = fit_beam_model(sample_beam_readings(z_exp, 8.0, TRUE, rng), z_exp, 8.0)
+    assert peaked.at_bounds == []
