@@ -1,29 +1,107 @@
-"""Trajectories over the map and the error over time, as one PNG (Pillow, no plotting library)."""
+"""Trajectories over the map and the error over time (matplotlib): RUN/evaluate/trajectories.png.
+
+The figure is built apart from the file (:func:`trajectory_figure`, arrays in, a Figure out), so
+that tests can read what it shows: axes, labels, legend entries.
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.types import GridMap
 
-ESTIMATE = (220, 40, 40)
-REFERENCE = (30, 120, 230)
-PANEL_HEIGHT = 160
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+ESTIMATE = "#d62728"
+REFERENCE = "#1f77b4"
+#: Map shades: walls black, free white, unknown a light blue-grey (not a grey a wall could be).
+WALL, FREE, UNKNOWN = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.85, 0.88, 0.93)
 
 
-def _polyline(xy: NDArray[np.float64]) -> list[list[tuple[float, float]]]:
-    """Runs of finite points (a NaN breaks the line)."""
-    runs: list[list[tuple[float, float]]] = [[]]
-    for x, y in xy:
-        if np.isfinite(x) and np.isfinite(y):
-            runs[-1].append((float(x), float(y)))
-        elif runs[-1]:
-            runs.append([])
-    return [r for r in runs if len(r) >= 2]
+def map_rgb(grid: GridMap, *, free_below: float = 0.25, occupied_above: float = 0.65) -> NDArray[np.float64]:
+    """(H, W, 3) colours of a map, row 0 at the top (as imshow draws it): walls, free and unknown
+    each their own colour, the cells in between a grey by their probability."""
+    occ = np.asarray(grid.occupancy, dtype=np.float64)
+    known = np.isfinite(occ)
+    p = np.where(known, np.clip(occ, 0.0, 1.0), 0.0)
+    grey = (1.0 - p)[..., None] * np.ones(3)
+    rgb = np.where((p >= occupied_above)[..., None], WALL, grey)
+    rgb = np.where((p <= free_below)[..., None], FREE, rgb)
+    rgb = np.where(known[..., None], rgb, UNKNOWN)
+    return np.asarray(np.flipud(rgb), dtype=np.float64)
+
+
+def trajectory_figure(
+    *,
+    est: NDArray[np.float64],
+    ref: NDArray[np.float64] | None,
+    error: NDArray[np.float64] | None,
+    t: NDArray[np.float64],
+    grid: GridMap | None,
+    converged_at: float | None = None,
+    title: str = "",
+) -> Figure:
+    """Top: the map (metre axes) with the reference (wide, blue, under) and the estimate
+    (thin, red, over it), each with its start (circle) and end (square); bottom, when there is
+    a reference: the translation error against time, the convergence time marked."""
+    from matplotlib.figure import Figure
+
+    has_panel = error is not None and bool(np.isfinite(error).any())
+    fig = Figure(figsize=(8.0, 9.0 if has_panel else 7.0), dpi=110, layout="constrained")
+    if has_panel:
+        top, bottom = fig.subplots(2, 1, height_ratios=[3, 1])
+    else:
+        top, bottom = fig.subplots(1, 1), None
+    if grid is not None:
+        x0, y0 = grid.origin[0], grid.origin[1]
+        extent = (x0, x0 + grid.width * grid.resolution, y0, y0 + grid.height * grid.resolution)
+        top.imshow(map_rgb(grid), extent=extent, interpolation="nearest", origin="upper")
+    for xy, colour, width, name, z in (
+        (ref, REFERENCE, 3.0, "reference", 2),
+        (est, ESTIMATE, 1.2, "estimate", 3),
+    ):
+        if xy is None:
+            continue
+        p = xy[:, :2]
+        top.plot(p[:, 0], p[:, 1], color=colour, lw=width, label=name, zorder=z, alpha=0.9 if z == 3 else 0.6)
+        ok = np.flatnonzero(np.isfinite(p).all(axis=1))
+        if ok.size:
+            top.plot(*p[ok[0]], "o", color=colour, ms=8, mfc="none", mew=2, zorder=z + 2, label=f"{name} start")
+            top.plot(*p[ok[-1]], "s", color=colour, ms=8, mfc="none", mew=2, zorder=z + 2, label=f"{name} end")
+    top.set_aspect("equal")
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.grid(True, lw=0.3, alpha=0.5)
+    top.legend(loc="best", fontsize="small", framealpha=0.85)
+    top.set_title(title or "trajectories over the map")
+    if bottom is not None and error is not None:
+        ok = np.isfinite(error)
+        tt = t - t[0]
+        bottom.plot(tt[ok], error[ok], color=ESTIMATE, lw=1.0, label="translation error")
+        if converged_at is not None:
+            bottom.axvline(converged_at, color="k", ls="--", lw=1.0, label=f"converged at {converged_at:.1f} s")
+        bottom.set_xlabel("time since the first pose [s]")
+        bottom.set_ylabel("error [m]")
+        bottom.set_ylim(bottom=0)
+        bottom.grid(True, lw=0.3, alpha=0.5)
+        bottom.legend(loc="upper right", fontsize="small")
+    return fig
+
+
+def save_figure(fig: Figure, path: Path) -> None:
+    """``fig`` as a PNG at ``path`` (a temporary name, then renamed)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
+    fig.savefig(tmp, format="png")
+    os.replace(tmp, path)
 
 
 def save_trajectory_png(
@@ -34,48 +112,10 @@ def save_trajectory_png(
     error: NDArray[np.float64] | None,
     t: NDArray[np.float64],
     grid: GridMap | None,
-    max_side: int = 1200,
-) -> None:
-    """Top: the map (grey) with the reference (blue) and the estimate (red) in metres;
-    bottom: the translation error against time when there is a reference."""
-    from PIL import Image, ImageDraw
-
-    pts = [est[:, :2]] + ([ref[:, :2]] if ref is not None else [])
-    allp = np.concatenate(pts)
-    allp = allp[np.isfinite(allp).all(axis=1)]
-    if grid is not None:
-        x0, y0 = grid.origin[0], grid.origin[1]
-        x1, y1 = x0 + grid.width * grid.resolution, y0 + grid.height * grid.resolution
-    else:
-        x0, y0 = allp.min(axis=0) - 1.0
-        x1, y1 = allp.max(axis=0) + 1.0
-    scale = max_side / max(x1 - x0, y1 - y0, 1e-6)
-    w, h = max(1, int((x1 - x0) * scale)), max(1, int((y1 - y0) * scale))
-    has_panel = error is not None and np.isfinite(error).any()
-    img = Image.new("RGB", (w, h + (PANEL_HEIGHT if has_panel else 0)), (255, 255, 255))
-    if grid is not None:
-        occ = grid.occupancy
-        g = np.where(np.isfinite(occ), 255 - 255 * np.clip(occ, 0, 1), 200).astype(np.uint8)
-        img.paste(Image.fromarray(np.flipud(g)).convert("RGB").resize((w, h), Image.Resampling.NEAREST), (0, 0))
-    draw = ImageDraw.Draw(img)
-
-    def to_px(xy: list[tuple[float, float]]) -> list[tuple[float, float]]:
-        return [((x - x0) * scale, h - (y - y0) * scale) for x, y in xy]
-
-    if ref is not None:
-        for run in _polyline(ref[:, :2]):
-            draw.line(to_px(run), fill=REFERENCE, width=2)
-    for run in _polyline(est[:, :2]):
-        draw.line(to_px(run), fill=ESTIMATE, width=2)
-    if has_panel and error is not None:
-        ok = np.isfinite(error)
-        tt, ee = t[ok] - t[0], error[ok]
-        top, span_t, span_e = h + 10, max(float(tt.max()), 1e-9), max(float(ee.max()), 1e-9)
-        draw.rectangle([0, h, w - 1, h + PANEL_HEIGHT - 1], outline=(0, 0, 0))
-        line = [(5 + (w - 10) * a / span_t, top + (PANEL_HEIGHT - 20) * (1 - b / span_e)) for a, b in zip(tt, ee, strict=True)]
-        if len(line) >= 2:
-            draw.line(line, fill=ESTIMATE, width=1)
-        draw.text((8, h + 4), f"translation error, max {span_e:.3f} m over {span_t:.1f} s", fill=(0, 0, 0))
-    tmp = path.with_name(path.name + ".tmp.png")
-    img.save(tmp)
-    os.replace(tmp, path)
+    converged_at: float | None = None,
+    title: str = "",
+) -> Figure:
+    """:func:`trajectory_figure` written to ``path``; returns the figure."""
+    fig = trajectory_figure(est=est, ref=ref, error=error, t=t, grid=grid, converged_at=converged_at, title=title)
+    save_figure(fig, path)
+    return fig

@@ -169,7 +169,11 @@ def evaluate_run(
     with stage_dir(run, evaluate_folder(estimate, name)) as folder:
         write_table(folder / "errors.parquet", err_cols)
         write_json(folder / "metrics.json", metrics)
-        _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t)
+        conv = metrics.get("convergence") or {}
+        _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t,
+                 converged_at=conv.get("time_to_converge_s"),
+                 title=f"ATE RMSE {metrics['ate']['rmse']:.3f} m, max {metrics['ate']['max']:.3f} m"
+                 if metrics.get("ate") else "the estimate (no reference)")
     return metrics
 
 
@@ -243,9 +247,10 @@ def _beam_agreement(
     return {"within_m": within, "share": share, "scans": int(i.size)}
 
 
-def _picture(run: Path, path: Path, est: np.ndarray, ref: np.ndarray | None, err: Any, t: np.ndarray) -> None:
+def _picture(run: Path, path: Path, est: np.ndarray, ref: np.ndarray | None, err: Any, t: np.ndarray, *,
+             converged_at: float | None, title: str) -> None:
     from pipeline.maps.trajectory_png import save_trajectory_png
     from pipeline.stages.map import run_map
 
     grid = run_map(run) if (run / "map" / "map.yaml").exists() else None
-    save_trajectory_png(path, est=est, ref=ref, error=err, t=t, grid=grid)
+    save_trajectory_png(path, est=est, ref=ref, error=err, t=t, grid=grid, converged_at=converged_at, title=title)

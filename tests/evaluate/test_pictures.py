@@ -1,0 +1,70 @@
+"""RUN/evaluate/trajectories.png: what a person needs to read it is there (axes in metres, a
+legend, start and end marks, the error panel with units and the convergence time), and the map's
+walls, free and unknown cells are told apart."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipeline.maps.trajectory_png import FREE, UNKNOWN, WALL, map_rgb, trajectory_figure
+from pipeline.types import GridMap
+from tests.conftest import simulated_run
+
+runner = CliRunner()
+
+
+def test_walls_free_and_unknown_are_three_colours_and_row_0_is_at_the_top() -> None:
+    occ = np.array([[0.0, 1.0], [np.nan, 0.5]])  # row 0 is y = 0 (the map's bottom)
+    rgb = map_rgb(GridMap(occ, 1.0, (0.0, 0.0, 0.0)))
+    # flipped for imshow: the top row of the picture is the map's last row
+    assert tuple(rgb[0, 0]) == UNKNOWN and tuple(rgb[0, 1]) == (0.5, 0.5, 0.5)
+    assert tuple(rgb[1, 0]) == FREE and tuple(rgb[1, 1]) == WALL
+    assert len({FREE, WALL, UNKNOWN}) == 3
+
+
+def test_the_figure_has_axes_legend_marks_and_the_error_panel() -> None:
+    t = np.linspace(0, 20, 101)
+    ref = np.column_stack([t * 0.1, np.sin(t / 5), np.zeros_like(t)])
+    est = ref + [0.05, -0.02, 0.0]
+    err = np.full(t.shape, np.hypot(0.05, 0.02))
+    grid = GridMap(np.zeros((40, 60)), 0.05, (-0.5, -1.0, 0.0))
+    fig = trajectory_figure(est=est, ref=ref, error=err, t=t, grid=grid, converged_at=3.0, title="ATE")
+    top, bottom = fig.axes
+    assert (top.get_xlabel(), top.get_ylabel()) == ("x [m]", "y [m]")
+    labels = [x.get_text() for x in top.get_legend().get_texts()]
+    assert labels == ["reference", "reference start", "reference end", "estimate", "estimate start", "estimate end"]
+    assert top.get_aspect() == 1.0  # metres the same both ways
+    assert bottom.get_ylabel() == "error [m]" and "[s]" in bottom.get_xlabel()
+    assert "converged at 3.0 s" in [x.get_text() for x in bottom.get_legend().get_texts()]
+    # the map's extent is the axes' data: the picture is in the map's metres
+    img = top.get_images()[0]
+    assert tuple(img.get_extent()) == (-0.5, -0.5 + 60 * 0.05, -1.0, -1.0 + 40 * 0.05)
+    # no reference: no error panel, and the legend has only the estimate
+    alone = trajectory_figure(est=est, ref=None, error=None, t=t, grid=None)
+    assert len(alone.axes) == 1
+    assert [x.get_text() for x in alone.axes[0].get_legend().get_texts()] == ["estimate", "estimate start", "estimate end"]
+
+
+def test_evaluate_writes_the_picture_a_person_can_read(tmp_path: Path) -> None:
+    run = simulated_run(tmp_path, seed=3, steps=60)
+    r = runner.invoke(app, ["filter", str(run), "--init", "reference"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["evaluate", str(run), "--json"])
+    assert r.exit_code == 0, r.output
+    rmse = json.loads(r.stdout)["ate"]["rmse"]
+    png = run / "evaluate" / "trajectories.png"
+    with Image.open(png) as im:
+        w, h = im.size
+        pixels = np.asarray(im.convert("RGB"))
+    assert w >= 800 and h >= 900  # two panels at 110 dpi
+    # the estimate's red is drawn (not hidden under the map or the reference)
+    red = (pixels[..., 0] > 180) & (pixels[..., 1] < 90) & (pixels[..., 2] < 90)
+    assert red.sum() > 200
+    assert rmse < 0.2
+    assert not list((run / "evaluate").glob(".*tmp*"))
