@@ -42,8 +42,9 @@ def map_to_pgm(grid: GridMap) -> tuple[np.ndarray, str]:
     return np.flipud(img), "raw"
 
 
-def save_map_server(grid: GridMap, yaml_path: Path) -> None:
-    """Write ``name.yaml`` and ``name.pgm``, each to a temporary name first."""
+def save_map_server(grid: GridMap, yaml_path: Path, *, picture: bool = False) -> None:
+    """Write ``name.yaml`` and ``name.pgm``, each to a temporary name first; with ``picture``
+    also ``name.png`` (:func:`pipeline.maps.picture.save_map_png`), the map as a person sees it."""
     pgm_path = yaml_path.with_suffix(".pgm")
     img, mode = map_to_pgm(grid)
     h, w = img.shape
@@ -52,13 +53,24 @@ def save_map_server(grid: GridMap, yaml_path: Path) -> None:
         f.write(f"P5\n# bayeslog\n{w} {h}\n255\n".encode("ascii"))
         f.write(img.tobytes())
     ox, oy, oyaw = grid.origin
-    text = (
+    head = ""
+    if mode == "raw":
+        # a graded map (a built one: occupancy probabilities, not 0/100): trinary would lose the
+        # grades the filter reads, scale the unknown cells (a PGM has no alpha)
+        head = ("# mode raw: each pixel is the occupancy in percent (0 free ... 100 occupied, 255 unknown), the\n"
+                "# grades kept; so an image viewer shows free space black."
+                + (f" {yaml_path.with_suffix('.png').name} is the picture.\n" if picture else "\n"))
+    text = head + (
         f"image: {pgm_path.name}\nmode: {mode}\nresolution: {grid.resolution:.9g}\n"
         f"origin: [{ox:.9g}, {oy:.9g}, {oyaw:.9g}]\nnegate: 0\n"
         f"occupied_thresh: {OCCUPIED_THRESH}\nfree_thresh: {FREE_THRESH}\n"
     )
     tmp_yaml = yaml_path.with_name(yaml_path.name + ".tmp")
     tmp_yaml.write_text(text, encoding="ascii")
+    if picture:
+        from pipeline.maps.picture import save_map_png
+
+        save_map_png(grid, yaml_path.with_suffix(".png"))
     os.replace(tmp_pgm, pgm_path)
     os.replace(tmp_yaml, yaml_path)
 

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.maps.picture import map_rgb
 from pipeline.types import GridMap
 
 if TYPE_CHECKING:
@@ -20,23 +21,6 @@ if TYPE_CHECKING:
 
 ESTIMATE = "#d62728"
 REFERENCE = "#1f77b4"
-#: Map shades: walls black, free white, unknown a light blue-grey (not a grey a wall could be).
-WALL, FREE, UNKNOWN = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.85, 0.88, 0.93)
-
-
-def map_rgb(grid: GridMap, *, free_below: float = 0.25, occupied_above: float = 0.65) -> NDArray[np.float64]:
-    """(H, W, 3) colours of a map, row 0 at the top (as imshow draws it): walls, free and unknown
-    each their own colour, the cells in between a grey by their probability."""
-    occ = np.asarray(grid.occupancy, dtype=np.float64)
-    known = np.isfinite(occ)
-    p = np.where(known, np.clip(occ, 0.0, 1.0), 0.0)
-    grey = (1.0 - p)[..., None] * np.ones(3)
-    rgb = np.where((p >= occupied_above)[..., None], WALL, grey)
-    rgb = np.where((p <= free_below)[..., None], FREE, rgb)
-    rgb = np.where(known[..., None], rgb, UNKNOWN)
-    return np.asarray(np.flipud(rgb), dtype=np.float64)
-
-
 def trajectory_figure(
     *,
     est: NDArray[np.float64],

@@ -32,7 +32,7 @@ def write_run_map(run: Path, grid: GridMap, meta: dict[str, Any]) -> dict[str, A
     """RUN/map/map.yaml + map.pgm + meta.json, atomically."""
     meta = {"stage": "map", "version": __version__, **meta, "counts": map_counts(grid)}
     with stage_dir(run, "map") as folder:
-        save_map_server(grid, folder / "map.yaml")
+        save_map_server(grid, folder / "map.yaml", picture=True)
         write_json(folder / "meta.json", meta)
     return meta
 

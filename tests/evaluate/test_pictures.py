@@ -12,7 +12,8 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.maps.trajectory_png import FREE, UNKNOWN, WALL, map_rgb, trajectory_figure
+from pipeline.maps.picture import FREE, UNKNOWN, WALL, map_rgb
+from pipeline.maps.trajectory_png import trajectory_figure
 from pipeline.types import GridMap
 from tests.conftest import simulated_run
 

@@ -63,6 +63,25 @@ def test_round_trips(tmp_path: Path) -> None:
     np.testing.assert_array_equal(load_map_server(tmp_path / "b.yaml").occupancy, binary.occupancy)
 
 
+def test_a_graded_map_says_why_it_is_raw_and_comes_with_a_picture(tmp_path: Path) -> None:
+    from PIL import Image
+
+    occ = np.array([[0.0, 0.3, 1.0], [np.nan, 0.7, 0.1]])  # row 0 is the map's bottom
+    save_map_server(GridMap(occ, 0.1), tmp_path / "g.yaml", picture=True)
+    text = (tmp_path / "g.yaml").read_text()
+    assert text.startswith("# mode raw:") and "g.png is the picture" in text
+    np.testing.assert_allclose(load_map_server(tmp_path / "g.yaml").occupancy, occ)  # the comment reads as YAML
+    px = np.asarray(Image.open(tmp_path / "g.png").convert("RGB"))
+    assert px.shape == (2, 3, 3)
+    # the top row of the picture is the map's top (row 1): unknown blue-grey, a wall, free white
+    assert tuple(px[0, 0]) == (217, 224, 237) and tuple(px[0, 1]) == (0, 0, 0) and tuple(px[0, 2]) == (255, 255, 255)
+    assert tuple(px[1, 0]) == (255, 255, 255) and tuple(px[1, 2]) == (0, 0, 0)
+    assert tuple(px[1, 1]) == (178, 178, 178)  # in between: grey by probability, (1 - 0.3) 255 = 178.5 rounded to even
+    # a binary map is trinary, which every viewer shows right: no comment needed
+    save_map_server(GridMap(np.array([[0.0, 1.0]]), 0.1), tmp_path / "b.yaml")
+    assert not (tmp_path / "b.yaml").read_text().startswith("#") and not (tmp_path / "b.png").exists()
+
+
 def test_world_and_cells_with_a_rotated_origin() -> None:
     g = GridMap(np.zeros((10, 20)), 0.5, (1.0, 2.0, np.pi / 2))
     xy = cell_centres(g, [3], [7])
