@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,3 +37,62 @@ def save_map_png(grid: GridMap, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
     Image.fromarray(rgb, "RGB").save(tmp)
     os.replace(tmp, path)
+
+
+def likelihood_figure(
+    values: NDArray[np.floating],
+    grid: GridMap,
+    *,
+    span: float | None = None,
+    best: tuple[float, float, float] | None = None,
+    truth: tuple[float, float, float] | None = None,
+    title: str = "",
+    units: str = "log-likelihood of the scan [nats]",
+    relative: bool = True,
+    cmap: str = "viridis",
+) -> Any:
+    """A likelihood map (per cell, NaN where none) over the map: walls, free and unknown as in
+    :func:`map_rgb`, the values in a colour scale from ``span`` below the largest (the values a
+    posterior can tell apart; below it the map shows through) with a colour bar in ``units``
+    (``relative``: minus the best cell's, so the best is 0); the best pose (a star) and the true
+    one (a circle), each with its heading, when given. Axes in the map's metres."""
+    from matplotlib.figure import Figure
+
+    v = np.asarray(values, dtype=np.float64)
+    finite = np.isfinite(v)
+    top = float(np.max(v[finite])) if finite.any() else 0.0
+    if relative:
+        v = v - top  # the best cell is 0
+    hi = float(np.max(v[finite])) if finite.any() else 0.0
+    lo = float(np.min(v[finite])) if finite.any() else -1.0
+    if span is not None:
+        lo = max(lo, hi - span)
+    if hi <= lo:
+        lo = hi - 1.0
+    # below the span the map shows through: those cells are as good as ruled out
+    v = np.where(finite & (v >= lo), v, np.nan)
+    x0, y0 = grid.origin[0], grid.origin[1]
+    extent = (x0, x0 + grid.width * grid.resolution, y0, y0 + grid.height * grid.resolution)
+    aspect = grid.height / max(grid.width, 1)
+    fig = Figure(figsize=(8.0, max(3.0, min(11.0, 7.0 * aspect + 1.0))), dpi=110, layout="constrained")
+    ax = fig.subplots(1, 1)
+    ax.imshow(map_rgb(grid), extent=extent, interpolation="nearest", origin="upper")
+    shown = np.ma.masked_invalid(np.flipud(v))
+    im = ax.imshow(shown, extent=extent, interpolation="nearest", origin="upper", cmap=cmap, vmin=lo, vmax=hi)
+    bar = fig.colorbar(im, ax=ax, shrink=0.8)
+    bar.set_label(units + (", minus the best cell's" if relative else ""))
+    arrow = 0.03 * max(extent[1] - extent[0], extent[3] - extent[2])
+    for pose, marker, colour, name in ((truth, "o", "#2ca02c", "true pose"), (best, "*", "#17becf", "best cell")):
+        if pose is None:
+            continue
+        x, y, th = pose
+        ax.plot(x, y, marker, color=colour, ms=12, mfc="none" if marker == "o" else colour, mew=2, label=name)
+        ax.annotate("", xy=(x + arrow * np.cos(th), y + arrow * np.sin(th)), xytext=(x, y),
+                    arrowprops={"arrowstyle": "->", "color": colour, "lw": 1.5})
+    if truth is not None or best is not None:
+        ax.legend(loc="best", fontsize="small", framealpha=0.85)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    return fig

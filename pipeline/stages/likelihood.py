@@ -18,9 +18,11 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError
-from pipeline.maps.grid import cell_centres, free_mask, occupied_mask
-from pipeline.maps.image import save_heat_png, save_npy
+from pipeline.maps.grid import cell_centres, free_mask
+from pipeline.maps.image import save_npy
+from pipeline.maps.picture import likelihood_figure
 from pipeline.maps.raycast import RangeTable, RayCaster
+from pipeline.maps.trajectory_png import save_figure
 from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
@@ -155,7 +157,10 @@ def likelihood_maps(
     with stage_dir(run, "likelihood", keep=("belief_*",)) as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
         save_npy(inner, folder / "field.npy")
-        save_heat_png(np.where(np.isfinite(grid.occupancy), inner, np.nan), folder / "field.png")
+        save_figure(likelihood_figure(np.where(free, inner, np.nan), grid, span=None, relative=False,
+                                      units="log p of an endpoint in the cell [nats]",
+                                      title="the likelihood field (free cells)", cmap="YlOrRd"),
+                    folder / "field.png")
         for i in chosen:
             lmap, info = scan_likelihood(
                 grid,
@@ -170,7 +175,6 @@ def likelihood_maps(
                 table=table,
             )
             save_npy(lmap, folder / f"scan_{i:05d}.npy")
-            save_heat_png(lmap, folder / f"scan_{i:05d}.png", background=occupied_mask(grid), span=PNG_SPAN)
             if data.reference is not None:
                 from pipeline.geometry import interpolate_poses
 
@@ -178,6 +182,13 @@ def likelihood_maps(
                 if ok[0]:
                     info["reference_pose"] = [float(v) for v in ref[0]]
                     info["error_m"] = float(np.hypot(*(np.asarray(info["best_pose"][:2]) - ref[0, :2])))
+            truth = info.get("reference_pose")
+            fig = likelihood_figure(
+                lmap, grid, span=PNG_SPAN, best=tuple(info["best_pose"]), truth=tuple(truth) if truth else None,
+                title=f"scan {i}, {model} model, the best heading per cell"
+                + (f"\nbest cell {info['error_m']:.2f} m from the true pose" if "error_m" in info else ""),
+            )
+            save_figure(fig, folder / f"scan_{i:05d}.png")
             results.append(info)
         meta = {
             "stage": "likelihood",

@@ -69,3 +69,22 @@ def test_evaluate_writes_the_picture_a_person_can_read(tmp_path: Path) -> None:
     assert red.sum() > 200
     assert rmse < 0.2
     assert not list((run / "evaluate").glob(".*tmp*"))
+
+
+def test_a_likelihood_map_has_its_colour_bar_in_nats_and_the_poses_marked() -> None:
+    from pipeline.maps.picture import likelihood_figure
+
+    occ = np.zeros((20, 30))
+    occ[0, :] = 1.0  # a wall along the bottom
+    grid = GridMap(occ, 0.1, (0.0, 0.0, 0.0))
+    v = np.full(occ.shape, np.nan)
+    v[5:15, 5:25] = -np.arange(200, dtype=float).reshape(10, 20)  # best 0 ... worst -199
+    v += 7.0  # absolute log-likelihoods: the picture shows them relative to the best
+    fig = likelihood_figure(v, grid, span=60.0, best=(0.5, 0.5, 0.0), truth=(0.6, 0.5, 0.1), title="t")
+    ax = fig.axes[0]
+    shown = ax.get_images()[1]
+    assert shown.get_clim() == (-60.0, 0.0)  # the colour bar's range is the span below the best
+    assert "nats" in fig.axes[1].get_ylabel()
+    data = shown.get_array()
+    assert np.ma.count(data) == 61  # cells within 60 nats of the best: the rest shows the map
+    assert [x.get_text() for x in ax.get_legend().get_texts()] == ["true pose", "best cell"]
