@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -102,4 +102,54 @@ def save_trajectory_png(
     """:func:`trajectory_figure` written to ``path``; returns the figure."""
     fig = trajectory_figure(est=est, ref=ref, error=error, t=t, grid=grid, converged_at=converged_at, title=title)
     save_figure(fig, path)
+    return fig
+
+
+def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
+    """RUN/evaluate/metrics.json as (what, value with its unit) rows, the report's table."""
+
+    def f(v: Any, fmt: str, unit: str = "") -> str:
+        return "-" if v is None else f"{v:{fmt}}{unit}"
+
+    ate, rpe = metrics.get("ate") or {}, metrics.get("rpe") or {}
+    conv, nees = metrics.get("convergence") or {}, metrics.get("nees_detail") or {}
+    beam = metrics.get("beam_agreement") or {}
+    rows = [("poses (matched to the reference)", f"{metrics.get('poses', '-')} ({metrics.get('matched', '-')})")]
+    if ate:
+        rows += [
+            ("ATE RMSE / median / max", f"{ate['rmse']:.3f} / {ate['median']:.3f} / {ate['max']:.3f} m"),
+            ("heading RMSE / max", f"{ate['heading_rmse_deg']:.2f} / {ate['heading_max_deg']:.2f} deg"),
+        ]
+    if rpe.get("pairs"):
+        rows.append((f"RPE RMSE (per {rpe['delta']:g} {rpe['unit']}, {rpe['pairs']} pairs)", f"{rpe['rmse']:.3f} m"))
+    if conv:
+        rows += [
+            (f"converged (within {conv['within_m']:g} m, {conv['within_heading_deg']:g} deg)",
+             "yes, after " + f(conv.get("time_to_converge_s"), ".1f", " s") if conv.get("converged") else "no"),
+            ("share of the time within bounds", f(conv.get("fraction_converged"), ".1%")),
+        ]
+    if nees:
+        rows.append(("NEES mean / median (3 is consistent)",
+                     f"{f(metrics.get('nees'), '.2f')} / {f(nees.get('median'), '.2f')}"
+                     + (f"; {nees['singular_covariances']} singular left out" if nees.get("singular_covariances") else "")))
+    if beam:
+        rows.append((f"beam agreement (endpoints within {beam.get('within_m', 0.1):g} m of a wall)",
+                     f(beam.get("share"), ".3f")))
+    return rows
+
+
+def report_figure(metrics: dict[str, Any], *, title: str = "") -> Figure:
+    """RUN/evaluate/report.png: the metrics as a table, one row a figure with its unit."""
+    from matplotlib.figure import Figure
+
+    rows = metrics_rows(metrics)
+    fig = Figure(figsize=(8.0, 0.45 * len(rows) + 1.2), dpi=110, layout="constrained")
+    ax = fig.subplots(1, 1)
+    ax.axis("off")
+    table = ax.table(cellText=[list(r) for r in rows], colLabels=["metric", "value"], loc="center",
+                     cellLoc="left", colLoc="left", colWidths=[0.62, 0.38])
+    table.auto_set_font_size(False)
+    table.set_fontsize(10)
+    table.scale(1.0, 1.4)
+    ax.set_title(title or "evaluation")
     return fig

@@ -169,6 +169,10 @@ def evaluate_run(
     with stage_dir(run, evaluate_folder(estimate, name)) as folder:
         write_table(folder / "errors.parquet", err_cols)
         write_json(folder / "metrics.json", metrics)
+        from pipeline.maps.trajectory_png import report_figure, save_figure
+
+        save_figure(report_figure(metrics, title=f"{run.name}: the estimate against {metrics['reference'] or 'no reference'} ({metrics.get('association', 'no reference')})"),
+                    folder / "report.png")
         conv = metrics.get("convergence") or {}
         _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t,
                  converged_at=conv.get("time_to_converge_s"),

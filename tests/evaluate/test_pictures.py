@@ -68,6 +68,7 @@ def test_evaluate_writes_the_picture_a_person_can_read(tmp_path: Path) -> None:
     red = (pixels[..., 0] > 180) & (pixels[..., 1] < 90) & (pixels[..., 2] < 90)
     assert red.sum() > 200
     assert rmse < 0.2
+    assert (run / "evaluate" / "report.png").stat().st_size > 5000
     assert not list((run / "evaluate").glob(".*tmp*"))
 
 
@@ -88,3 +89,29 @@ def test_a_likelihood_map_has_its_colour_bar_in_nats_and_the_poses_marked() -> N
     data = shown.get_array()
     assert np.ma.count(data) == 61  # cells within 60 nats of the best: the rest shows the map
     assert [x.get_text() for x in ax.get_legend().get_texts()] == ["true pose", "best cell"]
+
+
+def test_the_report_page_tables_the_metrics_with_their_units() -> None:
+    from pipeline.maps.trajectory_png import metrics_rows, report_figure
+
+    metrics = {
+        "poses": 10, "matched": 9,
+        "ate": {"rmse": 0.1234, "median": 0.1, "max": 0.5, "heading_rmse_deg": 1.5, "heading_max_deg": 4.0},
+        "rpe": {"delta": 1.0, "unit": "m", "pairs": 3, "rmse": 0.05},
+        "convergence": {"within_m": 0.3, "within_heading_deg": 10.0, "converged": True, "time_to_converge_s": 2.5,
+                        "fraction_converged": 0.9},
+        "nees": 3.2, "nees_detail": {"median": 2.9, "singular_covariances": 2},
+        "beam_agreement": {"within_m": 0.1, "share": 0.876},
+    }
+    rows = dict(metrics_rows(metrics))
+    assert rows["poses (matched to the reference)"] == "10 (9)"
+    assert rows["ATE RMSE / median / max"] == "0.123 / 0.100 / 0.500 m"
+    assert rows["converged (within 0.3 m, 10 deg)"] == "yes, after 2.5 s"
+    assert rows["share of the time within bounds"] == "90.0%"
+    assert rows["NEES mean / median (3 is consistent)"] == "3.20 / 2.90; 2 singular left out"
+    table = report_figure(metrics).axes[0].tables[0]
+    texts = {c.get_text().get_text() for c in table.get_celld().values()}
+    assert {"metric", "value", "0.123 / 0.100 / 0.500 m", "0.876"} <= texts
+    # no reference: only what there is
+    assert [r[0] for r in metrics_rows({"poses": 5, "ate": None, "beam_agreement": {"share": 0.5}})] == [
+        "poses (matched to the reference)", "beam agreement (endpoints within 0.1 m of a wall)"]
