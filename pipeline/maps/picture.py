@@ -50,12 +50,15 @@ def likelihood_figure(
     units: str = "log-likelihood of the scan [nats]",
     relative: bool = True,
     cmap: str = "viridis",
+    cell: float | None = None,
+    best_label: str = "best cell",
 ) -> Any:
     """A likelihood map (per cell, NaN where none) over the map: walls, free and unknown as in
     :func:`map_rgb`, the values in a colour scale from ``span`` below the largest (the values a
     posterior can tell apart; below it the map shows through) with a colour bar in ``units``
     (``relative``: minus the best cell's, so the best is 0); the best pose (a star) and the true
-    one (a circle), each with its heading, when given. Axes in the map's metres."""
+    one (a circle), each with its heading, when given. Axes in the map's metres. ``cell``: the
+    values' own cell size (m) on the map's origin, when coarser than the map's (a histogram's belief)."""
     from matplotlib.figure import Figure
 
     v = np.asarray(values, dtype=np.float64)
@@ -78,15 +81,19 @@ def likelihood_figure(
     ax = fig.subplots(1, 1)
     ax.imshow(map_rgb(grid), extent=extent, interpolation="nearest", origin="upper")
     shown = np.ma.masked_invalid(np.flipud(v))
-    im = ax.imshow(shown, extent=extent, interpolation="nearest", origin="upper", cmap=cmap, vmin=lo, vmax=hi)
+    c = cell or grid.resolution
+    v_extent = (x0, x0 + v.shape[1] * c, y0, y0 + v.shape[0] * c)
+    im = ax.imshow(shown, extent=v_extent, interpolation="nearest", origin="upper", cmap=cmap, vmin=lo, vmax=hi)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
     bar = fig.colorbar(im, ax=ax, shrink=0.8)
     bar.set_label(units + (", minus the best cell's" if relative else ""))
     arrow = 0.03 * max(extent[1] - extent[0], extent[3] - extent[2])
-    for pose, marker, colour, name in ((truth, "o", "#2ca02c", "true pose"), (best, "*", "#17becf", "best cell")):
+    for pose, marker, colour, name in ((truth, "o", "#2ca02c", "true pose"), (best, "*", "#17becf", best_label)):
         if pose is None:
             continue
         x, y, th = pose
-        ax.plot(x, y, marker, color=colour, ms=12, mfc="none" if marker == "o" else colour, mew=2, label=name)
+        ax.plot(x, y, marker, color=colour, ms=14, mfc="none", mew=2, label=name)
         ax.annotate("", xy=(x + arrow * np.cos(th), y + arrow * np.sin(th)), xytext=(x, y),
                     arrowprops={"arrowstyle": "->", "color": colour, "lw": 1.5})
     if truth is not None or best is not None:

@@ -367,7 +367,7 @@ def run_histogram(
 ) -> dict[str, Any]:
     """Histogram localization over the run's scans; RUN/filter/ and belief maps in RUN/likelihood/."""
     from pipeline.filters.histogram import HistogramFilter
-    from pipeline.maps.image import save_heat_png, save_npy
+    from pipeline.maps.image import save_npy
     from pipeline.motion.odometry import odometry_controls
     from pipeline.sensors.likelihood_field import LikelihoodField
     from pipeline.sensors.params import FieldParams
@@ -460,9 +460,18 @@ def run_histogram(
     if beliefs:
         out = run / "likelihood"
         out.mkdir(parents=True, exist_ok=True)
+        from pipeline.maps.picture import likelihood_figure
+        from pipeline.maps.trajectory_png import save_figure
+
         for step_i, b in beliefs:
             save_npy(b.astype(np.float32), out / f"belief_{step_i:05d}.npy")
-            save_heat_png(np.where(np.isfinite(b), b, np.nan), out / f"belief_{step_i:05d}.png", span=30.0)
+            r = int(np.searchsorted(np.flatnonzero(ok), step_i))  # its row: scans without odometry have none
+            at_mode = (float(cols["x"][r]), float(cols["y"][r]), float(cols["theta"][r]))
+            fig = likelihood_figure(
+                np.where(np.isfinite(b), b, np.nan), grid, span=30.0, cell=hf.resolution, best=at_mode, best_label="estimate",
+                units="log belief (x, y; headings summed)", title=f"histogram belief at scan {step_i}",
+            )
+            save_figure(fig, out / f"belief_{step_i:05d}.png")
     return meta
 
 
