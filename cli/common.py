@@ -16,6 +16,22 @@ P = ParamSpec("P")
 R = TypeVar("R")
 
 
+def rerun_viewer() -> Path | None:
+    """The rerun viewer of bayeslog's own environment (``rerun`` beside this Python: the venv
+    bayeslog runs in has it, whether or not that is on PATH), else the one on PATH."""
+    import shutil
+
+    here = Path(sys.executable).parent / "rerun"
+    if here.is_file():
+        try:  # short, when it is below the current directory (.venv/bin/rerun)
+            rel = here.relative_to(Path.cwd())
+            return rel
+        except ValueError:
+            return here
+    found = shutil.which("rerun")
+    return Path(found) if found else None
+
+
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print one line on stderr and return the Exit to raise."""
     typer.echo(f"bayeslog: error: {message}", err=True)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import emit_json, handle_errors, rerun_viewer
 
 
 @handle_errors
@@ -42,7 +42,7 @@ def demo(
         if st["stage"] == "sensor" and "sensor" in st:
             typer.echo("  sensor fit: " + ", ".join(f"{k} {v:.3g}" for k, v in st["sensor"].items()))
     typer.echo(
-        f"open the recording: {Path('.venv/bin/rerun') if Path('.venv/bin/rerun').exists() else 'rerun'} "
+        f"open the recording: {rerun_viewer() or 'rerun'} "
         f"{summary['review']}   (or `bayeslog review {run} --open`)\n"
         f"metrics: {run / 'evaluate' / 'metrics.json'}; picture: {run / 'evaluate' / 'trajectories.png'}"
     )

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, rerun_viewer, user_config
 
 T = "Thinning"
 
@@ -47,11 +48,11 @@ def review(
             err=True,
         )
     if open_viewer:
-        import shutil
         import subprocess
 
-        viewer = shutil.which("rerun")
+        viewer = rerun_viewer()
         if viewer is None:
-            typer.echo("no rerun viewer on PATH; open the file with `rerun FILE` where one is installed", err=True)
+            typer.echo(f"no rerun viewer beside {sys.executable} nor on PATH; open the file with `rerun FILE` "
+                       "where one is installed (pip install rerun-sdk)", err=True)
         else:
-            subprocess.Popen([viewer, info["output"]], start_new_session=True)
+            subprocess.Popen([str(viewer), info["output"]], start_new_session=True)

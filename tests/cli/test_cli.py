@@ -171,3 +171,17 @@ def test_info_on_text_logs(tmp_path: Path) -> None:
     assert d["format"] == "cmu" and {s["name"]: s["count"] for s in d["streams"]} == {"O": 1505, "L": 713}
     r = runner.invoke(app, ["info", str(dataset("radish-corrected/aces-corrected.log.gz"))])
     assert r.exit_code == 0 and "format:    carmen" in r.stdout and "FLASER" in r.stdout
+
+
+def test_the_viewer_is_found_in_bayeslog_s_own_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from cli.common import rerun_viewer
+
+    beside = Path(sys.executable).parent / "rerun"
+    assert beside.is_file()  # rerun-sdk installs its viewer beside the Python it was installed for
+    monkeypatch.setenv("PATH", str(tmp_path))  # not on PATH: still found
+    monkeypatch.chdir(tmp_path)
+    assert rerun_viewer() == beside
+    monkeypatch.chdir(beside.parents[2])  # from the checkout, the short form
+    assert rerun_viewer() == beside.relative_to(beside.parents[2])
