@@ -15,7 +15,7 @@ import numpy as np
 
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.evaluate import associate
-from pipeline.geometry import beam_endpoints, compose, interpolate_poses, relative
+from pipeline.geometry import beam_endpoints, compose, interpolate_poses, relative, wrap_angle
 from pipeline.store import load_ingest
 
 MAX_TRAJECTORY_VERTICES = 400
@@ -81,7 +81,7 @@ def write_review(
     blueprint = rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial2DView(origin="/world", name="map"),
-            rrb.TimeSeriesView(origin="/series", name="filter"),
+            rrb.Vertical(*(rrb.TimeSeriesView(origin=o, name=title) for o, title in SERIES_VIEWS)),
             column_shares=[3, 2],
         ),
         collapse_panels=True,
@@ -193,8 +193,10 @@ def _per_scan(
     paths: dict[str, np.ndarray] = {}
     if est is not None:
         paths["estimate"] = est[:, :2]
+    ref_pose = None
     if data.reference is not None:
-        paths["reference"] = interpolate_poses(data.reference.t, data.reference.xyt, t)[0][:, :2]
+        ref_pose = interpolate_poses(data.reference.t, data.reference.xyt, t)[0]
+        paths["reference"] = ref_pose[:, :2]
     if scans is not None and scans.odom is not None:
         odom = interpolate_poses(scans.t, scans.odom, t)[0]
         if est is not None and np.isfinite(odom[0]).all():
@@ -261,16 +263,62 @@ def _per_scan(
         counts["particle_rows"] = len(shown)
         counts["particles_shown"] = int(sum(shown))
 
-    # Time series: every scan, sent as columns.
-    series = {k: cols[k] for k in ("ess", "n_particles", "log_likelihood") if k in cols}
-    if est is not None and "reference" in paths:
-        ref = paths["reference"]
-        series["position_error"] = np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1])
+    # Time series: every scan, sent as columns, one view a quantity (SERIES_VIEWS): the error in
+    # metres and in degrees, the particle counts, the log-likelihood; where the filter lost track
+    # and where its set collapsed, as points on those lines.
+    series = {f"particles/{k}": cols[k] for k in ("ess", "n_particles") if k in cols}
+    if "log_likelihood" in cols:
+        series["log_likelihood/log_likelihood"] = cols["log_likelihood"]
+    if est is not None and ref_pose is not None:
+        series["error_m/position"] = np.hypot(est[:, 0] - ref_pose[:, 0], est[:, 1] - ref_pose[:, 1])
+        series["error_deg/heading"] = np.degrees(np.abs(wrap_angle(est[:, 2] - ref_pose[:, 2])))
     everything = np.arange(n)
     for name, v in series.items():
         v = np.asarray(v, dtype=np.float64)
         ok = np.isfinite(v)
         rec.send_columns(f"series/{name}", indexes=times(everything[ok]), columns=rr.Scalars.columns(scalars=v[ok]))
-        rec.log(f"series/{name}", rr.SeriesLines(names=name), static=True)
+        rec.log(f"series/{name}", rr.SeriesLines(names=name.split("/")[-1]), static=True)
+    marks = _flags(run, cols, t, scans.t if scans is not None else None)
+    for name, (rows, on) in marks.items():
+        if rows.size and on in series:
+            v = np.asarray(series[on], dtype=np.float64)[rows]
+            ok = np.isfinite(v)
+            if ok.any():
+                path = f"series/{on.split('/')[0]}/{name}"
+                rec.send_columns(path, indexes=times(rows[ok]), columns=rr.Scalars.columns(scalars=v[ok]))
+                rec.log(path, rr.SeriesPoints(names=name, markers="cross", marker_sizes=6.0), static=True)
     counts["series"] = sorted(series)
+    counts["flags"] = {k: int(r.size) for k, (r, _) in marks.items()}
     return counts
+
+
+#: The recording's time-series views: (entity origin, title).
+SERIES_VIEWS = (
+    ("/series/error_m", "position error [m]"),
+    ("/series/error_deg", "heading error [deg]"),
+    ("/series/particles", "ESS and particles"),
+    ("/series/log_likelihood", "log-likelihood of the scan"),
+)
+
+
+def _flags(run: Path, cols: dict[str, Any], t: np.ndarray, scan_t: np.ndarray | None) -> dict[str, tuple[np.ndarray, str]]:
+    """The rows the filter said it lost track at (filter/meta.json: scans, found in the
+    trajectory's rows by their stamps) and those where its set had collapsed (ESS below 1 % of
+    the particles at an update), each with the series it marks."""
+    import json
+
+    from pipeline.stages.filter import COLLAPSED_ESS
+
+    n = t.shape[0]
+    out: dict[str, tuple[np.ndarray, str]] = {}
+    meta_path = run / "filter" / "meta.json"
+    if meta_path.exists() and scan_t is not None:
+        lost = [k for k in json.loads(meta_path.read_text()).get("lost_at_scans") or [] if 0 <= k < scan_t.shape[0]]
+        rows = np.clip(np.searchsorted(t, scan_t[lost]), 0, max(n - 1, 0)) if lost else np.zeros(0, dtype=np.int64)
+        out["lost"] = (np.asarray(rows, dtype=np.int64), "log_likelihood/log_likelihood")
+    if "ess" in cols and "n_particles" in cols:
+        ess, npart = np.asarray(cols["ess"], float), np.asarray(cols["n_particles"], float)
+        upd = np.asarray(cols.get("updated", np.ones(n, dtype=bool)), dtype=bool)
+        low = np.flatnonzero(upd & (ess < np.maximum(2.0, COLLAPSED_ESS * npart)))
+        out["collapsed"] = (low.astype(np.int64), "particles/ess")
+    return out

@@ -63,8 +63,21 @@ def test_recording_holds_the_whole_run(run: Path) -> None:
     assert n == 61
     for static in ("/world/map/occupancy", "/world/map"):
         assert rows[(static, True)] == 1
-    for per_scan in ("/world/scan", "/world/estimate/pose", "/world/estimate/covariance", "/series/ess", "/series/position_error"):
+    for per_scan in ("/world/scan", "/world/estimate/pose", "/world/estimate/covariance", "/series/particles/ess",
+                     "/series/error_m/position", "/series/error_deg/heading"):
         assert rows[(per_scan, False)] == n, per_scan
+    ll = pq.read_table(run / "filter" / "trajectory.parquet").column("log_likelihood").to_numpy()
+    assert rows[("/series/log_likelihood/log_likelihood", False)] == np.isfinite(ll).sum() == 32  # the updates'
+
+    # one time-series view a quantity, each on its own entities
+    from pipeline.stages.review import SERIES_VIEWS
+
+    origins = {o for o, _ in SERIES_VIEWS}
+    assert origins == {"/series/error_m", "/series/error_deg", "/series/particles", "/series/log_likelihood"}
+    for entity, _static in rows:
+        if entity.startswith("/series/"):
+            assert any(entity.startswith(o + "/") for o in origins), entity
+    assert info["counts"]["flags"] == {"lost": 0, "collapsed": 0}  # tracking from the reference: none
     assert rows[("/world/trajectory/estimate", False)] == n - 1  # the first step has no segment yet
     kept = np.unique(pq.read_table(run / "filter" / "particles.parquet").column("step").to_numpy())
     assert rows[("/world/particles", False)] == kept.size == 13
@@ -93,6 +106,24 @@ def test_same_seed_same_content_and_every_thins(run: Path, tmp_path: Path) -> No
     assert _content(a) != _content(c)  # another thinning of the particles
     assert runner.invoke(app, ["review", str(run), "-o", str(c), "--every", "10"]).exit_code == 0
     assert _rows(c)[("/world/scan", False)] == 7  # scans 0, 10, ..., 60
+
+
+def test_where_the_filter_lost_track_is_marked_on_its_series(run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    meta = json.loads((copy / "filter" / "meta.json").read_text())
+    ll = pq.read_table(copy / "filter" / "trajectory.parquet").column("log_likelihood").to_numpy()
+    lost = [int(k) for k in np.flatnonzero(np.isfinite(ll))[[3, 10]]]  # two updates, as the lost test flags them
+    meta["lost_at_scans"] = lost
+    (copy / "filter" / "meta.json").write_text(json.dumps(meta))
+    r = runner.invoke(app, ["review", str(copy), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["counts"]["flags"]["lost"] == 2
+    ch = [c for c in RrdReader(copy / "review.rrd").store().stream().filter(content="/series/log_likelihood/lost").to_chunks()
+          if not c.is_static]
+    assert sorted(v for c in ch for v in c.to_record_batch().column("scan").to_pylist()) == lost
 
 
 def test_bad_input_is_exit_2(tmp_path: Path) -> None:
