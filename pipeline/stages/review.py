@@ -258,8 +258,18 @@ def _per_scan(
                 "world/particles", indexes=times(np.asarray(sel_steps)),
                 columns=rr.Points2D.columns(positions=np.column_stack([px[idx], py[idx]]), colors=rgb).partition(lengths),
             )
+            # The filter keeps particles every few scans (filter.every): at the scan after a kept
+            # one the cloud is cleared, so a step without particles shows none (not stale ones).
+            kept = set(sel_steps)
+            clear = np.asarray([k + 1 for k in sel_steps if k + 1 < n and k + 1 not in kept], dtype=np.int64)
+            if clear.size:
+                rec.send_columns(
+                    "world/particles", indexes=times(clear),
+                    columns=rr.Points2D.columns(positions=np.zeros((0, 2))).partition(np.zeros(clear.size, dtype=np.int64)),
+                )
             rec.log("world/particles", rr.Points2D.from_fields(radii=0.02), static=True)
             shown = lengths
+            counts["particle_clears"] = int(clear.size)
         counts["particle_rows"] = len(shown)
         counts["particles_shown"] = int(sum(shown))
 

@@ -80,13 +80,19 @@ def test_recording_holds_the_whole_run(run: Path) -> None:
     assert info["counts"]["flags"] == {"lost": 0, "collapsed": 0}  # tracking from the reference: none
     assert rows[("/world/trajectory/estimate", False)] == n - 1  # the first step has no segment yet
     kept = np.unique(pq.read_table(run / "filter" / "particles.parquet").column("step").to_numpy())
-    assert rows[("/world/particles", False)] == kept.size == 13
-    # 800 particles a kept step, thinned to 300.
+    # the kept steps, and the scan after each one, where the cloud is cleared (12: not after scan 60)
+    assert kept.size == 13 and rows[("/world/particles", False)] == 13 + 12
+    # 800 particles a kept step, thinned to 300; none at the scan after it
     ch = RrdReader(path).store().stream().filter(content="/world/particles").to_chunks()
-    rb = next(c for c in ch if not c.is_static).to_record_batch()
-    sizes = [len(p) for p in rb.column("Points2D:positions").to_pylist()]
-    assert sizes == [300] * 13
-    assert list(rb.column("scan").to_pylist()) == [int(k) for k in kept]
+    by_scan: dict[int, int] = {}
+    for c in ch:
+        if c.is_static:
+            continue
+        rb = c.to_record_batch()
+        for k, pts in zip(rb.column("scan").to_pylist(), rb.column("Points2D:positions").to_pylist(), strict=True):
+            by_scan[k] = len(pts or [])
+    assert {k: by_scan[int(k)] for k in kept} == {int(k): 300 for k in kept}
+    assert all(by_scan[int(k) + 1] == 0 for k in kept if k + 1 < n)
     assert RrdReader(path).blueprints(), "the default blueprint is in the file"
     # The field is a static layer; each scan's likelihood map sits on the timeline at its scan.
     assert rows[("/world/likelihood/field", True)] == 1
