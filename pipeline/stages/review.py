@@ -60,7 +60,6 @@ def write_review(
     seed: int = 0,
 ) -> dict[str, Any]:
     """Write ``out`` (default RUN/review.rrd) atomically; return what went into it."""
-    import pyarrow.parquet as pq
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -125,13 +124,6 @@ def write_review(
             rec.reset_time()
             counts["likelihood_layers"] = shown
             counts["likelihood_layers_skipped"] = skipped
-        samples = run / "motion" / "samples.parquet"
-        if samples.exists():
-            s = pq.read_table(samples)
-            xy = np.column_stack([s.column("x").to_numpy(), s.column("y").to_numpy()])
-            rec.log("world/motion/samples", rr.Points2D(xy, radii=0.01, colors=[90, 90, 220]), static=True)
-            counts["motion_samples"] = int(xy.shape[0])
-
         counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng))
         rec.flush()
     except BaseException:
@@ -260,8 +252,8 @@ def _per_scan(
             )
             # The filter keeps particles every few scans (filter.every): at the scan after a kept
             # one the cloud is cleared, so a step without particles shows none (not stale ones).
-            kept = set(sel_steps)
-            clear = np.asarray([k + 1 for k in sel_steps if k + 1 < n and k + 1 not in kept], dtype=np.int64)
+            held = set(sel_steps)
+            clear = np.asarray([k + 1 for k in sel_steps if k + 1 < n and k + 1 not in held], dtype=np.int64)
             if clear.size:
                 rec.send_columns(
                     "world/particles", indexes=times(clear),
@@ -272,6 +264,13 @@ def _per_scan(
             counts["particle_clears"] = int(clear.size)
         counts["particle_rows"] = len(shown)
         counts["particles_shown"] = int(sum(shown))
+
+    # The motion model's samples (RUN/motion, dead-reckoned from the first scan in the odometry
+    # frame), each kept step's cloud on the timeline at its scan and carried onto the estimate
+    # there (the reference without a filter): the motion model's spread around where the robot
+    # is, not a cloud that drifts off the map with the odometry.
+    counts.update(_motion_samples(rec, rr, run, scans, est if est is not None else ref_pose, n, times,
+                                  every=every, max_particles=max_particles, rng=rng))
 
     # Time series: every scan, sent as columns, one view a quantity (SERIES_VIEWS): the error in
     # metres and in degrees, the particle counts, the log-likelihood; where the filter lost track
@@ -300,6 +299,48 @@ def _per_scan(
     counts["series"] = sorted(series)
     counts["flags"] = {k: int(r.size) for k, (r, _) in marks.items()}
     return counts
+
+
+#: Motion samples shown a step, at the most.
+MOTION_SAMPLES_SHOWN = 200
+
+
+def _motion_samples(rec: Any, rr: Any, run: Path, scans: Any, anchor: np.ndarray | None, n: int, times: Any, *,
+                    every: int, max_particles: int, rng: np.random.Generator) -> dict[str, Any]:
+    import pyarrow.parquet as pq
+
+    path = run / "motion" / "samples.parquet"
+    if not path.exists() or scans is None or anchor is None or max_particles == 0:
+        return {}
+    ok = np.flatnonzero(np.isfinite(scans.odom).all(axis=1))  # motion's steps and the filter's rows both
+    tb = pq.read_table(path)
+    step = tb.column("step").to_numpy()
+    xyt = np.column_stack([tb.column(c).to_numpy() for c in ("x", "y", "theta")]).astype(np.float64)
+    order = np.argsort(step, kind="stable")
+    step, xyt = step[order], xyt[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(step) > 0])
+    ends = np.r_[starts[1:], step.shape[0]]
+    rows, clouds, lengths = [], [], []
+    keep = min(MOTION_SAMPLES_SHOWN, max_particles)
+    for a, b in zip(starts, ends, strict=True):
+        k = int(step[a])  # the step's row: the k-th scan with odometry
+        if k >= min(n, ok.shape[0]) or k % every or not np.isfinite(anchor[k]).all():
+            continue
+        idx = np.arange(a, b)
+        if idx.size > keep:
+            idx = np.sort(rng.choice(idx, keep, replace=False))
+        odom_k = scans.odom[ok[k]]
+        rows.append(k)
+        clouds.append(compose(anchor[k], relative(odom_k, xyt[idx]))[:, :2])
+        lengths.append(idx.size)
+    if not rows:
+        return {}
+    rec.send_columns(
+        "world/motion/samples", indexes=times(np.asarray(rows)),
+        columns=rr.Points2D.columns(positions=np.concatenate(clouds)).partition(lengths),
+    )
+    rec.log("world/motion/samples", rr.Points2D.from_fields(radii=0.01, colors=[90, 90, 220]), static=True)
+    return {"motion_sample_rows": len(rows), "motion_samples": int(sum(lengths))}
 
 
 #: The recording's time-series views: (entity origin, title).

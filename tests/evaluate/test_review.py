@@ -132,6 +132,28 @@ def test_where_the_filter_lost_track_is_marked_on_its_series(run: Path, tmp_path
     assert sorted(v for c in ch for v in c.to_record_batch().column("scan").to_pylist()) == lost
 
 
+def test_motion_samples_follow_the_estimate_on_the_timeline(run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    assert runner.invoke(app, ["motion", "sample", str(copy), "--particles", "500", "-q"]).exit_code == 0
+    r = runner.invoke(app, ["review", str(copy), "--every", "10", "--json"])
+    assert r.exit_code == 0, r.output
+    c = json.loads(r.stdout)["counts"]
+    assert c["motion_sample_rows"] == 7 and c["motion_samples"] == 7 * 200  # scans 0, 10, ..., 60; 200 of 500
+    est = pq.read_table(copy / "filter" / "trajectory.parquet")
+    ex, ey = est.column("x").to_numpy(), est.column("y").to_numpy()
+    ch = [c for c in RrdReader(copy / "review.rrd").store().stream().filter(content="/world/motion/samples").to_chunks()
+          if not c.is_static]
+    for c in ch:
+        rb = c.to_record_batch()
+        for k, pts in zip(rb.column("scan").to_pylist(), rb.column("Points2D:positions").to_pylist(), strict=True):
+            p = np.asarray(pts)
+            # each cloud is carried onto the estimate at its scan (in the map, not the odometry frame)
+            assert np.hypot(np.median(p[:, 0]) - ex[k], np.median(p[:, 1]) - ey[k]) < 0.5, k
+
+
 def test_bad_input_is_exit_2(tmp_path: Path) -> None:
     r = runner.invoke(app, ["review", str(tmp_path)])
     assert r.exit_code == 2 and "not a run directory" in r.output
