@@ -21,6 +21,8 @@ if TYPE_CHECKING:
 
 ESTIMATE = "#d62728"
 REFERENCE = "#1f77b4"
+
+
 def trajectory_figure(
     *,
     est: NDArray[np.float64],
@@ -86,23 +88,6 @@ def save_figure(fig: Figure, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
     fig.savefig(tmp, format="png")
     os.replace(tmp, path)
-
-
-def save_trajectory_png(
-    path: Path,
-    *,
-    est: NDArray[np.float64],
-    ref: NDArray[np.float64] | None,
-    error: NDArray[np.float64] | None,
-    t: NDArray[np.float64],
-    grid: GridMap | None,
-    converged_at: float | None = None,
-    title: str = "",
-) -> Figure:
-    """:func:`trajectory_figure` written to ``path``; returns the figure."""
-    fig = trajectory_figure(est=est, ref=ref, error=error, t=t, grid=grid, converged_at=converged_at, title=title)
-    save_figure(fig, path)
-    return fig
 
 
 def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:

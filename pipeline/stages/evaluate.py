@@ -253,8 +253,9 @@ def _beam_agreement(
 
 def _picture(run: Path, path: Path, est: np.ndarray, ref: np.ndarray | None, err: Any, t: np.ndarray, *,
              converged_at: float | None, title: str) -> None:
-    from pipeline.maps.trajectory_png import save_trajectory_png
+    from pipeline.maps.trajectory_png import save_figure, trajectory_figure
     from pipeline.stages.map import run_map
 
     grid = run_map(run) if (run / "map" / "map.yaml").exists() else None
-    save_trajectory_png(path, est=est, ref=ref, error=err, t=t, grid=grid, converged_at=converged_at, title=title)
+    save_figure(trajectory_figure(est=est, ref=ref, error=err, t=t, grid=grid, converged_at=converged_at, title=title),
+                path)
