@@ -110,6 +110,8 @@ def test_same_seed_same_content_and_every_thins(run: Path, tmp_path: Path) -> No
     assert subprocess.run([str(rerun_cli), "rrd", "compare", str(a), str(b)], env=env, capture_output=True).returncode == 0
     assert runner.invoke(app, ["review", str(run), "-o", str(c), "--seed", "4", "--max-particles", "300"]).exit_code == 0
     assert _content(a) != _content(c)  # another thinning of the particles
+    # and rerun's own comparison tells them apart: the README's claim, both ways
+    assert subprocess.run([str(rerun_cli), "rrd", "compare", str(a), str(c)], env=env, capture_output=True).returncode != 0
     assert runner.invoke(app, ["review", str(run), "-o", str(c), "--every", "10"]).exit_code == 0
     assert _rows(c)[("/world/scan", False)] == 7  # scans 0, 10, ..., 60
 
