@@ -22,12 +22,8 @@ def rerun_viewer() -> Path | None:
     import shutil
 
     here = Path(sys.executable).parent / "rerun"
-    if here.is_file():
-        try:  # short, when it is below the current directory (.venv/bin/rerun)
-            rel = here.relative_to(Path.cwd())
-            return rel
-        except ValueError:
-            return here
+    if here.is_file():  # short when it is below the current directory (.venv/bin/rerun)
+        return here.relative_to(Path.cwd()) if here.is_relative_to(Path.cwd()) else here
     found = shutil.which("rerun")
     return Path(found) if found else None
 

@@ -144,17 +144,16 @@ def fit(
     motion (the density's direction, table 5.5), not by the reading (the sampler's).
     """
     from pipeline.motion.fit import motions_to_controls
-    from pipeline.motion.omni import LATERAL_SHARE_OMNI, choose_robot_model, lateral_share
-    from pipeline.motion.omni import robot_model_type as robot_model_type_name
+    from pipeline.motion.omni import robot_model_for
     from pipeline.stages.motion import (
         fit_motion,
         fit_result,
         motion_pairs_from_run,
         motion_toml,
         read_motions,
+        robot_model_of_run,
         write_fit,
     )
-    from pipeline.store import load_scan_poses
 
     if reference is None:
         raise fail(
@@ -175,12 +174,8 @@ def fit(
         assert run is not None
         u, truth = motion_pairs_from_run(run, reference)
         source = {"run": str(run), "reference": reference}
-    if run is not None:
-        robot = choose_robot_model(robot_model_type, load_scan_poses(run)[1])[0]
-    elif robot_model_type == "auto":
-        robot = "omni" if lateral_share(u) > LATERAL_SHARE_OMNI else "differential"
-    else:
-        robot = robot_model_type_name(robot_model_type)
+    # a run: from its odometry trail; motion files: from their motions
+    robot = (robot_model_of_run(run, robot_model_type) if run is not None else robot_model_for(robot_model_type, u))[0]
     result = fit_result(fit_motion(u, truth, noise=noise, backwards=backwards, robot_model=robot), source,
                         backwards=backwards)
     if run is not None:

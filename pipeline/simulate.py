@@ -72,9 +72,8 @@ def sample_beam_readings(
 WAYPOINT_RADIUS = 0.15
 #: Reverse driving runs at this fraction of the forward speed (backing out is slow).
 REVERSE_SPEED = 0.5
-#: A spin in place: one whole turn in SPIN_STEPS steps of 0.2 s (about 2 rad/s).
+#: A spin in place: one whole turn in SPIN_STEPS steps (at dt 0.2 s, about 2 rad/s).
 SPIN_STEPS = 16
-SPIN_RATE = 2 * math.pi / (SPIN_STEPS * 0.2)
 #: A simulated holonomic base swings its heading +-90 degrees off its way over this period (s).
 OMNI_PERIOD = 20.0
 
@@ -220,7 +219,8 @@ def _run_drive(
 ) -> _Drive:
     """Pure pursuit along ``path`` at constant speed. ``stops``: path indices the robot must
     pass within :data:`WAYPOINT_RADIUS` of, in order; ``backwards[k]``: step k backs along the
-    way it came; ``spinning[k]``: step k turns in place (+1 left, -1 right) at :data:`SPIN_RATE`;
+    way it came; ``spinning[k]``: step k turns in place (+1 left, -1 right), a whole turn in
+    :data:`SPIN_STEPS` steps;
     ``kidnap_at``: at that step the robot is carried ``kidnap_distance`` away (to a point on its
     path) after its ordinary motion."""
     truth = np.empty((steps + 1, 3))
@@ -242,7 +242,7 @@ def _run_drive(
             pending.pop(0)
             passed.append(k)
         if spinning is not None and spinning[k]:
-            v[k], w[k] = 0.0, float(spinning[k]) * SPIN_RATE
+            v[k], w[k] = 0.0, float(spinning[k]) * 2 * math.pi / (SPIN_STEPS * dt)
             moved[k + 1] = integrate_velocity(x, [0.0], [w[k]], [dt])[1]
             truth[k + 1] = moved[k + 1]
             continue
@@ -309,7 +309,7 @@ def drive(
 
 
 def spin_segments(steps: int, *, first: int = 50, every: int = 100, length: int = SPIN_STEPS) -> list[tuple[int, int]]:
-    """Step ranges [start, stop) of turning in place: ``length`` steps (one whole turn at dt 0.2)
+    """Step ranges [start, stop) of turning in place: ``length`` steps (one whole turn)
     every ``every`` steps from step ``first`` (what ``bayeslog simulate --spin`` drives)."""
     return [(a, min(a + length, steps)) for a in range(first, steps, every)]
 
@@ -365,14 +365,16 @@ def simulate_scenario(
     robot's route (heading along it) while the odometry integrates the step's ordinary motion.
     ``reverse``: step ranges [start, stop) in which the robot backs along the way it came at
     :data:`REVERSE_SPEED` times ``speed`` (v < 0), facing the way it drove. ``spin``: step ranges
-    in which the robot turns in place at :data:`SPIN_RATE`, left and right by turns (a segment of
-    :data:`SPIN_STEPS` steps at dt 0.2 is one whole turn). ``robot="omni"``:
+    in which the robot turns in place, left and right by turns (a segment of :data:`SPIN_STEPS`
+    steps is one whole turn). ``robot="omni"``:
     a holonomic base on the same route, its heading swinging up to 90 degrees off the way it
     drives (a period of :data:`OMNI_PERIOD` s), its odometry noisy by nav2's omni model
     (alpha1..alpha4 and ``alpha5``). The same ``rng`` state gives the same log.
     """
     beam = beam or BeamParams()
     a = check_alpha(alpha, 4)
+    if robot not in ("differential", "omni"):
+        raise BadConfigError(f"robot {robot!r}: expected differential or omni")
     if kidnap_at is not None and not 0 <= kidnap_at < steps:
         raise BadConfigError(f"kidnap step {kidnap_at}: expected a step in [0, {steps - 1}]")
     if not (np.isfinite(kidnap_distance) and kidnap_distance > 0):
@@ -418,15 +420,12 @@ def simulate_scenario(
     truth, v, w = run.truth, run.v, run.w
     moved = run.moved
     t = np.asarray(t0 + dt * np.arange(steps + 1), dtype=np.float64)
-    if robot == "omni":
+    if robot == "omni":  # the same route, the heading swung off it
         swing = 0.5 * np.pi * np.sin(2 * np.pi * dt * np.arange(steps + 1) / OMNI_PERIOD)
-        truth = truth + np.column_stack([np.zeros((steps + 1, 2)), swing])
-        truth[:, 2] = wrap_angle(truth[:, 2])
-        moved = moved + np.column_stack([np.zeros((steps + 1, 2)), swing])
-        moved[:, 2] = wrap_angle(moved[:, 2])
+        truth, moved = truth.copy(), moved.copy()
+        for p in (truth, moved):
+            p[:, 2] = wrap_angle(p[:, 2] + swing)
         w = np.diff(np.unwrap(truth[:, 2])) / dt
-    elif robot != "differential":
-        raise BadConfigError(f"robot {robot!r}: expected differential or omni")
     # Odometry: the true controls (the motion each step drove, not a kidnapper's jump) plus
     # noise scaled by the true motion; in reverse a rotation near pi is noise-wise one near 0.
     true_u = odometry_controls(truth[:-1], moved[1:])

@@ -1,16 +1,20 @@
-"""A map as a picture a person reads right in any image viewer: walls black, free white, unknown
-blue-grey (map_server's raw mode, which bayeslog keeps for graded maps, shows free space black)."""
+"""Pictures: a map as a person reads it in any image viewer (walls black, free white, unknown
+blue-grey; map_server's raw mode, which bayeslog keeps for graded maps, shows free space black),
+likelihood and belief maps over it, and writing a figure as a PNG."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.types import GridMap
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: Map shades: walls black, free white, unknown a light blue-grey (not a grey a wall could be).
 WALL, FREE, UNKNOWN = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.85, 0.88, 0.93)
@@ -103,3 +107,13 @@ def likelihood_figure(
     ax.set_ylabel("y [m]")
     ax.set_title(title)
     return fig
+
+
+def save_figure(fig: Figure, path: Path) -> None:
+    """``fig`` as a PNG at ``path`` (a temporary name, then renamed)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
+    fig.savefig(tmp, format="png")
+    os.replace(tmp, path)

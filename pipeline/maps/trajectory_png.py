@@ -6,8 +6,6 @@ that tests can read what it shows: axes, labels, legend entries.
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -78,16 +76,6 @@ def trajectory_figure(
         bottom.grid(True, lw=0.3, alpha=0.5)
         bottom.legend(loc="upper right", fontsize="small")
     return fig
-
-
-def save_figure(fig: Figure, path: Path) -> None:
-    """``fig`` as a PNG at ``path`` (a temporary name, then renamed)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
-    fig.savefig(tmp, format="png")
-    os.replace(tmp, path)
 
 
 def metrics_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:

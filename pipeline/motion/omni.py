@@ -139,13 +139,18 @@ def odometry_steps(odom: ArrayLike, *, min_step: float = 0.05) -> F64:
     return odometry_controls(k[:-1], k[1:]) if k.shape[0] > 1 else np.zeros((0, 3))
 
 
-def choose_robot_model(setting: str, odom: ArrayLike) -> tuple[str, float]:
+def robot_model_for(setting: str, controls: ArrayLike) -> tuple[str, float]:
     """The model for ``setting`` (``auto`` or one of :data:`ROBOT_MODEL_TYPES`) and the
-    odometry's :func:`lateral_share`: ``auto`` takes ``omni`` above :data:`LATERAL_SHARE_OMNI`."""
-    share = lateral_share(odometry_steps(odom))
+    controls' :func:`lateral_share`: ``auto`` takes ``omni`` above :data:`LATERAL_SHARE_OMNI`."""
+    share = lateral_share(controls)
     if setting == "auto":
         return ("omni" if share > LATERAL_SHARE_OMNI else "differential"), share
     return robot_model_type(setting), share
+
+
+def choose_robot_model(setting: str, odom: ArrayLike) -> tuple[str, float]:
+    """:func:`robot_model_for` the steps of at least 5 cm of a trail of odometry poses (N, 3)."""
+    return robot_model_for(setting, odometry_steps(odom))
 
 
 def robot_model_type(name: str) -> str:

@@ -169,7 +169,8 @@ def evaluate_run(
     with stage_dir(run, evaluate_folder(estimate, name)) as folder:
         write_table(folder / "errors.parquet", err_cols)
         write_json(folder / "metrics.json", metrics)
-        from pipeline.maps.trajectory_png import report_figure, save_figure
+        from pipeline.maps.picture import save_figure
+        from pipeline.maps.trajectory_png import report_figure
 
         save_figure(report_figure(metrics, title=f"{run.name}: the estimate against {metrics['reference'] or 'no reference'} ({metrics.get('association', 'no reference')})"),
                     folder / "report.png")
@@ -253,7 +254,8 @@ def _beam_agreement(
 
 def _picture(run: Path, path: Path, est: np.ndarray, ref: np.ndarray | None, err: Any, t: np.ndarray, *,
              converged_at: float | None, title: str) -> None:
-    from pipeline.maps.trajectory_png import save_figure, trajectory_figure
+    from pipeline.maps.picture import save_figure
+    from pipeline.maps.trajectory_png import trajectory_figure
     from pipeline.stages.map import run_map
 
     grid = run_map(run) if (run / "map" / "map.yaml").exists() else None

@@ -20,7 +20,6 @@ from pipeline.nav2 import amcl_parameters, write_amcl_yaml
 from pipeline.stages.map import run_map
 from pipeline.store import (
     load_ingest,
-    load_scan_poses,
     read_tum,
     stage_dir,
     write_json,
@@ -460,8 +459,7 @@ def run_histogram(
     if beliefs:
         out = run / "likelihood"
         out.mkdir(parents=True, exist_ok=True)
-        from pipeline.maps.picture import likelihood_figure
-        from pipeline.maps.trajectory_png import save_figure
+        from pipeline.maps.picture import likelihood_figure, save_figure
 
         for step_i, b in beliefs:
             save_npy(b.astype(np.float32), out / f"belief_{step_i:05d}.npy")
@@ -548,7 +546,9 @@ def filter_from_config(
     pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
     if fi["method"] == "histogram":
         mo, se = conf["motion"], conf["sensor"]
-        model, share = choose_robot_model(mo["robot_model_type"], load_scan_poses(run)[1])
+        from pipeline.stages.motion import robot_model_of_run
+
+        model, share = robot_model_of_run(run, mo["robot_model_type"])
         if model == "omni":
             raise BadConfigError(
                 f"the histogram filter has the differential motion model only, and this log's odometry drives "

@@ -20,9 +20,8 @@ from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.grid import cell_centres, free_mask
 from pipeline.maps.image import save_npy
-from pipeline.maps.picture import likelihood_figure
+from pipeline.maps.picture import likelihood_figure, save_figure
 from pipeline.maps.raycast import RangeTable, RayCaster
-from pipeline.maps.trajectory_png import save_figure
 from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams

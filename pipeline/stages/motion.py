@@ -145,6 +145,12 @@ def _interval_mean(ts: np.ndarray, vals: np.ndarray, edges: np.ndarray) -> np.nd
     return np.where(n > 0, mean, np.interp(mid, ts, vals))
 
 
+def robot_model_of_run(run: Path, setting: str) -> tuple[str, float]:
+    """The odometry model ``setting`` (``motion.robot_model_type``) means for the run's log, and
+    the odometry's sideways share (:func:`pipeline.motion.omni.choose_robot_model`)."""
+    return choose_robot_model(setting, load_scan_poses(run)[1])
+
+
 def parse_alpha(text: str | None, model: str) -> tuple[float, ...]:
     """``a1,a2,a3,a4[,a5,a6]`` as floats (4 for odometry, 6 for velocity), checked."""
     n = 4 if model == "odometry" else 6
@@ -186,7 +192,7 @@ def sample_motion(
     check_alpha(a, 4 if model == "odometry" else 6)
     lateral = None
     if model == "odometry":
-        robot_model, lateral = choose_robot_model(robot_model, load_scan_poses(run)[1])
+        robot_model, lateral = robot_model_of_run(run, robot_model)
         if robot_model == "omni":
             a = (*a[:4], float(check_alpha([alpha5], 1)[0]))
     if particles < 1:

@@ -147,15 +147,20 @@ def run_pipeline(
     ``--map`` and wins over ``map.file``. Raises DivergedError at the end, with every
     output written, when the filter diverged and ``filter.fail_on_divergence`` is set.
     """
-    from pipeline.motion.omni import choose_robot_model
     from pipeline.stages.evaluate import evaluate_run
     from pipeline.stages.filter import filter_from_config, filter_warnings, mcl_config
     from pipeline.stages.ingest import ingest, read_options
     from pipeline.stages.map import build_into_run, load_into_run
-    from pipeline.stages.motion import fit_motion, fit_result, motion_pairs_from_run, sample_motion, write_fit
+    from pipeline.stages.motion import (
+        fit_motion,
+        fit_result,
+        motion_pairs_from_run,
+        robot_model_of_run,
+        sample_motion,
+        write_fit,
+    )
     from pipeline.stages.review import write_review
     from pipeline.stages.sensor import fit_sensor
-    from pipeline.store import load_scan_poses
 
     user = user or {}
     if not log.exists():
@@ -276,7 +281,7 @@ def run_pipeline(
         info: dict[str, Any] = {"controls": meta["counts"]["controls"]}
         if fit_motion_now:
             u, truth = motion_pairs_from_run(run, "reference")
-            robot = meta["config"]["robot_model_type"] or choose_robot_model(mo["robot_model_type"], load_scan_poses(run)[1])[0]
+            robot = robot_model_of_run(run, mo["robot_model_type"])[0]
             result = fit_result(fit_motion(u, truth, backwards=mo["backwards"], robot_model=robot),
                                 {"run": str(run), "reference": "reference"}, backwards=mo["backwards"])
             write_fit(run, result)
