@@ -68,7 +68,8 @@ def build(
                                  names={"map.build_poses": "--poses"}))["map"]
     poses = mp["build_poses"]
     meta = build_into_run(
-        run, poses=poses, resolution=mp["resolution"], clear_range=clear_range, hit_band=mp["hit_band"]
+        run, poses=poses, resolution=mp["resolution"], clear_range=clear_range, hit_band=mp["hit_band"],
+        restore_below=mp["restore_below"],
     )
     for warning in meta["warnings"]:
         typer.echo(f"bayeslog: warning: {warning}", err=True)
@@ -78,7 +79,8 @@ def build(
     c = meta["counts"]
     typer.echo(
         f"built {c['width']} x {c['height']} cells of {c['resolution']} m from {meta['scans_used']} scans at {poses} poses "
-        f"(hit band {meta['hit_band']:.3g} m); {meta['endpoint_agreement']:.1%} of endpoints within "
+        f"(hit band {meta['hit_band']:.3g} m; walls of {meta['scans_restored']} poorly explained scans restored); "
+        f"{meta['endpoint_agreement']:.1%} of endpoints within "
         f"{meta['endpoint_agreement_within_m'] * 100:g} cm of an occupied cell -> {run / 'map'}",
         err=True,
     )

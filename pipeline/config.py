@@ -89,6 +89,9 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "resolution": _k(0.05, "cell size of a built map [m]", 0.001, 10.0),
         "hit_band": _k(0.0, "range noise of a built map's hit band [m]; 0: measured from the scans (at least half a cell)",
                        0.0, 10.0),
+        "restore_below": _k(0.6, "a built map puts back the walls of scans it explains poorly: those with a share of "
+                            "endpoints on its walls under this fraction of the median scan's (their walls erased by "
+                            "other visits' beams: poses inconsistent between visits, or a room changed); 0: none", 0.0, 0.99),
     },
     "motion": {
         "model": _k("odometry", "motion model (Probabilistic Robotics ch. 5)", choices=("odometry", "velocity")),

@@ -55,6 +55,17 @@ SURFACE_ARC = math.radians(3.0)
 AGREEMENT_WITHIN = 0.2
 AGREEMENT_WARN = 0.8
 
+#: A scan whose share of endpoints on the map's walls (within 0.1 m) is under this fraction of
+#: the median scan's has walls the other scans erased: inconsistent poses between visits, or a
+#: room changed since. Its stretch of scans puts them back (:func:`restore_walls`).
+RESTORE_BELOW = 0.6
+
+#: Poorly explained scans this close (scans) belong to one stretch.
+RESTORE_GAP = 5
+
+#: The log-odds of the occupied threshold (0.65, map_server's occupied_thresh).
+OCCUPIED_LOGODDS = math.log(0.65 / 0.35)
+
 
 @dataclass(frozen=True)
 class InverseSensorModel:
@@ -174,6 +185,85 @@ def free_stop(
     return np.where(hit, margin / np.maximum(sin_a, 1.0 / max_grazing), stop)
 
 
+@dataclass(frozen=True)
+class _Frame:
+    """A grid's placement: lower-left corner (m) and size (cells)."""
+
+    x0: float
+    y0: float
+    width: int
+    height: int
+    resolution: float
+
+
+@dataclass(frozen=True)
+class _Beams:
+    """Beams ready to integrate: sensor origins and endpoints (m), whether each returned, and
+    where free evidence stops before it (m)."""
+
+    ox: F64
+    oy: F64
+    ex: F64
+    ey: F64
+    hit: NDArray[np.bool_]
+    stop: F64
+
+
+def _prepare(
+    poses: F64,
+    ranges: NDArray[np.floating],
+    angles: F64,
+    *,
+    range_max: float,
+    range_min: float,
+    mount: tuple[float, float, float],
+    clear: float,
+    band: float,
+    max_grazing: float,
+) -> _Beams:
+    r = np.asarray(ranges, dtype=np.float64)
+    usable = np.isfinite(r) | np.isposinf(r)
+    usable &= ~(r < range_min)
+    is_max = np.isposinf(r) | (r >= range_max)
+    length = np.where(is_max, clear, r)
+    hit = usable & ~is_max
+    lp, ex, ey = beam_endpoints(poses, length, angles, mount)
+    use = usable & np.isfinite(length)
+    step = float(np.median(np.abs(np.diff(angles)))) if len(angles) > 1 else 0.0
+    span = max(1, round(SURFACE_ARC / step)) if step > 0 else 1
+    stop = free_stop(lp, ex, ey, hit & use, FREE_MARGIN * band, span=span, max_grazing=max_grazing)
+    return _Beams(
+        np.broadcast_to(lp[:, 0:1], ex.shape)[use],
+        np.broadcast_to(lp[:, 1:2], ey.shape)[use],
+        ex[use],
+        ey[use],
+        hit[use],
+        stop[use],
+    )
+
+
+def _evidence(beams: _Beams, frame: _Frame, band: float, model: InverseSensorModel) -> tuple[F64, NDArray[np.bool_]]:
+    """The log-odds and touched cells of ``beams`` on ``frame``, from no prior evidence."""
+    res = frame.resolution
+    logodds = np.zeros((frame.height, frame.width))
+    touched = np.zeros((frame.height, frame.width), dtype=np.bool_)
+    _integrate(
+        logodds,
+        touched,
+        (beams.ox - frame.x0) / res,
+        (beams.oy - frame.y0) / res,
+        (beams.ex - frame.x0) / res,
+        (beams.ey - frame.y0) / res,
+        beams.hit,
+        band / res,
+        beams.stop / res,
+        model.l_occ,
+        model.l_free,
+        model.clamp,
+    )
+    return logodds, touched
+
+
 def build_map(
     poses: F64,
     ranges: NDArray[np.floating],
@@ -188,51 +278,119 @@ def build_map(
     model: InverseSensorModel | None = None,
     margin: float = 1.0,
     max_grazing: float = MAX_GRAZING,
+    restore_below: float = RESTORE_BELOW,
 ) -> GridMap:
     """A grid map from scans at known poses (N, 3); ranges (N, B) over beam angles (B,).
 
     ``hit_band`` is the range noise sigma (m); None: measured from the scans
-    (:func:`range_noise`). Either way at least half a cell (:func:`hit_band_used`)."""
+    (:func:`range_noise`). Either way at least half a cell (:func:`hit_band_used`).
+
+    ``restore_below`` > 0: the walls of scans the plain sum of the evidence explains poorly are
+    put back (:func:`unexplained_scans`, :func:`restore_walls`); 0: the plain sum."""
+    return build_map_restoring(
+        poses, ranges, angles, range_max=range_max, range_min=range_min, mount=mount, resolution=resolution,
+        clear_range=clear_range, hit_band=hit_band, model=model, margin=margin, max_grazing=max_grazing,
+        restore_below=restore_below,
+    )[0]
+
+
+def build_map_restoring(
+    poses: F64,
+    ranges: NDArray[np.floating],
+    angles: F64,
+    *,
+    range_max: float,
+    range_min: float = 0.0,
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    resolution: float = 0.05,
+    clear_range: float | None = None,
+    hit_band: float | None = None,
+    model: InverseSensorModel | None = None,
+    margin: float = 1.0,
+    max_grazing: float = MAX_GRAZING,
+    restore_below: float = RESTORE_BELOW,
+) -> tuple[GridMap, NDArray[np.bool_]]:
+    """:func:`build_map`, and which scans had their walls restored (N,)."""
     model = model or InverseSensorModel()
     clear = min(range_max, clear_range) if clear_range is not None else min(range_max, CLEAR_RANGE)
-    r = np.asarray(ranges, dtype=np.float64)
-    band = hit_band_used(r, hit_band, range_min=range_min, range_max=range_max, resolution=resolution)
-    usable = np.isfinite(r) | np.isposinf(r)
-    usable &= ~(r < range_min)
-    is_max = np.isposinf(r) | (r >= range_max)
-    length = np.where(is_max, clear, r)
-    hit = usable & ~is_max
-    lp, ex, ey = beam_endpoints(poses, length, angles, mount)
-    use = usable & np.isfinite(length)
-    step = float(np.median(np.abs(np.diff(angles)))) if len(angles) > 1 else 0.0
-    span = max(1, round(SURFACE_ARC / step)) if step > 0 else 1
-    stop = free_stop(lp, ex, ey, hit & use, FREE_MARGIN * band, span=span, max_grazing=max_grazing)
-    xs = np.concatenate([np.broadcast_to(lp[:, 0:1], ex.shape)[use], ex[use]])
-    ys = np.concatenate([np.broadcast_to(lp[:, 1:2], ey.shape)[use], ey[use]])
+    band = hit_band_used(
+        np.asarray(ranges), hit_band, range_min=range_min, range_max=range_max, resolution=resolution
+    )
+
+    def prepare(p: F64, r: NDArray[np.floating]) -> _Beams:
+        return _prepare(
+            p, r, angles, range_max=range_max, range_min=range_min, mount=mount, clear=clear, band=band,
+            max_grazing=max_grazing,
+        )
+
+    beams = prepare(poses, ranges)
+    xs = np.concatenate([beams.ox, beams.ex])
+    ys = np.concatenate([beams.oy, beams.ey])
     pad = margin + math.ceil(band / resolution) * resolution  # the band reaches past the endpoints
     x0, y0 = xs.min() - pad, ys.min() - pad
-    w = math.ceil((xs.max() + pad - x0) / resolution)
-    h = math.ceil((ys.max() + pad - y0) / resolution)
-    logodds = np.zeros((h, w))
-    touched = np.zeros((h, w), dtype=np.bool_)
-    ox = (np.broadcast_to(lp[:, 0:1], ex.shape)[use] - x0) / resolution
-    oy = (np.broadcast_to(lp[:, 1:2], ey.shape)[use] - y0) / resolution
-    _integrate(
-        logodds,
-        touched,
-        ox,
-        oy,
-        (ex[use] - x0) / resolution,
-        (ey[use] - y0) / resolution,
-        hit[use],
-        band / resolution,
-        stop[use] / resolution,
-        model.l_occ,
-        model.l_free,
-        model.clamp,
+    frame = _Frame(
+        float(x0),
+        float(y0),
+        math.ceil((xs.max() + pad - x0) / resolution),
+        math.ceil((ys.max() + pad - y0) / resolution),
+        resolution,
     )
+    logodds, touched = _evidence(beams, frame, band, model)
+    grid = _grid(logodds, touched, frame)
+    restored = np.zeros(np.asarray(poses).shape[0], dtype=bool)
+    if restore_below > 0:
+        restored = unexplained_scans(
+            grid, poses, ranges, angles, range_max=range_max, mount=mount, below=restore_below
+        )
+        for lo, hi in _stretches(restored):
+            local, _ = _evidence(prepare(poses[lo:hi], np.asarray(ranges)[lo:hi]), frame, band, model)
+            restore_walls(logodds, local, model)
+        grid = _grid(logodds, touched, frame)
+    return grid, restored
+
+
+def _grid(logodds: F64, touched: NDArray[np.bool_], frame: _Frame) -> GridMap:
     occ = np.where(touched, 1.0 - 1.0 / (1.0 + np.exp(logodds)), np.nan)
-    return GridMap(occ, resolution, (float(x0), float(y0), 0.0))
+    return GridMap(occ, frame.resolution, (frame.x0, frame.y0, 0.0))
+
+
+def _stretches(flags: NDArray[np.bool_], gap: int = RESTORE_GAP) -> list[tuple[int, int]]:
+    """[lo, hi) of the runs of True, runs less than ``gap`` apart merged."""
+    idx = np.flatnonzero(flags)
+    if idx.size == 0:
+        return []
+    cuts = np.flatnonzero(np.diff(idx) > gap)
+    starts = np.concatenate([[idx[0]], idx[cuts + 1]])
+    ends = np.concatenate([idx[cuts], [idx[-1]]]) + 1
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def restore_walls(logodds: F64, local: F64, model: InverseSensorModel) -> None:
+    """Where the evidence of a stretch of scans alone (``local``) calls a cell occupied, the
+    map's cell is at least that occupied (in place): a wall one stretch saw clearly is not
+    erased by beams of other visits through it."""
+    occupied = local >= OCCUPIED_LOGODDS
+    np.maximum(logodds, local, out=logodds, where=occupied)
+
+
+def unexplained_scans(
+    grid: GridMap,
+    poses: F64,
+    ranges: NDArray[np.floating],
+    angles: F64,
+    *,
+    range_max: float,
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    below: float = RESTORE_BELOW,
+    within: float = 0.1,
+) -> NDArray[np.bool_]:
+    """The scans (N,) whose share of endpoints within ``within`` m of an occupied cell is
+    under ``below`` x the median scan's: the ones a map built from every scan fails."""
+    share = scan_agreement(grid, poses, ranges, angles, range_max=range_max, mount=mount, within=within)
+    ok = np.isfinite(share)
+    if not ok.any():
+        return np.zeros(share.shape, dtype=bool)
+    return ok & (share < below * float(np.median(share[ok])))
 
 
 def hit_band_used(
@@ -242,6 +400,52 @@ def hit_band_used(
     at least half a cell (a band under half a cell is the endpoint's cell alone)."""
     sigma = hit_band if hit_band else range_noise(ranges, range_min=range_min, range_max=range_max)
     return max(float(sigma) if math.isfinite(sigma) else 0.0, 0.5 * resolution)
+
+
+def _near_walls(
+    grid: GridMap,
+    poses: F64,
+    ranges: NDArray[np.floating],
+    angles: F64,
+    *,
+    range_max: float,
+    mount: tuple[float, float, float],
+    within: float,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Per beam (N, B): whether its endpoint lies within ``within`` m of an occupied cell, and
+    whether it returned (below ``range_max``)."""
+    from scipy import ndimage
+
+    from pipeline.maps.grid import occupied_mask, world_to_cell
+
+    occ = occupied_mask(grid)
+    d = ndimage.distance_transform_edt(~occ) * grid.resolution
+    r = np.asarray(ranges, dtype=np.float64)
+    ok = np.isfinite(r) & (r < range_max)
+    _, ex, ey = beam_endpoints(poses, np.where(ok, r, 0.0), angles, mount)
+    rows, cols = world_to_cell(grid, np.stack([ex, ey], axis=-1))
+    inside = ok & (rows >= 0) & (cols >= 0) & (rows < grid.height) & (cols < grid.width)
+    near = np.zeros(rows.shape, dtype=bool)
+    near[inside] = d[rows[inside], cols[inside]] <= within
+    return near, ok
+
+
+def scan_agreement(
+    grid: GridMap,
+    poses: F64,
+    ranges: NDArray[np.floating],
+    angles: F64,
+    *,
+    range_max: float,
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    within: float = 0.1,
+) -> F64:
+    """Per scan (N,): the share of its returns within ``within`` m of an occupied cell (NaN for
+    a scan without a return)."""
+    near, ok = _near_walls(grid, poses, ranges, angles, range_max=range_max, mount=mount, within=within)
+    n = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, near.sum(axis=1) / n, np.nan)
 
 
 def endpoint_agreement(
@@ -256,18 +460,5 @@ def endpoint_agreement(
 ) -> float:
     """The share of non-max-range endpoints within ``within`` m of an occupied cell: how well a
     map and a trajectory explain the scans (1 for a perfect map and poses)."""
-    from scipy import ndimage
-
-    from pipeline.maps.grid import occupied_mask, world_to_cell
-
-    occ = occupied_mask(grid)
-    d = ndimage.distance_transform_edt(~occ) * grid.resolution
-    r = np.asarray(ranges, dtype=np.float64)
-    ok = np.isfinite(r) & (r < range_max)
-    _, ex, ey = beam_endpoints(poses, r, angles, mount)
-    ex, ey = ex[ok], ey[ok]
-    rows, cols = world_to_cell(grid, np.stack([ex, ey], axis=-1))
-    inside = (rows >= 0) & (cols >= 0) & (rows < grid.height) & (cols < grid.width)
-    near = np.zeros(rows.shape, dtype=bool)
-    near[inside] = d[rows[inside], cols[inside]] <= within
-    return float(near.mean()) if near.size else 0.0
+    near, ok = _near_walls(grid, poses, ranges, angles, range_max=range_max, mount=mount, within=within)
+    return float(near[ok].mean()) if ok.any() else 0.0

@@ -60,18 +60,21 @@ def build_into_run(
     resolution: float = 0.05,
     clear_range: float | None = None,
     hit_band: float = 0.0,
+    restore_below: float | None = None,
 ) -> dict[str, Any]:
     """``bayeslog map build RUN --poses reference|odometry|TUM``: mapping with known poses.
 
     ``hit_band`` is the range noise (m) the map allows for; 0: measured from the scans. The
-    meta records the band used, the share of endpoints within AGREEMENT_WITHIN of an occupied
+    meta records the band used, how many scans had their walls restored (``restore_below``,
+    None: RESTORE_BELOW; 0: none), the share of endpoints within AGREEMENT_WITHIN of an occupied
     cell, and ``warnings`` (for cli/ to show) when that share is under AGREEMENT_WARN."""
     from pipeline.errors import BadConfigError, BadInputError
     from pipeline.geometry import interpolate_poses
     from pipeline.maps.mapping import (
         AGREEMENT_WARN,
         AGREEMENT_WITHIN,
-        build_map,
+        RESTORE_BELOW,
+        build_map_restoring,
         endpoint_agreement,
         hit_band_used,
     )
@@ -100,7 +103,10 @@ def build_into_run(
     if not hit_band >= 0:
         raise BadConfigError(f"map.hit_band {hit_band}: must be >= 0 m (0: measured from the scans)")
     band = hit_band_used(s.ranges[ok], hit_band, range_min=s.range_min, range_max=s.range_max, resolution=resolution)
-    grid = build_map(
+    below = RESTORE_BELOW if restore_below is None else restore_below
+    if not 0 <= below < 1:
+        raise BadConfigError(f"map.restore_below {below}: must be in [0, 1) (0: no walls restored)")
+    grid, restored = build_map_restoring(
         at[ok],
         s.ranges[ok],
         s.angles,
@@ -110,6 +116,7 @@ def build_into_run(
         resolution=resolution,
         clear_range=clear_range,
         hit_band=band,
+        restore_below=below,
     )
     agreement = endpoint_agreement(
         grid, at[ok], s.ranges[ok], s.angles, range_max=s.range_max, mount=s.mount, within=AGREEMENT_WITHIN
@@ -131,6 +138,8 @@ def build_into_run(
             "scans_without_pose": int((~ok).sum()),
             "hit_band": band,
             "hit_band_from": "config" if hit_band > 0 else "scans",
+            "restore_below": below,
+            "scans_restored": int(restored.sum()),
             "endpoint_agreement": agreement,
             "endpoint_agreement_within_m": AGREEMENT_WITHIN,
             "warnings": warnings,

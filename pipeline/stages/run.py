@@ -257,10 +257,10 @@ def run_pipeline(
         if poses not in ("reference", "odometry"):
             map_inputs.append(Path(poses))
         do("map", {"map": {"source": "build", "build_poses": poses, "resolution": mconf["resolution"],
-                           "hit_band": mconf["hit_band"]}},
+                           "hit_band": mconf["hit_band"], "restore_below": mconf["restore_below"]}},
            map_inputs, map_outputs,
            lambda: _counts(build_into_run(run, poses=poses, resolution=mconf["resolution"],
-                                          hit_band=mconf["hit_band"])))
+                                          hit_band=mconf["hit_band"], restore_below=mconf["restore_below"])))
     map_files = map_outputs
     # A built map that does not explain its scans, a loaded one that reads unknown grey as free: said on
     # every run, not only the one that made the map.

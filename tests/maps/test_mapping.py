@@ -11,7 +11,14 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.maps.draw import office_floor
 from pipeline.maps.grid import occupied_mask, world_to_cell
-from pipeline.maps.mapping import build_map, range_noise
+from pipeline.maps.mapping import (
+    RESTORE_BELOW,
+    build_map,
+    build_map_restoring,
+    range_noise,
+    scan_agreement,
+    unexplained_scans,
+)
 from pipeline.maps.raycast import RayCaster
 from pipeline.types import GridMap
 from tests.conftest import dataset
@@ -227,3 +234,72 @@ def test_radish_corrected_logs_build_clean_maps(tmp_path: Path) -> None:
         )
         r = runner.invoke(app, ["map", "build", str(run), "--json"])
         assert r.exit_code == 0 and json.loads(r.stdout)["endpoint_agreement"] > 0.85  # within 0.2 m (0.92 / 0.87 within 0.1 m, endpoint-only mapper)
+
+
+def _door_scans() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two visits to one place: first 10 scans see a door shut (a wall at x = 3), then 40 see
+    it open (the wall behind it at x = 5); beams over +-20 deg."""
+    angles = np.radians(np.linspace(-20, 20, 81))
+    ys = np.linspace(0.0, 1.0, 10)
+    shut = [(np.array([1.0, y, 0.0]), 2.0 / np.cos(angles)) for y in ys]
+    opened = [(np.array([1.0, y, 0.0]), 4.0 / np.cos(angles)) for y in np.tile(ys, 4)]
+    poses, ranges = zip(*(shut + opened), strict=True)
+    return np.array(poses), np.array(ranges), angles
+
+
+def test_a_wall_one_visit_saw_is_restored_when_later_visits_erase_it() -> None:
+    poses, ranges, angles = _door_scans()
+    door = np.full(5, 3.0), np.linspace(0.2, 0.8, 5)  # cell centres on the shut door (edges at 0.025 + k 0.05)
+    kw = dict(range_max=20.0, resolution=0.05, hit_band=0.01, margin=0.975)
+    plain = build_map(poses, ranges, angles, restore_below=0.0, **kw)
+    # The 40 beams through each door cell outweigh the 10 hits: the plain sum erases it, and the
+    # scans of the first visit find hardly any wall where they hit one.
+    assert all(_state(plain, np.array([x]), y) == ["free"] for x, y in zip(*door, strict=True))
+    share = scan_agreement(plain, poses, ranges, angles, range_max=20.0)
+    assert share[:10].max() < 0.2 and share[10:].min() > 0.9
+    flagged = unexplained_scans(plain, poses, ranges, angles, range_max=20.0)
+    assert flagged.tolist() == [True] * 10 + [False] * 40
+    grid, restored = build_map_restoring(poses, ranges, angles, **kw)
+    assert restored.tolist() == flagged.tolist()
+    assert all(_state(grid, np.array([x]), y) == ["occ"] for x, y in zip(*door, strict=True))
+    share = scan_agreement(grid, poses, ranges, angles, range_max=20.0)
+    assert share.min() > 0.9  # both visits explained now
+    # the far wall stays, and the floor before the door stays free
+    assert _state(grid, np.array([5.0]), 0.5) == ["occ"]
+    assert _state(grid, np.array([2.0]), 0.5) == ["free"]
+    # build_map is the same map
+    np.testing.assert_array_equal(build_map(poses, ranges, angles, **kw).occupancy, grid.occupancy)
+
+
+def test_restore_below_default_is_the_config_default() -> None:
+    from pipeline.config import defaults
+
+    assert defaults()["map"]["restore_below"] == RESTORE_BELOW
+
+
+def test_freiburg_room_keeps_its_walls(tmp_path: Path) -> None:
+    # Freiburg 079, scans 1130-1240: the robot in a room whose walls the beams of the next
+    # visit (scans 1245-1400) cross. Measured at the log's own poses, within 0.1 m of a wall:
+    # the plain sum explains 8-36 % of those scans' endpoints, the restored map 69-99 %.
+    from pipeline.stages.map import run_map
+    from pipeline.store import load_ingest, load_scan_poses
+
+    run = tmp_path / "run"
+    log = dataset("radish-corrected/freiburg-079-corrected.log.gz")
+    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
+    s = load_ingest(run).scans
+    assert s is not None
+    _, _, ref = load_scan_poses(run)
+    assert ref is not None
+    room = slice(1130, 1241)
+    medians = {}
+    for below in ("0", "0.6"):
+        r = runner.invoke(app, ["map", "build", str(run), "--json", "--set", f"map.restore_below={below}"])
+        assert r.exit_code == 0, r.output
+        meta = json.loads(r.stdout)
+        share = scan_agreement(run_map(run), ref[room], s.ranges[room], s.angles, range_max=s.range_max, mount=s.mount)
+        medians[below] = (float(np.median(share)), meta["scans_restored"], meta["counts"])
+    assert medians["0"][0] < 0.4 and medians["0"][1] == 0, medians["0"]
+    assert medians["0.6"][0] > 0.8 and 100 < medians["0.6"][1] < 400, medians["0.6"]
+    # the walls come back without smearing the map: occupied cells grow by under a third
+    assert medians["0.6"][2]["occupied"] < 1.35 * medians["0"][2]["occupied"]
