@@ -63,6 +63,12 @@ RESTORE_BELOW = 0.6
 #: Poorly explained scans this close (scans) belong to one stretch.
 RESTORE_GAP = 5
 
+#: A stretch shorter than this (scans) is not restored: a scan or two the map fails alone are
+#: more often poses gone wrong for a moment (a scan matcher's glitch) than walls, and their
+#: "walls" would be phantoms (csail-corrected: 1-3 such scans three times, and the filter's
+#: ATE 0.065-0.070 m became 0.075-0.081 m with them restored).
+RESTORE_MIN_SCANS = 10
+
 #: The log-odds of the occupied threshold (0.65, map_server's occupied_thresh).
 OCCUPIED_LOGODDS = math.log(0.65 / 0.35)
 
@@ -310,7 +316,9 @@ def build_map_restoring(
     max_grazing: float = MAX_GRAZING,
     restore_below: float = RESTORE_BELOW,
 ) -> tuple[GridMap, NDArray[np.bool_]]:
-    """:func:`build_map`, and which scans had their walls restored (N,)."""
+    """:func:`build_map`, and which scans had their walls restored (N,): the stretches of at
+    least RESTORE_MIN_SCANS poorly explained scans, when the plain map explains at least
+    AGREEMENT_WARN of all endpoints."""
     model = model or InverseSensorModel()
     clear = min(range_max, clear_range) if clear_range is not None else min(range_max, CLEAR_RANGE)
     band = hit_band_used(
@@ -338,14 +346,21 @@ def build_map_restoring(
     logodds, touched = _evidence(beams, frame, band, model)
     grid = _grid(logodds, touched, frame)
     restored = np.zeros(np.asarray(poses).shape[0], dtype=bool)
-    if restore_below > 0:
-        restored = unexplained_scans(
-            grid, poses, ranges, angles, range_max=range_max, mount=mount, below=restore_below
-        )
-        for lo, hi in _stretches(restored):
+    # Poses that do not fit their scans (raw odometry) explain little anywhere: restoring would
+    # hide that behind walls drawn from every stretch, so only a map that explains its scans
+    # as a whole is mended.
+    if restore_below > 0 and endpoint_agreement(
+        grid, poses, ranges, angles, range_max=range_max, mount=mount, within=AGREEMENT_WITHIN
+    ) >= AGREEMENT_WARN:
+        poor = unexplained_scans(grid, poses, ranges, angles, range_max=range_max, mount=mount, below=restore_below)
+        for lo, hi in _stretches(poor):
+            if hi - lo < RESTORE_MIN_SCANS:
+                continue
             local, _ = _evidence(prepare(poses[lo:hi], np.asarray(ranges)[lo:hi]), frame, band, model)
             restore_walls(logodds, local, model)
-        grid = _grid(logodds, touched, frame)
+            restored[lo:hi] = True
+        if restored.any():
+            grid = _grid(logodds, touched, frame)
     return grid, restored
 
 
