@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
@@ -62,3 +63,33 @@ def test_bad_scan_index_exits_2(tmp_path: Path) -> None:
     r = runner.invoke(app, ["likelihood", str(tmp_path / "run"), "--scan", "99"])
     assert r.exit_code == 2 and "--scan 99: the run has scans 0..10" in r.stderr
     assert not (tmp_path / "run" / "likelihood").exists()
+
+
+def test_the_field_scores_headings_in_batches_as_it_would_one_at_a_time_and_the_coarse_grid_is_placed(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import pipeline.stages.likelihood as lk
+    from pipeline.maps.grid import cell_centres, free_mask
+    from pipeline.sensors.likelihood_field import LikelihoodField
+    from pipeline.sensors.params import FieldParams
+
+    g = office_floor(resolution=0.1)
+    d = simulate_log(g, np.random.default_rng(2), steps=5)
+    field = LikelihoodField.build(g, FieldParams(), z_max=d.scans.range_max)
+    kw = {"model": "field", "headings": 12, "max_beams": 40, "field": field}
+    batched, info = lk.scan_likelihood(g, d.scans, 3, **kw)
+    monkeypatch.setattr(lk, "FIELD_POSES_PER_CALL", 1)  # one heading a call
+    single, info1 = lk.scan_likelihood(g, d.scans, 3, **kw)
+    assert np.array_equal(batched, single, equal_nan=True) and info == info1
+    # the coarse grid: 3 x 3 blocks scored at their middle cell, cropped to those with a free one
+    free = free_mask(g)
+    mask, coarse, window = lk.coarse_grid(g, free, 3)
+    assert coarse.resolution == pytest.approx(0.3) and mask.sum() == free[1::3, 1::3].sum()
+    values, _ = lk.coarse_scan_likelihood(g, d.scans, 3, field, mask, window, headings=12, max_beams=40, weight=0.5)
+    assert values.shape == coarse.occupancy.shape
+    full, _ = lk.scan_likelihood(g, d.scans, 3, model="field", headings=12, max_beams=40, field=field, free_cells=mask)
+    assert np.allclose(values, 0.5 * full[window], equal_nan=True)
+    # each coarse cell holds the map cell at its middle: same place in the world, within a map cell
+    r, c = np.argwhere(np.isfinite(values))[0]
+    fine_r, fine_c = np.arange(g.height)[window[0]][r], np.arange(g.width)[window[1]][c]
+    assert np.allclose(cell_centres(coarse, r, c), cell_centres(g, fine_r, fine_c), atol=0.1)

@@ -35,6 +35,8 @@ PNG_SPAN = 60.0
 #: The beam model's range table: directions per cell, and its largest size (float32 entries).
 TABLE_DIRECTIONS = 360
 MAX_TABLE_ENTRIES = 250_000_000
+#: The likelihood field scores at most this many poses a kernel call (24 bytes each).
+FIELD_POSES_PER_CALL = 1_000_000
 
 
 def _fitted(run: Path) -> dict[str, Any]:
@@ -73,18 +75,27 @@ def scan_likelihood(
             RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=scans.range_max
         )
     log_table = beam_log_table(z, table.max_range, beam) if table is not None and beam is not None else None
-    for th in np.linspace(-np.pi, np.pi, headings, endpoint=False):
-        if model == "field":
-            assert field is not None
-            poses = np.column_stack([xy, np.full(rc.shape[0], th)])
-            ll = field.log_likelihood(poses, z, a, mount=scans.mount, range_min=scans.range_min)
-        else:
-            assert table is not None and beam is not None
+    thetas = np.linspace(-np.pi, np.pi, headings, endpoint=False)
+    if model == "field":
+        assert field is not None
+        # Several headings a kernel call: each call starts the kernel's threads, and on a busy
+        # machine that start cost three times the scoring (2,600 calls of a review, 11,000 cells each).
+        per = max(1, FIELD_POSES_PER_CALL // max(1, rc.shape[0]))
+        for j in range(0, headings, per):
+            th = thetas[j : j + per]
+            poses = np.column_stack([np.tile(xy, (th.size, 1)), np.repeat(th, rc.shape[0])])
+            ll = field.log_likelihood(poses, z, a, mount=scans.mount, range_min=scans.range_min).reshape(th.size, -1)
+            for m in range(th.size):  # in heading order: the first of equal bests wins, as one at a time
+                better = ll[m] > best
+                best[better], best_th[better] = ll[m][better], th[m]
+    else:
+        assert table is not None and beam is not None
+        for th_one in thetas:
             ll = beam_log_likelihood_table(
-                table, rc[:, 0], rc[:, 1], th, z, a, beam, mount=scans.mount, log_table=log_table
+                table, rc[:, 0], rc[:, 1], th_one, z, a, beam, mount=scans.mount, log_table=log_table
             )
-        better = ll > best
-        best[better], best_th[better] = ll[better], th
+            better = ll > best
+            best[better], best_th[better] = ll[better], th_one
     out = np.full(grid.occupancy.shape, np.nan, dtype=np.float32)
     out[rc[:, 0], rc[:, 1]] = best
     k = int(np.argmax(best))
@@ -96,6 +107,53 @@ def scan_likelihood(
         "best_cell": [int(rc[k, 0]), int(rc[k, 1])],
         "cells": int(rc.shape[0]),
     }
+
+
+def coarse_grid(grid: GridMap, free: np.ndarray, factor: int) -> tuple[np.ndarray, GridMap, tuple[slice, slice]]:
+    """A coarser grid for cheap likelihood maps: one cell a ``factor`` x ``factor`` block of the
+    map's, evaluated at the block's middle cell when that one is free. Returns the map's cells to
+    evaluate (a mask over ``grid``), the coarse grid cropped to the blocks holding one (its
+    occupancy NaN: only its geometry is used) and the window that picks those blocks out of a
+    map-sized array (``values[window]``)."""
+    f = max(1, int(factor))
+    off = f // 2
+    mask = np.zeros(free.shape, dtype=bool)
+    mask[off::f, off::f] = free[off::f, off::f]
+    blocks = mask[off::f, off::f]
+    rows, cols = np.flatnonzero(blocks.any(axis=1)), np.flatnonzero(blocks.any(axis=0))
+    if rows.size == 0:
+        r0 = r1 = c0 = c1 = 0
+    else:
+        r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    window = (slice(off + r0 * f, off + r1 * f, f), slice(off + c0 * f, off + c1 * f, f))
+    x0, y0, yaw = grid.origin
+    res = f * grid.resolution
+    c, s = np.cos(yaw), np.sin(yaw)
+    origin = (float(x0 + c * c0 * res - s * r0 * res), float(y0 + s * c0 * res + c * r0 * res), float(yaw))
+    coarse = GridMap(np.full((max(r1 - r0, 1), max(c1 - c0, 1)), np.nan), res, origin)
+    return mask, coarse, window
+
+
+def coarse_scan_likelihood(
+    grid: GridMap,
+    scans: Scans,
+    i: int,
+    field: LikelihoodField,
+    mask: np.ndarray,
+    window: tuple[slice, slice],
+    *,
+    headings: int,
+    max_beams: int,
+    weight: float = 1.0,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """:func:`scan_likelihood` (the likelihood field, max over ``headings``) at the cells of
+    :func:`coarse_grid`'s ``mask`` only, as the coarse grid's array (float32, NaN off free space)
+    times ``weight`` (a filter's exponent on a scan's likelihood, to show its nats)."""
+    full, info = scan_likelihood(grid, scans, i, model="field", headings=headings, max_beams=max_beams,
+                                 field=field, free_cells=mask)
+    out = np.asarray(full[window], dtype=np.float32) * np.float32(weight)
+    info["max_log_likelihood"] *= weight
+    return out, info
 
 
 def likelihood_maps(
