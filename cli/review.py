@@ -24,6 +24,11 @@ def review(
         int | None, typer.Option("--max-particles", help="Particles shown per kept step (0: none).", rich_help_panel=T)
     ] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the particle thinning.", rich_help_panel=T)] = None,
+    likelihood: Annotated[
+        bool | None,
+        typer.Option("--likelihood/--no-likelihood",
+                     help="The scan's coarse likelihood map at each kept step (review.likelihood)."),
+    ] = None,
     open_viewer: Annotated[
         bool, typer.Option("--open", help="Spawn the rerun viewer on the file when one is installed.")
     ] = False,
@@ -35,9 +40,11 @@ def review(
     from pipeline.config import effective
     from pipeline.stages.review import write_review
 
-    flags = {"review.every": every, "review.max_particles": max_particles, "review.seed": seed}
+    flags = {"review.every": every, "review.max_particles": max_particles, "review.seed": seed,
+             "review.likelihood": likelihood}
     rv = effective(user_config(config, set_, flags))["review"]
-    info = write_review(run, output, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"])
+    info = write_review(run, output, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"],
+                        likelihood=rv["likelihood"])
     if json_out:
         emit_json(info)
     else:

@@ -206,6 +206,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "every": _k(1, "log every K-th scan", 1),
         "max_particles": _k(2000, "particles drawn per kept step (thinned with the seed; 0: none)", 0, 100_000_000),
         "seed": _k(0, "seed of the thinning", 0),
+        "likelihood": _k(True, "at each step the filter kept particles, the scan's likelihood map under the filter's "
+                         "field (0.3 m cells, best of 36 headings), a layer world/likelihood/coarse"),
     },
 }
 

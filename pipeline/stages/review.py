@@ -58,8 +58,10 @@ def write_review(
     every: int = 1,
     max_particles: int = 2000,
     seed: int = 0,
+    likelihood: bool = True,
 ) -> dict[str, Any]:
-    """Write ``out`` (default RUN/review.rrd) atomically; return what went into it."""
+    """Write ``out`` (default RUN/review.rrd) atomically; return what went into it. ``likelihood``:
+    the scan's coarse likelihood map at each step the filter kept particles (world/likelihood/coarse)."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -75,7 +77,7 @@ def write_review(
     counts: dict[str, Any] = {}
 
     # A recording id derived from the run keeps the same run and seed byte-identical.
-    rid = uuid.uuid5(uuid.NAMESPACE_URL, f"bayeslog:{run.resolve()}:{seed}:{every}:{max_particles}")
+    rid = uuid.uuid5(uuid.NAMESPACE_URL, f"bayeslog:{run.resolve()}:{seed}:{every}:{max_particles}:{likelihood}")
     rec = rr.RecordingStream("bayeslog", recording_id=rid, send_properties=False)
     blueprint = rrb.Blueprint(
         rrb.Horizontal(
@@ -103,7 +105,6 @@ def write_review(
         if grid is not None and lk.is_dir():
             from pipeline.maps.image import heat_rgb
 
-            rec.log("world/likelihood", _grid_transform(rr, grid), static=True)
             shown, skipped = 0, 0
             for p in sorted(lk.glob("*.npy")):
                 a = np.load(p)
@@ -112,19 +113,23 @@ def write_review(
                     continue
                 image = rr.Image(np.flipud(heat_rgb(a, span=20.0)), opacity=0.6, draw_order=-5.0)
                 kind, _, number = p.stem.rpartition("_")
+                # Each layer carries the map's transform itself (not world/likelihood): the coarse
+                # layer beside them has a grid of its own.
                 if kind == "scan" and number.isdigit() and data.scans is not None and int(number) < data.scans.t.shape[0]:
                     # A scan's likelihood map is shown from its scan on, under one entity.
                     k = int(number)
+                    rec.log("world/likelihood/scan", _grid_transform(rr, grid), static=True)  # the same for every scan
                     rec.set_time("scan", sequence=k)
                     rec.set_time("time", timestamp=(data.scans.t[k : k + 1] * 1e9).astype("datetime64[ns]")[0])
                     rec.log("world/likelihood/scan", image)
                 else:
-                    rec.log(f"world/likelihood/{p.stem}", image, static=True)
+                    rec.log(f"world/likelihood/{p.stem}", _grid_transform(rr, grid), image, static=True)
                 shown += 1
             rec.reset_time()
             counts["likelihood_layers"] = shown
             counts["likelihood_layers_skipped"] = skipped
-        counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng))
+        counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng,
+                                likelihood=likelihood))
         rec.flush()
     except BaseException:
         rec.disconnect()
@@ -136,7 +141,8 @@ def write_review(
 
 
 def _per_scan(
-    rec: Any, rr: Any, run: Path, data: Any, grid: Any, *, every: int, max_particles: int, rng: np.random.Generator
+    rec: Any, rr: Any, run: Path, data: Any, grid: Any, *, every: int, max_particles: int, rng: np.random.Generator,
+    likelihood: bool = True,
 ) -> dict[str, Any]:
     import pyarrow.parquet as pq
 
@@ -265,6 +271,9 @@ def _per_scan(
         counts["particle_rows"] = len(shown)
         counts["particles_shown"] = int(sum(shown))
 
+    if likelihood and grid is not None and scans is not None and ppath.exists():
+        counts.update(_likelihood_layer(rec, rr, run, scans, grid, t, times, every=every))
+
     # The motion model's samples (RUN/motion, dead-reckoned from the first scan in the odometry
     # frame), each kept step's cloud on the timeline at its scan and carried onto the estimate
     # there (the reference without a filter): the motion model's spread around where the robot
@@ -299,6 +308,86 @@ def _per_scan(
     counts["series"] = sorted(series)
     counts["flags"] = {k: int(r.size) for k, (r, _) in marks.items()}
     return counts
+
+
+#: The coarse likelihood layer: cell size [m] (a whole number of the map's cells, at least one),
+#: headings the best is taken over, most beams of a scan, and the colour scale's depth [nats, in the
+#: filter's tempered ones]: cells further below the best are left clear. 20 nats coloured most of
+#: the demo's office; 10 leave the estimate's place and its look-alikes.
+LIKELIHOOD_CELL = 0.3
+LIKELIHOOD_HEADINGS = 36
+LIKELIHOOD_BEAMS = 60
+LIKELIHOOD_SPAN = 10.0
+
+
+def _likelihood_layer(rec: Any, rr: Any, run: Path, scans: Any, grid: Any, t: np.ndarray, times: Any, *,
+                      every: int) -> dict[str, Any]:
+    """At each step the filter kept particles: the scan's likelihood map under the field the filter
+    weighed with (RUN/filter/meta.json), on LIKELIHOOD_CELL cells, shown at its scan and cleared at
+    the next, like the particles."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from pipeline.filters.mcl import beam_weight
+    from pipeline.maps.grid import free_mask
+    from pipeline.maps.image import heat_rgb
+    from pipeline.sensors.beam import select_beams
+    from pipeline.sensors.likelihood_field import LikelihoodField
+    from pipeline.sensors.params import FieldParams
+    from pipeline.stages.likelihood import coarse_grid, coarse_scan_likelihood
+
+    step = pq.read_table(run / "filter" / "particles.parquet", columns=["step"]).column("step").to_numpy()
+    kept = np.unique(step)
+    kept = kept[(kept % every == 0) & (kept < t.shape[0])]
+    hit, si = associate(t[kept], scans.t, max_diff=1e-6)  # each step's scan
+    kept = kept[hit]
+    meta_path = run / "filter" / "meta.json"
+    cfg = json.loads(meta_path.read_text()).get("config", {}) if meta_path.exists() else {}
+    free = free_mask(grid)
+    mask, coarse, window = coarse_grid(grid, free, round(LIKELIHOOD_CELL / grid.resolution))
+    if kept.size == 0 or not mask.any():
+        return {"likelihood_steps": 0}
+    default = FieldParams()
+    # The filter's field, its hit no sharper than half a coarse cell: a cell is scored at one pose
+    # up to half a cell (and half a heading step) from where the robot was, and a sharper hit
+    # scores the right cell as a miss (on the demo's log, 0.2 m cells: the best cell was within
+    # 0.5 m of the estimate at 84 % of the kept steps with the fitted 0.05 m, 97 % with 0.1 m; 0.3 m
+    # cells with 0.15 m: 97 % too, at half the cost of 0.2 m; 30 beams instead of 60: 71 %).
+    sigma = max(float(cfg.get("sigma_hit", default.sigma_hit)), 0.5 * coarse.resolution)
+    params = FieldParams(z_hit=cfg.get("z_hit", default.z_hit), z_rand=cfg.get("z_rand", default.z_rand),
+                         sigma_hit=sigma, max_dist=cfg.get("max_dist", default.max_dist))
+    field = LikelihoodField.build(grid, params, z_max=scans.range_max)
+    beams = min(int(cfg.get("max_beams", LIKELIHOOD_BEAMS)), LIKELIHOOD_BEAMS)
+    used = select_beams(scans.n_beams, beams)
+    images = []
+    for i in si:
+        z = scans.ranges[i, used]
+        n_used = int((np.isfinite(z) & (z < scans.range_max) & (z >= scans.range_min)).sum())
+        # The scan in the filter's nats: its likelihood to the power it counts as independent beams.
+        w = beam_weight(n_used, float(cfg.get("independent_beams", 0.0)))
+        v, _ = coarse_scan_likelihood(grid, scans, int(i), field, mask, window, headings=LIKELIHOOD_HEADINGS,
+                                      max_beams=beams, weight=w)
+        top = np.nanmax(v) if np.isfinite(v).any() else 0.0
+        shown = np.isfinite(v) & (v >= top - LIKELIHOOD_SPAN)  # the rest is as good as ruled out: the map shows
+        rgba = np.concatenate([heat_rgb(v, span=LIKELIHOOD_SPAN), np.where(shown, 255, 0).astype(np.uint8)[..., None]],
+                              axis=-1)
+        images.append(np.flipud(rgba))
+    h, w_ = images[0].shape[:2]
+    path = "world/likelihood/coarse"
+    fmt = rr.components.ImageFormat(width=w_, height=h, color_model="RGBA", channel_datatype="U8")
+    rec.log(path, _grid_transform(rr, coarse), rr.Image.from_fields(format=fmt, opacity=0.7, draw_order=-4.0),
+            static=True)
+    rec.send_columns(path, indexes=times(kept), columns=rr.Image.columns(buffer=np.stack(images).reshape(len(images), -1)))
+    clear = np.setdiff1d(kept + 1, kept)
+    clear = clear[clear < t.shape[0]]
+    for k in clear:  # at the scan after each one, as the particles are
+        rec.set_time("scan", sequence=int(k))
+        rec.set_time("time", timestamp=(t[k : k + 1] * 1e9).astype("datetime64[ns]")[0])
+        rec.log(path, rr.Clear(recursive=False))
+    rec.reset_time()
+    return {"likelihood_steps": int(kept.size), "likelihood_cell_m": coarse.resolution, "likelihood_cells": int(mask.sum()),
+            "likelihood_params": {"z_hit": params.z_hit, "sigma_hit": params.sigma_hit, "max_dist": params.max_dist}}
 
 
 #: Motion samples shown a step, at the most.

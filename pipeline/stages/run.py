@@ -374,12 +374,15 @@ def run_pipeline(
         review_inputs = [ing / "scans.parquet", run / "filter" / "trajectory.parquet", *map_files]
         # what the review shows when it is there (a histogram run has no particles)
         review_inputs += [p for p in (run / "filter" / "particles.parquet", run / "motion" / "samples.parquet") if p.exists()]
+        if rv["likelihood"] and (run / "filter" / "meta.json").exists():
+            review_inputs.append(run / "filter" / "meta.json")  # the field the likelihood layer is drawn with
         lik = run / "likelihood"
         if lik.exists():
             review_inputs.append(lik)
 
         def _review() -> dict[str, Any]:
-            info = write_review(run, rrd, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"])
+            info = write_review(run, rrd, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"],
+                                likelihood=rv["likelihood"])
             return {"_meta": {"stage": "review", "version": __version__, **info}, "bytes": rrd.stat().st_size}
 
         do("review", {"review": {k: v for k, v in rv.items() if k != "enabled"}}, review_inputs,

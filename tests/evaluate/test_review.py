@@ -161,3 +161,56 @@ def test_bad_input_is_exit_2(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "not a run directory" in r.output
     r = runner.invoke(app, ["review", str(tmp_path), "--every", "0"])
     assert r.exit_code == 2 and "--every" in r.output
+
+
+def _coarse_layer(path: Path) -> tuple[dict[int, np.ndarray], list[int], tuple[float, float, float, float]]:
+    """world/likelihood/coarse read back: scan -> RGBA image, the scans it is cleared at, and its
+    placement (translation x, y and scale x, y of pixel coordinates into the map)."""
+    chunks = RrdReader(path).store().stream().filter(content="/world/likelihood/coarse").to_chunks()
+    static = next(c for c in chunks if c.is_static).to_record_batch()
+    fmt = static.column("Image:format").to_pylist()[0][0]
+    (tx, ty, _), (sx, sy, _) = (static.column(f"Transform3D:{k}").to_pylist()[0][0] for k in ("translation", "scale"))
+    images: dict[int, np.ndarray] = {}
+    cleared: list[int] = []
+    for c in chunks:
+        rb = c.to_record_batch()
+        if c.is_static:
+            continue
+        if "Image:buffer" in rb.schema.names:
+            for k, buf in zip(rb.column("scan").to_pylist(), rb.column("Image:buffer").to_pylist(), strict=True):
+                images[k] = np.asarray(buf[0], dtype=np.uint8).reshape(fmt["height"], fmt["width"], 4)
+        if "Clear:is_recursive" in rb.schema.names:
+            cleared += rb.column("scan").to_pylist()
+    return images, sorted(cleared), (tx, ty, sx, sy)
+
+
+def test_the_scan_likelihood_layer_is_at_the_kept_steps_and_peaks_at_the_estimate(run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "r.rrd"
+    r = runner.invoke(app, ["review", str(run), "-o", str(out), "--max-particles", "50", "--json"])
+    assert r.exit_code == 0, r.output
+    counts = json.loads(r.stdout)["counts"]
+    kept = sorted(int(k) for k in np.unique(pq.read_table(run / "filter" / "particles.parquet").column("step").to_numpy()))
+    images, cleared, (tx, ty, sx, sy) = _coarse_layer(out)
+    assert sorted(images) == kept and counts["likelihood_steps"] == len(kept) == 13
+    assert cleared == [k + 1 for k in kept if k + 1 < 61]  # shown at its scan only, like the particles
+    # 0.3 m cells over the office map's 0.05 m ones, row 0 of the picture at the map's top
+    assert (sx, sy) == (pytest.approx(0.3), pytest.approx(-0.3))
+    tr = pq.read_table(run / "filter" / "trajectory.parquet")
+    ex, ey = tr.column("x").to_numpy(), tr.column("y").to_numpy()
+    off = []
+    for k, img in images.items():
+        shown = img[..., 3] > 0
+        assert 0 < shown.sum() < shown.size  # cells far below the best are left clear for the map
+        # the heat scale runs black-red-yellow-white: the best cell is the brightest shown
+        score = np.where(shown, img[..., :3].astype(int).sum(axis=-1), -1)
+        v, u = np.unravel_index(int(np.argmax(score)), score.shape)
+        off.append(np.hypot(tx + (u + 0.5) * sx - ex[k], ty + (v + 0.5) * sy - ey[k]))
+        # and the estimate's own cell is shown: within the layer's span of the best
+        ev, eu = int((ey[k] - ty) // sy), int((ex[k] - tx) // sx)
+        assert shown[ev, eu], k
+    # the sensor model alone finds the filter's pose again (a cell is 0.3 m; the office has look-alike rooms)
+    assert np.median(off) < 0.25 and np.mean(np.asarray(off) < 0.5) >= 0.75, np.round(off, 2)
+    # off: no layer
+    r = runner.invoke(app, ["review", str(run), "-o", str(out), "--set", "review.likelihood=false", "--json"])
+    assert r.exit_code == 0, r.output
+    assert not RrdReader(out).store().stream().filter(content="/world/likelihood/coarse").to_chunks()
