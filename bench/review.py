@@ -1,6 +1,8 @@
 """Writing a review against filtering the same log: wean-hall/robotdata1.log filtered with
 10,000 particles (global localization, the README's Wean Hall settings), reviewed with 2,000
-particles shown per kept step. Target: the review takes less time than the filter.
+particles shown per kept step, with and without the scan likelihood layer (review.likelihood).
+Target (issue 13): the review with the layer takes at most half the filter's time; the layer is
+on by default only while it does.
 
     python bench/review.py [--repeat 3]
 
@@ -37,19 +39,30 @@ def main() -> None:
         run = Path(tmp) / "run"
         assert runner.invoke(app, ["ingest", str(DATA / "robotdata1.log"), "-o", str(run), "-q"]).exit_code == 0
         assert runner.invoke(app, ["map", "load", str(DATA / "wean.dat"), str(run)]).exit_code == 0
-        filter_s, review_s, size = [], [], 0
+        filter_s: list[float] = []
+        review_s: dict[bool, list[float]] = {True: [], False: []}
+        size: dict[bool, int] = {}
+        steps = 0
         for _ in range(args.repeat):
             r = runner.invoke(app, ["filter", str(run), *FILTER])
             assert r.exit_code == 0, r.output
             filter_s.append(json.loads((run / "filter" / "meta.json").read_text())["timings"]["total_s"])
-            t0 = time.perf_counter()
-            info = write_review(run, run / "review.rrd", max_particles=2000)
-            review_s.append(time.perf_counter() - t0)
-            size = info["bytes"]
-    f, rv = statistics.median(filter_s), statistics.median(review_s)
-    print(f"filter   robotdata1.log, 10,000 particles: median {f:.2f} s of {args.repeat}")
-    print(f"review   2,000 particles shown a kept step: median {rv:.2f} s, {size / 1e6:.1f} MB")
-    print(f"ratio    review / filter = {rv / f:.2f} (target < 1)")
+            for layer in (False, True):
+                t0 = time.perf_counter()
+                info = write_review(run, run / "review.rrd", max_particles=2000, likelihood=layer)
+                review_s[layer].append(time.perf_counter() - t0)
+                size[layer] = info["bytes"]
+                steps = info["counts"].get("likelihood_steps", steps)
+    f = statistics.median(filter_s)
+    off, on = statistics.median(review_s[False]), statistics.median(review_s[True])
+    print(f"filter   robotdata1.log, 10,000 particles: median {f:.2f} s of {args.repeat} {_runs(filter_s)}")
+    print(f"review   without the likelihood layer: median {off:.2f} s {_runs(review_s[False])}, {size[False] / 1e6:.1f} MB")
+    print(f"review   with it ({steps} kept steps):   median {on:.2f} s {_runs(review_s[True])}, {size[True] / 1e6:.1f} MB")
+    print(f"ratio    review / filter = {off / f:.2f} without, {on / f:.2f} with (target <= 0.5 with)")
+
+
+def _runs(values: list[float]) -> str:
+    return "(" + ", ".join(f"{v:.2f}" for v in values) + ")"
 
 
 if __name__ == "__main__":
