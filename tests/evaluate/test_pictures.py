@@ -8,6 +8,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from matplotlib.figure import Figure
 from PIL import Image
 from typer.testing import CliRunner
 
@@ -115,3 +118,122 @@ def test_the_report_page_tables_the_metrics_with_their_units() -> None:
     # no reference: only what there is
     assert [r[0] for r in metrics_rows({"poses": 5, "ate": None, "beam_agreement": {"share": 0.5}})] == [
         "poses (matched to the reference)", "beam agreement (endpoints within 0.1 m of a wall)"]
+
+
+def _png(path: Path) -> np.ndarray:
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def _not_blank(pixels: np.ndarray, path: Path) -> None:
+    colours = np.unique(pixels.reshape(-1, 3), axis=0).shape[0]
+    not_white = (pixels < 250).any(axis=-1).mean()
+    assert colours >= 2 and not_white > 0.02, (path, colours, not_white)
+
+
+def _data_axes_are_drawn(fig: Figure, path: Path) -> None:
+    """Every axes that is not a colour bar holds a non-empty image, a line with finite points, or a table."""
+    bars = {im.colorbar.ax for ax in fig.axes for im in ax.get_images() if im.colorbar is not None}
+    for ax in fig.axes:
+        if ax in bars:
+            continue
+        lines = [ln for ln in ax.get_lines() if np.isfinite(np.asarray(ln.get_xydata(), dtype=float)).all(axis=1).any()]
+        images = [im for im in ax.get_images() if np.asarray(im.get_array()).size]
+        assert lines or images or ax.tables, (path, ax.get_title())
+        if ax.axison:
+            # the axes say what they measure, with a unit
+            assert ax.get_xlabel().endswith("]") and ax.get_ylabel().endswith("]"), (path, ax.get_xlabel(), ax.get_ylabel())
+
+
+def test_every_picture_of_the_demo_run_is_readable(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The demo (on a short log) and `bayeslog likelihood` on its run: every PNG, and the figure
+    behind each one (caught as it is saved): its size, that each axes shows data, the legends'
+    entries, the colour bars' ranges against the data, units on the axes."""
+    import pipeline.maps.picture as picture
+    import pipeline.stages.likelihood as likelihood_stage
+    from pipeline.stages.demo import run_demo
+    from pipeline.stages.map import run_map
+
+    saved: dict[str, Figure] = {}
+    real = picture.save_figure
+
+    def spy(fig: Figure, path: Path) -> None:
+        saved[path.name] = fig
+        real(fig, path)
+
+    monkeypatch.setattr(picture, "save_figure", spy)
+    monkeypatch.setattr(likelihood_stage, "save_figure", spy)
+    run_demo(tmp_path, steps=60)
+    run = tmp_path / "run"
+    likelihood_stage.likelihood_maps(run, scans=[0], model="field", headings=36, max_beams=30)  # the beam table: 3 s more
+    pngs = sorted(p.relative_to(run).as_posix() for p in run.rglob("*.png"))
+    assert pngs == ["evaluate/report.png", "evaluate/trajectories.png", "likelihood/field.png",
+                    "likelihood/scan_00000.png", "map/map.png"]
+    assert sorted(saved) == ["field.png", "report.png", "scan_00000.png", "trajectories.png"]
+
+    for rel in pngs:
+        pixels = _png(run / rel)
+        _not_blank(pixels, run / rel)
+        name = rel.split("/")[-1]
+        if name in saved:
+            fig = saved[name]
+            w, h = fig.get_size_inches() * fig.dpi
+            # the figure's size at its dpi (Agg truncates to whole pixels)
+            assert abs(pixels.shape[0] - h) < 1 and abs(pixels.shape[1] - w) < 1 and w >= 800, (rel, pixels.shape, w, h)
+            _data_axes_are_drawn(fig, run / rel)
+
+    # map.png: one pixel a cell, the map's own colours (walls, free; the office map has no unknown)
+    grid = run_map(run)
+    pixels = _png(run / "map" / "map.png")
+    assert pixels.shape[:2] == (grid.height, grid.width)
+    assert np.array_equal(pixels, np.round(map_rgb(grid) * 255).astype(np.uint8))
+    assert {tuple(c) for c in np.unique(pixels.reshape(-1, 3), axis=0)} >= {(0, 0, 0), (255, 255, 255)}
+
+    # trajectories.png: the estimate over the reference, the whole run in each, starts and ends, the error panel
+    top, bottom = saved["trajectories.png"].axes
+    assert [t.get_text() for t in top.get_legend().get_texts()] == [
+        "reference", "reference start", "reference end", "estimate", "estimate start", "estimate end"]
+    n = pq.read_table(run / "filter" / "trajectory.parquet").num_rows
+    by_label = {ln.get_label(): ln for ln in top.get_lines()}
+    assert len(by_label["estimate"].get_xdata()) == len(by_label["reference"].get_xdata()) == n == 61
+    metrics = json.loads((run / "evaluate" / "metrics.json").read_text())
+    conv = metrics["convergence"]["time_to_converge_s"]
+    assert [t.get_text() for t in bottom.get_legend().get_texts()] == ["translation error", f"converged at {conv:.1f} s"]
+    err = bottom.get_lines()[0].get_ydata()
+    assert np.nanmax(err) == pytest.approx(metrics["ate"]["max"], rel=1e-6)  # the panel is the metric's data
+
+    # report.png: a row a metric, each value with its unit
+    from pipeline.maps.trajectory_png import metrics_rows
+
+    cells = {c.get_text().get_text() for c in saved["report.png"].axes[0].tables[0].get_celld().values()}
+    rows = metrics_rows(metrics)
+    assert len(rows) >= 6 and {s for r in rows for s in r} <= cells
+    assert any(v.endswith(" m") for _, v in rows) and any(v.endswith(" deg") for _, v in rows)
+
+    # the likelihood pictures: the colour bar's range is the data's, in nats
+    from pipeline.maps.grid import free_mask
+
+    field = np.load(run / "likelihood" / "field.npy").astype(float)
+    for name, npy, span, legend in (("field.png", None, None, None),
+                                    ("scan_00000.png", "scan_00000.npy", 60.0, ["true pose", "best cell"])):
+        fig = saved[name]
+        ax = fig.axes[0]
+        shown = ax.get_images()[1]
+        bar = shown.colorbar
+        assert bar is not None and "[nats]" in bar.ax.get_ylabel()
+        values = np.asarray(np.ma.filled(shown.get_array().astype(float), np.nan))
+        if npy is None:
+            # the field as it is (log p, not relative), over the free cells only, row 0 at the top
+            free = free_mask(grid)
+            assert np.array_equal(np.isfinite(values[::-1]), free)
+            assert np.allclose(values[::-1][free], field[free], rtol=1e-6)
+            expected = (float(field[free].min()), float(field[free].max()))
+        else:
+            raw = np.load(run / "likelihood" / npy).astype(float)
+            rel = raw - np.nanmax(raw)  # relative to the best cell, down to the span
+            expected = (max(float(np.nanmin(rel)), -span), 0.0)
+            assert np.nanmax(values) == 0.0 and np.nanmin(values) >= expected[0]
+        assert shown.get_clim() == pytest.approx(expected)
+        assert bar.ax.get_ylim() == pytest.approx(expected)
+        got = ax.get_legend()
+        assert ([t.get_text() for t in got.get_texts()] if got else None) == legend
