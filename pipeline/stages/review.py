@@ -76,12 +76,17 @@ def write_review(
     data = load_ingest(run)
     counts: dict[str, Any] = {}
 
-    # A recording id derived from the run keeps the same run and seed byte-identical.
+    # A recording id derived from the run and the options: a review of the same run holds the same
+    # content (`rerun rrd compare` agrees), though not the same bytes (rows carry time-based ids).
     rid = uuid.uuid5(uuid.NAMESPACE_URL, f"bayeslog:{run.resolve()}:{seed}:{every}:{max_particles}:{likelihood}")
     rec = rr.RecordingStream("bayeslog", recording_id=rid, send_properties=False)
     blueprint = rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="/world", name="map"),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="/world", name="map"),
+                rrb.TextDocumentView(origin="/legend", name="legend"),
+                row_shares=[6, 1],
+            ),
             rrb.Vertical(*(rrb.TimeSeriesView(origin=o, name=title) for o, title in SERIES_VIEWS)),
             column_shares=[3, 2],
         ),
@@ -211,8 +216,12 @@ def _per_scan(
             f"world/trajectory/{name}", indexes=times(steps[keep]),
             columns=rr.LineStrips2D.columns(strips=kept).partition(np.ones(len(kept), dtype=np.int64)),
         )
-        rec.log(f"world/trajectory/{name}", rr.LineStrips2D.from_fields(colors=colors[name], radii=0.02), static=True)
+        # the name drawn at the line itself: the map view's legend
+        rec.log(f"world/trajectory/{name}", rr.LineStrips2D.from_fields(colors=colors[name], radii=0.02, labels=[name],
+                                                                         show_labels=True), static=True)
         counts[f"trajectory_{name}_rows"] = int(keep.sum())
+    if paths:
+        rec.log("legend", rr.TextDocument(_legend(colors, list(paths)), media_type=rr.MediaType.MARKDOWN), static=True)
 
     if est is not None:
         rec.send_columns(
@@ -388,6 +397,18 @@ def _likelihood_layer(rec: Any, rr: Any, run: Path, scans: Any, grid: Any, t: np
     rec.reset_time()
     return {"likelihood_steps": int(kept.size), "likelihood_cell_m": coarse.resolution, "likelihood_cells": int(mask.sum()),
             "likelihood_params": {"z_hit": params.z_hit, "sigma_hit": params.sigma_hit, "max_dist": params.max_dist}}
+
+
+def _legend(colors: dict[str, list[int]], shown: list[str]) -> str:
+    """The recording's legend as Markdown: each line's colour and what it is."""
+    what = {
+        "estimate": "the filter's estimate (its pose: the arrow; its 2-sigma covariance: the orange ellipse)",
+        "reference": "the reference poses of the log",
+        "odometry": "the raw odometry, moved to the estimate's start (its drift at a glance)",
+    }
+    rows = [f"| {name} | rgb{tuple(colors[name])} | {what[name]} |" for name in shown]
+    return "\n".join(["| line | colour | what it is |", "|---|---|---|", *rows,
+                      "", "Particles are coloured by weight; scan endpoints are green; motion samples blue."])
 
 
 #: Motion samples shown a step, at the most.

@@ -94,6 +94,16 @@ def test_recording_holds_the_whole_run(run: Path) -> None:
     assert {k: by_scan[int(k)] for k in kept} == {int(k): 300 for k in kept}
     assert all(by_scan[int(k) + 1] == 0 for k in kept if k + 1 < n)
     assert RrdReader(path).blueprints(), "the default blueprint is in the file"
+    # a legend: each trajectory's name drawn at its line, and a text document of colours
+    for name in ("estimate", "reference", "odometry"):
+        st = [c for c in RrdReader(path).store().stream().filter(content=f"/world/trajectory/{name}").to_chunks()
+              if c.is_static]
+        rb = st[0].to_record_batch()
+        assert rb.column("LineStrips2D:labels").to_pylist() == [[name]], name
+        assert rb.column("LineStrips2D:show_labels").to_pylist() == [[True]], name
+    doc = [c for c in RrdReader(path).store().stream().filter(content="/legend").to_chunks() if c.is_static]
+    text = doc[0].to_record_batch().column("TextDocument:text").to_pylist()[0][0]
+    assert "| estimate | rgb(220, 40, 40) |" in text and "| reference | rgb(30, 120, 230) |" in text
     # The field is a static layer; each scan's likelihood map sits on the timeline at its scan.
     assert rows[("/world/likelihood/field", True)] == 1
     lk = [c for c in RrdReader(path).store().stream().filter(content="/world/likelihood/scan").to_chunks() if not c.is_static]
