@@ -20,7 +20,7 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
                          seed 0, written once into OUT/hard-logs); their truth is the reference
 
 Per log: runs right (median position error after the first 30 % of the time < 0.5 m, and < 0.5 m from
-some scan to the end), median scans to converge (the first scan from which the error stays < 0.5 m; on
+some scan to the end), median and worst scans to converge (the first scan from which the error stays < 0.5 m; on
 the kidnap log, before the kidnapping; counted from the first scan that has an error, as MIT CSAIL's
 reference starts at scan 61), median ATE RMSE (RUN/evaluate/metrics.json: ate.rmse), median
 beam agreement (beam_agreement.share), median seconds of the filter stage (filter/meta.json), and on the
@@ -350,14 +350,15 @@ def fmt(v: Any, spec: str = ".3f") -> str:
     return f"{v:{spec}}"
 
 
-HEADER = ("log", "judged by", "runs right", "scans to converge", "ATE RMSE [m]", "beam agreement",
+HEADER = ("log", "judged by", "runs right", "scans to converge (median / worst)", "ATE RMSE [m]", "beam agreement",
           "filter [s]", "kidnap recovery [scans]", "notes")
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "|".join("---" for _ in HEADER) + "|"]
     for r in rows:
-        cells = (r["log"], r["judged_by"], f"{r['right']}/{r['runs']}", fmt(r["scans_to_converge"], ".0f"),
+        conv = f"{fmt(r['scans_to_converge'], '.0f')} / {fmt(r['worst_scans'], '.0f')}"
+        cells = (r["log"], r["judged_by"], f"{r['right']}/{r['runs']}", conv,
                  fmt(r["ate_rmse_m"]), fmt(r["beam_agreement"]), fmt(r["filter_s"], ".1f"),
                  fmt(r["recovery_scans"], ".0f"), r["notes"].replace("|", "/"))
         lines.append("| " + " | ".join(cells) + " |")
@@ -399,7 +400,7 @@ def targets(rows: list[dict[str, Any]], n: int) -> list[str]:
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    keys = ["log", "judged_by", "runs", "right", "scans_to_converge", "ate_rmse_m", "beam_agreement",
+    keys = ["log", "judged_by", "runs", "right", "scans_to_converge", "worst_scans", "ate_rmse_m", "beam_agreement",
             "filter_s", "recovery_scans", "notes"]
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")

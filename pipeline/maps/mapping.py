@@ -285,6 +285,7 @@ def build_map(
     margin: float = 1.0,
     max_grazing: float = MAX_GRAZING,
     restore_below: float = RESTORE_BELOW,
+    restored: NDArray[np.bool_] | None = None,
 ) -> GridMap:
     """A grid map from scans at known poses (N, 3); ranges (N, B) over beam angles (B,).
 
@@ -292,33 +293,9 @@ def build_map(
     (:func:`range_noise`). Either way at least half a cell (:func:`hit_band_used`).
 
     ``restore_below`` > 0: the walls of scans the plain sum of the evidence explains poorly are
-    put back (:func:`unexplained_scans`, :func:`restore_walls`); 0: the plain sum."""
-    return build_map_restoring(
-        poses, ranges, angles, range_max=range_max, range_min=range_min, mount=mount, resolution=resolution,
-        clear_range=clear_range, hit_band=hit_band, model=model, margin=margin, max_grazing=max_grazing,
-        restore_below=restore_below,
-    )[0]
-
-
-def build_map_restoring(
-    poses: F64,
-    ranges: NDArray[np.floating],
-    angles: F64,
-    *,
-    range_max: float,
-    range_min: float = 0.0,
-    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    resolution: float = 0.05,
-    clear_range: float | None = None,
-    hit_band: float | None = None,
-    model: InverseSensorModel | None = None,
-    margin: float = 1.0,
-    max_grazing: float = MAX_GRAZING,
-    restore_below: float = RESTORE_BELOW,
-) -> tuple[GridMap, NDArray[np.bool_]]:
-    """:func:`build_map`, and which scans had their walls restored (N,): the stretches of at
-    least RESTORE_MIN_SCANS poorly explained scans, when the plain map explains at least
-    AGREEMENT_WARN of all endpoints."""
+    put back (:func:`unexplained_scans`, :func:`restore_walls`): stretches of at least
+    RESTORE_MIN_SCANS such scans, when the plain map explains at least AGREEMENT_WARN of all
+    endpoints; 0: the plain sum. ``restored`` (N,), if given, is set to the scans restored."""
     model = model or InverseSensorModel()
     clear = min(range_max, clear_range) if clear_range is not None else min(range_max, CLEAR_RANGE)
     band = hit_band_used(
@@ -345,7 +322,7 @@ def build_map_restoring(
     )
     logodds, touched = _evidence(beams, frame, band, model)
     grid = _grid(logodds, touched, frame)
-    restored = np.zeros(np.asarray(poses).shape[0], dtype=bool)
+    done = np.zeros(np.asarray(poses).shape[0], dtype=bool)
     # Poses that do not fit their scans (raw odometry) explain little anywhere: restoring would
     # hide that behind walls drawn from every stretch, so only a map that explains its scans
     # as a whole is mended.
@@ -357,11 +334,13 @@ def build_map_restoring(
             if hi - lo < RESTORE_MIN_SCANS:
                 continue
             local, _ = _evidence(prepare(poses[lo:hi], np.asarray(ranges)[lo:hi]), frame, band, model)
-            restore_walls(logodds, local, model)
-            restored[lo:hi] = True
-        if restored.any():
+            restore_walls(logodds, local)
+            done[lo:hi] = True
+        if done.any():
             grid = _grid(logodds, touched, frame)
-    return grid, restored
+    if restored is not None:
+        restored[...] = done
+    return grid
 
 
 def _grid(logodds: F64, touched: NDArray[np.bool_], frame: _Frame) -> GridMap:
@@ -380,7 +359,7 @@ def _stretches(flags: NDArray[np.bool_], gap: int = RESTORE_GAP) -> list[tuple[i
     return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
 
 
-def restore_walls(logodds: F64, local: F64, model: InverseSensorModel) -> None:
+def restore_walls(logodds: F64, local: F64) -> None:
     """Where the evidence of a stretch of scans alone (``local``) calls a cell occupied, the
     map's cell is at least that occupied (in place): a wall one stretch saw clearly is not
     erased by beams of other visits through it."""

@@ -74,7 +74,7 @@ def build_into_run(
         AGREEMENT_WARN,
         AGREEMENT_WITHIN,
         RESTORE_BELOW,
-        build_map_restoring,
+        build_map,
         endpoint_agreement,
         hit_band_used,
     )
@@ -106,7 +106,8 @@ def build_into_run(
     below = RESTORE_BELOW if restore_below is None else restore_below
     if not 0 <= below < 1:
         raise BadConfigError(f"map.restore_below {below}: must be in [0, 1) (0: no walls restored)")
-    grid, restored = build_map_restoring(
+    restored = np.zeros(int(ok.sum()), dtype=bool)
+    grid = build_map(
         at[ok],
         s.ranges[ok],
         s.angles,
@@ -117,6 +118,7 @@ def build_into_run(
         clear_range=clear_range,
         hit_band=band,
         restore_below=below,
+        restored=restored,
     )
     agreement = endpoint_agreement(
         grid, at[ok], s.ranges[ok], s.angles, range_max=s.range_max, mount=s.mount, within=AGREEMENT_WITHIN

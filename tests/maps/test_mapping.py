@@ -14,7 +14,6 @@ from pipeline.maps.grid import occupied_mask, world_to_cell
 from pipeline.maps.mapping import (
     RESTORE_BELOW,
     build_map,
-    build_map_restoring,
     range_noise,
     scan_agreement,
     unexplained_scans,
@@ -259,7 +258,8 @@ def test_a_wall_one_visit_saw_is_restored_when_later_visits_erase_it() -> None:
     assert share[:10].max() < 0.2 and share[10:].min() > 0.9
     flagged = unexplained_scans(plain, poses, ranges, angles, range_max=20.0)
     assert flagged.tolist() == [True] * 10 + [False] * 40
-    grid, restored = build_map_restoring(poses, ranges, angles, **kw)
+    restored = np.zeros(len(poses), dtype=bool)
+    grid = build_map(poses, ranges, angles, restored=restored, **kw)
     assert restored.tolist() == flagged.tolist()
     assert all(_state(grid, np.array([x]), y) == ["occ"] for x, y in zip(*door, strict=True))
     share = scan_agreement(grid, poses, ranges, angles, range_max=20.0)
@@ -267,8 +267,10 @@ def test_a_wall_one_visit_saw_is_restored_when_later_visits_erase_it() -> None:
     # the far wall stays, and the floor before the door stays free
     assert _state(grid, np.array([5.0]), 0.5) == ["occ"]
     assert _state(grid, np.array([2.0]), 0.5) == ["free"]
-    # build_map is the same map
-    np.testing.assert_array_equal(build_map(poses, ranges, angles, **kw).occupancy, grid.occupancy)
+    # the restored scans are those of stretches of RESTORE_MIN_SCANS or more: 9 alone are not
+    few = np.zeros(len(poses) - 1, dtype=bool)
+    short = build_map(poses[1:], ranges[1:], angles, restored=few, **kw)
+    assert not few.any() and _state(short, np.array([3.0]), 0.5) == ["free"]
 
 
 def test_restore_below_default_is_the_config_default() -> None:
