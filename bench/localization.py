@@ -17,7 +17,7 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
                          agreeing with each other (the largest group within 0.5 m of one another)
     corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim
                          the hard simulated logs (pipeline.stages.scenarios.write_hard_logs, simulator
-                         seed 0, written once into OUT/hard-logs); their truth is the reference
+                         seed 0 or --sim-seed's, written once into OUT/hard-logs); their truth is the reference
 
 Per log: runs right (median position error after the first 30 % of the time < 0.5 m, and < 0.5 m from
 some scan to the end), median and worst scans to converge (the first scan from which the error stays < 0.5 m; on
@@ -32,7 +32,7 @@ feature is in view (`feature_in_view_at_step` of the log's truth): their scans t
 from that step.
 
     python bench/localization.py [--seeds 10] [--logs NAME,...] [--out DIR] [-j 1] [--data DIR] [--csv FILE]
-                                 [--set KEY=VALUE ...]
+                                 [--set KEY=VALUE ...] [--sim-seed 0]
 
 `--set` (repeatable) is given to every run: measure a setting over every log before making it a default.
 """
@@ -123,10 +123,11 @@ def tracking_start(clf: Path, tum: Path, out: Path) -> tuple[float, float, float
 
 
 def specs(
-    names: list[str], data: Path, out: Path, extra: list[str] | None = None
+    names: list[str], data: Path, out: Path, extra: list[str] | None = None, sim_seed: int = 0
 ) -> tuple[list[dict[str, Any]], dict[str, str]]:
     """One spec per log (log, map, --set items, how it is judged); and the logs that could not be
-    prepared, with why. ``extra``: --set items for every run."""
+    prepared, with why. ``extra``: --set items for every run; ``sim_seed``: the simulator's seed of
+    the hard logs."""
     extra = extra or []
     failed: dict[str, str] = {}
     out_specs: list[dict[str, Any]] = []
@@ -183,7 +184,7 @@ def specs(
 
         csail_log = data / "mit-csail" / "csail.log"
         rows = guarded(hard, lambda: write_hard_logs(
-            out / "hard-logs", [0], csail_log=csail_log if "csail-sim" in names else None))
+            out / "hard-logs", [sim_seed], csail_log=csail_log if "csail-sim" in names else None))
         by_name = {r["name"]: r for r in rows or []}
         for n in hard:
             r = by_name.get(HARD[n])
@@ -420,9 +421,10 @@ def cell(v: Any) -> Any:
 
 
 def bench(
-    names: list[str], seeds: int, out: Path, data: Path, jobs: int, extra: list[str] | None = None
+    names: list[str], seeds: int, out: Path, data: Path, jobs: int, extra: list[str] | None = None,
+    sim_seed: int = 0,
 ) -> list[dict[str, Any]]:
-    todo, failed = specs(names, data, out, extra)
+    todo, failed = specs(names, data, out, extra, sim_seed)
     tasks = [(s, seed, str(out / "runs" / s["name"] / f"seed-{seed}")) for s in todo for seed in range(seeds)]
     results: dict[str, list[dict[str, Any]]] = {s["name"]: [] for s in todo}
 
@@ -467,6 +469,8 @@ def main() -> None:
     ap.add_argument("--csv", type=Path, default=None, help="also write the table as CSV")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="a config setting for every run (repeatable); the table is then not the defaults'")
+    ap.add_argument("--sim-seed", type=int, default=0,
+                    help="the simulator's seed of the hard logs (default 0): other logs of the same kinds")
     args = ap.parse_args()
     names = [n.strip() for n in args.logs.split(",") if n.strip()]
     unknown = [n for n in names if n not in LOGS]
@@ -477,7 +481,7 @@ def main() -> None:
         out = args.out or Path(tmp)
         how = "with " + " ".join(args.sets) if args.sets else "defaults"
         print(f"{len(names)} logs x {args.seeds} seeds, {how}, runs in {out}", file=sys.stderr)
-        rows = bench(names, args.seeds, out, args.data, args.jobs, args.sets)
+        rows = bench(names, args.seeds, out, args.data, args.jobs, args.sets, args.sim_seed)
     print(markdown(rows))
     print()
     print("\n".join(targets(rows, args.seeds)))

@@ -167,6 +167,10 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "update_min_a": _k(0.1, "... or this much turn [rad] (nav2 update_min_a)", 0.0, 10.0),
         "global_ess": _k(0.5, "a global start tempers each scan so that this share of the particles stays "
                          "effective, until one cluster dominates", 0.0, 1.0, lo_open=True),
+        "proposal_ess": _k(0.01, "while tracking, a scan that leaves fewer than this share of the particles "
+                           "effective is far sharper than the motion noise: as many particles again are drawn around "
+                           "its peak near the belief (a mixture proposal); 0: the motion model's samples alone",
+                           0.0, 1.0),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

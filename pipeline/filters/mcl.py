@@ -77,6 +77,14 @@ FIT_MIN = 500
 #: the code before the covariance's correction; 0.1 m gives 1.9).
 FIT_MIN_SIGMA = 0.1
 
+#: The mixture proposal (``proposal_ess``): its default; the predicted belief's covariance
+#: floor [m, rad]; the Laplace covariance widened by this factor (in standard deviations), so
+#: that the proposal's tails cover the posterior's.
+PROPOSAL_ESS = 0.01
+PROPOSAL_FLOOR_XY = 0.02
+PROPOSAL_FLOOR_THETA = 0.01
+PROPOSAL_INFLATE = 1.5
+
 
 @dataclass(frozen=True)
 class MclConfig:
@@ -149,6 +157,10 @@ class MclConfig:
     beam_skip_threshold: float = 0.3
     beam_skip_error_threshold: float = 0.9
     beam: BeamParams | None = None  # measurement = "beam": its mixture (None: the defaults with sigma_hit)
+    # While tracking, a scan that leaves fewer than this share of effective particles is far
+    # sharper than the motion noise: as many particles again are drawn around its likelihood's
+    # peak near the belief (a mixture proposal, pipeline.filters.proposal); 0: never.
+    proposal_ess: float = PROPOSAL_ESS
 
     def __post_init__(self) -> None:
         if self.min_particles < 1 or self.max_particles < self.min_particles:
@@ -272,6 +284,8 @@ class Mcl:
     #: The refits so far: (update, sigma_hit, z_hit).
     fits: list[tuple[int, float, float]] = field(default_factory=list)
     updates: int = 0
+    #: Particles the last update drew from the mixture proposal (0: the motion model's alone).
+    proposed: int = 0
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
@@ -448,10 +462,18 @@ class Mcl:
         self.timings["motion"] += time.perf_counter() - t0
         return self._update(ranges, resample_allowed=True)
 
-    def _measurement(self, z: F64, angles: F64) -> tuple[F64, int]:
-        """log p(z | x_i, m) of every particle, by the chosen sensor model, and how many beams
-        it scored."""
+    def _measurement(self, z: F64, angles: F64, poses: F64 | None = None) -> tuple[F64, int]:
+        """log p(z | x_i, m) of every particle (or of ``poses``), by the chosen sensor model,
+        and how many beams it scored."""
         used = int(self._usable(z).sum())
+        if poses is not None:
+            if self.cfg.measurement == "field":
+                return self.likelihood_field.log_likelihood(poses, z, angles, mount=self.mount,
+                                                            range_min=self.range_min), used
+            from pipeline.sensors.beam import beam_log_likelihood_fast
+
+            params = self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)
+            return beam_log_likelihood_fast(z, self._cast(poses, angles), self.likelihood_field.z_max, params), used
         if self.cfg.measurement == "field" and self.cfg.do_beamskip and not self.hold:
             # Only while tracking: a global start's particles are far apart, and no beam is
             # explained by much of the belief.
@@ -494,6 +516,18 @@ class Mcl:
         total = logsumexp(logw)
         step_ll = float(total)  # log sum w_i p(z | x_i): the scan's likelihood under the belief
         self.beta = 1.0
+        self.proposed = 0
+        if (
+            resample_allowed and not self.hold and self.cfg.proposal_ess > 0 and not self.cfg.do_beamskip
+            and 1.0 / np.exp(logsumexp(2 * (logw - total))) < self.cfg.proposal_ess * self.particles.shape[0]
+        ):
+            mixed = self._mixture_proposal(prior, ll, z, self.angles[beams], beam_weight(used, self.cfg.independent_beams))
+            if mixed is not None:
+                logw, ll = mixed
+                prior = logw - ll
+                prior = prior - logsumexp(prior)
+                logw = prior + ll
+                total = logsumexp(logw)
         if self.hold and self.dominant_share(logw - total) >= self.cfg.cluster_weight:
             # With the whole scan, one cluster dominates: the global localization is decided
             # (judged on the scan's full evidence: a tempered set alone could stay below the
@@ -559,6 +593,55 @@ class Mcl:
             # what the field calls unexplained: off the map, in unknown cells
             self._refit(est, np.where(known & np.isfinite(d), d, np.inf))
         return est
+
+    def _mixture_proposal(self, prior: F64, ll: F64, z: F64, angles: F64, weight: float) -> tuple[F64, F64] | None:
+        """A scan far sharper than the motion noise (the effective sample size below
+        ``proposal_ess``): as many particles again, drawn around the mode of the scan's
+        likelihood x the predicted belief (:mod:`pipeline.filters.proposal`), join the set,
+        both weighed by the balance heuristic. Returns the set's log weights and its particles'
+        scan log-likelihoods (the particles and ancestry are extended in place), or None when
+        the scan has no peak near the belief."""
+        from pipeline.filters.proposal import (
+            balance_log_weights,
+            gaussian_log_density,
+            laplace_covariance,
+            local_mode,
+        )
+
+        n = self.particles.shape[0]
+        w = np.exp(prior - logsumexp(prior))
+        mean, cov = weighted_covariance(self.particles, w)
+        # a floor: a set of few distinct particles may be flat along some direction
+        cov = cov + np.diag([PROPOSAL_FLOOR_XY**2, PROPOSAL_FLOOR_XY**2, PROPOSAL_FLOOR_THETA**2])
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            return None
+
+        def score(poses: F64) -> F64:
+            return weight * self._measurement(z, angles, poses)[0] + gaussian_log_density(poses, mean, cov)
+
+        start = self.particles[int(np.argmax(prior + ll))]
+        sd = np.sqrt(np.diag(cov))
+        mode, _ = local_mode(score, start, sd / 2)
+        lap = laplace_covariance(score, mode, np.maximum(sd / 8, [self.grid.resolution / 2] * 2 + [0.005]))
+        if lap is None:
+            return None
+        lap = lap * PROPOSAL_INFLATE**2
+        draw = mode + self.rng.standard_normal((n, 3)) @ np.linalg.cholesky(lap).T
+        draw[:, 2] = wrap_angle(draw[:, 2])
+        ll_new = weight * self._measurement(z, angles, draw)[0]
+        poses = np.vstack([self.particles, draw])
+        lls = np.concatenate([ll, ll_new])
+        log_g = gaussian_log_density(poses, mean, cov)
+        log_q = gaussian_log_density(poses, mode, lap)
+        logw = balance_log_weights(log_g + lls, log_g, log_q, n_prior=n, n_proposal=n,
+                                   prior_log_weights=prior - logsumexp(prior))
+        self.particles = np.ascontiguousarray(poses)
+        if self._anc is not None:
+            self._anc = np.concatenate([self._anc, np.full(n, -1, dtype=self._anc.dtype)])
+        self.proposed = n
+        return logw, lls
 
     def _refit(self, est: Estimate, distances: F64) -> None:
         """Refit the field's sigma_hit and z_hit to the recent endpoints' ``distances`` to the

@@ -148,6 +148,7 @@ def run_filter(
     relocalized_at: list[int] = []
     doubted_at: list[int] = []
     agreement: list[float] = []
+    proposals = 0  # updates that drew from the mixture proposal (filter.proposal_ess)
     last_est = None
     smoother = FixedLagSmoother(smoother_lag) if smoother_lag > 0 else None
     update_rows: list[int] = []  # the row of each update
@@ -165,6 +166,7 @@ def run_filter(
             last_est = (est.pose, s.odom[i])
         if est.updated:
             agreement.append(est.agreement)
+            proposals += mcl.proposed > 0
         if est.lost:
             lost_at.append(int(i))
         if est.relocalized:
@@ -212,6 +214,8 @@ def run_filter(
             "scans": int(ok.sum()),
             "updates": int(cols["updated"].sum()),
             "resamples": int(cols["resampled"].sum()),
+            # a scan far sharper than the motion noise: particles drawn around its peak too
+            "proposal_updates": proposals,
             "scans_without_odometry": int((~ok).sum()),
         },
         # Lost: the reference-free test fired (the filter re-localized unless told not to).
@@ -514,6 +518,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         independent_beams=se["independent_beams"],
         refit=se["field_refit"],
         global_ess=fi["global_ess"],
+        proposal_ess=fi["proposal_ess"],
         walls=fi["walls"],
         cluster_radius=fi["cluster_radius"],
         cluster_angle=fi["cluster_angle"],
