@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -175,13 +176,21 @@ def main() -> None:
             sigma_hit=0.1,
             alpha=(0.05, 0.05, 0.05, 0.05),
         )
-        t0 = time.perf_counter()
-        meta = run_filter(run, cfg=whole, init="global", every=1000)
-        wall = time.perf_counter() - t0
+        # and without the mixture proposal (filter.proposal_ess = 0), alternating, medians
+        walls: dict[float, list[float]] = {whole.proposal_ess: [], 0.0: []}
+        metas: dict[float, dict] = {}
+        for _ in range(args.rounds):
+            for share in walls:
+                t0 = time.perf_counter()
+                metas[share] = run_filter(run, cfg=replace(whole, proposal_ess=share), init="global", every=1000)
+                walls[share].append(time.perf_counter() - t0)
+        wall, plain = (statistics.median(walls[k]) for k in walls)
+        meta = metas[whole.proposal_ess]
     duration = float(s.t[-1] - s.t[0])
     print(
         f"whole robotdata1.log ({len(s)} scans, {duration:.0f} s of data, {meta['counts']['updates']} updates) at {n} particles: "
-        f"{wall:.2f} s, {duration / wall:.0f}x real time (target >= 30)"
+        f"{wall:.2f} s, {duration / wall:.0f}x real time (target >= 30); without the mixture proposal "
+        f"({meta['counts']['proposal_updates']} updates drew from it) {plain:.2f} s, x{plain / wall:.2f}"
     )
     ours_b, old_b = baseline(args.against, n, args.repeat, args.rounds)
     for k, what in (("global", "from a global start"), ("pose", "tracking")):
