@@ -81,7 +81,10 @@ def calibrate(
     start: tuple[int, np.ndarray] | None = None  # (row, smoothed pose) where round 1 was first confident
     for r in range(rounds):
         t0 = time.perf_counter()
-        cfg = with_alphas(base, alpha)
+        # No mixture proposal (filter.proposal_ess): the E-step reads each particle and its
+        # ancestor as a draw of the motion model weighted by the scans; the proposal's particles
+        # have no ancestor, and its weights are not the scan's alone (alpha4 came out 5x the truth).
+        cfg = dataclasses.replace(with_alphas(base, alpha), proposal_ess=0.0)
         rows = np.flatnonzero(ok)
         if start is not None and beam_fit is not None and n_eff is not None:
             # Later rounds track from where the first was sure, weighing by the fitted beam model
