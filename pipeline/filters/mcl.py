@@ -5,7 +5,9 @@ The motion update samples the odometry model (numba kernel), the measurement upd
 with the likelihood field, weights stay normalised in log space, resampling (any scheme of the
 registry) happens when the effective sample size falls below ``resample_ess`` x N. KLD-sampling
 chooses N between min and max particles; augmented MCL (alpha_slow, alpha_fast) injects random
-particles from free space when the average likelihood drops. Like nav2_amcl, the filter updates
+particles from free space when the average likelihood drops. A scan far sharper than the motion
+noise draws particles from a mixture proposal too (``proposal_ess``, pipeline.filters.proposal).
+Like nav2_amcl, the filter updates
 only after the robot has moved ``update_min_d`` or turned ``update_min_a`` since the last update.
 Parameter names follow nav2_amcl where the concept is the same.
 """
