@@ -57,6 +57,10 @@ def sample_beam_readings(
         z[bad] = z_exp[hit][bad] + p.sigma_hit * rng.standard_normal(bad.sum())
         bad = (z < 0) | (z > z_max)
     out[hit] = z
+    # A beam with nothing within range reads the maximum, as a scanner does: the book's p_hit
+    # around z* = z_max, truncated below it, would draw a wall just short of the range (7.6-8.0 m
+    # of an 8 m scanner) wherever the laser sees nothing.
+    out[hit & (z_exp >= z_max)] = z_max
     # short: an exponential truncated to [0, z*], by its inverse CDF
     short = comp == 1
     zs = np.maximum(z_exp[short], p.max_width)

@@ -47,6 +47,19 @@ def test_beam_readings_follow_the_mixture() -> None:
     assert (z < 4.0 - 0.3).mean() > 0.15  # the short readings sit in front of the obstacle
 
 
+def test_a_beam_with_nothing_within_range_reads_the_maximum() -> None:
+    # The hit of a beam whose ray reaches z_max is a max reading (what a scanner reports), not a
+    # normal around z_max truncated below it: that drew a wall at 7.6-8.0 m of an 8 m scanner
+    # wherever it saw nothing, and on a corridor a pose whose end wall lay 7.5 m behind explained
+    # those readings better than the truth. Left: the random and short readings in the band.
+    p = BeamParams()
+    z = sample_beam_readings(np.full(200_000, 8.0), 8.0, p, np.random.default_rng(0)).astype(float)
+    assert (z == 8.0).mean() == pytest.approx(p.z_hit + p.z_max, abs=0.005)
+    band = (z >= 7.4) & (z < 8.0)
+    short = (np.exp(-p.lambda_short * 7.4) - np.exp(-p.lambda_short * 8.0)) / -np.expm1(-p.lambda_short * 8.0)
+    assert band.mean() == pytest.approx(p.z_rand * 0.6 / 8.0 + p.z_short * short, abs=0.001)
+
+
 def test_simulated_log_ingests_with_the_truth_as_reference(tmp_path: Path) -> None:
     r = runner.invoke(
         app,
