@@ -25,6 +25,12 @@ from scipy.special import ndtri  # the standard normal quantile; scipy.stats cos
 
 from pipeline.errors import BadConfigError
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
+from pipeline.filters.proposal import (
+    balance_log_weights,
+    gaussian_log_density,
+    laplace_covariance,
+    local_mode,
+)
 from pipeline.filters.resampling import resampler
 from pipeline.geometry import beam_endpoints, relative, wrap_angle
 from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
@@ -193,6 +199,11 @@ def logsumexp(a: F64) -> float:
     if not math.isfinite(m):
         return m
     return m + math.log(float(np.sum(np.exp(a - m))))
+
+
+def log_ess(logw: F64) -> float:
+    """The effective sample size 1 / sum w^2 of normalised log weights."""
+    return float(1.0 / np.exp(logsumexp(2 * logw)))
 
 
 def beam_weight(used: int, independent_beams: float = 0.0) -> float:
@@ -468,33 +479,24 @@ class Mcl:
         """log p(z | x_i, m) of every particle (or of ``poses``), by the chosen sensor model,
         and how many beams it scored."""
         used = int(self._usable(z).sum())
-        if poses is not None:
-            if self.cfg.measurement == "field":
-                return self.likelihood_field.log_likelihood(poses, z, angles, mount=self.mount,
-                                                            range_min=self.range_min), used
-            from pipeline.sensors.beam import beam_log_likelihood_fast
-
-            params = self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)
-            return beam_log_likelihood_fast(z, self._cast(poses, angles), self.likelihood_field.z_max, params), used
-        if self.cfg.measurement == "field" and self.cfg.do_beamskip and not self.hold:
+        own = poses is None
+        p = self.particles if poses is None else poses
+        if self.cfg.measurement == "field" and self.cfg.do_beamskip and not self.hold and own:
             # Only while tracking: a global start's particles are far apart, and no beam is
             # explained by much of the belief.
             lp, dist = self.likelihood_field.beam_log_likelihoods(
-                self.particles, z, angles, mount=self.mount, range_min=self.range_min
+                p, z, angles, mount=self.mount, range_min=self.range_min
             )
             keep = beam_skip_mask(dist <= self.cfg.beam_skip_distance, np.exp(self.logw),
                                   threshold=self.cfg.beam_skip_threshold,
                                   error_threshold=self.cfg.beam_skip_error_threshold)
             return lp[:, keep].sum(axis=1, dtype=np.float64), int(keep.sum())
         if self.cfg.measurement == "field":
-            return self.likelihood_field.log_likelihood(
-                self.particles, z, angles, mount=self.mount, range_min=self.range_min
-            ), used
+            return self.likelihood_field.log_likelihood(p, z, angles, mount=self.mount, range_min=self.range_min), used
         from pipeline.sensors.beam import beam_log_likelihood_fast
 
-        z_exp = self._cast(self.particles, angles)
         params = self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)
-        return beam_log_likelihood_fast(z, z_exp, self.likelihood_field.z_max, params), used
+        return beam_log_likelihood_fast(z, self._cast(p, angles), self.likelihood_field.z_max, params), used
 
     def _cast(self, poses: F64, angles: F64) -> F64:
         """(N, B) ranges the map gives the beams at ``angles`` from ``poses`` (the ray caster is
@@ -521,14 +523,13 @@ class Mcl:
         self.proposed = 0
         if (
             resample_allowed and not self.hold and self.cfg.proposal_ess > 0 and not self.cfg.do_beamskip
-            and 1.0 / np.exp(logsumexp(2 * (logw - total))) < self.cfg.proposal_ess * self.particles.shape[0]
+            and log_ess(logw - total) < self.cfg.proposal_ess * self.particles.shape[0]
         ):
             mixed = self._mixture_proposal(prior, ll, z, self.angles[beams], beam_weight(used, self.cfg.independent_beams))
             if mixed is not None:
                 logw, ll = mixed
-                prior = logw - ll
+                prior = logw - ll  # the mixed set's weights before the scan (for the recovery averages)
                 prior = prior - logsumexp(prior)
-                logw = prior + ll
                 total = logsumexp(logw)
         if self.hold and self.dominant_share(logw - total) >= self.cfg.cluster_weight:
             # With the whole scan, one cluster dominates: the global localization is decided
@@ -557,7 +558,7 @@ class Mcl:
             self.w_fast = (
                 w_avg if self.w_fast == 0 else self.w_fast + c.recovery_alpha_fast * (w_avg - self.w_fast)
             )
-        ess = float(1.0 / np.exp(logsumexp(2 * self.logw)))
+        ess = log_ess(self.logw)
         t1 = time.perf_counter()
         self.timings["measurement"] += t1 - t0
         resampled = False
@@ -603,13 +604,6 @@ class Mcl:
         both weighed by the balance heuristic. Returns the set's log weights and its particles'
         scan log-likelihoods (the particles and ancestry are extended in place), or None when
         the scan has no peak near the belief."""
-        from pipeline.filters.proposal import (
-            balance_log_weights,
-            gaussian_log_density,
-            laplace_covariance,
-            local_mode,
-        )
-
         n = self.particles.shape[0]
         w = np.exp(prior - logsumexp(prior))
         mean, cov = weighted_covariance(self.particles, w)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 import tomllib
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -76,26 +77,29 @@ def scan_likelihood(
         )
     log_table = beam_log_table(z, table.max_range, beam) if table is not None and beam is not None else None
     thetas = np.linspace(-np.pi, np.pi, headings, endpoint=False)
-    if model == "field":
-        assert field is not None
-        # Several headings a kernel call: each call starts the kernel's threads, and on a busy
-        # machine that start cost three times the scoring (2,600 calls of a review, 11,000 cells each).
-        per = max(1, FIELD_POSES_PER_CALL // max(1, rc.shape[0]))
-        for j in range(0, headings, per):
-            th = thetas[j : j + per]
-            poses = np.column_stack([np.tile(xy, (th.size, 1)), np.repeat(th, rc.shape[0])])
-            ll = field.log_likelihood(poses, z, a, mount=scans.mount, range_min=scans.range_min).reshape(th.size, -1)
-            for m in range(th.size):  # in heading order: the first of equal bests wins, as one at a time
-                better = ll[m] > best
-                best[better], best_th[better] = ll[m][better], th[m]
-    else:
-        assert table is not None and beam is not None
-        for th_one in thetas:
-            ll = beam_log_likelihood_table(
-                table, rc[:, 0], rc[:, 1], th_one, z, a, beam, mount=scans.mount, log_table=log_table
-            )
-            better = ll > best
-            best[better], best_th[better] = ll[better], th_one
+
+    def per_heading() -> Iterator[tuple[float, np.ndarray]]:
+        """(heading, log-likelihood of every cell there), in heading order."""
+        if model == "field":
+            assert field is not None
+            # Several headings a kernel call: each call starts the kernel's threads, and on a busy
+            # machine that start cost three times the scoring (2,600 calls of a review, 11,000 cells each).
+            per = max(1, FIELD_POSES_PER_CALL // max(1, rc.shape[0]))
+            for j in range(0, headings, per):
+                th = thetas[j : j + per]
+                poses = np.column_stack([np.tile(xy, (th.size, 1)), np.repeat(th, rc.shape[0])])
+                ll = field.log_likelihood(poses, z, a, mount=scans.mount, range_min=scans.range_min)
+                yield from zip(th.tolist(), ll.reshape(th.size, -1), strict=True)
+        else:
+            assert table is not None and beam is not None
+            for th_one in thetas.tolist():
+                yield th_one, beam_log_likelihood_table(
+                    table, rc[:, 0], rc[:, 1], th_one, z, a, beam, mount=scans.mount, log_table=log_table
+                )
+
+    for th_one, ll in per_heading():  # the first of equal bests wins
+        better = ll > best
+        best[better], best_th[better] = ll[better], th_one
     out = np.full(grid.occupancy.shape, np.nan, dtype=np.float32)
     out[rc[:, 0], rc[:, 1]] = best
     k = int(np.argmax(best))
