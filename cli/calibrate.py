@@ -19,6 +19,7 @@ def round_line(e: dict[str, Any]) -> str:
         f"{b['z_max']:.3f} z_rand {b['z_rand']:.3f} sigma_hit {b['sigma_hit']:.4g}; field sigma_hit "
         f"{e['field']['sigma_hit']:.4g}; log-likelihood {e['log_likelihood']:.6g}; beam agreement "
         f"{e['beam_agreement']:.3f}; {e['confident_scans']}/{e['scans']} updates confident; {e['seconds']:.1f} s"
+        + (f"; EM limit {', '.join(f'{x:.4g}' for x in e['limit'])}" if e.get("limit") else "")
     )
 
 

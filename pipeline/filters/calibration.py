@@ -25,6 +25,7 @@ step noise, or ``motion fit`` against a reference at every scan).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,3 +97,39 @@ def motion_samples(p: SmoothedPass, odom: F64) -> tuple[F64, F64, F64]:
     if not us:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
     return np.concatenate(us), np.concatenate(truths), np.concatenate(ws)
+
+
+#: The EM limit's safeguards: a ratio of successive steps above MAX_RATIO is taken as MAX_RATIO
+#: (a step at most 1 / (1 - MAX_RATIO) = 5 times the last), and no jump beyond MAX_JUMP in log.
+MAX_RATIO = 0.8
+MAX_JUMP = math.log(3.0)
+
+
+def em_limit(theta0: F64, theta1: F64, theta2: F64, *, noise: float = 0.0) -> tuple[F64, F64]:
+    """The limit of an EM sequence from three successive iterates (theta1 = M(theta0), theta2 =
+    M(theta1); per component, in log space), and how far each component is from it.
+
+    Near its fixed point EM moves geometrically (each step the last times the fraction of missing
+    information; Dempster, Laird and Rubin 1977), and where one scan says little about one step's
+    motion that fraction is near 1: alpha2 crept 0.143, 0.076, 0.044, 0.030, 0.022, 0.0165 over
+    rounds on a simulated log whose truth is 0.01, each round moving less. Where the last two steps
+    point the same way and shrink (ratio rho in (0, 1)), the component's limit is theta2 + d2 rho
+    / (1 - rho) (Aitken's delta-squared), rho at most MAX_RATIO and the jump at most MAX_JUMP;
+    elsewhere (a step that turned back: Monte Carlo noise about the fixed point) it is theta2.
+    The distance is |d2| rho / (1 - rho) with the unclipped rho where the steps shrink, |d2|
+    where they turned back, and |d2| MAX_RATIO / (1 - MAX_RATIO) where they grow (no jump: a
+    step that grows is noise or a start far from the fixed point, not a geometric tail). A last
+    step smaller than ``noise`` is taken for Monte Carlo noise (the ratio of two such steps says
+    nothing): no jump, distance |d2|."""
+    t0, t1, t2 = (np.asarray(t, dtype=np.float64) for t in (theta0, theta1, theta2))
+    d1, d2 = t1 - t0, t2 - t1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.where(d1 != 0, d2 / d1, 0.0)
+    signal = np.abs(d2) >= noise
+    shrinking = (rho > 0) & (rho < 1) & signal
+    r = np.clip(rho, 0.0, MAX_RATIO)
+    jump = np.clip(np.where(shrinking, d2 * r / (1 - r), 0.0), -MAX_JUMP, MAX_JUMP)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(shrinking, rho / (1 - rho),
+                          np.where((rho >= 1) & signal, MAX_RATIO / (1 - MAX_RATIO), 1.0))
+    return t2 + jump, np.abs(d2) * factor

@@ -22,7 +22,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.config import Config, section_toml
 from pipeline.errors import BadInputError
-from pipeline.filters.calibration import motion_samples, smoothed_pass
+from pipeline.filters.calibration import em_limit, motion_samples, smoothed_pass
 from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.motion.fit import fit_odometry_alphas
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
@@ -34,10 +34,14 @@ from pipeline.stages.map import run_map
 from pipeline.stages.sensor import fit_sensor_models
 from pipeline.store import load_ingest, stage_dir, write_json
 
-#: Converged: no alpha moved by more than this factor, and sigma_hit (the field's and the
-#: beam model's) by no more than SIGMA_TOLERANCE, from one round to the next.
+#: Converged: no alpha is further than this factor from the limit of its EM steps
+#: (pipeline.filters.calibration.em_limit), and sigma_hit (the field's and the beam model's)
+#: moved by no more than SIGMA_TOLERANCE from one round to the next.
 ALPHA_TOLERANCE = 1.1
 SIGMA_TOLERANCE = 0.05
+#: An EM step of an alpha below this (in log) is Monte Carlo noise, not a trend to extrapolate:
+#: alpha1 wanders 0.048-0.056 from round to round about its fixed point on a simulated log.
+EM_NOISE = math.log(ALPHA_TOLERANCE) / 2
 #: Particles of the later rounds' passes (a fixed count: KLD-sampling would thin the pairs).
 E_STEP_PARTICLES = 2000
 #: Updates whose pairs the alpha fit needs at least.
@@ -79,6 +83,7 @@ def calibrate(
     beam_fit = field_fit = None
     n_eff: float | None = None  # what the last round's scans were worth, in independent beams
     start: tuple[int, np.ndarray] | None = None  # (row, smoothed pose) where round 1 was first confident
+    chain: list[np.ndarray] = []  # log alphas of the current run of EM steps: its start, then each step's
     for r in range(rounds):
         t0 = time.perf_counter()
         # No mixture proposal (filter.proposal_ess): the E-step reads each particle and its
@@ -144,13 +149,29 @@ def calibrate(
             "sensor_scans": int(used.shape[0]),
             "seconds": time.perf_counter() - t0,
         }
+        # The rounds after the first share one E-step (the fitted beam model): every two of their
+        # EM steps, the sequence's geometric limit (em_limit) is where the next round starts, and
+        # convergence is judged by the distance to that limit: one round's move alone hides the
+        # creep (alpha2 moved 7 % in round 9 of a simulated log and was still 20 % above the truth).
+        log_fit = np.log(np.maximum(fit.alpha, 1e-12))
+        if r > 0:
+            chain = chain or [np.log(np.maximum(alpha, 1e-12))]
+            chain.append(log_fit)
+        entry["limit"] = None
+        if len(chain) == 3:
+            limit, distance = em_limit(*chain, noise=EM_NOISE)
+            chain = []
+            alpha = tuple(float(a) for a in np.exp(limit))
+            entry["limit"] = list(alpha)
+            moved: float | None = float(distance.max())
+        else:
+            alpha = fit.alpha
+            moved = None
         history.append(entry)
-        moved = max(abs(math.log(max(a, 1e-12) / max(b, 1e-12))) for a, b in zip(fit.alpha, alpha, strict=True))
         sigma_moved = _sigma_change(history)
-        alpha = fit.alpha
         if progress is not None:
             progress(r + 1, rounds, entry)
-        if r > 0 and moved < math.log(ALPHA_TOLERANCE) and sigma_moved < SIGMA_TOLERANCE:
+        if moved is not None and moved < math.log(ALPHA_TOLERANCE) and sigma_moved < SIGMA_TOLERANCE:
             converged = True
             break
     assert beam_fit is not None and field_fit is not None

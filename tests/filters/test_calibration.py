@@ -7,6 +7,7 @@ import math
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from ruamel.yaml import YAML
 from typer.testing import CliRunner
@@ -63,8 +64,9 @@ def test_the_sensor_models_are_recovered(calibrated: tuple[Path, list[str]]) -> 
 
 def test_the_alphas_move_to_the_truth_round_by_round(calibrated: tuple[Path, list[str]]) -> None:
     """From twice the simulator's alphas, round 1 (the configured filter, a tempered scan) finds
-    them higher still; EM brings them down. Measured on this 300-step log: round 1 0.0778, 0.0178,
-    0.0372, 0.0088; round 3 0.0500, 0.0117, 0.0239, 0.0093. alpha4 is not identifiable on this
+    them higher still; EM brings them down, and the result is the limit of rounds 2 and 3's EM
+    steps. Measured on this 300-step log: round 1 0.0812, 0.0179, 0.0364, 0.0084; round 3 0.0569,
+    0.0110, 0.0231, 0.0106; its limit 0.0550, 0.0110, 0.0174, 0.0106. alpha4 is not identifiable on this
     route (fitted at the true poses of 800-step logs it is 1.2-3.3x off too), so it is held to a
     factor of 3 only; bench/calibrate.py measures the recovery from the defaults over seeds."""
     run = calibrated[0]
@@ -74,11 +76,16 @@ def test_the_alphas_move_to_the_truth_round_by_round(calibrated: tuple[Path, lis
         assert abs(math.log(last[i] / TRUE_ALPHA[i])) < abs(math.log(first[i] / TRUE_ALPHA[i])), (i, first, last)
         assert abs(last[i] / TRUE_ALPHA[i] - 1) < 0.25, (i, last)
     assert 1 / 3 < last[3] / TRUE_ALPHA[3] < 3, last
+    # the result is round 3's: the limit of rounds 2 and 3's EM steps (em_limit)
+    result = [meta["result"]["motion"][f"alpha{i}"] for i in range(1, 5)]
+    assert meta["rounds"][-1]["limit"] == pytest.approx(result)
+    for i in range(3):
+        assert abs(result[i] / TRUE_ALPHA[i] - 1) < 0.25, (i, result)
     conf = load_partial(run / "calibrate" / "params.toml")
-    assert [conf["motion"][f"alpha{i}"] for i in range(1, 5)] == pytest.approx(last)
+    assert [conf["motion"][f"alpha{i}"] for i in range(1, 5)] == pytest.approx(result)
     nav2 = YAML(typ="safe").load((run / "calibrate" / "nav2_amcl.yaml").read_text())
     p = nav2["amcl"]["ros__parameters"]
-    assert p["alpha1"] == pytest.approx(last[0]) and p["sigma_hit"] == pytest.approx(conf["sensor"]["field_sigma_hit"])
+    assert p["alpha1"] == pytest.approx(result[0]) and p["sigma_hit"] == pytest.approx(conf["sensor"]["field_sigma_hit"])
 
 
 def test_a_run_directory_is_calibrated_in_place(calibrated: tuple[Path, list[str]], tmp_path: Path) -> None:
@@ -113,3 +120,44 @@ def test_a_run_with_calibrate_enabled_filters_with_the_calibrated_values(tmp_pat
     assert got == {"motion": {"alpha1": 0.01, "alpha2": 0.02}, "sensor": {"field_sigma_hit": 0.03, "z_hit": 0.7}}
     got = fitted_layer(tmp_path, parse_set(["calibrate.enabled=true", "motion.fit=true"]))
     assert got["motion"] == {"alpha1": 0.01, "alpha2": 0.5} and got["sensor"]["z_hit"] == 0.7
+
+
+def test_em_limit_is_the_limit_of_a_geometric_sequence() -> None:
+    """theta_k = theta* + c rho^k: three iterates give theta* exactly (rho 0.5 and 0.7, both
+    directions), and the distance to it."""
+    from pipeline.filters.calibration import em_limit
+
+    star, c, rho = np.array([-3.0, -4.6]), np.array([0.8, -0.5]), np.array([0.5, 0.7])
+    t = [star + c * rho**k for k in range(3)]
+    limit, distance = em_limit(*t)
+    assert limit == pytest.approx(star, abs=1e-12)
+    assert distance == pytest.approx(np.abs(t[2] - star), abs=1e-12)
+
+
+def test_em_limit_leaves_noise_and_caps_slow_creep() -> None:
+    """A step that turned back stays where it is (distance: that step); a ratio of 0.95 is taken
+    as MAX_RATIO and the jump capped at MAX_JUMP, while the distance says how far the creep has to go;
+    steps that grow do not jump."""
+    from pipeline.filters.calibration import MAX_JUMP, MAX_RATIO, em_limit
+
+    limit, distance = em_limit(np.array([0.0]), np.array([0.1]), np.array([0.05]))
+    assert limit[0] == 0.05 and distance[0] == pytest.approx(0.05)
+    limit, distance = em_limit(np.array([0.0]), np.array([-0.1]), np.array([-0.195]))
+    assert limit[0] == pytest.approx(-0.195 - 0.095 * MAX_RATIO / (1 - MAX_RATIO))
+    assert distance[0] == pytest.approx(0.095 * 0.95 / 0.05)
+    limit, _ = em_limit(np.array([0.0]), np.array([-1.0]), np.array([-1.9]))
+    assert limit[0] == pytest.approx(-1.9 - MAX_JUMP)
+    limit, distance = em_limit(np.array([0.0]), np.array([0.01]), np.array([0.03]))
+    assert limit[0] == 0.03 and distance[0] == pytest.approx(0.02 * MAX_RATIO / (1 - MAX_RATIO))
+
+
+def test_em_limit_does_not_extrapolate_steps_within_the_noise() -> None:
+    """Two steps of 3.5 % and 3.4 % the same way (ratio 0.96) are Monte Carlo noise below a 5 %
+    noise level: no jump, distance the last step; above it they would jump."""
+    from pipeline.filters.calibration import em_limit
+
+    t = [np.array([0.0]), np.array([-0.035]), np.array([-0.069])]
+    limit, distance = em_limit(*t, noise=0.048)
+    assert limit[0] == pytest.approx(-0.069) and distance[0] == pytest.approx(0.034)
+    limit, _ = em_limit(*t)
+    assert limit[0] < -0.069 - 0.1
