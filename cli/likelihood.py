@@ -34,12 +34,13 @@ def likelihood(
 ) -> None:
     """Write the map's likelihood field and, per scan, log P(z | x, y, theta*, m) over the free cells."""
     from pipeline.config import effective
-    from pipeline.stages.likelihood import likelihood_maps
+    from pipeline.stages.likelihood import fitted_sensor, likelihood_maps
 
     user = user_config(config, set_, {"sensor.model": model, "sensor.max_beams": max_beams})
-    se = effective(user)["sensor"]
+    # the user's own keys over what `sensor fit` found (RUN/sensor/params.toml), over the defaults
+    se = effective({"sensor": fitted_sensor(run)}, user)["sensor"]
     chosen = ("beam" if se["model"] == "beam" else "field") if "model" in user.get("sensor", {}) else "auto"
-    meta = likelihood_maps(run, scans=scan, model=chosen, headings=headings, max_beams=se["max_beams"])
+    meta = likelihood_maps(run, scans=scan, model=chosen, headings=headings, max_beams=se["max_beams"], sensor=se)
     if chosen == "auto":
         typer.echo(f"bayeslog: note: likelihood with {meta['model_why']}", err=True)
     if json_out:

@@ -93,3 +93,24 @@ def test_the_field_scores_headings_in_batches_as_it_would_one_at_a_time_and_the_
     r, c = np.argwhere(np.isfinite(values))[0]
     fine_r, fine_c = np.arange(g.height)[window[0]][r], np.arange(g.width)[window[1]][c]
     assert np.allclose(cell_centres(coarse, r, c), cell_centres(g, fine_r, fine_c), atol=0.1)
+
+
+def test_the_users_sensor_keys_win_over_the_runs_fit(tmp_path: Path) -> None:
+    """RUN/sensor/params.toml (what `sensor fit` wrote) scores the maps unless the user's own
+    --set says otherwise (it was ignored whenever the file existed); the map of the field shows it."""
+    write_log(simulate_log(office_floor(resolution=0.1), np.random.default_rng(0), steps=10), tmp_path / "s.mcap", "mcap")
+    run = tmp_path / "run"
+    ingest(tmp_path / "s.mcap", run)
+    (run / "sensor").mkdir()
+    (run / "sensor" / "params.toml").write_text("[sensor]\nfield_sigma_hit = 0.05\nfield_z_hit = 0.8\nfield_z_rand = 0.2\n")
+    fields = {}
+    for name, extra in (("fitted", []), ("set", ["--set", "sensor.field_sigma_hit=0.3"])):
+        r = runner.invoke(app, ["likelihood", str(run), "--model", "likelihood_field", "--json", *extra])
+        assert r.exit_code == 0, r.output
+        fields[name] = (json.loads(r.stdout)["sensor"], np.load(run / "likelihood" / "field.npy"))
+    assert fields["fitted"][0] == pytest.approx({"z_hit": 0.8, "z_rand": 0.2, "sigma_hit": 0.05, "max_dist": 2.0})
+    assert fields["set"][0] == pytest.approx({"z_hit": 0.8, "z_rand": 0.2, "sigma_hit": 0.3, "max_dist": 2.0})
+    # on a wall: log(0.8 * 2 N(0; 0, sigma) + 0.2 / 2): the sharper sigma scores it higher
+    top = {k: float(np.nanmax(v[1])) for k, v in fields.items()}
+    for k, sigma in (("fitted", 0.05), ("set", 0.3)):
+        assert top[k] == pytest.approx(np.log(0.8 * 2 / (sigma * np.sqrt(2 * np.pi)) + 0.1), abs=1e-4)

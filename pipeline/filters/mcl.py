@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -374,7 +374,14 @@ class Mcl:
         beams = select_beams(self.angles.shape[0], c.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
         headings = np.linspace(-np.pi, np.pi, c.global_headings, endpoint=False)
-        log_table = beam_log_table(z, table.max_range, BeamParams())  # the same for every heading
+        # the configured mixture (a fitted one too), but no sharper than the candidates' spacing:
+        # a sigma_hit below it scores how far a candidate lies from the pose, not the scan
+        # (measured: sigma 0.05 on a 15 cm lattice left 0.80 of the weight near the truth, 0.95 at 0.2)
+        params = self.cfg.beam or BeamParams()
+        spacing = stride * self.grid.resolution
+        if params.sigma_hit < spacing:
+            params = replace(params, sigma_hit=spacing)
+        log_table = beam_log_table(z, table.max_range, params)  # the same for every heading
         # per heading: the robot's candidate cells and their scores
         cells: list[NDArray[np.integer]] = []
         scores: list[F64] = []
@@ -389,7 +396,7 @@ class Mcl:
                 rc = rc[free[rc[:, 0], rc[:, 1]]].astype(np.int32)  # 72 headings of them are kept
             cells.append(rc)
             scores.append(beam_log_likelihood_table(
-                table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], BeamParams(), mount=self.mount,
+                table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], params, mount=self.mount,
                 log_table=log_table,
             ))
         n = max(c.global_particles, c.max_particles)
@@ -495,8 +502,11 @@ class Mcl:
             return self.likelihood_field.log_likelihood(p, z, angles, mount=self.mount, range_min=self.range_min), used
         from pipeline.sensors.beam import beam_log_likelihood_fast
 
-        params = self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)
-        return beam_log_likelihood_fast(z, self._cast(p, angles), self.likelihood_field.z_max, params), used
+        return beam_log_likelihood_fast(z, self._cast(p, angles), self.likelihood_field.z_max, self.beam_params()), used
+
+    def beam_params(self) -> BeamParams:
+        """The beam-model updates' mixture: the configured one (None: the defaults with sigma_hit)."""
+        return self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)
 
     def _cast(self, poses: F64, angles: F64) -> F64:
         """(N, B) ranges the map gives the beams at ``angles`` from ``poses`` (the ray caster is

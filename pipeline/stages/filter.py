@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -17,6 +18,7 @@ from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.motion.omni import ROBOT_MODEL_TYPES, choose_robot_model
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
+from pipeline.sensors.params import FieldParams
 from pipeline.stages.map import run_map
 from pipeline.store import (
     load_ingest,
@@ -359,21 +361,23 @@ def run_histogram(
     resolution: float = 0.2,
     headings: int = 36,
     alpha: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.2),
-    sigma_hit: float = 0.2,
+    field: FieldParams | None = None,
     max_beams: int = 60,
     init: str = "global",
+    init_std: tuple[float, float, float] = (0.25, 0.25, 0.26),
     pose: tuple[float, float, float] | None = None,
     reference: str | None = None,
     belief_every: int = 0,
     update_min_d: float = 0.25,
     update_min_a: float = 0.2,
 ) -> dict[str, Any]:
-    """Histogram localization over the run's scans; RUN/filter/ and belief maps in RUN/likelihood/."""
+    """Histogram localization over the run's scans; RUN/filter/ and belief maps in RUN/likelihood/.
+    ``field``: the likelihood field's mixture (None: the defaults); ``init_std``: a pose start's
+    standard deviations (x, y, heading), at least half a cell and half a heading bin."""
     from pipeline.filters.histogram import HistogramFilter
     from pipeline.maps.image import save_npy
     from pipeline.motion.odometry import odometry_controls
     from pipeline.sensors.likelihood_field import LikelihoodField
-    from pipeline.sensors.params import FieldParams
 
     t_start = time.perf_counter()
     if init not in INITS:
@@ -384,10 +388,10 @@ def run_histogram(
     if s is None or len(s) == 0:
         raise BadInputError(run / "ingest", None, "the run has no scans to filter")
     ok = np.isfinite(s.odom).all(axis=1)
-    field = LikelihoodField.build(grid, FieldParams(sigma_hit=sigma_hit), z_max=s.range_max)
+    params = field or FieldParams()
     hf = HistogramFilter.build(
         grid,
-        field,
+        LikelihoodField.build(grid, params, z_max=s.range_max),
         resolution=resolution,
         headings=headings,
         alpha=alpha,
@@ -400,7 +404,9 @@ def run_histogram(
     if isinstance(start, tuple):
         start = start[0]
     if start is not None:
-        hf.init_pose(np.asarray(start))
+        half_cell, half_bin = 0.5 * hf.resolution, math.pi / headings
+        hf.init_pose(np.asarray(start), (max(init_std[0], half_cell), max(init_std[1], half_cell),
+                                         max(init_std[2], half_bin)))
     rows = []
     beliefs: list[tuple[int, np.ndarray]] = []
     last = None
@@ -448,7 +454,8 @@ def run_histogram(
             "resolution": hf.resolution,
             "headings": headings,
             "alpha": list(alpha),
-            "sigma_hit": sigma_hit,
+            "field": dataclasses.asdict(params),
+            "init_std": list(init_std),
             "max_beams": max_beams,
             "motion_update": "per-heading shift + Gaussian blur",
         },
@@ -488,7 +495,7 @@ def beam_skipping(se: dict[str, Any]) -> bool:
 
 def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
     """The filter's settings from the ``[filter]``, ``[motion]`` and ``[sensor]`` sections."""
-    from pipeline.sensors.params import BeamParams, FieldParams
+    from pipeline.sensors.params import BeamParams
 
     fi, mo, se = conf["filter"], conf["motion"], conf["sensor"]
     field = FieldParams.from_section(se)
@@ -565,9 +572,10 @@ def filter_from_config(
             resolution=fi["resolution"],
             headings=fi["headings"],
             alpha=(mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"]),
-            sigma_hit=se["field_sigma_hit"],
+            field=FieldParams.from_section(se),
             max_beams=se["max_beams"],
             init=fi["init"],
+            init_std=(fi["std_xy"], fi["std_xy"], fi["std_theta"]),
             pose=pose,
             reference=reference,
             belief_every=belief_every,

@@ -40,7 +40,8 @@ MAX_TABLE_ENTRIES = 250_000_000
 FIELD_POSES_PER_CALL = 1_000_000
 
 
-def _fitted(run: Path) -> dict[str, Any]:
+def fitted_sensor(run: Path) -> dict[str, Any]:
+    """RUN/sensor/params.toml's [sensor] section ({} when there is none): what ``sensor fit`` found."""
     path = run / "sensor" / "params.toml"
     if not path.exists():
         return {}
@@ -167,7 +168,10 @@ def likelihood_maps(
     model: str = "auto",
     headings: int = 72,
     max_beams: int = 60,
+    sensor: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
+    """The likelihood maps of ``scans`` (RUN/likelihood/). ``sensor``: the [sensor] section whose
+    beam mixture and field_* keys score them (None: RUN/sensor/params.toml's, else the defaults)."""
     if model not in MODELS:
         raise BadConfigError(f"--model {model}: expected one of {', '.join(MODELS)}")
     if headings < 1:
@@ -182,9 +186,9 @@ def likelihood_maps(
     for i in chosen:
         if not 0 <= i < len(s):
             raise BadConfigError(f"--scan {i}: the run has scans 0..{len(s) - 1}")
-    fitted = _fitted(run)
-    field = LikelihoodField.build(grid, FieldParams.from_section(fitted), z_max=s.range_max)
-    beam = BeamParams.from_section(fitted)
+    se = fitted_sensor(run) if sensor is None else sensor
+    field = LikelihoodField.build(grid, FieldParams.from_section(se), z_max=s.range_max)
+    beam = BeamParams.from_section(se)
     free = free_mask(grid)
     table = None
     n_free = int(free.sum())
@@ -258,7 +262,7 @@ def likelihood_maps(
             "model_why": why,
             "headings": headings,
             "max_beams": max_beams,
-            "sensor": beam.to_dict() if model == "beam" else asdict(FieldParams.from_section(fitted)),
+            "sensor": beam.to_dict() if model == "beam" else asdict(FieldParams.from_section(se)),
             "scans": results,
             "timings": {"total_s": time.perf_counter() - t0},
         }

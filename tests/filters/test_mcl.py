@@ -353,3 +353,55 @@ def test_a_beam_global_start_on_a_large_map_scores_a_lattice_and_still_localizes
     assert w[near].sum() > 0.9
     cells = np.floor((f.particles[:, :2] - grid.origin[:2]) / grid.resolution).astype(int)
     assert ((cells % 3) != 0).any(axis=1).mean() > 0.5
+
+
+def test_the_histogram_filter_takes_the_fields_mixture_and_the_start_spread(tmp_path: Path) -> None:
+    """field_z_hit, field_z_rand, field_sigma_hit and filter.std_xy / std_theta reach the histogram
+    filter (before, only field_sigma_hit did, and a pose start was always 0.3 m / 20 deg): the first
+    scan's log-likelihood under the belief changes with the mixture, the start's spread with std_xy."""
+    write_log(simulate_log(load_map(OFFICE_MAP), np.random.default_rng(3), steps=12), tmp_path / "s.mcap", "mcap")
+    run = tmp_path / "run"
+    ingest(tmp_path / "s.mcap", run)
+    out = {}
+    for name, sets in (("defaults", []), ("set", ["sensor.field_z_hit=0.7", "sensor.field_z_rand=0.3",
+                                                   "sensor.field_sigma_hit=0.1", "filter.std_xy=1.0",
+                                                   "filter.std_theta=0.5"])):
+        r = runner.invoke(app, ["filter", str(run), "--method", "histogram", "--init", "reference", "--json",
+                                *[x for kv in sets for x in ("--set", kv)]])
+        assert r.exit_code == 0, r.output
+        meta = json.loads((run / "filter" / "meta.json").read_text())
+        ll = pq.read_table(run / "filter" / "trajectory.parquet").column("log_likelihood").to_numpy()
+        out[name] = (meta["config"], float(ll[0]))
+    assert out["defaults"][0]["field"] == {"z_hit": 0.95, "z_rand": 0.05, "sigma_hit": 0.2, "max_dist": 2.0}
+    assert out["set"][0]["field"] == {"z_hit": 0.7, "z_rand": 0.3, "sigma_hit": 0.1, "max_dist": 2.0}
+    assert out["defaults"][0]["init_std"] == [0.25, 0.25, 0.26] and out["set"][0]["init_std"] == [1.0, 1.0, 0.5]
+    assert abs(out["set"][1] - out["defaults"][1]) > 1.0, (out["set"][1], out["defaults"][1])
+
+
+def test_a_beam_global_start_scores_with_the_configured_mixture(run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The start scored every candidate with the default mixture whatever the config (or a fit)
+    said: the default mixture given explicitly gives the start no mixture gives, a sharper one
+    another start, still at the truth (its sigma_hit held at the 15 cm lattice's spacing; measured:
+    0.95 of the weight within 0.3 m of the truth with the defaults, 0.96 with sigma 0.05 -> 0.15)."""
+    import pipeline.filters.mcl as mcl
+    from pipeline.geometry import interpolate_poses
+    from pipeline.sensors.params import BeamParams
+    from pipeline.store import load_ingest
+
+    monkeypatch.setattr(mcl, "GLOBAL_BEAM_MAX_CELLS", 10_000)
+    grid = load_map(OFFICE_MAP)
+    s, ref = load_ingest(run).scans, load_ingest(run).reference
+    assert s is not None and ref is not None
+    truth = interpolate_poses(ref.t, ref.xyt, s.t)[0][0]
+    starts = {}
+    for name, beam in (("none", None), ("default", BeamParams()), ("sharp", BeamParams(sigma_hit=0.05))):
+        cfg = MclConfig(global_init="beam", global_particles=20_000, max_particles=2000, beam=beam)
+        f = mcl.Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
+                          rng=np.random.default_rng(0))
+        f.init_global_beam(s.ranges[0])
+        w = np.exp(f.logw)
+        near = np.hypot(f.particles[:, 0] - truth[0], f.particles[:, 1] - truth[1]) < 0.3
+        starts[name] = (f.particles.copy(), f.logw.copy(), float(w[near].sum()))
+    assert np.array_equal(starts["none"][0], starts["default"][0]) and np.array_equal(starts["none"][1], starts["default"][1])
+    assert not np.array_equal(starts["sharp"][1], starts["default"][1])
+    assert starts["sharp"][2] > 0.9 and starts["default"][2] > 0.9
