@@ -26,6 +26,9 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # help texts hold units and section names in brackets ("[m]", "[filter]"): not rich markup
+    rich_markup_mode="markdown",
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 app.command("info")(info)
 app.command("ingest")(ingest)
@@ -47,19 +50,58 @@ app.add_typer(sensor_app, name="sensor")
 app.add_typer(datasets_app, name="datasets")
 
 
-@app.callback()
-def _root(
-    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
-) -> None:
-    if version:
+def _print_version(value: bool) -> None:
+    """--version: handled while the options are parsed, so that it needs no command."""
+    if value:
         from pipeline import __version__
 
         typer.echo(__version__)
         raise typer.Exit()
 
 
-def main() -> None:
-    app()
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True,
+                                 callback=_print_version),
+) -> None:
+    """Offline probabilistic robotics on recorded robot logs (ROS 1/2 bags, MCAP, CARMEN, CMU)."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``bayeslog`` command: a usage error is one line on stderr and exit 2 (typer draws a
+    box of five); a reader that closes the pipe early (``| head -1``) ends the command quietly
+    with exit 0 for what it took."""
+    import os
+    import sys
+
+    from typer._click.exceptions import NoArgsIsHelpError, UsageError
+
+    try:
+        code = app(args=argv, prog_name="bayeslog", standalone_mode=False)
+        sys.stdout.flush()  # here, not at exit, where a closed pipe is a traceback and exit 120
+    except NoArgsIsHelpError as err:  # `bayeslog` alone, or a group alone: its help
+        sys.stderr.write(err.ctx.get_help() + "\n" if err.ctx is not None else str(err) + "\n")
+        code = 2
+    except UsageError as err:
+        where = err.ctx.command_path if err.ctx is not None else "bayeslog"
+        sys.stderr.write(f"bayeslog: error: {err.format_message()} (try '{where} -h')\n")
+        code = 2
+    except typer.Abort:
+        sys.stderr.write("bayeslog: error: aborted\n")
+        code = 1
+    except BrokenPipeError:
+        # the reader is gone: what was written stands; flushing again would raise once more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        code = 0
+    except SystemExit:
+        from typer._click.utils import PacifyFlushWrapper
+
+        # typer meets a closed pipe (EPIPE) with exit 1 behind a stdout that swallows the rest
+        if not isinstance(sys.stdout, PacifyFlushWrapper):
+            raise
+        code = 0
+    code = code if isinstance(code, int) else 0
+    sys.exit(code)
 
 
 if __name__ == "__main__":

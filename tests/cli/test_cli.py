@@ -185,3 +185,52 @@ def test_the_viewer_is_found_in_bayeslog_s_own_environment(tmp_path: Path, monke
     assert rerun_viewer() == beside
     monkeypatch.chdir(beside.parents[2])  # from the checkout, the short form
     assert rerun_viewer() == beside.relative_to(beside.parents[2])
+
+
+def _main(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    """The console entry point (what the `bayeslog` script runs), its exit code and output."""
+    from cli.main import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    out = capsys.readouterr()
+    return int(exc.value.code or 0), out.out, out.err
+
+
+def test_version_alone_prints_it(capsys: pytest.CaptureFixture[str]) -> None:
+    from pipeline import __version__
+
+    assert _main(["--version"], capsys) == (0, f"{__version__}\n", "")
+
+
+def test_a_usage_error_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _main(["filter", "--bogus"], capsys)
+    assert code == 2 and out == ""
+    assert err == "bayeslog: error: No such option: --bogus (try 'bayeslog filter -h')\n", err
+    code, _, err = _main(["calibrate", "x", "--rounds", "0"], capsys)
+    assert code == 2 and err.count("\n") == 1 and err.startswith("bayeslog: error: Invalid value for '--rounds'"), err
+
+
+def test_help_keeps_units_and_sections_and_takes_dash_h(capsys: pytest.CaptureFixture[str]) -> None:
+    """Help texts hold "[m]" and "[filter]": rich markup took them for styles and dropped them."""
+    code, out, _ = _main(["filter", "-h"], capsys)
+    assert code == 0 and "Initial x [m]" in out and "([filter], [motion], [sensor]" in out, out
+    code, out, _ = _main(["motion", "fit", "-h"], capsys)
+    assert code == 0 and "[motion] config section" in out
+
+
+def test_a_closed_pipe_ends_quietly_with_exit_0() -> None:
+    """`bayeslog config | head -1`: the reader is gone before the command writes; exit 0, no
+    traceback (typer's answer is exit 1; Python's own at exit, 120 and a traceback)."""
+    import os
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        p = subprocess.run([sys.executable, "-c", "from cli.main import main; main()", "config"], stdout=w,
+                           stderr=subprocess.PIPE, text=True, timeout=120, cwd=Path(__file__).resolve().parents[2])
+    finally:
+        os.close(w)
+    assert p.returncode == 0 and p.stderr == "", (p.returncode, p.stderr)
