@@ -50,6 +50,12 @@ MIN_CONFIDENT = 20
 Progress = Callable[[int, int, dict[str, Any]], None]
 
 
+def calibrate_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """``calibrate``'s keywords but the config (None: ``calibrate.enabled`` is false)."""
+    ca = conf["calibrate"]
+    return {"rounds": ca["rounds"], "lag": ca["lag"]} if ca["enabled"] else None
+
+
 def calibrate(
     run: Path,
     conf: Config,

@@ -41,6 +41,15 @@ def _summary(e: Any, heading: np.ndarray) -> dict[str, float]:
     return out
 
 
+def evaluate_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """``evaluate_run``'s keywords from the ``[evaluate]`` section."""
+    ev = conf["evaluate"]
+    return {"reference": Path(ev["reference"]) if ev["reference"] else None, "align": ev["align"],
+            "max_diff": ev["max_diff"], "delta": ev["delta"], "delta_unit": ev["delta_unit"],
+            "converged_within": ev["converged_within"], "converged_heading_deg": ev["converged_heading"],
+            "beam_within": ev["beam_within"]}
+
+
 def evaluate_run(
     run: Path,
     *,

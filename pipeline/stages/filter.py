@@ -541,55 +541,61 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
     )
 
 
+def filter_options(conf: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    """What the ``[filter]``, ``[motion]`` and ``[sensor]`` sections give the driver:
+    ("histogram", ``run_histogram``'s keywords) or ("mcl", ``run_filter``'s), but the run and
+    the reference to start from."""
+    fi, mo, se = conf["filter"], conf["motion"], conf["sensor"]
+    pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
+    if fi["method"] == "histogram":
+        return "histogram", {
+            "resolution": fi["resolution"],
+            "headings": fi["headings"],
+            "alpha": (mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"]),
+            "field": FieldParams.from_section(se),
+            "max_beams": se["max_beams"],
+            "init": fi["init"],
+            "init_std": (fi["std_xy"], fi["std_xy"], fi["std_theta"]),
+            "pose": pose,
+            "update_min_d": fi["update_min_d"],
+            "update_min_a": fi["update_min_a"],
+            "robot_model_type": mo["robot_model_type"],
+        }
+    return "mcl", {
+        "cfg": mcl_config(conf),
+        "seed": fi["seed"],
+        "init": fi["init"],
+        "pose": pose,
+        "every": fi["every"],
+        "fail_on_divergence": fi["fail_on_divergence"],
+        "smoother_lag": fi["smoother_lag"],
+    }
+
+
 def filter_from_config(
     run: Path,
     conf: dict[str, dict[str, Any]],
     *,
     reference: str | None = None,
     belief_every: int = 0,
-    fail_on_divergence: bool = False,
+    fail_on_divergence: bool | None = None,
 ) -> dict[str, Any]:
-    """``run_filter`` or ``run_histogram`` as the effective config says.
+    """``run_filter`` or ``run_histogram`` as the effective config says (``filter_options``).
 
-    ``reference``: where ``init = reference`` takes its first pose (None: the run's own)."""
-    import math
-
-    fi = conf["filter"]
-    pose = None if any(math.isnan(fi[k]) for k in ("x", "y", "theta")) else (fi["x"], fi["y"], fi["theta"])
-    if fi["method"] == "histogram":
-        mo, se = conf["motion"], conf["sensor"]
+    ``reference``: where ``init = reference`` takes its first pose (None: the run's own);
+    ``fail_on_divergence``: None, as ``filter.fail_on_divergence`` says."""
+    method, options = filter_options(conf)
+    if method == "histogram":
         from pipeline.stages.motion import robot_model_of_run
 
-        model, share = robot_model_of_run(run, mo["robot_model_type"])
+        model, share = robot_model_of_run(run, options.pop("robot_model_type"))
         if model == "omni":
             raise BadConfigError(
                 f"the histogram filter has the differential motion model only, and this log's odometry drives "
                 f"sideways for {100 * share:.0f} % of its travel (the omni model's); use filter.method = mcl, or "
                 "motion.robot_model_type = differential to filter it as a differential base"
             )
-        return run_histogram(
-            run,
-            resolution=fi["resolution"],
-            headings=fi["headings"],
-            alpha=(mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"]),
-            field=FieldParams.from_section(se),
-            max_beams=se["max_beams"],
-            init=fi["init"],
-            init_std=(fi["std_xy"], fi["std_xy"], fi["std_theta"]),
-            pose=pose,
-            reference=reference,
-            belief_every=belief_every,
-            update_min_d=fi["update_min_d"],
-            update_min_a=fi["update_min_a"],
-        )
-    return run_filter(
-        run,
-        cfg=mcl_config(conf),
-        seed=fi["seed"],
-        init=fi["init"],
-        pose=pose,
-        reference=reference,
-        every=fi["every"],
-        fail_on_divergence=fail_on_divergence,
-        smoother_lag=fi["smoother_lag"],
-    )
+        return run_histogram(run, reference=reference, belief_every=belief_every, **options)
+    if fail_on_divergence is not None:
+        options["fail_on_divergence"] = fail_on_divergence
+    return run_filter(run, reference=reference, **options)

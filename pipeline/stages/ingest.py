@@ -186,6 +186,13 @@ def _opt(v: Any) -> Any:
     return None if v in ("", 0, 0.0) else v
 
 
+def ingest_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """``ingest``'s keywords from the ``[ingest]`` section: the reader's options and the format
+    (None: guessed from the log)."""
+    fmt = conf["ingest"]["format"]
+    return {"options": read_options(conf["ingest"]), "format": None if fmt == "auto" else fmt}
+
+
 def read_options(ingest: dict[str, Any]) -> ReadOptions:
     """The reader's options from an ``[ingest]`` config section."""
     return ReadOptions(

@@ -48,6 +48,15 @@ def load_into_run(map_path: Path, run: Path) -> dict[str, Any]:
                                      "warnings": warnings})
 
 
+def map_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The ``[map]`` section as the run's map stage takes it: where the map comes from (``source``,
+    ``file``) and how a built one is made (``build_into_run``'s keywords under ``build``)."""
+    m = conf["map"]
+    return {"source": m["source"], "file": Path(m["file"]) if m["file"] else None,
+            "build": {"poses": m["build_poses"], "resolution": m["resolution"], "hit_band": m["hit_band"],
+                      "restore_below": m["restore_below"]}}
+
+
 def run_map(run: Path) -> GridMap:
     """The run's map (RUN/map/map.yaml)."""
     return load_map_server(run / "map" / "map.yaml")

@@ -168,6 +168,21 @@ def circular_std(theta: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.sqrt(-2.0 * np.log(np.clip(r, 1e-300, 1.0)))
 
 
+def motion_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """``sample_motion``'s keywords from the ``[motion]`` section."""
+    mo = conf["motion"]
+    alpha = (mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"])
+    return {"model": mo["model"], "noise": mo["noise"], "alpha": alpha if mo["model"] == "odometry" else None,
+            "particles": mo["sample_particles"], "every": mo["sample_every"], "seed": mo["seed"],
+            "robot_model": mo["robot_model_type"], "alpha5": mo["alpha5"]}
+
+
+def motion_fit_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """How ``run`` fits the alphas to the reference (None: ``motion.fit`` is false)."""
+    mo = conf["motion"]
+    return {"backwards": mo["backwards"], "robot_model_type": mo["robot_model_type"]} if mo["fit"] else None
+
+
 def sample_motion(
     run: Path,
     *,

@@ -51,6 +51,14 @@ def _prefix(xy: np.ndarray, k: int) -> np.ndarray:
     return p[np.isfinite(p).all(axis=1)]
 
 
+def review_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """``write_review``'s keywords from the ``[review]`` section (None: ``review.enabled`` is false)."""
+    rv = conf["review"]
+    if not rv["enabled"]:
+        return None
+    return {"every": rv["every"], "max_particles": rv["max_particles"], "seed": rv["seed"], "likelihood": rv["likelihood"]}
+
+
 def write_review(
     run: Path,
     out: Path | None = None,

@@ -147,20 +147,23 @@ def run_pipeline(
     ``--map`` and wins over ``map.file``. Raises DivergedError at the end, with every
     output written, when the filter diverged and ``filter.fail_on_divergence`` is set.
     """
-    from pipeline.stages.evaluate import evaluate_run
+    from pipeline.stages.calibrate import calibrate_options
+    from pipeline.stages.evaluate import evaluate_options, evaluate_run
     from pipeline.stages.filter import filter_from_config, filter_warnings, mcl_config
-    from pipeline.stages.ingest import ingest, read_options
-    from pipeline.stages.map import build_into_run, load_into_run
+    from pipeline.stages.ingest import ingest, ingest_options
+    from pipeline.stages.map import build_into_run, load_into_run, map_options
     from pipeline.stages.motion import (
         fit_motion,
         fit_result,
+        motion_fit_options,
+        motion_options,
         motion_pairs_from_run,
         robot_model_of_run,
         sample_motion,
         write_fit,
     )
-    from pipeline.stages.review import write_review
-    from pipeline.stages.sensor import fit_sensor
+    from pipeline.stages.review import review_options, write_review
+    from pipeline.stages.sensor import fit_sensor, sensor_fit_options
 
     user = user or {}
     if not log.exists():
@@ -208,8 +211,7 @@ def run_pipeline(
 
     # ingest
     def _ingest() -> dict[str, Any]:
-        fmt = conf["ingest"]["format"]
-        meta = ingest(log, run, options=read_options(conf["ingest"]), format=None if fmt == "auto" else fmt)
+        meta = ingest(log, run, **ingest_options(conf))
         info = {"counts": meta.get("counts", {}), "skipped": meta.get("skipped", {}).get("total", 0)}
         stamps = meta.get("stamps") or {}
         if stamps.get("note"):
@@ -223,9 +225,9 @@ def run_pipeline(
     has_odometry = (ing / "odometry.parquet").exists()
 
     # map
-    mconf = conf["map"]
-    source = mconf["source"]
-    given = map_path or (Path(mconf["file"]) if mconf["file"] else None)
+    mopt = map_options(conf)
+    source, build = mopt["source"], mopt["build"]
+    given = map_path or mopt["file"]
     if source == "auto":
         if given is not None:
             source = "file"
@@ -252,15 +254,13 @@ def run_pipeline(
         # ingest wrote RUN/map/ itself; the stage only checks and records it
         do("map", {"map": {"source": "log"}}, [log], map_outputs, lambda: {"how": "from the log"})
     else:
-        poses = mconf["build_poses"]
+        poses = build["poses"]
         map_inputs = [ing / "scans.parquet"] + ([ing / "reference.parquet"] if poses == "reference" else [])
         if poses not in ("reference", "odometry"):
             map_inputs.append(Path(poses))
-        do("map", {"map": {"source": "build", "build_poses": poses, "resolution": mconf["resolution"],
-                           "hit_band": mconf["hit_band"], "restore_below": mconf["restore_below"]}},
-           map_inputs, map_outputs,
-           lambda: _counts(build_into_run(run, poses=poses, resolution=mconf["resolution"],
-                                          hit_band=mconf["hit_band"], restore_below=mconf["restore_below"])))
+        do("map", {"map": {"source": "build", "build_poses": poses, "resolution": build["resolution"],
+                           "hit_band": build["hit_band"], "restore_below": build["restore_below"]}},
+           map_inputs, map_outputs, lambda: _counts(build_into_run(run, **build)))
     map_files = map_outputs
     # A built map that does not explain its scans, a loaded one that reads unknown grey as free: said on
     # every run, not only the one that made the map.
@@ -269,21 +269,20 @@ def run_pipeline(
     # motion: sampling, and the fit when asked and possible
     mo = conf["motion"]
     motion_inputs = [ing / "scans.parquet"] + ([ing / "odometry.parquet"] if has_odometry else [])
-    fit_motion_now = mo["fit"] and has_reference
+    mfit = motion_fit_options(conf)
+    fit_motion_now = mfit is not None and has_reference
     if fit_motion_now:
         motion_inputs.append(ing / "reference.parquet")
 
     def _motion() -> dict[str, Any]:
-        alpha = (mo["alpha1"], mo["alpha2"], mo["alpha3"], mo["alpha4"])
-        meta = sample_motion(run, model=mo["model"], noise=mo["noise"], alpha=alpha if mo["model"] == "odometry" else None,
-                             particles=mo["sample_particles"], every=mo["sample_every"], seed=mo["seed"],
-                             robot_model=mo["robot_model_type"], alpha5=mo["alpha5"])
+        meta = sample_motion(run, **motion_options(conf))
         info: dict[str, Any] = {"controls": meta["counts"]["controls"]}
         if fit_motion_now:
+            assert mfit is not None
             u, truth = motion_pairs_from_run(run, "reference")
-            robot = robot_model_of_run(run, mo["robot_model_type"])[0]
-            result = fit_result(fit_motion(u, truth, backwards=mo["backwards"], robot_model=robot),
-                                {"run": str(run), "reference": "reference"}, backwards=mo["backwards"])
+            robot = robot_model_of_run(run, mfit["robot_model_type"])[0]
+            result = fit_result(fit_motion(u, truth, backwards=mfit["backwards"], robot_model=robot),
+                                {"run": str(run), "reference": "reference"}, backwards=mfit["backwards"])
             write_fit(run, result)
             info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 6) if f"alpha{i}" in result}
         return info
@@ -294,27 +293,28 @@ def run_pipeline(
     do("motion", {"motion": mo, "fit": fit_motion_now}, motion_inputs, motion_out, _motion)
 
     # sensor fit
-    se = conf["sensor"]
-    if se["fit"] and has_reference:
-        do("sensor", {"sensor": {"fit": True, "max_beams": se["max_beams"]}},
+    sfit = sensor_fit_options(conf)
+    if sfit is not None and has_reference:
+        do("sensor", {"sensor": {"fit": True, **sfit}},
            [ing / "scans.parquet", ing / "reference.parquet", *map_files], [run / "sensor" / "params.toml"],
-           lambda: {k: v for k, v in fit_sensor(run, max_beams=se["max_beams"], config=conf).items()
+           lambda: {k: v for k, v in fit_sensor(run, **sfit, config=conf).items()
                    if k in ("sensor", "likelihood_field")})
-    elif se["fit"]:
+    elif sfit is not None:
         not_run("sensor", "sensor.fit is set but the log has no reference poses")
     else:
         not_run("sensor", "sensor.fit is not set")
 
     # calibrate (no reference poses needed)
-    ca = conf["calibrate"]
-    if ca["enabled"]:
+    ca = calibrate_options(conf)
+    if ca is not None:
         from pipeline.stages.calibrate import calibrate
 
         def _calibrate() -> dict[str, Any]:
-            meta = calibrate(run, conf, rounds=ca["rounds"], lag=ca["lag"])
+            assert ca is not None
+            meta = calibrate(run, conf, **ca)
             return {"rounds": len(meta["rounds"]), "converged": meta["converged"], **meta["result"]}
 
-        do("calibrate", {"calibrate": ca, "filter": conf["filter"], "motion": conf["motion"], "sensor": conf["sensor"]},
+        do("calibrate", {"calibrate": conf["calibrate"], "filter": conf["filter"], "motion": conf["motion"], "sensor": conf["sensor"]},
            [ing / "scans.parquet", *map_files], [run / "calibrate" / "params.toml"], _calibrate)
     else:
         not_run("calibrate", "calibrate.enabled is false")
@@ -342,7 +342,7 @@ def run_pipeline(
     }
 
     def _filter() -> dict[str, Any]:
-        meta = filter_from_config(run, conf)
+        meta = filter_from_config(run, conf, fail_on_divergence=False)  # said at the end, every output written
         return {"updates": meta["counts"].get("updates"), "diverged": bool(meta.get("diverged"))}
 
     do("filter", filter_record, filter_inputs,
@@ -351,26 +351,24 @@ def run_pipeline(
     warnings += filter_warnings(filter_meta)
 
     # evaluate
-    ev = conf["evaluate"]
+    ev = evaluate_options(conf)
     eval_inputs = [run / "filter" / "trajectory.parquet", *map_files]
-    ref_file = Path(ev["reference"]) if ev["reference"] else None
+    ref_file = ev["reference"]
     if ref_file is not None:
         eval_inputs.append(ref_file)
     elif has_reference:
         eval_inputs.append(ing / "reference.parquet")
 
     def _evaluate() -> dict[str, Any]:
-        evaluate_run(run, reference=ref_file, align=ev["align"], max_diff=ev["max_diff"], delta=ev["delta"],
-                     delta_unit=ev["delta_unit"], converged_within=ev["converged_within"],
-                     converged_heading_deg=ev["converged_heading"], beam_within=ev["beam_within"])
+        evaluate_run(run, **ev)
         return {}
 
-    do("evaluate", {"evaluate": ev}, eval_inputs, [run / "evaluate" / "metrics.json"], _evaluate)
+    do("evaluate", {"evaluate": conf["evaluate"]}, eval_inputs, [run / "evaluate" / "metrics.json"], _evaluate)
 
     # review
-    rv = conf["review"]
+    rv = review_options(conf)
     rrd = run / "review.rrd"
-    if rv["enabled"]:
+    if rv is not None:
         review_inputs = [ing / "scans.parquet", run / "filter" / "trajectory.parquet", *map_files]
         # what the review shows when it is there (a histogram run has no particles)
         review_inputs += [p for p in (run / "filter" / "particles.parquet", run / "motion" / "samples.parquet") if p.exists()]
@@ -381,11 +379,10 @@ def run_pipeline(
             review_inputs.append(lik)
 
         def _review() -> dict[str, Any]:
-            info = write_review(run, rrd, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"],
-                                likelihood=rv["likelihood"])
+            info = write_review(run, rrd, **rv)
             return {"_meta": {"stage": "review", "version": __version__, **info}, "bytes": rrd.stat().st_size}
 
-        do("review", {"review": {k: v for k, v in rv.items() if k != "enabled"}}, review_inputs,
+        do("review", {"review": {k: v for k, v in conf["review"].items() if k != "enabled"}}, review_inputs,
            [rrd], _review)
     else:
         not_run("review", "review.enabled is false")
@@ -402,7 +399,7 @@ def run_pipeline(
         "skipped": [r.name for r in reports if r.status == SKIPPED],
         "metrics": key_metrics(metrics),
         "diverged": bool(filter_meta.get("diverged")),
-        "review": str(rrd) if rv["enabled"] and rrd.exists() else None,
+        "review": str(rrd) if rv is not None and rrd.exists() else None,
         "seconds": round(time.perf_counter() - t_all, 3),
         "removed_temporaries": [str(p) for p in stale],
         "warnings": warnings,

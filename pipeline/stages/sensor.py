@@ -40,6 +40,12 @@ def scan_poses(run: Path, poses: str, t: np.ndarray, ref: np.ndarray | None) -> 
     return interpolate_poses(traj.t, traj.xyt, t)[0]
 
 
+def sensor_fit_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+    """``fit_sensor``'s keywords but the config (None: ``sensor.fit`` is false)."""
+    se = conf["sensor"]
+    return {"max_beams": se["max_beams"]} if se["fit"] else None
+
+
 def fit_sensor(
     run: Path,
     *,
