@@ -25,6 +25,7 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check cli pipeline tests bench
 	$(BIN)/mypy cli pipeline
+	$(BIN)/vulture cli pipeline tests bench .ci/vulture_whitelist.py --min-confidence 60 --exclude .venv
 
 bench: $(STAMP)
 	$(BIN)/python bench/ingest.py

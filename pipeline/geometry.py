@@ -67,23 +67,6 @@ def quaternion_from_yaw(theta: ArrayLike) -> tuple[FloatArray, FloatArray, Float
     return zero, zero.copy(), np.sin(half), np.cos(half)
 
 
-def planar_transform(
-    translation: tuple[float, float, float], quaternion: tuple[float, float, float, float]
-) -> tuple[FloatArray, bool]:
-    """Project a 3-D transform onto the plane: ((x, y, yaw), upside_down).
-
-    A sensor mounted upside down (its z axis pointing down) sees the plane mirrored: a beam
-    at angle a in its frame points at yaw - a in the parent frame. ``upside_down`` says so.
-    """
-    qx, qy, qz, qw = quaternion
-    # Rotation matrix columns: where the child's x and z axes point in the parent frame.
-    x_axis = np.array([1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)])
-    z_axis_z = 1 - 2 * (qx * qx + qy * qy)
-    yaw = float(np.arctan2(x_axis[1], x_axis[0]))
-    pose = np.array([translation[0], translation[1], yaw], dtype=np.float64)
-    return pose, bool(z_axis_z < 0)
-
-
 def interpolate_poses(
     t: ArrayLike, poses: ArrayLike, t_query: ArrayLike
 ) -> tuple[FloatArray, NDArray[np.bool_]]:

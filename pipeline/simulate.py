@@ -304,14 +304,6 @@ def _run_drive(
     return _Drive(truth, moved, v, w, passed, kidnap)
 
 
-def drive(
-    path: F64, start: F64, *, steps: int, dt: float, speed: float, lookahead: float
-) -> tuple[F64, F64, F64]:
-    """Pure pursuit along ``path``: (true poses (steps+1, 3), v, w) at constant speed."""
-    d = _run_drive(path, start, steps=steps, dt=dt, speed=speed, lookahead=lookahead)
-    return d.truth, d.v, d.w
-
-
 def spin_segments(steps: int, *, first: int = 50, every: int = 100, length: int = SPIN_STEPS) -> list[tuple[int, int]]:
     """Step ranges [start, stop) of turning in place: ``length`` steps (one whole turn)
     every ``every`` steps from step ``first`` (what ``bayeslog simulate --spin`` drives)."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri  # the standard normal quantile; scipy.stats costs a second to import
 
 from pipeline.errors import BadConfigError
@@ -233,13 +233,13 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, iterations: int
     return lo
 
 
-def kld_particles(k: int, err: float, z_quantile: float) -> float:
-    """Table 8.4's bound: particles needed with k occupied bins."""
-    if k <= 1:
-        return 1.0
+def kld_particles(k: ArrayLike, err: float, z_quantile: float) -> F64:
+    """Table 8.4's bound: particles needed with k occupied bins (1 for k <= 1), for each k."""
+    kk = np.asarray(k, dtype=np.float64)
+    km1 = np.maximum(kk - 1, 1.0)
     z = float(ndtri(z_quantile))
-    a = 2.0 / (9.0 * (k - 1))
-    return (k - 1) / (2.0 * err) * (1.0 - a + math.sqrt(a) * z) ** 3
+    a = 2.0 / (9.0 * km1)
+    return np.where(kk > 1, km1 / (2.0 * err) * (1.0 - a + np.sqrt(a) * z) ** 3, 1.0)
 
 
 @dataclass
@@ -828,10 +828,7 @@ class Mcl:
         new_bin = np.zeros(cand.shape[0], dtype=np.int64)
         new_bin[first] = 1
         k = np.cumsum(new_bin)  # bins occupied by the first m+1 candidates
-        z = float(ndtri(c.pf_z))
-        km1 = np.maximum(k - 1, 1).astype(np.float64)
-        a = 2.0 / (9.0 * km1)
-        bound = np.where(k > 1, km1 / (2.0 * c.pf_err) * (1.0 - a + np.sqrt(a) * z) ** 3, 1.0)
+        bound = kld_particles(k, c.pf_err, c.pf_z)
         m = np.arange(1, cand.shape[0] + 1)
         ok = (m >= bound) & (m >= c.min_particles)
         return int(np.argmax(ok) + 1) if ok.any() else cand.shape[0]

@@ -18,28 +18,13 @@ def _hot(v: NDArray[np.float64]) -> NDArray[np.uint8]:
     return (np.stack([r, g, b], axis=-1) * 255).astype(np.uint8)
 
 
-def save_heat_png(
-    values: NDArray[np.floating],
-    path: Path,
-    *,
-    background: NDArray[np.bool_] | None = None,
-    span: float | None = None,
-) -> None:
-    """NaN cells grey (dark where ``background`` is set, e.g. walls), the rest a heat scale
-    up to the largest finite value, from the smallest or from ``span`` below the largest (for
-    log-likelihoods: the values a posterior could tell apart); written to a temporary name."""
-    from PIL import Image
-
-    img = heat_rgb(values, background=background, span=span)
-    tmp = path.with_name(path.name + ".tmp.png")
-    Image.fromarray(np.flipud(img)).save(tmp)
-    os.replace(tmp, path)
-
-
 def heat_rgb(
     values: NDArray[np.floating], *, background: NDArray[np.bool_] | None = None, span: float | None = None
 ) -> NDArray[np.uint8]:
-    """The colours :func:`save_heat_png` draws, as an (H, W, 3) array in grid order (row 0 at the bottom)."""
+    """NaN cells grey (dark where ``background`` is set, e.g. walls), the rest a heat scale up to
+    the largest finite value, from the smallest or from ``span`` below the largest (for
+    log-likelihoods: the values a posterior could tell apart), as an (H, W, 3) array in grid
+    order (row 0 at the bottom)."""
     v = np.asarray(values, dtype=np.float64)
     finite = np.isfinite(v)
     img = np.full((*v.shape, 3), 128, dtype=np.uint8)

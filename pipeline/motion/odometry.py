@@ -202,11 +202,3 @@ def motion_model_odometry(
     return np.exp(log_motion_model_odometry(x_t, u, x_prev, alpha, noise=noise, backwards=backwards))
 
 
-def check_controls(u: ArrayLike) -> F64:
-    u = np.asarray(u, dtype=np.float64)
-    if not np.isfinite(u).all():
-        bad = np.argwhere(~np.isfinite(u))[0]
-        raise BadConfigError(
-            f"control {tuple(int(i) for i in bad)} is {u[tuple(bad)]}: controls must be finite"
-        )
-    return u

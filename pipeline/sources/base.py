@@ -8,9 +8,6 @@ from typing import Any, Protocol
 
 from pipeline.sources.builder import LogBuilder
 
-#: Roles a stream can play in the pipeline.
-ROLES = ("scans", "odometry", "reference", "cmd_vel", "map", "tf")
-
 
 @dataclass(frozen=True, kw_only=True)
 class ReadOptions:

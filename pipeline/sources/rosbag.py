@@ -795,5 +795,3 @@ class _Handlers:
         yaw = _yaw((o.orientation.x, o.orientation.y, o.orientation.z, o.orientation.w))
         self.b.set_map(GridMap(occ, float(info.resolution), (o.position.x, o.position.y, yaw)))
 
-
-ProgressFn = Callable[[int], None]

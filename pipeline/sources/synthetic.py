@@ -2,7 +2,7 @@
 
 Ranges are exact ray/wall intersections plus Gaussian noise; odometry is the true motion
 corrupted by the odometry noise model's kind of error; the true poses are the reference.
-Used by the demo and the tests (known poses, known ranges).
+Used by the tests (known poses, known ranges); the demo simulates on the office map instead.
 """
 
 from __future__ import annotations

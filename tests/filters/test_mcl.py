@@ -88,7 +88,7 @@ def test_same_seed_same_output(run: Path) -> None:
         ALPHA,
         "--seed",
         "4",
-        "-q" if False else "--json",
+        "--json",
     ]
     assert runner.invoke(app, args).exit_code == 0
     a = (run / "filter" / "trajectory.parquet").read_bytes()
@@ -111,6 +111,7 @@ def test_kld_bound() -> None:
     assert kld_particles(10, 0.05, 0.99) == pytest.approx(
         9 / 0.1 * (1 - a + np.sqrt(a) * 2.3263478740408408) ** 3
     )
+    assert kld_particles([0, 1, 10], 0.05, 0.99).tolist() == pytest.approx([1.0, 1.0, float(kld_particles(10, 0.05, 0.99))])
     with pytest.raises(Exception, match="min_particles"):
         MclConfig(min_particles=10, max_particles=5)
 
