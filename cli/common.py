@@ -14,6 +14,7 @@ import typer
 
 P = ParamSpec("P")
 R = TypeVar("R")
+T = TypeVar("T")
 
 
 def rerun_viewer() -> Path | None:
@@ -32,6 +33,15 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     """Print one line on stderr and return the Exit to raise."""
     typer.echo(f"bayeslog: error: {message}", err=True)
     return typer.Exit(code)
+
+
+def renamed(old: str, new: str, given: T | None, value: T | None) -> T | None:
+    """The value of an option given by its old spelling ``old`` (said on stderr, once), unless
+    ``new`` is given too: each flag name means one thing across the commands."""
+    if given is None:
+        return value
+    typer.echo(f"bayeslog: warning: {old} is now {new} here; {old} goes in the next release", err=True)
+    return value if value is not None else given
 
 
 def handle_errors(fn: Callable[P, R]) -> Callable[P, R]:

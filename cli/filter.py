@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, renamed, user_config
 
 P = "Particles"
 M = "Models"
@@ -109,7 +109,10 @@ def filter_run(
     recovery_alpha_slow: Annotated[float | None, typer.Option("--recovery-alpha-slow", rich_help_panel=M)] = None,
     recovery_alpha_fast: Annotated[float | None, typer.Option("--recovery-alpha-fast", rich_help_panel=M)] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="The same seed gives bit-identical outputs.")] = None,
-    every: Annotated[int | None, typer.Option("--every", help="Keep the particles of every K-th scan.")] = None,
+    every: Annotated[
+        int | None, typer.Option("--particles-every", help="Keep the particles of every K-th scan.")
+    ] = None,
+    every_old: Annotated[int | None, typer.Option("--every", hidden=True, help="Old spelling of --particles-every.")] = None,
     fail_on_divergence: Annotated[
         bool | None, typer.Option("--fail-on-divergence", help="Exit 1 if the filter stops explaining the scans.")
     ] = None,
@@ -126,6 +129,7 @@ def filter_run(
     from pipeline.stages.run import fitted_layer
 
     a = parse_alpha(alpha, "odometry") if alpha is not None else (None,) * 4
+    every = renamed("--every", "--particles-every", every_old, every)  # --every is the review's elsewhere
     flags = {
         "filter.method": method, "filter.resolution": resolution, "filter.headings": headings, "filter.init": init,
         "filter.x": x, "filter.y": y, "filter.theta": theta, "filter.min_particles": min_particles,
@@ -138,7 +142,7 @@ def filter_run(
         "sensor.max_beams": max_beams,
         **{f"motion.alpha{i + 1}": a[i] for i in range(4)},
     }
-    names = {"filter.max_particles": "--max-particles", "sensor.model": "--model", "sensor.field_sigma_hit": "--sigma-hit",
+    names = {"filter.max_particles": "--max-particles", "filter.every": "--particles-every", "sensor.model": "--model", "sensor.field_sigma_hit": "--sigma-hit",
              "sensor.sigma_hit": "--sigma-hit", **{f"motion.alpha{i}": "--alpha" for i in range(1, 5)}}
     user = user_config(config, set_, flags, names=names)
     conf = effective(fitted_layer(run, user), user)

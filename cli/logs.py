@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, progress, user_config
+from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, progress, renamed, user_config
 
 if TYPE_CHECKING:
     from pipeline.sources.base import ReadOptions
@@ -278,11 +278,12 @@ def convert(
     to: Annotated[
         str | None,
         typer.Option(
-            "--format",
+            "--out-format",
             help="Output format: ros1, ros2 (=ros2-sqlite3), ros2-mcap, mcap, carmen.",
             rich_help_panel="Output",
         ),
     ] = None,
+    to_old: Annotated[str | None, typer.Option("--format", hidden=True, help="Old spelling of --out-format.")] = None,
     in_format: Annotated[
         str | None,
         typer.Option("--in-format", help="Input format, if the guess is wrong.", rich_help_panel="Input"),
@@ -296,6 +297,7 @@ def convert(
     """Write a log's odometry, scans, reference, cmd_vel and map in another format."""
     from pipeline.stages.convert import convert as run_convert
 
+    to = renamed("--format", "--out-format", to_old, to)  # --format is the input's elsewhere
     opts = _options(scan_topic, odom_topic, reference_topic, None, None, None, skip_bad, False)
     result = run_convert(log, out, format=to, in_format=in_format, options=opts)
     if json_out:

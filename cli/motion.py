@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, fail, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, emit_json, fail, handle_errors, renamed, user_config
 
 app = typer.Typer(
     help="Motion models: sample clouds from a run's controls; fit the odometry noise.", no_args_is_help=True
@@ -26,14 +26,18 @@ ALPHA_HELP = (
 def sample(
     run: Annotated[Path, typer.Argument(help="The run directory (after `bayeslog ingest`).")],
     model: Annotated[
-        str | None, typer.Option("--model", help="odometry or velocity.", rich_help_panel="Model")
+        str | None, typer.Option("--motion-model", help="odometry or velocity.", rich_help_panel="Model")
     ] = None,
+    model_old: Annotated[str | None, typer.Option("--model", hidden=True, help="Old spelling of --motion-model.")] = None,
     noise: Annotated[
         str | None, typer.Option("--noise", help="normal or triangular.", rich_help_panel="Model")
     ] = None,
     alpha: Annotated[str | None, typer.Option("--alpha", help=ALPHA_HELP, rich_help_panel="Model")] = None,
     particles: Annotated[int | None, typer.Option("--particles", "-n", help="Samples propagated.")] = None,
-    every: Annotated[int | None, typer.Option("--every", help="Keep every K-th step in samples.parquet.")] = None,
+    every: Annotated[
+        int | None, typer.Option("--sample-every", help="Keep every K-th step in samples.parquet.")
+    ] = None,
+    every_old: Annotated[int | None, typer.Option("--every", hidden=True, help="Old spelling of --sample-every.")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed: the same seed gives the same samples.")] = None,
     velocity_source: Annotated[
         str,
@@ -60,9 +64,12 @@ def sample(
     from pipeline.config import effective
     from pipeline.stages.motion import parse_alpha, sample_motion
 
+    # --model is the sensor model's and --every the particles' or the review's elsewhere
+    model = renamed("--model", "--motion-model", model_old, model)
+    every = renamed("--every", "--sample-every", every_old, every)
     flags: dict[str, object] = {"motion.model": model, "motion.noise": noise, "motion.sample_particles": particles,
                                 "motion.sample_every": every, "motion.seed": seed}
-    names = {"motion.sample_particles": "--particles", "motion.sample_every": "--every", "motion.seed": "--seed"}
+    names = {"motion.sample_particles": "--particles", "motion.model": "--motion-model", "motion.seed": "--seed"}
     mo = effective(user_config(config, set_, flags, names=names))["motion"]
     # [motion] holds the odometry model's alpha1..alpha4; the velocity model's six come from --alpha
     if mo["model"] == "odometry" and alpha is None:

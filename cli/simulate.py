@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import emit_json, handle_errors
+from cli.common import emit_json, handle_errors, renamed
 
 S = "Scenario"
 C = "Configuration"
@@ -26,10 +26,11 @@ def simulate(
     out: Annotated[
         Path, typer.Option("-o", "--out", help="The log to write: .bag, .mcap, .clf or a directory (ROS 2).")
     ],
-    format: Annotated[
+    out_format: Annotated[
         str | None,
-        typer.Option("--format", help="ros1, ros2, ros2-mcap, mcap, carmen (default: from the suffix)."),
+        typer.Option("--out-format", help="ros1, ros2, ros2-mcap, mcap, carmen (default: from the suffix)."),
     ] = None,
+    format_old: Annotated[str | None, typer.Option("--format", hidden=True, help="Old spelling of --out-format.")] = None,
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of the path, the odometry noise and the readings.")
     ] = 0,
@@ -117,7 +118,7 @@ def simulate(
     result = run(
         map_path,
         out,
-        format=format,
+        format=renamed("--format", "--out-format", format_old, out_format),  # --format is the input's elsewhere
         seed=seed,
         steps=steps,
         config=config,

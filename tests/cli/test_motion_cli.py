@@ -40,7 +40,7 @@ def test_sample_writes_controls_and_a_growing_cloud(run: Path) -> None:
             str(run),
             "-n",
             "500",
-            "--every",
+            "--sample-every",
             "10",
             "--json",
             "--alpha",
@@ -74,20 +74,20 @@ def test_same_seed_same_samples_and_velocity_model(run: Path) -> None:
     for _ in range(2):
         assert (
             runner.invoke(
-                app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]
+                app, ["motion", "sample", str(run), "--motion-model", "velocity", "--seed", "5", "-q"]
             ).exit_code
             == 0
         )
         a = (run / "motion" / "samples.parquet").read_bytes()
     assert (
         runner.invoke(
-            app, ["motion", "sample", str(run), "--model", "velocity", "--seed", "5", "-q"]
+            app, ["motion", "sample", str(run), "--motion-model", "velocity", "--seed", "5", "-q"]
         ).exit_code
         == 0
     )
     assert (run / "motion" / "samples.parquet").read_bytes() == a
     r = runner.invoke(
-        app, ["motion", "sample", str(run), "--model", "velocity", "--velocity-source", "cmd_vel", "-q"]
+        app, ["motion", "sample", str(run), "--motion-model", "velocity", "--velocity-source", "cmd_vel", "-q"]
     )
     assert r.exit_code == 0, r.output
 
@@ -99,7 +99,7 @@ def test_same_seed_same_samples_and_velocity_model(run: Path) -> None:
         (["--alpha", "0.1,nan,0.1,0.1"], "alpha2 = nan"),
         (["--alpha", "0.1,0.1"], "alpha: expected 4 values, got 2"),
         (["--noise", "cauchy"], "--noise cauchy: expected one of normal, triangular"),
-        (["--model", "ackermann"], "--model ackermann: expected one of odometry, velocity"),
+        (["--motion-model", "ackermann"], "--motion-model ackermann: expected one of odometry, velocity"),
     ],
 )
 def test_bad_options_exit_2_and_write_nothing(run: Path, args: list[str], words: str) -> None:
@@ -153,21 +153,21 @@ def test_velocity_model_refuses_scans_at_the_same_time(tmp_path: Path) -> None:
         "FLASER 2 1 1 0.2 0 0 0.2 0 0 10.5 h 10.5\n"
     )
     ingest(log, tmp_path / "run")
-    r = runner.invoke(app, ["motion", "sample", str(tmp_path / "run"), "--model", "velocity"])
+    r = runner.invoke(app, ["motion", "sample", str(tmp_path / "run"), "--motion-model", "velocity"])
     assert r.exit_code == 2 and "scan 2: time 10.500000 does not follow 10.500000" in r.stderr
     assert not (tmp_path / "run" / "motion").exists()
     assert runner.invoke(app, ["motion", "sample", str(tmp_path / "run"), "-q"]).exit_code == 0
 
 
 def test_velocity_source_auto_prefers_commands(run: Path) -> None:
-    r = runner.invoke(app, ["motion", "sample", str(run), "--model", "velocity", "-q"])
+    r = runner.invoke(app, ["motion", "sample", str(run), "--motion-model", "velocity", "-q"])
     assert r.exit_code == 0
     meta = json.loads((run / "motion" / "meta.json").read_text())
     assert meta["config"]["velocity_source"] == "cmd_vel"
     for src in ("twist", "poses"):
         assert (
             runner.invoke(
-                app, ["motion", "sample", str(run), "--model", "velocity", "--velocity-source", src, "-q"]
+                app, ["motion", "sample", str(run), "--motion-model", "velocity", "--velocity-source", src, "-q"]
             ).exit_code
             == 0
         )
@@ -204,3 +204,17 @@ def test_a_sparse_reference_is_paired_at_its_own_poses(tmp_path: Path) -> None:
     # per-step alphas (a random walk). Measured: alpha1 0.0100, alpha3 0.00463 (the dense truth:
     # 0.0464, 0.0210); interpolated between the keyframes as before, alpha1 came out 0.550.
     assert fit["alpha3"] == pytest.approx(0.02 / 4, rel=0.3) and fit["alpha1"] < 0.05 / 2
+
+
+def test_the_old_spellings_still_work_with_a_warning(run: Path) -> None:
+    """--model and --every of `motion sample` are --motion-model and --sample-every now (--model is the
+    sensor model's in filter and likelihood, --every the review's): the old ones work for a release."""
+    import json
+
+    r = runner.invoke(app, ["motion", "sample", str(run), "--model", "odometry", "--every", "7", "--json", "-q"])
+    assert r.exit_code == 0, r.output
+    assert "--model is now --motion-model" in r.stderr and "--every is now --sample-every" in r.stderr
+    new = runner.invoke(app, ["motion", "sample", str(run), "--motion-model", "odometry", "--sample-every", "7",
+                              "--json", "-q"])
+    assert new.exit_code == 0 and "warning" not in new.stderr
+    assert json.loads(r.stdout) == json.loads(new.stdout)

@@ -24,7 +24,7 @@ runner = CliRunner()
 def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = simulated_run(tmp_path_factory.mktemp("review"), seed=5, steps=60)
     r = runner.invoke(
-        app, ["filter", str(run), "--init", "reference", "--max-particles", "800", "--min-particles", "800", "--every", "5"]
+        app, ["filter", str(run), "--init", "reference", "--max-particles", "800", "--min-particles", "800", "--particles-every", "5"]
     )
     assert r.exit_code == 0, r.output
     r = runner.invoke(app, ["likelihood", str(run), "--scan", "0", "--scan", "30", "--headings", "8", "--max-beams", "20"])
