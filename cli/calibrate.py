@@ -30,9 +30,9 @@ def calibrate(
     out: Annotated[Path | None, typer.Option("-o", "--out", help="The run directory, for a log.")] = None,
     map_path: Annotated[Path | None, typer.Option("--map", help="A map to localize in (map_server YAML, CMU .dat).")] = None,
     rounds: Annotated[int | None, typer.Option("--rounds", min=1, max=50, help="Most rounds of localize / fit "
-                                                                                "(calibrate.rounds).")] = None,
+                                                                                "(calibrate.rounds, default 10).")] = None,
     lag: Annotated[int | None, typer.Option("--lag", min=1, max=200, help="The smoother's lag in scans "
-                                                                           "(calibrate.lag).")] = None,
+                                                                           "(calibrate.lag, default 10).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print RUN/calibrate/meta.json's content.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
     config: ConfigOpt = None,

@@ -35,6 +35,19 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
+def config_option(dotted: str, *decls: str, help: str = "", **kw: Any) -> Any:
+    """A typer option that sets config key ``dotted``: its help says the key and its default
+    (the option's own default is None: not given, the config decides)."""
+    from pipeline.config import SECTIONS
+
+    section, key = dotted.split(".", 1)
+    d = SECTIONS[section][key].default
+    shown = ("true" if d else "false") if isinstance(d, bool) else (
+        "none" if d == "" or (isinstance(d, float) and d != d) else f"{d:g}" if isinstance(d, float) else str(d))
+    note = f"({dotted}, default {shown})"
+    return typer.Option(*decls, help=f"{help} {note}" if help else note, **kw)
+
+
 def renamed(old: str, new: str, given: T | None, value: T | None) -> T | None:
     """The value of an option given by its old spelling ``old`` (said on stderr, once), unless
     ``new`` is given too: each flag name means one thing across the commands."""

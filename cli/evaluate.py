@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, fail, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, fail, handle_errors, user_config
 
 R = "Reference"
 T = "Thresholds"
@@ -48,23 +48,23 @@ def evaluate(
         typer.Option("--reference", "-r", help="A TUM file of reference poses (default: the run's reference).", rich_help_panel=R),
     ] = None,
     align: Annotated[
-        bool | None, typer.Option("--align", help="SE(2)-align the estimate to the reference before the ATE.", rich_help_panel=R)
+        bool | None, config_option("evaluate.align", "--align", help="SE(2)-align the estimate to the reference before the ATE.", rich_help_panel=R)
     ] = None,
     max_diff: Annotated[
-        float | None, typer.Option("--max-diff", help="Largest time difference when matching poses [s].", rich_help_panel=R)
+        float | None, config_option("evaluate.max_diff", "--max-diff", help="Largest time difference when matching poses [s].", rich_help_panel=R)
     ] = None,
-    delta: Annotated[float | None, typer.Option("--delta", help="RPE pair spacing.", rich_help_panel=R)] = None,
+    delta: Annotated[float | None, config_option("evaluate.delta", "--delta", help="RPE pair spacing.", rich_help_panel=R)] = None,
     delta_unit: Annotated[
-        str | None, typer.Option("--delta-unit", help="RPE spacing in m (path length) or frames.", rich_help_panel=R)
+        str | None, config_option("evaluate.delta_unit", "--delta-unit", help="RPE spacing in m (path length) or frames.", rich_help_panel=R)
     ] = None,
     converged_within: Annotated[
-        float | None, typer.Option("--converged-within", help="Converged: position error at most this [m].", rich_help_panel=T)
+        float | None, config_option("evaluate.converged_within", "--converged-within", help="Converged: position error at most this [m].", rich_help_panel=T)
     ] = None,
     converged_heading: Annotated[
-        float | None, typer.Option("--converged-heading", help="Converged: heading error at most this [deg].", rich_help_panel=T)
+        float | None, config_option("evaluate.converged_heading", "--converged-heading", help="Converged: heading error at most this [deg].", rich_help_panel=T)
     ] = None,
     beam_within: Annotated[
-        float | None, typer.Option("--beam-within", help="Beam agreement: endpoint within this of an occupied cell [m].", rich_help_panel=T)
+        float | None, config_option("evaluate.beam_within", "--beam-within", help="Beam agreement: endpoint within this of an occupied cell [m].", rich_help_panel=T)
     ] = None,
     estimate: Annotated[
         Path | None,

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, renamed, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, renamed, user_config
 
 P = "Particles"
 M = "Models"
@@ -17,13 +17,13 @@ M = "Models"
 def filter_run(
     run: Annotated[Path, typer.Argument(help="A run with a map (RUN/map/) and scans with odometry.")],
     method: Annotated[
-        str | None, typer.Option("--method", help="mcl (Monte Carlo) or histogram (grid localization).")
+        str | None, config_option("filter.method", "--method", help="mcl (Monte Carlo) or histogram (grid localization).")
     ] = None,
     resolution: Annotated[
-        float | None, typer.Option("--resolution", help="Histogram cell size [m].", rich_help_panel="Histogram")
+        float | None, config_option("filter.resolution", "--resolution", help="Histogram cell size [m].", rich_help_panel="Histogram")
     ] = None,
     headings: Annotated[
-        int | None, typer.Option("--headings", help="Histogram heading bins.", rich_help_panel="Histogram")
+        int | None, config_option("filter.headings", "--headings", help="Histogram heading bins.", rich_help_panel="Histogram")
     ] = None,
     belief_every: Annotated[
         int,
@@ -35,14 +35,14 @@ def filter_run(
     ] = 0,
     init: Annotated[
         str | None,
-        typer.Option(
+        config_option("filter.init",
             "--init",
             help="global (uniform over free space), pose (--x --y --theta), or reference (the first reference pose).",
         ),
     ] = None,
-    x: Annotated[float | None, typer.Option("--x", help="Initial x [m] with --init pose.")] = None,
-    y: Annotated[float | None, typer.Option("--y", help="Initial y [m].")] = None,
-    theta: Annotated[float | None, typer.Option("--theta", help="Initial heading [rad].")] = None,
+    x: Annotated[float | None, config_option("filter.x", "--x", help="Initial x [m] with --init pose.")] = None,
+    y: Annotated[float | None, config_option("filter.y", "--y", help="Initial y [m].")] = None,
+    theta: Annotated[float | None, config_option("filter.theta", "--theta", help="Initial heading [rad].")] = None,
     reference: Annotated[
         str | None,
         typer.Option(
@@ -50,11 +50,11 @@ def filter_run(
             help="With --init reference: 'reference' (the run's), a TUM file, or a log with corrected poses.",
         ),
     ] = None,
-    min_particles: Annotated[int | None, typer.Option("--min-particles", rich_help_panel=P)] = None,
-    max_particles: Annotated[int | None, typer.Option("--max-particles", rich_help_panel=P)] = None,
+    min_particles: Annotated[int | None, config_option("filter.min_particles", "--min-particles", rich_help_panel=P)] = None,
+    max_particles: Annotated[int | None, config_option("filter.max_particles", "--max-particles", rich_help_panel=P)] = None,
     measurement: Annotated[
         str | None,
-        typer.Option(
+        config_option("sensor.model",
             "--model",
             help="Sensor model (nav2's laser_model_type): likelihood_field, likelihood_field_prob (with "
             "sensor.do_beamskip) or beam (ray casting; slower).",
@@ -63,18 +63,18 @@ def filter_run(
     ] = None,
     std_xy: Annotated[
         float | None,
-        typer.Option(
+        config_option("filter.std_xy",
             "--std-xy",
             help="With --init pose/reference: the start's standard deviation [m].",
             rich_help_panel=P,
         ),
     ] = None,
     std_theta: Annotated[
-        float | None, typer.Option("--std-theta", help="... and in heading [rad].", rich_help_panel=P)
+        float | None, config_option("filter.std_theta", "--std-theta", help="... and in heading [rad].", rich_help_panel=P)
     ] = None,
     global_init: Annotated[
         str | None,
-        typer.Option(
+        config_option("filter.global_init",
             "--global-init",
             help="uniform, or beam: start from the poses the beam model likes best for the first scan.",
             rich_help_panel=P,
@@ -82,11 +82,11 @@ def filter_run(
     ] = None,
     global_particles: Annotated[
         int | None,
-        typer.Option("--global-particles", help="The first set of a global localization.", rich_help_panel=P),
+        config_option("filter.global_particles", "--global-particles", help="The first set of a global localization.", rich_help_panel=P),
     ] = None,
     resampler: Annotated[
         str | None,
-        typer.Option(
+        config_option("filter.resampler",
             "--resampler",
             help="low_variance, systematic, stratified, multinomial, residual.",
             rich_help_panel=P,
@@ -94,27 +94,28 @@ def filter_run(
     ] = None,
     alpha: Annotated[
         str | None,
-        typer.Option("--alpha", help="Odometry noise alpha1..alpha4 (nav2's convention).", rich_help_panel=M),
+        typer.Option("--alpha", help="Odometry noise alpha1..alpha4 (nav2's convention; motion.alpha1..4, default "
+                     "0.2,0.2,0.05,0.05).", rich_help_panel=M),
     ] = None,
     sigma_hit: Annotated[
-        float | None, typer.Option("--sigma-hit", help="Likelihood field sigma [m].", rich_help_panel=M)
+        float | None, config_option("sensor.field_sigma_hit", "--sigma-hit", help="Likelihood field sigma [m].", rich_help_panel=M)
     ] = None,
-    max_beams: Annotated[int | None, typer.Option("--max-beams", rich_help_panel=M)] = None,
+    max_beams: Annotated[int | None, config_option("sensor.max_beams", "--max-beams", rich_help_panel=M)] = None,
     update_min_d: Annotated[
-        float | None, typer.Option("--update-min-d", help="Update after this much travel [m].", rich_help_panel=M)
+        float | None, config_option("filter.update_min_d", "--update-min-d", help="Update after this much travel [m].", rich_help_panel=M)
     ] = None,
     update_min_a: Annotated[
-        float | None, typer.Option("--update-min-a", help="... or this much turn [rad].", rich_help_panel=M)
+        float | None, config_option("filter.update_min_a", "--update-min-a", help="... or this much turn [rad].", rich_help_panel=M)
     ] = None,
-    recovery_alpha_slow: Annotated[float | None, typer.Option("--recovery-alpha-slow", rich_help_panel=M)] = None,
-    recovery_alpha_fast: Annotated[float | None, typer.Option("--recovery-alpha-fast", rich_help_panel=M)] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="The same seed gives bit-identical outputs.")] = None,
+    recovery_alpha_slow: Annotated[float | None, config_option("filter.recovery_alpha_slow", "--recovery-alpha-slow", rich_help_panel=M)] = None,
+    recovery_alpha_fast: Annotated[float | None, config_option("filter.recovery_alpha_fast", "--recovery-alpha-fast", rich_help_panel=M)] = None,
+    seed: Annotated[int | None, config_option("filter.seed", "--seed", help="The same seed gives bit-identical outputs.")] = None,
     every: Annotated[
-        int | None, typer.Option("--particles-every", help="Keep the particles of every K-th scan.")
+        int | None, config_option("filter.every", "--particles-every", help="Keep the particles of every K-th scan.")
     ] = None,
     every_old: Annotated[int | None, typer.Option("--every", hidden=True, help="Old spelling of --particles-every.")] = None,
     fail_on_divergence: Annotated[
-        bool | None, typer.Option("--fail-on-divergence", help="Exit 1 if the filter stops explaining the scans.")
+        bool | None, config_option("filter.fail_on_divergence", "--fail-on-divergence", help="Exit 1 if the filter stops explaining the scans.")
     ] = None,
     json_out: Annotated[bool, typer.Option("--json")] = False,
     config: ConfigOpt = None,

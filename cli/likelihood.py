@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, user_config
 
 
 @handle_errors
@@ -18,7 +18,7 @@ def likelihood(
     ] = None,
     model: Annotated[
         str | None,
-        typer.Option(
+        config_option("sensor.model",
             "--model",
             help="likelihood_field or beam (ray casting; slower). Default: beam when its range table "
             "fits in memory (it ranks the true pose far better on large maps), else the field; sensor.model if set.",
@@ -27,7 +27,7 @@ def likelihood(
     headings: Annotated[
         int, typer.Option("--headings", help="Headings tried per cell; the best is kept.")
     ] = 72,
-    max_beams: Annotated[int | None, typer.Option("--max-beams", help="Beams used per scan.")] = None,
+    max_beams: Annotated[int | None, config_option("sensor.max_beams", "--max-beams", help="Beams used per scan.")] = None,
     json_out: Annotated[bool, typer.Option("--json")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,

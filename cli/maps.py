@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, user_config
 
 app = typer.Typer(
     help="The run's occupancy grid map: load one, or build one from known poses.", no_args_is_help=True
@@ -47,9 +47,9 @@ def load(
 def build(
     run: Annotated[Path, typer.Argument(help="A run with scans and poses.")],
     poses: Annotated[
-        str | None, typer.Option("--poses", help="reference (the run's), odometry, or a TUM file.")
+        str | None, config_option("map.build_poses", "--poses", help="reference (the run's), odometry, or a TUM file.")
     ] = None,
-    resolution: Annotated[float | None, typer.Option("--resolution", help="Cell size [m].")] = None,
+    resolution: Annotated[float | None, config_option("map.resolution", "--resolution", help="Cell size [m].")] = None,
     clear_range: Annotated[
         float | None,
         typer.Option("--clear-range", help="How far beams without a return clear free space [m] (default 5)."),

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, fail, handle_errors, renamed, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, fail, handle_errors, renamed, user_config
 
 app = typer.Typer(
     help="Motion models: sample clouds from a run's controls; fit the odometry noise.", no_args_is_help=True
@@ -26,19 +26,19 @@ ALPHA_HELP = (
 def sample(
     run: Annotated[Path, typer.Argument(help="The run directory (after `bayeslog ingest`).")],
     model: Annotated[
-        str | None, typer.Option("--motion-model", help="odometry or velocity.", rich_help_panel="Model")
+        str | None, config_option("motion.model", "--motion-model", help="odometry or velocity.", rich_help_panel="Model")
     ] = None,
     model_old: Annotated[str | None, typer.Option("--model", hidden=True, help="Old spelling of --motion-model.")] = None,
     noise: Annotated[
-        str | None, typer.Option("--noise", help="normal or triangular.", rich_help_panel="Model")
+        str | None, config_option("motion.noise", "--noise", help="normal or triangular.", rich_help_panel="Model")
     ] = None,
     alpha: Annotated[str | None, typer.Option("--alpha", help=ALPHA_HELP, rich_help_panel="Model")] = None,
-    particles: Annotated[int | None, typer.Option("--particles", "-n", help="Samples propagated.")] = None,
+    particles: Annotated[int | None, config_option("motion.sample_particles", "--particles", "-n", help="Samples propagated.")] = None,
     every: Annotated[
-        int | None, typer.Option("--sample-every", help="Keep every K-th step in samples.parquet.")
+        int | None, config_option("motion.sample_every", "--sample-every", help="Keep every K-th step in samples.parquet.")
     ] = None,
     every_old: Annotated[int | None, typer.Option("--every", hidden=True, help="Old spelling of --sample-every.")] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Seed: the same seed gives the same samples.")] = None,
+    seed: Annotated[int | None, config_option("motion.seed", "--seed", help="Seed: the same seed gives the same samples.")] = None,
     velocity_source: Annotated[
         str,
         typer.Option(

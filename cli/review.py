@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, rerun_viewer, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, rerun_viewer, user_config
 
 T = "Thinning"
 
@@ -19,14 +19,14 @@ def review(
     output: Annotated[
         Path | None, typer.Option("--output", "-o", help="The .rrd to write (default RUN/review.rrd).")
     ] = None,
-    every: Annotated[int | None, typer.Option("--every", help="Keep every K-th scan.", rich_help_panel=T)] = None,
+    every: Annotated[int | None, config_option("review.every", "--every", help="Keep every K-th scan.", rich_help_panel=T)] = None,
     max_particles: Annotated[
-        int | None, typer.Option("--max-particles", help="Particles shown per kept step (0: none).", rich_help_panel=T)
+        int | None, config_option("review.max_particles", "--max-particles", help="Particles shown per kept step (0: none).", rich_help_panel=T)
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Seed of the particle thinning.", rich_help_panel=T)] = None,
+    seed: Annotated[int | None, config_option("review.seed", "--seed", help="Seed of the particle thinning.", rich_help_panel=T)] = None,
     likelihood: Annotated[
         bool | None,
-        typer.Option("--likelihood/--no-likelihood",
+        config_option("review.likelihood", "--likelihood/--no-likelihood",
                      help="The scan's coarse likelihood map at each kept step (review.likelihood)."),
     ] = None,
     open_viewer: Annotated[

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, user_config
 
 app = typer.Typer(
     help="Sensor models: learn their parameters from scans at known poses.", no_args_is_help=True
@@ -21,7 +21,7 @@ def fit(
     poses: Annotated[
         str, typer.Option("--poses", help="'reference' (the run's reference poses) or a TUM file.")
     ] = "reference",
-    max_beams: Annotated[int | None, typer.Option("--max-beams", help="Beams used per scan (spread evenly).")] = None,
+    max_beams: Annotated[int | None, config_option("sensor.max_beams", "--max-beams", help="Beams used per scan (spread evenly).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the fitted parameters as JSON.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,

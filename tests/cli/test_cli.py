@@ -234,3 +234,24 @@ def test_a_closed_pipe_ends_quietly_with_exit_0() -> None:
     finally:
         os.close(w)
     assert p.returncode == 0 and p.stderr == "", (p.returncode, p.stderr)
+
+
+def test_help_shows_each_config_backed_options_key_and_default(capsys: pytest.CaptureFixture[str]) -> None:
+    """An option the config decides when it is not given says which key and what default."""
+    from pipeline.config import defaults
+
+    d = defaults()
+    code, out, _ = _main(["filter", "-h"], capsys)
+    text = " ".join(out.replace("│", " ").split())
+    assert code == 0
+    for dotted, shown in (("filter.max_particles", "5000"), ("sensor.max_beams", "60"), ("filter.update_min_d", "0.1"),
+                          ("filter.init", "global"), ("filter.x", "none"), ("filter.fail_on_divergence", "false")):
+        section, key = dotted.split(".")
+        assert str(d[section][key]).lower().startswith(shown) or shown == "none", (dotted, d[section][key])
+        assert f"({dotted}, default {shown})" in text, dotted
+    alphas = ",".join(f"{d['motion'][f'alpha{i}']:g}" for i in range(1, 5))
+    assert f"motion.alpha1..4, default {alphas}" in text
+    code, out, _ = _main(["calibrate", "-h"], capsys)
+    text = " ".join(out.replace("│", " ").split())
+    assert f"(calibrate.rounds, default {d['calibrate']['rounds']})" in text
+    assert f"(calibrate.lag, default {d['calibrate']['lag']})" in text
