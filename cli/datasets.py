@@ -111,23 +111,20 @@ def config(
     out: Annotated[Path | None, typer.Option("-o", "--out", help="Write the TOML here (atomically) instead of stdout.")] = None,
 ) -> None:
     """The config that suits a dataset, for `bayeslog run --config` (its map as map.file)."""
-    import os
 
-    from pipeline.config import section_toml
+    from pipeline.config import toml_text
     from pipeline.datasets import find, run_config
 
     d = find(name)
     conf = run_config(d, dir_)
-    text = f"# bayeslog run config for dataset {d.name} (datasets/manifest.toml)\n" + "".join(
-        "\n" + section_toml(section, keys) for section, keys in conf.items()
-    )
+    text = toml_text(conf, [f"bayeslog run config for dataset {d.name} (datasets/manifest.toml)"])
     if out is None:
         typer.echo(text, nl=False)
         return
+    from pipeline.store import write_text
+
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    write_text(out, text)
 
 
 @app.command("path")

@@ -26,13 +26,12 @@ def report(
     if not rows:
         raise BadInputError(None, None, f"none of the {len(runs)} run(s) has evaluate/metrics.json; run `bayeslog evaluate RUN` first")
     if csv_out is not None:
-        import os
-
         import pandas as pd
 
-        tmp = csv_out.with_name(csv_out.name + ".tmp")
-        pd.DataFrame(rows).to_csv(tmp, index=False)
-        os.replace(tmp, csv_out)
+        from pipeline.store import atomic_path
+
+        with atomic_path(csv_out) as tmp:
+            pd.DataFrame(rows).to_csv(tmp, index=False)
     if json_out:
         emit_json(rows)
     else:

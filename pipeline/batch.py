@@ -16,15 +16,15 @@ import itertools
 import os
 import re
 import time
-import tomllib
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipeline.config import Config, check_value
+from pipeline.config import Config, check_value, read_value, split_assignment
 from pipeline.errors import BadConfigError, BadInputError, BayeslogError
+from pipeline.store import atomic_path
 
 OK, FAILED = "ok", "failed"
 
@@ -50,14 +50,6 @@ class Task:
     overrides: dict[str, Any]  # the sweep point: {"section.key": checked value}
 
 
-def _toml_value(text: str) -> Any:
-    # As --set reads values: TOML when it parses (1000, 0.1, true), else the bare string.
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
 def sweep_grid(sweeps: Sequence[str]) -> list[dict[str, Any]]:
     """The sweep points of ``section.key=v1,v2,...`` items: their cartesian product.
 
@@ -67,10 +59,8 @@ def sweep_grid(sweeps: Sequence[str]) -> list[dict[str, Any]]:
     """
     axes: list[tuple[str, list[Any]]] = []
     for item in sweeps:
-        lhs, eq, rhs = item.partition("=")
-        section, dot, key = lhs.strip().partition(".")
-        section, key = section.strip(), key.strip()
-        if not eq or not dot or not section or not key or not rhs.strip():
+        section, key, rhs = split_assignment(item, "--sweep", "section.key=value1,value2,...")
+        if not rhs:
             raise BadConfigError(f"--sweep {item}: expected section.key=value1,value2,...")
         dotted = f"{section}.{key}"
         if any(d == dotted for d, _ in axes):
@@ -79,7 +69,7 @@ def sweep_grid(sweeps: Sequence[str]) -> list[dict[str, Any]]:
         for text in rhs.split(","):
             if not text.strip():
                 raise BadConfigError(f"--sweep {item}: an empty value")
-            value = check_value(section, key, _toml_value(text.strip()), "--sweep ")
+            value = check_value(section, key, read_value(text.strip()), "--sweep ")
             if value in values:
                 raise BadConfigError(f"--sweep {item}: {_text(value)} given twice")
             values.append(value)
@@ -376,10 +366,6 @@ def write_csv(path: Path, rows: Sequence[Row]) -> None:
     import pandas as pd
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+    with atomic_path(path) as tmp:
         pd.DataFrame(list(rows)).to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 

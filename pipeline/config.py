@@ -332,19 +332,31 @@ def load_partial(path: Path) -> Config:
     return check_partial(load_toml(path), f"{path}: ")
 
 
+def split_assignment(item: str, option: str, expected: str) -> tuple[str, str, str]:
+    """``section.key=text`` as (section, key, text), each stripped; a BadConfigError naming
+    ``option`` and what was ``expected`` when a part is missing."""
+    lhs, eq, rhs = item.partition("=")
+    section, dot, key = lhs.strip().partition(".")
+    section, key = section.strip(), key.strip()
+    if not eq or not dot or not section or not key:
+        raise BadConfigError(f"{option} {item}: expected {expected}")
+    return section, key, rhs.strip()
+
+
+def read_value(text: str) -> Any:
+    """A value as ``--set`` reads it: TOML when it parses (1000, 0.1, true, "a"), else the bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
 def parse_set(items: list[str]) -> Config:
     """``section.key=value`` strings as a checked partial (values read as TOML, else as strings)."""
     raw: dict[str, dict[str, Any]] = {}
     for item in items:
-        lhs, eq, rhs = item.partition("=")
-        section, dot, key = lhs.strip().partition(".")
-        if not eq or not dot or not section or not key:
-            raise BadConfigError(f"--set {item}: expected section.key=value")
-        try:
-            value = tomllib.loads(f"v = {rhs.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = rhs.strip()
-        raw.setdefault(section, {})[key.strip()] = value
+        section, key, text = split_assignment(item, "--set", "section.key=value")
+        raw.setdefault(section, {})[key] = read_value(text)
     return check_partial(raw, "--set ")
 
 
@@ -362,19 +374,26 @@ def resolve(config: Path | None = None, overrides: list[str] | None = None) -> C
     return effective(user_layers(config, overrides))
 
 
-def section_toml(section: str, values: dict[str, Any]) -> str:
-    """One ``[section]`` as TOML text."""
-    return f"[{section}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in values.items())
+def _plain(v: Any) -> Any:
+    """A value TOML can hold: numpy scalars as Python's, tables and lists element by element."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    return v.item() if hasattr(v, "item") and not isinstance(v, str | bytes) else v
+
+
+def toml_text(doc: dict[str, Any], comments: list[str] | None = None) -> str:
+    """``doc`` (tables of keys, sub-tables too) as TOML text (tomli-w), below ``comments`` as # lines."""
+    import tomli_w
+
+    head = "".join(f"# {c}\n" if c else "#\n" for c in comments or [])
+    return head + tomli_w.dumps(_plain(doc))
 
 
 def toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else repr(v)
-    return repr(v)
+    """One value as TOML writes it (``true``, ``0.2``, ``"beam"``, ``nan``)."""
+    return toml_text({"v": v})[len("v = "):].rstrip("\n")
 
 
 def describe(values: Config | None = None) -> str:

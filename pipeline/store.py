@@ -15,6 +15,7 @@ import re
 import shutil
 import socket
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -94,18 +95,28 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def write_json(path: Path, obj: Any) -> None:
-    """``obj`` as JSON at ``path``, atomically (a temporary name of its own, then rename)."""
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    tmp = Path(name)
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary name beside ``path`` to write the file to (hidden, this process's, ``path``'s
+    suffix kept for writers that read the format from it): renamed to ``path`` when the block
+    ends, removed when it raises. A reader sees the old file or the whole new one, never part."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{threading.get_ident()}{path.suffix}")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
-        os.chmod(tmp, 0o666 & ~_umask())
+        yield tmp
         os.replace(tmp, path)
-    except BaseException:
+    finally:
         tmp.unlink(missing_ok=True)
-        raise
+
+
+def write_text(path: Path, text: str, *, encoding: str = "utf-8") -> None:
+    """``text`` at ``path``, atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding=encoding)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """``obj`` as JSON at ``path``, atomically."""
+    write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
 
 
 def _umask() -> int:
@@ -388,9 +399,8 @@ def load_cmd_vel(run: Path) -> Twists | None:
 
 def write_table(path: Path, cols: dict[str, Any]) -> None:
     """A Parquet table of numpy columns (written to a temporary name, then renamed)."""
-    tmp = path.with_name(path.name + ".tmp")
-    _write_table(_table(cols), tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        _write_table(_table(cols), tmp)
 
 
 def read_number_rows(path: Path, columns: int, layout: str) -> np.ndarray:
@@ -436,6 +446,4 @@ def write_tum(path: Path, poses: Poses) -> None:
         f"{t:.9f} {x:.9g} {y:.9g} 0 {a:.9g} {b:.9g} {c:.9g} {d:.9g}\n"
         for t, x, y, a, b, c, d in zip(poses.t, poses.x, poses.y, qx, qy, qz, qw, strict=True)
     )
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("# timestamp tx ty tz qx qy qz qw\n" + body)
-    os.replace(tmp, path)
+    write_text(path, "# timestamp tx ty tz qx qy qz qw\n" + body)

@@ -3,11 +3,12 @@ from above (the grid's row 0, the bottom, at the bottom of the picture)."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
+from pipeline.store import atomic_path
 
 
 def _hot(v: NDArray[np.float64]) -> NDArray[np.uint8]:
@@ -40,6 +41,5 @@ def heat_rgb(
 
 
 def save_npy(array: NDArray[np.floating], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp.npy")
-    np.save(tmp, array)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        np.save(tmp, array)

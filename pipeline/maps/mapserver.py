@@ -13,13 +13,13 @@ Saving writes ``trinary`` when every known cell is 0 or 1 (as map_saver does), e
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.errors import BadInputError
+from pipeline.store import atomic_path
 from pipeline.types import GridMap
 
 OCCUPIED_THRESH = 0.65
@@ -48,10 +48,6 @@ def save_map_server(grid: GridMap, yaml_path: Path, *, picture: bool = False) ->
     pgm_path = yaml_path.with_suffix(".pgm")
     img, mode = map_to_pgm(grid)
     h, w = img.shape
-    tmp_pgm = pgm_path.with_name(pgm_path.name + ".tmp")
-    with open(tmp_pgm, "wb") as f:
-        f.write(f"P5\n# bayeslog\n{w} {h}\n255\n".encode("ascii"))
-        f.write(img.tobytes())
     ox, oy, oyaw = grid.origin
     head = ""
     if mode == "raw":
@@ -65,14 +61,16 @@ def save_map_server(grid: GridMap, yaml_path: Path, *, picture: bool = False) ->
         f"origin: [{ox:.9g}, {oy:.9g}, {oyaw:.9g}]\nnegate: 0\n"
         f"occupied_thresh: {OCCUPIED_THRESH}\nfree_thresh: {FREE_THRESH}\n"
     )
-    tmp_yaml = yaml_path.with_name(yaml_path.name + ".tmp")
-    tmp_yaml.write_text(text, encoding="ascii")
-    if picture:
-        from pipeline.maps.picture import save_map_png
+    # the image renamed into place before the YAML that names it
+    with atomic_path(yaml_path) as tmp_yaml, atomic_path(pgm_path) as tmp_pgm:
+        with open(tmp_pgm, "wb") as f:
+            f.write(f"P5\n# bayeslog\n{w} {h}\n255\n".encode("ascii"))
+            f.write(img.tobytes())
+        tmp_yaml.write_text(text, encoding="ascii")
+        if picture:
+            from pipeline.maps.picture import save_map_png
 
-        save_map_png(grid, yaml_path.with_suffix(".png"))
-    os.replace(tmp_pgm, pgm_path)
-    os.replace(tmp_yaml, yaml_path)
+            save_map_png(grid, yaml_path.with_suffix(".png"))
 
 
 def read_pgm(path: Path) -> np.ndarray:

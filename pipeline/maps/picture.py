@@ -4,13 +4,13 @@ likelihood and belief maps over it, and writing a figure as a PNG."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.store import atomic_path
 from pipeline.types import GridMap
 
 if TYPE_CHECKING:
@@ -38,9 +38,8 @@ def save_map_png(grid: GridMap, path: Path) -> None:
     from PIL import Image
 
     rgb = np.round(map_rgb(grid) * 255).astype(np.uint8)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
-    Image.fromarray(rgb, "RGB").save(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        Image.fromarray(rgb, "RGB").save(tmp, format="PNG")
 
 
 def likelihood_figure(
@@ -114,6 +113,5 @@ def save_figure(fig: Figure, path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")
-    fig.savefig(tmp, format="png")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")

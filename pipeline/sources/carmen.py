@@ -15,7 +15,6 @@ both the odometry and the reference, and the ``ODOM`` lines are counted as not u
 from __future__ import annotations
 
 import math
-import os
 import re
 from collections import Counter
 from collections.abc import Iterable
@@ -31,6 +30,7 @@ from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
 from pipeline.sources.builder import BeamGeometry, LogBuilder
 from pipeline.sources.stamps import WRAP_STAMP, StampCheck, check_stamps, line_order_times, nominal_rate
 from pipeline.sources.textlog import iter_lines
+from pipeline.store import atomic_path
 from pipeline.types import LogData
 
 #: Laser messages in the order they are preferred as "the scans".
@@ -300,15 +300,13 @@ def write_carmen(data: LogData, path: Path) -> None:
         for i in range(len(c)):
             lines.append((c.t[i], 3, format_velocity(Velocity(float(c.t[i]), float(c.v[i]), float(c.w[i])))))
     lines.sort(key=lambda e: (e[0], e[1]))
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="ascii") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii") as f:
         f.write("# CARMEN log written by bayeslog\n")
         f.write("# message formats defined: PARAM ODOM ROBOTLASER1 TRUEPOS ROBOTVELOCITY\n")
         for param in params:
             f.write(param + "\n")
         for _, _, text in lines:
             f.write(text + "\n")
-    os.replace(tmp, path)
 
 
 # -- reader ---------------------------------------------------------------------------

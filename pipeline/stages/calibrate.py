@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
-from pipeline.config import Config, section_toml
+from pipeline.config import Config, toml_text
 from pipeline.errors import BadInputError
 from pipeline.filters.calibration import em_limit, motion_samples, smoothed_pass
 from pipeline.filters.mcl import Mcl, MclConfig
@@ -234,12 +234,10 @@ def _sigma_change(history: list[dict[str, Any]]) -> float:
 def params_toml(result: dict[str, Any], meta: dict[str, Any]) -> str:
     """RUN/calibrate/params.toml: a config file of the usual form (``--config`` takes it)."""
     last = meta["rounds"][-1]
-    head = [
-        "# Calibrated by bayeslog calibrate without reference poses: alpha1..alpha4 (alpha5: omni; nav2's names) by EM over",
-        "# the filter's fixed-lag smoothed particle pairs, per scan; the beam model (EM, table 6.2) and the",
-        "# likelihood field (field_*, maximum likelihood) at its poses where it was confident.",
-        f"# {len(meta['rounds'])} rounds, {'converged' if meta['converged'] else 'NOT converged'}; last round: "
+    return toml_text({"motion": result["motion"], "sensor": result["sensor"]}, [
+        "Calibrated by bayeslog calibrate without reference poses: alpha1..alpha4 (alpha5: omni; nav2's names) by EM over",
+        "the filter's fixed-lag smoothed particle pairs, per scan; the beam model (EM, table 6.2) and the",
+        "likelihood field (field_*, maximum likelihood) at its poses where it was confident.",
+        f"{len(meta['rounds'])} rounds, {'converged' if meta['converged'] else 'NOT converged'}; last round: "
         f"log-likelihood {last['log_likelihood']:.1f}, beam agreement {last['beam_agreement']:.3f}.",
-    ]
-    return "\n".join(head) + "\n" + section_toml("motion", result["motion"]) + "\n" + section_toml(
-        "sensor", result["sensor"])
+    ])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +35,7 @@ from pipeline.store import (
     stage_dir,
     write_json,
     write_table,
+    write_text,
 )
 
 MODELS = ("odometry", "velocity")
@@ -377,40 +377,31 @@ def fit_result(fits: list[OdometryFit], source: dict[str, Any], *, backwards: bo
 
 def motion_toml(result: dict[str, Any]) -> str:
     """The fit as the ``[motion]`` config section later stages read."""
-    lines = [
-        "# Odometry motion model fitted by bayeslog (maximum likelihood, table 5.5).",
-        "# alpha1..alpha4 as nav2_amcl's alpha1..alpha4 (ROS 1 amcl: odom_alpha1..4): variances",
-        "#   rot: alpha1 rot^2 + alpha2 trans^2;  trans: alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)",
-        "# (robot_model_type omni: nav2's omni model, trans: alpha3 trans^2 + alpha4 rot^2,",
-        "#   strafe: alpha4 rot^2 + alpha5 trans^2, rot: alpha1 rot^2 + alpha2 trans^2)",
-        "[motion]",
-        'model = "odometry"',
-        f'noise = "{result["noise"]}"',
-        f'backwards = {"true" if result.get("backwards", True) else "false"}',
-        f'robot_model_type = "{result.get("robot_model_type", "differential")}"',
-    ]
-    lines += [f"alpha{i} = {result[f'alpha{i}']!r}" for i in range(1, 6) if f"alpha{i}" in result]
-    lines.append("")
-    lines.append("[motion.fitted]")
-    lines.append(f"n_motions = {result['n_motions']}")
-    for law in NOISE_LAWS:
-        if law in result["log_likelihood"]:
-            ll = result["log_likelihood"][law]
-            lines.append(
-                f"log_likelihood_{law} = {ll!r}" if math.isfinite(ll) else f"log_likelihood_{law} = -inf"
-            )
-    return "\n".join(lines) + "\n"
+    from pipeline.config import toml_text
+
+    motion: dict[str, Any] = {
+        "model": "odometry", "noise": result["noise"], "backwards": bool(result.get("backwards", True)),
+        "robot_model_type": result.get("robot_model_type", "differential"),
+        **{f"alpha{i}": float(result[f"alpha{i}"]) for i in range(1, 6) if f"alpha{i}" in result},
+    }
+    fitted: dict[str, Any] = {"n_motions": int(result["n_motions"])}
+    fitted.update({f"log_likelihood_{law}": float(result["log_likelihood"][law])
+                   for law in NOISE_LAWS if law in result["log_likelihood"]})
+    motion["fitted"] = fitted
+    return toml_text({"motion": motion}, [
+        "Odometry motion model fitted by bayeslog (maximum likelihood, table 5.5).",
+        "alpha1..alpha4 as nav2_amcl's alpha1..alpha4 (ROS 1 amcl: odom_alpha1..4): variances",
+        "  rot: alpha1 rot^2 + alpha2 trans^2;  trans: alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)",
+        "(robot_model_type omni: nav2's omni model, trans: alpha3 trans^2 + alpha4 rot^2,",
+        "  strafe: alpha4 rot^2 + alpha5 trans^2, rot: alpha1 rot^2 + alpha2 trans^2)",
+    ])
 
 
 def write_fit(run: Path, result: dict[str, Any]) -> Path:
     """RUN/motion/fit.toml (and fit.json), beside whatever ``motion sample`` wrote."""
-    import os
-
     folder = run / "motion"
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "fit.toml"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(motion_toml(result))
-    os.replace(tmp, path)
+    write_text(path, motion_toml(result))
     write_json(folder / "fit.json", result)
     return path

@@ -6,7 +6,6 @@ rerun's own measurements put that at about 100x the rate of logging row by row."
 from __future__ import annotations
 
 import math
-import os
 import uuid
 from pathlib import Path
 from typing import Any
@@ -16,7 +15,7 @@ import numpy as np
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.evaluate import associate
 from pipeline.geometry import beam_endpoints, compose, interpolate_poses, relative, wrap_angle
-from pipeline.store import load_ingest
+from pipeline.store import atomic_path, load_ingest
 
 MAX_TRAJECTORY_VERTICES = 400
 
@@ -100,56 +99,52 @@ def write_review(
         ),
         collapse_panels=True,
     )
-    tmp = out.with_name(out.name + ".tmp")
-    rec.save(tmp, default_blueprint=blueprint)
-    rec.set_log_time_enabled(False)
-    try:
-        grid = None
-        if (run / "map" / "map.yaml").exists():
-            from pipeline.stages.map import run_map
+    with atomic_path(out) as tmp:
+        rec.save(tmp, default_blueprint=blueprint)
+        rec.set_log_time_enabled(False)
+        try:
+            grid = None
+            if (run / "map" / "map.yaml").exists():
+                from pipeline.stages.map import run_map
 
-            grid = run_map(run)
-            occ = grid.occupancy
-            img = np.where(np.isfinite(occ), 255 - 255 * np.clip(occ, 0, 1), 200).astype(np.uint8)
-            rec.log("world/map", _grid_transform(rr, grid), static=True)
-            rec.log("world/map/occupancy", rr.Image(np.flipud(img), color_model="L", draw_order=-10.0), static=True)
-            counts["map"] = [grid.width, grid.height]
-        lk = run / "likelihood"
-        if grid is not None and lk.is_dir():
-            from pipeline.maps.image import heat_rgb
+                grid = run_map(run)
+                occ = grid.occupancy
+                img = np.where(np.isfinite(occ), 255 - 255 * np.clip(occ, 0, 1), 200).astype(np.uint8)
+                rec.log("world/map", _grid_transform(rr, grid), static=True)
+                rec.log("world/map/occupancy", rr.Image(np.flipud(img), color_model="L", draw_order=-10.0), static=True)
+                counts["map"] = [grid.width, grid.height]
+            lk = run / "likelihood"
+            if grid is not None and lk.is_dir():
+                from pipeline.maps.image import heat_rgb
 
-            shown, skipped = 0, 0
-            for p in sorted(lk.glob("*.npy")):
-                a = np.load(p)
-                if a.shape != (grid.height, grid.width):
-                    skipped += 1  # a layer on another grid (the histogram's belief) would be misplaced
-                    continue
-                image = rr.Image(np.flipud(heat_rgb(a, span=20.0)), opacity=0.6, draw_order=-5.0)
-                kind, _, number = p.stem.rpartition("_")
-                # Each layer carries the map's transform itself (not world/likelihood): the coarse
-                # layer beside them has a grid of its own.
-                if kind == "scan" and number.isdigit() and data.scans is not None and int(number) < data.scans.t.shape[0]:
-                    # A scan's likelihood map is shown from its scan on, under one entity.
-                    k = int(number)
-                    rec.log("world/likelihood/scan", _grid_transform(rr, grid), static=True)  # the same for every scan
-                    rec.set_time("scan", sequence=k)
-                    rec.set_time("time", timestamp=(data.scans.t[k : k + 1] * 1e9).astype("datetime64[ns]")[0])
-                    rec.log("world/likelihood/scan", image)
-                else:
-                    rec.log(f"world/likelihood/{p.stem}", _grid_transform(rr, grid), image, static=True)
-                shown += 1
-            rec.reset_time()
-            counts["likelihood_layers"] = shown
-            counts["likelihood_layers_skipped"] = skipped
-        counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng,
-                                likelihood=likelihood))
-        rec.flush()
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.disconnect()
-    os.replace(tmp, out)
+                shown, skipped = 0, 0
+                for p in sorted(lk.glob("*.npy")):
+                    a = np.load(p)
+                    if a.shape != (grid.height, grid.width):
+                        skipped += 1  # a layer on another grid (the histogram's belief) would be misplaced
+                        continue
+                    image = rr.Image(np.flipud(heat_rgb(a, span=20.0)), opacity=0.6, draw_order=-5.0)
+                    kind, _, number = p.stem.rpartition("_")
+                    # Each layer carries the map's transform itself (not world/likelihood): the coarse
+                    # layer beside them has a grid of its own.
+                    if kind == "scan" and number.isdigit() and data.scans is not None and int(number) < data.scans.t.shape[0]:
+                        # A scan's likelihood map is shown from its scan on, under one entity.
+                        k = int(number)
+                        rec.log("world/likelihood/scan", _grid_transform(rr, grid), static=True)  # the same for every scan
+                        rec.set_time("scan", sequence=k)
+                        rec.set_time("time", timestamp=(data.scans.t[k : k + 1] * 1e9).astype("datetime64[ns]")[0])
+                        rec.log("world/likelihood/scan", image)
+                    else:
+                        rec.log(f"world/likelihood/{p.stem}", _grid_transform(rr, grid), image, static=True)
+                    shown += 1
+                rec.reset_time()
+                counts["likelihood_layers"] = shown
+                counts["likelihood_layers_skipped"] = skipped
+            counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng,
+                                    likelihood=likelihood))
+            rec.flush()
+        finally:
+            rec.disconnect()
     return {"output": str(out), "bytes": out.stat().st_size, "counts": counts}
 
 

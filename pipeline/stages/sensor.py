@@ -159,23 +159,16 @@ def _result(b: BeamFit, f: FieldFit, poses: str, n_scans: int, n_beams: int) -> 
 
 def params_toml(result: dict[str, Any]) -> str:
     """The fit as the ``[sensor]`` config section later stages read (``field_*``: the likelihood field's)."""
-    s, f = result["sensor"], result["likelihood_field"]
-    lines = [
-        "# Beam model fitted by bayeslog sensor fit (EM, Probabilistic Robotics table 6.2);",
-        "# field_*: the likelihood field's mixture, fitted by maximum likelihood.",
-        "[sensor]",
-    ]
-    lines += [f"{k} = {v!r}" for k, v in s.items()]
-    lines += [f"field_{k} = {v!r}" for k, v in f.items()]
-    ll = result["log_likelihood"]
-    lines += [
-        "",
-        "[sensor.fitted]",
-        f"log_likelihood_before = {ll['before']!r}",
-        f"log_likelihood_after = {ll['after']!r}",
-        f"readings = {result['readings']}",
-    ]
-    return "\n".join(lines) + "\n"
+    from pipeline.config import toml_text
+
+    s, f, ll = result["sensor"], result["likelihood_field"], result["log_likelihood"]
+    sensor: dict[str, Any] = {**s, **{f"field_{k}": v for k, v in f.items()}}
+    sensor["fitted"] = {"log_likelihood_before": ll["before"], "log_likelihood_after": ll["after"],
+                        "readings": result["readings"]}
+    return toml_text({"sensor": sensor}, [
+        "Beam model fitted by bayeslog sensor fit (EM, Probabilistic Robotics table 6.2);",
+        "field_*: the likelihood field's mixture, fitted by maximum likelihood.",
+    ])
 
 
 def nav2_parameters(

@@ -1,0 +1,38 @@
+"""What every writer goes through: atomic_path (the old file or the whole new one) and TOML out."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.config import toml_text, toml_value
+from pipeline.store import atomic_path, write_text
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> None:
+    path = tmp_path / "a.toml"
+    write_text(path, "old\n")
+    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
+        assert tmp.parent == path.parent and tmp.suffix == ".toml" and tmp.name.startswith(".")
+        tmp.write_text("half")
+        raise RuntimeError("disk full")
+    assert path.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["a.toml"]
+    with atomic_path(path) as tmp:
+        tmp.write_text("new\n")
+        assert path.read_text() == "old\n"  # not before the block ends
+    assert path.read_text() == "new\n" and sorted(p.name for p in tmp_path.iterdir()) == ["a.toml"]
+
+
+def test_toml_text_reads_back_with_numpy_scalars_and_odd_values() -> None:
+    doc = {"motion": {"alpha1": np.float64(0.05), "n": np.int64(3), "noise": 'say "hi" \\ there', "on": True,
+                      "x": math.nan, "ll": -math.inf, "fitted": {"readings": np.int32(7)}}}
+    back = tomllib.loads(toml_text(doc, ["a comment", ""]))
+    m = back["motion"]
+    assert m["alpha1"] == 0.05 and m["n"] == 3 and m["noise"] == 'say "hi" \\ there' and m["on"] is True
+    assert math.isnan(m["x"]) and m["ll"] == -math.inf and m["fitted"] == {"readings": 7}
+    assert toml_text({"s": {"k": 1}}, ["a comment", ""]).startswith("# a comment\n#\n[s]\n")
+    assert [toml_value(v) for v in (True, 0.2, "beam", math.nan, 5)] == ["true", "0.2", '"beam"', "nan", "5"]
