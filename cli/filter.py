@@ -29,7 +29,7 @@ def filter_run(
         int,
         typer.Option(
             "--belief-every",
-            help="Histogram: write the (x, y) belief of every K-th scan to RUN/likelihood/belief_NNNNN.npy|png.",
+            help="Histogram: write the (x, y) belief of every K-th scan to RUN/filter/beliefs/belief_NNNNN.npy|png.",
             rich_help_panel="Histogram",
         ),
     ] = 0,

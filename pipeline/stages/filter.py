@@ -371,7 +371,7 @@ def run_histogram(
     update_min_d: float = 0.25,
     update_min_a: float = 0.2,
 ) -> dict[str, Any]:
-    """Histogram localization over the run's scans; RUN/filter/ and belief maps in RUN/likelihood/.
+    """Histogram localization over the run's scans; RUN/filter/, with belief maps in RUN/filter/beliefs/.
     ``field``: the likelihood field's mixture (None: the defaults); ``init_std``: a pose start's
     standard deviations (x, y, heading), at least half a cell and half a heading bin."""
     from pipeline.filters.histogram import HistogramFilter
@@ -467,20 +467,21 @@ def run_histogram(
         write_table(folder / "trajectory.parquet", cols)
         write_tum(folder / "trajectory.tum", Poses(cols["t"], cols["x"], cols["y"], cols["theta"]))
         write_json(folder / "meta.json", meta)
-    if beliefs:
-        out = run / "likelihood"
-        out.mkdir(parents=True, exist_ok=True)
-        from pipeline.maps.picture import likelihood_figure, save_figure
+        if beliefs:  # the filter's own folder (RUN/likelihood/ is the likelihood command's)
+            from pipeline.maps.picture import likelihood_figure, save_figure
 
-        for step_i, b in beliefs:
-            save_npy(b.astype(np.float32), out / f"belief_{step_i:05d}.npy")
-            r = int(np.searchsorted(np.flatnonzero(ok), step_i))  # its row: scans without odometry have none
-            at_mode = (float(cols["x"][r]), float(cols["y"][r]), float(cols["theta"][r]))
-            fig = likelihood_figure(
-                np.where(np.isfinite(b), b, np.nan), grid, span=30.0, cell=hf.resolution, best=at_mode, best_label="estimate",
-                units="log belief (x, y; headings summed)", title=f"histogram belief at scan {step_i}",
-            )
-            save_figure(fig, out / f"belief_{step_i:05d}.png")
+            out = folder / "beliefs"
+            out.mkdir()
+            for step_i, b in beliefs:
+                save_npy(b.astype(np.float32), out / f"belief_{step_i:05d}.npy")
+                r = int(np.searchsorted(np.flatnonzero(ok), step_i))  # its row: scans without odometry have none
+                at_mode = (float(cols["x"][r]), float(cols["y"][r]), float(cols["theta"][r]))
+                fig = likelihood_figure(
+                    np.where(np.isfinite(b), b, np.nan), grid, span=30.0, cell=hf.resolution, best=at_mode,
+                    best_label="estimate", units="log belief (x, y; headings summed)",
+                    title=f"histogram belief at scan {step_i}",
+                )
+                save_figure(fig, out / f"belief_{step_i:05d}.png")
     return meta
 
 

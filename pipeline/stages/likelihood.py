@@ -219,7 +219,7 @@ def likelihood_maps(
             RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max
         )
     results = []
-    with stage_dir(run, "likelihood", keep=("belief_*",)) as folder:
+    with stage_dir(run, "likelihood") as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
         save_npy(inner, folder / "field.npy")
         save_figure(likelihood_figure(np.where(free, inner, np.nan), grid, span=None, relative=False,

@@ -182,8 +182,8 @@ def test_histogram_agrees_with_mcl_within_its_resolution(run: Path) -> None:
         hist.column("y").to_numpy() - mcl.column("y").to_numpy(),
     )
     assert np.median(d) <= 0.2 and np.percentile(d, 90) <= 0.3, (np.median(d), np.percentile(d, 90))
-    assert (run / "likelihood" / "belief_00000.png").exists() and np.load(
-        run / "likelihood" / "belief_00100.npy"
+    assert (run / "filter" / "beliefs" / "belief_00000.png").exists() and np.load(
+        run / "filter" / "beliefs" / "belief_00100.npy"
     ).ndim == 2
 
 
