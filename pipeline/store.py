@@ -293,14 +293,25 @@ def write_ingest(folder: Path, data: LogData, *, scans_written: bool = False) ->
     return written
 
 
-def read_meta(run: Path, stage: str = INGEST) -> dict[str, Any]:
-    path = run / stage / "meta.json"
+def read_json(path: Path, *, missing: str | None = None) -> dict[str, Any]:
+    """A JSON object file of the run: a BadInputError naming the file and the line for one
+    that is not valid JSON, and ``missing`` (or "no such file") for one that is not there."""
     try:
-        return dict(json.loads(path.read_text()))
+        obj = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise BadInputError(path, None, f"no {stage} output here; run `bayeslog {stage}` first") from None
+        raise BadInputError(path, None, missing or "no such file") from None
+    except UnicodeDecodeError as err:
+        raise BadInputError(path, f"byte {err.start}", "not UTF-8 text; expected JSON") from None
     except json.JSONDecodeError as err:
         raise BadInputError(path, f"line {err.lineno}", f"not valid JSON: {err.msg}") from err
+    if not isinstance(obj, dict):
+        raise BadInputError(path, None, f"expected a JSON object, found {type(obj).__name__}")
+    return obj
+
+
+def read_meta(run: Path, stage: str = INGEST) -> dict[str, Any]:
+    """RUN/<stage>/meta.json (:func:`read_json`)."""
+    return read_json(run / stage / "meta.json", missing=f"no {stage} output here; run `bayeslog {stage}` first")
 
 
 def _read(path: Path) -> pa.Table:

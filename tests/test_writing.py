@@ -36,3 +36,22 @@ def test_toml_text_reads_back_with_numpy_scalars_and_odd_values() -> None:
     assert math.isnan(m["x"]) and m["ll"] == -math.inf and m["fitted"] == {"readings": 7}
     assert toml_text({"s": {"k": 1}}, ["a comment", ""]).startswith("# a comment\n#\n[s]\n")
     assert [toml_value(v) for v in (True, 0.2, "beam", math.nan, 5)] == ["true", "0.2", '"beam"', "nan", "5"]
+
+
+def test_a_broken_json_file_of_the_run_is_one_clear_error(tmp_path: Path) -> None:
+    from pipeline.errors import BadInputError
+    from pipeline.store import read_json, read_meta
+
+    (tmp_path / "filter").mkdir()
+    meta = tmp_path / "filter" / "meta.json"
+    meta.write_text('{"stage": "filter",\n "x": }\n')
+    with pytest.raises(BadInputError, match=r"meta.json: line 2: not valid JSON"):
+        read_meta(tmp_path, "filter")
+    meta.write_bytes(b'{"stage": "\xff"}')
+    with pytest.raises(BadInputError, match=r"meta.json: byte 11: not UTF-8"):
+        read_meta(tmp_path, "filter")
+    meta.write_text("[1, 2]")
+    with pytest.raises(BadInputError, match="expected a JSON object, found list"):
+        read_json(meta)
+    with pytest.raises(BadInputError, match="no evaluate output here; run `bayeslog evaluate` first"):
+        read_meta(tmp_path, "evaluate")

@@ -15,7 +15,7 @@ import numpy as np
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.evaluate import associate
 from pipeline.geometry import beam_endpoints, compose, interpolate_poses, relative, wrap_angle
-from pipeline.store import atomic_path, load_ingest
+from pipeline.store import atomic_path, load_ingest, read_meta
 
 MAX_TRAJECTORY_VERTICES = 400
 
@@ -337,7 +337,6 @@ def _likelihood_layer(rec: Any, rr: Any, run: Path, scans: Any, grid: Any, t: np
     """At each step the filter kept particles: the scan's likelihood map under the field the filter
     weighed with (RUN/filter/meta.json), on LIKELIHOOD_CELL cells, shown at its scan and cleared at
     the next, like the particles."""
-    import json
 
     import pyarrow.parquet as pq
 
@@ -354,8 +353,7 @@ def _likelihood_layer(rec: Any, rr: Any, run: Path, scans: Any, grid: Any, t: np
     kept = kept[(kept % every == 0) & (kept < t.shape[0])]
     hit, si = associate(t[kept], scans.t, max_diff=1e-6)  # each step's scan
     kept = kept[hit]
-    meta_path = run / "filter" / "meta.json"
-    cfg = json.loads(meta_path.read_text()).get("config", {}) if meta_path.exists() else {}
+    cfg = read_meta(run, "filter").get("config", {}) if (run / "filter" / "meta.json").exists() else {}
     free = free_mask(grid)
     mask, coarse, window = coarse_grid(grid, free, round(LIKELIHOOD_CELL / grid.resolution))
     if kept.size == 0 or not mask.any():
@@ -469,15 +467,13 @@ def _flags(run: Path, cols: dict[str, Any], t: np.ndarray, scan_t: np.ndarray | 
     """The rows the filter said it lost track at (filter/meta.json: scans, found in the
     trajectory's rows by their stamps) and those where its set had collapsed (ESS below 1 % of
     the particles at an update), each with the series it marks."""
-    import json
 
     from pipeline.stages.filter import COLLAPSED_ESS
 
     n = t.shape[0]
     out: dict[str, tuple[np.ndarray, str]] = {}
-    meta_path = run / "filter" / "meta.json"
-    if meta_path.exists() and scan_t is not None:
-        lost = [k for k in json.loads(meta_path.read_text()).get("lost_at_scans") or [] if 0 <= k < scan_t.shape[0]]
+    if (run / "filter" / "meta.json").exists() and scan_t is not None:
+        lost = [k for k in read_meta(run, "filter").get("lost_at_scans") or [] if 0 <= k < scan_t.shape[0]]
         rows = np.clip(np.searchsorted(t, scan_t[lost]), 0, max(n - 1, 0)) if lost else np.zeros(0, dtype=np.int64)
         out["lost"] = (np.asarray(rows, dtype=np.int64), "log_likelihood/log_likelihood")
     if "ess" in cols and "n_particles" in cols:

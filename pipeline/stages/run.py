@@ -17,7 +17,7 @@ from typing import Any
 from pipeline import __version__
 from pipeline.config import Config, effective, load_partial
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
-from pipeline.store import remove_stale_temporaries, write_json
+from pipeline.store import read_json, read_meta, remove_stale_temporaries, write_json
 
 STAGES = ("ingest", "map", "motion", "sensor", "calibrate", "filter", "evaluate", "review")
 
@@ -108,7 +108,7 @@ def stamp(run: Path, stage: str, record: dict[str, Any], extra: dict[str, Any] |
     path = _meta_path(run, stage)
     meta: dict[str, Any] = {}
     if path.exists():
-        meta = json.loads(path.read_text())
+        meta = read_json(path)
     else:
         path.parent.mkdir(parents=True, exist_ok=True)
     meta.update(extra or {})
@@ -220,7 +220,7 @@ def run_pipeline(
         return info
 
     do("ingest", {"ingest": conf["ingest"], "log": str(log.resolve())}, [log], [ing / "meta.json", ing / "scans.parquet"], _ingest)
-    ingest_meta = json.loads((ing / "meta.json").read_text())
+    ingest_meta = read_meta(run, "ingest")
     has_reference = (ing / "reference.parquet").exists()
     has_odometry = (ing / "odometry.parquet").exists()
 
@@ -264,7 +264,7 @@ def run_pipeline(
     map_files = map_outputs
     # A built map that does not explain its scans, a loaded one that reads unknown grey as free: said on
     # every run, not only the one that made the map.
-    warnings = list(json.loads((run / "map" / "meta.json").read_text()).get("warnings", []))
+    warnings = list(read_meta(run, "map").get("warnings", []))
 
     # motion: sampling, and the fit when asked and possible
     mo = conf["motion"]
@@ -347,7 +347,7 @@ def run_pipeline(
 
     do("filter", filter_record, filter_inputs,
        [run / "filter" / "trajectory.parquet", run / "filter" / "trajectory.tum"], _filter)
-    filter_meta = json.loads((run / "filter" / "meta.json").read_text())
+    filter_meta = read_meta(run, "filter")
     warnings += filter_warnings(filter_meta)
 
     # evaluate
@@ -387,7 +387,7 @@ def run_pipeline(
     else:
         not_run("review", "review.enabled is false")
 
-    metrics = json.loads((run / "evaluate" / "metrics.json").read_text())
+    metrics = read_json(run / "evaluate" / "metrics.json")
     summary = {
         "log": str(log),
         "run": str(run),

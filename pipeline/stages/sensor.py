@@ -21,7 +21,7 @@ from pipeline.sensors.fit import BeamFit, FieldFit, fit_beam_model, fit_likeliho
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import FieldParams
 from pipeline.stages.map import run_map
-from pipeline.store import load_ingest, load_scan_poses, read_tum, stage_dir, write_json
+from pipeline.store import load_ingest, load_scan_poses, read_json, read_tum, stage_dir, write_json
 
 
 def scan_poses(run: Path, poses: str, t: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
@@ -177,7 +177,6 @@ def nav2_parameters(
     """nav2_amcl's parameters for ``config``'s filter with the fitted sensor models (and the fitted
     alphas when RUN/motion/fit.json holds them), and the file's header lines."""
     import dataclasses
-    import json
 
     from pipeline.config import defaults
     from pipeline.sensors.params import BeamParams
@@ -193,7 +192,7 @@ def nav2_parameters(
                 f"(sensor.model {conf['sensor']['model']!r})."]
     fit = run / "motion" / "fit.json"
     if fit.is_file():
-        m = json.loads(fit.read_text())
+        m = read_json(fit)
         cfg = dataclasses.replace(cfg, alpha=(float(m["alpha1"]), float(m["alpha2"]), float(m["alpha3"]),
                                               float(m["alpha4"])), alpha5=float(m.get("alpha5", cfg.alpha5)),
                                   robot_model=m.get("robot_model_type", "differential"))
