@@ -98,7 +98,10 @@ def filter_run(
                      "0.2,0.2,0.05,0.05).", rich_help_panel=M),
     ] = None,
     sigma_hit: Annotated[
-        float | None, config_option("sensor.field_sigma_hit", "--sigma-hit", help="Likelihood field sigma [m].", rich_help_panel=M)
+        float | None,
+        config_option("sensor.field_sigma_hit", "--sigma-hit", rich_help_panel=M,
+                      help="sigma_hit [m] of both sensor models, as nav2's one sigma_hit: the likelihood "
+                      "field's and the beam model's (sensor.sigma_hit too)."),
     ] = None,
     max_beams: Annotated[int | None, config_option("sensor.max_beams", "--max-beams", rich_help_panel=M)] = None,
     update_min_d: Annotated[

@@ -34,14 +34,15 @@ INITS = ("global", "pose", "reference")
 
 
 def _start_pose(
-    run: Path, init: str, pose: tuple[float, float, float] | None, reference: str | None, t0: float
-) -> np.ndarray | None:
+    run: Path, init: str, pose: tuple[float, float, float] | None, reference: str | None
+) -> tuple[np.ndarray, float | None] | None:
+    """The start's pose and, for a reference pose, its time (None: a global start)."""
     if init == "global":
         return None
     if init == "pose":
         if pose is None:
             raise BadConfigError("--init pose needs --x, --y and --theta")
-        return np.asarray(pose, dtype=np.float64)
+        return np.asarray(pose, dtype=np.float64), None
     # reference: the run's own reference poses, a TUM file, or a log with corrected poses
     if reference in (None, "reference"):
         data = load_ingest(run)
@@ -60,7 +61,31 @@ def _start_pose(
         if loaded.data.reference is None:
             raise BadInputError(reference, None, "holds no reference poses")
         ref = loaded.data.reference
-    return np.array([ref.x[0], ref.y[0], ref.theta[0]]), float(ref.t[0])  # type: ignore[return-value]
+    return np.array([ref.x[0], ref.y[0], ref.theta[0]]), float(ref.t[0])
+
+
+def initial_pose(
+    run: Path, scans: Any, ok: Any, grid: Any, *, init: str, pose: tuple[float, float, float] | None,
+    reference: str | None,
+) -> np.ndarray | None:
+    """Where a pose start puts the robot at the first scan with odometry (None: a global start):
+    the given pose, or the reference's first pose carried to that scan by odometry (the reference
+    starts at its own time); a BadConfigError for a pose off the map or in a wall."""
+    s = scans
+    start = _start_pose(run, init, pose, reference)
+    if start is None:
+        return None
+    p0, t_ref = start
+    first = int(np.argmax(ok))
+    if t_ref is not None:
+        k = int(np.argmin(np.abs(s.t - t_ref)))
+        if ok[k] and ok[first]:
+            p0 = compose(p0, relative(s.odom[k], s.odom[first]))
+    r, c = world_to_cell(grid, p0[None, :2])
+    inside = 0 <= r[0] < grid.height and 0 <= c[0] < grid.width
+    if not inside or not free_mask(grid, 0.5)[r[0], c[0]]:
+        raise BadConfigError(f"initial pose ({p0[0]:.3f}, {p0[1]:.3f}) is outside the map or inside a wall")
+    return np.asarray(p0, dtype=np.float64)
 
 
 def _pose_columns(a: np.ndarray) -> dict[str, Any]:
@@ -86,27 +111,12 @@ def start_belief(
     reference: str | None,
 ) -> None:
     """The filter's first belief: a global start (``mcl.cfg.global_init``) or a pose's."""
-    s, grid = scans, mcl.grid
-    start = _start_pose(run, init, pose, reference, float(s.t[0]))
-    first = int(np.argmax(ok))
+    start = initial_pose(run, scans, ok, mcl.grid, init=init, pose=pose, reference=reference)
     if start is None and mcl.cfg.global_init == "beam":
-        mcl.init_global_beam(s.ranges[first])
+        mcl.init_global_beam(scans.ranges[int(np.argmax(ok))])
     elif start is None:
         mcl.init_global()
     else:
-        if isinstance(start, tuple):
-            p0, t_ref = start
-            # The reference starts at its own time: carry it to the first scan by odometry.
-            k = int(np.argmin(np.abs(s.t - t_ref)))
-            if ok[k] and ok[first]:
-                p0 = compose(p0, relative(s.odom[k], s.odom[first]))
-            start = p0
-        r, c = world_to_cell(grid, np.asarray(start)[None, :2])
-        inside = 0 <= r[0] < grid.height and 0 <= c[0] < grid.width
-        if not inside or not free_mask(grid, 0.5)[r[0], c[0]]:
-            raise BadConfigError(
-                f"initial pose ({start[0]:.3f}, {start[1]:.3f}) is outside the map or inside a wall"
-            )
         mcl.init_pose(start)
 
 
@@ -400,9 +410,8 @@ def run_histogram(
         max_beams=max_beams,
         range_min=s.range_min,
     )
-    start = _start_pose(run, init, pose, reference, float(s.t[0]))
-    if isinstance(start, tuple):
-        start = start[0]
+    # as the particle filter starts (the reference's first pose carried to the first scan)
+    start = initial_pose(run, s, ok, grid, init=init, pose=pose, reference=reference)
     if start is not None:
         half_cell, half_bin = 0.5 * hf.resolution, math.pi / headings
         hf.init_pose(np.asarray(start), (max(init_std[0], half_cell), max(init_std[1], half_cell),
