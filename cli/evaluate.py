@@ -82,7 +82,7 @@ def evaluate(
 ) -> None:
     """Score the filter's trajectory (or --estimate): ATE, RPE, convergence, NEES, beam agreement -> RUN/evaluate/."""
     from pipeline.config import effective
-    from pipeline.stages.evaluate import evaluate_folder, evaluate_run, recorded_estimate
+    from pipeline.stages.evaluate import evaluate_folder, evaluate_options, evaluate_run, recorded_estimate
 
     if estimate is not None and estimate_topic is not None:
         raise fail("give --estimate or --estimate-topic, not both")
@@ -94,13 +94,7 @@ def evaluate(
              "evaluate.max_diff": max_diff, "evaluate.delta": delta, "evaluate.delta_unit": delta_unit,
              "evaluate.converged_within": converged_within, "evaluate.converged_heading": converged_heading,
              "evaluate.beam_within": beam_within}
-    ev = effective(user_config(config, set_, flags))["evaluate"]
-    m = evaluate_run(
-        run, reference=Path(ev["reference"]) if ev["reference"] else None, align=ev["align"],
-        max_diff=ev["max_diff"], delta=ev["delta"], delta_unit=ev["delta_unit"],
-        converged_within=ev["converged_within"], converged_heading_deg=ev["converged_heading"],
-        beam_within=ev["beam_within"], estimate=estimate, name=name,
-    )
+    m = evaluate_run(run, **evaluate_options(effective(user_config(config, set_, flags))), estimate=estimate, name=name)
     if json_out:
         emit_json(m)
         return

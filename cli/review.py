@@ -38,13 +38,13 @@ def review(
 ) -> None:
     """Write a rerun .rrd of the run: map, likelihood layers, scans, particles, poses, trajectories, series."""
     from pipeline.config import effective
-    from pipeline.stages.review import write_review
+    from pipeline.stages.review import review_options, write_review
 
     flags = {"review.every": every, "review.max_particles": max_particles, "review.seed": seed,
              "review.likelihood": likelihood}
-    rv = effective(user_config(config, set_, flags))["review"]
-    info = write_review(run, output, every=rv["every"], max_particles=rv["max_particles"], seed=rv["seed"],
-                        likelihood=rv["likelihood"])
+    # asked for by name: written whatever review.enabled says (that key is the run's)
+    conf = effective(user_config(config, set_, flags), {"review": {"enabled": True}})
+    info = write_review(run, output, **(review_options(conf) or {}))
     if json_out:
         emit_json(info)
     else:

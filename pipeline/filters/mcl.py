@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,6 +42,9 @@ from pipeline.sensors.fit import fit_likelihood_field
 from pipeline.sensors.likelihood_field import LikelihoodField, beam_skip_mask
 from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.types import GridMap
+
+if TYPE_CHECKING:  # built on first use: the ray caster's module is only needed by the beam model
+    from pipeline.maps.raycast import RayCaster
 
 F64 = NDArray[np.float64]
 
@@ -281,7 +284,7 @@ class Mcl:
     recent: list[float] = field(default_factory=list)
     typical: float = float("nan")
     _free_xy: F64 | None = None
-    _caster: object | None = None
+    _caster: RayCaster | None = None
     _beam_table: tuple[Any, ...] | None = None
     _kld_pending: bool = False  # the pool awaits the next motion update before KLD cuts it
     #: The genealogy (for smoothing): the current particles' indices into the last update's set
@@ -515,7 +518,6 @@ class Mcl:
 
         if self._caster is None:
             self._caster = RayCaster.build(self.grid)
-        assert isinstance(self._caster, RayCaster)
         return self._caster.cast_scan(poses, angles, max_range=self.likelihood_field.z_max, mount=self.mount)
 
     def _update(self, ranges: NDArray[np.floating], *, resample_allowed: bool) -> Estimate:
