@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 from pipeline.filters.mcl import MclConfig
 from pipeline.geometry import interpolate_poses, wrap_angle
 from pipeline.maps.mapserver import load_map
+from pipeline.sensors.params import FieldParams
 from pipeline.simulate import simulate_log
 from pipeline.stages.convert import write_log
 from pipeline.stages.filter import run_filter
@@ -29,13 +30,13 @@ from pipeline.store import load_ingest
 
 ALPHA = (0.1, 0.05, 0.05, 0.01)
 TRACKING = MclConfig(
-    max_particles=3000, alpha=ALPHA, update_min_d=0.05, update_min_a=0.05, sigma_hit=0.1, max_beams=120
+    max_particles=3000, alpha=ALPHA, update_min_d=0.05, update_min_a=0.05, field=FieldParams(sigma_hit=0.1), max_beams=120
 )
 GLOBAL = MclConfig(
     max_particles=5000,
     global_particles=300_000,
     alpha=ALPHA,
-    sigma_hit=0.1,
+    field=FieldParams(sigma_hit=0.1),
     max_beams=120,
     update_min_d=0.1,
     update_min_a=0.1,

@@ -33,6 +33,7 @@ from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.filters.resampling import low_variance_resample
 from pipeline.maps.mapserver import load_cmu_map
 from pipeline.motion.odometry import sample_motion_model_odometry
+from pipeline.sensors.params import FieldParams
 from pipeline.sources.base import ReadOptions
 from pipeline.stages.ingest import read_log
 
@@ -52,8 +53,14 @@ from pipeline.stages.ingest import read_log
 data, n, repeat = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 grid = load_cmu_map(__import__("pathlib").Path(data) / "wean.dat")
 s = read_log(__import__("pathlib").Path(data) / "robotdata1.log", options=ReadOptions()).data.scans
+import dataclasses
+if "field" in {f.name for f in dataclasses.fields(MclConfig)}:  # the field's mixture one key since 2026-12-21
+    from pipeline.sensors.params import FieldParams
+    sensor = {"field": FieldParams(sigma_hit=0.1)}
+else:
+    sensor = {"sigma_hit": 0.1}
 cfg = MclConfig(min_particles=n, max_particles=n, global_particles=n, max_beams=180, resample_ess=1.0,
-                update_min_d=0.0, update_min_a=0.0, sigma_hit=0.1, alpha=(0.05, 0.05, 0.05, 0.05))
+                update_min_d=0.0, update_min_a=0.0, alpha=(0.05, 0.05, 0.05, 0.05), **sensor)
 out = {}
 for start in ("global", "pose"):
     mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
@@ -132,7 +139,7 @@ def main() -> None:
         resample_ess=1.0,
         update_min_d=0.0,
         update_min_a=0.0,
-        sigma_hit=0.1,
+        field=FieldParams(sigma_hit=0.1),
         alpha=(0.05, 0.05, 0.05, 0.05),
     )
     rng = np.random.default_rng(0)
@@ -173,7 +180,7 @@ def main() -> None:
             max_particles=n,
             global_particles=n,
             max_beams=180,
-            sigma_hit=0.1,
+            field=FieldParams(sigma_hit=0.1),
             alpha=(0.05, 0.05, 0.05, 0.05),
         )
         # and without the mixture proposal (filter.proposal_ess = 0), alternating, medians

@@ -28,7 +28,7 @@ def amcl_parameters(cfg: MclConfig, *, laser_max_range: float = -1.0, laser_min_
     """The nav2_amcl parameters that say what ``cfg`` does, in nav2's names, units and types.
 
     ``laser_max_range``, ``laser_min_range``: as nav2 reads them (-1: the scanner's own)."""
-    beam = cfg.beam or BeamParams(sigma_hit=cfg.sigma_hit)
+    beam = cfg.beam or BeamParams(sigma_hit=cfg.field.sigma_hit)
     field = cfg.measurement == "field"
     model = "likelihood_field_prob" if field and cfg.do_beamskip else LASER_MODEL[cfg.measurement]
     a1, a2, a3, a4 = (float(a) for a in cfg.alpha)
@@ -42,13 +42,13 @@ def amcl_parameters(cfg: MclConfig, *, laser_max_range: float = -1.0, laser_min_
         "alpha5": float(cfg.alpha5),  # the omni model's; unused by the differential one
         "laser_model_type": model,
         # the likelihood field uses z_hit, z_rand and sigma_hit; the beam model all six
-        "z_hit": float(cfg.z_hit if field else beam.z_hit),
+        "z_hit": float(cfg.field.z_hit if field else beam.z_hit),
         "z_short": float(beam.z_short),
         "z_max": float(beam.z_max),
-        "z_rand": float(cfg.z_rand if field else beam.z_rand),
-        "sigma_hit": float(cfg.sigma_hit if field else beam.sigma_hit),
+        "z_rand": float(cfg.field.z_rand if field else beam.z_rand),
+        "sigma_hit": float(cfg.field.sigma_hit if field else beam.sigma_hit),
         "lambda_short": float(beam.lambda_short),
-        "laser_likelihood_max_dist": float(cfg.max_dist),
+        "laser_likelihood_max_dist": float(cfg.field.max_dist),
         "laser_max_range": float(laser_max_range),
         "laser_min_range": float(laser_min_range),
         "max_beams": int(cfg.max_beams),

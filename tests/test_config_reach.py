@@ -94,7 +94,7 @@ def test_every_weight_reaches_the_sensor_models(section: str, key: str) -> None:
     method, options = filter_options(conf)
     cfg = options["cfg"]
     if key.startswith("field_"):
-        got = {"field_z_hit": cfg.z_hit, "field_z_rand": cfg.z_rand}
+        got = {"field_z_hit": cfg.field.z_hit, "field_z_rand": cfg.field.z_rand}
         histogram = filter_options(effective(conf, {"filter": {"method": "histogram"}}))[1]["field"]
         assert {"field_z_hit": histogram.z_hit, "field_z_rand": histogram.z_rand} == pytest.approx(got)
     else:

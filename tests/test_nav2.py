@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.filters.mcl import MclConfig
 from pipeline.nav2 import amcl_parameters, amcl_yaml, yaml_float
+from pipeline.sensors.params import FieldParams
 from pipeline.stages.ingest import ingest
 from pipeline.stages.simulate import OFFICE_MAP
 
@@ -73,7 +74,7 @@ def check_against_nav2(text: str) -> dict[str, Any]:
 
 def test_the_values_that_came_out_as_int_and_str_are_floats() -> None:
     # issue 12: f"{v:.6g}" wrote 0, 1 and 1e-06, which ROS 2 rejects for double parameters
-    cfg = MclConfig(z_hit=1.0, z_rand=0.0, recovery_alpha_slow=1e-6, recovery_alpha_fast=0.1)
+    cfg = MclConfig(field=FieldParams(z_hit=1.0, z_rand=0.0), recovery_alpha_slow=1e-6, recovery_alpha_fast=0.1)
     params = check_against_nav2(amcl_yaml(amcl_parameters(cfg), comments=["a header"]))
     assert params["z_hit"] == 1.0 and params["z_rand"] == 0.0 and params["recovery_alpha_slow"] == 1e-6
     assert [yaml_float(v) for v in (1e-6, 1e20, 0.0, -3.0, 2.5e-10)] == ["1.0e-06", "1.0e+20", "0.0", "-3.0", "2.5e-10"]
@@ -82,7 +83,7 @@ def test_the_values_that_came_out_as_int_and_str_are_floats() -> None:
 def test_the_model_names_are_nav2_s() -> None:
     assert amcl_parameters(MclConfig())["laser_model_type"] == "likelihood_field"
     assert amcl_parameters(MclConfig(do_beamskip=True))["laser_model_type"] == "likelihood_field_prob"
-    beam = amcl_parameters(MclConfig(measurement="beam", sigma_hit=0.3))
+    beam = amcl_parameters(MclConfig(measurement="beam", field=FieldParams(sigma_hit=0.3)))
     assert beam["laser_model_type"] == "beam" and beam["sigma_hit"] == 0.3
     p = amcl_parameters(MclConfig(alpha=(0.1, 0.2, 0.3, 0.4), max_particles=2000, update_min_d=0.25))
     assert (p["alpha1"], p["alpha4"], p["max_particles"], p["update_min_d"]) == (0.1, 0.4, 2000, 0.25)
@@ -105,7 +106,7 @@ def test_the_filter_writes_what_it_ran_with(simulated: Path) -> None:
     params = check_against_nav2(text)
     meta = json.loads((simulated / "filter" / "meta.json").read_text())
     assert params["alpha1"] == 0.15 and params["max_particles"] == 1500
-    assert params["sigma_hit"] == meta["config"]["sigma_hit"] and params["max_beams"] == meta["config"]["max_beams"]
+    assert params["sigma_hit"] == meta["config"]["field"]["sigma_hit"] and params["max_beams"] == meta["config"]["max_beams"]
     if meta["field_refits"]:  # the refit's last field is in the header for the user to take
         assert f"sigma_hit {meta['field_refits'][-1]['sigma_hit']:.4g}" in text
 

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from dataclasses import field as dataclass_field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -119,10 +120,9 @@ class MclConfig:
     # motion noise would otherwise carry the estimate through the wall.
     walls: bool = True
     max_beams: int = 60
-    sigma_hit: float = 0.2
-    z_hit: float = 0.95
-    z_rand: float = 0.05
-    max_dist: float = 2.0  # the field's distance cap (nav2 laser_likelihood_max_dist)
+    # the likelihood field's mixture (sensor.field_*: z_hit, z_rand, sigma_hit, max_dist, nav2's
+    # laser_likelihood_max_dist); the beam model's is ``beam``
+    field: FieldParams = dataclass_field(default_factory=FieldParams)
     independent_beams: float = 0.0  # what a scan counts as, in independent beams; 0: auto (see beam_weight)
     # While tracking, sigma_hit and z_hit are refitted (maximum likelihood) to the endpoints at
     # the estimate: the configured ones are a broad start that a global localization needs, the
@@ -182,7 +182,7 @@ class MclConfig:
         check_alpha((*self.alpha, self.alpha5), 5)
         if self.robot_model not in ("differential", "omni", "auto"):
             raise BadConfigError(f"motion.robot_model_type = {self.robot_model!r}: expected differential or omni")
-        for k in ("sigma_hit", "max_dist", "pf_err", "kld_bin_xy", "kld_bin_theta"):
+        for k in ("pf_err", "kld_bin_xy", "kld_bin_theta"):
             if not getattr(self, k) > 0:
                 raise BadConfigError(f"filter.{k} = {getattr(self, k)}: must be > 0")
         if not self.independent_beams >= 0:
@@ -271,8 +271,8 @@ class Mcl:
     mount: tuple[float, float, float]
     range_min: float
     rng: np.random.Generator
-    particles: F64 = field(default_factory=lambda: np.zeros((0, 3)))
-    logw: F64 = field(default_factory=lambda: np.zeros(0))
+    particles: F64 = dataclass_field(default_factory=lambda: np.zeros((0, 3)))
+    logw: F64 = dataclass_field(default_factory=lambda: np.zeros(0))
     last_odom: F64 | None = None
     w_slow: float = 0.0
     w_fast: float = 0.0
@@ -281,7 +281,7 @@ class Mcl:
     #: The last update's tempering exponent (1: the scan's whole likelihood).
     beta: float = 1.0
     #: Beam agreement of the last updates, and its running average while tracking.
-    recent: list[float] = field(default_factory=list)
+    recent: list[float] = dataclass_field(default_factory=list)
     typical: float = float("nan")
     _free_xy: F64 | None = None
     _caster: RayCaster | None = None
@@ -295,15 +295,15 @@ class Mcl:
     last_update: tuple[F64, F64, NDArray[np.int64] | None] | None = None
     _configured: LikelihoodField | None = None  # the field of the configured mixture (refit)
     _walls: NDArray[np.uint8] | None = None  # occupied cells, for ``walls``
-    _endpoints: list[F64] = field(default_factory=list)  # endpoint distances of recent updates
+    _endpoints: list[F64] = dataclass_field(default_factory=list)  # endpoint distances of recent updates
     _since_fit: int = 0
     #: The refits so far: (update, sigma_hit, z_hit).
-    fits: list[tuple[int, float, float]] = field(default_factory=list)
+    fits: list[tuple[int, float, float]] = dataclass_field(default_factory=list)
     updates: int = 0
     #: Particles the last update drew from the mixture proposal (0: the motion model's alone).
     proposed: int = 0
     #: Seconds spent in each phase, summed over the steps.
-    timings: dict[str, float] = field(
+    timings: dict[str, float] = dataclass_field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
     )
 
@@ -321,7 +321,7 @@ class Mcl:
     ) -> Mcl:
         lf = LikelihoodField.build(
             grid,
-            FieldParams(z_hit=cfg.z_hit, z_rand=cfg.z_rand, sigma_hit=cfg.sigma_hit, max_dist=cfg.max_dist),
+            cfg.field,
             z_max=range_max,
         )
         return cls(grid, cfg, lf, np.asarray(angles, dtype=np.float64), mount, range_min, rng)
@@ -509,7 +509,7 @@ class Mcl:
 
     def beam_params(self) -> BeamParams:
         """The beam-model updates' mixture: the configured one (None: the defaults with sigma_hit)."""
-        return self.cfg.beam or BeamParams(sigma_hit=self.cfg.sigma_hit)
+        return self.cfg.beam or BeamParams(sigma_hit=self.cfg.field.sigma_hit)
 
     def _cast(self, poses: F64, angles: F64) -> F64:
         """(N, B) ranges the map gives the beams at ``angles`` from ``poses`` (the ray caster is
@@ -662,7 +662,7 @@ class Mcl:
             self._since_fit = 0
             if self.likelihood_field is not self._configured:
                 self.likelihood_field = self._configured
-                self.fits.append((self.updates, self.cfg.sigma_hit, self.cfg.z_hit))
+                self.fits.append((self.updates, self.cfg.field.sigma_hit, self.cfg.field.z_hit))
             return
         self._endpoints.append(distances)
         del self._endpoints[:-FIT_WINDOW]
@@ -673,14 +673,14 @@ class Mcl:
         self._since_fit = 0
         # Below a cell the field is a step function of the quantized distance; beyond a quarter
         # of the cap the fit is taking clutter for walls.
-        fit = fit_likelihood_field(d, max_dist=self.cfg.max_dist, min_sigma=max(self.grid.resolution, FIT_MIN_SIGMA)).params
-        sigma = min(fit.sigma_hit, 0.25 * self.cfg.max_dist)
+        fit = fit_likelihood_field(d, max_dist=self.cfg.field.max_dist, min_sigma=max(self.grid.resolution, FIT_MIN_SIGMA)).params
+        sigma = min(fit.sigma_hit, 0.25 * self.cfg.field.max_dist)
         z_hit = min(max(fit.z_hit, 0.5), 0.99)
         if self.fits and self.likelihood_field is not self._configured:
             _, s0, z0 = self.fits[-1]
             if abs(sigma / s0 - 1) < 0.05 and abs(z_hit - z0) < 0.01:
                 return  # not worth a new field
-        params = FieldParams(z_hit=z_hit, z_rand=1.0 - z_hit, sigma_hit=sigma, max_dist=self.cfg.max_dist)
+        params = FieldParams(z_hit=z_hit, z_rand=1.0 - z_hit, sigma_hit=sigma, max_dist=self.cfg.field.max_dist)
         self.likelihood_field = self._configured.with_params(params)
         self.fits.append((self.updates, sigma, z_hit))
 
@@ -695,7 +695,7 @@ class Mcl:
         if not ok.any():
             return np.zeros(poses.shape[0])
         expected = self._cast(poses, angles[ok])
-        tol = max(CONTRADICTION_SIGMAS * self.cfg.sigma_hit, self.grid.resolution)
+        tol = max(CONTRADICTION_SIGMAS * self.cfg.field.sigma_hit, self.grid.resolution)
         return np.asarray(np.mean(z[ok][None, :] > expected + tol, axis=1), dtype=np.float64)
 
     def agreement(self, pose: F64, z: F64, angles: F64) -> float:
@@ -704,7 +704,7 @@ class Mcl:
         return self._agreement(self._endpoint_cells(pose, z, angles)[0])
 
     def _agreement(self, d: F64) -> float:
-        return float(np.mean(d <= 2 * self.cfg.sigma_hit)) if d.size else float("nan")
+        return float(np.mean(d <= 2 * self.cfg.field.sigma_hit)) if d.size else float("nan")
 
     def _endpoint_cells(self, pose: F64, z: F64, angles: F64) -> tuple[F64, NDArray[np.bool_]]:
         """For each usable beam's endpoint at ``pose``: the distance [m] from its cell to the

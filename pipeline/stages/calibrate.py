@@ -202,7 +202,8 @@ def calibrate(
     }
     cfg = dataclasses.replace(
         with_alphas(base, alpha),
-        sigma_hit=field_fit.params.sigma_hit, z_hit=field_fit.params.z_hit, z_rand=field_fit.params.z_rand,
+        field=dataclasses.replace(base.field, sigma_hit=field_fit.params.sigma_hit, z_hit=field_fit.params.z_hit,
+                                  z_rand=field_fit.params.z_rand),
         beam=BeamParams(**final["beam"]),
     )
     with stage_dir(run, "calibrate") as folder:

@@ -364,9 +364,10 @@ def _likelihood_layer(rec: Any, rr: Any, run: Path, scans: Any, grid: Any, t: np
     # scores the right cell as a miss (on the demo's log, 0.2 m cells: the best cell was within
     # 0.5 m of the estimate at 84 % of the kept steps with the fitted 0.05 m, 97 % with 0.1 m; 0.3 m
     # cells with 0.15 m: 97 % too, at half the cost of 0.2 m; 30 beams instead of 60: 71 %).
-    sigma = max(float(cfg.get("sigma_hit", default.sigma_hit)), 0.5 * coarse.resolution)
-    params = FieldParams(z_hit=cfg.get("z_hit", default.z_hit), z_rand=cfg.get("z_rand", default.z_rand),
-                         sigma_hit=sigma, max_dist=cfg.get("max_dist", default.max_dist))
+    fc = cfg.get("field", cfg)  # the field's mixture (flat in the meta.json of runs before it was one key)
+    sigma = max(float(fc.get("sigma_hit", default.sigma_hit)), 0.5 * coarse.resolution)
+    params = FieldParams(z_hit=fc.get("z_hit", default.z_hit), z_rand=fc.get("z_rand", default.z_rand),
+                         sigma_hit=sigma, max_dist=fc.get("max_dist", default.max_dist))
     field = LikelihoodField.build(grid, params, z_max=scans.range_max)
     beams = min(int(cfg.get("max_beams", LIKELIHOOD_BEAMS)), LIKELIHOOD_BEAMS)
     used = select_beams(scans.n_beams, beams)

@@ -185,7 +185,8 @@ def nav2_parameters(
     conf = config or defaults()
     cfg = mcl_config(conf)
     f = result["likelihood_field"]
-    cfg = dataclasses.replace(cfg, z_hit=f["z_hit"], z_rand=f["z_rand"], sigma_hit=f["sigma_hit"],
+    cfg = dataclasses.replace(cfg, field=dataclasses.replace(cfg.field, z_hit=f["z_hit"], z_rand=f["z_rand"],
+                                                             sigma_hit=f["sigma_hit"]),
                               beam=BeamParams(**result["sensor"]))
     comments = ["nav2_amcl parameters: the beam model and the likelihood field as bayeslog sensor fit",
                 f"fitted them at the scans' {result['poses']} poses; laser_model_type is the filter's "

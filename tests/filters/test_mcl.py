@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.filters.mcl import MclConfig, kld_particles
 from pipeline.maps.mapserver import load_map
+from pipeline.sensors.params import FieldParams
 from pipeline.simulate import simulate_log
 from pipeline.stages.convert import write_log
 from pipeline.stages.filter import position_errors
@@ -341,7 +342,8 @@ def test_a_beam_global_start_on_a_large_map_scores_a_lattice_and_still_localizes
     grid = load_map(OFFICE_MAP)
     s = load_ingest(run).scans
     assert s is not None and int(free_mask(grid, 0.15).sum()) == 70_340
-    cfg = MclConfig(global_init="beam", global_particles=20_000, max_particles=2000, max_beams=120, sigma_hit=0.05)
+    cfg = MclConfig(global_init="beam", global_particles=20_000, max_particles=2000, max_beams=120,
+                    field=FieldParams(sigma_hit=0.05))
     f = mcl.Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
                       rng=np.random.default_rng(0))
     ref = load_ingest(run).reference
