@@ -1,8 +1,11 @@
 """``bayeslog run``: every stage in order, skipping those whose outputs are up to date.
 
-A stage is up to date when its outputs exist, are all newer than its inputs, and its
+A stage is up to date when its outputs exist, its inputs hold the content they held when it
+last ran (a SHA-256 per input, re-read only where a file's size or time changed since), and its
 ``meta.json`` records the same effective config and code version (the ``pipeline`` key,
-written after the stage succeeds). Make's rule, plus the config Make cannot see.
+written after the stage succeeds). Inputs inside the run are named relative to it, so a run
+copied elsewhere, or a log given by another path, is still up to date; a file touched but not
+changed does not rerun anything.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from typing import Any
 from pipeline import __version__
 from pipeline.config import Config, effective, load_partial
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
-from pipeline.store import read_json, read_meta, remove_stale_temporaries, write_json
+from pipeline.store import read_json, read_meta, remove_stale_temporaries, sha256_of, write_json
 
 STAGES = ("ingest", "map", "motion", "sensor", "calibrate", "filter", "evaluate", "review")
 
@@ -58,6 +61,28 @@ def _canonical(record: dict[str, Any]) -> str:
     return json.dumps(record, sort_keys=True, default=str)
 
 
+def fingerprint(path: Path, run: Path) -> dict[str, Any]:
+    """An input as the record names it: relative to the run when inside it (else absolute), its
+    size and newest modification time (all of a folder's files: a ROS 2 bag is a folder)."""
+    stats = [f.stat() for f in _files([path])]
+    name = path.relative_to(run).as_posix() if path.is_relative_to(run) else str(path.resolve())
+    return {"path": name, "size": sum(s.st_size for s in stats), "mtime_ns": max((s.st_mtime_ns for s in stats), default=0)}
+
+
+def _input_changed(run: Path, old: Any, path: Path) -> str | None:
+    """Why ``path`` is not the input ``old`` recorded (None: the same content)."""
+    if not isinstance(old, dict) or "sha256" not in old:
+        return "its inputs were recorded by an older bayeslog"
+    if not path.exists():
+        return "an input is missing"
+    now = fingerprint(path, run)
+    if all(now[k] == old.get(k) for k in ("path", "size", "mtime_ns")):
+        return None  # as it was when hashed
+    if now["size"] != old.get("size") or sha256_of(path) != old["sha256"]:
+        return f"{now['path']} changed"
+    return None
+
+
 def check_up_to_date(run: Path, stage: str, record: dict[str, Any], inputs: list[Path], outputs: list[Path]) -> str | None:
     """None when the stage can be skipped, else why it must run."""
     meta_path = _meta_path(run, stage)
@@ -75,17 +100,16 @@ def check_up_to_date(run: Path, stage: str, record: dict[str, Any], inputs: list
     if _canonical(old.get("config", {})) != _canonical(record["config"]):
         changed = _changed_keys(old.get("config", {}), record["config"])
         return "config changed: " + ", ".join(changed) if changed else "config changed"
-    if _canonical(old.get("inputs", [])) != _canonical(record["inputs"]):
-        return "its inputs are other files"
     missing = [p for p in outputs if not p.exists()]
     if missing:
         return f"{missing[0].relative_to(run) if missing[0].is_relative_to(run) else missing[0]} is missing"
-    if any(not p.exists() for p in inputs):
-        return "an input is missing"
-    newest_in = max((p.stat().st_mtime_ns for p in _files(inputs)), default=0)
-    oldest_out = min(p.stat().st_mtime_ns for p in outputs)
-    if newest_in > oldest_out:
-        return "an input is newer than its outputs"
+    recorded = old.get("inputs", [])
+    if not isinstance(recorded, list) or len(recorded) != len(inputs):
+        return "its inputs are other files"
+    for was, path in zip(recorded, inputs, strict=True):
+        why = _input_changed(run, was, path)
+        if why:
+            return why
     return None
 
 
@@ -174,11 +198,7 @@ def run_pipeline(
 
     def do(stage: str, record_conf: dict[str, Any], inputs: list[Path], outputs: list[Path],
            work: Callable[[], dict[str, Any] | None]) -> dict[str, Any] | None:
-        record = {
-            "version": __version__,
-            "config": record_conf,
-            "inputs": [str(p) for p in inputs],
-        }
+        record: dict[str, Any] = {"version": __version__, "config": record_conf}
         why = "--force" if force else check_up_to_date(run, stage, record, inputs, outputs)
         if why is None:
             rep = StageReport(stage, SKIPPED)
@@ -190,6 +210,8 @@ def run_pipeline(
             progress(StageReport(stage, RUNNING, why))
         t0 = time.perf_counter()
         info = work() or {}
+        # what the inputs held when it ran (hashed now: an input a stage reads is an earlier one's output)
+        record["inputs"] = [{**fingerprint(p, run), "sha256": sha256_of(p)} for p in inputs]
         stamp(run, stage, record, info.pop("_meta", None))
         rep = StageReport(stage, RAN, why, time.perf_counter() - t0, info)
         reports.append(rep)
@@ -219,7 +241,7 @@ def run_pipeline(
             info["notes"] = [stamps["note"]]
         return info
 
-    do("ingest", {"ingest": conf["ingest"], "log": str(log.resolve())}, [log], [ing / "meta.json", ing / "scans.parquet"], _ingest)
+    do("ingest", {"ingest": conf["ingest"]}, [log], [ing / "meta.json", ing / "scans.parquet"], _ingest)
     ingest_meta = read_meta(run, "ingest")
     has_reference = (ing / "reference.parquet").exists()
     has_odometry = (ing / "odometry.parquet").exists()
@@ -246,7 +268,7 @@ def run_pipeline(
         if not given.exists():
             raise BadInputError(given, None, "no such map file")
         map_inputs = [given] + _map_companions(given)
-        do("map", {"map": {"source": "file", "file": str(given.resolve())}}, map_inputs, map_outputs,
+        do("map", {"map": {"source": "file"}}, map_inputs, map_outputs,
            lambda: _counts(load_into_run(given, run)))
     elif source == "log":
         if not ingest_meta.get("topics", {}).get("map"):

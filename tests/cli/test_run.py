@@ -84,13 +84,27 @@ def test_second_run_skips_and_one_key_reruns_only_what_follows(tmp_path: Path) -
     # An evaluation key: the evaluation alone (the review does not read it).
     assert _run(log, run, "filter.max_particles=2000", "review.every=3", "evaluate.max_diff=0.02")["ran"] == ["evaluate"]
     # A motion key the user sets over the fit: motion sampling, the filter and after.
-    r = _run(log, run, "filter.max_particles=2000", "review.every=3", "evaluate.max_diff=0.02", "motion.alpha1=0.1")
+    last = ("filter.max_particles=2000", "review.every=3", "evaluate.max_diff=0.02", "motion.alpha1=0.1")
+    r = _run(log, run, *last)
     assert r["ran"] == ["motion", "filter", "evaluate", "review"]
     used = json.loads((run / "filter" / "meta.json").read_text())["pipeline"]["config"]["motion"]
     assert used["alpha1"] == 0.1
-    # An input file touched: everything from there on.
+    # An input file touched, its content the same: nothing (inputs are compared by content).
     os.utime(log)
-    assert _run(log, run)["ran"] == list(STAGES)
+    assert _run(log, run, *last)["ran"] == []
+    # The run copied elsewhere (times not kept) and the log given by another path: still up to date.
+    import shutil
+
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    shutil.copy(log, moved / log.name)
+    shutil.copytree(run, tmp_path / "copy", copy_function=shutil.copy)
+    assert _run(moved / log.name, tmp_path / "copy", *last)["ran"] == []
+    # The log's content changed (another simulator seed): everything from there on.
+    (tmp_path / "other").mkdir()
+    shutil.copy(_log(tmp_path / "other", "mcap", seed=4, steps=100), log)
+    r = _run(log, run, *last)
+    assert r["ran"] == list(STAGES) and next(s for s in r["stages"] if s["stage"] == "ingest")["why"] == f"{log.resolve()} changed"
     # --force reruns all, up to date or not.
     r = run_pipeline(log, run, user=parse_set(FAST), map_path=OFFICE_MAP, force=True)
     assert r["ran"] == list(STAGES) and all(s["why"] == "--force" for s in r["stages"] if s["status"] == "ran")

@@ -100,12 +100,15 @@ def test_batch_make_runs_every_dataset_then_only_what_changed(tmp_path: Path) ->
     assert all((runs / n / "ingest" / "meta.json").stat().st_mtime_ns == ingest[n] for n in ingest)
     assert _make(tmp_path, "-q").returncode == 0
 
-    # A log changes: that dataset runs again from ingest.
+    # A log touched: make calls bayeslog run again, which finds every input's content the same and
+    # reruns no stage (a dataset's content cannot change: its checksum is the manifest's; tests/cli/
+    # test_run.py changes a log's content and sees every stage rerun)
     os.utime(data / "sim" / "sim-a.mcap")
     assert _make(tmp_path, "-q").returncode != 0
-    assert _make(tmp_path).returncode == 0
-    assert (runs / "sim-a" / "ingest" / "meta.json").stat().st_mtime_ns > ingest["sim-a"]
-    assert (runs / "sim-b" / "ingest" / "meta.json").stat().st_mtime_ns == ingest["sim-b"]
+    r = _make(tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert all((runs / n / "ingest" / "meta.json").stat().st_mtime_ns == ingest[n] for n in ingest)
+    assert (runs / "sim-a" / "filter" / "meta.json").stat().st_mtime_ns == filt["sim-a"]
 
 
 def test_the_real_manifest_names_its_runnable_datasets() -> None:
