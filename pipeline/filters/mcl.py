@@ -141,7 +141,7 @@ class MclConfig:
     free_threshold: float = 0.15  # cells at most this likely occupied count as free space
     global_init: str = "beam"  # or "uniform": start from the poses the beam model likes for the first scan
     measurement: str = "field"  # or "beam": weigh by the beam model (ray casting every particle's beams)
-    init_std: tuple[float, float, float] = (0.25, 0.25, math.radians(15))  # a pose start's covariance (std)
+    init_std: tuple[float, float, float] = (0.25, 0.25, 0.26)  # a pose start's std [m, m, rad] (0.26 rad: 15 deg)
     global_headings: int = 72
     # A global start keeps all its particles until one cluster holds this share of the weight
     # within this radius and heading: KLD-sampling would otherwise shrink the set after the

@@ -189,12 +189,21 @@ def test_moments_take_headings_of_any_size() -> None:
 
 
 def test_the_engine_s_defaults_are_the_config_s() -> None:
-    """MclConfig() and what the config's defaults give agree on the motion noise (one default)."""
+    """MclConfig() and what the config's defaults give agree on every setting (one default each),
+    but the robot model, which the config resolves from the log ("auto"), and the beam mixture,
+    which the engine leaves None for the defaults."""
+    import dataclasses
+
     from pipeline.config import defaults
+    from pipeline.sensors.params import BeamParams
     from pipeline.stages.filter import mcl_config
     from pipeline.stages.motion import DEFAULT_ODOMETRY_ALPHA
 
-    assert MclConfig().alpha == mcl_config(defaults()).alpha == DEFAULT_ODOMETRY_ALPHA
+    engine, config = MclConfig(), mcl_config(defaults())
+    assert engine.alpha == config.alpha == DEFAULT_ODOMETRY_ALPHA
+    assert config.robot_model == "auto" and engine.beam is None and config.beam == BeamParams()
+    differ = [f.name for f in dataclasses.fields(MclConfig) if getattr(engine, f.name) != getattr(config, f.name)]
+    assert differ == ["robot_model", "beam"], differ
 
 
 def _walled_engine(**cfg: object) -> Mcl:
