@@ -20,6 +20,10 @@ from pipeline.store import atomic_path, load_ingest, read_meta
 MAX_TRAJECTORY_VERTICES = 400
 
 
+#: The recording's chunk batcher: a tick long past any review, and the SDK's default size threshold.
+BATCH_FOREVER_S = 1e9
+BATCH_BYTES = 2 * 1024 * 1024
+
 def _grid_transform(rr: Any, grid: Any) -> Any:
     """Pixel (u, v) of a flipped grid image -> world (x0 + u res, y0 + (H - v) res)."""
     x0, y0 = grid.origin[0], grid.origin[1]
@@ -86,7 +90,12 @@ def write_review(
     # A recording id derived from the run and the options: a review of the same run holds the same
     # content (`rerun rrd compare` agrees), though not the same bytes (rows carry time-based ids).
     rid = uuid.uuid5(uuid.NAMESPACE_URL, f"bayeslog:{run.resolve()}:{seed}:{every}:{max_particles}:{likelihood}")
-    rec = rr.RecordingStream("bayeslog", recording_id=rid, send_properties=False)
+    # Rows are cut into chunks by size alone (2 MiB, the SDK's default), never by the clock: its
+    # 0.2 s tick split the same rows 13 / 1 in one review and 1 / 13 in the next on a loaded
+    # machine, and `rerun rrd compare` (in order) then failed on equal content.
+    batcher = rr.ChunkBatcherConfig(flush_tick=BATCH_FOREVER_S, flush_num_bytes=BATCH_BYTES,
+                                    flush_num_rows=rr.ChunkBatcherConfig.DEFAULT().flush_num_rows)
+    rec = rr.RecordingStream("bayeslog", recording_id=rid, send_properties=False, batcher_config=batcher)
     blueprint = rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
