@@ -10,6 +10,7 @@ changed does not rerun anything.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -69,6 +70,19 @@ def fingerprint(path: Path, run: Path) -> dict[str, Any]:
     return {"path": name, "size": sum(s.st_size for s in stats), "mtime_ns": max((s.st_mtime_ns for s in stats), default=0)}
 
 
+@functools.lru_cache(maxsize=256)
+def _sha256_at(key: tuple[str, int, int]) -> str:
+    """The SHA-256 of the file (or folder) at (path, size, time), read once per key: one run checks
+    and records the same inputs for several stages (the scans for the map, motion, filter, review)."""
+    return sha256_of(Path(key[0]))
+
+
+def content_hash(path: Path, run: Path) -> str:
+    """``path``'s SHA-256 (:func:`_sha256_at` at its current :func:`fingerprint`)."""
+    fp = fingerprint(path, run)
+    return _sha256_at((str(path.resolve()), fp["size"], fp["mtime_ns"]))
+
+
 def _input_changed(run: Path, old: Any, path: Path) -> str | None:
     """Why ``path`` is not the input ``old`` recorded (None: the same content)."""
     if not isinstance(old, dict) or "sha256" not in old:
@@ -78,7 +92,7 @@ def _input_changed(run: Path, old: Any, path: Path) -> str | None:
     now = fingerprint(path, run)
     if all(now[k] == old.get(k) for k in ("path", "size", "mtime_ns")):
         return None  # as it was when hashed
-    if now["size"] != old.get("size") or sha256_of(path) != old["sha256"]:
+    if now["size"] != old.get("size") or content_hash(path, run) != old["sha256"]:
         return f"{now['path']} changed"
     return None
 
@@ -211,7 +225,7 @@ def run_pipeline(
         t0 = time.perf_counter()
         info = work() or {}
         # what the inputs held when it ran (hashed now: an input a stage reads is an earlier one's output)
-        record["inputs"] = [{**fingerprint(p, run), "sha256": sha256_of(p)} for p in inputs]
+        record["inputs"] = [{**fingerprint(p, run), "sha256": content_hash(p, run)} for p in inputs]
         stamp(run, stage, record, info.pop("_meta", None))
         rep = StageReport(stage, RAN, why, time.perf_counter() - t0, info)
         reports.append(rep)
