@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, progress, user_config
+from cli.common import ConfigOpt, SetOpt, config_default, emit_json, handle_errors, progress, user_config
 
 
 def round_line(e: dict[str, Any]) -> str:
@@ -30,9 +30,9 @@ def calibrate(
     out: Annotated[Path | None, typer.Option("-o", "--out", help="The run directory, for a log.")] = None,
     map_path: Annotated[Path | None, typer.Option("--map", help="A map to localize in (map_server YAML, CMU .dat).")] = None,
     rounds: Annotated[int | None, typer.Option("--rounds", min=1, max=50, help="Most rounds of localize / fit "
-                                                                                "(calibrate.rounds, default 10).")] = None,
+                                                                                f"(calibrate.rounds, default {config_default('calibrate.rounds')}).")] = None,
     lag: Annotated[int | None, typer.Option("--lag", min=1, max=200, help="The smoother's lag in scans "
-                                                                           "(calibrate.lag, default 10).")] = None,
+                                                                           f"(calibrate.lag, default {config_default('calibrate.lag')}).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print RUN/calibrate/meta.json's content.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
     config: ConfigOpt = None,

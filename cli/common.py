@@ -35,16 +35,24 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
+def config_default(*dotted: str) -> str:
+    """The config's defaults of the keys ``dotted`` as help shows them (comma-separated)."""
+    from pipeline.config import SECTIONS
+
+    def shown(d: Any) -> str:
+        if isinstance(d, bool):
+            return "true" if d else "false"
+        if d == "" or (isinstance(d, float) and d != d):
+            return "none"
+        return f"{d:g}" if isinstance(d, float) else str(d)
+
+    return ",".join(shown(SECTIONS[s][k].default) for s, k in (name.split(".", 1) for name in dotted))
+
+
 def config_option(dotted: str, *decls: str, help: str = "", **kw: Any) -> Any:
     """A typer option that sets config key ``dotted``: its help says the key and its default
     (the option's own default is None: not given, the config decides)."""
-    from pipeline.config import SECTIONS
-
-    section, key = dotted.split(".", 1)
-    d = SECTIONS[section][key].default
-    shown = ("true" if d else "false") if isinstance(d, bool) else (
-        "none" if d == "" or (isinstance(d, float) and d != d) else f"{d:g}" if isinstance(d, float) else str(d))
-    note = f"({dotted}, default {shown})"
+    note = f"({dotted}, default {config_default(dotted)})"
     return typer.Option(*decls, help=f"{help} {note}" if help else note, **kw)
 
 

@@ -7,7 +7,16 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, renamed, user_config
+from cli.common import (
+    ConfigOpt,
+    SetOpt,
+    config_default,
+    config_option,
+    emit_json,
+    handle_errors,
+    renamed,
+    user_config,
+)
 
 P = "Particles"
 M = "Models"
@@ -95,7 +104,7 @@ def filter_run(
     alpha: Annotated[
         str | None,
         typer.Option("--alpha", help="Odometry noise alpha1..alpha4 (nav2's convention; motion.alpha1..4, default "
-                     "0.2,0.2,0.05,0.05).", rich_help_panel=M),
+                     f"{config_default(*(f'motion.alpha{i}' for i in range(1, 5)))}).", rich_help_panel=M),
     ] = None,
     sigma_hit: Annotated[
         float | None,
