@@ -6,6 +6,9 @@ logs, a map, a reference to evaluate against. Only `filter.seed` changes between
 stage is off (`review.enabled = false`: it does not touch the estimate).
 
     wean-hall-1/3        robotdata1/3.log on wean.dat; judged against wean-hall-consensus/ (no reference)
+    wean-hall-1-from-250, wean-hall-3-from-450, wean-hall-3-from-850
+                         the same logs started at that scan (the lines before it dropped): other global
+                         localizations in the same building, judged against the same consensus
     mit-csail-global     mit-csail.clf (raw odometry) on the map built from csail.log, csail.log's poses
                          as the reference (`evaluate.reference`, a TUM file written from them)
     mit-csail-tracking   the same from csail.log's first pose: `filter --init reference --reference
@@ -69,8 +72,11 @@ HARD = {
     "office-noisy": "office-noisy",
     "csail-sim": "csail",
 }
+#: Wean Hall logs started at a later scan: other global localizations on the same data (bench name -> the
+#: log's number and its first scan), judged against the same consensus.
+WEAN_FROM = {"wean-hall-1-from-250": (1, 250), "wean-hall-3-from-450": (3, 450), "wean-hall-3-from-850": (3, 850)}
 LOGS = (
-    "wean-hall-1", "wean-hall-3", "mit-csail-global", "mit-csail-tracking", *RADISH, "intel-gfs",
+    "wean-hall-1", "wean-hall-3", *WEAN_FROM, "mit-csail-global", "mit-csail-tracking", *RADISH, "intel-gfs",
     "turtlebot4-mac", *HARD,
 )
 #: Constant for every run; none of them is filter tuning.
@@ -122,6 +128,17 @@ def tracking_start(clf: Path, tum: Path, out: Path) -> tuple[float, float, float
     return float(p0[0]), float(p0[1]), float(p0[2])
 
 
+def cmu_from_scan(log: Path, first: int, out: Path) -> Path:
+    """The CMU log ``log`` from its ``first``-th laser line (0-based) on, written to ``out``."""
+    lines = log.read_text().splitlines(keepends=True)
+    laser = [i for i, line in enumerate(lines) if line.startswith("L ")]
+    if first >= len(laser):
+        raise ValueError(f"{log} has {len(laser)} scans, not {first + 1}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("".join(lines[laser[first]:]))
+    return out
+
+
 def specs(
     names: list[str], data: Path, out: Path, extra: list[str] | None = None, sim_seed: int = 0
 ) -> tuple[list[dict[str, Any]], dict[str, str]]:
@@ -154,6 +171,13 @@ def specs(
             k = n[-1]
             add(n, data / "wean-hall" / f"robotdata{k}.log", map_path=data / "wean-hall" / "wean.dat",
                 judge="consensus", consensus=data / "wean-hall-consensus" / f"robotdata{k}.tum")
+    for n, (k, first) in WEAN_FROM.items():
+        if n in names:
+            log = guarded([n], lambda k=k, first=first: cmu_from_scan(
+                data / "wean-hall" / f"robotdata{k}.log", first, out / "hard-logs" / f"robotdata{k}-from-{first}.log"))
+            if log is not None:
+                add(n, log, map_path=data / "wean-hall" / "wean.dat", judge="consensus",
+                    consensus=data / "wean-hall-consensus" / f"robotdata{k}.tum")
     csail_runs = [n for n in ("mit-csail-global", "mit-csail-tracking") if n in names]
     if csail_runs:
         got = guarded(csail_runs, lambda: csail_reference(data, out))

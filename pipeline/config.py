@@ -171,6 +171,9 @@ SECTIONS: dict[str, dict[str, Key]] = {
                            "effective is far sharper than the motion noise: as many particles again are drawn around "
                            "its peak near the belief (a mixture proposal); 0: the motion model's samples alone",
                            0.0, 1.0),
+        "hypotheses": _k(8, "when a global localization is decided, this many of the places that lost keep a few "
+                         "particles of their own, and the one whose scans' evidence overtakes the tracked set's "
+                         "takes over (a mixture of particle filters); 0: the decided place alone", 0, 100),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

@@ -7,6 +7,9 @@ registry) happens when the effective sample size falls below ``resample_ess`` x 
 chooses N between min and max particles; augmented MCL (alpha_slow, alpha_fast) injects random
 particles from free space when the average likelihood drops. A scan far sharper than the motion
 noise draws particles from a mixture proposal too (``proposal_ess``, pipeline.filters.proposal).
+The places a global start decided against keep small particle sets of their own, and the one
+whose scans' evidence overtakes the tracked set's takes over (``hypotheses``,
+pipeline.filters.hypotheses).
 Like nav2_amcl, the filter updates
 only after the robot has moved ``update_min_d`` or turned ``update_min_a`` since the last update.
 Parameter names follow nav2_amcl where the concept is the same.
@@ -25,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri  # the standard normal quantile; scipy.stats costs a second to import
 
 from pipeline.errors import BadConfigError
+from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, thin
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.proposal import (
     balance_log_weights,
@@ -96,6 +100,18 @@ PROPOSAL_ESS = 0.01
 PROPOSAL_FLOOR_XY = 0.02
 PROPOSAL_FLOOR_THETA = 0.01
 PROPOSAL_INFLATE = 1.5
+
+#: Other hypotheses (``hypotheses``): particles each; another place when its centre is this far
+#: from the tracked one and from the others [m, rad] (twice a cluster's size: nearer is the
+#: tracked set's own spread); log odds a hypothesis starts with at least (a place that lost the
+#: global start's tempered scans by more keeps this chance), at which it is dropped, and at
+#: which it takes over.
+HYPOTHESIS_PARTICLES = 200
+HYPOTHESIS_SEPARATION = (2.0, 1.0)
+HYPOTHESIS_PRIOR = -20.0
+HYPOTHESIS_DROP = -200.0
+HYPOTHESIS_SWITCH = 10.0
+HYPOTHESIS_START = 4
 
 
 @dataclass(frozen=True)
@@ -172,6 +188,10 @@ class MclConfig:
     # sharper than the motion noise: as many particles again are drawn around its likelihood's
     # peak near the belief (a mixture proposal, pipeline.filters.proposal); 0: never.
     proposal_ess: float = PROPOSAL_ESS
+    # When a global localization is decided, up to this many of the places that lost keep
+    # HYPOTHESIS_PARTICLES of their own, and the one whose scans' evidence overtakes the tracked
+    # set's takes over (pipeline.filters.hypotheses); 0: the decided place alone.
+    hypotheses: int = 8
 
     def __post_init__(self) -> None:
         if self.min_particles < 1 or self.max_particles < self.min_particles:
@@ -258,6 +278,7 @@ class Estimate:
     lost: bool = False  # this update found the filter lost
     relocalized: bool = False  # ... and started a global localization again
     doubted: bool = False  # the agreement dropped, but no other place explains the scan better
+    switched: bool = False  # another hypothesis explained the scans so far better, and took over
 
 
 @dataclass
@@ -302,6 +323,8 @@ class Mcl:
     updates: int = 0
     #: Particles the last update drew from the mixture proposal (0: the motion model's alone).
     proposed: int = 0
+    #: The other places (``hypotheses``), and the scan's log likelihood under each at the last update.
+    others: list[Hypothesis] = dataclass_field(default_factory=list)
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = dataclass_field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
@@ -348,6 +371,7 @@ class Mcl:
         self.hold = n
         self._anc = None
         self._kld_pending = False
+        self._start_others()
 
     def init_global_beam(self, ranges: NDArray[np.floating]) -> None:
         """A global start informed by the first scan: the beam model (which, unlike the
@@ -436,6 +460,7 @@ class Mcl:
         self.hold = n
         self._kld_pending = False
         self._anc = None
+        self._start_others()
 
     def init_pose(self, pose: F64, std: tuple[float, float, float] | None = None) -> None:
         std = std if std is not None else self.cfg.init_std
@@ -446,6 +471,7 @@ class Mcl:
         self.logw = np.full(n, -math.log(n))
         self._kld_pending = False
         self._anc = None
+        self.others = []
 
     # -- the filter ---------------------------------------------------------------------
     def step(self, odom: F64, ranges: NDArray[np.floating]) -> Estimate:
@@ -461,20 +487,9 @@ class Mcl:
         u = odometry_controls(self.last_odom, odom)
         self.last_odom = odom
         t0 = time.perf_counter()
-        before = self.particles
-        if self.cfg.robot_model == "omni":
-            self.particles = sample_omni(self.particles, u, (*self.cfg.alpha, self.cfg.alpha5), self.rng, noise=self.cfg.noise)
-        elif self.cfg.robot_model == "differential":
-            self.particles = sample_odometry(
-                self.particles, u, self.cfg.alpha, self.rng, noise=self.cfg.noise, backwards=self.cfg.backwards
-            )
-        else:
-            raise BadConfigError("motion.robot_model_type = auto: resolve it from the log (choose_robot_model) first")
-        if self.cfg.walls:
-            if self._walls is None:
-                self._walls = wall_cells(self.grid)
-            blocked = path_blocked(self._walls, self.grid, before, self.particles)
-            self.logw = self.logw + np.where(blocked, WALL_LOG_PENALTY, 0.0)
+        self.particles, self.logw = self._move(self.particles, self.logw, u)
+        for h in self.others:
+            h.particles, h.logw = self._move(h.particles, h.logw, u)
         if self._kld_pending:
             n = self._kld_count(self.particles)  # a random subset: the pool was shuffled
             self.particles = np.ascontiguousarray(self.particles[:n])
@@ -484,6 +499,23 @@ class Mcl:
                 self._anc = self._anc[:n]
         self.timings["motion"] += time.perf_counter() - t0
         return self._update(ranges, resample_allowed=True)
+
+    def _move(self, particles: F64, logw: F64, u: F64) -> tuple[F64, F64]:
+        """Particles moved by the odometry controls ``u`` (sampled from the motion model), and
+        their log weights less the penalty of those whose motion crossed a wall."""
+        c = self.cfg
+        if c.robot_model == "omni":
+            moved = sample_omni(particles, u, (*c.alpha, c.alpha5), self.rng, noise=c.noise)
+        elif c.robot_model == "differential":
+            moved = sample_odometry(particles, u, c.alpha, self.rng, noise=c.noise, backwards=c.backwards)
+        else:
+            raise BadConfigError("motion.robot_model_type = auto: resolve it from the log (choose_robot_model) first")
+        if c.walls:
+            if self._walls is None:
+                self._walls = wall_cells(self.grid)
+            blocked = path_blocked(self._walls, self.grid, particles, moved)
+            logw = logw + np.where(blocked, WALL_LOG_PENALTY, 0.0)
+        return moved, logw
 
     def _measurement(self, z: F64, angles: F64, poses: F64 | None = None) -> tuple[F64, int]:
         """log p(z | x_i, m) of every particle (or of ``poses``), by the chosen sensor model,
@@ -548,6 +580,7 @@ class Mcl:
             # (judged on the scan's full evidence: a tempered set alone could stay below the
             # share for ever when the motion noise spreads it again every step).
             self.hold = 0
+            self._keep_others(logw - total)
         if self.hold:
             # A global start's particles are far apart: a sharp likelihood would hand the whole
             # set to whichever few fell nearest a good-looking place. Until one cluster
@@ -581,9 +614,12 @@ class Mcl:
             resampled = True
         self.timings["resampling"] += time.perf_counter() - t1
         est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
+        if self.others and self._weigh_others(z, self.angles[beams], used, step_ll):
+            est = self.estimate(updated=True, resampled=True, log_likelihood=step_ll)
+            est.switched = True
         d, known = self._endpoint_cells(est.pose, z, self.angles[beams])
         est.agreement = self._agreement(d)
-        why = self._lost(est.agreement)
+        why = None if est.switched else self._lost(est.agreement)
         if why:
             fresh = self._fresh_start(ranges)
             # A drop alone may be clutter or a gap in the map: lost only if some other place
@@ -748,14 +784,97 @@ class Mcl:
     def _fresh_start(self, ranges: NDArray[np.floating]) -> tuple[F64, F64]:
         """The particles and log weights a global start (``global_init``) at this scan would
         have; the engine's own set is left as it was."""
-        kept = self.particles, self.logw, self.hold, self._anc
+        kept = self.particles, self.logw, self.hold, self._anc, self.others
         if self.cfg.global_init == "beam":
             self.init_global_beam(ranges)
         else:
             self.init_global()
         fresh = self.particles, self.logw
-        self.particles, self.logw, self.hold, self._anc = kept
+        self.particles, self.logw, self.hold, self._anc, self.others = kept
         return fresh
+
+    def _start_others(self) -> None:
+        """At a global start: the heaviest HYPOTHESIS_START x ``hypotheses`` distinct places of
+        the set become hypotheses too, their log odds against the whole set their share of its
+        weight. The global start's resampling may lose a place the first scans disfavour (a
+        corridor's two directions); its hypothesis is weighed by the scans all the same."""
+        self.others = []
+        self._others_from(self.logw, most=HYPOTHESIS_START * self.cfg.hypotheses, skip_heaviest=False, base=0.0)
+
+    def _keep_others(self, logw: F64) -> None:
+        """At a decided global start: the hypotheses on the decided place are dropped, the
+        heaviest other places of the set (``logw``, its log weights with the whole scan) join
+        them, with their log odds against the decided one from their weights (at least
+        HYPOTHESIS_PRIOR), and the ``hypotheses`` likeliest are kept."""
+        mask = self.dominant_cluster(logw)
+        w = np.exp(logw)
+        place = weighted_covariance(self.particles[mask], w[mask] / w[mask].sum())[0]
+        main = float(np.log(w[mask].sum()))
+        # the odds against the whole set become odds against the decided place
+        self.others = [h for h in self.others if apart(h.centre(), place, HYPOTHESIS_SEPARATION)]
+        for h in self.others:
+            h.log_odds -= main
+        self._others_from(logw, most=self.cfg.hypotheses, skip_heaviest=True, base=main,
+                          away_from=[h.centre() for h in self.others])
+        self.others = sorted(self.others, key=lambda h: -h.log_odds)[: self.cfg.hypotheses]
+
+    def _others_from(self, logw: F64, *, most: int, skip_heaviest: bool, base: float,
+                     away_from: list[F64] | None = None) -> None:
+        """Hypotheses from the set's distinct clusters (``distinct_modes``), each with
+        HYPOTHESIS_PARTICLES drawn from its particles and log odds its share less ``base``
+        (at least HYPOTHESIS_PRIOR)."""
+        c = self.cfg
+        if c.hypotheses <= 0 or most <= 0:
+            return
+        modes = distinct_modes(self.particles, logw, radius=c.cluster_radius, angle=c.cluster_angle,
+                               separation=HYPOTHESIS_SEPARATION, most=most, min_log_share=-700.0,
+                               skip_heaviest=skip_heaviest, away_from=away_from)
+        scheme = resampler(c.resampler)
+        for mask, share in modes:
+            p, lw = thin(self.particles[mask], logw[mask], HYPOTHESIS_PARTICLES, scheme, self.rng)
+            self.others.append(Hypothesis(p, lw, max(HYPOTHESIS_PRIOR, share - base)))
+
+    def _weigh_others(self, z: F64, angles: F64, used: int, step_ll: float) -> bool:
+        """The scan weighs every other hypothesis: its log odds move by its evidence less the
+        tracked set's (``step_ll``); one that falls to HYPOTHESIS_DROP, or onto the tracked place,
+        is dropped; one that reaches HYPOTHESIS_SWITCH takes over, and the tracked set becomes a
+        hypothesis. True when one took over."""
+        sizes = [h.particles.shape[0] for h in self.others]
+        ll, _ = self._measurement(z, angles, poses=np.concatenate([h.particles for h in self.others]))
+        ll = ll * beam_weight(used, self.cfg.independent_beams)
+        scheme = resampler(self.cfg.resampler)
+        here = None if self.hold else self.estimate(updated=False).pose
+        kept: list[Hypothesis] = []
+        for h, part in zip(self.others, np.split(ll, np.cumsum(sizes)[:-1]), strict=True):
+            lw = h.logw + part
+            total = logsumexp(lw)
+            if not math.isfinite(total):
+                continue
+            h.log_odds += total - step_ll
+            h.logw = lw - total
+            if log_ess(h.logw) < self.cfg.resample_ess * h.particles.shape[0]:
+                h.particles, h.logw = thin(h.particles, h.logw, HYPOTHESIS_PARTICLES, scheme, self.rng)
+            if h.log_odds > HYPOTHESIS_DROP and (here is None or apart(h.centre(), here, HYPOTHESIS_SEPARATION)):
+                kept.append(h)
+        self.others = kept
+        best = max(range(len(kept)), key=lambda k: kept[k].log_odds, default=None)
+        # while a global start is undecided, its set holds every place: nothing to take over
+        if best is None or self.hold or kept[best].log_odds < HYPOTHESIS_SWITCH:
+            return False
+        win = kept[best]
+        n = self.particles.shape[0]
+        tracked = thin(self.particles, self.logw, HYPOTHESIS_PARTICLES, scheme, self.rng)
+        self.particles, self.logw = thin(win.particles, win.logw, max(n, self.cfg.min_particles), scheme, self.rng)
+        for h in kept:
+            h.log_odds -= win.log_odds
+        kept[best] = Hypothesis(*tracked, -win.log_odds)
+        self._anc = None
+        self._kld_pending = False
+        self._endpoints.clear()
+        self.recent.clear()
+        self.typical = float("nan")
+        self.last_update = (self.particles, self.logw, None)
+        return True
 
     def relocalize(self, fresh: tuple[F64, F64]) -> None:
         """Start again from ``fresh`` (a global start's particles and log weights), the tracked
@@ -770,6 +889,7 @@ class Mcl:
             self.particles = np.concatenate([self.particles, old])
             self.logw = np.concatenate([self.logw + math.log(1 - keep), old_w + math.log(keep)])
         self.hold = self.particles.shape[0]
+        self._start_others()
 
     def _resample(self) -> None:
         w = np.exp(self.logw)

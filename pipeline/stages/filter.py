@@ -159,6 +159,7 @@ def run_filter(
     lost_at: list[int] = []
     relocalized_at: list[int] = []
     doubted_at: list[int] = []
+    switched_at: list[int] = []  # another hypothesis took over (filter.hypotheses)
     agreement: list[float] = []
     proposals = 0  # updates that drew from the mixture proposal (filter.proposal_ess)
     last_est = None
@@ -185,6 +186,8 @@ def run_filter(
             relocalized_at.append(int(i))
         if est.doubted:
             doubted_at.append(int(i))
+        if est.switched:
+            switched_at.append(int(i))
         rows.append(
             [
                 float(s.t[i]),
@@ -237,6 +240,8 @@ def run_filter(
         "relocalized_at_scans": relocalized_at,
         # the agreement dropped there, but no other place explained the scan clearly better
         "doubted_at_scans": doubted_at,
+        # another place's scans' evidence overtook the tracked one's, and it took over
+        "switched_at_scans": switched_at,
         "agreement": _agreement_summary(agreement),
         "collapse": collapse_summary(cols["ess"], cols["n_particles"], a[:, 4:13].reshape(-1, 3, 3), cols["updated"]),
         # sensor.field_refit: the field's mixture from each update on (the configured one again
@@ -330,6 +335,13 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"filter lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))}"
             f"{' ...' if len(lost) > 5 else ''}"
             + (f"; re-localized {len(again)} time{'s' if len(again) > 1 else ''}" if again else "; not re-localized")
+        )
+    switched = meta.get("switched_at_scans") or []
+    if switched:
+        out.append(
+            f"filter changed its mind at scan{'s' if len(switched) > 1 else ''} {', '.join(map(str, switched[:5]))}"
+            f"{' ...' if len(switched) > 5 else ''}: another place explained the scans since the global start "
+            "better and took over (filter.hypotheses); the trajectory jumps there"
         )
     col = meta.get("collapse") or {}
     # A low ESS alone is the rule when the motion noise is much broader than the scan's evidence
@@ -534,6 +546,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         global_ess=fi["global_ess"],
         proposal_ess=fi["proposal_ess"],
         walls=fi["walls"],
+        hypotheses=fi["hypotheses"],
         cluster_radius=fi["cluster_radius"],
         cluster_angle=fi["cluster_angle"],
         cluster_weight=fi["cluster_weight"],

@@ -1,0 +1,104 @@
+"""Other hypotheses beside the tracked one: a mixture of particle filters (Vermaak, Doucet and
+Pérez 2003, "Maintaining multi-modality through mixture tracking").
+
+When a global localization is decided (one cluster holds most of the weight), the places that
+lost are not thrown away: up to K of them keep a small particle set of their own, moved by the
+same odometry and weighed by the same scans. Each keeps its log odds against the tracked set,
+which every update changes by the difference of the two sets' scan likelihoods
+(log sum_i w_i p(z | x_i), the evidence each hypothesis gives the scan). A corridor's doors and
+its two directions alias for tens of scans; the place that explains the log's later scans
+better then takes over, however few particles it had kept, and one that falls far behind is
+dropped.
+
+The functions here are pure: arrays in, arrays out; the engine (``pipeline.filters.mcl``) holds
+the hypotheses and steps them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.filters.moments import heaviest_cluster, weighted_covariance
+from pipeline.filters.resampling import Resampler
+from pipeline.geometry import wrap_angle
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class Hypothesis:
+    """One other place: its particles, their normalised log weights, and its log odds against
+    the tracked set (0: as likely; > 0: more)."""
+
+    particles: F64
+    logw: F64
+    log_odds: float
+
+    def centre(self) -> F64:
+        """The weighted mean pose."""
+        return weighted_covariance(self.particles, np.exp(self.logw))[0]
+
+
+def distinct_modes(
+    particles: F64,
+    logw: F64,
+    *,
+    radius: float,
+    angle: float,
+    separation: tuple[float, float],
+    most: int,
+    min_log_share: float,
+    skip_heaviest: bool = True,
+    away_from: list[F64] | None = None,
+) -> list[tuple[NDArray[np.bool_], float]]:
+    """The heaviest clusters of a set (``logw`` normalised): each as (its particles' mask, log of
+    its share of the weight), heaviest first, at most ``most``. A cluster counts when its centre
+    is farther than ``separation`` (metres, or radians of heading) from the poses ``away_from``,
+    from the heaviest cluster's when ``skip_heaviest`` (the place already decided) and from each
+    one taken before it, and its share is at least exp(``min_log_share``); a cluster is within
+    ``radius`` and ``angle`` of its place (the engine's dominant cluster)."""
+    w = np.exp(logw)
+    left = w.copy()
+    taken: list[F64] = list(away_from or [])
+    out: list[tuple[NDArray[np.bool_], float]] = []
+    first = skip_heaviest
+    for _ in range(4 * most + 8):  # the clusters near the taken ones are skipped, not searched for ever
+        if len(out) >= most:
+            break
+        total = float(left.sum())
+        if not total > 0 or math.log(total) < min_log_share:
+            break
+        mask = heaviest_cluster(particles, left, radius, angle)
+        if not mask.any():
+            break
+        share = float(w[mask].sum())
+        centre = weighted_covariance(particles[mask], w[mask] / share)[0]
+        left[mask] = 0.0
+        if share <= 0 or math.log(share) < min_log_share:
+            continue
+        if first:
+            first = False
+        elif not all(apart(centre, c, separation) for c in taken):
+            continue
+        else:
+            out.append((mask, math.log(share)))
+        taken.append(centre)
+    return out
+
+
+def apart(a: F64, b: F64, separation: tuple[float, float]) -> bool:
+    """Poses ``a`` and ``b`` farther apart than ``separation`` (metres) in position or
+    (radians) in heading."""
+    return bool(math.hypot(a[0] - b[0], a[1] - b[1]) > separation[0]
+                or abs(float(wrap_angle(np.array([a[2] - b[2]]))[0])) > separation[1])
+
+
+def thin(particles: F64, logw: F64, n: int, scheme: Resampler, rng: np.random.Generator) -> tuple[F64, F64]:
+    """``n`` particles drawn from the set by weight with ``scheme`` (a resampler of the
+    registry), equally weighted: a hypothesis's own set, or the tracked set taken from one."""
+    idx = scheme(np.exp(logw - float(np.max(logw))), n, rng)
+    return np.ascontiguousarray(particles[idx]), np.full(n, -math.log(n))

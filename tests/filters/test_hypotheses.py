@@ -1,0 +1,116 @@
+"""The other hypotheses of a decided global start (pipeline.filters.hypotheses)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, thin
+from pipeline.filters.resampling import resampler
+
+
+def _blob(rng: np.random.Generator, at: tuple[float, float, float], n: int) -> np.ndarray:
+    return np.asarray(at) + rng.normal(0.0, [0.05, 0.05, 0.02], (n, 3))
+
+
+def _set(weights: dict[tuple[float, float, float], float], n: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(0)
+    parts = [_blob(rng, at, n) for at in weights]
+    lw = np.concatenate([np.full(n, math.log(w / n)) for w in weights.values()])
+    return np.concatenate(parts), lw - np.log(np.exp(lw).sum())
+
+
+def test_the_other_places_heaviest_first_with_their_shares_and_none_beside_the_decided_one() -> None:
+    # 0.6 decided at the origin; 0.05 only 0.5 m beside it (its own spread, not another place);
+    # 0.25 five metres on; 0.1 at the origin turned round (a corridor's other direction)
+    p, lw = _set({(0.0, 0.0, 0.0): 0.6, (0.5, 0.0, 0.0): 0.05, (5.0, 0.0, 0.0): 0.25, (0.0, 0.0, math.pi): 0.1})
+    modes = distinct_modes(p, lw, radius=0.5, angle=0.5, separation=(2.0, 1.0), most=5, min_log_share=-700.0)
+    assert len(modes) == 2
+    (m1, s1), (m2, s2) = modes
+    assert s1 == pytest.approx(math.log(0.25), abs=1e-9) and s2 == pytest.approx(math.log(0.1), abs=1e-9)
+    assert np.allclose(p[m1, 0], 5.0, atol=0.3) and np.allclose(np.abs(p[m2, 2]), math.pi, atol=0.2)
+    # at most ``most``; none below the share floor
+    assert len(distinct_modes(p, lw, radius=0.5, angle=0.5, separation=(2.0, 1.0), most=1, min_log_share=-700.0)) == 1
+    assert len(distinct_modes(p, lw, radius=0.5, angle=0.5, separation=(2.0, 1.0), most=5,
+                              min_log_share=math.log(0.2))) == 1
+
+
+def test_without_skipping_the_heaviest_and_away_from_given_poses() -> None:
+    p, lw = _set({(0.0, 0.0, 0.0): 0.6, (5.0, 0.0, 0.0): 0.3, (10.0, 0.0, 0.0): 0.1})
+    modes = distinct_modes(p, lw, radius=0.5, angle=0.5, separation=(2.0, 1.0), most=5, min_log_share=-700.0,
+                           skip_heaviest=False, away_from=[np.array([5.2, 0.1, 0.1])])
+    assert [round(math.exp(s), 6) for _, s in modes] == [0.6, 0.1]
+
+
+def test_apart_wraps_the_heading() -> None:
+    a, b = np.array([0.0, 0.0, math.pi - 0.1]), np.array([0.5, 0.0, -math.pi + 0.1])
+    assert not apart(a, b, (2.0, 1.0))  # 0.2 rad apart across the wrap, 0.5 m
+    assert apart(a, np.array([0.0, 0.0, 0.0]), (2.0, 1.0))
+    assert apart(a, np.array([2.5, 0.0, math.pi - 0.1]), (2.0, 1.0))
+
+
+def test_thin_draws_by_weight_and_a_hypothesis_centre_is_its_weighted_mean() -> None:
+    rng = np.random.default_rng(3)
+    p = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    lw = np.log(np.array([0.2, 0.3, 0.5]))
+    got, glw = thin(p, lw - 1000.0, 10_000, resampler("low_variance"), rng)  # scale-free: unnormalised logs
+    share = [(got[:, 0] == x).mean() for x in (0.0, 1.0, 2.0)]
+    assert share == pytest.approx([0.2, 0.3, 0.5], abs=1e-3)
+    assert np.allclose(glw, -math.log(10_000))
+    assert Hypothesis(p, lw, 0.0).centre()[0] == pytest.approx(0.2 * 0 + 0.3 * 1 + 0.5 * 2)
+
+
+def _late_error(run: Path, consensus: Path) -> float:
+    import pyarrow.parquet as pq
+
+    from pipeline.geometry import interpolate_poses
+    from pipeline.store import read_tum
+
+    t = pq.read_table(run / "filter" / "trajectory.parquet")
+    tt = t.column("t").to_numpy()
+    xy = np.column_stack([t.column("x").to_numpy(), t.column("y").to_numpy()])
+    ref = read_tum(consensus)
+    at, ok = interpolate_poses(ref.t, ref.xyt, tt)
+    late = ok & (tt >= tt[0] + 0.3 * (tt[-1] - tt[0]))
+    return float(np.median(np.hypot(*(xy[late] - at[late, :2]).T)))
+
+
+def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its_first_scans(tmp_path: Path) -> None:
+    """robotdata1 from its 250th scan on: a global localization the first 50 scans decide for a
+    place 16 m along the corridor, facing the other way. Measured (3 seeds each): with no other
+    hypotheses every seed stayed there or worse (0 of 3 in the right place); with them a place that
+    lost takes over at scan 52-58 (3 of 3)."""
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from tests.conftest import dataset
+
+    runner = CliRunner()
+    lines = dataset("wean-hall/robotdata1.log").read_text().splitlines(keepends=True)
+    laser = [i for i, line in enumerate(lines) if line.startswith("L ")]
+    log = tmp_path / "robotdata1-from-250.log"
+    log.write_text("".join(lines[laser[250]:]))
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
+    assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
+    consensus = dataset("wean-hall-consensus/robotdata1.tum")
+    for seed in (1, 2):
+        r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json"])
+        assert r.exit_code == 0, r.output
+        assert json.loads(r.stdout)["switched_at_scans"], seed
+        assert _late_error(run, consensus) < 0.5, seed
+    r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "1", "--set", "filter.hypotheses=0"])
+    assert r.exit_code == 0, r.output
+    assert _late_error(run, consensus) > 3.0
+
+
+def test_a_switch_is_said_on_stderr_with_its_scans() -> None:
+    from pipeline.stages.filter import filter_warnings
+
+    assert filter_warnings({"switched_at_scans": []}) == []
+    (line,) = filter_warnings({"switched_at_scans": [54, 58]})
+    assert "changed its mind at scans 54, 58" in line and "filter.hypotheses" in line
