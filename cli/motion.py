@@ -188,9 +188,9 @@ def fit(
     if run is not None:
         write_fit(run, result)
     if out is not None:
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(motion_toml(result))
-        tmp.replace(out)
+        from pipeline.store import write_text
+
+        write_text(out, motion_toml(result))
     if json_out:
         emit_json(result)
         return

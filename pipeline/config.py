@@ -2,7 +2,7 @@
 
 Every key has a type (that of its default), an allowed range or set of choices, and one line
 of help; ``bayeslog config`` prints them. Layers are applied in order: the defaults, then
-what a fit wrote into the run (``RUN/motion/fit.toml``, ``RUN/sensor/params.toml``), then
+what a fit wrote into the run (``RUN/motion_fit/fit.toml``, ``RUN/sensor/params.toml``), then
 the user's config file, then ``--set``: a key the user sets is always the one used, and a
 fit fills in only the keys the user left alone.
 

@@ -31,12 +31,9 @@ INGEST = "ingest"
 
 
 @contextlib.contextmanager
-def stage_dir(run: Path, name: str, *, keep: tuple[str, ...] = ()) -> Iterator[Path]:
-    """A fresh temporary folder that becomes ``run/name`` only if the block succeeds.
-
-    ``keep``: files of the folder it replaces that another command wrote there and this one
-    does not (e.g. ``motion fit``'s result beside ``motion sample``'s); they are carried over.
-    """
+def stage_dir(run: Path, name: str) -> Iterator[Path]:
+    """A fresh temporary folder that becomes ``run/name`` only if the block succeeds (each
+    folder of a run has one command that writes it, and that command writes all of it)."""
     run.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-{_owner()}-", dir=run))
     os.chmod(tmp, 0o777 & ~_umask())
@@ -46,10 +43,6 @@ def stage_dir(run: Path, name: str, *, keep: tuple[str, ...] = ()) -> Iterator[P
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     final = run / name
-    for pattern in keep:  # names or glob patterns
-        for src in final.glob(pattern) if final.exists() else []:
-            if src.is_file() and not (tmp / src.name).exists():
-                shutil.copy2(src, tmp / src.name)
     old = None
     if final.exists():
         old = Path(tempfile.mkdtemp(prefix=f".{name}.old-{_owner()}-", dir=run))

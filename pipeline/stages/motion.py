@@ -39,7 +39,6 @@ from pipeline.store import (
 )
 
 MODELS = ("odometry", "velocity")
-FIT_FILES = ("fit.toml", "fit.json")
 VELOCITY_SOURCES = ("auto", "cmd_vel", "twist", "poses")
 #: motion.alpha1..alpha4's defaults (nav2_amcl's rotation noise, a quarter of its translation noise).
 DEFAULT_ODOMETRY_ALPHA = tuple(float(SECTIONS["motion"][f"alpha{i}"].default) for i in range(1, 5))
@@ -237,7 +236,7 @@ def sample_motion(
             kept.append((step, x.copy()))
             spread.append(_spread(step, float(c.t[k]), x))
     t_done = time.perf_counter()
-    with stage_dir(run, "motion", keep=FIT_FILES) as folder:
+    with stage_dir(run, "motion") as folder:
         cols = {
             "step": np.arange(1, m + 1, dtype=np.int64),
             "scan": c.step.astype(np.int64),
@@ -397,11 +396,13 @@ def motion_toml(result: dict[str, Any]) -> str:
     ])
 
 
+FIT_DIR = "motion_fit"
+
+
 def write_fit(run: Path, result: dict[str, Any]) -> Path:
-    """RUN/motion/fit.toml (and fit.json), beside whatever ``motion sample`` wrote."""
-    folder = run / "motion"
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / "fit.toml"
-    write_text(path, motion_toml(result))
-    write_json(folder / "fit.json", result)
-    return path
+    """RUN/motion_fit/fit.toml (a config section) and fit.json (the whole result), as one folder
+    (``motion sample`` owns RUN/motion/); returns the TOML file's path."""
+    with stage_dir(run, FIT_DIR) as folder:
+        write_text(folder / "fit.toml", motion_toml(result))
+        write_json(folder / "fit.json", result)
+    return run / FIT_DIR / "fit.toml"

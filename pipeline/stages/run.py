@@ -161,7 +161,7 @@ def fitted_layer(run: Path, conf_user: Config) -> Config:
     calibrated = run / "calibrate" / "params.toml"
     if asked["calibrate"]["enabled"] and calibrated.exists():
         out.update({s: v for s, v in load_partial(calibrated).items() if s in ("motion", "sensor")})
-    for section, path in (("motion", run / "motion" / "fit.toml"), ("sensor", run / "sensor" / "params.toml")):
+    for section, path in (("motion", run / "motion_fit" / "fit.toml"), ("sensor", run / "sensor" / "params.toml")):
         if asked[section]["fit"] and path.exists():
             fitted = load_partial(path).get(section, {})
             out[section] = {**out.get(section, {}), **fitted}
@@ -325,7 +325,7 @@ def run_pipeline(
 
     motion_out = [run / "motion" / "samples.parquet", run / "motion" / "controls.parquet"]
     if fit_motion_now:
-        motion_out.append(run / "motion" / "fit.toml")
+        motion_out.append(run / "motion_fit" / "fit.toml")
     do("motion", {"motion": mo, "fit": fit_motion_now}, motion_inputs, motion_out, _motion)
 
     # sensor fit
@@ -365,8 +365,8 @@ def run_pipeline(
     filter_inputs = [ing / "scans.parquet", *map_files]
     if has_reference and fi["init"] == "reference":
         filter_inputs.append(ing / "reference.parquet")
-    if conf["motion"]["fit"] and (run / "motion" / "fit.toml").exists():
-        filter_inputs.append(run / "motion" / "fit.toml")
+    if conf["motion"]["fit"] and (run / "motion_fit" / "fit.toml").exists():
+        filter_inputs.append(run / "motion_fit" / "fit.toml")
     if conf["sensor"]["fit"] and (run / "sensor" / "params.toml").exists():
         filter_inputs.append(run / "sensor" / "params.toml")
     if conf["calibrate"]["enabled"] and (run / "calibrate" / "params.toml").exists():

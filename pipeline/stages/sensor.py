@@ -56,7 +56,7 @@ def fit_sensor(
 ) -> dict[str, Any]:
     """Fit both sensor models at the scans' ``poses``; write RUN/sensor/ (params.toml, meta.json
     and nav2_amcl.yaml: ``config``'s filter, by default bayeslog's defaults, with the fitted
-    mixtures and, where ``motion fit`` wrote RUN/motion/fit.json, the fitted alphas)."""
+    mixtures and, where ``motion fit`` wrote RUN/motion_fit/fit.json, the fitted alphas)."""
     t0 = time.perf_counter()
     data = load_ingest(run)
     s = data.scans
@@ -175,7 +175,7 @@ def nav2_parameters(
     run: Path, result: dict[str, Any], config: dict[str, dict[str, Any]] | None
 ) -> tuple[dict[str, Any], list[str]]:
     """nav2_amcl's parameters for ``config``'s filter with the fitted sensor models (and the fitted
-    alphas when RUN/motion/fit.json holds them), and the file's header lines."""
+    alphas when RUN/motion_fit/fit.json holds them), and the file's header lines."""
     import dataclasses
 
     from pipeline.config import defaults
@@ -191,15 +191,15 @@ def nav2_parameters(
     comments = ["nav2_amcl parameters: the beam model and the likelihood field as bayeslog sensor fit",
                 f"fitted them at the scans' {result['poses']} poses; laser_model_type is the filter's "
                 f"(sensor.model {conf['sensor']['model']!r})."]
-    fit = run / "motion" / "fit.json"
+    fit = run / "motion_fit" / "fit.json"
     if fit.is_file():
         m = read_json(fit)
         cfg = dataclasses.replace(cfg, alpha=(float(m["alpha1"]), float(m["alpha2"]), float(m["alpha3"]),
                                               float(m["alpha4"])), alpha5=float(m.get("alpha5", cfg.alpha5)),
                                   robot_model=m.get("robot_model_type", "differential"))
-        comments.append("alpha1..alpha5: bayeslog motion fit's (RUN/motion/fit.json).")
+        comments.append("alpha1..alpha5: bayeslog motion fit's (RUN/motion_fit/fit.json).")
     else:
         cfg = with_robot_model(cfg, load_scan_poses(run)[1])[0]
-        comments.append("alpha1..alpha5: the config's (no RUN/motion/fit.json).")
+        comments.append("alpha1..alpha5: the config's (no RUN/motion_fit/fit.json).")
     return amcl_parameters(cfg), comments
 

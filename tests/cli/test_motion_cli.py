@@ -117,10 +117,13 @@ def test_fit_from_the_runs_reference(run: Path, tmp_path: Path) -> None:
     assert set(d) >= {"alpha1", "alpha2", "alpha3", "alpha4", "noise", "log_likelihood"}
     conf = tomllib.loads((tmp_path / "m.toml").read_text())["motion"]
     assert conf["alpha1"] == d["alpha1"] and conf["noise"] == d["noise"]
-    assert (run / "motion" / "fit.toml").exists()
-    # A later `motion sample` keeps the fit beside its own output.
+    assert (run / "motion_fit" / "fit.toml").exists() and (run / "motion_fit" / "fit.json").exists()
+    # Each command owns its folder: a later `motion sample` leaves the fit alone, and the fit the samples.
     assert runner.invoke(app, ["motion", "sample", str(run), "-q"]).exit_code == 0
-    assert (run / "motion" / "fit.toml").exists() and (run / "motion" / "samples.parquet").exists()
+    assert (run / "motion_fit" / "fit.toml").exists() and (run / "motion" / "samples.parquet").exists()
+    assert not (run / "motion" / "fit.toml").exists()
+    r = runner.invoke(app, ["motion", "fit", str(run), "--reference", "reference", "--json"])
+    assert r.exit_code == 0 and (run / "motion" / "samples.parquet").exists()
 
 
 def test_fit_from_motion_files() -> None:

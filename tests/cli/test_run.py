@@ -55,7 +55,7 @@ def test_run_end_to_end_in_every_format(tmp_path: Path, fmt: str) -> None:
     assert m["ate_rmse_m"] < 0.08 and m["ate_heading_rmse_deg"] < 2.0
     assert m["beam_agreement"] > 0.6
     run = tmp_path / "run"
-    for p in ("ingest/scans.parquet", "map/map.yaml", "motion/samples.parquet", "motion/fit.toml",
+    for p in ("ingest/scans.parquet", "map/map.yaml", "motion/samples.parquet", "motion_fit/fit.toml",
               "sensor/params.toml", "filter/trajectory.tum", "evaluate/metrics.json", "review.rrd"):
         assert (run / p).exists(), p
     # The fits found the simulator's truth, and the filter used them (the user set none of them).
@@ -63,7 +63,7 @@ def test_run_end_to_end_in_every_format(tmp_path: Path, fmt: str) -> None:
     assert fit["sigma_hit"] == pytest.approx(0.05, rel=0.15)
     used = json.loads((run / "filter" / "meta.json").read_text())["pipeline"]["config"]
     assert used["sensor"]["field_sigma_hit"] == fit["field_sigma_hit"]
-    motion = tomllib.loads((run / "motion" / "fit.toml").read_text())["motion"]
+    motion = tomllib.loads((run / "motion_fit" / "fit.toml").read_text())["motion"]
     assert used["motion"]["alpha3"] == motion["alpha3"]
 
 

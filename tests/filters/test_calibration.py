@@ -113,8 +113,8 @@ def test_a_run_with_calibrate_enabled_filters_with_the_calibrated_values(tmp_pat
     (tmp_path / "calibrate").mkdir()
     (tmp_path / "calibrate" / "params.toml").write_text(
         "[motion]\nalpha1 = 0.01\nalpha2 = 0.02\n[sensor]\nfield_sigma_hit = 0.03\nz_hit = 0.7\n")
-    (tmp_path / "motion").mkdir()
-    (tmp_path / "motion" / "fit.toml").write_text("[motion]\nalpha2 = 0.5\n")
+    (tmp_path / "motion_fit").mkdir()
+    (tmp_path / "motion_fit" / "fit.toml").write_text("[motion]\nalpha2 = 0.5\n")
     assert fitted_layer(tmp_path, parse_set([])) == {}
     got = fitted_layer(tmp_path, parse_set(["calibrate.enabled=true"]))
     assert got == {"motion": {"alpha1": 0.01, "alpha2": 0.02}, "sensor": {"field_sigma_hit": 0.03, "z_hit": 0.7}}
