@@ -9,7 +9,16 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, emit_json, handle_errors, progress, renamed, user_config
+from cli.common import (
+    ConfigOpt,
+    SetOpt,
+    config_option,
+    emit_json,
+    handle_errors,
+    progress,
+    renamed,
+    user_config,
+)
 
 if TYPE_CHECKING:
     from pipeline.sources.base import ReadOptions
@@ -19,8 +28,8 @@ LOG_ARG = Annotated[
 ]
 FORMAT_OPT = Annotated[
     str | None,
-    typer.Option(
-        "--format",
+    config_option(
+        "ingest.format", "--format",
         help="Input format (ros1, ros2, mcap, carmen, cmu, mines); guessed from suffix and first bytes.",
         rich_help_panel="Input",
     ),
@@ -28,82 +37,62 @@ FORMAT_OPT = Annotated[
 TOPICS = "Streams"
 
 
-def _options(
-    scan_topic: str | None,
-    odom_topic: str | None,
-    reference_topic: str | None,
-    cmd_vel_topic: str | None,
-    base_frame: str | None,
-    max_range: float | None,
-    skip_bad: bool,
-    reference_from_laser: bool,
-) -> ReadOptions:
-    from pipeline.sources.base import ReadOptions
+def _read_options(**flags: object) -> ReadOptions:
+    """The reader's options from ``flags`` (``[ingest]`` keys; None: not given) over the config's
+    defaults: the one path ``ingest``, ``info`` and ``convert`` share."""
+    from pipeline.config import effective
+    from pipeline.stages.ingest import read_options
 
-    return ReadOptions(
-        scan_topic=scan_topic,
-        odom_topic=odom_topic,
-        reference_topic=reference_topic,
-        cmd_vel_topic=cmd_vel_topic,
-        base_frame=base_frame,
-        max_range=max_range,
-        skip_bad=skip_bad,
-        reference_from_laser=reference_from_laser,
-    )
+    given = {f"ingest.{k}": v for k, v in flags.items()}
+    return read_options(effective(user_config(None, None, given))["ingest"])
 
 
 ScanTopic = Annotated[
     str | None,
-    typer.Option(
-        "--scan-topic", help="LaserScan topic (or CARMEN laser message, e.g. FLASER).", rich_help_panel=TOPICS
+    config_option("ingest.scan_topic", "--scan-topic", help="LaserScan topic (or CARMEN laser message, e.g. FLASER).", rich_help_panel=TOPICS
     ),
 ]
 OdomTopic = Annotated[
-    str | None, typer.Option("--odom-topic", help="Odometry topic.", rich_help_panel=TOPICS)
+    str | None, config_option("ingest.odom_topic", "--odom-topic", help="Odometry topic.", rich_help_panel=TOPICS)
 ]
 RefTopic = Annotated[
     str | None,
-    typer.Option(
-        "--reference-topic", help="Ground-truth poses (Odometry, PoseStamped).", rich_help_panel=TOPICS
+    config_option("ingest.reference_topic", "--reference-topic", help="Ground-truth poses (Odometry, PoseStamped).", rich_help_panel=TOPICS
     ),
 ]
 EstTopic = Annotated[
     str | None,
-    typer.Option("--estimate-topic", help="Another localizer's poses to keep for `evaluate --estimate-topic` "
+    config_option("ingest.estimate_topic", "--estimate-topic", help="Another localizer's poses to keep for `evaluate --estimate-topic` "
                  "(e.g. /amcl_pose) -> RUN/ingest/estimate.parquet.", rich_help_panel=TOPICS),
 ]
 CmdTopic = Annotated[
     str | None,
-    typer.Option("--cmd-vel-topic", help="Velocity commands (Twist, TwistStamped).", rich_help_panel=TOPICS),
+    config_option("ingest.cmd_vel_topic", "--cmd-vel-topic", help="Velocity commands (Twist, TwistStamped).", rich_help_panel=TOPICS),
 ]
 BaseFrame = Annotated[
     str | None,
-    typer.Option(
-        "--base-frame", help="Robot base frame (default: the odometry's child frame).", rich_help_panel=TOPICS
+    config_option("ingest.base_frame", "--base-frame", help="Robot base frame (none: the odometry's child frame).", rich_help_panel=TOPICS
     ),
 ]
 MaxRange = Annotated[
     float | None,
-    typer.Option("--max-range", help="Override the laser's maximum range [m].", rich_help_panel="Input"),
+    config_option("ingest.laser_max_range", "--max-range", help="Override the laser's maximum range [m] (0: the log's).", rich_help_panel="Input"),
 ]
 SkipBad = Annotated[
     bool,
-    typer.Option(
-        "--skip-bad",
+    config_option("ingest.skip_bad", "--skip-bad",
         help="Skip bad records (listed in meta.json) instead of stopping.",
         rich_help_panel="Input",
     ),
 ]
 WheelRadius = Annotated[
     float | None,
-    typer.Option(
-        "--wheel-radius", help="Encoder odometry: wheel radius [m].", rich_help_panel="Wheel encoders"
+    config_option("ingest.wheel_radius", "--wheel-radius", help="Encoder odometry: wheel radius [m].", rich_help_panel="Wheel encoders"
     ),
 ]
 WheelSeparation = Annotated[
     float | None,
-    typer.Option(
-        "--wheel-separation",
+    config_option("ingest.wheel_separation", "--wheel-separation",
         help="Encoder odometry: distance between the wheels [m].",
         rich_help_panel="Wheel encoders",
     ),
@@ -112,7 +101,7 @@ LeftJoint = Annotated[
     str | None,
     typer.Option(
         "--left-joint",
-        help="JointState name of the left wheel (default: the one named *left*).",
+        help="JointState name of the left wheel (default: the one whose name holds 'left').",
         rich_help_panel="Wheel encoders",
     ),
 ]
@@ -124,16 +113,14 @@ RightJoint = Annotated[
 ]
 TicksPerRev = Annotated[
     float | None,
-    typer.Option(
-        "--ticks-per-rev",
+    config_option("ingest.ticks_per_revolution", "--ticks-per-rev",
         help="Encoder odometry: counts per wheel revolution.",
         rich_help_panel="Wheel encoders",
     ),
 ]
 RefFromLaser = Annotated[
     bool,
-    typer.Option(
-        "--reference-from-laser",
+    config_option("ingest.reference_from_laser", "--reference-from-laser",
         help="CARMEN: the laser lines' poses are corrected poses; use them as reference.",
         rich_help_panel="Input",
     ),
@@ -163,7 +150,8 @@ def info(
     """Summarise a log: format, duration, every stream, and which would be used and why."""
     from pipeline.sources.registry import guess_format, open_reader
 
-    opts = _options(scan_topic, odom_topic, reference_topic, cmd_vel_topic, None, None, False, False)
+    opts = _read_options(scan_topic=scan_topic, odom_topic=odom_topic, reference_topic=reference_topic,
+                         cmd_vel_topic=cmd_vel_topic)
     fmt = format or guess_format(log)
     summary = open_reader(log, fmt).info(opts)
     if json_out:
@@ -298,7 +286,8 @@ def convert(
     from pipeline.stages.convert import convert as run_convert
 
     to = renamed("--format", "--out-format", to_old, to)  # --format is the input's elsewhere
-    opts = _options(scan_topic, odom_topic, reference_topic, None, None, None, skip_bad, False)
+    opts = _read_options(scan_topic=scan_topic, odom_topic=odom_topic, reference_topic=reference_topic,
+                         skip_bad=skip_bad or None)
     result = run_convert(log, out, format=to, in_format=in_format, options=opts)
     if json_out:
         emit_json(result)
