@@ -11,6 +11,7 @@ log-likelihood of the scan at every cell centre and heading.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -19,7 +20,10 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from pipeline.errors import BadConfigError
+from pipeline.filters.driver import Estimate
+from pipeline.geometry import relative
 from pipeline.maps.grid import free_mask
+from pipeline.motion.odometry import odometry_controls
 from pipeline.sensors.beam import select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.types import GridMap
@@ -40,6 +44,11 @@ class HistogramFilter:
     mount: tuple[float, float, float]
     max_beams: int
     range_min: float
+    # an update after this much travel [m] or turn [rad] since the last (nav2's update_min_d, _a)
+    update_min_d: float = 0.25
+    update_min_a: float = 0.2
+    _last_odom: F64 | None = None
+    _last: Estimate | None = None
 
     @classmethod
     def build(
@@ -54,6 +63,8 @@ class HistogramFilter:
         mount: tuple[float, float, float],
         max_beams: int = 60,
         range_min: float = 0.0,
+        update_min_d: float = 0.25,
+        update_min_a: float = 0.2,
     ) -> HistogramFilter:
         if not resolution >= grid.resolution:
             raise BadConfigError(
@@ -79,6 +90,8 @@ class HistogramFilter:
             mount,
             max_beams,
             range_min,
+            update_min_d,
+            update_min_a,
         )
 
     def cell_poses(self) -> tuple[NDArray[np.int64], F64]:
@@ -102,6 +115,23 @@ class HistogramFilter:
         lb = np.full(self.log_bel.shape, -np.inf)
         lb[rc[:, 0], rc[:, 1], :] = -0.5 * d2[:, None] - 0.5 * (dth[None, :] / std[2]) ** 2
         self.log_bel = lb - _logsum(lb)
+
+    def step(self, odom: F64, ranges: NDArray[np.floating]) -> Estimate:
+        """One scan with the odometry pose at its time: the motion update since the last update
+        and the scan's (the first scan: the scan's alone), once the robot has moved
+        ``update_min_d`` or turned ``update_min_a``; the estimate is the belief's mean."""
+        odom = np.asarray(odom, dtype=np.float64)
+        if self._last_odom is not None and self._last is not None:
+            d = relative(self._last_odom, odom)
+            if math.hypot(d[0], d[1]) < self.update_min_d and abs(d[2]) < self.update_min_a:
+                return dataclasses.replace(self._last, updated=False, log_likelihood=float("nan"))
+            self.predict(odometry_controls(self._last_odom, odom))
+        ll = self.correct(ranges)
+        self._last_odom = odom
+        mode, mean = self.estimate()
+        self._last = Estimate(mean, self.covariance(mean), int(self.free.sum()) * self.headings, float("nan"), ll,
+                              False, True, mode=mode)
+        return self._last
 
     def predict(self, u: F64) -> None:
         """The motion update for odometry control u = (rot1, trans, rot2)."""
@@ -128,7 +158,7 @@ class HistogramFilter:
         with np.errstate(divide="ignore"):
             self.log_bel = np.log(out / total)
 
-    def correct(self, ranges: F64) -> float:
+    def correct(self, ranges: NDArray[np.floating]) -> float:
         """The measurement update; returns log p(z | belief)."""
         rc, xy = self.cell_poses()
         beams = select_beams(self.angles.shape[0], self.max_beams)

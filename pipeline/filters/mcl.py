@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri  # the standard normal quantile; scipy.stats costs a second to import
 
 from pipeline.errors import BadConfigError
+from pipeline.filters.driver import Estimate
 from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, thin
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.proposal import (
@@ -263,22 +264,6 @@ def kld_particles(k: ArrayLike, err: float, z_quantile: float) -> F64:
     z = float(ndtri(z_quantile))
     a = 2.0 / (9.0 * km1)
     return np.where(kk > 1, km1 / (2.0 * err) * (1.0 - a + np.sqrt(a) * z) ** 3, 1.0)
-
-
-@dataclass
-class Estimate:
-    pose: F64
-    cov: F64
-    n_particles: int
-    ess: float
-    log_likelihood: float
-    resampled: bool
-    updated: bool
-    agreement: float = float("nan")  # share of beams the estimate explains (updates only)
-    lost: bool = False  # this update found the filter lost
-    relocalized: bool = False  # ... and started a global localization again
-    doubted: bool = False  # the agreement dropped, but no other place explains the scan better
-    switched: bool = False  # another hypothesis explained the scans so far better, and took over
 
 
 @dataclass

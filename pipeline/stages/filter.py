@@ -12,6 +12,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
+from pipeline.filters.driver import Estimate, Events, Track, drive
 from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.filters.smoothing import FixedLagSmoother
 from pipeline.geometry import compose, interpolate_poses, relative
@@ -88,11 +89,13 @@ def initial_pose(
     return np.asarray(p0, dtype=np.float64)
 
 
-def _pose_columns(a: np.ndarray) -> dict[str, Any]:
-    """trajectory.parquet's t, x, y, theta and 3 x 3 covariance from rows [t, x, y, theta, cov (9), ...]."""
-    cols: dict[str, Any] = {"t": a[:, 0], "x": a[:, 1], "y": a[:, 2], "theta": a[:, 3]}
+def _track_columns(t: np.ndarray, track: Track) -> dict[str, Any]:
+    """trajectory.parquet's t, x, y, theta and 3 x 3 covariance (cov_xx ... cov_tt) of a driven log."""
+    cols: dict[str, Any] = {"t": np.asarray(t, dtype=np.float64), "x": track.poses[:, 0], "y": track.poses[:, 1],
+                            "theta": track.poses[:, 2]}
+    cov = np.stack([e.cov for e in track.estimates]).reshape(-1, 9)
     for j, name in enumerate(f"cov_{p}{q}" for p in "xyt" for q in "xyt"):
-        cols[name] = a[:, 4 + j]
+        cols[name] = cov[:, j]
     return cols
 
 
@@ -154,68 +157,40 @@ def run_filter(
         grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
     )
     start_belief(mcl, run, s, ok, init=init, pose=pose, reference=reference)
-    rows: list[list[float]] = []
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
-    lost_at: list[int] = []
-    relocalized_at: list[int] = []
-    doubted_at: list[int] = []
-    switched_at: list[int] = []  # another hypothesis took over (filter.hypotheses)
-    agreement: list[float] = []
+    events = Events.empty()
     proposals = 0  # updates that drew from the mixture proposal (filter.proposal_ess)
-    last_est = None
     smoother = FixedLagSmoother(smoother_lag) if smoother_lag > 0 else None
     update_rows: list[int] = []  # the row of each update
     smoothed: dict[int, np.ndarray] = {}  # update -> smoothed pose
-    t_filter = time.perf_counter()
-    for i in np.flatnonzero(ok):
-        est = mcl.step(s.odom[i], s.ranges[i])
-        if est.updated and smoother is not None and mcl.last_update is not None:
-            update_rows.append(len(rows))
-            smoothed.update(smoother.push(*mcl.last_update))
-        pose_i = est.pose
-        if not est.updated and last_est is not None:
-            pose_i = compose(last_est[0], relative(last_est[1], s.odom[i]))
-        else:
-            last_est = (est.pose, s.odom[i])
+
+    def observe(row: int, scan: int, est: Estimate) -> None:
+        nonlocal proposals
         if est.updated:
-            agreement.append(est.agreement)
             proposals += mcl.proposed > 0
-        if est.lost:
-            lost_at.append(int(i))
-        if est.relocalized:
-            relocalized_at.append(int(i))
-        if est.doubted:
-            doubted_at.append(int(i))
-        if est.switched:
-            switched_at.append(int(i))
-        rows.append(
-            [
-                float(s.t[i]),
-                *pose_i.tolist(),
-                *est.cov.reshape(-1).tolist(),
-                est.n_particles,
-                est.ess,
-                est.log_likelihood,
-                float(est.resampled),
-                float(est.updated),
-            ]
-        )
-        if len(rows) % every == 1 or every == 1:
-            kept.append((len(rows) - 1, mcl.particles.copy(), np.exp(mcl.logw)))
+            if smoother is not None and mcl.last_update is not None:
+                update_rows.append(row)
+                smoothed.update(smoother.push(*mcl.last_update))
+        if (row + 1) % every == 1 or every == 1:
+            kept.append((row, mcl.particles.copy(), np.exp(mcl.logw)))
+
+    t_filter = time.perf_counter()
+    track = drive(mcl, s.odom, s.ranges, np.flatnonzero(ok), observers=[events, observe])
     if smoother is not None:
         smoothed.update(smoother.flush())
     t_done = time.perf_counter()
-    a = np.asarray(rows)
-    cols = _pose_columns(a)
+    est = track.estimates
+    cols = _track_columns(s.t[ok], track)
     cols.update(
         {
-            "n_particles": a[:, 13].astype(np.int64),
-            "ess": a[:, 14],
-            "log_likelihood": a[:, 15],
-            "resampled": a[:, 16] > 0,
-            "updated": a[:, 17] > 0,
+            "n_particles": np.array([e.n_particles for e in est], dtype=np.int64),
+            "ess": np.array([e.ess for e in est], dtype=np.float64),
+            "log_likelihood": np.array([e.log_likelihood for e in est], dtype=np.float64),
+            "resampled": np.array([e.resampled for e in est], dtype=bool),
+            "updated": track.updated(),
         }
     )
+    lost_at = events.lost
     meta = {
         "stage": "filter",
         "version": __version__,
@@ -237,13 +212,13 @@ def run_filter(
         "diverged": bool(lost_at),
         "diverged_at_scan": lost_at[0] if lost_at else None,
         "lost_at_scans": lost_at,
-        "relocalized_at_scans": relocalized_at,
+        "relocalized_at_scans": events.relocalized,
         # the agreement dropped there, but no other place explained the scan clearly better
-        "doubted_at_scans": doubted_at,
+        "doubted_at_scans": events.doubted,
         # another place's scans' evidence overtook the tracked one's, and it took over
-        "switched_at_scans": switched_at,
-        "agreement": _agreement_summary(agreement),
-        "collapse": collapse_summary(cols["ess"], cols["n_particles"], a[:, 4:13].reshape(-1, 3, 3), cols["updated"]),
+        "switched_at_scans": events.switched,
+        "agreement": _agreement_summary(events.agreement),
+        "collapse": collapse_summary(cols["ess"], cols["n_particles"], np.stack([e.cov for e in est]), cols["updated"]),
         # sensor.field_refit: the field's mixture from each update on (the configured one again
         # at a global start); the last is what the filter ended with
         "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
@@ -398,7 +373,6 @@ def run_histogram(
     standard deviations (x, y, heading), at least half a cell and half a heading bin."""
     from pipeline.filters.histogram import HistogramFilter
     from pipeline.maps.image import save_npy
-    from pipeline.motion.odometry import odometry_controls
     from pipeline.sensors.likelihood_field import LikelihoodField
 
     t_start = time.perf_counter()
@@ -421,6 +395,8 @@ def run_histogram(
         mount=s.mount,
         max_beams=max_beams,
         range_min=s.range_min,
+        update_min_d=update_min_d,
+        update_min_a=update_min_a,
     )
     # as the particle filter starts (the reference's first pose carried to the first scan)
     start = initial_pose(run, s, ok, grid, init=init, pose=pose, reference=reference)
@@ -428,44 +404,25 @@ def run_histogram(
         half_cell, half_bin = 0.5 * hf.resolution, math.pi / headings
         hf.init_pose(np.asarray(start), (max(init_std[0], half_cell), max(init_std[1], half_cell),
                                          max(init_std[2], half_bin)))
-    rows = []
     beliefs: list[tuple[int, np.ndarray]] = []
-    last = None
-    n_updates = 0
-    for n, i in enumerate(np.flatnonzero(ok)):
-        updated = False
-        ll = float("nan")
-        if last is None:
-            ll = hf.correct(s.ranges[i])
-            last, updated = s.odom[i], True
-        else:
-            d = relative(last, s.odom[i])
-            if math.hypot(d[0], d[1]) >= update_min_d or abs(d[2]) >= update_min_a:
-                hf.predict(odometry_controls(last, s.odom[i]))
-                ll = hf.correct(s.ranges[i])
-                last, updated = s.odom[i], True
-        mode, mean = hf.estimate()
-        if updated:
-            n_updates += 1
-            est_pose, est_odom = mean, s.odom[i]
-            cov = hf.covariance(mean)
-        pose_i = compose(est_pose, relative(est_odom, s.odom[i]))
-        rows.append(
-            [float(s.t[i]), *pose_i.tolist(), *cov.reshape(-1).tolist(), *mode.tolist(), ll, float(updated)]
-        )
-        if belief_every and n % belief_every == 0:
-            beliefs.append((int(i), hf.marginal_xy()))
-    a = np.asarray(rows)
-    cols = _pose_columns(a)
+
+    def keep_belief(row: int, scan: int, est: Estimate) -> None:
+        if belief_every and row % belief_every == 0:
+            beliefs.append((scan, hf.marginal_xy()))
+
+    track = drive(hf, s.odom, s.ranges, np.flatnonzero(ok), observers=[keep_belief])
+    modes = np.stack([e.mode if e.mode is not None else np.full(3, np.nan) for e in track.estimates])
+    cols = _track_columns(s.t[ok], track)
     cols.update(
         {
-            "mode_x": a[:, 13],
-            "mode_y": a[:, 14],
-            "mode_theta": a[:, 15],
-            "log_likelihood": a[:, 16],
-            "updated": a[:, 17] > 0,
+            "mode_x": modes[:, 0],
+            "mode_y": modes[:, 1],
+            "mode_theta": modes[:, 2],
+            "log_likelihood": np.array([e.log_likelihood for e in track.estimates], dtype=np.float64),
+            "updated": track.updated(),
         }
     )
+    n_updates = int(cols["updated"].sum())
     meta = {
         "stage": "filter",
         "version": __version__,

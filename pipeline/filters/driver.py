@@ -1,0 +1,114 @@
+"""One driver for every Bayes filter of the package: a localizer is stepped once per scan with
+the odometry pose at the scan's time (it decides itself whether the motion since its last update
+is enough for another, as nav2_amcl's update_min_d / update_min_a do), and between its updates the
+pose it reports is its last update's, carried by the odometry since.
+
+``Mcl`` and ``HistogramFilter`` are both localizers; the stages drive them with ``drive`` and
+collect what they need (particles, beliefs, lost and switched scans) with observers beside it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.geometry import compose, relative
+
+F64 = NDArray[np.float64]
+
+
+@dataclass
+class Estimate:
+    """What a filter says after a scan: its pose, covariance, and how the update went."""
+
+    pose: F64
+    cov: F64
+    n_particles: int  # particles (MCL) or belief cells (the histogram filter)
+    ess: float
+    log_likelihood: float  # log p(z | belief) of an update's scan; NaN without an update
+    resampled: bool
+    updated: bool
+    agreement: float = float("nan")  # share of beams the estimate explains (updates only)
+    lost: bool = False  # this update found the filter lost
+    relocalized: bool = False  # ... and started a global localization again
+    doubted: bool = False  # the agreement dropped, but no other place explains the scan better
+    switched: bool = False  # another hypothesis explained the scans so far better, and took over
+    mode: F64 | None = None  # the belief's most likely pose (the histogram filter's cell)
+
+
+class Localizer(Protocol):
+    """A Bayes filter stepped scan by scan."""
+
+    def step(self, odom: F64, ranges: NDArray[np.floating]) -> Estimate:
+        """One scan with the odometry pose at its time."""
+        ...
+
+
+#: Called after each step with (the step's row, the scan's index, the estimate).
+Observer = Callable[[int, int, Estimate], None]
+
+
+@dataclass
+class Track:
+    """A driven log: the pose of each step (the last update's, carried by odometry between
+    updates) and each step's estimate."""
+
+    poses: F64
+    estimates: list[Estimate]
+
+    def updated(self) -> NDArray[np.bool_]:
+        return np.array([e.updated for e in self.estimates], dtype=bool)
+
+
+def drive(
+    localizer: Localizer,
+    odom: F64,
+    ranges: NDArray[np.floating],
+    scans: NDArray[np.integer],
+    *,
+    observers: Sequence[Observer] = (),
+) -> Track:
+    """Step ``localizer`` over the scans ``scans`` (indices into ``odom`` (N, 3) and ``ranges``
+    (N, B)), calling each observer after each step."""
+    poses = np.empty((scans.shape[0], 3))
+    estimates: list[Estimate] = []
+    last: tuple[F64, F64] | None = None  # the last update's pose and the odometry at it
+    for row, i in enumerate(scans):
+        est = localizer.step(odom[i], ranges[i])
+        if est.updated or last is None:
+            last = (est.pose, odom[i])
+            poses[row] = est.pose
+        else:
+            poses[row] = compose(last[0], relative(last[1], odom[i]))
+        estimates.append(est)
+        for observe in observers:
+            observe(row, int(i), est)
+    return Track(poses, estimates)
+
+
+@dataclass
+class Events:
+    """An observer: the scans at which the filter found itself lost, re-localized, doubted a drop
+    in agreement, or let another hypothesis take over, and each update's beam agreement."""
+
+    lost: list[int]
+    relocalized: list[int]
+    doubted: list[int]
+    switched: list[int]
+    agreement: list[float]
+
+    @classmethod
+    def empty(cls) -> Events:
+        return cls([], [], [], [], [])
+
+    def __call__(self, row: int, scan: int, est: Estimate) -> None:
+        if est.updated:
+            self.agreement.append(est.agreement)
+        for flag, scans in ((est.lost, self.lost), (est.relocalized, self.relocalized),
+                            (est.doubted, self.doubted), (est.switched, self.switched)):
+            if flag:
+                scans.append(scan)
