@@ -29,7 +29,7 @@ from pipeline.store import (
     write_table,
     write_tum,
 )
-from pipeline.types import Poses
+from pipeline.types import GridMap, Poses, Scans
 
 INITS = ("global", "pose", "reference")
 
@@ -89,6 +89,27 @@ def initial_pose(
     return np.asarray(p0, dtype=np.float64)
 
 
+def _filter_inputs(run: Path, init: str) -> tuple[GridMap, Scans, np.ndarray]:
+    """What either filter reads: the run's map, its scans, and which scans have an odometry pose
+    (errors naming what is missing)."""
+    if init not in INITS:
+        raise BadConfigError(f"--init {init}: expected one of {', '.join(INITS)}")
+    grid = run_map(run)
+    s = load_ingest(run).scans
+    if s is None or len(s) == 0:
+        raise BadInputError(run / "ingest", None, "the run has no scans to filter")
+    ok = np.asarray(np.isfinite(s.odom).all(axis=1), dtype=bool)
+    if ok.sum() < 1:
+        raise BadInputError(run / "ingest", None, "no scan has an odometry pose; the filter needs odometry")
+    return grid, s, ok
+
+
+def _write_trajectory(folder: Path, cols: dict[str, Any]) -> None:
+    """trajectory.parquet (every column) and trajectory.tum (the poses) into the filter's folder."""
+    write_table(folder / "trajectory.parquet", cols)
+    write_tum(folder / "trajectory.tum", Poses(cols["t"], cols["x"], cols["y"], cols["theta"]))
+
+
 def _track_columns(t: np.ndarray, track: Track) -> dict[str, Any]:
     """trajectory.parquet's t, x, y, theta and 3 x 3 covariance (cov_xx ... cov_tt) of a driven log."""
     cols: dict[str, Any] = {"t": np.asarray(t, dtype=np.float64), "x": track.poses[:, 0], "y": track.poses[:, 1],
@@ -139,18 +160,9 @@ def run_filter(
     fixed-lag smoothed trajectory, smoothed.parquet and smoothed.tum)."""
     t_start = time.perf_counter()
     cfg = cfg or MclConfig()
-    if init not in INITS:
-        raise BadConfigError(f"--init {init}: expected one of {', '.join(INITS)}")
     if every < 1:
         raise BadConfigError(f"--every {every}: must be at least 1")
-    grid = run_map(run)
-    data = load_ingest(run)
-    s = data.scans
-    if s is None or len(s) == 0:
-        raise BadInputError(run / "ingest", None, "the run has no scans to filter")
-    ok = np.isfinite(s.odom).all(axis=1)
-    if ok.sum() < 1:
-        raise BadInputError(run / "ingest", None, "no scan has an odometry pose; the filter needs odometry")
+    grid, s, ok = _filter_inputs(run, init)
     cfg, robot = with_robot_model(cfg, s.odom[ok])
     rng = np.random.default_rng(seed)
     mcl = Mcl.build(
@@ -230,8 +242,7 @@ def run_filter(
         },
     }
     with stage_dir(run, "filter") as folder:
-        write_table(folder / "trajectory.parquet", cols)
-        write_tum(folder / "trajectory.tum", Poses(cols["t"], cols["x"], cols["y"], cols["theta"]))
+        _write_trajectory(folder, cols)
         step = np.concatenate([np.full(p.shape[0], k, dtype=np.int64) for k, p, _ in kept])
         pp = np.concatenate([p for _, p, _ in kept])
         ww = np.concatenate([w for _, _, w in kept])
@@ -376,14 +387,7 @@ def run_histogram(
     from pipeline.sensors.likelihood_field import LikelihoodField
 
     t_start = time.perf_counter()
-    if init not in INITS:
-        raise BadConfigError(f"--init {init}: expected one of {', '.join(INITS)}")
-    grid = run_map(run)
-    data = load_ingest(run)
-    s = data.scans
-    if s is None or len(s) == 0:
-        raise BadInputError(run / "ingest", None, "the run has no scans to filter")
-    ok = np.isfinite(s.odom).all(axis=1)
+    grid, s, ok = _filter_inputs(run, init)
     params = field or FieldParams()
     hf = HistogramFilter.build(
         grid,
@@ -442,8 +446,7 @@ def run_histogram(
         "timings": {"total_s": time.perf_counter() - t_start},
     }
     with stage_dir(run, "filter") as folder:
-        write_table(folder / "trajectory.parquet", cols)
-        write_tum(folder / "trajectory.tum", Poses(cols["t"], cols["x"], cols["y"], cols["theta"]))
+        _write_trajectory(folder, cols)
         write_json(folder / "meta.json", meta)
         if beliefs:  # the filter's own folder (RUN/likelihood/ is the likelihood command's)
             from pipeline.maps.picture import likelihood_figure, save_figure

@@ -1,0 +1,49 @@
+"""The one driver of the filters (pipeline.filters.driver): poses between updates, observers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pipeline.filters.driver import Estimate, Events, drive
+
+
+class EveryOther:
+    """A localizer of our own protocol: it updates at every other scan, at the poses it is given."""
+
+    def __init__(self, at: list[tuple[float, float, float]]) -> None:
+        self.at, self.k = at, 0
+
+    def step(self, odom: np.ndarray, ranges: np.ndarray) -> Estimate:
+        updated = self.k % 2 == 0
+        pose = np.array(self.at[self.k // 2]) if updated else np.full(3, np.nan)
+        self.k += 1
+        return Estimate(pose, np.eye(3), 1, 1.0, 0.0, False, updated, agreement=0.5 * self.k,
+                        lost=self.k == 2, switched=self.k == 4)
+
+
+def test_between_updates_the_pose_is_the_last_update_s_carried_by_odometry() -> None:
+    odom = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, math.pi / 2], [2.0, 1.0, math.pi / 2]])
+    ranges = np.zeros((4, 3))
+    events = Events.empty()
+    seen: list[tuple[int, int]] = []
+    track = drive(EveryOther([(10.0, 0.0, 0.0), (20.0, 5.0, math.pi / 2)]), odom, ranges, np.arange(4),
+                  observers=[events, lambda row, scan, est: seen.append((row, scan))])
+    # by hand: 1 m ahead of (10, 0, 0); then 1 m along the heading pi/2 from (20, 5)
+    assert track.poses == pytest.approx(np.array([[10, 0, 0], [11, 0, 0], [20, 5, math.pi / 2], [20, 6, math.pi / 2]]))
+    assert track.updated().tolist() == [True, False, True, False]
+    assert seen == [(0, 0), (1, 1), (2, 2), (3, 3)]
+    # the flags' scans, and the agreement of the updates only
+    assert events.lost == [1] and events.switched == [3] and events.relocalized == [] == events.doubted
+    assert events.agreement == [0.5, 1.5]
+
+
+def test_scans_without_odometry_are_not_driven_and_rows_count_the_driven_ones() -> None:
+    odom = np.array([[0.0, 0.0, 0.0], [np.nan] * 3, [1.0, 0.0, 0.0]])
+    rows: list[tuple[int, int]] = []
+    track = drive(EveryOther([(0.0, 0.0, 0.0)] * 2), odom, np.zeros((3, 2)), np.array([0, 2]),
+                  observers=[lambda row, scan, est: rows.append((row, scan))])
+    assert rows == [(0, 0), (1, 2)] and track.poses.shape == (2, 3)
+    assert track.poses[1] == pytest.approx([1.0, 0.0, 0.0])
