@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.filters.driver import Estimate, Events, drive
 from pipeline.filters.mcl import Mcl
 from pipeline.filters.smoothing import FixedLagSmoother, SmoothedPair
 from pipeline.geometry import relative
@@ -62,18 +63,20 @@ def smoothed_pass(mcl: Mcl, odom: F64, ranges: NDArray[np.floating], rows: NDArr
     ll: list[float] = []
     agreement: list[float] = []
     smoothed: dict[int, F64] = {}
-    lost = 0
-    for i in rows:
-        est = mcl.step(odom[i], ranges[i])
+
+    def keep(row: int, scan: int, est: Estimate) -> None:
         if not est.updated or mcl.last_update is None:
-            continue
-        k_rows.append(int(i))
+            return
+        k_rows.append(scan)
         confident.append(not mcl.hold and not est.lost)
         ll.append(est.log_likelihood)
         agreement.append(est.agreement)
-        lost += int(est.lost)
         smoothed.update(smoother.push(*mcl.last_update))
+
+    events = Events.empty()
+    drive(mcl, odom, ranges, rows, observers=[keep, events])
     smoothed.update(smoother.flush())
+    lost = len(events.lost)
     poses = np.full((len(k_rows), 3), np.nan)
     for k, pose in smoothed.items():
         poses[k] = pose
