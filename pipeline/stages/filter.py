@@ -13,7 +13,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
 from pipeline.filters.driver import Estimate, Events, Track, drive
-from pipeline.filters.mcl import Mcl, MclConfig
+from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
 from pipeline.filters.smoothing import FixedLagSmoother
 from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.maps.grid import free_mask, world_to_cell
@@ -229,6 +229,12 @@ def run_filter(
         "doubted_at_scans": events.doubted,
         # another place's scans' evidence overtook the tracked one's, and it took over
         "switched_at_scans": events.switched,
+        # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
+        # against the estimate's place (0: as likely)
+        "other_hypotheses": [
+            {"x": float(c[0]), "y": float(c[1]), "theta": float(c[2]), "log_odds": float(h.log_odds)}
+            for h in sorted(mcl.others, key=lambda h: -h.log_odds) for c in [h.centre()]
+        ],
         "agreement": _agreement_summary(events.agreement),
         "collapse": collapse_summary(cols["ess"], cols["n_particles"], np.stack([e.cov for e in est]), cols["updated"]),
         # sensor.field_refit: the field's mixture from each update on (the configured one again
@@ -260,6 +266,10 @@ def run_filter(
         raise DivergedError(f"{run / 'filter'}: the {filter_warnings(meta)[0]} (outputs written)")
     return meta
 
+
+#: A filter's place is not decided while another hypothesis's log odds are at least this (e^-10:
+#: about 1 in 20,000) at the end of the log.
+AMBIGUOUS_LOG_ODDS = -10.0
 
 #: A particle set has collapsed when its ESS is below this share of its particles (or 2).
 COLLAPSED_ESS = 0.01
@@ -321,6 +331,14 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"filter lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))}"
             f"{' ...' if len(lost) > 5 else ''}"
             + (f"; re-localized {len(again)} time{'s' if len(again) > 1 else ''}" if again else "; not re-localized")
+        )
+    others = meta.get("other_hypotheses") or []
+    if others and others[0]["log_odds"] >= AMBIGUOUS_LOG_ODDS:
+        o = others[0]
+        out.append(
+            f"filter's place is not decided: another, at ({o['x']:.2f}, {o['y']:.2f}, {o['theta']:.2f}), explains "
+            f"the scans since the global start almost as well (log odds {o['log_odds']:.1f}; it would take over at "
+            f"+{HYPOTHESIS_SWITCH:g}); the log may not tell them apart"
         )
     switched = meta.get("switched_at_scans") or []
     if switched:

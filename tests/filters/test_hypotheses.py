@@ -114,3 +114,13 @@ def test_a_switch_is_said_on_stderr_with_its_scans() -> None:
     assert filter_warnings({"switched_at_scans": []}) == []
     (line,) = filter_warnings({"switched_at_scans": [54, 58]})
     assert "changed its mind at scans 54, 58" in line and "filter.hypotheses" in line
+
+
+def test_a_place_not_decided_at_the_end_is_said_and_a_decided_one_is_not() -> None:
+    from pipeline.stages.filter import filter_warnings
+
+    near = {"x": 1.0, "y": 2.0, "theta": 0.5, "log_odds": -4.0}
+    (line,) = filter_warnings({"other_hypotheses": [near, {**near, "log_odds": -50.0}]})
+    assert "not decided" in line and "(1.00, 2.00, 0.50)" in line and "-4.0" in line
+    assert filter_warnings({"other_hypotheses": [{**near, "log_odds": -10.5}]}) == []
+    assert filter_warnings({"other_hypotheses": []}) == []
