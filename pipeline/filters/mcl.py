@@ -113,6 +113,9 @@ HYPOTHESIS_PRIOR = -20.0
 HYPOTHESIS_DROP = -200.0
 HYPOTHESIS_SWITCH = 10.0
 HYPOTHESIS_START = 4
+#: ... and at a global start at most this share of its particles in hypotheses (their weighing is
+#: the start's extra cost: at 50,000 particles 25 of them, at 10,000 five).
+HYPOTHESIS_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -473,8 +476,12 @@ class Mcl:
         self.last_odom = odom
         t0 = time.perf_counter()
         self.particles, self.logw = self._move(self.particles, self.logw, u)
-        for h in self.others:
-            h.particles, h.logw = self._move(h.particles, h.logw, u)
+        if self.others:  # one motion update for them all: a call per hypothesis costs more than its particles
+            sizes = np.cumsum([h.particles.shape[0] for h in self.others])[:-1]
+            moved, moved_w = self._move(np.concatenate([h.particles for h in self.others]),
+                                        np.concatenate([h.logw for h in self.others]), u)
+            for h, p, lw in zip(self.others, np.split(moved, sizes), np.split(moved_w, sizes), strict=True):
+                h.particles, h.logw = p, lw
         if self._kld_pending:
             n = self._kld_count(self.particles)  # a random subset: the pool was shuffled
             self.particles = np.ascontiguousarray(self.particles[:n])
@@ -599,7 +606,7 @@ class Mcl:
             resampled = True
         self.timings["resampling"] += time.perf_counter() - t1
         est = self.estimate(updated=True, resampled=resampled, log_likelihood=step_ll, ess=ess)
-        if self.others and self._weigh_others(z, self.angles[beams], used, step_ll):
+        if self.others and self._weigh_others(z, self.angles[beams], used, step_ll, est.pose):
             est = self.estimate(updated=True, resampled=True, log_likelihood=step_ll)
             est.switched = True
         d, known = self._endpoint_cells(est.pose, z, self.angles[beams])
@@ -780,11 +787,13 @@ class Mcl:
 
     def _start_others(self) -> None:
         """At a global start: the heaviest HYPOTHESIS_START x ``hypotheses`` distinct places of
-        the set become hypotheses too, their log odds against the whole set their share of its
+        the set (at most HYPOTHESIS_SHARE of its particles' worth) become hypotheses too, their log odds against the whole set their share of its
         weight. The global start's resampling may lose a place the first scans disfavour (a
         corridor's two directions); its hypothesis is weighed by the scans all the same."""
         self.others = []
-        self._others_from(self.logw, most=HYPOTHESIS_START * self.cfg.hypotheses, skip_heaviest=False, base=0.0)
+        most = min(HYPOTHESIS_START * self.cfg.hypotheses,
+                   int(HYPOTHESIS_SHARE * self.particles.shape[0]) // HYPOTHESIS_PARTICLES)
+        self._others_from(self.logw, most=most, skip_heaviest=False, base=0.0)
 
     def _keep_others(self, logw: F64) -> None:
         """At a decided global start: the hypotheses on the decided place are dropped, the
@@ -819,7 +828,7 @@ class Mcl:
             p, lw = thin(self.particles[mask], logw[mask], HYPOTHESIS_PARTICLES, scheme, self.rng)
             self.others.append(Hypothesis(p, lw, max(HYPOTHESIS_PRIOR, share - base)))
 
-    def _weigh_others(self, z: F64, angles: F64, used: int, step_ll: float) -> bool:
+    def _weigh_others(self, z: F64, angles: F64, used: int, step_ll: float, pose: F64) -> bool:
         """The scan weighs every other hypothesis: its log odds move by its evidence less the
         tracked set's (``step_ll``); one that falls to HYPOTHESIS_DROP, or onto the tracked place,
         is dropped; one that reaches HYPOTHESIS_SWITCH takes over, and the tracked set becomes a
@@ -828,7 +837,7 @@ class Mcl:
         ll, _ = self._measurement(z, angles, poses=np.concatenate([h.particles for h in self.others]))
         ll = ll * beam_weight(used, self.cfg.independent_beams)
         scheme = resampler(self.cfg.resampler)
-        here = None if self.hold else self.estimate(updated=False).pose
+        here = None if self.hold else pose
         kept: list[Hypothesis] = []
         for h, part in zip(self.others, np.split(ll, np.cumsum(sizes)[:-1]), strict=True):
             lw = h.logw + part
