@@ -321,7 +321,9 @@ def effective(*layers: Config) -> Config:
 
 def load_toml(path: Path) -> dict[str, Any]:
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as err:
+        raise BadInputError(path, f"byte {err.start}", "not UTF-8 text; expected a TOML file") from None
     except FileNotFoundError:
         raise BadInputError(path, None, "no such config file") from None
     except IsADirectoryError:

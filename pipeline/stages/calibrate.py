@@ -32,7 +32,7 @@ from pipeline.sensors.params import BeamParams
 from pipeline.stages.filter import mcl_config, start_belief, with_robot_model
 from pipeline.stages.map import run_map
 from pipeline.stages.sensor import fit_sensor_models
-from pipeline.store import load_ingest, stage_dir, write_json
+from pipeline.store import load_ingest, stage_dir, write_json, write_text
 
 #: Converged: no alpha is further than this factor from the limit of its EM steps
 #: (pipeline.filters.calibration.em_limit), and sigma_hit (the field's and the beam model's)
@@ -207,7 +207,7 @@ def calibrate(
         beam=BeamParams(**final["beam"]),
     )
     with stage_dir(run, "calibrate") as folder:
-        (folder / "params.toml").write_text(params_toml(result, meta))
+        write_text(folder / "params.toml", params_toml(result, meta))
         write_json(folder / "meta.json", meta)
         write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=[
             f"nav2_amcl parameters calibrated by bayeslog calibrate (no reference poses): alpha1..alpha{len(alpha)}",

@@ -9,7 +9,6 @@ measurement update a Bayes filter would make from a uniform prior.
 from __future__ import annotations
 
 import time
-import tomllib
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
+from pipeline.config import load_toml
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.grid import cell_centres, free_mask
 from pipeline.maps.image import save_npy
@@ -45,10 +45,7 @@ def fitted_sensor(run: Path) -> dict[str, Any]:
     path = run / "sensor" / "params.toml"
     if not path.exists():
         return {}
-    try:
-        return dict(tomllib.loads(path.read_text()).get("sensor", {}))
-    except tomllib.TOMLDecodeError as err:
-        raise BadInputError(path, None, f"not valid TOML: {err}") from None
+    return dict(load_toml(path).get("sensor", {}))
 
 
 def scan_likelihood(

@@ -9,6 +9,7 @@ from typing import Any
 
 from pipeline.simulate import reverse_segments
 from pipeline.stages.simulate import simulate
+from pipeline.store import read_json
 
 #: Odometry noise of every hard log: the simulator's own (modest) alphas, not the config's
 #: defaults (0.2 each, nav2's), so that what makes a log hard is the scenario.
@@ -67,7 +68,6 @@ def write_hard_logs(
     ``.truth.json`` and, on a built-in map, ``.map.yaml``); existing logs are kept (their
     truth is read back). Without ``csail_log`` the CSAIL log is left out. Returns one row per
     log: file, map, steps, what makes it hard, and the simulator's facts."""
-    import json
 
     out_dir.mkdir(parents=True, exist_ok=True)
     # What --reverse drives (5 s back every 30 s from 20 s), scaled down for short logs.
@@ -88,7 +88,7 @@ def write_hard_logs(
             out = out_dir / f"{name}-s{seed}{suffix}"
             truth = out.with_name(out.name + ".truth.json")
             if out.exists() and truth.exists():
-                r = json.loads(truth.read_text())
+                r = read_json(truth)
             else:
                 opts = {**options, "overrides": MOTION + options.get("overrides", [])}
                 r = simulate(map_spec, out, format=format, seed=seed, steps=steps, **opts)

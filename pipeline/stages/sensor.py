@@ -21,7 +21,15 @@ from pipeline.sensors.fit import BeamFit, FieldFit, fit_beam_model, fit_likeliho
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import FieldParams
 from pipeline.stages.map import run_map
-from pipeline.store import load_ingest, load_scan_poses, read_json, read_tum, stage_dir, write_json
+from pipeline.store import (
+    load_ingest,
+    load_scan_poses,
+    read_json,
+    read_tum,
+    stage_dir,
+    write_json,
+    write_text,
+)
 
 
 def scan_poses(run: Path, poses: str, t: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
@@ -73,7 +81,7 @@ def fit_sensor(
     fits = fit_sensor_models(grid, s, at, rows, max_beams=max_beams, max_readings=max_readings)
     result = _result(fits.beam, fits.field, poses, fits.rows.shape[0], fits.beams.shape[0])
     with stage_dir(run, "sensor") as folder:
-        (folder / "params.toml").write_text(params_toml(result))
+        write_text(folder / "params.toml", params_toml(result))
         params, comments = nav2_parameters(run, result, config)
         write_amcl_yaml(folder / "nav2_amcl.yaml", params, comments=comments)
         write_json(

@@ -158,6 +158,10 @@ def test_config_file_errors_name_the_key_and_the_range(tmp_path: Path) -> None:
         assert expected in r.stderr, (text, r.stderr)
         # a single key's mistake names the file; keys that disagree are named by their keys
         assert str(conf) in r.stderr or "+" in expected or "," in expected
+    conf.write_bytes(b"[filter]\nseed = 1 # \xff\xfe\n")  # Latin-1, not UTF-8
+    r = runner.invoke(app, ["run", str(log), "-o", str(tmp_path / "run"), "--config", str(conf)])
+    assert r.exit_code == 2 and f"{conf}" in r.stderr and "not UTF-8 text" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
     r = runner.invoke(app, ["run", str(log), "-o", str(tmp_path / "run"), "--set", "filter.seed=-1"])
     assert r.exit_code == 2 and "--set filter.seed = -1: expected an integer >= 0" in r.stderr
     assert not (tmp_path / "run").exists()  # nothing was started on a bad config
