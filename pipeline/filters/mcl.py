@@ -352,16 +352,18 @@ class Mcl:
         jitter = self.rng.uniform(-0.5, 0.5, (n, 2)) * self.grid.resolution
         return np.column_stack([pick + jitter, self.rng.uniform(-np.pi, np.pi, n)])
 
-    def init_global(self) -> None:
+    def init_global(self, *, hypotheses: bool = True) -> None:
         n = max(self.cfg.global_particles, self.cfg.max_particles)
         self.particles = self.random_poses(n)
         self.logw = np.full(n, -math.log(n))
         self.hold = n
         self._anc = None
         self._kld_pending = False
-        self._start_others()
+        self.others = []
+        if hypotheses:
+            self._start_others()
 
-    def init_global_beam(self, ranges: NDArray[np.floating]) -> None:
+    def init_global_beam(self, ranges: NDArray[np.floating], *, hypotheses: bool = True) -> None:
         """A global start informed by the first scan: the beam model (which, unlike the
         likelihood field, sees what lies between the laser and the endpoint) scores every free
         cell at ``global_headings`` headings from a precomputed range table, and the particles
@@ -448,7 +450,9 @@ class Mcl:
         self.hold = n
         self._kld_pending = False
         self._anc = None
-        self._start_others()
+        self.others = []
+        if hypotheses:
+            self._start_others()
 
     def init_pose(self, pose: F64, std: tuple[float, float, float] | None = None) -> None:
         std = std if std is not None else self.cfg.init_std
@@ -778,9 +782,9 @@ class Mcl:
         have; the engine's own set is left as it was."""
         kept = self.particles, self.logw, self.hold, self._anc, self.others
         if self.cfg.global_init == "beam":
-            self.init_global_beam(ranges)
+            self.init_global_beam(ranges, hypotheses=False)  # those of the set relocalize() makes
         else:
-            self.init_global()
+            self.init_global(hypotheses=False)
         fresh = self.particles, self.logw
         self.particles, self.logw, self.hold, self._anc, self.others = kept
         return fresh
