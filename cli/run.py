@@ -115,4 +115,8 @@ def config(
     from pipeline.config import describe, effective
 
     values = None if config is None and not set_ else effective(user_config(config, set_))
+    if values is not None:
+        from pipeline.stages.filter import mcl_config
+
+        mcl_config(values)  # the keys that must agree (weights summing to 1, min <= max particles), as run checks them
     typer.echo(describe(values), nl=False)

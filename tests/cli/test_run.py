@@ -167,6 +167,17 @@ def test_config_file_errors_name_the_key_and_the_range(tmp_path: Path) -> None:
     assert not (tmp_path / "run").exists()  # nothing was started on a bad config
 
 
+def test_config_checks_the_keys_that_must_agree_as_run_does() -> None:
+    for sets, expected in (
+        (["filter.min_particles=900", "filter.max_particles=800"], "min_particles = 900, max_particles = 800"),
+        (["sensor.z_hit=0.9", "sensor.z_short=0.9", "sensor.z_max=0.9", "sensor.z_rand=0.9"],
+         "sensor.z_hit + z_short + z_max + z_rand = 3.6"),
+    ):
+        r = runner.invoke(app, ["config", *[a for s in sets for a in ("--set", s)]])
+        assert r.exit_code == 2 and expected in r.stderr, r.stderr
+    assert runner.invoke(app, ["config", "--set", "filter.min_particles=800"]).exit_code == 0
+
+
 def test_config_prints_defaults_that_read_back_as_the_defaults() -> None:
     r = runner.invoke(app, ["config"])
     assert r.exit_code == 0
