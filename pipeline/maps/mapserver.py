@@ -164,26 +164,31 @@ def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
             return default
         return doc[name]
 
+    def number(name: str, default: Any = None) -> float:
+        value = key(name, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise BadInputError(yaml_path, f"key {name}", f"expected a number, got {value!r}")
+        return float(value)
+
     image = yaml_path.parent / str(key("image"))
-    try:
-        resolution = float(key("resolution"))
-    except (TypeError, ValueError):
-        raise BadInputError(
-            yaml_path, "key resolution", f"expected a number, got {doc['resolution']!r}"
-        ) from None
+    resolution = number("resolution")
     if not resolution > 0:
         raise BadInputError(yaml_path, "key resolution", f"must be > 0 m, got {resolution}")
     origin = key("origin")
-    if not isinstance(origin, list) or len(origin) not in (2, 3):
-        raise BadInputError(yaml_path, "key origin", f"expected [x, y, yaw], got {origin!r}")
-    ox, oy = float(origin[0]), float(origin[1])
-    oyaw = float(origin[2]) if len(origin) == 3 else 0.0
+    # map_server reads three numbers, and refuses two
+    if (not isinstance(origin, list) or len(origin) != 3
+            or any(isinstance(v, bool) or not isinstance(v, int | float) for v in origin)):
+        raise BadInputError(yaml_path, "key origin", f"expected three numbers [x, y, yaw], got {origin!r}")
+    ox, oy, oyaw = (float(v) for v in origin)
     mode = str(key("mode", "trinary"))
     if mode not in MODES:
         raise BadInputError(yaml_path, "key mode", f"expected one of {', '.join(MODES)}, got {mode!r}")
-    negate = int(key("negate", 0))
-    occ_t = float(key("occupied_thresh", OCCUPIED_THRESH))
-    free_t = float(key("free_thresh", FREE_THRESH))
+    negate_value = key("negate", 0)
+    if negate_value not in (0, 1):  # true and false are 1 and 0
+        raise BadInputError(yaml_path, "key negate", f"expected 0 or 1, got {negate_value!r}")
+    negate = int(negate_value)
+    occ_t = number("occupied_thresh", OCCUPIED_THRESH)
+    free_t = number("free_thresh", FREE_THRESH)
     if not 0 <= free_t <= occ_t <= 1:
         raise BadInputError(
             yaml_path,

@@ -86,6 +86,10 @@ class _Bag:
                 return
             mcap_file = _mcap_file(path)
             if mcap_file is None:
+                meta = path / "metadata.yaml"
+                if isinstance(err, UnicodeDecodeError) and meta.is_file():
+                    raise BadInputError(meta, f"byte {err.start}", "not UTF-8 text; expected the ROS 2 bag's "
+                                        "YAML metadata (rewrite it with `ros2 bag reindex`)") from err
                 raise BadInputError(path, None, f"cannot open as a bag: {_describe(err)}") from err
             self._open_mcap_stream(mcap_file)
             return

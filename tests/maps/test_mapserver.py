@@ -137,6 +137,25 @@ def test_bad_keys(tmp_path: Path) -> None:
     y.write_text("image: m.pgm\nresolution: 0.1\n")
     with pytest.raises(BadInputError, match="key origin: missing"):
         load_map_server(y)
+    # values map_server refuses: each one line naming the key (a ValueError traceback before)
+    for bad, words in (
+        ("negate: maybe", "key negate: expected 0 or 1, got 'maybe'"),
+        ("negate: 2", "key negate: expected 0 or 1"),
+        ("occupied_thresh: high", "key occupied_thresh: expected a number, got 'high'"),
+        ("resolution: fine", "key resolution: expected a number"),
+    ):
+        text = "image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n"
+        key = bad.split(":")[0]
+        lines = [line for line in text.splitlines() if not line.startswith(key)] + [bad]
+        y.write_text("\n".join(lines) + "\n")
+        with pytest.raises(BadInputError, match=words):
+            load_map_server(y)
+    for origin in ("[1.0, 2.0]", "[1, 2, zero]", "3"):
+        y.write_text(f"image: m.pgm\nresolution: 0.1\norigin: {origin}\n")
+        with pytest.raises(BadInputError, match="key origin: expected three numbers"):
+            load_map_server(y)
+    y.write_text("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: true\n")
+    assert load_map_server(y).resolution == 0.1  # true is 1, as YAML and map_server read it
 
 
 def test_map_load_cli(tmp_path: Path) -> None:
