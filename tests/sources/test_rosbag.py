@@ -171,7 +171,7 @@ def test_truncated_ros2_and_mcap_are_clear_errors(kind: str, tmp_path: Path) -> 
 def test_a_ros2_bag_whose_metadata_is_not_utf8_names_that_file(tmp_path: Path) -> None:
     bag = straight_run("ros2-sqlite3").write(tmp_path / "bag")
     (bag / "metadata.yaml").write_bytes(b"\xff\xfe rosbag2_bagfile_information")
-    with pytest.raises(BadInputError, match="metadata.yaml: byte 0: not UTF-8 text"):
+    with pytest.raises(BadInputError, match=r"metadata\.yaml: byte 0: not UTF-8 text"):
         ingest(bag, tmp_path / "run")
     assert not (tmp_path / "run" / "ingest").exists()
 
