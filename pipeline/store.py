@@ -33,9 +33,17 @@ INGEST = "ingest"
 @contextlib.contextmanager
 def stage_dir(run: Path, name: str) -> Iterator[Path]:
     """A fresh temporary folder that becomes ``run/name`` only if the block succeeds (each
-    folder of a run has one command that writes it, and that command writes all of it)."""
-    run.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-{_owner()}-", dir=run))
+    folder of a run has one command that writes it, and that command writes all of it).
+    A run that is a file, or a folder this process may not write, is a BadInputError naming it."""
+    if run.exists() and not run.is_dir():
+        raise BadInputError(run, None, "is a file; expected a run directory (a folder, or a name for a new one)")
+    try:
+        run.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-{_owner()}-", dir=run))
+    except PermissionError as err:
+        raise BadInputError(Path(err.filename or run), None, "permission denied: cannot write the run here") from None
+    except NotADirectoryError as err:
+        raise BadInputError(Path(err.filename or run), None, "a parent of the run directory is a file") from None
     os.chmod(tmp, 0o777 & ~_umask())
     try:
         yield tmp

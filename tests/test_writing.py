@@ -55,3 +55,20 @@ def test_a_broken_json_file_of_the_run_is_one_clear_error(tmp_path: Path) -> Non
         read_json(meta)
     with pytest.raises(BadInputError, match="no evaluate output here; run `bayeslog evaluate` first"):
         read_meta(tmp_path, "evaluate")
+
+
+def test_a_run_that_is_a_file_is_one_line_with_exit_2_and_the_file_is_untouched(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from tests.conftest import dataset
+
+    f = tmp_path / "F"
+    f.write_text("x\n")
+    log = str(dataset("wean-hall/robotdata1.log"))
+    for out, words in ((f, f"{f}: is a file; expected a run directory"),
+                       (f / "run", f"{f / 'run'}: a parent of the run directory is a file")):
+        r = CliRunner().invoke(app, ["ingest", log, "-o", str(out), "-q"])
+        assert r.exit_code == 2 and words in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    assert f.read_text() == "x\n" and sorted(p.name for p in tmp_path.iterdir()) == ["F"]
