@@ -72,3 +72,27 @@ def test_a_run_that_is_a_file_is_one_line_with_exit_2_and_the_file_is_untouched(
         assert r.exit_code == 2 and words in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
     assert f.read_text() == "x\n" and sorted(p.name for p in tmp_path.iterdir()) == ["F"]
+
+
+def test_a_run_in_a_folder_we_may_not_write_is_one_line_with_exit_2(tmp_path: Path) -> None:
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from tests.conftest import dataset
+
+    setpriv = shutil.which("setpriv")
+    if setpriv is None or os.geteuid() != 0:  # as another user the folder's mode alone says no
+        pytest.skip("needs root and setpriv to drop the override of file permissions")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    r = subprocess.run(
+        [setpriv, "--bounding-set=-dac_override,-dac_read_search,-fowner", "--inh-caps=-all",
+         sys.executable, "-m", "cli.main", "ingest", str(dataset("wean-hall/robotdata1.log")), "-o", str(ro / "run")],
+        capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1], timeout=120,
+    )
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == f"bayeslog: error: {ro / 'run'}: permission denied: cannot write the run here"
+    assert list(ro.iterdir()) == []
