@@ -133,7 +133,9 @@ def test_a_bad_log_fails_alone(logs: list[Path], tmp_path: Path) -> None:
 def test_a_crashing_task_is_retried_then_reported(logs: list[Path], tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     runs.mkdir()
-    (runs / "log1").write_text("a file where the run directory goes")  # an OSError, not a pipeline error
+    # a dangling link where the run directory goes: an OSError (FileExistsError), not a pipeline error
+    # (a plain file there is the user's mistake, a clear pipeline error, and not retried)
+    (runs / "log1").symlink_to(tmp_path / "nowhere")
     r = runner.invoke(app, [*_batch(logs, runs), "--retries", "1", "--json"])
     assert r.exit_code == 1
     rows = json.loads(r.stdout)
