@@ -156,3 +156,16 @@ def user_config(
                 f"{option} {value}: expected {SECTIONS[section][key].allowed()} ({dotted})"
             ) from None
     return out
+
+
+def tidy(run: Path | None) -> None:
+    """Remove the temporary folders that stages of dead processes left in ``run`` (a killed
+    command, a power cut), and say so on stderr; those of live processes are kept."""
+    from pipeline.store import remove_stale_temporaries
+
+    if run is None:
+        return
+    removed = remove_stale_temporaries(run)
+    if removed:
+        typer.echo(f"bayeslog: note: removed {len(removed)} temporary folder{'s' if len(removed) > 1 else ''} "
+                   f"that dead processes left in {run}: {', '.join(p.name for p in removed)}", err=True)

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, config_option, emit_json, fail, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, fail, handle_errors, tidy, user_config
 
 R = "Reference"
 T = "Thresholds"
@@ -81,6 +81,7 @@ def evaluate(
     set_: SetOpt = None,
 ) -> None:
     """Score the filter's trajectory (or --estimate): ATE, RPE, convergence, NEES, beam agreement -> RUN/evaluate/."""
+    tidy(run)
     from pipeline.config import effective
     from pipeline.stages.evaluate import evaluate_folder, evaluate_options, evaluate_run, recorded_estimate
 

@@ -15,6 +15,7 @@ from cli.common import (
     emit_json,
     handle_errors,
     renamed,
+    tidy,
     user_config,
 )
 
@@ -136,6 +137,7 @@ def filter_run(
     """Monte Carlo localization over the run's scans: RUN/filter/trajectory.parquet|tum, particles.parquet.
 
     Options not given come from --config / --set ([filter], [motion], [sensor]; `bayeslog config`)."""
+    tidy(run)
     from pipeline.config import effective
     from pipeline.stages.filter import filter_from_config
     from pipeline.stages.motion import parse_alpha

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, tidy, user_config
 
 
 @handle_errors
@@ -33,6 +33,7 @@ def likelihood(
     set_: SetOpt = None,
 ) -> None:
     """Write the map's likelihood field and, per scan, log P(z | x, y, theta*, m) over the free cells."""
+    tidy(run)
     from pipeline.config import effective
     from pipeline.stages.likelihood import fitted_sensor, likelihood_maps
 

@@ -17,6 +17,7 @@ from cli.common import (
     handle_errors,
     progress,
     renamed,
+    tidy,
     user_config,
 )
 
@@ -215,6 +216,7 @@ def ingest(
     """Read a log into RUN/ingest/: odometry, scans, reference poses, meta.json (and RUN/map/).
 
     Options not given come from --config / --set ([ingest]; `bayeslog config`)."""
+    tidy(out)
     from pipeline.config import effective
     from pipeline.stages.ingest import ingest as run_ingest
     from pipeline.stages.ingest import read_options

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, tidy, user_config
 
 app = typer.Typer(
     help="The run's occupancy grid map: load one, or build one from known poses.", no_args_is_help=True
@@ -26,6 +26,7 @@ def load(
     ] = False,
 ) -> None:
     """Put a map into RUN/map/ (map_server format, probabilities kept)."""
+    tidy(run)
     from pipeline.stages.map import load_into_run
 
     meta = load_into_run(map_path, run)
@@ -61,6 +62,7 @@ def build(
     set_: SetOpt = None,
 ) -> None:
     """Occupancy grid mapping with known poses (log-odds, inverse sensor model) into RUN/map/."""
+    tidy(run)
     from pipeline.config import effective
     from pipeline.stages.map import build_into_run
 

@@ -7,7 +7,17 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, config_option, emit_json, fail, handle_errors, renamed, user_config
+from cli.common import (
+    ConfigOpt,
+    SetOpt,
+    config_option,
+    emit_json,
+    fail,
+    handle_errors,
+    renamed,
+    tidy,
+    user_config,
+)
 
 app = typer.Typer(
     help="Motion models: sample clouds from a run's controls; fit the odometry noise.", no_args_is_help=True
@@ -61,6 +71,7 @@ def sample(
     set_: SetOpt = None,
 ) -> None:
     """Propagate N samples from the first pose through the controls between scans; print the spread."""
+    tidy(run)
     from pipeline.config import effective
     from pipeline.stages.motion import parse_alpha, sample_motion
 
@@ -150,6 +161,7 @@ def fit(
     The fit assumes odometry = true motion + noise whose variance is scaled by the true
     motion (the density's direction, table 5.5), not by the reading (the sampler's).
     """
+    tidy(run)
     from pipeline.motion.fit import motions_to_controls
     from pipeline.motion.omni import robot_model_for
     from pipeline.stages.motion import (

@@ -8,7 +8,16 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, rerun_viewer, user_config
+from cli.common import (
+    ConfigOpt,
+    SetOpt,
+    config_option,
+    emit_json,
+    handle_errors,
+    rerun_viewer,
+    tidy,
+    user_config,
+)
 
 T = "Thinning"
 
@@ -37,6 +46,7 @@ def review(
     set_: SetOpt = None,
 ) -> None:
     """Write a rerun .rrd of the run: map, likelihood layers, scans, particles, poses, trajectories, series."""
+    tidy(run)
     from pipeline.config import effective
     from pipeline.stages.review import review_options, write_review
 

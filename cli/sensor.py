@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, user_config
+from cli.common import ConfigOpt, SetOpt, config_option, emit_json, handle_errors, tidy, user_config
 
 app = typer.Typer(
     help="Sensor models: learn their parameters from scans at known poses.", no_args_is_help=True
@@ -28,6 +28,7 @@ def fit(
 ) -> None:
     """EM for z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short (table 6.2); ML for the
     likelihood field; writes RUN/sensor/params.toml and a nav2_amcl YAML block."""
+    tidy(run)
     from pipeline.config import effective
     from pipeline.stages.sensor import fit_sensor
 

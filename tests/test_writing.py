@@ -96,3 +96,29 @@ def test_a_run_in_a_folder_we_may_not_write_is_one_line_with_exit_2(tmp_path: Pa
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip() == f"bayeslog: error: {ro / 'run'}: permission denied: cannot write the run here"
     assert list(ro.iterdir()) == []
+
+
+def test_every_stage_command_removes_the_temporaries_of_dead_processes_and_says_so(tmp_path: Path) -> None:
+    import os
+    import socket
+    import subprocess
+
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from tests.conftest import dataset
+
+    done = subprocess.Popen(["true"])
+    done.wait()  # its pid is a dead process's
+    host = socket.gethostname()
+    run = tmp_path / "run"
+    run.mkdir()
+    dead = run / f".filter.tmp-{host}-{done.pid}-k2x8"
+    live = run / f".review.tmp-{host}-{os.getpid()}-q7zz"
+    for d in (dead, live):
+        d.mkdir()
+        (d / "part.parquet").write_bytes(b"half")
+    r = CliRunner().invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)])
+    assert r.exit_code == 0, r.output
+    assert f"removed 1 temporary folder that dead processes left in {run}: {dead.name}" in r.stderr
+    assert not dead.exists() and live.exists()  # a live process's is its own business
