@@ -256,7 +256,14 @@ def load_cmu_map(path: Path) -> GridMap:
             raise BadInputError(
                 path, f"row {k + 1}", f"has {r.shape[0]} cells, expected {width} as the first row"
             )
-    free = np.flipud(np.stack(rows))
+    grid = np.stack(rows)
+    bad = ~(((grid >= 0) & (grid <= 1)) | (grid == -1))  # NaN too
+    if bad.any():
+        row, col = (int(v) for v in np.argwhere(bad)[0])
+        raise BadInputError(path, f"map row {row + 1}, column {col + 1}",
+                            f"cell {grid[row, col]:g}: expected a free probability in [0, 1], or -1 (unknown); "
+                            f"{int(bad.sum())} such cells")
+    free = np.flipud(grid)
     occ = np.where(free < 0, np.nan, 1.0 - free)
     return GridMap(occ, resolution, (0.0, 0.0, 0.0))
 

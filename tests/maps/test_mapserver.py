@@ -103,6 +103,18 @@ def test_cmu_map_rows_and_probabilities() -> None:
     assert ((g.occupancy > 0.2) & (g.occupancy < 0.4) & known).sum() > 1000
 
 
+def test_a_cmu_map_cell_outside_0_1_and_not_minus_1_is_refused_by_row_and_column(tmp_path: Path) -> None:
+    good = "0 0.5 1\n-1 0.25 0\n"
+    (tmp_path / "ok.dat").write_text(good)
+    g = load_cmu_map(tmp_path / "ok.dat")
+    assert np.isnan(g.occupancy[0, 0]) and g.occupancy[1, 1] == 0.5  # file row 2 is the map's bottom
+    for text, where in (("0 0.5 1\n-1 7.5 0\n", "map row 2, column 2: cell 7.5"),
+                        ("0 -0.5 1\n-1 0.25 0\n", "map row 1, column 2: cell -0.5")):
+        (tmp_path / "bad.dat").write_text(text)
+        with pytest.raises(BadInputError, match=where):
+            load_cmu_map(tmp_path / "bad.dat")
+
+
 def test_real_map_server_map() -> None:
     g = load_map(dataset("turtlebot4-mac/maps/mac_1st_floor_final.yaml"))
     assert g.occupancy.shape == (1706, 903) and g.resolution == 0.03 and g.origin == (-1.12, -39.4, 0.0)
