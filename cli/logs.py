@@ -40,7 +40,7 @@ TOPICS = "Streams"
 
 def _read_options(**flags: object) -> ReadOptions:
     """The reader's options from ``flags`` (``[ingest]`` keys; None: not given) over the config's
-    defaults: the one path ``ingest``, ``info`` and ``convert`` share."""
+    defaults, through ``read_options`` as ``ingest`` builds them (it adds --config and --set)."""
     from pipeline.config import effective
     from pipeline.stages.ingest import read_options
 
@@ -50,8 +50,8 @@ def _read_options(**flags: object) -> ReadOptions:
 
 ScanTopic = Annotated[
     str | None,
-    config_option("ingest.scan_topic", "--scan-topic", help="LaserScan topic (or CARMEN laser message, e.g. FLASER).", rich_help_panel=TOPICS
-    ),
+    config_option("ingest.scan_topic", "--scan-topic", help="LaserScan topic (or CARMEN laser message, e.g. FLASER).",
+                  rich_help_panel=TOPICS),
 ]
 OdomTopic = Annotated[
     str | None, config_option("ingest.odom_topic", "--odom-topic", help="Odometry topic.", rich_help_panel=TOPICS)

@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.resampling import Resampler
-from pipeline.geometry import wrap_angle
 
 F64 = NDArray[np.float64]
 
@@ -94,7 +93,7 @@ def apart(a: F64, b: F64, separation: tuple[float, float]) -> bool:
     """Poses ``a`` and ``b`` farther apart than ``separation`` (metres) in position or
     (radians) in heading."""
     return bool(math.hypot(a[0] - b[0], a[1] - b[1]) > separation[0]
-                or abs(float(wrap_angle(np.array([a[2] - b[2]]))[0])) > separation[1])
+                or abs(math.remainder(a[2] - b[2], math.tau)) > separation[1])
 
 
 def thin(particles: F64, logw: F64, n: int, scheme: Resampler, rng: np.random.Generator) -> tuple[F64, F64]:

@@ -311,7 +311,7 @@ class Mcl:
     updates: int = 0
     #: Particles the last update drew from the mixture proposal (0: the motion model's alone).
     proposed: int = 0
-    #: The other places (``hypotheses``), and the scan's log likelihood under each at the last update.
+    #: The other places (``hypotheses``), each with its log odds against the tracked set.
     others: list[Hypothesis] = dataclass_field(default_factory=list)
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = dataclass_field(
@@ -791,8 +791,8 @@ class Mcl:
 
     def _start_others(self) -> None:
         """At a global start: the heaviest HYPOTHESIS_START x ``hypotheses`` distinct places of
-        the set (at most HYPOTHESIS_SHARE of its particles' worth) become hypotheses too, their log odds against the whole set their share of its
-        weight. The global start's resampling may lose a place the first scans disfavour (a
+        the set (at most HYPOTHESIS_SHARE of its particles' worth) become hypotheses too, their
+        log odds against the whole set their share of its weight. The global start's resampling may lose a place the first scans disfavour (a
         corridor's two directions); its hypothesis is weighed by the scans all the same."""
         self.others = []
         most = min(HYPOTHESIS_START * self.cfg.hypotheses,

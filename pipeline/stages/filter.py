@@ -232,8 +232,8 @@ def run_filter(
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         "other_hypotheses": [
-            {"x": float(c[0]), "y": float(c[1]), "theta": float(c[2]), "log_odds": float(h.log_odds)}
-            for h in sorted(mcl.others, key=lambda h: -h.log_odds) for c in [h.centre()]
+            {**dict(zip(("x", "y", "theta"), map(float, h.centre()), strict=True)), "log_odds": float(h.log_odds)}
+            for h in sorted(mcl.others, key=lambda h: -h.log_odds)
         ],
         "agreement": _agreement_summary(events.agreement),
         "collapse": collapse_summary(cols["ess"], cols["n_particles"], np.stack([e.cov for e in est]), cols["updated"]),
