@@ -1,10 +1,12 @@
-"""The ROS map_server format: a YAML file beside a PGM image (row 0 of the image is the top).
+"""The ROS map_server format: a YAML file beside an image (row 0 of the image is the top).
 
-Loading follows map_server / nav2's map_io: ``p = (255 - pixel) / 255`` (``pixel / 255`` with
-``negate: 1``); in ``trinary`` mode p > occupied_thresh is occupied, p < free_thresh free, the
-rest unknown; in ``scale`` mode the known cells keep p (map_server reports a rescaling of it,
+The image is a PGM (read here), or any picture Pillow reads (PNG, JPEG, BMP, ...: 8- or 16-bit
+grey, RGB, with or without alpha, palette). As nav2's map_io does, a pixel's shade is the mean of
+its red, green and blue in [0, 1] (in ``trinary`` mode an image with alpha averages its opacity
+in as a fourth channel); ``p = 1 - shade`` (``shade`` with ``negate: 1``); in ``trinary`` mode p > occupied_thresh is occupied, p < free_thresh free, the
+rest unknown; in ``scale`` mode a pixel that is not opaque is unknown, the others keep p (map_server reports a rescaling of it,
 99 (p - free) / (occ - free), between the thresholds; p is the quantity our models use); in
-``raw`` mode the pixel is the occupancy in percent, above 100 unknown. The grid's occupancy
+``raw`` mode ``round(255 shade)`` is the occupancy in percent, above 100 unknown. The grid's occupancy
 is a probability per cell, NaN where unknown, row 0 at the bottom.
 
 Saving writes ``trinary`` when every known cell is 0 or 1 (as map_saver does), else ``raw``
@@ -75,6 +77,11 @@ def save_map_server(grid: GridMap, yaml_path: Path, *, picture: bool = False) ->
 
 def read_pgm(path: Path) -> np.ndarray:
     """A binary (P5) or ASCII (P2) PGM image as integer rows, top row first."""
+    return _read_pgm(path)[0]
+
+
+def _read_pgm(path: Path) -> tuple[np.ndarray, int]:
+    """:func:`read_pgm`'s rows and the image's maxval."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -113,11 +120,46 @@ def read_pgm(path: Path) -> np.ndarray:
             raise BadInputError(
                 path, "pixels", f"expected {w} x {h} pixels ({need} bytes), found {len(data) - i - 1}"
             )
-        return np.frombuffer(data, dtype=dtype, count=w * h, offset=i + 1).reshape(h, w).astype(np.int64)
+        pix = np.frombuffer(data, dtype=dtype, count=w * h, offset=i + 1).reshape(h, w).astype(np.int64)
+        return pix, maxval
     vals = data[i:].split()
     if len(vals) < w * h:
         raise BadInputError(path, "pixels", f"expected {w * h} pixel values, found {len(vals)}")
-    return np.array(vals[: w * h], dtype=np.int64).reshape(h, w)
+    try:
+        return np.array(vals[: w * h], dtype=np.int64).reshape(h, w), maxval
+    except ValueError:
+        raise BadInputError(path, "pixels", "expected integer pixel values in an ASCII (P2) PGM") from None
+
+
+#: Image suffixes read by our own PGM reader; every other one goes to Pillow.
+PGM_SUFFIXES = (".pgm", ".pnm")
+
+
+def read_map_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """The image's shade (mean of red, green and blue, in [0, 1]) and its opacity in [0, 1]
+    (None without an alpha channel), top row first."""
+    if path.suffix.lower() in PGM_SUFFIXES:
+        pix, maxval = _read_pgm(path)
+        return pix / float(maxval), None
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            img.load()
+            mode = img.mode
+            if mode in ("I;16", "I;16B", "I;16L", "I"):
+                # 16-bit grey: the largest value is white, as GraphicsMagick scales it
+                return np.asarray(img, dtype=np.float64) / 65535.0, None
+            has_alpha = "A" in img.getbands() or "transparency" in img.info
+            rgba = np.asarray(img.convert("RGBA" if has_alpha else "RGB"), dtype=np.float64) / 255.0
+    except FileNotFoundError:
+        raise BadInputError(path, None, "the map image does not exist") from None
+    except UnidentifiedImageError:
+        raise BadInputError(path, None, "not an image Pillow can read (map_server reads PGM, PNG, BMP, JPEG...)") from None
+    except (OSError, ValueError, Image.DecompressionBombError) as err:
+        raise BadInputError(path, None, f"cannot read the map image: {err}") from err
+    shade = rgba[..., :3].mean(axis=-1)
+    return shade, (rgba[..., 3] if has_alpha else None)
 
 
 def _load_yaml(path: Path) -> dict[str, Any]:
@@ -197,13 +239,12 @@ def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
         )
     if not image.exists():
         raise BadInputError(yaml_path, "key image", f"points to {image}, which does not exist")
-    if image.suffix.lower() not in (".pgm", ".pnm"):
-        raise BadInputError(image, None, "only PGM images are read (convert others to PGM)")
-    pix = np.flipud(read_pgm(image)).astype(np.float64)
-    occ = _occupancy(pix, mode, negate, occ_t, free_t)
+    shade, opacity = read_map_image(image)
+    shade, opacity = np.flipud(shade), None if opacity is None else np.flipud(opacity)
+    occ = _occupancy(shade, opacity, mode, negate, occ_t, free_t)
     warnings = []
-    grey = (pix == MAP_SAVER_UNKNOWN) & (occ == 0.0)
-    if not negate and mode != "raw" and grey.sum() >= GREY_FREE_WARN * pix.size:
+    grey = (np.round(shade * 255) == MAP_SAVER_UNKNOWN) & (occ == 0.0)
+    if not negate and mode != "raw" and grey.sum() >= GREY_FREE_WARN * shade.size:
         warnings.append(
             f"{yaml_path}: free_thresh {free_t:g} reads {int(grey.sum())} cells of grey {MAP_SAVER_UNKNOWN} "
             f"(map_saver's unknown) as free space ({grey.mean():.0%} of the map); set free_thresh to 0.196 or "
@@ -212,14 +253,24 @@ def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
     return GridMap(occ, resolution, (ox, oy, oyaw)), warnings
 
 
-def _occupancy(pix: np.ndarray, mode: str, negate: int, occ_t: float, free_t: float) -> np.ndarray:
+def _occupancy(
+    shade: np.ndarray, opacity: np.ndarray | None, mode: str, negate: int, occ_t: float, free_t: float
+) -> np.ndarray:
     if mode == "raw":
-        return np.where(pix > 100, np.nan, pix / 100.0)
-    p = pix / 255.0 if negate else (255.0 - pix) / 255.0
+        percent = np.round(shade * 255.0)
+        return np.where(percent > 100, np.nan, percent / 100.0)
+    if mode == "trinary" and opacity is not None:
+        # map_io averages the opacity in as a fourth channel: a transparent white pixel is grey
+        shade = (3.0 * shade + opacity) / 4.0
+    p = shade if negate else 1.0 - shade
     occupied, free = p > occ_t, p < free_t
     if mode == "trinary":
         return np.where(occupied, 1.0, np.where(free, 0.0, np.nan))
-    return p
+    return p if opacity is None else np.where(opacity < 1.0, np.nan, p)
+
+
+#: The CMU course's maps (wean.dat) are 800 x 800 cells.
+CMU_MAP_SIZE = 800
 
 
 def load_cmu_map(path: Path) -> GridMap:
@@ -228,6 +279,12 @@ def load_cmu_map(path: Path) -> GridMap:
     10 cm cells; row 0 of the file is the top of the map (largest y). An optional text header
     (``robot_specifications->...`` lines) is skipped.
     """
+    return load_cmu_map_checked(path)[0]
+
+
+def load_cmu_map_checked(path: Path) -> tuple[GridMap, list[str]]:
+    """:func:`load_cmu_map`, and a warning when the map is not the course's 800 x 800 cells
+    (a map cut or joined by hand, or another format read as this one)."""
     rows = []
     try:
         lines = path.read_text().splitlines()
@@ -263,15 +320,25 @@ def load_cmu_map(path: Path) -> GridMap:
         raise BadInputError(path, f"map row {row + 1}, column {col + 1}",
                             f"cell {grid[row, col]:g}: expected a free probability in [0, 1], or -1 (unknown); "
                             f"{int(bad.sum())} such cells")
+    warnings = []
+    if grid.shape != (CMU_MAP_SIZE, CMU_MAP_SIZE):
+        warnings.append(f"{path}: {grid.shape[0]} rows of {grid.shape[1]} cells, not the {CMU_MAP_SIZE} x "
+                        f"{CMU_MAP_SIZE} of the CMU course's maps; read as given (row 1 the top, "
+                        f"{resolution:g} m cells, the origin at the bottom left)")
     free = np.flipud(grid)
     occ = np.where(free < 0, np.nan, 1.0 - free)
-    return GridMap(occ, resolution, (0.0, 0.0, 0.0))
+    return GridMap(occ, resolution, (0.0, 0.0, 0.0)), warnings
 
 
 def load_map(path: Path) -> GridMap:
     """Any supported map: a map_server YAML, or a CMU ``.dat``."""
+    return load_map_checked(path)[0]
+
+
+def load_map_checked(path: Path) -> tuple[GridMap, list[str]]:
+    """:func:`load_map`, and what a user should hear about the map."""
     if path.suffix.lower() in (".yaml", ".yml"):
-        return load_map_server(path)
+        return load_map_server_checked(path)
     if path.suffix.lower() == ".dat":
-        return load_cmu_map(path)
+        return load_cmu_map_checked(path)
     raise BadInputError(path, None, "unknown map format: expected a map_server .yaml or a CMU .dat")

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
-from pipeline.maps.mapserver import load_map, load_map_server, load_map_server_checked, save_map_server
+from pipeline.maps.mapserver import load_map_checked, load_map_server, save_map_server
 from pipeline.store import sha256_of, stage_dir, write_json
 from pipeline.types import GridMap
 
@@ -39,11 +39,7 @@ def write_run_map(run: Path, grid: GridMap, meta: dict[str, Any]) -> dict[str, A
 
 def load_into_run(map_path: Path, run: Path) -> dict[str, Any]:
     """``bayeslog map load MAP RUN``; ``warnings`` in the meta say what is doubtful about the map."""
-    warnings: list[str] = []
-    if map_path.suffix.lower() in (".yaml", ".yml"):
-        grid, warnings = load_map_server_checked(map_path)
-    else:
-        grid = load_map(map_path)
+    grid, warnings = load_map_checked(map_path)
     return write_run_map(run, grid, {"source": str(map_path), "sha256": sha256_of(map_path), "how": "loaded",
                                      "warnings": warnings})
 

@@ -206,3 +206,94 @@ def test_the_turtlebot_map_is_warned_of() -> None:
 
     _, warnings = load_map_server_checked(dataset("turtlebot4-mac/maps/mac_1st_floor_final.yaml"))
     assert len(warnings) == 1 and "reads 1220114 cells of grey 205" in warnings[0]
+
+
+def _image_yaml(tmp_path: Path, image: str, mode: str) -> Path:
+    y = tmp_path / f"{Path(image).stem}-{mode}.yaml"
+    y.write_text(f"image: {image}\nmode: {mode}\nresolution: 0.5\norigin: [0, 0, 0]\n"
+                 "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n")
+    return y
+
+
+@pytest.mark.parametrize("mode", ["trinary", "scale", "raw"])
+def test_grey_png_and_bmp_maps_read_as_the_same_pgm(tmp_path: Path, mode: str) -> None:
+    from PIL import Image
+
+    _pgm(tmp_path / "m.pgm", PIX)
+    want = load_map_server(_image_yaml(tmp_path, "m.pgm", mode)).occupancy
+    a = np.asarray(PIX, dtype=np.uint8)
+    Image.fromarray(a, "L").save(tmp_path / "m.png")
+    Image.fromarray(a, "L").save(tmp_path / "m.bmp")
+    Image.fromarray(np.stack([a, a, a], axis=-1), "RGB").save(tmp_path / "rgb.png")
+    # 16-bit grey: 257 x v is v / 255 of white, as GraphicsMagick scales it
+    Image.fromarray(a.astype(np.uint16) * 257).save(tmp_path / "m16.png")
+    for image in ("m.png", "m.bmp", "rgb.png", "m16.png"):
+        got = load_map_server(_image_yaml(tmp_path, image, mode)).occupancy
+        np.testing.assert_allclose(got, want, err_msg=image)
+
+
+def test_colour_and_alpha_pixels_as_map_io_reads_them(tmp_path: Path) -> None:
+    from PIL import Image
+
+    # shade = mean of r, g, b (trinary: and the opacity, as a fourth channel); p = 1 - shade.
+    # Opaque black: occupied. Opaque red: p = 2/3 in scale, but trinary's shade is (1 + 0 + 0 + 1) / 4,
+    # p = 0.5: unknown. Opaque white: free. White with alpha 0: trinary shade 3/4, p = 0.25, not
+    # below free_thresh 0.25: unknown; scale: not opaque, unknown.
+    px = np.array([[[0, 0, 0, 255], [255, 0, 0, 255]],
+                   [[255, 255, 255, 255], [255, 255, 255, 0]]], dtype=np.uint8)  # top row first
+    Image.fromarray(px, "RGBA").save(tmp_path / "c.png")
+    tri = load_map_server(_image_yaml(tmp_path, "c.png", "trinary")).occupancy
+    np.testing.assert_array_equal(tri, [[0.0, np.nan], [1.0, np.nan]])  # row 0 the image's bottom
+    scale = load_map_server(_image_yaml(tmp_path, "c.png", "scale")).occupancy
+    np.testing.assert_allclose(scale, [[0.0, np.nan], [1.0, 2 / 3]])
+    # without alpha, red is occupied in trinary too
+    Image.fromarray(px[..., :3], "RGB").save(tmp_path / "rgb.png")
+    rgb = load_map_server(_image_yaml(tmp_path, "rgb.png", "trinary")).occupancy
+    np.testing.assert_array_equal(rgb, [[0.0, 0.0], [1.0, 1.0]])
+    # a palette PNG with a transparent entry reads as its colours do
+    pal = Image.fromarray(np.array([[0, 1], [2, 2]], dtype=np.uint8), "P")
+    pal.putpalette([0, 0, 0, 255, 255, 255, 205, 205, 205])
+    pal.info["transparency"] = 2
+    pal.save(tmp_path / "p.png", transparency=2)
+    got = load_map_server(_image_yaml(tmp_path, "p.png", "scale")).occupancy
+    np.testing.assert_allclose(got, [[np.nan, np.nan], [1.0, 0.0]])
+
+
+def test_a_jpeg_map_keeps_its_walls_and_free_space(tmp_path: Path) -> None:
+    from PIL import Image
+
+    # 8 x 8 blocks (JPEG's own): flat blocks survive compression within a few grey levels
+    blocks = np.kron(np.array([[0, 254], [128, 0]], dtype=np.uint8), np.ones((8, 8), dtype=np.uint8))
+    Image.fromarray(blocks, "L").save(tmp_path / "m.jpg", quality=90)
+    occ = load_map_server(_image_yaml(tmp_path, "m.jpg", "trinary")).occupancy
+    want = np.flipud(np.where(blocks == 0, 1.0, np.where(blocks == 254, 0.0, np.nan)))
+    np.testing.assert_array_equal(occ, want)
+
+
+@pytest.mark.parametrize("content, words", [
+    (b"not an image at all", "not an image Pillow can read"),
+    (None, "cannot read the map image"),
+])
+def test_a_bad_png_is_one_line_naming_it(tmp_path: Path, content: bytes | None, words: str) -> None:
+    from PIL import Image
+
+    if content is None:  # a PNG cut in half
+        Image.fromarray(np.random.default_rng(0).integers(0, 255, (64, 64), dtype=np.uint8), "L").save(
+            tmp_path / "m.png")
+        content = (tmp_path / "m.png").read_bytes()[:2000]
+    (tmp_path / "m.png").write_bytes(content)
+    with pytest.raises(BadInputError, match=words) as err:
+        load_map_server(_image_yaml(tmp_path, "m.png", "trinary"))
+    assert "m.png" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_cmu_map_not_800_square_is_warned_of_and_read(tmp_path: Path) -> None:
+    from pipeline.maps.mapserver import load_cmu_map_checked
+
+    (tmp_path / "small.dat").write_text("0 0.5 1\n-1 0.25 0\n")
+    grid, warnings = load_cmu_map_checked(tmp_path / "small.dat")
+    assert grid.occupancy.shape == (2, 3)
+    assert len(warnings) == 1 and "2 rows of 3 cells, not the 800 x 800" in warnings[0]
+    r = CliRunner().invoke(app, ["map", "load", str(tmp_path / "small.dat"), str(tmp_path / "run")])
+    assert r.exit_code == 0 and "not the 800 x 800" in r.stderr
+    assert load_cmu_map_checked(dataset("wean-hall/wean.dat"))[1] == []
