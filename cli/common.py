@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -82,9 +81,9 @@ def handle_errors(fn: Callable[P, R]) -> Callable[P, R]:
 
 
 def emit_json(obj: Any) -> None:
-    from pipeline.store import _json_default
+    from pipeline.store import json_text
 
-    sys.stdout.write(json.dumps(obj, indent=2, default=_json_default) + "\n")
+    sys.stdout.write(json_text(obj) + "\n")
 
 
 def progress_bar(*, quiet: bool) -> Any:

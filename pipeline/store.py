@@ -10,6 +10,7 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -115,9 +116,38 @@ def write_text(path: Path, text: str, *, encoding: str = "utf-8") -> None:
         tmp.write_text(text, encoding=encoding)
 
 
+def json_text(obj: Any, *, indent: int | None = 2) -> str:
+    """``obj`` as strict JSON (RFC 8259): NaN and infinities, which JSON cannot spell, are null
+    (a value not defined, or not finite), numpy scalars and arrays plain numbers and lists."""
+    return json.dumps(finite_or_null(obj), indent=indent, sort_keys=False, default=_json_default, allow_nan=False)
+
+
+def finite_or_null(o: Any) -> Any:
+    if isinstance(o, float | np.floating):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: finite_or_null(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [finite_or_null(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return finite_or_null(o.tolist())
+    return o
+
+
 def write_json(path: Path, obj: Any) -> None:
-    """``obj`` as JSON at ``path``, atomically."""
-    write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+    """``obj`` as strict JSON at ``path`` (:func:`json_text`), atomically."""
+    write_text(path, json_text(obj) + "\n")
+
+
+def run_relative(path: Path | str, run: Path) -> str:
+    """``path`` as a run's records name it: relative to the run directory when it lies in the
+    folder that holds the run (``filter/trajectory.parquet``, ``../log.mcap`` for a log beside
+    it), else absolute (a dataset that stays where it is). The same run made in another folder,
+    or copied there with its log, records the same text."""
+    where, home = Path(path).resolve(), run.resolve()
+    if where.is_relative_to(home.parent):
+        return Path(os.path.relpath(where, home)).as_posix()
+    return where.as_posix()
 
 
 def _umask() -> int:

@@ -122,3 +122,52 @@ def test_every_stage_command_removes_the_temporaries_of_dead_processes_and_says_
     assert r.exit_code == 0, r.output
     assert f"removed 1 temporary folder that dead processes left in {run}: {dead.name}" in r.stderr
     assert not dead.exists() and live.exists()  # a live process's is its own business
+
+
+def _strict(text: str) -> object:
+    import json
+
+    def refuse(name: str) -> None:
+        raise ValueError(f"not JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)  # what JSON.parse and jq accept
+
+
+def test_json_is_strict_nan_and_infinities_null(tmp_path: Path) -> None:
+    from pipeline.store import json_text, read_json, write_json
+
+    obj = {"a": math.nan, "b": [1.0, -math.inf, np.float32("nan")], "c": np.array([np.inf, 2.5]),
+           "d": (np.float64(3.0), np.int64(4)), "e": {"f": None, "g": "NaN"}}
+    want = {"a": None, "b": [1.0, None, None], "c": [None, 2.5], "d": [3.0, 4], "e": {"f": None, "g": "NaN"}}
+    assert _strict(json_text(obj)) == want
+    write_json(tmp_path / "m.json", obj)
+    assert _strict((tmp_path / "m.json").read_text()) == want == read_json(tmp_path / "m.json")
+
+
+def test_paths_are_named_relative_to_the_run_when_they_lie_beside_it(tmp_path: Path) -> None:
+    from pipeline.store import run_relative
+
+    run = tmp_path / "a" / "run"
+    assert run_relative(run / "filter" / "trajectory.parquet", run) == "filter/trajectory.parquet"
+    assert run_relative(tmp_path / "a" / "log.mcap", run) == "../log.mcap"
+    assert run_relative(run, run) == "."
+    far = Path("/usr/share/some.yaml")
+    assert run_relative(far, run) == "/usr/share/some.yaml"  # a file that stays where it is
+
+
+def test_two_demos_in_different_folders_record_the_same_paths(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    texts = []
+    for out in (tmp_path / "one", tmp_path / "x" / "y" / "two"):
+        r = CliRunner().invoke(app, ["demo", "-o", str(out), "--quiet"])
+        assert r.exit_code == 0, r.output
+        meta = (out / "run" / "ingest" / "meta.json").read_text()
+        metrics = (out / "run" / "evaluate" / "metrics.json").read_text()
+        for text in (meta, metrics, (out / "run" / "filter" / "meta.json").read_text()):
+            _strict(text)
+            assert str(tmp_path) not in text
+        texts.append((_strict(meta)["source"], _strict(metrics)["estimate"], _strict(metrics)["reference"]))  # type: ignore[index]
+    assert texts[0] == texts[1] == ("../office.mcap", "filter/trajectory.parquet", "ingest reference")

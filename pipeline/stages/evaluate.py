@@ -28,6 +28,7 @@ from pipeline.store import (
     load_scan_poses,
     read_meta,
     read_tum,
+    run_relative,
     stage_dir,
     write_json,
     write_table,
@@ -92,10 +93,10 @@ def evaluate_run(
     ref_at_scan = None
     if reference is not None:
         ref_poses = read_tum(reference)
-        ref_name = str(reference)
+        ref_name = run_relative(reference, run)
     elif data.reference is not None:
         ref_poses = data.reference
-        ref_name = f"{run / 'ingest'} reference"
+        ref_name = "ingest reference"
         if read_meta(run).get("reference_per_scan") and estimate is None:
             # The reference poses come from the scans' own log lines: pair by scan, not by stamp.
             ref_at_scan = load_scan_poses(run)[2]
@@ -104,7 +105,7 @@ def evaluate_run(
         ref_name = None
 
     metrics: dict[str, Any] = {"stage": "evaluate", "version": __version__, "reference": ref_name, "poses": int(t.shape[0]),
-                               "estimate": str(estimate) if estimate is not None else str(run / "filter" / "trajectory.parquet")}
+                               "estimate": run_relative(estimate, run) if estimate is not None else "filter/trajectory.parquet"}
     err_cols: dict[str, Any] = {"t": t}
     ref_xyt = None
     if ref_poses is not None:

@@ -14,7 +14,7 @@ from pipeline.errors import BadInputError
 from pipeline.sources.base import ReadOptions, ReadReport
 from pipeline.sources.builder import LogBuilder, ScanSink, ScanSummary
 from pipeline.sources.registry import BAG_FORMATS, guess_format, open_reader
-from pipeline.store import ScanTableWriter, sha256_of, stage_dir, write_ingest, write_json
+from pipeline.store import ScanTableWriter, run_relative, sha256_of, stage_dir, write_ingest, write_json
 from pipeline.types import LogData
 
 
@@ -108,7 +108,7 @@ def ingest(
                 loaded = read_log(log, options=options, format=format, progress=progress)
             sha = digest.result() if digest is not None else None
         t_write = time.perf_counter()
-        meta = _meta(log, loaded, options, sha)
+        meta = _meta(log, run, loaded, options, sha)
         meta["scans_streamed"] = bool(loaded.stats.get("streamed"))
         meta["files"] = write_ingest(folder, loaded.data, scans_written=meta["scans_streamed"])
         meta["timings"] = {
@@ -124,17 +124,17 @@ def ingest(
         write_run_map(
             run,
             data.map,
-            {"source": str(log), "from": loaded.report.topics.get("map"), "how": "from the log"},
+            {"source": run_relative(log, run), "from": loaded.report.topics.get("map"), "how": "from the log"},
         )
     return meta
 
 
-def _meta(log: Path, loaded: LoadedLog, options: ReadOptions, sha: str | None) -> dict[str, Any]:
+def _meta(log: Path, run: Path, loaded: LoadedLog, options: ReadOptions, sha: str | None) -> dict[str, Any]:
     data = loaded.data
     meta: dict[str, Any] = {
         "stage": "ingest",
         "version": __version__,
-        "source": str(log),
+        "source": run_relative(log, run),
         "sha256": sha,
         "format": loaded.format,
         "time_base": data.time_base,

@@ -9,7 +9,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.maps.mapserver import load_map_checked, load_map_server, save_map_server
-from pipeline.store import sha256_of, stage_dir, write_json
+from pipeline.store import run_relative, sha256_of, stage_dir, write_json
 from pipeline.types import GridMap
 
 
@@ -40,7 +40,7 @@ def write_run_map(run: Path, grid: GridMap, meta: dict[str, Any]) -> dict[str, A
 def load_into_run(map_path: Path, run: Path) -> dict[str, Any]:
     """``bayeslog map load MAP RUN``; ``warnings`` in the meta say what is doubtful about the map."""
     grid, warnings = load_map_checked(map_path)
-    return write_run_map(run, grid, {"source": str(map_path), "sha256": sha256_of(map_path), "how": "loaded",
+    return write_run_map(run, grid, {"source": run_relative(map_path, run), "sha256": sha256_of(map_path), "how": "loaded",
                                      "warnings": warnings})
 
 

@@ -21,7 +21,15 @@ from typing import Any
 from pipeline import __version__
 from pipeline.config import Config, effective, load_partial
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
-from pipeline.store import read_json, read_meta, remove_stale_temporaries, sha256_of, write_json
+from pipeline.store import (
+    finite_or_null,
+    read_json,
+    read_meta,
+    remove_stale_temporaries,
+    run_relative,
+    sha256_of,
+    write_json,
+)
 
 STAGES = ("ingest", "map", "motion", "sensor", "calibrate", "filter", "evaluate", "review")
 
@@ -58,15 +66,15 @@ def _files(paths: list[Path]) -> list[Path]:
 
 
 def _canonical(record: dict[str, Any]) -> str:
-    # nan != nan: compare the JSON text, which spells NaN the same way every time.
-    return json.dumps(record, sort_keys=True, default=str)
+    # nan != nan: compare the JSON text, with NaN as null as meta.json keeps it.
+    return json.dumps(finite_or_null(record), sort_keys=True, default=str)
 
 
 def fingerprint(path: Path, run: Path) -> dict[str, Any]:
-    """An input as the record names it: relative to the run when inside it (else absolute), its
-    size and newest modification time (all of a folder's files: a ROS 2 bag is a folder)."""
+    """An input as the record names it: relative to the run (:func:`run_relative`), its size and
+    newest modification time (all of a folder's files: a ROS 2 bag is a folder)."""
     stats = [f.stat() for f in _files([path])]
-    name = path.relative_to(run).as_posix() if path.is_relative_to(run) else str(path.resolve())
+    name = run_relative(path, run)
     return {"path": name, "size": sum(s.st_size for s in stats), "mtime_ns": max((s.st_mtime_ns for s in stats), default=0)}
 
 
@@ -93,7 +101,8 @@ def _input_changed(run: Path, old: Any, path: Path) -> str | None:
     if all(now[k] == old.get(k) for k in ("path", "size", "mtime_ns")):
         return None  # as it was when hashed
     if now["size"] != old.get("size") or content_hash(path, run) != old["sha256"]:
-        return f"{now['path']} changed"
+        inside = path.resolve().is_relative_to(run.resolve())
+        return f"{now['path'] if inside else path.resolve()} changed"
     return None
 
 
@@ -318,7 +327,7 @@ def run_pipeline(
             u, truth = motion_pairs_from_run(run, "reference")
             robot = robot_model_of_run(run, mfit["robot_model_type"])[0]
             result = fit_result(fit_motion(u, truth, backwards=mfit["backwards"], robot_model=robot),
-                                {"run": str(run), "reference": "reference"}, backwards=mfit["backwards"])
+                                {"run": ".", "reference": "reference"}, backwards=mfit["backwards"])
             write_fit(run, result)
             info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 6) if f"alpha{i}" in result}
         return info
@@ -416,7 +425,8 @@ def run_pipeline(
 
         def _review() -> dict[str, Any]:
             info = write_review(run, rrd, **rv)
-            return {"_meta": {"stage": "review", "version": __version__, **info}, "bytes": rrd.stat().st_size}
+            return {"_meta": {"stage": "review", "version": __version__, **info, "output": run_relative(rrd, run)},
+                    "bytes": rrd.stat().st_size}
 
         do("review", {"review": {k: v for k, v in conf["review"].items() if k != "enabled"}}, review_inputs,
            [rrd], _review)
