@@ -1,7 +1,9 @@
 """ROS 1 bags, ROS 2 bags (sqlite3 or mcap storage) and bare ``.mcap``/``.db3`` files.
 
 Everything is read through rosbags' ``AnyReader``. A ROS 1 bag whose index rosbags cannot
-read is walked chunk by chunk instead (:mod:`pipeline.sources.ros1_chunks`).
+read is walked chunk by chunk instead (:mod:`pipeline.sources.ros1_chunks`), and an MCAP file
+(bare, or a ROS 2 bag's) whose summary it cannot read is walked record by record
+(:mod:`pipeline.sources.mcap_stream`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from pipeline.sources.fastcdr import (
     decode_odometry_ros1,
     decode_ros1,
 )
+from pipeline.sources.mcap_stream import RecordWalk, walk_records
 from pipeline.sources.ros1_chunks import ChunkWalk, walk_chunks
 from pipeline.sources.tf import TransformTree, planar, transform_matrix
 from pipeline.types import GridMap
@@ -70,6 +73,9 @@ class _Bag:
         self.walk: ChunkWalk | None = None
         self.index_problem: str | None = None
         self.damage: str | None = None
+        #: where the damage is (e.g. "byte 902205"), when the reader can say
+        self.damage_at: str | None = None
+        self.mcap_walk: RecordWalk | None = None
         self.reader: AnyReader | None = None
         self.start_ns: int | None = None
         self.end_ns: int | None = None
@@ -123,21 +129,25 @@ class _Bag:
     def _open_mcap_stream(self, mcap_file: Path) -> None:
         self.read_by = "mcap stream"
         self._mcap = mcap_file
+        walk = RecordWalk()
         counts: dict[tuple[str, str], int] = {}
         types: dict[str, Any] = {}
         t0 = t1 = None
-        for schema, channel, message, problem in _mcap_records(mcap_file):
-            if problem is not None:
-                self.damage = problem
-                break
-            assert channel is not None and message is not None
+        for message in walk_records(mcap_file, walk):
+            schema = message.channel.schema
             name = schema.name if schema is not None else ""
-            key = (channel.topic, name)
+            key = (message.channel.topic, name)
             if key not in counts and schema is not None and schema.encoding == "ros2msg":
                 types.update(get_types_from_msg(schema.data.decode(), name))
             counts[key] = counts.get(key, 0) + 1
             t0 = message.log_time if t0 is None else min(t0, message.log_time)
             t1 = message.log_time if t1 is None else max(t1, message.log_time)
+        self.mcap_walk = walk
+        self.damage = walk.damage
+        self.damage_at = walk.damage_at
+        if self.damage is not None and self.path.is_dir():
+            self.damage_at = f"{mcap_file.name}, {walk.damage_at}"
+            self.damage += _metadata_total(self.path, walk.messages_read)
         ts = get_typestore(Stores.ROS2_HUMBLE)
         ts.register({k: v for k, v in types.items() if k not in ts.fielddefs})
         self._ts = ts
@@ -158,14 +168,12 @@ class _Bag:
             return
         if self._mcap is not None:
             ts = self._ts
-            for schema, channel, message, problem in _mcap_records(self._mcap):
-                if problem is not None:
-                    return
-                assert channel is not None and message is not None
-                if channel.topic in topics and schema is not None:
+            for message in walk_records(self._mcap, RecordWalk()):
+                channel = message.channel
+                if channel.topic in topics and channel.schema is not None:
                     yield (
                         channel.topic,
-                        schema.name,
+                        channel.schema.name,
                         message.log_time,
                         (ts.deserialize_cdr, message.data, True),
                     )
@@ -186,21 +194,16 @@ def _mcap_file(path: Path) -> Path | None:
         return path if f.read(8) == b"\x89MCAP0\r\n" else None
 
 
-def _mcap_records(path: Path) -> Iterator[tuple[Any, Any, Any, str | None]]:
-    """(schema, channel, message, None) in file order, then (None, None, None, problem) if cut."""
-    from mcap.exceptions import McapError
-    from mcap.reader import NonSeekingReader
+def _metadata_total(folder: Path, recovered: int) -> str:
+    """'; N of M messages recovered' with M from a ROS 2 bag's metadata.yaml, or '' if it says none."""
+    from ruamel.yaml import YAML
 
-    n = 0
-    with open(path, "rb") as f:
-        try:
-            for schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
-                n += 1
-                yield schema, channel, message, None
-        except (McapError, EOFError, ValueError, OSError) as err:
-            yield None, None, None, f"MCAP stream ends after {n} messages: {_describe(err) or 'cut short'}"
-        except Exception as err:  # zstd/lz4 errors on a cut chunk
-            yield None, None, None, f"MCAP stream damaged after {n} messages: {_describe(err)}"
+    try:
+        info = YAML(typ="safe").load((folder / "metadata.yaml").read_text())
+        total = int(info["rosbag2_bagfile_information"]["message_count"])
+    except Exception:  # a damaged metadata.yaml only costs this count, not the recovery
+        return ""
+    return f"; {recovered} of the {total} messages in metadata.yaml read, {total - recovered} lost"
 
 
 def _is_ros1(path: Path) -> bool:
@@ -469,10 +472,11 @@ class RosbagReader:
 
     def _read(self, bag: _Bag, builder: LogBuilder, options: ReadOptions) -> ReadReport:
         if bag.damage is not None and not options.skip_bad:
+            what = "file" if bag.mcap_walk is not None else "bag"
             raise BadInputError(
                 self.path,
-                None,
-                f"bag is cut short or damaged ({bag.damage}); "
+                bag.damage_at,
+                f"{what} is cut short or damaged ({bag.damage}); "
                 "--skip-bad recovers the messages before the damage",
             )
         sel = select_topics(self.path, bag.connections, options)
@@ -625,11 +629,24 @@ class RosbagReader:
         if bag.walk is not None:
             report.extra["chunks_read"] = bag.walk.chunks_read
             report.extra["chunk_count"] = bag.walk.chunk_count
+        if bag.mcap_walk is not None:
+            w = bag.mcap_walk
+            report.extra["records_read"] = w.records_read
+            report.extra["chunks_read"] = w.chunks_read
+            report.extra["messages_read"] = w.messages_read
+            if w.data_end and not bag.damage:
+                report.notes.append("its data section is whole, up to its end record: no message is missing")
+            if bag.damage:
+                report.extra["damage_at"] = w.damage_at
+                report.extra["chunks_lost"] = w.chunks_lost
+                report.extra["messages_from_cut_chunk"] = w.messages_from_cut_chunk
         if bag.damage:
+            # an MCAP file read to its data section's end lost chunks, not its tail
+            whole_to_end = bag.mcap_walk is not None and bag.mcap_walk.data_end
             builder.skip(
-                "end of file",
+                bag.damage_at or "end of file",
                 f"{bag.damage}; {builder.n_scans} scans, {builder.n_odometry} odometry recovered",
-                kind="truncated",
+                kind="damaged log" if whole_to_end else "truncated",
             )
 
     @staticmethod

@@ -11,6 +11,7 @@ import pytest
 
 from pipeline.errors import AmbiguousTopicError, BadInputError
 from pipeline.sources.base import ReadOptions
+from pipeline.sources.mcap_stream import RecordWalk, walk_records
 from pipeline.stages.ingest import ingest, read_log
 from pipeline.store import load_ingest
 from tests.bagfixtures import KINDS, BagFixture, suffix
@@ -206,6 +207,233 @@ def test_truncated_mcap_skip_bad_recovers_messages_before_the_cut(tmp_path: Path
     np.testing.assert_array_equal(s.ranges, data.scans.ranges[: len(s)])
     assert loaded.skip_counts == {"truncated": 1}
     assert f"{len(s)} scans" in loaded.skipped[0]["reason"]
+
+
+def _whole_before(full: Path, cut: int) -> dict[str, int]:
+    """Per topic, the messages of the uncut MCAP ``full`` whose records end by byte ``cut``.
+
+    Counted apart from the reader under test: mcap's own reader gives each message, and as
+    uncompressed chunks hold a message's bytes verbatim, at the end of its record, finding
+    them in the file gives where the record ends.
+    """
+    from mcap.reader import make_reader
+
+    raw = full.read_bytes()
+    counts: dict[str, int] = {}
+    at = 0
+    with open(full, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            found = raw.find(message.data, at)
+            assert found >= 0
+            at = found + len(message.data)
+            if at <= cut:
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+@pytest.fixture(scope="module")
+def simulated_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A simulated office run as a bare MCAP, written by the project's writer (one uncompressed chunk)."""
+    from pipeline.maps.mapserver import load_map
+    from pipeline.simulate import simulate_log
+    from pipeline.stages.convert import write_log
+    from pipeline.stages.simulate import OFFICE_MAP
+
+    path = tmp_path_factory.mktemp("sim") / "sim.mcap"
+    write_log(simulate_log(load_map(OFFICE_MAP), np.random.default_rng(3), steps=245), path, "mcap")
+    return path
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.9])
+def test_a_cut_mcap_keeps_exactly_the_messages_that_end_before_the_cut(
+    simulated_mcap: Path, fraction: float, tmp_path: Path
+) -> None:
+    raw = simulated_mcap.read_bytes()
+    at = int(len(raw) * fraction)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[:at])
+    expected = _whole_before(simulated_mcap, at)
+    n = sum(expected.values())
+    assert 0 < expected["/scan"] < 246
+    with pytest.raises(BadInputError) as err:
+        read_log(cut)
+    text = str(err.value)
+    assert text.startswith(f"{cut}: chunk at byte ") and "--skip-bad" in text and "\n" not in text
+    loaded = read_log(cut, options=ReadOptions(skip_bad=True))
+    assert loaded.report.extra["messages_read"] == n
+    assert loaded.report.extra["message_counts"] == expected
+    s = loaded.data.scans
+    assert s is not None and len(s) == expected["/scan"]
+    whole = read_log(simulated_mcap).data.scans
+    assert whole is not None
+    np.testing.assert_array_equal(s.ranges, whole.ranges[: len(s)])
+    assert loaded.skip_counts == {"truncated": 1}
+    reason = loaded.skipped[0]["reason"]
+    # the only chunk is the cut one: every message came out of it
+    assert f"{n} whole messages in it before the cut" in reason and "0 of them chunks" in reason
+    assert f"{len(s)} scans" in reason
+
+
+def test_a_cut_ros2_mcap_bag_counts_the_loss_from_its_metadata(tmp_path: Path) -> None:
+    from pipeline.maps.mapserver import load_map
+    from pipeline.simulate import simulate_log
+    from pipeline.stages.convert import write_log
+    from pipeline.stages.simulate import OFFICE_MAP
+
+    bag = tmp_path / "bag"
+    write_log(simulate_log(load_map(OFFICE_MAP), np.random.default_rng(4), steps=120), bag, "ros2-mcap")
+    (file,) = bag.glob("*.mcap")
+    full = tmp_path / "full.mcap"
+    full.write_bytes(file.read_bytes())
+    total = sum(read_log(bag).report.extra["message_counts"].values())
+    at = int(full.stat().st_size * 0.9)
+    file.write_bytes(full.read_bytes()[:at])
+    expected = sum(_whole_before(full, at).values())
+    with pytest.raises(BadInputError) as err:
+        read_log(bag)
+    assert str(err.value).startswith(f"{bag}: {file.name}, chunk at byte ")
+    loaded = read_log(bag, options=ReadOptions(skip_bad=True))
+    assert 0 < loaded.report.extra["messages_read"] == expected < total
+    assert f"{expected} of the {total} messages in metadata.yaml read, {total - expected} lost" in (
+        loaded.skipped[0]["reason"]
+    )
+
+
+def _repack(src: Path, out: Path, compression: str) -> Path:
+    """``src`` rewritten by mcap's own writer in chunks compressed with ``compression``."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    with open(src, "rb") as f, open(out, "wb") as o:
+        # chunks of several zstd blocks (128 kB at most) and lz4 blocks (64 kB), as recorders write them
+        w = Writer(o, chunk_size=400_000, compression=CompressionType[compression.upper()])
+        w.start()
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            assert schema is not None
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                          schemas[schema.id])
+            w.add_message(channels[channel.id], message.log_time, message.data, message.publish_time)
+        w.finish()
+    return out
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+def test_a_cut_compressed_chunk_gives_its_whole_blocks_messages(
+    simulated_mcap: Path, compression: str, tmp_path: Path
+) -> None:
+    from mcap.reader import make_reader
+
+    packed = _repack(simulated_mcap, tmp_path / "packed.mcap", compression)
+    with open(packed, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and len(summary.chunk_indexes) >= 3
+        every = [m.data for _s, _c, m in reader.iter_messages(log_time_order=False)]
+    middle = summary.chunk_indexes[len(summary.chunk_indexes) // 2]
+    assert middle.compression == compression
+    at = middle.chunk_start_offset + middle.chunk_length * 2 // 3
+    (tmp_path / "cut.mcap").write_bytes(packed.read_bytes()[:at])
+    whole_chunks = [c for c in summary.chunk_indexes if c.chunk_start_offset + c.chunk_length <= at]
+    in_whole_chunks = _messages_in_first_chunks(packed, len(whole_chunks))
+    loaded = read_log(tmp_path / "cut.mcap", options=ReadOptions(skip_bad=True))
+    extra = loaded.report.extra
+    assert extra["chunks_read"] == len(whole_chunks) > 0
+    # the cut chunk's blocks that arrived whole hold more messages
+    assert extra["messages_read"] > in_whole_chunks
+    assert extra["messages_from_cut_chunk"] == extra["messages_read"] - in_whole_chunks
+    assert f"({compression}): {extra['messages_from_cut_chunk']} whole messages" in loaded.skipped[0]["reason"]
+    recovered = [m.data for m in walk_records(tmp_path / "cut.mcap", RecordWalk())]
+    assert recovered == every[: len(recovered)]
+
+
+def test_a_damaged_chunk_is_skipped_and_the_chunks_after_it_read(simulated_mcap: Path, tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    packed = _repack(simulated_mcap, tmp_path / "packed.mcap", "zstd")
+    with open(packed, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) == 3
+    second = summary.chunk_indexes[1]
+    raw = bytearray(packed.read_bytes())
+    garbled = second.chunk_start_offset + second.chunk_length // 2
+    raw[garbled : garbled + 50] = bytes(50)
+    # and no footer, so that rosbags cannot open it and the records are walked
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(raw[:-20]))
+    with pytest.raises(BadInputError) as err:
+        read_log(bad)
+    assert str(err.value).startswith(f"{bad}: chunk at byte {second.chunk_start_offset}: file is cut short or damaged")
+    loaded = read_log(bad, options=ReadOptions(skip_bad=True))
+    extra = loaded.report.extra
+    assert extra["chunks_read"] == 2 and extra["chunks_lost"] == 1
+    first_two, all_three = _messages_in_first_chunks(packed, 2), _messages_in_first_chunks(packed, 3)
+    in_first = _messages_in_first_chunks(packed, 1)
+    assert 0 < in_first < first_two < all_three
+    assert extra["messages_read"] == in_first + all_three - first_two
+    assert loaded.skip_counts == {"damaged log": 1}
+    assert f"chunk at byte {second.chunk_start_offset} cannot be read: its zstd data cannot be decompressed" in (
+        loaded.skipped[0]["reason"]
+    )
+
+
+def _messages_in_first_chunks(path: Path, k: int) -> int:
+    """How many messages the first ``k`` chunks of an MCAP file hold, by mcap's own chunk reader."""
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    n = seen = 0
+    with open(path, "rb") as f:
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                if seen == k:
+                    break
+                n += sum(isinstance(r, Message) for r in breakup_chunk(record))
+                seen += 1
+    return n
+
+
+def test_an_mcap_cut_only_in_its_summary_reads_whole(simulated_mcap: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(simulated_mcap.read_bytes()[:-20])
+    loaded = read_log(cut)
+    s = loaded.data.scans
+    assert s is not None and len(s) == 246 and loaded.skip_counts == {}
+    assert any("read by streaming its records" in n for n in loaded.report.notes)
+    assert "its data section is whole, up to its end record: no message is missing" in loaded.report.notes
+
+
+def test_the_cut_turtlebot_mcap_recovers_its_scans(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from pipeline.stages.convert import convert
+    from tests.conftest import dataset
+
+    full = tmp_path / "tb.mcap"
+    convert(dataset("turtlebot4-mac/bags/macfirst_floor_take_2"), full)
+    # where issue 15 cut it: inside the first of its two chunks
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[:902205])
+    expected = _whole_before(full, 902205)
+    runner = CliRunner()
+    r = runner.invoke(app, ["ingest", str(cut), "-o", str(tmp_path / "run")])
+    assert r.exit_code == 2
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith(f"bayeslog: error: {cut}: chunk at byte 43: file is cut short")
+    assert line.endswith("--skip-bad recovers the messages before the damage")
+    assert not (tmp_path / "run" / "ingest").exists()
+    r = runner.invoke(app, ["ingest", str(cut), "-o", str(tmp_path / "run"), "--skip-bad"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((tmp_path / "run" / "ingest" / "meta.json").read_text())
+    assert 0 < meta["counts"]["scans"]["count"] == expected["/scan"] < 357
+    assert meta["reader"]["messages_read"] == sum(expected.values())
+    assert meta["skipped"]["by_kind"] == {"truncated": 1}
+    assert "skipped 1 items" in r.stderr
 
 
 @pytest.mark.parametrize("kind", ["ros1", "ros2-sqlite3"])
