@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Annotated, Any, ParamSpec, TypeVar
 
@@ -14,6 +16,9 @@ import typer
 P = ParamSpec("P")
 R = TypeVar("R")
 T = TypeVar("T")
+
+#: The run locks the running command holds (handle_errors lets them go when it ends).
+_LOCKS: ContextVar[contextlib.ExitStack | None] = ContextVar("bayeslog_run_locks", default=None)
 
 
 def rerun_viewer() -> Path | None:
@@ -70,12 +75,17 @@ def handle_errors(fn: Callable[P, R]) -> Callable[P, R]:
 
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        stack = contextlib.ExitStack()
+        token = _LOCKS.set(stack)
         try:
-            return fn(*args, **kwargs)
+            with stack:  # the runs this command held (tidy) are let go as it ends
+                return fn(*args, **kwargs)
         except BayeslogError as err:
             raise fail(str(err), err.exit_code) from None
         except KeyboardInterrupt:
             raise fail("interrupted", 130) from None
+        finally:
+            _LOCKS.reset(token)
 
     return wrapper
 
@@ -158,12 +168,18 @@ def user_config(
 
 
 def tidy(run: Path | None) -> None:
-    """Remove the temporary folders that stages of dead processes left in ``run`` (a killed
+    """Hold ``run`` for the running command (another process's command there is an exit 2 naming
+    it), then remove the temporary folders that stages of dead processes left in it (a killed
     command, a power cut), and say so on stderr; those of live processes are kept."""
-    from pipeline.store import remove_stale_temporaries
+    from pipeline.store import remove_stale_temporaries, run_lock
 
     if run is None:
         return
+    stack = _LOCKS.get()
+    if stack is not None:
+        broke = stack.enter_context(run_lock(run, command=" ".join(sys.argv[1:])[:200]))
+        if broke:
+            typer.echo(f"bayeslog: note: {broke}", err=True)
     removed = remove_stale_temporaries(run)
     if removed:
         typer.echo(f"bayeslog: note: removed {len(removed)} temporary folder{'s' if len(removed) > 1 else ''} "

@@ -97,6 +97,86 @@ def _alive(pid: int) -> bool:
     return True
 
 
+#: The file that says a process works in a run directory (JSON: host, pid, since, command).
+LOCK_NAME = ".bayeslog.lock"
+_held: dict[Path, int] = {}  # runs this process holds, and how many blocks hold each
+
+
+@contextlib.contextmanager
+def run_lock(run: Path, *, command: str = "") -> Iterator[str | None]:
+    """Hold ``run`` for this process while the block runs: a second process that asks for it is
+    refused (BadInputError naming the holder's host, pid, start and command), so two commands
+    never write one run. Re-entrant within a process. A lock left by a dead process on this host
+    is broken: the block gets a note saying so (else None). A folder this process may not create
+    or write is not locked: the stage's own write gives the clear error."""
+    key = run.resolve()
+    if key in _held:
+        _held[key] += 1
+        try:
+            yield None
+        finally:
+            _held[key] -= 1
+        return
+    created = not run.exists()
+    lock = run / LOCK_NAME
+    try:
+        run.mkdir(parents=True, exist_ok=True)
+        note = _take_lock(lock, command)
+    except (PermissionError, NotADirectoryError, FileExistsError):
+        yield None  # not a folder we can write: nothing can be written to it either
+        return
+    _held[key] = 1
+    try:
+        yield note
+    finally:
+        del _held[key]
+        lock.unlink(missing_ok=True)
+        if created:
+            with contextlib.suppress(OSError):  # not empty: the command wrote into it
+                run.rmdir()
+
+
+def _take_lock(lock: Path, command: str) -> str | None:
+    import datetime
+
+    me = {"host": socket.gethostname(), "pid": os.getpid(),
+          "since": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"), "command": command}
+    note = None
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)
+        except FileExistsError:
+            holder = _lock_holder(lock)
+            # a dead process's, or this pid's from before (not in _held: a reused pid)
+            stale = holder is not None and holder.get("host") == me["host"] and (
+                holder["pid"] == me["pid"] or not _alive(holder["pid"]))
+            if holder is None or not stale:
+                raise BadInputError(lock.parent, None, _in_use(lock, holder)) from None
+            lock.unlink(missing_ok=True)
+            note = (f"{lock.parent}: broke the lock of bayeslog process {holder['pid']} "
+                    f"({holder.get('command') or 'a command'}, since {holder.get('since')}), which is no longer running")
+            continue
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(me) + "\n")
+        return note
+    raise BadInputError(lock.parent, None, f"could not take {lock} (another process took it meanwhile)")
+
+
+def _lock_holder(lock: Path) -> dict[str, Any] | None:
+    try:
+        holder = json.loads(lock.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return holder if isinstance(holder, dict) and isinstance(holder.get("pid"), int) else None
+
+
+def _in_use(lock: Path, holder: dict[str, Any] | None) -> str:
+    if holder is None:
+        return f"in use: {lock} exists but does not say who holds it; remove it if no bayeslog command works here"
+    return (f"in use by bayeslog process {holder['pid']} on {holder.get('host')} ({holder.get('command') or 'a command'}, "
+            f"since {holder.get('since')}); wait for it to end, or remove {lock} if that process is gone")
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """A temporary name beside ``path`` to write the file to (hidden, this process's, ``path``'s

@@ -171,3 +171,72 @@ def test_two_demos_in_different_folders_record_the_same_paths(tmp_path: Path) ->
             assert str(tmp_path) not in text
         texts.append((_strict(meta)["source"], _strict(metrics)["estimate"], _strict(metrics)["reference"]))  # type: ignore[index]
     assert texts[0] == texts[1] == ("../office.mcap", "filter/trajectory.parquet", "ingest reference")
+
+
+def _lock_of(run: Path, pid: int) -> Path:
+    import json
+    import socket
+
+    from pipeline.store import LOCK_NAME
+
+    run.mkdir(parents=True, exist_ok=True)
+    lock = run / LOCK_NAME
+    lock.write_text(json.dumps({"host": socket.gethostname(), "pid": pid, "since": "2026-12-21T10:00:00+00:00",
+                                "command": "run some.mcap"}))
+    return lock
+
+
+def test_a_run_held_by_a_live_process_is_refused_by_every_command_naming_it(tmp_path: Path) -> None:
+    import subprocess
+
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from pipeline.errors import BadInputError
+    from pipeline.stages.run import run_pipeline
+    from tests.conftest import dataset
+
+    holder = subprocess.Popen(["sleep", "60"])
+    try:
+        run = tmp_path / "run"
+        lock = _lock_of(run, holder.pid)
+        want = f"in use by bayeslog process {holder.pid}"
+        r = CliRunner().invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)])
+        assert r.exit_code == 2 and want in r.stderr and "(run some.mcap, since 2026-12-21T10:00:00+00:00)" in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and not (run / "map").exists()
+        with pytest.raises(BadInputError, match=want):
+            run_pipeline(dataset("wean-hall/wean.dat"), run)
+        assert lock.exists()  # the holder's, left alone
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_dead_process_s_lock_is_broken_and_said_and_ours_let_go(tmp_path: Path) -> None:
+    import subprocess
+
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from pipeline.errors import BadInputError
+    from pipeline.store import LOCK_NAME, run_lock
+    from tests.conftest import dataset
+
+    done = subprocess.Popen(["true"])
+    done.wait()
+    run = tmp_path / "run"
+    _lock_of(run, done.pid)
+    r = CliRunner().invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)])
+    assert r.exit_code == 0, r.output
+    assert f"broke the lock of bayeslog process {done.pid} (run some.mcap" in r.stderr
+    assert not (run / LOCK_NAME).exists() and (run / "map" / "map.yaml").exists()  # let go at the end
+    # held: re-entrant in this process, and a lock file that does not say who holds it is refused
+    with run_lock(run) as note, run_lock(run):
+        assert note is None and (run / LOCK_NAME).exists()
+    assert not (run / LOCK_NAME).exists()
+    (run / LOCK_NAME).write_text("garbage")
+    with pytest.raises(BadInputError, match="does not say who holds it; remove it"), run_lock(run):
+        pass
+    # a run folder made only to hold the lock goes again when the command fails
+    r = CliRunner().invoke(app, ["filter", str(tmp_path / "new")])
+    assert r.exit_code == 2 and not (tmp_path / "new").exists()

@@ -26,6 +26,7 @@ from pipeline.store import (
     read_json,
     read_meta,
     remove_stale_temporaries,
+    run_lock,
     run_relative,
     sha256_of,
     write_json,
@@ -193,7 +194,26 @@ def run_pipeline(
     ``user`` is the user's checked partial config (file and ``--set``); ``map_path`` is
     ``--map`` and wins over ``map.file``. Raises DivergedError at the end, with every
     output written, when the filter diverged and ``filter.fail_on_divergence`` is set.
+    The run is held for this process throughout (:func:`pipeline.store.run_lock`): a second
+    process's run into it is a BadInputError naming this one.
     """
+    with run_lock(run, command=f"run {log}") as broke:
+        summary = _run_pipeline(log, run, user=user, map_path=map_path, force=force, progress=progress, until=until)
+    if broke:
+        summary["warnings"].insert(0, broke)
+    return summary
+
+
+def _run_pipeline(
+    log: Path,
+    run: Path,
+    *,
+    user: Config | None,
+    map_path: Path | None,
+    force: bool,
+    progress: Progress | None,
+    until: str | None,
+) -> dict[str, Any]:
     from pipeline.stages.calibrate import calibrate_options
     from pipeline.stages.evaluate import evaluate_options, evaluate_run
     from pipeline.stages.filter import filter_from_config, filter_warnings, mcl_config
