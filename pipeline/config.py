@@ -245,15 +245,21 @@ def defaults() -> Config:
     return {s: {k: key.default for k, key in keys.items()} for s, keys in SECTIONS.items()}
 
 
+def _shown(name: str) -> str:
+    """A name from the user as a message shows it: as typed, or quoted with escapes when it
+    holds a line break or another unprintable character (messages are one line)."""
+    return name if name.isprintable() else repr(name)
+
+
 def check_value(section: str, key: str, value: Any, where: str = "") -> Any:
     """``value`` as the key's type, or a BadConfigError naming the key and what is allowed."""
     if section not in SECTIONS:
-        raise BadConfigError(f"{where}[{section}]: unknown section; expected one of {', '.join(SECTIONS)}")
+        raise BadConfigError(f"{where}[{_shown(section)}]: unknown section; expected one of {', '.join(SECTIONS)}")
     keys = SECTIONS[section]
     if key not in keys:
         hint = _HINTS.get((section, key))
         raise BadConfigError(
-            f"{where}{section}.{key}: unknown key; "
+            f"{where}{section}.{_shown(key)}: unknown key; "
             + (f"{hint}" if hint else f"expected one of {', '.join(keys)}")
         )
     spec = keys[key]
@@ -300,13 +306,13 @@ def check_partial(raw: dict[str, Any], where: str = "") -> Config:
     out: Config = {}
     for section, keys in raw.items():
         if not isinstance(keys, dict):
-            raise BadConfigError(f"{where}{section}: a key outside any [section]; expected a table")
+            raise BadConfigError(f"{where}{_shown(section)}: a key outside any [section]; expected a table")
         for key, value in keys.items():
             if key == REPORT_TABLE and isinstance(value, dict):
                 continue
             out.setdefault(section, {})[key] = check_value(section, key, value, where)
         if section not in SECTIONS:  # an empty unknown table
-            raise BadConfigError(f"{where}[{section}]: unknown section; expected one of {', '.join(SECTIONS)}")
+            raise BadConfigError(f"{where}[{_shown(section)}]: unknown section; expected one of {', '.join(SECTIONS)}")
     return out
 
 
@@ -330,6 +336,8 @@ def load_toml(path: Path) -> dict[str, Any]:
         raise BadInputError(path, None, "is a folder, expected a TOML file") from None
     except tomllib.TOMLDecodeError as err:
         raise BadInputError(path, None, f"not valid TOML: {err}") from None
+    except RecursionError as err:  # tomllib recurses into nested arrays and inline tables
+        raise BadInputError(path, None, "not valid TOML: arrays or tables nested too deeply") from err
 
 
 def load_partial(path: Path) -> Config:
@@ -344,7 +352,7 @@ def split_assignment(item: str, option: str, expected: str) -> tuple[str, str, s
     section, dot, key = lhs.strip().partition(".")
     section, key = section.strip(), key.strip()
     if not eq or not dot or not section or not key:
-        raise BadConfigError(f"{option} {item}: expected {expected}")
+        raise BadConfigError(f"{option} {_shown(item)}: expected {expected}")
     return section, key, rhs.strip()
 
 
@@ -352,7 +360,7 @@ def read_value(text: str) -> Any:
     """A value as ``--set`` reads it: TOML when it parses (1000, 0.1, true, "a"), else the bare string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):  # nested too deeply for tomllib: not a value
         return text
 
 

@@ -415,13 +415,26 @@ def write_table(path: Path, cols: dict[str, Any]) -> None:
         _write_table(_table(cols), tmp)
 
 
+def read_text_file(path: Path, expected: str, *, missing: str = "no such file or directory") -> str:
+    """A UTF-8 text file's text, or a BadInputError: ``missing``, unreadable, or not text
+    (naming the line of the first byte that is not UTF-8, and what was ``expected``)."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as err:
+        raise BadInputError(path, None, missing) from err
+    except OSError as err:
+        raise BadInputError(path, None, f"cannot read: {err.strerror}") from err
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise BadInputError(path, f"line {line}", f"not UTF-8 text at byte {err.start}; expected {expected}") from err
+
+
 def read_number_rows(path: Path, columns: int, layout: str) -> np.ndarray:
     """A text file of ``columns`` numbers a line ('#' comments, blank lines skipped)."""
     rows = []
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as err:
-        raise BadInputError(path, None, f"cannot read: {err.strerror}") from err
+    lines = read_text_file(path, f"{columns} numbers a line '{layout}'").split("\n")  # as editors count lines
     for i, line in enumerate(lines, start=1):
         s = line.strip()
         if not s or s.startswith("#"):
@@ -443,6 +456,9 @@ def read_tum(path: Path) -> Poses:
     a = read_number_rows(path, 8, "t x y z qx qy qz qw")
     if a.shape[0] == 0:
         raise BadInputError(path, None, "no poses in the TUM file")
+    if not np.isfinite(a[:, 0]).all():
+        i = int(np.argmax(~np.isfinite(a[:, 0])))
+        raise BadInputError(path, f"pose {i + 1}", f"timestamp {a[i, 0]} is not a finite number")
     if (np.diff(a[:, 0]) <= 0).any():
         i = int(np.argmax(np.diff(a[:, 0]) <= 0))
         raise BadInputError(path, f"pose {i + 2}", "timestamps must increase")

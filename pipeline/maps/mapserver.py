@@ -13,13 +13,14 @@ Saving writes ``trinary`` when every known cell is 0 or 1 (as map_saver does), e
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.errors import BadInputError
-from pipeline.store import atomic_path
+from pipeline.store import atomic_path, read_text_file
 from pipeline.types import GridMap
 
 OCCUPIED_THRESH = 0.65
@@ -79,6 +80,8 @@ def read_pgm(path: Path) -> np.ndarray:
         data = path.read_bytes()
     except FileNotFoundError:
         raise BadInputError(path, None, "the map image does not exist") from None
+    except OSError as err:
+        raise BadInputError(path, None, f"cannot read the map image: {err.strerror}") from err
     tokens: list[bytes] = []
     i = 0
     while len(tokens) < 4:
@@ -117,22 +120,33 @@ def read_pgm(path: Path) -> np.ndarray:
     vals = data[i:].split()
     if len(vals) < w * h:
         raise BadInputError(path, "pixels", f"expected {w * h} pixel values, found {len(vals)}")
-    return np.array(vals[: w * h], dtype=np.int64).reshape(h, w)
+    pixels = np.empty(w * h, dtype=np.int64)
+    for k, v in enumerate(vals[: w * h]):
+        try:
+            pixels[k] = int(v)
+        except (ValueError, OverflowError) as err:
+            raise BadInputError(
+                path, f"pixel {k + 1}", f"expected an integer 0..{maxval}, got {v[:20]!r}"
+            ) from err
+    return pixels.reshape(h, w)
 
 
 def _load_yaml(path: Path) -> dict[str, Any]:
     from ruamel.yaml import YAML, YAMLError
 
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise BadInputError(path, None, "no such map file") from None
+    text = read_text_file(path, "a map_server YAML file", missing="no such map file")
     try:
         doc = YAML(typ="safe").load(text)
     except YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else None
-        raise BadInputError(path, where, f"not valid YAML: {getattr(err, 'problem', err)}") from None
+        position = getattr(err, "position", None)  # a ReaderError (a character YAML refuses) has no mark
+        where = (f"line {mark.line + 1}" if mark is not None
+                 else f"line {text.count(chr(10), 0, position) + 1}" if isinstance(position, int) else None)
+        problem = getattr(err, "problem", None) or getattr(err, "reason", None) or str(err)
+        if isinstance(getattr(err, "character", None), int):
+            problem = f"{problem} (character {chr(err.character)!r})"  # type: ignore[attr-defined]
+        # one line: the library's messages may run over several
+        raise BadInputError(path, where, f"not valid YAML: {' '.join(str(problem).split())}") from err
     if not isinstance(doc, dict):
         raise BadInputError(path, None, "expected a map_server YAML mapping (image, resolution, origin, ...)")
     return doc
@@ -195,8 +209,14 @@ def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
             "key free_thresh",
             f"need 0 <= free_thresh ({free_t}) <= occupied_thresh ({occ_t}) <= 1",
         )
-    if not image.exists():
+    try:
+        found = image.exists()
+    except OSError as err:  # e.g. a name too long for the file system
+        raise BadInputError(yaml_path, "key image", f"points to {str(image)[:200]!r}: {err.strerror}") from err
+    if not found:
         raise BadInputError(yaml_path, "key image", f"points to {image}, which does not exist")
+    if image.is_dir():  # an empty name is the YAML's own folder
+        raise BadInputError(yaml_path, "key image", f"points to {image}, a folder; expected a PGM image")
     if image.suffix.lower() not in (".pgm", ".pnm"):
         raise BadInputError(image, None, "only PGM images are read (convert others to PGM)")
     pix = np.flipud(read_pgm(image)).astype(np.float64)
@@ -229,10 +249,9 @@ def load_cmu_map(path: Path) -> GridMap:
     (``robot_specifications->...`` lines) is skipped.
     """
     rows = []
-    try:
-        lines = path.read_text().splitlines()
-    except FileNotFoundError:
-        raise BadInputError(path, None, "no such map file") from None
+    lines = read_text_file(
+        path, "a CMU map (free probability per cell, -1 unknown)", missing="no such map file"
+    ).split("\n")
     resolution = 0.1
     for i, line in enumerate(lines, start=1):
         s = line.strip()
@@ -240,7 +259,12 @@ def load_cmu_map(path: Path) -> GridMap:
             continue
         if s.startswith(("robot_specifications", "global_map")):
             if "resolution" in s:
-                resolution = float(s.split()[-1]) / 100.0
+                try:
+                    resolution = float(s.split()[-1]) / 100.0
+                except ValueError:
+                    resolution = math.nan
+                if not 0 < resolution < math.inf:
+                    raise BadInputError(path, f"line {i}", f"expected a resolution in cm > 0, got {s[:80]!r}")
             continue
         try:
             rows.append(np.array(s.split(), dtype=np.float64))

@@ -382,6 +382,13 @@ class LogBuilder:
     ) -> None:
         """One scan; ``odom`` is the odometry pose at the scan when the log says it."""
         if self.geometry is None:
+            if not 0.0 <= geometry.range_min < geometry.range_max:  # NaN too
+                self.bad(
+                    where,
+                    f"scan range limits {geometry.range_min:g} .. {geometry.range_max:g} m: "
+                    "expected 0 <= range_min < range_max",
+                )
+                return
             self.geometry = geometry
         elif geometry is not self.geometry and not self.geometry.matches(geometry):
             g = self.geometry

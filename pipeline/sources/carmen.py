@@ -155,6 +155,8 @@ def parse_line(line: str) -> Record | None:
         ranges = np.asarray(_floats(tokens[2 : 2 + n], kind), dtype=np.float32)
         p = _floats(tokens[2 + n : 8 + n], kind)
         t = _timestamp(tokens[8 + n :], kind)
+        if n < 2:  # the line states no angles: fewer than two readings span no known field of view
+            raise CarmenLineError(f"{kind}: expected at least 2 readings over 180 degrees, got {n}")
         a0, da = _flaser_geometry(n)
         return Laser(kind, t, ranges, a0, da, None, (p[0], p[1], p[2]), (p[3], p[4], p[5]))
     if kind in ("ROBOTLASER1", "ROBOTLASER2", "RAWLASER1", "RAWLASER2", "RAWLASER3", "RAWLASER4"):
@@ -420,6 +422,10 @@ class CarmenReader:
         laser_as_reference = gfs or options.reference_from_laser
         builder.reference_expected = laser_as_reference or counts.get("TRUEPOS", 0) > 0
         params: dict[str, str] = {}
+        # the PARAM that gives the scans' range limit (FLASER and RLASER lines state none)
+        range_param = None
+        if not options.max_range and laser in ("FLASER", "RLASER"):
+            range_param = "robot_rear_laser_max" if laser == "RLASER" else "robot_front_laser_max"
         unused: Counter[str] = Counter()
         mounts: list[np.ndarray] = []
         truncation: list[str] = []
@@ -438,6 +444,14 @@ class CarmenReader:
                 if t_line is not None:
                     rec = replace(rec, t=t_line)
             if isinstance(rec, Param):
+                if rec.name == range_param and not _positive_number(rec.value):
+                    builder.bad(
+                        where,
+                        f"PARAM {rec.name}: expected the laser's maximum range in metres (> 0), "
+                        f"got {rec.value[:40]!r}",
+                        kind="malformed line",
+                    )
+                    continue
                 params[rec.name] = rec.value
             elif isinstance(rec, Odom):
                 if gfs:
@@ -542,6 +556,14 @@ class CarmenReader:
             p("side_offset", 0.0),
             p("angular_offset", math.pi if side == "rear" else 0.0),
         )
+
+
+def _positive_number(text: str) -> bool:
+    try:
+        value = float(text)
+    except ValueError:
+        return False
+    return 0 < value < math.inf
 
 
 # -- the log's clock --------------------------------------------------------------------
