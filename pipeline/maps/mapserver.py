@@ -15,13 +15,14 @@ Saving writes ``trinary`` when every known cell is 0 or 1 (as map_saver does), e
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.errors import BadInputError
-from pipeline.store import atomic_path
+from pipeline.store import atomic_path, read_text_file
 from pipeline.types import GridMap
 
 OCCUPIED_THRESH = 0.65
@@ -86,6 +87,8 @@ def _read_pgm(path: Path) -> tuple[np.ndarray, int]:
         data = path.read_bytes()
     except FileNotFoundError:
         raise BadInputError(path, None, "the map image does not exist") from None
+    except OSError as err:
+        raise BadInputError(path, None, f"cannot read the map image: {err.strerror}") from err
     tokens: list[bytes] = []
     i = 0
     while len(tokens) < 4:
@@ -125,10 +128,15 @@ def _read_pgm(path: Path) -> tuple[np.ndarray, int]:
     vals = data[i:].split()
     if len(vals) < w * h:
         raise BadInputError(path, "pixels", f"expected {w * h} pixel values, found {len(vals)}")
-    try:
-        return np.array(vals[: w * h], dtype=np.int64).reshape(h, w), maxval
-    except ValueError:
-        raise BadInputError(path, "pixels", "expected integer pixel values in an ASCII (P2) PGM") from None
+    pixels = np.empty(w * h, dtype=np.int64)
+    for k, v in enumerate(vals[: w * h]):
+        try:
+            pixels[k] = int(v)
+        except (ValueError, OverflowError) as err:
+            raise BadInputError(
+                path, f"pixel {k + 1}", f"expected an integer 0..{maxval}, got {v[:20]!r}"
+            ) from err
+    return pixels.reshape(h, w), maxval
 
 
 #: Image suffixes read by our own PGM reader; every other one goes to Pillow.
@@ -165,16 +173,19 @@ def read_map_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
 def _load_yaml(path: Path) -> dict[str, Any]:
     from ruamel.yaml import YAML, YAMLError
 
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise BadInputError(path, None, "no such map file") from None
+    text = read_text_file(path, "a map_server YAML file", missing="no such map file")
     try:
         doc = YAML(typ="safe").load(text)
     except YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else None
-        raise BadInputError(path, where, f"not valid YAML: {getattr(err, 'problem', err)}") from None
+        position = getattr(err, "position", None)  # a ReaderError (a character YAML refuses) has no mark
+        where = (f"line {mark.line + 1}" if mark is not None
+                 else f"line {text.count(chr(10), 0, position) + 1}" if isinstance(position, int) else None)
+        problem = getattr(err, "problem", None) or getattr(err, "reason", None) or str(err)
+        if isinstance(getattr(err, "character", None), int):
+            problem = f"{problem} (character {chr(err.character)!r})"  # type: ignore[attr-defined]
+        # one line: the library's messages may run over several
+        raise BadInputError(path, where, f"not valid YAML: {' '.join(str(problem).split())}") from err
     if not isinstance(doc, dict):
         raise BadInputError(path, None, "expected a map_server YAML mapping (image, resolution, origin, ...)")
     return doc
@@ -237,8 +248,14 @@ def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
             "key free_thresh",
             f"need 0 <= free_thresh ({free_t}) <= occupied_thresh ({occ_t}) <= 1",
         )
-    if not image.exists():
+    try:
+        found = image.exists()
+    except OSError as err:  # e.g. a name too long for the file system
+        raise BadInputError(yaml_path, "key image", f"points to {str(image)[:200]!r}: {err.strerror}") from err
+    if not found:
         raise BadInputError(yaml_path, "key image", f"points to {image}, which does not exist")
+    if image.is_dir():  # an empty name is the YAML's own folder
+        raise BadInputError(yaml_path, "key image", f"points to {image}, a folder; expected an image")
     shade, opacity = read_map_image(image)
     shade, opacity = np.flipud(shade), None if opacity is None else np.flipud(opacity)
     occ = _occupancy(shade, opacity, mode, negate, occ_t, free_t)
@@ -286,10 +303,9 @@ def load_cmu_map_checked(path: Path) -> tuple[GridMap, list[str]]:
     """:func:`load_cmu_map`, and a warning when the map is not the course's 800 x 800 cells
     (a map cut or joined by hand, or another format read as this one)."""
     rows = []
-    try:
-        lines = path.read_text().splitlines()
-    except FileNotFoundError:
-        raise BadInputError(path, None, "no such map file") from None
+    lines = read_text_file(
+        path, "a CMU map (free probability per cell, -1 unknown)", missing="no such map file"
+    ).split("\n")
     resolution = 0.1
     for i, line in enumerate(lines, start=1):
         s = line.strip()
@@ -297,7 +313,12 @@ def load_cmu_map_checked(path: Path) -> tuple[GridMap, list[str]]:
             continue
         if s.startswith(("robot_specifications", "global_map")):
             if "resolution" in s:
-                resolution = float(s.split()[-1]) / 100.0
+                try:
+                    resolution = float(s.split()[-1]) / 100.0
+                except ValueError:
+                    resolution = math.nan
+                if not 0 < resolution < math.inf:
+                    raise BadInputError(path, f"line {i}", f"expected a resolution in cm > 0, got {s[:80]!r}")
             continue
         try:
             rows.append(np.array(s.split(), dtype=np.float64))
