@@ -225,7 +225,7 @@ def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
 
     image = yaml_path.parent / str(key("image"))
     resolution = number("resolution")
-    if not resolution > 0:
+    if not (resolution > 0 and math.isfinite(resolution)):
         raise BadInputError(yaml_path, "key resolution", f"must be > 0 m, got {resolution}")
     origin = key("origin")
     # map_server reads three numbers, and refuses two
@@ -233,6 +233,8 @@ def load_map_server_checked(yaml_path: Path) -> tuple[GridMap, list[str]]:
             or any(isinstance(v, bool) or not isinstance(v, int | float) for v in origin)):
         raise BadInputError(yaml_path, "key origin", f"expected three numbers [x, y, yaw], got {origin!r}")
     ox, oy, oyaw = (float(v) for v in origin)
+    if not all(math.isfinite(v) for v in (ox, oy, oyaw)):
+        raise BadInputError(yaml_path, "key origin", f"expected three finite numbers, got {origin!r}")
     mode = str(key("mode", "trinary"))
     if mode not in MODES:
         raise BadInputError(yaml_path, "key mode", f"expected one of {', '.join(MODES)}, got {mode!r}")

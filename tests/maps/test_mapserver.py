@@ -162,6 +162,12 @@ def test_bad_keys(tmp_path: Path) -> None:
         y.write_text("\n".join(lines) + "\n")
         with pytest.raises(BadInputError, match=words):
             load_map_server(y)
+    y.write_text("image: m.pgm\nresolution: .inf\norigin: [0, 0, 0]\n")
+    with pytest.raises(BadInputError, match="key resolution: must be > 0 m"):
+        load_map_server(y)
+    y.write_text("image: m.pgm\nresolution: 0.1\norigin: [0, .nan, 0]\n")
+    with pytest.raises(BadInputError, match="key origin: expected three finite numbers"):
+        load_map_server(y)
     for origin in ("[1.0, 2.0]", "[1, 2, zero]", "3"):
         y.write_text(f"image: m.pgm\nresolution: 0.1\norigin: {origin}\n")
         with pytest.raises(BadInputError, match="key origin: expected three numbers"):
