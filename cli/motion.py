@@ -182,6 +182,7 @@ def fit(
         raise fail("give either RUN or --odometry, not both")
     if run is None and odometry is None:
         raise fail("give RUN (with --reference TUM|reference) or --odometry A.dat --reference B.dat")
+    sources: dict[str, str] = {}
     if odometry is not None:
         odo, ref = read_motions(odometry), read_motions(Path(reference))
         if odo.shape != ref.shape:
@@ -191,14 +192,17 @@ def fit(
         u, truth, source = motions_to_controls(odo), ref, {"odometry": str(odometry), "reference": reference}
     else:
         assert run is not None
+        from pipeline.store import folders_in_run, made_from
+
+        sources = made_from(run, ["ingest", *folders_in_run(run, [] if reference == "reference" else [reference])])
         u, truth = motion_pairs_from_run(run, reference)
-        source = {"run": str(run), "reference": reference}
+        source = {"run": ".", "reference": reference}
     # a run: from its odometry trail; motion files: from their motions
     robot = (robot_model_of_run(run, robot_model_type) if run is not None else robot_model_for(robot_model_type, u))[0]
     result = fit_result(fit_motion(u, truth, noise=noise, backwards=backwards, robot_model=robot), source,
                         backwards=backwards)
     if run is not None:
-        write_fit(run, result)
+        write_fit(run, result, sources=sources)
     if out is not None:
         from pipeline.store import write_text
 

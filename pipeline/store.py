@@ -17,7 +17,7 @@ import shutil
 import socket
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,10 +31,110 @@ from pipeline.types import LogData, Poses, Scans, Twists
 INGEST = "ingest"
 
 
+class StaleStageError(BadInputError):
+    """A stage folder of the run was made from another upstream folder than the run holds now
+    (a run that failed half way, a stage rerun by hand): what reads it would mix two logs."""
+
+
+#: The command that makes each stage folder again, for the messages that ask for it.
+MAKES = {"ingest": "ingest LOG -o RUN", "map": "map load MAP RUN (or map build RUN)", "motion": "motion sample RUN",
+         "motion_fit": "motion fit RUN", "sensor": "sensor fit RUN", "calibrate": "calibrate RUN", "filter": "filter RUN",
+         "likelihood": "likelihood RUN"}
+
+
+def stage_id(run: Path, stage: str) -> str | None:
+    """The identity ``stage_dir`` gave ``run/stage`` when it was written (None: absent, or written
+    by a bayeslog before identities)."""
+    path = run / stage / "meta.json"
+    if not path.is_file():
+        return None
+    ident = read_json(path).get("id")
+    return ident if isinstance(ident, str) else None
+
+
+def made_from(run: Path, reads: Sequence[str]) -> dict[str, str]:
+    """The identities of the stage folders a stage is about to read (those present), after
+    checking that each was made from what its own upstream folders hold now: a StaleStageError
+    names the first that was not (its upstream replaced since, or gone)."""
+    checked: set[str] = set()
+    out: dict[str, str] = {}
+    for stage in reads:
+        ident = stage_id(run, stage)
+        if ident is None:
+            continue
+        _check_fresh(run, stage, checked)
+        out[stage] = ident
+    return out
+
+
+def _check_fresh(run: Path, stage: str, checked: set[str]) -> None:
+    if stage in checked:
+        return
+    checked.add(stage)
+    sources = read_json(run / stage / "meta.json").get("made_from")
+    if not isinstance(sources, dict):
+        return  # written before identities: nothing to compare
+    for upstream, was in sources.items():
+        now = stage_id(run, upstream)
+        if now != was:
+            if now is None:
+                what = f"made from {run / upstream}, which is gone or was written by an older bayeslog"
+            else:
+                held = ""
+                if upstream == "ingest":
+                    held = f" (ingested from {Path(str(read_json(run / 'ingest' / 'meta.json').get('source'))).name})"
+                what = f"made from another {upstream} than {run / upstream} holds now{held}"
+            raise StaleStageError(
+                run / stage, None,
+                f"{what}; make it again (`bayeslog {MAKES.get(stage, stage + ' RUN')}`) or run the whole log again "
+                "(`bayeslog run LOG -o RUN`)")
+        _check_fresh(run, upstream, checked)
+
+
+def folders_in_run(run: Path, paths: Sequence[Path | str]) -> list[str]:
+    """The run's stage folders that ``paths`` lie in (``RUN/filter/trajectory.tum`` -> filter)."""
+    home = run.resolve()
+    out: list[str] = []
+    for p in paths:
+        where = Path(p).resolve()
+        if where.is_relative_to(home) and len(parts := where.relative_to(home).parts) > 1 and parts[0] not in out:
+            out.append(parts[0])
+    return out
+
+
+def refresh_made_from(run: Path, stage: str) -> None:
+    """Record that ``run/stage`` holds what its upstream folders hold now (``run`` found its inputs'
+    content unchanged although an upstream folder was written again)."""
+    path = run / stage / "meta.json"
+    if not path.is_file():
+        return
+    meta = read_json(path)
+    sources = meta.get("made_from")
+    if not isinstance(sources, dict):
+        return
+    now = {u: stage_id(run, u) for u in sources}
+    if now != sources and all(v is not None for v in now.values()):
+        meta["made_from"] = now
+        write_json(path, meta)
+
+
+def _stamp_identity(folder: Path, sources: dict[str, str]) -> None:
+    import uuid
+
+    path = folder / "meta.json"
+    meta = read_json(path) if path.exists() else {}
+    meta["id"] = uuid.uuid4().hex
+    meta["made_from"] = dict(sources)
+    write_json(path, meta)
+
+
 @contextlib.contextmanager
-def stage_dir(run: Path, name: str) -> Iterator[Path]:
+def stage_dir(run: Path, name: str, *, sources: dict[str, str] | None = None) -> Iterator[Path]:
     """A fresh temporary folder that becomes ``run/name`` only if the block succeeds (each
     folder of a run has one command that writes it, and that command writes all of it).
+    Its meta.json gets a new ``id`` and ``made_from``: ``sources``, the identities of the
+    folders it was made from (:func:`made_from`, taken before the stage read them), so that
+    what reads this folder later can tell when those were replaced.
     A run that is a file, or a folder this process may not write, is a BadInputError naming it."""
     if run.exists() and not run.is_dir():
         raise BadInputError(run, None, "is a file; expected a run directory (a folder, or a name for a new one)")
@@ -48,6 +148,7 @@ def stage_dir(run: Path, name: str) -> Iterator[Path]:
     os.chmod(tmp, 0o777 & ~_umask())
     try:
         yield tmp
+        _stamp_identity(tmp, sources or {})
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

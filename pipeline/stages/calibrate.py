@@ -32,7 +32,7 @@ from pipeline.sensors.params import BeamParams
 from pipeline.stages.filter import mcl_config, start_belief, with_robot_model
 from pipeline.stages.map import run_map
 from pipeline.stages.sensor import fit_sensor_models
-from pipeline.store import load_ingest, stage_dir, write_json, write_text
+from pipeline.store import load_ingest, made_from, stage_dir, write_json, write_text
 
 #: Converged: no alpha is further than this factor from the limit of its EM steps
 #: (pipeline.filters.calibration.em_limit), and sigma_hit (the field's and the beam model's)
@@ -68,6 +68,7 @@ def calibrate(
     """Calibrate the run's models (``conf``: the effective config, whose filter localizes and whose
     alphas start the rounds); write RUN/calibrate/ (params.toml, meta.json, nav2_amcl.yaml)."""
     t_start = time.perf_counter()
+    sources = made_from(run, ["ingest", "map"])
     data = load_ingest(run)
     s = data.scans
     if s is None or len(s) == 0:
@@ -206,7 +207,7 @@ def calibrate(
                                   z_rand=field_fit.params.z_rand),
         beam=BeamParams(**final["beam"]),
     )
-    with stage_dir(run, "calibrate") as folder:
+    with stage_dir(run, "calibrate", sources=sources) as folder:
         write_text(folder / "params.toml", params_toml(result, meta))
         write_json(folder / "meta.json", meta)
         write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=[

@@ -26,6 +26,7 @@ from pipeline.evaluate import (
 from pipeline.store import (
     load_ingest,
     load_scan_poses,
+    made_from,
     read_meta,
     read_tum,
     run_relative,
@@ -79,6 +80,7 @@ def evaluate_run(
         raise BadConfigError(f"--delta {delta}: expected > 0 (a whole number of frames with --delta-unit frames)")
     if not max_diff >= 0:
         raise BadConfigError(f"--max-diff {max_diff}: expected >= 0 s")
+    sources = made_from(run, ["ingest", "map", *(["filter"] if estimate is None else [])])
     cols = _estimate_columns(run, estimate)
     t = cols["t"].astype(np.float64)
     est = np.column_stack([cols["x"], cols["y"], cols["theta"]]).astype(np.float64)
@@ -176,7 +178,7 @@ def evaluate_run(
 
     metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, rows, within=beam_within,
                                                 interpolate=estimate is not None)
-    with stage_dir(run, evaluate_folder(estimate, name)) as folder:
+    with stage_dir(run, evaluate_folder(estimate, name), sources=sources) as folder:
         write_table(folder / "errors.parquet", err_cols)
         write_json(folder / "metrics.json", metrics)
         from pipeline.maps.picture import save_figure

@@ -23,6 +23,7 @@ from pipeline.sensors.params import FieldParams
 from pipeline.stages.map import run_map
 from pipeline.store import (
     load_ingest,
+    made_from,
     read_tum,
     stage_dir,
     write_json,
@@ -89,11 +90,12 @@ def initial_pose(
     return np.asarray(p0, dtype=np.float64)
 
 
-def _filter_inputs(run: Path, init: str) -> tuple[GridMap, Scans, np.ndarray]:
-    """What either filter reads: the run's map, its scans, and which scans have an odometry pose
-    (errors naming what is missing)."""
+def _filter_inputs(run: Path, init: str) -> tuple[GridMap, Scans, np.ndarray, dict[str, str]]:
+    """What either filter reads: the run's map, its scans, which scans have an odometry pose
+    (errors naming what is missing), and the identities of the folders they came from."""
     if init not in INITS:
         raise BadConfigError(f"--init {init}: expected one of {', '.join(INITS)}")
+    sources = made_from(run, ["ingest", "map"])
     grid = run_map(run)
     s = load_ingest(run).scans
     if s is None or len(s) == 0:
@@ -101,7 +103,7 @@ def _filter_inputs(run: Path, init: str) -> tuple[GridMap, Scans, np.ndarray]:
     ok = np.asarray(np.isfinite(s.odom).all(axis=1), dtype=bool)
     if ok.sum() < 1:
         raise BadInputError(run / "ingest", None, "no scan has an odometry pose; the filter needs odometry")
-    return grid, s, ok
+    return grid, s, ok, sources
 
 
 def _write_trajectory(folder: Path, cols: dict[str, Any]) -> None:
@@ -162,7 +164,7 @@ def run_filter(
     cfg = cfg or MclConfig()
     if every < 1:
         raise BadConfigError(f"--every {every}: must be at least 1")
-    grid, s, ok = _filter_inputs(run, init)
+    grid, s, ok, sources = _filter_inputs(run, init)
     cfg, robot = with_robot_model(cfg, s.odom[ok])
     rng = np.random.default_rng(seed)
     mcl = Mcl.build(
@@ -247,7 +249,7 @@ def run_filter(
             "total_s": time.perf_counter() - t_start,
         },
     }
-    with stage_dir(run, "filter") as folder:
+    with stage_dir(run, "filter", sources=sources) as folder:
         _write_trajectory(folder, cols)
         step = np.concatenate([np.full(p.shape[0], k, dtype=np.int64) for k, p, _ in kept])
         pp = np.concatenate([p for _, p, _ in kept])
@@ -405,7 +407,7 @@ def run_histogram(
     from pipeline.sensors.likelihood_field import LikelihoodField
 
     t_start = time.perf_counter()
-    grid, s, ok = _filter_inputs(run, init)
+    grid, s, ok, sources = _filter_inputs(run, init)
     params = field or FieldParams()
     hf = HistogramFilter.build(
         grid,
@@ -463,7 +465,7 @@ def run_histogram(
         "diverged": False,
         "timings": {"total_s": time.perf_counter() - t_start},
     }
-    with stage_dir(run, "filter") as folder:
+    with stage_dir(run, "filter", sources=sources) as folder:
         _write_trajectory(folder, cols)
         write_json(folder / "meta.json", meta)
         if beliefs:  # the filter's own folder (RUN/likelihood/ is the likelihood command's)

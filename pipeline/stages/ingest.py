@@ -14,7 +14,15 @@ from pipeline.errors import BadInputError
 from pipeline.sources.base import ReadOptions, ReadReport
 from pipeline.sources.builder import LogBuilder, ScanSink, ScanSummary
 from pipeline.sources.registry import BAG_FORMATS, guess_format, open_reader
-from pipeline.store import ScanTableWriter, run_relative, sha256_of, stage_dir, write_ingest, write_json
+from pipeline.store import (
+    ScanTableWriter,
+    made_from,
+    run_relative,
+    sha256_of,
+    stage_dir,
+    write_ingest,
+    write_json,
+)
 from pipeline.types import LogData
 
 
@@ -93,8 +101,11 @@ def ingest(
     options: ReadOptions | None = None,
     format: str | None = None,
     progress: Callable[[int], None] | None = None,
+    check: Callable[[dict[str, Any]], object] | None = None,
 ) -> dict[str, Any]:
-    """Read ``log`` and write ``run/ingest/`` (and ``run/map/`` when the log has a map)."""
+    """Read ``log`` and write ``run/ingest/`` (and ``run/map/`` when the log has a map).
+    ``check``: called with the new meta before anything of the run is replaced; what it raises
+    leaves the run as it was (``run`` checks there what its later stages will need of the log)."""
     options = options or ReadOptions()
     t0 = time.perf_counter()
     with stage_dir(run, "ingest") as folder:
@@ -117,6 +128,8 @@ def ingest(
             "total_s": time.perf_counter() - t0,
         }
         write_json(folder / "meta.json", meta)
+        if check is not None:
+            check(meta)
     data = loaded.data
     if data.map is not None:
         from pipeline.stages.map import write_run_map
@@ -125,6 +138,7 @@ def ingest(
             run,
             data.map,
             {"source": run_relative(log, run), "from": loaded.report.topics.get("map"), "how": "from the log"},
+            sources=made_from(run, ["ingest"]),
         )
     return meta
 

@@ -27,7 +27,7 @@ from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, sel
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.stages.map import run_map
-from pipeline.store import load_ingest, stage_dir, write_json
+from pipeline.store import load_ingest, made_from, stage_dir, write_json
 from pipeline.types import GridMap, Scans
 
 MODELS = ("auto", "field", "beam")
@@ -174,6 +174,7 @@ def likelihood_maps(
     if headings < 1:
         raise BadConfigError(f"--headings {headings}: must be at least 1")
     t0 = time.perf_counter()
+    sources = made_from(run, ["ingest", "map", *(["sensor"] if sensor is None else [])])
     grid = run_map(run)
     data = load_ingest(run)
     s = data.scans
@@ -216,7 +217,7 @@ def likelihood_maps(
             RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max
         )
     results = []
-    with stage_dir(run, "likelihood") as folder:
+    with stage_dir(run, "likelihood", sources=sources) as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
         save_npy(inner, folder / "field.npy")
         save_figure(likelihood_figure(np.where(free, inner, np.nan), grid, span=None, relative=False,

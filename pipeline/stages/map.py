@@ -9,7 +9,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.maps.mapserver import load_map_checked, load_map_server, save_map_server
-from pipeline.store import run_relative, sha256_of, stage_dir, write_json
+from pipeline.store import made_from, run_relative, sha256_of, stage_dir, write_json
 from pipeline.types import GridMap
 
 
@@ -28,10 +28,11 @@ def map_counts(grid: GridMap) -> dict[str, Any]:
     }
 
 
-def write_run_map(run: Path, grid: GridMap, meta: dict[str, Any]) -> dict[str, Any]:
-    """RUN/map/map.yaml + map.pgm + meta.json, atomically."""
+def write_run_map(run: Path, grid: GridMap, meta: dict[str, Any], *, sources: dict[str, str] | None = None) -> dict[str, Any]:
+    """RUN/map/map.yaml + map.pgm + meta.json, atomically; ``sources``: the folders it was made
+    from (:func:`pipeline.store.made_from`; none for a map file)."""
     meta = {"stage": "map", "version": __version__, **meta, "counts": map_counts(grid)}
-    with stage_dir(run, "map") as folder:
+    with stage_dir(run, "map", sources=sources) as folder:
         save_map_server(grid, folder / "map.yaml", picture=True)
         write_json(folder / "meta.json", meta)
     return meta
@@ -87,6 +88,7 @@ def build_into_run(
 
     if not resolution > 0:
         raise BadConfigError(f"--resolution {resolution}: must be > 0 m")
+    sources = made_from(run, ["ingest"])
     data = load_ingest(run)
     s = data.scans
     if s is None:
@@ -151,4 +153,5 @@ def build_into_run(
             "endpoint_agreement_within_m": AGREEMENT_WITHIN,
             "warnings": warnings,
         },
+        sources=sources,
     )

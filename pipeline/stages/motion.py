@@ -29,6 +29,7 @@ from pipeline.store import (
     load_odometry,
     load_reference,
     load_scan_poses,
+    made_from,
     read_meta,
     read_number_rows,
     read_tum,
@@ -214,6 +215,7 @@ def sample_motion(
     if every < 1:
         raise BadConfigError(f"--every {every}: must be at least 1")
     ingest_meta = read_meta(run)
+    sources = made_from(run, ["ingest"])
     c = derive_controls(run, model, velocity_source=velocity_source)
     rng = np.random.default_rng(seed)
     x = np.repeat(c.start[None, :], particles, axis=0)
@@ -236,7 +238,7 @@ def sample_motion(
             kept.append((step, x.copy()))
             spread.append(_spread(step, float(c.t[k]), x))
     t_done = time.perf_counter()
-    with stage_dir(run, "motion") as folder:
+    with stage_dir(run, "motion", sources=sources) as folder:
         cols = {
             "step": np.arange(1, m + 1, dtype=np.int64),
             "scan": c.step.astype(np.int64),
@@ -399,10 +401,11 @@ def motion_toml(result: dict[str, Any]) -> str:
 FIT_DIR = "motion_fit"
 
 
-def write_fit(run: Path, result: dict[str, Any]) -> Path:
+def write_fit(run: Path, result: dict[str, Any], *, sources: dict[str, str] | None = None) -> Path:
     """RUN/motion_fit/fit.toml (a config section) and fit.json (the whole result), as one folder
-    (``motion sample`` owns RUN/motion/); returns the TOML file's path."""
-    with stage_dir(run, FIT_DIR) as folder:
+    (``motion sample`` owns RUN/motion/); returns the TOML file's path. ``sources``: the folders
+    the fit read (:func:`pipeline.store.made_from`)."""
+    with stage_dir(run, FIT_DIR, sources=sources) as folder:
         write_text(folder / "fit.toml", motion_toml(result))
         write_json(folder / "fit.json", result)
     return run / FIT_DIR / "fit.toml"

@@ -15,7 +15,7 @@ import numpy as np
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.evaluate import associate
 from pipeline.geometry import beam_endpoints, compose, interpolate_poses, relative, wrap_angle
-from pipeline.store import atomic_path, load_ingest, read_meta
+from pipeline.store import atomic_path, load_ingest, made_from, read_meta
 
 MAX_TRAJECTORY_VERTICES = 400
 
@@ -82,6 +82,7 @@ def write_review(
         raise BadConfigError(f"--max-particles {max_particles}: must be >= 0")
     if not (run / "ingest").is_dir():
         raise BadInputError(run, None, "not a run directory (no ingest/); run `bayeslog ingest LOG -o RUN` first")
+    made_from(run, ["ingest", "map", "motion", "filter", "likelihood"])  # refuses any that is stale
     out = out or run / "review.rrd"
     rng = np.random.default_rng(seed)
     data = load_ingest(run)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import functools
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,12 +23,16 @@ from pipeline.config import Config, effective, load_partial
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
 from pipeline.store import (
     finite_or_null,
+    folders_in_run,
+    made_from,
     read_json,
     read_meta,
+    refresh_made_from,
     remove_stale_temporaries,
     run_lock,
     run_relative,
     sha256_of,
+    stage_id,
     write_json,
 )
 
@@ -151,8 +155,10 @@ def _changed_keys(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     return out
 
 
-def stamp(run: Path, stage: str, record: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
-    """Record in the stage's meta.json what it was run with (after it succeeded)."""
+def stamp(run: Path, stage: str, record: dict[str, Any], extra: dict[str, Any] | None = None, *,
+          read: Sequence[str] = ()) -> None:
+    """Record in the stage's meta.json what it was run with (after it succeeded), and among the
+    folders it was made from the run's folders it ``read`` (the fits the filter's config took)."""
     path = _meta_path(run, stage)
     meta: dict[str, Any] = {}
     if path.exists():
@@ -160,8 +166,48 @@ def stamp(run: Path, stage: str, record: dict[str, Any], extra: dict[str, Any] |
     else:
         path.parent.mkdir(parents=True, exist_ok=True)
     meta.update(extra or {})
+    sources = dict(meta.get("made_from") or {})
+    sources.update({f: ident for f in read if f != stage and (ident := stage_id(run, f)) is not None})
+    meta["made_from"] = sources
     meta["pipeline"] = record
     write_json(path, meta)
+
+
+def needs_of_log(conf: Config, log: Path, given: Path | None, ingest_meta: dict[str, Any]) -> str:
+    """Where the run's map comes from (file, log or build), after checking that the log (as its
+    ingest ``ingest_meta`` describes it) holds what the stages will need: a map or poses to build
+    one, reference poses for a start at them. Raises naming what is missing."""
+    from pipeline.stages.map import map_options
+
+    has_map = bool(ingest_meta.get("topics", {}).get("map"))
+    has_reference = "reference" in (ingest_meta.get("files") or {})
+    mopt = map_options(conf)
+    source = mopt["source"]
+    if source == "auto":
+        if given is not None:
+            source = "file"
+        elif has_map:
+            source = "log"
+        elif has_reference:
+            source = "build"
+        else:
+            raise BadInputError(
+                log, None, "no map: the log has none and no reference poses to build one; give --map MAP.yaml"
+            )
+    if source == "file":
+        if given is None:
+            raise BadConfigError("map.source = file needs --map MAP or map.file")
+        if not given.exists():
+            raise BadInputError(given, None, "no such map file")
+    elif source == "log" and not has_map:
+        raise BadInputError(log, None, "map.source = log, but the log has no map; give --map MAP")
+    elif source == "build" and mopt["build"]["poses"] == "reference" and not has_reference:
+        raise BadInputError(log, None, "map.source = build from reference poses, but the log has none; give --map "
+                            "MAP, or map.build_poses = a TUM file")
+    if conf["filter"]["init"] == "reference" and not has_reference:
+        raise BadInputError(log, None, "filter.init = reference, but the log has no reference poses; use "
+                            "filter.init = global or pose")
+    return source
 
 
 def fitted_layer(run: Path, conf_user: Config) -> Config:
@@ -244,6 +290,8 @@ def _run_pipeline(
         record: dict[str, Any] = {"version": __version__, "config": record_conf}
         why = "--force" if force else check_up_to_date(run, stage, record, inputs, outputs)
         if why is None:
+            # its inputs hold what they held: it was made from what its upstream folders hold now
+            refresh_made_from(run, stage)
             rep = StageReport(stage, SKIPPED)
             reports.append(rep)
             if progress:
@@ -255,7 +303,7 @@ def _run_pipeline(
         info = work() or {}
         # what the inputs held when it ran (hashed now: an input a stage reads is an earlier one's output)
         record["inputs"] = [{**fingerprint(p, run), "sha256": content_hash(p, run)} for p in inputs]
-        stamp(run, stage, record, info.pop("_meta", None))
+        stamp(run, stage, record, info.pop("_meta", None), read=folders_in_run(run, inputs))
         rep = StageReport(stage, RAN, why, time.perf_counter() - t0, info)
         reports.append(rep)
         if progress:
@@ -274,9 +322,10 @@ def _run_pipeline(
     # checked before any stage runs, not when the filter starts.
     mcl_config(conf)
 
-    # ingest
+    # ingest: what the later stages need of the log is checked before the run's ingest/ is replaced
     def _ingest() -> dict[str, Any]:
-        meta = ingest(log, run, **ingest_options(conf))
+        given = map_path or map_options(conf)["file"]
+        meta = ingest(log, run, **ingest_options(conf), check=lambda m: needs_of_log(conf, log, given, m))
         info = {"counts": meta.get("counts", {}), "skipped": meta.get("skipped", {}).get("total", 0)}
         stamps = meta.get("stamps") or {}
         if stamps.get("note"):
@@ -291,31 +340,16 @@ def _run_pipeline(
 
     # map
     mopt = map_options(conf)
-    source, build = mopt["source"], mopt["build"]
+    build = mopt["build"]
     given = map_path or mopt["file"]
-    if source == "auto":
-        if given is not None:
-            source = "file"
-        elif ingest_meta.get("topics", {}).get("map"):
-            source = "log"
-        elif has_reference:
-            source = "build"
-        else:
-            raise BadInputError(
-                log, None, "no map: the log has none and no reference poses to build one; give --map MAP.yaml"
-            )
+    source = needs_of_log(conf, log, given, ingest_meta)
     map_outputs = [run / "map" / "map.yaml", run / "map" / "map.pgm"]
     if source == "file":
-        if given is None:
-            raise BadConfigError("map.source = file needs --map MAP or map.file")
-        if not given.exists():
-            raise BadInputError(given, None, "no such map file")
+        assert given is not None
         map_inputs = [given] + _map_companions(given)
         do("map", {"map": {"source": "file"}}, map_inputs, map_outputs,
            lambda: _counts(load_into_run(given, run)))
     elif source == "log":
-        if not ingest_meta.get("topics", {}).get("map"):
-            raise BadInputError(log, None, "map.source = log, but the log has no map; give --map MAP")
         # ingest wrote RUN/map/ itself; the stage only checks and records it
         do("map", {"map": {"source": "log"}}, [log], map_outputs, lambda: {"how": "from the log"})
     else:
@@ -348,7 +382,7 @@ def _run_pipeline(
             robot = robot_model_of_run(run, mfit["robot_model_type"])[0]
             result = fit_result(fit_motion(u, truth, backwards=mfit["backwards"], robot_model=robot),
                                 {"run": ".", "reference": "reference"}, backwards=mfit["backwards"])
-            write_fit(run, result)
+            write_fit(run, result, sources=made_from(run, ["ingest"]))
             info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 6) if f"alpha{i}" in result}
         return info
 

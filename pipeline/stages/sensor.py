@@ -22,8 +22,10 @@ from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import FieldParams
 from pipeline.stages.map import run_map
 from pipeline.store import (
+    folders_in_run,
     load_ingest,
     load_scan_poses,
+    made_from,
     read_json,
     read_tum,
     stage_dir,
@@ -66,6 +68,7 @@ def fit_sensor(
     and nav2_amcl.yaml: ``config``'s filter, by default bayeslog's defaults, with the fitted
     mixtures and, where ``motion fit`` wrote RUN/motion_fit/fit.json, the fitted alphas)."""
     t0 = time.perf_counter()
+    sources = made_from(run, ["ingest", "map", "motion_fit", *folders_in_run(run, [] if poses in ("reference", "odometry") else [poses])])
     data = load_ingest(run)
     s = data.scans
     if s is None:
@@ -80,7 +83,7 @@ def fit_sensor(
         raise BadInputError(run / "ingest", None, "no scan has a pose to fit at")
     fits = fit_sensor_models(grid, s, at, rows, max_beams=max_beams, max_readings=max_readings)
     result = _result(fits.beam, fits.field, poses, fits.rows.shape[0], fits.beams.shape[0])
-    with stage_dir(run, "sensor") as folder:
+    with stage_dir(run, "sensor", sources=sources) as folder:
         write_text(folder / "params.toml", params_toml(result))
         params, comments = nav2_parameters(run, result, config)
         write_amcl_yaml(folder / "nav2_amcl.yaml", params, comments=comments)
