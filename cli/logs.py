@@ -122,7 +122,10 @@ TicksPerRev = Annotated[
 RefFromLaser = Annotated[
     bool,
     config_option("ingest.reference_from_laser", "--reference-from-laser",
-        help="CARMEN: the laser lines' poses are corrected poses; use them as reference.",
+        help="CARMEN: the laser lines' robot poses are corrected poses; use them as reference. "
+        "Of a FLASER/RLASER line (n r1..rn x y theta odom_x odom_y odom_theta ts) that is the second "
+        "triple, odom_x odom_y odom_theta, not the laser's pose x y theta; of a ROBOTLASER line, "
+        "its robot pose.",
         rich_help_panel="Input",
     ),
 ]
@@ -235,7 +238,8 @@ def ingest(
         meta = run_ingest(log, out, options=opts, format=format, progress=tick)
     counts = meta["counts"]
     if json_out:
-        emit_json({k: meta[k] for k in ("source", "format", "topics", "counts", "skipped", "notes", "files")})
+        emit_json({k: meta[k] for k in ("source", "format", "topics", "counts", "skipped", "notes", "warnings",
+                                        "files")})
         return
     if quiet:
         return
@@ -254,6 +258,8 @@ def ingest(
         )
     for note in meta["notes"]:
         typer.echo(f"note: {note}", err=True)
+    for warning in meta["warnings"]:
+        typer.echo(f"bayeslog: warning: {warning}", err=True)
 
 
 @handle_errors

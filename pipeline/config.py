@@ -76,7 +76,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "laser_max_range": _k(0.0, "laser range limit [m]; 0: the one the log states (nav2 laser_max_range, "
                               "whose -1 is this 0)", 0.0, 1000.0),
         "skip_bad": _k(False, "skip (and count) unreadable messages instead of stopping"),
-        "reference_from_laser": _k(False, "CARMEN: take the laser lines' poses as the reference (corrected logs)"),
+        "reference_from_laser": _k(False, "CARMEN: take the laser lines' robot poses (FLASER: odom_x odom_y "
+                                 "odom_theta, the second triple) as the reference (corrected logs)"),
         "wheel_radius": _k(0.0, "wheel radius [m] for encoder logs; 0: the format's default", 0.0, 10.0),
         "wheel_separation": _k(0.0, "wheel separation [m] for encoder logs; 0: the format's default", 0.0, 10.0),
         "ticks_per_revolution": _k(0.0, "encoder ticks per wheel turn; 0: the format's default", 0.0),

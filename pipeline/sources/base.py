@@ -80,6 +80,8 @@ class ReadReport:
     frames: dict[str, str] = field(default_factory=dict)
     time_base: str = "epoch"
     notes: list[str] = field(default_factory=list)
+    #: What the user should look at: the log may not say what the reader took it to say.
+    warnings: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
     #: How the log's stamps were checked and, if its clock was degenerate, what replaced it.
     stamps: dict[str, Any] | None = None

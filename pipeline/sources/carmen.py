@@ -5,11 +5,15 @@ Supported messages: ``ODOM``, ``FLASER``/``RLASER`` (with a single timestamp, or
 ``RAWLASER1..4``, ``TRUEPOS`` (reference poses), ``ROBOTVELOCITY`` (velocity commands),
 ``PARAM`` (laser offsets, maximum range) and
 ``#`` comments. Other upper-case message kinds (``SYNC``, ``NEFF``, ``SONAR`` ...) are counted
-and reported as not used. Units are already SI.
+per kind and reported as not read; a line of such a kind (or a ``PARAM``) whose fields are a
+laser line's is warned of: its scan is lost to a damaged keyword. Lines of a used stream that
+repeat an earlier line of the same kind exactly are the same record twice: dropped and counted.
+Units are already SI.
 
-GMapping's output logs (they carry ``NEFF`` lines) hold corrected poses in their laser lines
+GMapping's output logs (a ``NEFF`` line per scan) hold corrected poses in their laser lines
 and echo those poses, with unreliable stamps, as ``ODOM`` lines: for them the laser poses are
-both the odometry and the reference, and the ``ODOM`` lines are counted as not used.
+both the odometry and the reference, and the ``ODOM`` lines are counted as not used. A few
+``NEFF`` lines in a raw log do not make it one (see :data:`GMAPPING_NEFF_SHARE`).
 """
 
 from __future__ import annotations
@@ -48,6 +52,17 @@ FLASER_DEFAULT_MAX_RANGE = 80.0  # SICK LMS 2xx: readings at 81.83 / 81.91 m mea
 _KIND = re.compile(r"^[A-Z][A-Z0-9_]*$")
 #: Messages that carry a timestamp (and so take part in the log's clock).
 TIMED_KINDS = frozenset(("ODOM", "TRUEPOS", "ROBOTVELOCITY", *LASER_KINDS))
+#: Messages the reader reads; lines of any other kind are counted as kinds not read.
+READ_KINDS = frozenset(("PARAM", *TIMED_KINDS))
+#: GMapping writes one NEFF line per scan it processed (910 for 910 FLASER lines in
+#: intel.gfs.log, as many as the FLASER lines in each radish-corrected log), a raw log none.
+#: A log is GMapping output when its NEFF lines number at least this share of its laser
+#: lines: half still takes a cut or edited GMapping log for one, while a raw log would need
+#: a NEFF line beside every other scan; one damaged keyword cannot turn its raw odometry
+#: into reference poses.
+GMAPPING_NEFF_SHARE = 0.5
+#: The layouts a line of another kind is tried as, to tell a laser line with a damaged keyword.
+_LAYOUTS = ("FLASER", "ROBOTLASER1", "RAWLASER1")
 
 
 @dataclass(frozen=True)
@@ -116,7 +131,8 @@ def _floats(tokens: list[str], what: str) -> list[float]:
 
 def _flaser_geometry(n: int) -> tuple[float, float]:
     """FLASER lines do not state their angles: 180 deg, -90 deg first, counter-clockwise."""
-    increment = math.pi / (n - 1) if n % 2 == 1 else math.pi / n
+    # n of 0 or 1 has no spacing to speak of (and used to divide by zero): the whole field.
+    increment = math.pi / (n - 1) if n % 2 == 1 and n > 1 else math.pi / max(n, 1)
     return -math.pi / 2, increment
 
 
@@ -203,6 +219,22 @@ def parse_line(line: str) -> Record | None:
     if _KIND.match(kind):
         return Other(kind)
     raise CarmenLineError(f"expected a CARMEN message name (ODOM, FLASER, ...), found {kind[:40]!r}")
+
+
+def laser_layout(line: str) -> str | None:
+    """The laser message whose fields a line of another kind has (``SYNC 361 r1 .. ts``), or None."""
+    tokens = line.split()
+    if len(tokens) < 10:  # the shortest laser line with a range: FLASER 1 r x y th x y th ts
+        return None
+    rest = " ".join(tokens[1:])
+    for kind in _LAYOUTS:
+        try:
+            rec = parse_line(f"{kind} {rest}")
+        except CarmenLineError:
+            continue
+        if isinstance(rec, Laser) and rec.ranges.shape[0] > 0:
+            return kind
+    return None
 
 
 def _count(tokens: list[str], i: int, kind: str) -> int:
@@ -356,14 +388,17 @@ class CarmenReader:
     def info(self, options: ReadOptions) -> LogInfo:
         counts, clock = self._kinds()
         laser, why = self._choose_laser(counts, options)
-        gfs = counts.get("NEFF", 0) > 0
+        gfs, neff_warning = _gmapping(counts, laser)
         timing = clock.timing(_used_kinds(counts, laser, gfs), laser, options.reorder_tolerance)
+        unread = _Unread()
         t_min, t_max = math.inf, -math.inf
-        for _, line in iter_lines(self.path, on_truncation=[]):
+        for lineno, line in iter_lines(self.path, on_truncation=[]):
             try:
                 rec = parse_line(line)
             except CarmenLineError:
                 continue
+            if isinstance(rec, Param | Other):
+                unread.check_layout(rec, lineno, line)
             if gfs and isinstance(rec, Odom):
                 continue
             t = getattr(rec, "t", None)
@@ -408,24 +443,33 @@ class CarmenReader:
             info.notes.append("GMapping output: laser poses are corrected; no raw odometry")
         if timing.note:
             info.notes.append(timing.note)
+        repeats = _repeat_note(timing)
+        info.notes += [n for n in (repeats, neff_warning, *unread.warnings()) if n]
         return info
 
     def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
         counts, clock = self._kinds()
         laser, why = self._choose_laser(counts, options)
-        gfs = counts.get("NEFF", 0) > 0
+        gfs, neff_warning = _gmapping(counts, laser)
         used = _used_kinds(counts, laser, gfs)
         timing = clock.timing(used, laser, options.reorder_tolerance)
+        dropped = {line: (kind, first) for kind, lines in timing.dropped.items() for line, first in lines.items()}
         retime = timing.times
         laser_as_reference = gfs or options.reference_from_laser
         builder.reference_expected = laser_as_reference or counts.get("TRUEPOS", 0) > 0
         params: dict[str, str] = {}
-        unused: Counter[str] = Counter()
+        unread = _Unread()
+        unused = unread.counts
         mounts: list[np.ndarray] = []
         truncation: list[str] = []
         first_t: float | None = None
         for lineno, line in iter_lines(self.path, on_truncation=truncation if options.skip_bad else None):
             where = f"line {lineno}"
+            dup = dropped.get(lineno)
+            if dup is not None:
+                kind, first = dup
+                builder.skip(where, f"the same {kind} record as line {first}", kind=f"duplicate {kind} line")
+                continue
             try:
                 rec = parse_line(line)
             except CarmenLineError as err:
@@ -438,7 +482,8 @@ class CarmenReader:
                 if t_line is not None:
                     rec = replace(rec, t=t_line)
             if isinstance(rec, Param):
-                params[rec.name] = rec.value
+                if not unread.check_layout(rec, lineno, line):
+                    params[rec.name] = rec.value
             elif isinstance(rec, Odom):
                 if gfs:
                     unused["ODOM"] += 1
@@ -457,6 +502,7 @@ class CarmenReader:
                 builder.add_cmd_vel(rec.t, rec.tv, rec.rv, where=where)
             else:
                 unused[rec.kind] += 1
+                unread.check_layout(rec, lineno, line)
         for problem in truncation:
             builder.skip("end of file", problem, kind="truncated")
         builder.mount = self._mount(laser, params, mounts)
@@ -479,7 +525,9 @@ class CarmenReader:
             "dialect": "gmapping" if gfs else "carmen",
             "scan_choice": why,
             "params": params,
+            "lines": dict(counts),
             "not_used": dict(unused),
+            "laser_like": unread.record(),
         }
         if gfs:
             report.notes.append(
@@ -489,6 +537,8 @@ class CarmenReader:
         report.stamps = timing.record
         if timing.note:
             report.notes.append(timing.note)
+        report.notes += [n for n in (_repeat_note(timing), *unread.notes(laser, gfs)) if n]
+        report.warnings += [w for w in (neff_warning, *unread.warnings()) if w]
         return report
 
     def _add_laser(
@@ -570,6 +620,104 @@ def _used_kinds(counts: Counter[str], laser: str | None, gfs: bool) -> list[str]
     return used
 
 
+def _gmapping(counts: Counter[str], laser: str | None) -> tuple[bool, str]:
+    """Whether the log is GMapping output, and a warning when NEFF lines say so too faintly."""
+    neff = counts.get("NEFF", 0)
+    scans = counts.get(laser, 0) if laser else 0
+    if neff == 0:
+        return False, ""
+    if scans and neff >= GMAPPING_NEFF_SHARE * scans:
+        return True, ""
+    these = "the NEFF line is" if neff == 1 else "the NEFF lines are"
+    return False, (
+        f"{_plural(neff, 'NEFF line')} beside {scans} {laser or 'laser'} lines: GMapping output has one per "
+        f"scan (it is recognized from {GMAPPING_NEFF_SHARE:.0%} of the scans' count), so this is read as a raw "
+        f"log (laser poses are odometry, not reference) and {these} not read"
+    )
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def _repeat_note(timing: _Timing) -> str:
+    """Per used stream: exact duplicate lines dropped, stamps repeated with other content kept."""
+    parts = []
+    for kind, check in timing.checks.items():
+        said = []
+        if timing.dropped.get(kind):
+            n = len(timing.dropped[kind])
+            said.append(f"{_plural(n, 'exact duplicate line')} dropped (the same record twice)")
+        if timing.alike.get(kind):
+            n = timing.alike[kind]
+            said.append(f"{_plural(n, 'line')} equal to an earlier one kept (its stamps cannot tell a record "
+                        "written twice from a reading that repeated)")
+        if check.repeats and not check.degenerate:  # a degenerate clock's note says it already
+            said.append(f"{_plural(check.repeats, 'stamp')} equal to the one before with other content (kept)")
+        if said:
+            parts.append(f"{kind}: {', '.join(said)}")
+    return f"duplicates and repeated stamps: {'; '.join(parts)}" if parts else ""
+
+
+@dataclass
+class _Unread:
+    """Lines that are not read, per kind, and those among them laid out as laser lines."""
+
+    counts: Counter[str] = field(default_factory=Counter)
+    laser_like: dict[str, list[int]] = field(default_factory=dict)
+    layouts: dict[str, str] = field(default_factory=dict)
+
+    def check_layout(self, rec: Param | Other, lineno: int, line: str) -> bool:
+        """True (and counted) if the line's fields are a laser line's."""
+        kind = "PARAM" if isinstance(rec, Param) else rec.kind
+        layout = laser_layout(line)
+        if layout is None:
+            return False
+        if isinstance(rec, Param):
+            self.counts["PARAM"] += 1
+        self.laser_like.setdefault(kind, []).append(lineno)
+        self.layouts.setdefault(kind, layout)
+        return True
+
+    def record(self) -> dict[str, Any]:
+        return {
+            k: {"count": len(v), "layout": self.layouts[k], "lines": v[:20]} for k, v in self.laser_like.items()
+        }
+
+    def notes(self, laser: str | None, gfs: bool) -> list[str]:
+        """How many lines were not read, of kinds not read and of read kinds."""
+        other = [(k, n) for k, n in self.counts.most_common() if k not in READ_KINDS]
+        known = [(k, n) for k, n in self.counts.most_common() if k in READ_KINDS]
+        notes = []
+        if other:
+            listed = ", ".join(f"{k} {n}" for k, n in other)
+            notes.append(f"{_plural(sum(n for _, n in other), 'line')} of kinds we do not read: {listed}")
+        if known:
+
+            def why(kind: str) -> str:
+                if kind == "ODOM" and gfs:
+                    return "GMapping's echo of its laser poses"
+                if kind == "PARAM":
+                    return "a laser line's fields, not a parameter"
+                return f"another laser; the scans are {laser}"
+
+            listed = ", ".join(f"{k} {n} ({why(k)})" for k, n in known)
+            notes.append(f"{_plural(sum(n for _, n in known), 'line')} not used: {listed}")
+        return notes
+
+    def warnings(self) -> list[str]:
+        out = []
+        for kind, lines in self.laser_like.items():
+            n, layout = len(lines), self.layouts[kind]
+            at = ", ".join(map(str, lines[:5])) + (f" and {n - 5} more" if n > 5 else "")
+            if n == 1:
+                said = f"(line {at}) is laid out as a {layout} line: its scan is not read; a damaged keyword?"
+            else:
+                said = f"(lines {at}) are laid out as {layout} lines: their scans are not read; damaged keywords?"
+            out.append(f"{_plural(n, kind + ' line')} {said}")
+        return out
+
+
 @dataclass
 class _Timing:
     """What the clock check found: per-stream checks, and new times by line if it failed."""
@@ -578,6 +726,10 @@ class _Timing:
     times: dict[int, float] | None = None
     record: dict[str, Any] = field(default_factory=dict)
     note: str = ""
+    #: Per stream, the lines that repeat an earlier one exactly, to drop: line -> the first.
+    dropped: dict[str, dict[int, int]] = field(default_factory=dict)
+    #: Per stream of a degenerate clock, lines equal to an earlier one, kept (see ``timing``).
+    alike: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -587,22 +739,65 @@ class _Clock:
     kinds: list[str] = field(default_factory=list)
     lines: list[int] = field(default_factory=list)
     stamps: list[float] = field(default_factory=list)
+    # The line's text hashed, not kept: a log's worth of text would stay in memory. Two
+    # different lines sharing a 64-bit hash among a million is a chance under 1 in 10**7.
+    digests: list[int] = field(default_factory=list)
 
     def add(self, kind: str, lineno: int, line: str) -> None:
         self.kinds.append(kind)
         self.lines.append(lineno)
         self.stamps.append(_quick_stamp(line))
+        self.digests.append(hash(line.strip()))
+
+    def duplicates(self, used: list[str]) -> dict[str, dict[int, int]]:
+        """Per used kind, its lines that repeat an earlier one of it exactly: line -> the first."""
+        kinds = np.asarray(self.kinds, dtype=object)
+        digests = np.asarray(self.digests, dtype=np.int64)
+        lines = np.asarray(self.lines, dtype=np.int64)
+        out: dict[str, dict[int, int]] = {}
+        for k in used:
+            mine = kinds == k
+            h, at = digests[mine], lines[mine]
+            _, first, inverse = np.unique(h, return_index=True, return_inverse=True)
+            origin = first[inverse.reshape(-1)]
+            again = origin != np.arange(h.shape[0])
+            if again.any():
+                out[k] = dict(zip(at[again].tolist(), at[origin[again]].tolist(), strict=True))
+        return out
 
     def timing(self, used: list[str], anchor: str | None, tolerance: float) -> _Timing:
-        """Check each used stream's stamps; if one is degenerate, time every used line by its
-        line order (the ``anchor`` stream, the scans, at its nominal rate)."""
+        """Check each used stream's stamps without its exact duplicate lines; if one is degenerate,
+        time every used line by its line order (the ``anchor`` stream, the scans, at its nominal rate)."""
+        dups = self.duplicates(used)
+        # Duplicates are left out of the check: five copies of a line would otherwise make a
+        # run of repeated stamps, and a good clock look degenerate.
+        timing = self._check(used, anchor, tolerance, dups)
+        # Under a clock that fails anyway (%g stamps repeat for hundreds of lines, in every
+        # stream), a line equal to an earlier one can be a reading that repeated (a robot
+        # standing still), not a record written twice: those stay.
+        degenerate = any(c.degenerate for c in timing.checks.values())
+        alike = {k: len(d) for k, d in dups.items()} if degenerate else {}
+        if alike:
+            dups = {k: d for k, d in dups.items() if k not in alike}
+            timing = self._check(used, anchor, tolerance, dups)
+        for k, n in alike.items():
+            timing.record["streams"][k]["identical_kept"] = n
+        timing.dropped, timing.alike = dups, alike
+        return timing
+
+    def _check(self, used: list[str], anchor: str | None, tolerance: float, drop: dict[str, dict[int, int]]) -> _Timing:
+        """The clock check of the used lines but those in ``drop``, and line-order times if it fails."""
         kinds = np.asarray(self.kinds, dtype=object)
         stamps = np.asarray(self.stamps, dtype=np.float64)
         lines = np.asarray(self.lines, dtype=np.int64)
         keep = np.isin(kinds, used) if used else np.zeros(kinds.shape[0], dtype=bool)
+        dropped = [line for d in drop.values() for line in d]
+        if dropped:
+            keep &= ~np.isin(lines, dropped)
         kinds, stamps, lines = kinds[keep], stamps[keep], lines[keep]
         checks = {k: check_stamps(stamps[kinds == k], tolerance=tolerance) for k in used}
-        record: dict[str, Any] = {"clock": "ok", "streams": {k: c.to_dict() for k, c in checks.items()}}
+        streams = {k: {**c.to_dict(), "duplicates": len(drop.get(k, {}))} for k, c in checks.items()}
+        record: dict[str, Any] = {"clock": "ok", "streams": streams}
         bad = {k: c for k, c in checks.items() if c.degenerate}
         if not bad:
             return _Timing(checks, None, record)

@@ -148,6 +148,7 @@ def _meta(log: Path, run: Path, loaded: LoadedLog, options: ReadOptions, sha: st
             "items": loaded.skipped,
         },
         "notes": list(loaded.report.notes),
+        "warnings": list(loaded.report.warnings),
         "reference_per_scan": loaded.report.reference_per_scan and data.reference is not None,
         "options": {k: v for k, v in asdict(options).items() if v is not None},
         "reader": loaded.report.extra,

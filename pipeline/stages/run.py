@@ -307,9 +307,9 @@ def run_pipeline(
                            "hit_band": build["hit_band"], "restore_below": build["restore_below"]}},
            map_inputs, map_outputs, lambda: _counts(build_into_run(run, **build)))
     map_files = map_outputs
-    # A built map that does not explain its scans, a loaded one that reads unknown grey as free: said on
-    # every run, not only the one that made the map.
-    warnings = list(read_meta(run, "map").get("warnings", []))
+    # A log whose lines may not say what ingest took them to say, a built map that does not explain its
+    # scans, a loaded one that reads unknown grey as free: said on every run, not only the one that made them.
+    warnings = list(ingest_meta.get("warnings", [])) + list(read_meta(run, "map").get("warnings", []))
 
     # motion: sampling, and the fit when asked and possible
     mo = conf["motion"]

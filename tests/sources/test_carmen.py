@@ -312,7 +312,7 @@ def test_a_wrap_to_4_29e9_mid_log_keeps_the_good_rate(tmp_path: Path) -> None:
     body = "".join(
         f"FLASER 2 1 2 {0.5 * j} 0 0 {0.5 * j} 0 0 {ts} h {ts}\n" for j, ts in enumerate(stamps)
     )
-    p = _write(tmp_path, body + "NEFF 10\n", name="w.gfs.log")
+    p = _write(tmp_path, body + "NEFF 10\n" * 20, name="w.gfs.log")  # GMapping: a NEFF line per scan
     loaded = read_log(p)
     s = loaded.data.scans
     assert s is not None and len(s) == 20
