@@ -176,7 +176,8 @@ def stamp(run: Path, stage: str, record: dict[str, Any], extra: dict[str, Any] |
 def needs_of_log(conf: Config, log: Path, given: Path | None, ingest_meta: dict[str, Any]) -> str:
     """Where the run's map comes from (file, log or build), after checking that the log (as its
     ingest ``ingest_meta`` describes it) holds what the stages will need: a map or poses to build
-    one, reference poses for a start at them. Raises naming what is missing."""
+    one, scans with odometry poses to filter, reference poses for a start at them. Raises naming
+    what is missing."""
     from pipeline.stages.map import map_options
 
     has_map = bool(ingest_meta.get("topics", {}).get("map"))
@@ -204,6 +205,12 @@ def needs_of_log(conf: Config, log: Path, given: Path | None, ingest_meta: dict[
     elif source == "build" and mopt["build"]["poses"] == "reference" and not has_reference:
         raise BadInputError(log, None, "map.source = build from reference poses, but the log has none; give --map "
                             "MAP, or map.build_poses = a TUM file")
+    scans = (ingest_meta.get("counts") or {}).get("scans")
+    if "scans" not in (ingest_meta.get("files") or {}) or (isinstance(scans, dict) and not scans.get("count")):
+        raise BadInputError(log, None, "the log has no scans: nothing to localize")
+    if isinstance(scans, dict):
+        if not scans.get("odometry_from_log", 0) + scans.get("odometry_interpolated", 0):
+            raise BadInputError(log, None, "no scan has an odometry pose; the filter needs odometry")
     if conf["filter"]["init"] == "reference" and not has_reference:
         raise BadInputError(log, None, "filter.init = reference, but the log has no reference poses; use "
                             "filter.init = global or pose")

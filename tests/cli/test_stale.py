@@ -55,6 +55,10 @@ def test_a_run_that_cannot_go_through_replaces_nothing(made: tuple[Path, Path], 
     r = runner.invoke(app, ["run", str(home / "raw.clf"), "-o", str(run), "--map", str(OFFICE_MAP),
                             "--set", "filter.init=reference"])
     assert r.exit_code == 2 and "filter.init = reference, but the log has no reference poses" in r.stderr
+    # a log with odometry and no scans
+    (tmp_path / "odo.clf").write_text("".join(f"ODOM {0.1 * k} 0 0 0 0 0 {1 + 0.1 * k} h 0\n" for k in range(5)))
+    r = runner.invoke(app, ["run", str(tmp_path / "odo.clf"), "-o", str(run), "--map", str(OFFICE_MAP)])
+    assert r.exit_code == 2 and "the log has no scans: nothing to localize" in r.stderr
     assert _digest(run) == before
 
 
