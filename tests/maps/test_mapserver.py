@@ -140,15 +140,16 @@ def test_bad_maps(tmp_path: Path, extra_yaml: str, make_pgm: str | bool, words: 
 def test_bad_keys(tmp_path: Path) -> None:
     _pgm(tmp_path / "m.pgm", PIX)
     y = tmp_path / "z.yaml"
-    y.write_text("image: m.pgm\nresolution: 0\norigin: [0, 0, 0]\n")
-    with pytest.raises(BadInputError, match="key resolution: must be > 0 m"):
-        load_map_server(y)
-    y.write_text("image: m.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nmode: fancy\n")
-    with pytest.raises(BadInputError, match="key mode"):
-        load_map_server(y)
-    y.write_text("image: m.pgm\nresolution: 0.1\n")
-    with pytest.raises(BadInputError, match="key origin: missing"):
-        load_map_server(y)
+    for text, words in (
+        ("resolution: 0\norigin: [0, 0, 0]", "key resolution: must be > 0 m"),
+        ("resolution: .inf\norigin: [0, 0, 0]", "key resolution: must be > 0 m"),
+        ("resolution: 0.1\norigin: [0, 0, 0]\nmode: fancy", "key mode"),
+        ("resolution: 0.1", "key origin: missing"),
+        ("resolution: 0.1\norigin: [0, .nan, 0]", "key origin: expected three finite numbers"),
+    ):
+        y.write_text(f"image: m.pgm\n{text}\n")
+        with pytest.raises(BadInputError, match=words):
+            load_map_server(y)
     # values map_server refuses: each one line naming the key (a ValueError traceback before)
     for bad, words in (
         ("negate: maybe", "key negate: expected 0 or 1, got 'maybe'"),
@@ -162,12 +163,6 @@ def test_bad_keys(tmp_path: Path) -> None:
         y.write_text("\n".join(lines) + "\n")
         with pytest.raises(BadInputError, match=words):
             load_map_server(y)
-    y.write_text("image: m.pgm\nresolution: .inf\norigin: [0, 0, 0]\n")
-    with pytest.raises(BadInputError, match="key resolution: must be > 0 m"):
-        load_map_server(y)
-    y.write_text("image: m.pgm\nresolution: 0.1\norigin: [0, .nan, 0]\n")
-    with pytest.raises(BadInputError, match="key origin: expected three finite numbers"):
-        load_map_server(y)
     for origin in ("[1.0, 2.0]", "[1, 2, zero]", "3"):
         y.write_text(f"image: m.pgm\nresolution: 0.1\norigin: {origin}\n")
         with pytest.raises(BadInputError, match="key origin: expected three numbers"):

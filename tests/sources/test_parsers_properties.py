@@ -81,6 +81,14 @@ def outcome(
         return err
 
 
+def read_three_ways(path: Path, fmt: str, reader: Callable[[Path], Any], n_lines: int) -> None:
+    """The log read as ingest reads it, with --skip-bad, and as `info` summarises it: each a
+    result or the project's one-line error naming the file and a line of it."""
+    outcome(lambda: read_log(path, format=fmt), path, n_lines=n_lines)
+    outcome(lambda: read_log(path, format=fmt, options=ReadOptions(skip_bad=True)), path, n_lines=n_lines)
+    outcome(lambda: reader(path).info(ReadOptions()), path, n_lines=n_lines)
+
+
 def write(folder: Path, name: str, data: bytes | str) -> Path:
     path = folder / name
     path.write_bytes(data.encode("latin-1") if isinstance(data, str) else data)
@@ -159,10 +167,7 @@ def test_carmen_logs_read_or_fail_naming_the_file_and_line(
     data = ("\n".join(lines) + "\n").encode("ascii")
     path = write(tmp_path_factory.mktemp("carmen"), "log.clf.gz" if gz else "log.clf",
                  gzip.compress(data) if gz else data)
-    n = n_lines_of(data)
-    outcome(lambda: read_log(path, format="carmen"), path, n_lines=n)
-    outcome(lambda: read_log(path, format="carmen", options=ReadOptions(skip_bad=True)), path, n_lines=n)
-    outcome(lambda: CarmenReader(path).info(ReadOptions()), path, n_lines=n)
+    read_three_ways(path, "carmen", CarmenReader, n_lines_of(data))
 
 
 # -- CMU log ---------------------------------------------------------------------------------
@@ -202,10 +207,7 @@ def test_cmu_logs_read_or_fail_naming_the_file_and_line(
 ) -> None:
     data = ("\n".join(lines) + "\n").encode("ascii")
     path = write(tmp_path_factory.mktemp("cmu"), "robotdata.log", data)
-    n = n_lines_of(data)
-    outcome(lambda: read_log(path, format="cmu"), path, n_lines=n)
-    outcome(lambda: read_log(path, format="cmu", options=ReadOptions(skip_bad=True)), path, n_lines=n)
-    outcome(lambda: CmuReader(path).info(ReadOptions()), path, n_lines=n)
+    read_three_ways(path, "cmu", CmuReader, n_lines_of(data))
 
 
 # -- Mines rover log -------------------------------------------------------------------------
@@ -249,10 +251,7 @@ def test_mines_logs_read_or_fail_naming_the_file_and_line(
 ) -> None:
     data = ("\n".join(lines) + "\n").encode("ascii")
     path = write(tmp_path_factory.mktemp("mines"), "exp1.dat", data)
-    n = n_lines_of(data)
-    outcome(lambda: read_log(path, format="mines"), path, n_lines=n)
-    outcome(lambda: read_log(path, format="mines", options=ReadOptions(skip_bad=True)), path, n_lines=n)
-    outcome(lambda: MinesReader(path).info(ReadOptions()), path, n_lines=n)
+    read_three_ways(path, "mines", MinesReader, n_lines_of(data))
 
 
 # -- any bytes, any text reader --------------------------------------------------------------
