@@ -30,6 +30,9 @@ from pipeline.types import GridMap
 
 F64 = NDArray[np.float64]
 
+#: The step (m) a :class:`RangeTable` keeps its ranges in, and the beam model looks them up in.
+TABLE_STEP = 0.01
+
 
 def blocked_cells(
     grid: GridMap, *, threshold: float = 0.65, unknown_blocks: bool = False
@@ -256,11 +259,13 @@ class RangeTable:
     """Expected ranges precomputed from every free cell's centre in ``directions`` directions
     (evenly spaced, map frame): casting a scan from a cell becomes a lookup, the beam's
     direction rounded to the nearest table direction (2 pi / directions apart). One direction's
-    ranges from every cell are contiguous: a scan is scored beam by beam over many cells."""
+    ranges from every cell are contiguous: a scan is scored beam by beam over many cells.
+    Ranges are kept as whole TABLE_STEPs, the step the beam model looks them up in: two bytes a
+    range where ``max_range`` allows (655 m), half the memory and gather of float32."""
 
     grid: GridMap
-    index: NDArray[np.int64]  # (H, W): row in ``ranges`` of each free cell, -1 elsewhere
-    ranges: NDArray[np.float32]  # (directions, n_cells)
+    index: NDArray[np.int64]  # (H, W): row in ``steps`` of each free cell, -1 elsewhere
+    steps: NDArray[np.unsignedinteger]  # (directions, n_cells): expected range / TABLE_STEP, rounded
     max_range: float
 
     @classmethod
@@ -276,13 +281,20 @@ class RangeTable:
         xy = cell_centres(g, rc[:, 0], rc[:, 1])
         poses = np.column_stack([xy, np.full(rc.shape[0], g.origin[2])])
         a = np.arange(directions) * (2 * np.pi / directions)
-        table = np.empty((directions, rc.shape[0]), dtype=np.float32)
-        # in blocks: the caster returns float64, which for a whole large map would double
-        # the table's memory for nothing
+        top = math.ceil(max_range / TABLE_STEP)
+        table = np.empty((directions, rc.shape[0]), dtype=np.uint16 if top <= np.iinfo(np.uint16).max else np.uint32)
+        # in blocks: the caster returns float64, which for a whole large map would take four
+        # times the table's memory for nothing
         for i in range(0, rc.shape[0], 20_000):
-            table[:, i : i + 20_000] = caster.cast_scan(poses[i : i + 20_000], a, max_range=max_range).T
+            r = caster.cast_scan(poses[i : i + 20_000], a, max_range=max_range).T
+            table[:, i : i + 20_000] = np.minimum(np.floor(r / TABLE_STEP + 0.5), top)
         return cls(g, index, table, max_range)
 
     @property
     def directions(self) -> int:
-        return int(self.ranges.shape[0])
+        return int(self.steps.shape[0])
+
+    @property
+    def ranges(self) -> NDArray[np.float64]:
+        """The expected ranges (m), as the beam model reads them."""
+        return self.steps * TABLE_STEP

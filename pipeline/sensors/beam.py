@@ -19,6 +19,7 @@ from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
+from pipeline.maps.raycast import TABLE_STEP
 from pipeline.sensors.params import BeamParams
 from pipeline.types import GridMap
 
@@ -117,8 +118,6 @@ def beam_log_likelihood_fast(z: ArrayLike, z_exp: ArrayLike, z_max: float, p: Be
     return out
 
 
-#: Expected ranges are looked up in steps of this (m) in the table-driven beam model.
-TABLE_STEP = 0.01
 
 
 #: Robot cells a thread scores together, beam by beam: the block's sums stay in L1 and one
@@ -127,10 +126,10 @@ TABLE_BLOCK = 2048
 
 
 @njit(parallel=True, cache=True)
-def _table_ll_kernel(index, table, rows, cols, dr, dc, j0, dj, logp, inv_step, out):
+def _table_ll_kernel(index, table, rows, cols, dr, dc, j0, dj, logp, out):
     """Beam log-likelihood of one scan from robot cells (rows, cols) at one heading: the laser
-    sits (dr, dc) cells away, beam k looks along table direction (j0 + dj[k]) mod D, and
-    ``logp[k, m]`` is log p(z_k | z* = m step)."""
+    sits (dr, dc) cells away, beam k looks along table direction (j0 + dj[k]) mod D, the table
+    holds expected ranges in steps, and ``logp[k, m]`` is log p(z_k | z* = m step)."""
     h, w = index.shape
     d = table.shape[0]
     top = logp.shape[1] - 1
@@ -148,7 +147,7 @@ def _table_ll_kernel(index, table, rows, cols, dr, dc, j0, dj, logp, inv_step, o
             lk = logp[k]
             for i in range(hi - lo):
                 if at[i] >= 0:
-                    total[i] += lk[min(int(expected[at[i]] * inv_step + 0.5), top)]
+                    total[i] += lk[min(int(expected[at[i]]), top)]
         for i in range(hi - lo):
             out[lo + i] = total[i] if at[i] >= 0 else -math.inf
 
@@ -206,6 +205,6 @@ def beam_log_likelihood_table(
     logp = log_table if log_table is not None else beam_log_table(z, table.max_range, p)
     out = np.empty(rows.shape[0])
     _table_ll_kernel(
-        table.index, table.ranges, rows, cols, int(dr), int(dc), int(j0), dj, logp, 1.0 / TABLE_STEP, out
+        table.index, table.steps, rows, cols, int(dr), int(dc), int(j0), dj, logp, out
     )
     return out

@@ -208,9 +208,8 @@ def needs_of_log(conf: Config, log: Path, given: Path | None, ingest_meta: dict[
     scans = (ingest_meta.get("counts") or {}).get("scans")
     if "scans" not in (ingest_meta.get("files") or {}) or (isinstance(scans, dict) and not scans.get("count")):
         raise BadInputError(log, None, "the log has no scans: nothing to localize")
-    if isinstance(scans, dict):
-        if not scans.get("odometry_from_log", 0) + scans.get("odometry_interpolated", 0):
-            raise BadInputError(log, None, "no scan has an odometry pose; the filter needs odometry")
+    if isinstance(scans, dict) and not scans.get("odometry_from_log", 0) + scans.get("odometry_interpolated", 0):
+        raise BadInputError(log, None, "no scan has an odometry pose; the filter needs odometry")
     if conf["filter"]["init"] == "reference" and not has_reference:
         raise BadInputError(log, None, "filter.init = reference, but the log has no reference poses; use "
                             "filter.init = global or pose")
