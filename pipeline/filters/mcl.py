@@ -399,10 +399,15 @@ class Mcl:
         if params.sigma_hit < spacing:
             params = replace(params, sigma_hit=spacing)
         log_table = beam_log_table(z, table.max_range, params)  # the same for every heading
-        # per heading: the robot's candidate cells and their scores
-        cells: list[NDArray[np.integer]] = []
-        scores: list[F64] = []
-        for h in headings:
+        n = max(c.global_particles, c.max_particles)
+        keep = max(1, n // 10)
+        # the best `keep` (cell, heading) candidates so far: each heading's scores are merged in
+        # and dropped, so memory stays one heading's (the TurtleBot map's 72 headings x 400,000
+        # lattice cells held at once came to 0.7 GB)
+        best_ll = np.empty(0)
+        best_rc = np.empty((0, 2), dtype=np.int64)
+        best_k = np.empty(0, dtype=np.int64)
+        for j, h in enumerate(headings):
             if stride == 1:
                 rc = lat
             else:
@@ -410,29 +415,22 @@ class Mcl:
                 rc = lat - (dr, dc)
                 inside = (rc >= 0).all(axis=1) & (rc[:, 0] < free.shape[0]) & (rc[:, 1] < free.shape[1])
                 rc = rc[inside]
-                rc = rc[free[rc[:, 0], rc[:, 1]]].astype(np.int32)  # 72 headings of them are kept
-            cells.append(rc)
-            scores.append(beam_log_likelihood_table(
+                rc = rc[free[rc[:, 0], rc[:, 1]]]
+            ll_h = beam_log_likelihood_table(
                 table, rc[:, 0], rc[:, 1], float(h), z, self.angles[beams], params, mount=self.mount,
                 log_table=log_table,
-            ))
-        n = max(c.global_particles, c.max_particles)
-        if stride == 1:  # one (cells x headings) table, as the candidates are the same cells
-            ll = np.stack(scores, axis=1).ravel()
-            keep = max(1, min(n // 10, ll.size))
-            flat = np.argpartition(ll, -keep)[-keep:]
-            cell, k = np.unravel_index(flat, (lat.shape[0], headings.shape[0]))
-            best_rc = lat[cell]
-        else:
-            ll = np.concatenate(scores)
-            keep = max(1, min(n // 10, ll.size))
-            flat = np.argpartition(ll, -keep)[-keep:]
-            starts = np.cumsum([0] + [len(x) for x in scores])
-            k = np.searchsorted(starts, flat, side="right") - 1
-            best_rc = np.empty((flat.shape[0], 2), dtype=np.int64)
-            for h in np.unique(k):  # only the kept candidates' cells, not all of them again
-                mine = k == h
-                best_rc[mine] = cells[h][flat[mine] - starts[h]]
+            )
+            top = np.argpartition(ll_h, -keep)[-keep:] if ll_h.size > keep else np.arange(ll_h.size)
+            best_ll = np.concatenate([best_ll, ll_h[top]])
+            best_rc = np.concatenate([best_rc, rc[top]])
+            best_k = np.concatenate([best_k, np.full(top.size, j, dtype=np.int64)])
+            if best_ll.size > keep:
+                top = np.argpartition(best_ll, -keep)[-keep:]
+                best_ll, best_rc, best_k = best_ll[top], best_rc[top], best_k[top]
+        # a fixed order (by heading, then cell), whatever order the partitions left
+        order = np.lexsort((best_rc[:, 1], best_rc[:, 0], best_k))
+        best_ll, best_rc, k = best_ll[order], best_rc[order], best_k[order]
+        keep = best_ll.size
         pick = self.rng.integers(0, keep, n)
         # jittered within the cell (and, on a lattice, over the block it stands for), in
         # cell coordinates so that a rotated map's axes are respected
@@ -445,7 +443,7 @@ class Mcl:
         # The beam model's scores are the prior weights: the first update then weighs the
         # candidates by both models, and the field alone cannot pull the belief to a place
         # the beam model ruled out.
-        lw = ll[flat][pick] * beam_weight(int(self._usable(z).sum()), c.independent_beams)
+        lw = best_ll[pick] * beam_weight(int(self._usable(z).sum()), c.independent_beams)
         self.logw = lw - logsumexp(lw)
         self.hold = n
         self._kld_pending = False
