@@ -317,6 +317,9 @@ class Mcl:
     timings: dict[str, float] = dataclass_field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
     )
+    #: What those phases did, summed over the steps: particle moves (motion) and particle x beam
+    #: scores (measurement) of the tracked set (for bench/pipeline.py's rates).
+    work: dict[str, int] = dataclass_field(default_factory=lambda: {"motion": 0, "measurement": 0})
 
     @classmethod
     def build(
@@ -480,6 +483,7 @@ class Mcl:
         self.last_odom = odom
         t0 = time.perf_counter()
         self.particles, self.logw = self._move(self.particles, self.logw, u)
+        self.work["motion"] += self.particles.shape[0]
         if self.others:  # one motion update for them all: a call per hypothesis costs more than its particles
             sizes = np.cumsum([h.particles.shape[0] for h in self.others])[:-1]
             moved, moved_w = self._move(np.concatenate([h.particles for h in self.others]),
@@ -553,6 +557,7 @@ class Mcl:
         beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
         ll, used = self._measurement(z, self.angles[beams])
+        self.work["measurement"] += self.particles.shape[0] * z.shape[0]
         used = max(1, used)
         ll = ll * beam_weight(used, self.cfg.independent_beams)
         prior = self.logw

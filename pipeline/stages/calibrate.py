@@ -33,6 +33,7 @@ from pipeline.stages.filter import mcl_config, start_belief, with_robot_model
 from pipeline.stages.map import run_map
 from pipeline.stages.sensor import fit_sensor_models
 from pipeline.store import load_ingest, made_from, stage_dir, write_json, write_text
+from pipeline.timing import PhaseTimer
 
 #: Converged: no alpha is further than this factor from the limit of its EM steps
 #: (pipeline.filters.calibration.em_limit), and sigma_hit (the field's and the beam model's)
@@ -67,16 +68,18 @@ def calibrate(
 ) -> dict[str, Any]:
     """Calibrate the run's models (``conf``: the effective config, whose filter localizes and whose
     alphas start the rounds); write RUN/calibrate/ (params.toml, meta.json, nav2_amcl.yaml)."""
-    t_start = time.perf_counter()
+    timer = PhaseTimer()
     sources = made_from(run, ["ingest", "map"])
-    data = load_ingest(run)
+    with timer.phase("load"):
+        data = load_ingest(run)
     s = data.scans
     if s is None or len(s) == 0:
         raise BadInputError(run / "ingest", None, "the run has no scans to calibrate with")
     ok = np.isfinite(s.odom).all(axis=1)
     if ok.sum() < MIN_CONFIDENT:
         raise BadInputError(run / "ingest", None, f"{int(ok.sum())} scans have odometry; calibrate needs {MIN_CONFIDENT}")
-    grid = run_map(run)
+    with timer.phase("load"):
+        grid = run_map(run)
     # The filter's own update spacing (filter.update_min_d, update_min_a): the alphas are per update,
     # as the filter and nav2 apply them (over m scans of independent noise a per-scan alpha is m
     # times too large for one update of the whole motion).
@@ -111,29 +114,34 @@ def calibrate(
                                       independent_beams=n_eff,
                                       min_particles=E_STEP_PARTICLES, max_particles=E_STEP_PARTICLES)
             rows = rows[rows >= start[0]]
-        mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
-                        rng=np.random.default_rng(fi["seed"]))
-        if start is None:
-            start_belief(mcl, run, s, ok, init=fi["init"], pose=pose, reference=None)
-        else:
-            mcl.init_pose(start[1], (0.05, 0.05, 0.02))
-        sp = smoothed_pass(mcl, s.odom, s.ranges, rows, lag=lag)
+        with timer.phase("localize"):  # the filter's smoothed pass over the scans (the E-step)
+            mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min,
+                            mount=s.mount, rng=np.random.default_rng(fi["seed"]))
+            if start is None:
+                start_belief(mcl, run, s, ok, init=fi["init"], pose=pose, reference=None)
+            else:
+                mcl.init_pose(start[1], (0.05, 0.05, 0.02))
+            sp = smoothed_pass(mcl, s.odom, s.ranges, rows, lag=lag)
         sure = sp.confident & np.isfinite(sp.smoothed).all(axis=1)
-        u, truth, w = motion_samples(sp, s.odom)
+        with timer.phase("motion_fit"):
+            u, truth, w = motion_samples(sp, s.odom)
         if int(sure.sum()) < MIN_CONFIDENT or w.size == 0:
             raise BadInputError(
                 run / "ingest", None,
                 f"the filter was confident at {int(sure.sum())} of {sp.rows.shape[0]} updates; calibrate needs "
                 f"{MIN_CONFIDENT} (does it localize on this map? try bayeslog filter first)",
             )
-        fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w, reading_scaled=True,
-                                  model=cfg.robot_model)
+        with timer.phase("motion_fit"):
+            fit = fit_odometry_alphas(u, truth, noise=cfg.noise, backwards=cfg.backwards, weights=w,
+                                      reading_scaled=True, model=cfg.robot_model)
         if start is None:
             first = int(np.argmax(sure))
             start = (int(sp.rows[first]), sp.smoothed[first])
         at = np.full((s.ranges.shape[0], 3), np.nan)
         at[sp.rows[sure]] = sp.smoothed[sure]
-        fits = fit_sensor_models(grid, s, at, sp.rows[sure], max_beams=cfg.max_beams, max_readings=max_readings)
+        # its phases: ray_cast, beam_em, field_fit (summed over the rounds)
+        fits = fit_sensor_models(grid, s, at, sp.rows[sure], max_beams=cfg.max_beams, max_readings=max_readings,
+                                 timer=timer)
         beam_fit, field_fit, used = fits.beam, fits.field, fits.rows
         with np.errstate(divide="ignore"):
             per_beam = np.log(beam_density(fits.z, fits.z_exp, s.range_max, beam_fit.params))
@@ -199,7 +207,6 @@ def calibrate(
         "lag": lag,
         "robot_model": robot,
         "warnings": beam_fit.at_bounds,
-        "timings": {"total_s": time.perf_counter() - t_start},
     }
     cfg = dataclasses.replace(
         with_alphas(base, alpha),
@@ -208,13 +215,15 @@ def calibrate(
         beam=BeamParams(**final["beam"]),
     )
     with stage_dir(run, "calibrate", sources=sources) as folder:
-        write_text(folder / "params.toml", params_toml(result, meta))
+        with timer.phase("write"):
+            write_text(folder / "params.toml", params_toml(result, meta))
+            write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=[
+                f"nav2_amcl parameters calibrated by bayeslog calibrate (no reference poses): alpha1..alpha{len(alpha)}",
+                "from the filter's smoothed particle pairs, the sensor models at its confident poses",
+                f"({len(history)} rounds, {'converged' if converged else 'NOT converged'}; RUN/calibrate/meta.json).",
+            ])
+        meta["timings"] = timer.timings()
         write_json(folder / "meta.json", meta)
-        write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=[
-            f"nav2_amcl parameters calibrated by bayeslog calibrate (no reference poses): alpha1..alpha{len(alpha)}",
-            "from the filter's smoothed particle pairs, the sensor models at its confident poses",
-            f"({len(history)} rounds, {'converged' if converged else 'NOT converged'}; RUN/calibrate/meta.json).",
-        ])
     return meta
 
 

@@ -34,6 +34,7 @@ from pipeline.store import (
     write_json,
     write_table,
 )
+from pipeline.timing import PhaseTimer
 
 
 def _summary(e: Any, heading: np.ndarray) -> dict[str, float]:
@@ -80,6 +81,7 @@ def evaluate_run(
         raise BadConfigError(f"--delta {delta}: expected > 0 (a whole number of frames with --delta-unit frames)")
     if not max_diff >= 0:
         raise BadConfigError(f"--max-diff {max_diff}: expected >= 0 s")
+    timer = PhaseTimer()
     sources = made_from(run, ["ingest", "map", *(["filter"] if estimate is None else [])])
     cols = _estimate_columns(run, estimate)
     t = cols["t"].astype(np.float64)
@@ -106,6 +108,7 @@ def evaluate_run(
         ref_poses = None
         ref_name = None
 
+    timer.lap("load")
     metrics: dict[str, Any] = {"stage": "evaluate", "version": __version__, "reference": ref_name, "poses": int(t.shape[0]),
                                "estimate": run_relative(estimate, run) if estimate is not None else "filter/trajectory.parquet"}
     err_cols: dict[str, Any] = {"t": t}
@@ -130,6 +133,7 @@ def evaluate_run(
                     f"only {i.size} of {t.shape[0]} estimated poses have a reference pose within {max_diff} s; "
                     "check the time base or widen --max-diff",
                 )
+        timer.lap("pair")
         e = est[i]
         # Convergence and NEES judge the filter in the map frame: never after alignment.
         raw = ape(e, r)
@@ -172,25 +176,33 @@ def evaluate_run(
         ref_xyt[i] = r
         if g is not None:
             est = apply_se2(g, est)
+        timer.lap("metrics")
     else:
         for k in ("ate", "rpe", "convergence", "nees"):
             metrics[k] = None
 
-    metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, rows, within=beam_within,
-                                                interpolate=estimate is not None)
+    with timer.phase("beam_agreement"):  # a distance transform of the map and a lookup per endpoint
+        metrics["beam_agreement"] = _beam_agreement(run, data, t, raw_est, rows, within=beam_within,
+                                                    interpolate=estimate is not None)
+    if metrics["beam_agreement"] is not None:
+        timer.work("beam_agreement", "gather", metrics["beam_agreement"]["scans"] * (data.scans.n_beams if data.scans is not None else 0))
     with stage_dir(run, evaluate_folder(estimate, name), sources=sources) as folder:
-        write_table(folder / "errors.parquet", err_cols)
-        write_json(folder / "metrics.json", metrics)
+        with timer.phase("write"):
+            write_table(folder / "errors.parquet", err_cols)
+            write_json(folder / "metrics.json", metrics)
         from pipeline.maps.picture import save_figure
         from pipeline.maps.trajectory_png import report_figure
 
-        save_figure(report_figure(metrics, title=f"{run.name}: the estimate against {metrics['reference'] or 'no reference'} ({metrics.get('association', 'no reference')})"),
-                    folder / "report.png")
-        conv = metrics.get("convergence") or {}
-        _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t,
-                 converged_at=conv.get("time_to_converge_s"),
-                 title=f"ATE RMSE {metrics['ate']['rmse']:.3f} m, max {metrics['ate']['max']:.3f} m"
-                 if metrics.get("ate") else "the estimate (no reference)")
+        with timer.phase("picture"):
+            save_figure(report_figure(metrics, title=f"{run.name}: the estimate against {metrics['reference'] or 'no reference'} ({metrics.get('association', 'no reference')})"),
+                        folder / "report.png")
+            conv = metrics.get("convergence") or {}
+            _picture(run, folder / "trajectories.png", est, ref_xyt, err_cols.get("translation_error"), t,
+                     converged_at=conv.get("time_to_converge_s"),
+                     title=f"ATE RMSE {metrics['ate']['rmse']:.3f} m, max {metrics['ate']['max']:.3f} m"
+                     if metrics.get("ate") else "the estimate (no reference)")
+        # the folder's meta.json (its id and made_from are stamped beside): where the time went
+        write_json(folder / "meta.json", {"stage": "evaluate", "version": __version__, "timings": timer.timings()})
     return metrics
 
 

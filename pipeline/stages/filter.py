@@ -30,6 +30,7 @@ from pipeline.store import (
     write_table,
     write_tum,
 )
+from pipeline.timing import PhaseTimer
 from pipeline.types import GridMap, Poses, Scans
 
 INITS = ("global", "pose", "reference")
@@ -160,17 +161,19 @@ def run_filter(
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
     fixed-lag smoothed trajectory, smoothed.parquet and smoothed.tum)."""
-    t_start = time.perf_counter()
+    timer = PhaseTimer()
     cfg = cfg or MclConfig()
     if every < 1:
         raise BadConfigError(f"--every {every}: must be at least 1")
-    grid, s, ok, sources = _filter_inputs(run, init)
-    cfg, robot = with_robot_model(cfg, s.odom[ok])
-    rng = np.random.default_rng(seed)
-    mcl = Mcl.build(
-        grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
-    )
-    start_belief(mcl, run, s, ok, init=init, pose=pose, reference=reference)
+    with timer.phase("load"):
+        grid, s, ok, sources = _filter_inputs(run, init)
+    with timer.phase("setup"):  # the engine built (likelihood field, ray caster) and its first belief
+        cfg, robot = with_robot_model(cfg, s.odom[ok])
+        rng = np.random.default_rng(seed)
+        mcl = Mcl.build(
+            grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
+        )
+        start_belief(mcl, run, s, ok, init=init, pose=pose, reference=reference)
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
     events = Events.empty()
     proposals = 0  # updates that drew from the mixture proposal (filter.proposal_ess)
@@ -188,11 +191,21 @@ def run_filter(
         if (row + 1) % every == 1 or every == 1:
             kept.append((row, mcl.particles.copy(), np.exp(mcl.logw)))
 
-    t_filter = time.perf_counter()
-    track = drive(mcl, s.odom, s.ranges, np.flatnonzero(ok), observers=[events, observe])
-    if smoother is not None:
-        smoothed.update(smoother.flush())
-    t_done = time.perf_counter()
+    # what a global start's scoring put in the engine's phases is setup's
+    engine_s, engine_n = dict(mcl.timings), dict(mcl.work)
+    with timer.phase("steps"):
+        track = drive(mcl, s.odom, s.ranges, np.flatnonzero(ok), observers=[events, observe])
+        if smoother is not None:
+            smoothed.update(smoother.flush())
+    # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
+    # smoother, the other hypotheses' weights)
+    filter_s = timer.phases.pop("steps")
+    for name, seconds in mcl.timings.items():
+        timer.add(name, seconds - engine_s.get(name, 0.0))
+    timer.add("step_rest", max(0.0, filter_s - sum(timer.phases[k] for k in mcl.timings)))
+    n = {k: v - engine_n.get(k, 0) for k, v in mcl.work.items()}
+    timer.work("motion", "rng", 3 * n["motion"])  # three noise draws a particle moved
+    timer.work("measurement", "gather" if cfg.measurement == "field" else "ray", n["measurement"])
     est = track.estimates
     cols = _track_columns(s.t[ok], track)
     cols.update(
@@ -242,28 +255,28 @@ def run_filter(
         # sensor.field_refit: the field's mixture from each update on (the configured one again
         # at a global start); the last is what the filter ended with
         "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
-        "timings": {
-            "phases_s": dict(mcl.timings),
-            "filter_s": t_done - t_filter,
-            "per_update_ms": 1e3 * (t_done - t_filter) / max(1, int(cols["updated"].sum())),
-            "total_s": time.perf_counter() - t_start,
-        },
     }
+    timer.lap("summary")  # the trajectory's columns and the meta since the steps
     with stage_dir(run, "filter", sources=sources) as folder:
-        _write_trajectory(folder, cols)
-        step = np.concatenate([np.full(p.shape[0], k, dtype=np.int64) for k, p, _ in kept])
-        pp = np.concatenate([p for _, p, _ in kept])
-        ww = np.concatenate([w for _, _, w in kept])
-        write_table(
-            folder / "particles.parquet",
-            {"step": step, "x": pp[:, 0], "y": pp[:, 1], "theta": pp[:, 2], "weight": ww},
+        with timer.phase("write"):
+            _write_trajectory(folder, cols)
+            step = np.concatenate([np.full(p.shape[0], k, dtype=np.int64) for k, p, _ in kept])
+            pp = np.concatenate([p for _, p, _ in kept])
+            ww = np.concatenate([w for _, _, w in kept])
+            write_table(
+                folder / "particles.parquet",
+                {"step": step, "x": pp[:, 0], "y": pp[:, 1], "theta": pp[:, 2], "weight": ww},
+            )
+            write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=nav2_comments(mcl.fits))
+            if smoother is not None:
+                sm = smoothed_trajectory(cols["t"], s.odom[ok], update_rows, smoothed)
+                write_table(folder / "smoothed.parquet", {"t": cols["t"], "x": sm[:, 0], "y": sm[:, 1], "theta": sm[:, 2]})
+                write_tum(folder / "smoothed.tum", Poses(cols["t"], sm[:, 0], sm[:, 1], sm[:, 2]))
+        # phases_s: load, setup, the engine's motion / measurement / resampling, step_rest, summary, write
+        meta["timings"] = timer.timings(
+            filter_s=filter_s, per_update_ms=1e3 * filter_s / max(1, int(cols["updated"].sum()))
         )
         write_json(folder / "meta.json", meta)
-        write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=nav2_comments(mcl.fits))
-        if smoother is not None:
-            sm = smoothed_trajectory(cols["t"], s.odom[ok], update_rows, smoothed)
-            write_table(folder / "smoothed.parquet", {"t": cols["t"], "x": sm[:, 0], "y": sm[:, 1], "theta": sm[:, 2]})
-            write_tum(folder / "smoothed.tum", Poses(cols["t"], sm[:, 0], sm[:, 1], sm[:, 2]))
     if fail_on_divergence and lost_at:
         raise DivergedError(f"{run / 'filter'}: the {filter_warnings(meta)[0]} (outputs written)")
     return meta

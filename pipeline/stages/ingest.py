@@ -23,6 +23,7 @@ from pipeline.store import (
     write_ingest,
     write_json,
 )
+from pipeline.timing import PhaseTimer
 from pipeline.types import LogData
 
 
@@ -107,26 +108,26 @@ def ingest(
     ``check``: called with the new meta before anything of the run is replaced; what it raises
     leaves the run as it was (``run`` checks there what its later stages will need of the log)."""
     options = options or ReadOptions()
-    t0 = time.perf_counter()
+    timer = PhaseTimer()
     with stage_dir(run, "ingest") as folder:
         with ThreadPoolExecutor(max_workers=1) as pool:
             # hashlib releases the GIL: the digest costs no wall time beside the read.
             digest = pool.submit(sha256_of, log) if log.exists() else None
             sink = ScanTableWriter(folder / "scans.parquet")
-            loaded = read_log(log, options=options, format=format, progress=progress, scan_sink=sink)
+            # read: the records read and decoded, the scans streamed to scans.parquet as they come
+            with timer.phase("read"):
+                loaded = read_log(log, options=options, format=format, progress=progress, scan_sink=sink)
             if loaded.summary_only and not loaded.stats.get("streamed"):
                 # A late record changed a scan already written: read again, all in memory.
-                loaded = read_log(log, options=options, format=format, progress=progress)
-            sha = digest.result() if digest is not None else None
-        t_write = time.perf_counter()
-        meta = _meta(log, run, loaded, options, sha)
-        meta["scans_streamed"] = bool(loaded.stats.get("streamed"))
-        meta["files"] = write_ingest(folder, loaded.data, scans_written=meta["scans_streamed"])
-        meta["timings"] = {
-            "read_s": loaded.seconds,
-            "write_s": time.perf_counter() - t_write,
-            "total_s": time.perf_counter() - t0,
-        }
+                with timer.phase("read_again"):
+                    loaded = read_log(log, options=options, format=format, progress=progress)
+            with timer.phase("digest_wait"):  # what the SHA-256 took beyond the read
+                sha = digest.result() if digest is not None else None
+        with timer.phase("write"):
+            meta = _meta(log, run, loaded, options, sha)
+            meta["scans_streamed"] = bool(loaded.stats.get("streamed"))
+            meta["files"] = write_ingest(folder, loaded.data, scans_written=meta["scans_streamed"])
+        meta["timings"] = timer.timings(read_s=loaded.seconds, write_s=timer.phases["write"])
         write_json(folder / "meta.json", meta)
         if check is not None:
             check(meta)

@@ -8,7 +8,6 @@ measurement update a Bayes filter would make from a uniform prior.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
@@ -28,6 +27,7 @@ from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.stages.map import run_map
 from pipeline.store import load_ingest, made_from, stage_dir, write_json
+from pipeline.timing import PhaseTimer
 from pipeline.types import GridMap, Scans
 
 MODELS = ("auto", "field", "beam")
@@ -173,7 +173,7 @@ def likelihood_maps(
         raise BadConfigError(f"--model {model}: expected one of {', '.join(MODELS)}")
     if headings < 1:
         raise BadConfigError(f"--headings {headings}: must be at least 1")
-    t0 = time.perf_counter()
+    timer = PhaseTimer()
     sources = made_from(run, ["ingest", "map", *(["sensor"] if sensor is None else [])])
     grid = run_map(run)
     data = load_ingest(run)
@@ -185,6 +185,7 @@ def likelihood_maps(
         if not 0 <= i < len(s):
             raise BadConfigError(f"--scan {i}: the run has scans 0..{len(s) - 1}")
     se = fitted_sensor(run) if sensor is None else sensor
+    timer.lap("load")
     field = LikelihoodField.build(grid, FieldParams.from_section(se), z_max=s.range_max)
     beam = BeamParams.from_section(se)
     free = free_mask(grid)
@@ -216,15 +217,19 @@ def likelihood_maps(
         table = RangeTable.build(
             RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max
         )
+    timer.lap("field")  # the likelihood field (a distance transform), the beam model's range table
     results = []
     with stage_dir(run, "likelihood", sources=sources) as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
-        save_npy(inner, folder / "field.npy")
-        save_figure(likelihood_figure(np.where(free, inner, np.nan), grid, span=None, relative=False,
-                                      units="log p of an endpoint in the cell [nats]",
-                                      title="the likelihood field (free cells)", cmap="YlOrRd"),
-                    folder / "field.png")
+        with timer.phase("write"):
+            save_npy(inner, folder / "field.npy")
+        with timer.phase("picture"):
+            save_figure(likelihood_figure(np.where(free, inner, np.nan), grid, span=None, relative=False,
+                                          units="log p of an endpoint in the cell [nats]",
+                                          title="the likelihood field (free cells)", cmap="YlOrRd"),
+                        folder / "field.png")
         for i in chosen:
+            timer.lap("picture")
             lmap, info = scan_likelihood(
                 grid,
                 s,
@@ -237,7 +242,9 @@ def likelihood_maps(
                 free_cells=free,
                 table=table,
             )
-            save_npy(lmap, folder / f"scan_{i:05d}.npy")
+            timer.lap("scoring")  # every free cell and heading scored (max over the headings)
+            with timer.phase("write"):
+                save_npy(lmap, folder / f"scan_{i:05d}.npy")
             if data.reference is not None:
                 from pipeline.geometry import interpolate_poses
 
@@ -253,6 +260,7 @@ def likelihood_maps(
             )
             save_figure(fig, folder / f"scan_{i:05d}.png")
             results.append(info)
+        timer.lap("picture")
         meta = {
             "stage": "likelihood",
             "version": __version__,
@@ -262,7 +270,7 @@ def likelihood_maps(
             "max_beams": max_beams,
             "sensor": beam.to_dict() if model == "beam" else asdict(FieldParams.from_section(se)),
             "scans": results,
-            "timings": {"total_s": time.perf_counter() - t0},
+            "timings": timer.timings(),
         }
         write_json(folder / "meta.json", meta)
     return meta

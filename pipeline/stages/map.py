@@ -10,6 +10,7 @@ import numpy as np
 from pipeline import __version__
 from pipeline.maps.mapserver import load_map_checked, load_map_server, save_map_server
 from pipeline.store import made_from, run_relative, sha256_of, stage_dir, write_json
+from pipeline.timing import PhaseTimer
 from pipeline.types import GridMap
 
 
@@ -28,21 +29,30 @@ def map_counts(grid: GridMap) -> dict[str, Any]:
     }
 
 
-def write_run_map(run: Path, grid: GridMap, meta: dict[str, Any], *, sources: dict[str, str] | None = None) -> dict[str, Any]:
+def write_run_map(run: Path, grid: GridMap, meta: dict[str, Any], *, sources: dict[str, str] | None = None,
+                  timer: PhaseTimer | None = None) -> dict[str, Any]:
     """RUN/map/map.yaml + map.pgm + meta.json, atomically; ``sources``: the folders it was made
-    from (:func:`pipeline.store.made_from`; none for a map file)."""
+    from (:func:`pipeline.store.made_from`; none for a map file); ``timer``: the stage's, whose
+    phases so far the meta's ``timings`` gets (a new one: only the write)."""
+    timer = timer or PhaseTimer()
     meta = {"stage": "map", "version": __version__, **meta, "counts": map_counts(grid)}
     with stage_dir(run, "map", sources=sources) as folder:
-        save_map_server(grid, folder / "map.yaml", picture=True)
+        with timer.phase("write"):
+            save_map_server(grid, folder / "map.yaml", picture=True)
+        meta["timings"] = timer.timings()
         write_json(folder / "meta.json", meta)
     return meta
 
 
 def load_into_run(map_path: Path, run: Path) -> dict[str, Any]:
     """``bayeslog map load MAP RUN``; ``warnings`` in the meta say what is doubtful about the map."""
-    grid, warnings = load_map_checked(map_path)
-    return write_run_map(run, grid, {"source": run_relative(map_path, run), "sha256": sha256_of(map_path), "how": "loaded",
-                                     "warnings": warnings})
+    timer = PhaseTimer()
+    with timer.phase("load"):
+        grid, warnings = load_map_checked(map_path)
+    with timer.phase("digest"):
+        sha = sha256_of(map_path)
+    return write_run_map(run, grid, {"source": run_relative(map_path, run), "sha256": sha, "how": "loaded",
+                                     "warnings": warnings}, timer=timer)
 
 
 def map_options(conf: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -88,8 +98,10 @@ def build_into_run(
 
     if not resolution > 0:
         raise BadConfigError(f"--resolution {resolution}: must be > 0 m")
+    timer = PhaseTimer()
     sources = made_from(run, ["ingest"])
-    data = load_ingest(run)
+    with timer.phase("load"):
+        data = load_ingest(run)
     s = data.scans
     if s is None:
         raise BadInputError(run / "ingest", None, "the run has no scans to build a map from")
@@ -114,22 +126,27 @@ def build_into_run(
     if not 0 <= below < 1:
         raise BadConfigError(f"map.restore_below {below}: must be in [0, 1) (0: no walls restored)")
     restored = np.zeros(int(ok.sum()), dtype=bool)
-    grid = build_map(
-        at[ok],
-        s.ranges[ok],
-        s.angles,
-        range_max=s.range_max,
-        range_min=s.range_min,
-        mount=s.mount,
-        resolution=resolution,
-        clear_range=clear_range,
-        hit_band=band,
-        restore_below=below,
-        restored=restored,
-    )
-    agreement = endpoint_agreement(
-        grid, at[ok], s.ranges[ok], s.angles, range_max=s.range_max, mount=s.mount, within=AGREEMENT_WITHIN
-    )
+    n_rays = int(ok.sum()) * s.n_beams
+    with timer.phase("grid_update"):  # the evidence of every beam marched into the grid, walls restored
+        grid = build_map(
+            at[ok],
+            s.ranges[ok],
+            s.angles,
+            range_max=s.range_max,
+            range_min=s.range_min,
+            mount=s.mount,
+            resolution=resolution,
+            clear_range=clear_range,
+            hit_band=band,
+            restore_below=below,
+            restored=restored,
+        )
+    timer.work("grid_update", "ray", n_rays)
+    with timer.phase("agreement"):  # the share of endpoints near a wall: a distance transform and a lookup each
+        agreement = endpoint_agreement(
+            grid, at[ok], s.ranges[ok], s.angles, range_max=s.range_max, mount=s.mount, within=AGREEMENT_WITHIN
+        )
+    timer.work("agreement", "gather", n_rays)
     warnings = []
     if agreement < AGREEMENT_WARN:
         warnings.append(
@@ -154,4 +171,5 @@ def build_into_run(
             "warnings": warnings,
         },
         sources=sources,
+        timer=timer,
     )

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +37,7 @@ from pipeline.store import (
     write_table,
     write_text,
 )
+from pipeline.timing import PhaseTimer
 
 MODELS = ("odometry", "velocity")
 VELOCITY_SOURCES = ("auto", "cmd_vel", "twist", "poses")
@@ -201,7 +201,7 @@ def sample_motion(
 
     ``robot_model`` (odometry model): ``differential``, ``omni`` (nav2's omni model, with
     ``alpha5``) or ``auto`` (omni when the run's odometry moves sideways)."""
-    t0 = time.perf_counter()
+    timer = PhaseTimer()
     noise_law(noise)
     a = alpha if alpha is not None else parse_alpha(None, model)
     check_alpha(a, 4 if model == "odometry" else 6)
@@ -216,44 +216,47 @@ def sample_motion(
         raise BadConfigError(f"--every {every}: must be at least 1")
     ingest_meta = read_meta(run)
     sources = made_from(run, ["ingest"])
-    c = derive_controls(run, model, velocity_source=velocity_source)
+    timer.lap("load")  # the run's odometry model and meta read
+    with timer.phase("derive_controls"):
+        c = derive_controls(run, model, velocity_source=velocity_source)
     rng = np.random.default_rng(seed)
     x = np.repeat(c.start[None, :], particles, axis=0)
     m = c.t.shape[0]
     kept: list[tuple[int, np.ndarray]] = [(0, x.copy())]
     spread = [_spread(0, float(c.t[0] - c.dt[0]), x)]
-    t_sample = time.perf_counter()
-    for k in range(m):
-        if model == "odometry":
-            u = np.array([c.values["rot1"][k], c.values["trans"][k], c.values["rot2"][k]])
-            if robot_model == "omni":
-                x = sample_omni(x, u, a, rng, noise=noise)
+    with timer.phase("sample"):
+        for k in range(m):
+            if model == "odometry":
+                u = np.array([c.values["rot1"][k], c.values["trans"][k], c.values["rot2"][k]])
+                if robot_model == "omni":
+                    x = sample_omni(x, u, a, rng, noise=noise)
+                else:
+                    x = sample_odometry(x, u, a, rng, noise=noise, backwards=backwards)
             else:
-                x = sample_odometry(x, u, a, rng, noise=noise, backwards=backwards)
-        else:
-            u = np.array([c.values["v"][k], c.values["w"][k]])
-            x = sample_velocity(x, u, float(c.dt[k]), a, rng, noise=noise)
-        step = k + 1
-        if step % every == 0 or step == m:
-            kept.append((step, x.copy()))
-            spread.append(_spread(step, float(c.t[k]), x))
-    t_done = time.perf_counter()
+                u = np.array([c.values["v"][k], c.values["w"][k]])
+                x = sample_velocity(x, u, float(c.dt[k]), a, rng, noise=noise)
+            step = k + 1
+            if step % every == 0 or step == m:
+                kept.append((step, x.copy()))
+                spread.append(_spread(step, float(c.t[k]), x))
+    timer.work("sample", "rng", 3 * particles * m)  # three noise draws per particle and step
     with stage_dir(run, "motion", sources=sources) as folder:
-        cols = {
-            "step": np.arange(1, m + 1, dtype=np.int64),
-            "scan": c.step.astype(np.int64),
-            "t": c.t,
-            "dt": c.dt,
-        }
-        cols.update({k: v for k, v in c.values.items() if k != "source"})
-        write_table(folder / "controls.parquet", cols)
-        steps = np.concatenate([np.full(particles, s, dtype=np.int64) for s, _ in kept])
-        pid = np.tile(np.arange(particles, dtype=np.int64), len(kept))
-        xs = np.concatenate([p for _, p in kept])
-        write_table(
-            folder / "samples.parquet",
-            {"step": steps, "particle": pid, "x": xs[:, 0], "y": xs[:, 1], "theta": xs[:, 2]},
-        )
+        with timer.phase("write"):
+            cols = {
+                "step": np.arange(1, m + 1, dtype=np.int64),
+                "scan": c.step.astype(np.int64),
+                "t": c.t,
+                "dt": c.dt,
+            }
+            cols.update({k: v for k, v in c.values.items() if k != "source"})
+            write_table(folder / "controls.parquet", cols)
+            steps = np.concatenate([np.full(particles, s, dtype=np.int64) for s, _ in kept])
+            pid = np.tile(np.arange(particles, dtype=np.int64), len(kept))
+            xs = np.concatenate([p for _, p in kept])
+            write_table(
+                folder / "samples.parquet",
+                {"step": steps, "particle": pid, "x": xs[:, 0], "y": xs[:, 1], "theta": xs[:, 2]},
+            )
         meta = {
             "stage": "motion sample",
             "version": __version__,
@@ -273,7 +276,7 @@ def sample_motion(
             "frame": "odometry",
             "counts": {"controls": m, "kept_steps": len(kept), "scans_without_odometry": c.skipped_scans},
             "spread": spread,
-            "timings": {"sample_s": t_done - t_sample, "total_s": time.perf_counter() - t0},
+            "timings": timer.timings(sample_s=timer.phases["sample"]),
         }
         write_json(folder / "meta.json", meta)
     return meta

@@ -16,6 +16,7 @@ from pipeline.errors import BadConfigError, BadInputError
 from pipeline.evaluate import associate
 from pipeline.geometry import beam_endpoints, compose, interpolate_poses, relative, wrap_angle
 from pipeline.store import atomic_path, load_ingest, made_from, read_meta
+from pipeline.timing import PhaseTimer
 
 MAX_TRAJECTORY_VERTICES = 400
 
@@ -73,8 +74,10 @@ def write_review(
 ) -> dict[str, Any]:
     """Write ``out`` (default RUN/review.rrd) atomically; return what went into it. ``likelihood``:
     the scan's coarse likelihood map at each step the filter kept particles (world/likelihood/coarse)."""
-    import rerun as rr
-    import rerun.blueprint as rrb
+    timer = PhaseTimer()
+    with timer.phase("import"):  # the rerun SDK (a second in a fresh process)
+        import rerun as rr
+        import rerun.blueprint as rrb
 
     if every < 1:
         raise BadConfigError(f"--every {every}: must be >= 1")
@@ -86,6 +89,7 @@ def write_review(
     out = out or run / "review.rrd"
     rng = np.random.default_rng(seed)
     data = load_ingest(run)
+    timer.lap("load")
     counts: dict[str, Any] = {}
 
     # A recording id derived from the run and the options: a review of the same run holds the same
@@ -112,6 +116,7 @@ def write_review(
     with atomic_path(out) as tmp:
         rec.save(tmp, default_blueprint=blueprint)
         rec.set_log_time_enabled(False)
+        timer.lap("open")  # the recording stream, its blueprint and file
         try:
             grid = None
             if (run / "map" / "map.yaml").exists():
@@ -150,12 +155,16 @@ def write_review(
                 rec.reset_time()
                 counts["likelihood_layers"] = shown
                 counts["likelihood_layers_skipped"] = skipped
-            counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng,
-                                    likelihood=likelihood))
-            rec.flush()
+            timer.lap("layers")  # the map and the likelihood layers
+            with timer.phase("per_scan"):  # scans, particles, poses, trajectories and series logged
+                counts.update(_per_scan(rec, rr, run, data, grid, every=every, max_particles=max_particles, rng=rng,
+                                        likelihood=likelihood))
+            with timer.phase("write"):
+                rec.flush()
         finally:
-            rec.disconnect()
-    return {"output": str(out), "bytes": out.stat().st_size, "counts": counts}
+            with timer.phase("write"):
+                rec.disconnect()
+    return {"output": str(out), "bytes": out.stat().st_size, "counts": counts, "timings": timer.timings()}
 
 
 def _per_scan(

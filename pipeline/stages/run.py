@@ -35,6 +35,7 @@ from pipeline.store import (
     stage_id,
     write_json,
 )
+from pipeline.timing import PhaseTimer
 
 STAGES = ("ingest", "map", "motion", "sensor", "calibrate", "filter", "evaluate", "review")
 
@@ -208,9 +209,8 @@ def needs_of_log(conf: Config, log: Path, given: Path | None, ingest_meta: dict[
     scans = (ingest_meta.get("counts") or {}).get("scans")
     if "scans" not in (ingest_meta.get("files") or {}) or (isinstance(scans, dict) and not scans.get("count")):
         raise BadInputError(log, None, "the log has no scans: nothing to localize")
-    if isinstance(scans, dict):
-        if not scans.get("odometry_from_log", 0) + scans.get("odometry_interpolated", 0):
-            raise BadInputError(log, None, "no scan has an odometry pose; the filter needs odometry")
+    if isinstance(scans, dict) and not scans.get("odometry_from_log", 0) + scans.get("odometry_interpolated", 0):
+        raise BadInputError(log, None, "no scan has an odometry pose; the filter needs odometry")
     if conf["filter"]["init"] == "reference" and not has_reference:
         raise BadInputError(log, None, "filter.init = reference, but the log has no reference poses; use "
                             "filter.init = global or pose")
@@ -385,12 +385,16 @@ def _run_pipeline(
         info: dict[str, Any] = {"controls": meta["counts"]["controls"]}
         if fit_motion_now:
             assert mfit is not None
-            u, truth = motion_pairs_from_run(run, "reference")
-            robot = robot_model_of_run(run, mfit["robot_model_type"])[0]
-            result = fit_result(fit_motion(u, truth, backwards=mfit["backwards"], robot_model=robot),
-                                {"run": ".", "reference": "reference"}, backwards=mfit["backwards"])
-            write_fit(run, result, sources=made_from(run, ["ingest"]))
+            timer = PhaseTimer()  # the fit is this stage's work too: its phases go into motion/meta.json
+            with timer.phase("fit"):
+                u, truth = motion_pairs_from_run(run, "reference")
+                robot = robot_model_of_run(run, mfit["robot_model_type"])[0]
+                result = fit_result(fit_motion(u, truth, backwards=mfit["backwards"], robot_model=robot),
+                                    {"run": ".", "reference": "reference"}, backwards=mfit["backwards"])
+            with timer.phase("fit_write"):
+                write_fit(run, result, sources=made_from(run, ["ingest"]))
             info["fit"] = {f"alpha{i}": result[f"alpha{i}"] for i in range(1, 6) if f"alpha{i}" in result}
+            info["_meta"] = {"timings": timer.extend(meta["timings"])}
         return info
 
     motion_out = [run / "motion" / "samples.parquet", run / "motion" / "controls.parquet"]

@@ -3,7 +3,6 @@ run's scans at known poses, into RUN/sensor/."""
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from pipeline.store import (
     write_json,
     write_text,
 )
+from pipeline.timing import PhaseTimer
 
 
 def scan_poses(run: Path, poses: str, t: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
@@ -67,33 +67,35 @@ def fit_sensor(
     """Fit both sensor models at the scans' ``poses``; write RUN/sensor/ (params.toml, meta.json
     and nav2_amcl.yaml: ``config``'s filter, by default bayeslog's defaults, with the fitted
     mixtures and, where ``motion fit`` wrote RUN/motion_fit/fit.json, the fitted alphas)."""
-    t0 = time.perf_counter()
+    timer = PhaseTimer()
     sources = made_from(run, ["ingest", "map", "motion_fit", *folders_in_run(run, [] if poses in ("reference", "odometry") else [poses])])
-    data = load_ingest(run)
-    s = data.scans
-    if s is None:
-        raise BadInputError(run / "ingest", None, "the run has no scans")
-    grid = run_map(run)
-    ref_at_scans = None
-    if data.reference is not None:
-        ref_at_scans = interpolate_poses(data.reference.t, data.reference.xyt, s.t)[0]
-    at = scan_poses(run, poses, s.t, ref_at_scans)
+    with timer.phase("load"):
+        data = load_ingest(run)
+        s = data.scans
+        if s is None:
+            raise BadInputError(run / "ingest", None, "the run has no scans")
+        grid = run_map(run)
+        ref_at_scans = None
+        if data.reference is not None:
+            ref_at_scans = interpolate_poses(data.reference.t, data.reference.xyt, s.t)[0]
+        at = scan_poses(run, poses, s.t, ref_at_scans)
     rows = np.flatnonzero(np.isfinite(at).all(axis=1))
     if rows.shape[0] == 0:
         raise BadInputError(run / "ingest", None, "no scan has a pose to fit at")
-    fits = fit_sensor_models(grid, s, at, rows, max_beams=max_beams, max_readings=max_readings)
+    fits = fit_sensor_models(grid, s, at, rows, max_beams=max_beams, max_readings=max_readings, timer=timer)
     result = _result(fits.beam, fits.field, poses, fits.rows.shape[0], fits.beams.shape[0])
     with stage_dir(run, "sensor", sources=sources) as folder:
-        write_text(folder / "params.toml", params_toml(result))
-        params, comments = nav2_parameters(run, result, config)
-        write_amcl_yaml(folder / "nav2_amcl.yaml", params, comments=comments)
+        with timer.phase("write"):
+            write_text(folder / "params.toml", params_toml(result))
+            params, comments = nav2_parameters(run, result, config)
+            write_amcl_yaml(folder / "nav2_amcl.yaml", params, comments=comments)
         write_json(
             folder / "meta.json",
             {
                 "stage": "sensor fit",
                 "version": __version__,
                 **result,
-                "timings": {"total_s": time.perf_counter() - t0},
+                "timings": timer.timings(),
             },
         )
     return result
@@ -112,19 +114,27 @@ class SensorFits:
 
 
 def fit_sensor_models(
-    grid: Any, s: Any, at: np.ndarray, rows: np.ndarray, *, max_beams: int, max_readings: int
+    grid: Any, s: Any, at: np.ndarray, rows: np.ndarray, *, max_beams: int, max_readings: int,
+    timer: PhaseTimer | None = None,
 ) -> SensorFits:
     """Both sensor models fitted to the scans ``rows`` of ``s`` at the poses ``at`` (a row per
-    scan), thinned evenly to at most ``max_readings`` readings."""
+    scan), thinned evenly to at most ``max_readings`` readings. ``timer`` gets the phases
+    ``ray_cast`` (the expected ranges), ``beam_em`` and ``field_fit``."""
+    timer = timer or PhaseTimer()
     beams = select_beams(s.n_beams, max_beams)
     per_scan = max(1, beams.shape[0])
     if rows.shape[0] * per_scan > max_readings:
         rows = rows[np.linspace(0, rows.shape[0] - 1, max_readings // per_scan).astype(int)]
-    caster = RayCaster.build(grid)
-    z = s.ranges[np.ix_(rows, beams)].astype(np.float64)
-    z_exp = caster.cast_scan(at[rows], s.angles[beams], max_range=s.range_max, mount=s.mount)
-    beam_fit = fit_beam_model(z, z_exp, s.range_max)
-    field_fit = _fit_field(grid, at[rows], z, s.angles[beams], s.mount, s.range_max)
+    with timer.phase("ray_cast"):
+        caster = RayCaster.build(grid)
+        z = s.ranges[np.ix_(rows, beams)].astype(np.float64)
+        z_exp = caster.cast_scan(at[rows], s.angles[beams], max_range=s.range_max, mount=s.mount)
+    timer.work("ray_cast", "ray", z_exp.size)
+    with timer.phase("beam_em"):
+        beam_fit = fit_beam_model(z, z_exp, s.range_max)
+    with timer.phase("field_fit"):  # the field built (a distance transform), a lookup per endpoint, the fit
+        field_fit = _fit_field(grid, at[rows], z, s.angles[beams], s.mount, s.range_max)
+    timer.work("field_fit", "gather", z.size)
     return SensorFits(beam_fit, field_fit, rows, beams, z, z_exp)
 
 

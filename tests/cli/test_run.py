@@ -305,3 +305,47 @@ def test_beam_skipping_is_nav2_s_likelihood_field_prob() -> None:
     cfg = mcl_config(effective(parse_set(["sensor.do_beamskip=true", "sensor.model=likelihood_field_prob"])))
     assert cfg.measurement == "field" and cfg.do_beamskip
     assert mcl_config(effective(parse_set(["sensor.model=beam"]))).measurement == "beam"
+
+
+def test_every_stage_s_meta_json_says_where_its_time_went(tmp_path: Path) -> None:
+    # One small run, calibrate on too (a round): each stage's timings.phases_s are its steps,
+    # never more than its total_s and most of it (measured: 94-100 % of every stage's total).
+    log = _log(tmp_path, "mcap", steps=60)
+    run = tmp_path / "run"
+    summary = _run(log, run, "calibrate.enabled=true", "calibrate.rounds=1", "filter.global_particles=5000")
+    assert summary["ran"] == list(ALL_STAGES)
+    for stage in ALL_STAGES:
+        timings = json.loads((run / stage / "meta.json").read_text())["timings"]
+        phases = timings["phases_s"]
+        assert timings["total_s"] > 0 and phases and all(v >= 0 for v in phases.values()), stage
+        assert 0.5 * timings["total_s"] < sum(phases.values()) <= timings["total_s"], (stage, timings)
+        for name, work in timings.get("work", {}).items():
+            assert name in phases and work["kernel"] in ("gather", "rng", "ray") and work["n"] > 0, (stage, work)
+    meta = {s: json.loads((run / s / "meta.json").read_text())["timings"] for s in ("ingest", "motion", "filter")}
+    # the keys other code reads are kept
+    assert {"read_s", "write_s"} <= set(meta["ingest"]) and "sample_s" in meta["motion"]
+    assert {"motion", "measurement", "resampling"} <= set(meta["filter"]["phases_s"]) and "per_update_ms" in meta["filter"]
+    assert "fit" in meta["motion"]["phases_s"]  # the run's motion stage fitted the alphas too
+
+
+def test_a_phase_timer_sums_phases_and_laps_within_its_total() -> None:
+    from pipeline.timing import PhaseTimer
+
+    timer = PhaseTimer()
+    for _ in range(2):
+        with timer.phase("a"):
+            sum(range(1000))
+    timer.lap("b")
+    timer.work("a", "gather", 10)
+    timer.work("a", "gather", 5)
+    out = timer.timings(old_s=1.0)
+    assert set(out["phases_s"]) == {"a", "b"} and out["old_s"] == 1.0
+    assert sum(out["phases_s"].values()) <= out["total_s"]
+    assert out["work"] == {"a": {"kernel": "gather", "n": 15}}
+    with pytest.raises(ValueError):
+        timer.work("a", "ray", 1)
+    more = PhaseTimer()
+    with more.phase("c"):
+        pass
+    ext = more.extend(out)
+    assert set(ext["phases_s"]) == {"a", "b", "c"} and ext["total_s"] >= out["total_s"]

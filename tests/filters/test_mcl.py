@@ -318,7 +318,7 @@ def test_beam_model_measurement_tracks_too(run: Path) -> None:
     )
     assert r.exit_code == 0, r.output
     meta = json.loads(r.stdout)
-    assert meta["config"]["measurement"] == "beam" and set(meta["timings"]["phases_s"]) == {
+    assert meta["config"]["measurement"] == "beam" and set(meta["timings"]["phases_s"]) >= {
         "motion",
         "measurement",
         "resampling",
