@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -398,10 +399,12 @@ def run_histogram(
     belief_every: int = 0,
     update_min_d: float = 0.25,
     update_min_a: float = 0.2,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Histogram localization over the run's scans; RUN/filter/, with belief maps in RUN/filter/beliefs/.
     ``field``: the likelihood field's mixture (None: the defaults); ``init_std``: a pose start's
-    standard deviations (x, y, heading), at least half a cell and half a heading bin."""
+    standard deviations (x, y, heading), at least half a cell and half a heading bin;
+    ``progress``: called after each scan with (scans done, scans in all)."""
     from pipeline.filters.histogram import HistogramFilter
     from pipeline.maps.image import save_npy
     from pipeline.sensors.likelihood_field import LikelihoodField
@@ -428,53 +431,43 @@ def run_histogram(
         half_cell, half_bin = 0.5 * hf.resolution, math.pi / headings
         hf.init_pose(np.asarray(start), (max(init_std[0], half_cell), max(init_std[1], half_cell),
                                          max(init_std[2], half_bin)))
-    beliefs: list[tuple[int, np.ndarray]] = []
-
-    def keep_belief(row: int, scan: int, est: Estimate) -> None:
-        if belief_every and row % belief_every == 0:
-            beliefs.append((scan, hf.marginal_xy()))
-
-    track = drive(hf, s.odom, s.ranges, np.flatnonzero(ok), observers=[keep_belief])
-    modes = np.stack([e.mode if e.mode is not None else np.full(3, np.nan) for e in track.estimates])
-    cols = _track_columns(s.t[ok], track)
-    cols.update(
-        {
-            "mode_x": modes[:, 0],
-            "mode_y": modes[:, 1],
-            "mode_theta": modes[:, 2],
-            "log_likelihood": np.array([e.log_likelihood for e in track.estimates], dtype=np.float64),
-            "updated": track.updated(),
-        }
-    )
-    n_updates = int(cols["updated"].sum())
-    meta = {
-        "stage": "filter",
-        "version": __version__,
-        "method": "histogram",
-        "init": init,
-        "config": {
-            "resolution": hf.resolution,
-            "headings": headings,
-            "alpha": list(alpha),
-            "field": dataclasses.asdict(params),
-            "init_std": list(init_std),
-            "max_beams": max_beams,
-            "motion_update": "per-heading shift + Gaussian blur",
-        },
-        "counts": {"scans": int(ok.sum()), "updates": n_updates},
-        "diverged": False,
-        "timings": {"total_s": time.perf_counter() - t_start},
-    }
+    n_scans = int(ok.sum())
+    t_setup = time.perf_counter()
     with stage_dir(run, "filter", sources=sources) as folder:
+        belief_dir = folder / "beliefs"  # the filter's own folder (RUN/likelihood/ is the likelihood command's)
+        kept: list[int] = []
+
+        def keep_belief(row: int, scan: int, est: Estimate) -> None:
+            # written as they come: a belief every scan of a long log would not fit in memory
+            if belief_every and row % belief_every == 0:
+                belief_dir.mkdir(exist_ok=True)
+                save_npy(hf.marginal_xy().astype(np.float32), belief_dir / f"belief_{scan:05d}.npy")
+                kept.append(scan)
+
+        def tick(row: int, scan: int, est: Estimate) -> None:
+            if progress is not None:
+                progress(row + 1, n_scans)
+
+        track = drive(hf, s.odom, s.ranges, np.flatnonzero(ok), observers=[keep_belief, tick])
+        t_filter = time.perf_counter()
+        modes = np.stack([e.mode if e.mode is not None else np.full(3, np.nan) for e in track.estimates])
+        cols = _track_columns(s.t[ok], track)
+        cols.update(
+            {
+                "mode_x": modes[:, 0],
+                "mode_y": modes[:, 1],
+                "mode_theta": modes[:, 2],
+                "log_likelihood": np.array([e.log_likelihood for e in track.estimates], dtype=np.float64),
+                "updated": track.updated(),
+            }
+        )
+        n_updates = int(cols["updated"].sum())
         _write_trajectory(folder, cols)
-        write_json(folder / "meta.json", meta)
-        if beliefs:  # the filter's own folder (RUN/likelihood/ is the likelihood command's)
+        if kept:
             from pipeline.maps.picture import likelihood_figure, save_figure
 
-            out = folder / "beliefs"
-            out.mkdir()
-            for step_i, b in beliefs:
-                save_npy(b.astype(np.float32), out / f"belief_{step_i:05d}.npy")
+            for step_i in kept:
+                b = np.load(belief_dir / f"belief_{step_i:05d}.npy")
                 r = int(np.searchsorted(np.flatnonzero(ok), step_i))  # its row: scans without odometry have none
                 at_mode = (float(cols["x"][r]), float(cols["y"][r]), float(cols["theta"][r]))
                 fig = likelihood_figure(
@@ -482,7 +475,32 @@ def run_histogram(
                     best_label="estimate", units="log belief (x, y; headings summed)",
                     title=f"histogram belief at scan {step_i}",
                 )
-                save_figure(fig, out / f"belief_{step_i:05d}.png")
+                save_figure(fig, belief_dir / f"belief_{step_i:05d}.png")
+        meta = {
+            "stage": "filter",
+            "version": __version__,
+            "method": "histogram",
+            "init": init,
+            "config": {
+                "resolution": hf.resolution,
+                "headings": headings,
+                "alpha": list(alpha),
+                "field": dataclasses.asdict(params),
+                "init_std": list(init_std),
+                "max_beams": max_beams,
+                "motion_update": "per-heading shift + Gaussian blur",
+            },
+            "counts": {"scans": n_scans, "updates": n_updates},
+            "diverged": False,
+            "timings": {
+                "setup_s": t_setup - t_start,
+                "filter_s": t_filter - t_setup,
+                "phases_s": dict(hf.timings),
+                "per_update_ms": 1e3 * (t_filter - t_setup) / max(1, n_updates),
+                "total_s": time.perf_counter() - t_start,
+            },
+        }
+        write_json(folder / "meta.json", meta)
     return meta
 
 
@@ -579,11 +597,13 @@ def filter_from_config(
     reference: str | None = None,
     belief_every: int = 0,
     fail_on_divergence: bool | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """``run_filter`` or ``run_histogram`` as the effective config says (``filter_options``).
 
     ``reference``: where ``init = reference`` takes its first pose (None: the run's own);
-    ``fail_on_divergence``: None, as ``filter.fail_on_divergence`` says."""
+    ``fail_on_divergence``: None, as ``filter.fail_on_divergence`` says; ``progress``: the
+    histogram filter's (scans done, scans in all) after each scan."""
     method, options = filter_options(conf)
     if method == "histogram":
         from pipeline.stages.motion import robot_model_of_run
@@ -595,7 +615,7 @@ def filter_from_config(
                 f"sideways for {100 * share:.0f} % of its travel (the omni model's); use filter.method = mcl, or "
                 "motion.robot_model_type = differential to filter it as a differential base"
             )
-        return run_histogram(run, reference=reference, belief_every=belief_every, **options)
+        return run_histogram(run, reference=reference, belief_every=belief_every, progress=progress, **options)
     if fail_on_divergence is not None:
         options["fail_on_divergence"] = fail_on_divergence
     return run_filter(run, reference=reference, **options)
