@@ -132,7 +132,7 @@ def filter_run(
         bool | None, config_option("filter.fail_on_divergence", "--fail-on-divergence", help="Exit 1 if the filter stops explaining the scans.")
     ] = None,
     json_out: Annotated[bool, typer.Option("--json")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar (the histogram filter draws one on a terminal).")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar (drawn on stderr when it is a terminal).")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -163,9 +163,8 @@ def filter_run(
              "sensor.sigma_hit": "--sigma-hit", **{f"motion.alpha{i}": "--alpha" for i in range(1, 5)}}
     user = user_config(config, set_, flags, names=names)
     conf = effective(fitted_layer(run, user), user)
-    # only the histogram filter reports its scans yet: a bar for the particle filter would stand still
-    with progress_bar(quiet=quiet or conf["filter"]["method"] != "histogram") as bar:
-        task = bar.add_task("histogram filter: scans", total=None)
+    with progress_bar(quiet=quiet) as bar:
+        task = bar.add_task(f"{conf['filter']['method']} filter: scans", total=None)
         meta = filter_from_config(run, conf, reference=reference, belief_every=belief_every,
                                   fail_on_divergence=conf["filter"]["fail_on_divergence"],
                                   progress=lambda done, total: bar.update(task, completed=done, total=total))

@@ -159,9 +159,11 @@ def run_filter(
     every: int = 10,
     fail_on_divergence: bool = False,
     smoother_lag: int = 10,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
-    fixed-lag smoothed trajectory, smoothed.parquet and smoothed.tum)."""
+    fixed-lag smoothed trajectory, smoothed.parquet and smoothed.tum). ``progress``: called
+    after each scan with (scans done, scans in all)."""
     timer = PhaseTimer()
     cfg = cfg or MclConfig()
     if every < 1:
@@ -191,6 +193,10 @@ def run_filter(
                 smoothed.update(smoother.push(*mcl.last_update))
         if (row + 1) % every == 1 or every == 1:
             kept.append((row, mcl.particles.copy(), np.exp(mcl.logw)))
+        if progress is not None:
+            progress(row + 1, n_scans)
+
+    n_scans = int(ok.sum())
 
     # what a global start's scoring put in the engine's phases is setup's
     engine_s, engine_n = dict(mcl.timings), dict(mcl.work)
@@ -615,8 +621,8 @@ def filter_from_config(
     """``run_filter`` or ``run_histogram`` as the effective config says (``filter_options``).
 
     ``reference``: where ``init = reference`` takes its first pose (None: the run's own);
-    ``fail_on_divergence``: None, as ``filter.fail_on_divergence`` says; ``progress``: the
-    histogram filter's (scans done, scans in all) after each scan."""
+    ``fail_on_divergence``: None, as ``filter.fail_on_divergence`` says; ``progress``: called
+    with (scans done, scans in all) after each scan."""
     method, options = filter_options(conf)
     if method == "histogram":
         from pipeline.stages.motion import robot_model_of_run
@@ -631,4 +637,4 @@ def filter_from_config(
         return run_histogram(run, reference=reference, belief_every=belief_every, progress=progress, **options)
     if fail_on_divergence is not None:
         options["fail_on_divergence"] = fail_on_divergence
-    return run_filter(run, reference=reference, **options)
+    return run_filter(run, reference=reference, progress=progress, **options)

@@ -194,3 +194,16 @@ def test_run_histogram_reports_progress_per_scan_and_writes_the_beliefs(tmp_path
         f"belief_{i:05d}.{e}" for i in (0, 10, 20) for e in ("npy", "png")]
     t = meta["timings"]
     assert t["total_s"] >= t["filter_s"] > 0 and set(t["phases_s"]) == {"predict", "correct", "estimate"}
+
+
+def test_run_filter_reports_progress_per_scan(tmp_path: Path) -> None:
+    """The particle filter reports its scans as the histogram filter does: `bayeslog filter`'s bar."""
+    from pipeline.filters.mcl import MclConfig
+    from pipeline.stages.filter import run_filter
+
+    run = simulated_run(tmp_path, seed=4, steps=25)
+    calls: list[tuple[int, int]] = []
+    meta = run_filter(run, cfg=MclConfig(max_particles=300, min_particles=100), init="reference",
+                      progress=lambda done, total: calls.append((done, total)))
+    n = meta["counts"]["scans"]
+    assert calls == [(i, n) for i in range(1, n + 1)] and n == 26
