@@ -34,7 +34,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/filter.py
 	$(BIN)/python bench/accuracy.py
 	$(BIN)/python bench/review.py
-	$(BIN)/python bench/pipeline.py
+	$(BIN)/python bench/pipeline_run.py
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache

@@ -18,7 +18,7 @@ Logs: ``demo`` (the log `bayeslog demo` simulates, with its settings: pipeline.s
 shared logs bench/localization.py knows (its specs: log, map, config), e.g. turtlebot4-mac, aces,
 mit-csail-tracking, wean-hall-1. The review stage is on (it is a stage of the run).
 
-    python bench/pipeline.py [--logs demo,turtlebot4-mac] [--rounds 3] [--data DIR] [--out DIR]
+    python bench/pipeline_run.py [--logs demo,turtlebot4-mac] [--rounds 3] [--data DIR] [--out DIR]
                              [--demo-steps 300]
 """
 
@@ -35,13 +35,11 @@ from typing import Any
 
 import numpy as np
 
-# This script's folder is first on the path, and this script is named pipeline: the package must win.
-# The folder goes last (bench/localization.py is still found).
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE] + [str(_HERE)]
-sys.modules.pop("pipeline", None)
+# Not named bench/pipeline.py: this folder is first on every bench script's path, and a
+# pipeline.py in it would stand in for the package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from localization import DATA, specs  # noqa: E402  (the shared logs, as that bench runs them)
+from localization import DATA, specs  # the shared logs, as that bench runs them
 
 DEFAULT_LOGS = "demo,turtlebot4-mac"
 
