@@ -33,9 +33,10 @@ from pipeline.types import GridMap, Scans
 MODELS = ("auto", "field", "beam")
 #: The pictures show log-likelihoods down to this far below the best (nats); lower is black.
 PNG_SPAN = 60.0
-#: The beam model's range table: directions per cell, and its largest size (float32 entries).
+#: The beam model's range table: directions per cell, and its largest size (ranges, two bytes each).
 TABLE_DIRECTIONS = 360
 MAX_TABLE_ENTRIES = 250_000_000
+TABLE_BYTES = 2
 #: The likelihood field scores at most this many poses a kernel call (24 bytes each).
 FIELD_POSES_PER_CALL = 1_000_000
 
@@ -187,6 +188,7 @@ def likelihood_maps(
     se = fitted_sensor(run) if sensor is None else sensor
     timer.lap("load")
     field = LikelihoodField.build(grid, FieldParams.from_section(se), z_max=s.range_max)
+    timer.lap("field")  # the likelihood field: a distance transform
     beam = BeamParams.from_section(se)
     free = free_mask(grid)
     table = None
@@ -205,19 +207,19 @@ def likelihood_maps(
             "its range table fits)"
             if fits
             else f"the likelihood field: a beam-model range table of {n_free} free cells would not fit in "
-            f"{MAX_TABLE_ENTRIES * 4 / 1e9:.1f} GB"
+            f"{MAX_TABLE_ENTRIES * TABLE_BYTES / 1e9:.1f} GB"
         )
     if model == "beam":
         if not fits:
             raise BadConfigError(
                 f"--model beam: the map has {n_free} free cells; a range table of {n_free} x {TABLE_DIRECTIONS} "
-                f"directions would hold {n_free * TABLE_DIRECTIONS * 4 / 1e9:.1f} GB (the limit is "
-                f"{MAX_TABLE_ENTRIES * 4 / 1e9:.1f}); use --model field, or a coarser map"
+                f"directions would hold {n_free * TABLE_DIRECTIONS * TABLE_BYTES / 1e9:.1f} GB (the limit is "
+                f"{MAX_TABLE_ENTRIES * TABLE_BYTES / 1e9:.1f}); use --model field, or a coarser map"
             )
         table = RangeTable.build(
             RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max
         )
-    timer.lap("field")  # the likelihood field (a distance transform), the beam model's range table
+    timer.lap("range_table")  # the beam model's: rays from every free cell in TABLE_DIRECTIONS directions
     results = []
     with stage_dir(run, "likelihood", sources=sources) as folder:
         inner = field.log_p[field.pad : field.pad + grid.height, field.pad : field.pad + grid.width]
