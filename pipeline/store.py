@@ -119,22 +119,28 @@ def refresh_made_from(run: Path, stage: str) -> None:
 
 
 def _stamp_identity(folder: Path, sources: dict[str, str]) -> None:
-    import uuid
-
     path = folder / "meta.json"
     meta = read_json(path) if path.exists() else {}
-    meta["id"] = uuid.uuid4().hex
+    meta["id"] = _content_id(folder, sources)
     meta["made_from"] = dict(sources)
     write_json(path, meta)
+
+
+def _content_id(folder: Path, sources: dict[str, str]) -> str:
+    """A folder's identity from what it holds (every file but meta.json, whose timings differ from
+    run to run) and what it was made from: the same stage made again from the same inputs, or in
+    another run directory, has the same id, and what was made from it stays fresh."""
+    held = sha256_of(folder, leave_out=("meta.json",))
+    return hashlib.sha256(f"{held} {sorted(sources.items())}".encode()).hexdigest()[:32]
 
 
 @contextlib.contextmanager
 def stage_dir(run: Path, name: str, *, sources: dict[str, str] | None = None) -> Iterator[Path]:
     """A fresh temporary folder that becomes ``run/name`` only if the block succeeds (each
     folder of a run has one command that writes it, and that command writes all of it).
-    Its meta.json gets a new ``id`` and ``made_from``: ``sources``, the identities of the
-    folders it was made from (:func:`made_from`, taken before the stage read them), so that
-    what reads this folder later can tell when those were replaced.
+    Its meta.json gets an ``id`` (from what it holds and was made from) and ``made_from``:
+    ``sources``, the identities of the folders it was made from (:func:`made_from`, taken before
+    the stage read them), so that what reads this folder later can tell when those were replaced.
     A run that is a file, or a folder this process may not write, is a BadInputError naming it."""
     if run.exists() and not run.is_dir():
         raise BadInputError(run, None, "is a file; expected a run directory (a folder, or a name for a new one)")
@@ -351,10 +357,12 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def sha256_of(path: Path) -> str:
-    """Digest of a file, or of a directory's files (names and contents, sorted)."""
+def sha256_of(path: Path, *, leave_out: Sequence[str] = ()) -> str:
+    """Digest of a file, or of a directory's files (names and contents, sorted; those named in
+    ``leave_out``, relative to it, left out)."""
     h = hashlib.sha256()
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    files = [f for f in files if not path.is_dir() or f.relative_to(path).as_posix() not in leave_out]
     for f in files:
         if path.is_dir():
             h.update(f.relative_to(path).as_posix().encode() + b"\0")

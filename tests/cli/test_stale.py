@@ -96,9 +96,10 @@ def test_a_map_built_from_the_old_log_s_poses_is_stale_for_the_filter(made: tupl
     assert not (run / "filter").exists()
 
 
-def _stage(run: Path, name: str, sources: dict[str, str]) -> str:
+def _stage(run: Path, name: str, sources: dict[str, str], data: str = "") -> str:
     with stage_dir(run, name, sources=sources) as folder:
-        write_json(folder / "meta.json", {"stage": name})
+        write_json(folder / "meta.json", {"stage": name, "timings": {"total_s": len(data) * 0.1 + 1}})
+        (folder / "data.txt").write_text(data)
     ident = stage_id(run, name)
     assert ident is not None
     return ident
@@ -106,11 +107,14 @@ def _stage(run: Path, name: str, sources: dict[str, str]) -> str:
 
 def test_identities_by_hand(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    a = _stage(run, "ingest", {})
+    a = _stage(run, "ingest", {}, "log one")
     b = _stage(run, "map", made_from(run, ["ingest"]))
     c = _stage(run, "filter", made_from(run, ["ingest", "map", "sensor"]))  # no sensor/: not recorded
     assert made_from(run, ["filter"]) == {"filter": c}
-    a2 = _stage(run, "ingest", {})  # written again: a new identity
+    # the same content written again (its meta.json's timings aside): the same identity, nothing stale
+    assert _stage(run, "ingest", {}, "log one") == a and made_from(run, ["filter"]) == {"filter": c}
+    assert _stage(tmp_path / "elsewhere", "ingest", {}, "log one") == a  # in another run directory too
+    a2 = _stage(run, "ingest", {}, "log two")  # other content: another identity
     assert a2 != a
     with pytest.raises(StaleStageError, match="run/filter: made from another ingest"):
         made_from(run, ["filter"])
