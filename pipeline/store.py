@@ -310,6 +310,8 @@ def json_text(obj: Any, *, indent: int | None = 2) -> str:
 
 
 def finite_or_null(o: Any) -> Any:
+    """``o`` with every NaN or infinite float (numpy's too, in dicts, lists, tuples and arrays) as
+    None: what strict JSON spells null."""
     if isinstance(o, float | np.floating):
         return float(o) if math.isfinite(o) else None
     if isinstance(o, dict):

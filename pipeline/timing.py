@@ -7,7 +7,7 @@ Every stage times its real steps with one :class:`PhaseTimer`::
         ...
     ...
     timer.lap("summary")                      # the time since "read" ended
-    timer.work("measurement", "gather", n)   # what the phase did, for bench/pipeline.py
+    timer.work("measurement", "gather", n)   # what the phase did, for bench/pipeline_run.py
     meta["timings"] = timer.timings(read_s=...)
 
 Phases are wall-clock seconds (``time.perf_counter``), summed when a phase is entered more than
@@ -15,7 +15,7 @@ once (a calibrate round's ``localize``); they never overlap, so their sum is at 
 (the timer's life until :meth:`PhaseTimer.timings`); the rest is bookkeeping between phases.
 ``work`` says, for the phases bound by one kernel, how many of its operations the phase did:
 ``gather`` (a lookup of a float in a map-sized array), ``rng`` (a random draw) or ``ray`` (a ray
-marched through the map); ``bench/pipeline.py`` sets each beside the kernel's rate on the machine.
+marched through the map); ``bench/pipeline_run.py`` sets each beside the kernel's rate on the machine.
 """
 
 from __future__ import annotations

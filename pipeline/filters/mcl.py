@@ -318,7 +318,7 @@ class Mcl:
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
     )
     #: What those phases did, summed over the steps: particle moves (motion) and particle x beam
-    #: scores (measurement) of the tracked set (for bench/pipeline.py's rates).
+    #: scores (measurement) of the tracked set (for bench/pipeline_run.py's rates).
     work: dict[str, int] = dataclass_field(default_factory=lambda: {"motion": 0, "measurement": 0})
 
     @classmethod
@@ -795,8 +795,9 @@ class Mcl:
     def _start_others(self) -> None:
         """At a global start: the heaviest HYPOTHESIS_START x ``hypotheses`` distinct places of
         the set (at most HYPOTHESIS_SHARE of its particles' worth) become hypotheses too, their
-        log odds against the whole set their share of its weight. The global start's resampling may lose a place the first scans disfavour (a
-        corridor's two directions); its hypothesis is weighed by the scans all the same."""
+        log odds against the whole set their share of its weight. The global start's resampling
+        may lose a place the first scans disfavour (a corridor's two directions); its hypothesis
+        is weighed by the scans all the same."""
         self.others = []
         most = min(HYPOTHESIS_START * self.cfg.hypotheses,
                    int(HYPOTHESIS_SHARE * self.particles.shape[0]) // HYPOTHESIS_PARTICLES)

@@ -329,9 +329,11 @@ def _run_pipeline(
     # checked before any stage runs, not when the filter starts.
     mcl_config(conf)
 
+    mopt = map_options(conf)
+    given = map_path or mopt["file"]
+
     # ingest: what the later stages need of the log is checked before the run's ingest/ is replaced
     def _ingest() -> dict[str, Any]:
-        given = map_path or map_options(conf)["file"]
         meta = ingest(log, run, **ingest_options(conf), check=lambda m: needs_of_log(conf, log, given, m))
         info = {"counts": meta.get("counts", {}), "skipped": meta.get("skipped", {}).get("total", 0)}
         stamps = meta.get("stamps") or {}
@@ -346,9 +348,7 @@ def _run_pipeline(
     has_odometry = (ing / "odometry.parquet").exists()
 
     # map
-    mopt = map_options(conf)
     build = mopt["build"]
-    given = map_path or mopt["file"]
     source = needs_of_log(conf, log, given, ingest_meta)
     map_outputs = [run / "map" / "map.yaml", run / "map" / "map.pgm"]
     if source == "file":
