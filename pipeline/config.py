@@ -175,6 +175,9 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "hypotheses": _k(8, "when a global localization is decided, this many of the places that lost keep a few "
                          "particles of their own, and the one whose scans' evidence overtakes the tracked set's "
                          "takes over (a mixture of particle filters); 0: the decided place alone", 0, 100),
+        "retrace": _k(True, "offline: the trajectory is the line of the place tracked at the log's end, traced back "
+                      "(a hypothesis that took over late replaces the tracked set's poses before then); false: "
+                      "each update's own estimate"),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

@@ -90,6 +90,26 @@ def drive(
     return Track(poses, estimates)
 
 
+def retrace(track: Track, odom: F64, scans: NDArray[np.integer], poses: dict[int, tuple[F64, F64]]) -> list[int]:
+    """Replace the pose and covariance of updates (by their number: the k-th update) with
+    ``poses`` (an offline decision, e.g. ``Mcl.retraced``), carrying each by odometry to the
+    rows after it as ``drive`` does; ``odom`` and ``scans`` as ``drive`` was given them.
+    Returns the rows replaced."""
+    rows = np.flatnonzero(track.updated())
+    changed: list[int] = []
+    for k, r in enumerate(rows):
+        if k not in poses:
+            continue
+        pose, cov = poses[k]
+        e = track.estimates[r]
+        e.pose, e.cov = pose, cov
+        end = rows[k + 1] if k + 1 < rows.shape[0] else scans.shape[0]
+        changed.extend(range(int(r), int(end)))
+        for q in range(r, end):
+            track.poses[q] = compose(pose, relative(odom[scans[r]], odom[scans[q]]))
+    return changed
+
+
 @dataclass
 class Events:
     """An observer: the scans at which the filter found itself lost, re-localized, doubted a drop

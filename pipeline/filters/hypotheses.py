@@ -17,7 +17,7 @@ the hypotheses and steps them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,10 +36,52 @@ class Hypothesis:
     particles: F64
     logw: F64
     log_odds: float
+    ident: int = -1  # its place in the engine's Lineage
 
     def centre(self) -> F64:
         """The weighted mean pose."""
         return weighted_covariance(self.particles, np.exp(self.logw))[0]
+
+
+@dataclass
+class Lineage:
+    """Where each place the filter has held (the tracked set and every hypothesis, by ident) was
+    at each update, and which place each was born from: what the log's end decided can then be
+    traced back. A hypothesis that takes over late was, all along, the place the later scans
+    prefer; the poses it was tracked at before then are that place's trajectory."""
+
+    parent: dict[int, int | None] = field(default_factory=dict)
+    born: dict[int, int] = field(default_factory=dict)
+    poses: dict[int, dict[int, tuple[F64, F64]]] = field(default_factory=dict)
+    tracked: dict[int, int] = field(default_factory=dict)  # update -> the place tracked then
+
+    def birth(self, ident: int, parent: int | None, update: int) -> None:
+        """Place ``ident`` appears at ``update``, split off ``parent`` (None: the first)."""
+        self.parent[ident], self.born[ident] = parent, update
+        self.poses.setdefault(ident, {})
+
+    def record(self, ident: int, update: int, pose: F64, cov: F64) -> None:
+        """Place ``ident``'s pose and covariance at ``update``."""
+        self.poses.setdefault(ident, {})[update] = (np.array(pose, dtype=np.float64), np.array(cov, dtype=np.float64))
+
+    def retraced(self, ident: int) -> dict[int, tuple[F64, F64]]:
+        """Update -> (pose, covariance) where ``ident``'s line (:meth:`trace`) was not the place
+        tracked then."""
+        return {u: (pose, cov) for u, (pose, cov, at) in self.trace(ident).items() if self.tracked.get(u) != at}
+
+    def trace(self, ident: int) -> dict[int, tuple[F64, F64, int]]:
+        """Update -> (pose, covariance, place) along ``ident``'s line: its own poses, and before
+        its birth its parent's (and so on back to the first place)."""
+        out: dict[int, tuple[F64, F64, int]] = {}
+        upto: int | None = None  # updates from here on are taken by a descendant
+        at: int | None = ident
+        while at is not None:
+            for u, (pose, cov) in self.poses.get(at, {}).items():
+                if upto is None or u < upto:
+                    out.setdefault(u, (pose, cov, at))
+            upto = self.born.get(at, 0) if upto is None else min(upto, self.born.get(at, 0))
+            at = self.parent.get(at)
+        return out
 
 
 def distinct_modes(

@@ -29,7 +29,7 @@ from scipy.special import ndtri  # the standard normal quantile; scipy.stats cos
 
 from pipeline.errors import BadConfigError
 from pipeline.filters.driver import Estimate
-from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, thin
+from pipeline.filters.hypotheses import Hypothesis, Lineage, apart, distinct_modes, thin
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.proposal import (
     balance_log_weights,
@@ -105,12 +105,18 @@ PROPOSAL_INFLATE = 1.5
 #: Other hypotheses (``hypotheses``): particles each; another place when its centre is this far
 #: from the tracked one and from the others [m, rad] (twice a cluster's size: nearer is the
 #: tracked set's own spread); log odds a hypothesis starts with at least (a place that lost the
-#: global start's tempered scans by more keeps this chance), at which it is dropped, and at
+#: global start's tempered scans by more keeps this chance), below which it never falls, and at
 #: which it takes over.
 HYPOTHESIS_PARTICLES = 200
 HYPOTHESIS_SEPARATION = (2.0, 1.0)
 HYPOTHESIS_PRIOR = -20.0
-HYPOTHESIS_DROP = -200.0
+#: The floor is the chance that the scans so far misled rather than the place is wrong: a map
+#: older than the log (doors shut on the map and open in the log, furniture moved) can favour
+#: a place 6 m along a corridor for a hundred scans (Wean Hall 3 from its scan 850: 500 nats
+#: behind, with the sensor's weight, before the later scans put the true place far ahead), and
+#: a place dropped then could never come back. Kept at the floor, it takes over as soon as the
+#: scans favour it by HYPOTHESIS_SWITCH - HYPOTHESIS_FLOOR.
+HYPOTHESIS_FLOOR = -30.0
 HYPOTHESIS_SWITCH = 10.0
 HYPOTHESIS_START = 4
 #: ... and at a global start at most this share of its particles in hypotheses (their weighing is
@@ -313,6 +319,11 @@ class Mcl:
     proposed: int = 0
     #: The other places (``hypotheses``), each with its log odds against the tracked set.
     others: list[Hypothesis] = dataclass_field(default_factory=list)
+    #: The tracked set's place in ``lineage`` (a hypothesis that takes over brings its own), and
+    #: every place's poses by update (``Lineage.trace`` of the last one tracked: the trajectory
+    #: the log's end decided).
+    ident: int = 0
+    lineage: Lineage = dataclass_field(default_factory=Lineage)
     #: Seconds spent in each phase, summed over the steps.
     timings: dict[str, float] = dataclass_field(
         default_factory=lambda: {"motion": 0.0, "measurement": 0.0, "resampling": 0.0}
@@ -638,11 +649,27 @@ class Mcl:
             if confirmed and self.cfg.relocalize:
                 self.relocalize(fresh)
                 est.relocalized = True
+        self._record(est)
         self.updates += 1
         if self.cfg.refit and self.cfg.measurement == "field":
             # what the field calls unexplained: off the map, in unknown cells
             self._refit(est, np.where(known & np.isfinite(d), d, np.inf))
         return est
+
+    def _record(self, est: Estimate) -> None:
+        """This update's pose of every place held (``lineage``)."""
+        if self.ident not in self.lineage.parent:  # the first set
+            self.lineage.birth(self.ident, None, self.updates)
+        self.lineage.record(self.ident, self.updates, est.pose, est.cov)
+        self.lineage.tracked[self.updates] = self.ident
+        for h in self.others:
+            self.lineage.record(h.ident, self.updates, *weighted_covariance(h.particles, np.exp(h.logw)))
+
+    def retraced(self) -> dict[int, tuple[F64, F64]]:
+        """Update -> (pose, covariance) of the updates at which the place tracked last (its line:
+        ``Lineage.trace``) was another hypothesis than the tracked set: where the whole log's
+        evidence, not the scans up to that update, puts the robot."""
+        return self.lineage.retraced(self.ident)
 
     def _mixture_proposal(self, prior: F64, ll: F64, z: F64, angles: F64, weight: float) -> tuple[F64, F64] | None:
         """A scan far sharper than the motion noise (the effective sample size below
@@ -834,13 +861,15 @@ class Mcl:
         scheme = resampler(c.resampler)
         for mask, share in modes:
             p, lw = thin(self.particles[mask], logw[mask], HYPOTHESIS_PARTICLES, scheme, self.rng)
-            self.others.append(Hypothesis(p, lw, max(HYPOTHESIS_PRIOR, share - base)))
+            ident = max(self.lineage.parent, default=self.ident) + 1
+            self.lineage.birth(ident, self.ident, self.updates)
+            self.others.append(Hypothesis(p, lw, max(HYPOTHESIS_PRIOR, share - base), ident))
 
     def _weigh_others(self, z: F64, angles: F64, used: int, step_ll: float, pose: F64) -> bool:
         """The scan weighs every other hypothesis: its log odds move by its evidence less the
-        tracked set's (``step_ll``); one that falls to HYPOTHESIS_DROP, or onto the tracked place,
-        is dropped; one that reaches HYPOTHESIS_SWITCH takes over, and the tracked set becomes a
-        hypothesis. True when one took over."""
+        tracked set's (``step_ll``), never below HYPOTHESIS_FLOOR; one that falls onto the tracked
+        place is dropped; one that reaches HYPOTHESIS_SWITCH takes over, and the tracked set becomes
+        a hypothesis. True when one took over."""
         sizes = [h.particles.shape[0] for h in self.others]
         ll, _ = self._measurement(z, angles, poses=np.concatenate([h.particles for h in self.others]))
         ll = ll * beam_weight(used, self.cfg.independent_beams)
@@ -852,11 +881,11 @@ class Mcl:
             total = logsumexp(lw)
             if not math.isfinite(total):
                 continue
-            h.log_odds += total - step_ll
+            h.log_odds = max(HYPOTHESIS_FLOOR, h.log_odds + total - step_ll)
             h.logw = lw - total
             if log_ess(h.logw) < self.cfg.resample_ess * h.particles.shape[0]:
                 h.particles, h.logw = thin(h.particles, h.logw, HYPOTHESIS_PARTICLES, scheme, self.rng)
-            if h.log_odds > HYPOTHESIS_DROP and (here is None or apart(h.centre(), here, HYPOTHESIS_SEPARATION)):
+            if here is None or apart(h.centre(), here, HYPOTHESIS_SEPARATION):
                 kept.append(h)
         self.others = kept
         best = max(range(len(kept)), key=lambda k: kept[k].log_odds, default=None)
@@ -869,7 +898,8 @@ class Mcl:
         self.particles, self.logw = thin(win.particles, win.logw, max(n, self.cfg.min_particles), scheme, self.rng)
         for h in kept:
             h.log_odds -= win.log_odds
-        kept[best] = Hypothesis(*tracked, -win.log_odds)
+        kept[best] = Hypothesis(*tracked, -win.log_odds, self.ident)
+        self.ident = win.ident
         self._anc = None
         self._kld_pending = False
         self._endpoints.clear()

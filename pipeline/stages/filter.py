@@ -13,7 +13,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
-from pipeline.filters.driver import Estimate, Events, Track, drive
+from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
 from pipeline.filters.smoothing import FixedLagSmoother
 from pipeline.geometry import compose, interpolate_poses, relative
@@ -159,6 +159,7 @@ def run_filter(
     every: int = 10,
     fail_on_divergence: bool = False,
     smoother_lag: int = 10,
+    retrace_place: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
@@ -204,6 +205,11 @@ def run_filter(
         track = drive(mcl, s.odom, s.ranges, np.flatnonzero(ok), observers=[events, observe])
         if smoother is not None:
             smoothed.update(smoother.flush())
+        # a hypothesis that took over late was the place all along: its poses replace the
+        # tracked set's before then (and the smoother's, which followed the tracked set)
+        retraced = mcl.retraced() if retrace_place else {}
+        retraced_rows = retrace(track, s.odom, np.flatnonzero(ok), retraced)
+        smoothed.update({k: pose for k, (pose, _) in retraced.items()})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
     # smoother, the other hypotheses' weights)
     filter_s = timer.phases.pop("steps")
@@ -251,6 +257,9 @@ def run_filter(
         "doubted_at_scans": events.doubted,
         # another place's scans' evidence overtook the tracked one's, and it took over
         "switched_at_scans": events.switched,
+        # the updates whose pose is not the tracked set's but, traced back from the place tracked
+        # at the end, another hypothesis's (the trajectory is the place the whole log decided)
+        "retraced": {"updates": len(retraced), "scans": len(retraced_rows)},
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         "other_hypotheses": [
@@ -606,6 +615,7 @@ def filter_options(conf: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]
         "every": fi["every"],
         "fail_on_divergence": fi["fail_on_divergence"],
         "smoother_lag": fi["smoother_lag"],
+        "retrace_place": fi["retrace"],
     }
 
 

@@ -47,3 +47,18 @@ def test_scans_without_odometry_are_not_driven_and_rows_count_the_driven_ones() 
                   observers=[lambda row, scan, est: rows.append((row, scan))])
     assert rows == [(0, 0), (1, 2)] and track.poses.shape == (2, 3)
     assert track.poses[1] == pytest.approx([1.0, 0.0, 0.0])
+
+
+def test_retrace_replaces_the_updates_given_and_carries_them_to_the_rows_after() -> None:
+    from pipeline.filters.driver import retrace
+
+    odom = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, math.pi / 2], [2.0, 1.0, math.pi / 2]])
+    track = drive(EveryOther([(10.0, 0.0, 0.0), (20.0, 5.0, math.pi / 2)]), odom, np.zeros((4, 3)), np.arange(4))
+    cov = np.diag([4.0, 4.0, 1.0])
+    # the second update (row 2) came from another place: (0, 0) facing -x
+    rows = retrace(track, odom, np.arange(4), {1: (np.array([0.0, 0.0, math.pi]), cov)})
+    assert rows == [2, 3]
+    # by hand: row 3 is 1 m along the robot's heading from row 2 (headings wrapped to [-pi, pi))
+    assert track.poses == pytest.approx(np.array([[10, 0, 0], [11, 0, 0], [0, 0, -math.pi], [-1, 0, -math.pi]]))
+    assert track.estimates[2].cov is cov and track.estimates[0].pose == pytest.approx([10, 0, 0])
+    assert retrace(track, odom, np.arange(4), {}) == []

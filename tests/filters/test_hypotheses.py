@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -79,6 +80,21 @@ def _late_error(run: Path, consensus: Path) -> float:
     return float(np.median(np.hypot(*(xy[late] - at[late, :2]).T)))
 
 
+def _wean_from(runner: Any, tmp_path: Path, k: int, first: int) -> Path:
+    """A run of robotdataK.log from its ``first``-th scan (0-based) on, on wean.dat."""
+    from cli.main import app
+    from tests.conftest import dataset
+
+    lines = dataset(f"wean-hall/robotdata{k}.log").read_text().splitlines(keepends=True)
+    laser = [i for i, line in enumerate(lines) if line.startswith("L ")]
+    log = tmp_path / f"robotdata{k}-from-{first}.log"
+    log.write_text("".join(lines[laser[first]:]))
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
+    assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
+    return run
+
+
 def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its_first_scans(tmp_path: Path) -> None:
     """robotdata1 from its 250th scan on: a global localization the first 50 scans decide for a
     place 16 m along the corridor, facing the other way. Measured (3 seeds each): with no other
@@ -86,20 +102,16 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
     lost takes over at scan 52-58 (3 of 3). Since the beam start keeps its best candidates heading
     by heading (one heading's scores in memory at a time), 8 seeds: every one switched at scan 54-64, and 7 of 8 end
     within 0.5 m (median late error 0.10-0.35 m); seed 2 switched away at scan 414 and back at 444
-    (0.73 m)."""
+    (0.73 m). With the hypotheses' floor and the retraced trajectory (bench/localization.py, seeds
+    0-2): 3 of 3 right, within 0.5 m from scan 411 on (before it the true place, held by a
+    hypothesis's 200 particles, is 0.4-0.8 m off)."""
     from typer.testing import CliRunner
 
     from cli.main import app
     from tests.conftest import dataset
 
     runner = CliRunner()
-    lines = dataset("wean-hall/robotdata1.log").read_text().splitlines(keepends=True)
-    laser = [i for i, line in enumerate(lines) if line.startswith("L ")]
-    log = tmp_path / "robotdata1-from-250.log"
-    log.write_text("".join(lines[laser[250]:]))
-    run = tmp_path / "run"
-    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
-    assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
+    run = _wean_from(runner, tmp_path, 1, 250)
     consensus = dataset("wean-hall-consensus/robotdata1.tum")
     late = []
     for seed in (1, 2, 3):
@@ -129,3 +141,53 @@ def test_a_place_not_decided_at_the_end_is_said_and_a_decided_one_is_not() -> No
     assert "not decided" in line and "(1.00, 2.00, 0.50)" in line and "-4.0" in line
     assert filter_warnings({"other_hypotheses": [{**near, "log_odds": -10.5}]}) == []
     assert filter_warnings({"other_hypotheses": []}) == []
+
+
+def test_a_lineage_traces_the_last_place_back_through_the_sets_it_split_from() -> None:
+    from pipeline.filters.hypotheses import Lineage
+
+    lin = Lineage()
+    lin.birth(0, None, 0)  # the global start's set, tracked at updates 0-3
+    lin.birth(1, 0, 2)  # a hypothesis split off it at update 2
+    lin.birth(2, 1, 3)  # ... and one off that at update 3, which is tracked at update 4
+    eye = np.eye(3)
+    for u in range(5):
+        lin.record(0, u, np.array([0.0, 0.0, u]), eye)
+        lin.tracked[u] = 0 if u < 4 else 2
+        if u >= 2:
+            lin.record(1, u, np.array([1.0, 0.0, u]), eye)
+        if u >= 3:
+            lin.record(2, u, np.array([2.0, 0.0, u]), 2 * eye)
+    line = lin.trace(2)
+    assert {u: at for u, (_, _, at) in line.items()} == {0: 0, 1: 0, 2: 1, 3: 2, 4: 2}
+    assert all(pose[2] == u for u, (pose, _, _) in line.items())
+    # the updates at which the line was not the tracked set: 2 (place 1) and 3 (place 2)
+    got = lin.retraced(2)
+    assert sorted(got) == [2, 3] and got[2][0][0] == 1.0 and got[3][0][0] == 2.0 and got[3][1][0, 0] == 2.0
+    assert list(lin.retraced(0)) == [4]  # the first set's line differs only where place 2 was tracked
+
+
+def test_wean_hall_3_started_at_scan_850_is_the_place_its_later_scans_decide(tmp_path: Path) -> None:
+    """robotdata3 from its 850th scan on: for its first ~120 scans a place 6 m along the corridor,
+    facing the other way, explains the scans better than the true place (a map older than the log);
+    the later scans put the true place far ahead, and it takes over at scan 187-343. Measured
+    (bench/localization.py, seeds 0-2): the retraced trajectory is right in 3 of 3 (converged from
+    scan 20-21); each update's own estimate (``filter.retrace = false``) is wrong for most of the
+    log. Before the hypotheses' floor (dropped at -200) 0 of 3 ended in the right place."""
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from tests.conftest import dataset
+
+    runner = CliRunner()
+    run = _wean_from(runner, tmp_path, 3, 850)
+    consensus = dataset("wean-hall-consensus/robotdata3.tum")
+    for seed in (0, 1):
+        r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json"])
+        assert r.exit_code == 0, r.output
+        meta = json.loads(r.stdout)
+        assert meta["switched_at_scans"] and meta["retraced"]["updates"] > 0, (seed, meta["retraced"])
+        assert _late_error(run, consensus) < 0.5, seed
+    r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "0", "--set", "filter.retrace=false"])
+    assert r.exit_code == 0, r.output
+    assert _late_error(run, consensus) > 1.5
