@@ -455,9 +455,14 @@ class Mcl:
         th = headings[k[pick]] + self.rng.uniform(-0.5, 0.5, n) * (2 * np.pi / c.global_headings)
         self.particles = np.column_stack([xy, wrap_angle(th)])
         # The beam model's scores are the prior weights: the first update then weighs the
-        # candidates by both models, and the field alone cannot pull the belief to a place
-        # the beam model ruled out.
+        # candidates by both models. They are tempered as every scan of a global start is, so
+        # that the set keeps ``global_ess`` of its particles: the first scan alone does not
+        # decide. robotdata3 from its scan 450 (an open door the map has shut at the true place:
+        # its best candidate ranked ~4,000th of 3.3 million, 12 nats below the best) ended 6 m
+        # along the corridor in 5 of 10 seeds untempered (seed 0: no particle and no hypothesis
+        # left there by scan 9), in 0 of 10 tempered (bench/localization.py).
         lw = best_ll[pick] * beam_weight(int(self._usable(z).sum()), c.independent_beams)
+        lw = lw * tempering_exponent(np.full(n, -math.log(n)), lw, c.global_ess)
         self.logw = lw - logsumexp(lw)
         self.hold = n
         self._kld_pending = False

@@ -103,8 +103,9 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
     by heading (one heading's scores in memory at a time), 8 seeds: every one switched at scan 54-64, and 7 of 8 end
     within 0.5 m (median late error 0.10-0.35 m); seed 2 switched away at scan 414 and back at 444
     (0.73 m). With the hypotheses' floor and the retraced trajectory (bench/localization.py, seeds
-    0-2): 3 of 3 right, within 0.5 m from scan 411 on (before it the true place, held by a
-    hypothesis's 200 particles, is 0.4-0.8 m off)."""
+    0-2): 3 of 3 right, within 0.5 m from scan 411 on (before it our place along the corridor is
+    0.4-0.8 m from the consensus's, whether a hypothesis's 200 particles hold it or, tried, a whole
+    set tracks it again)."""
     from typer.testing import CliRunner
 
     from cli.main import app
@@ -167,20 +168,21 @@ def test_a_lineage_traces_the_last_place_back_through_the_sets_it_split_from() -
     assert list(lin.retraced(0)) == [4]  # the first set's line differs only where place 2 was tracked
 
 
-def test_wean_hall_3_started_at_scan_850_is_the_place_its_later_scans_decide(tmp_path: Path) -> None:
-    """robotdata3 from its 850th scan on: for its first ~120 scans a place 6 m along the corridor,
-    facing the other way, explains the scans better than the true place (a map older than the log);
-    the later scans put the true place far ahead, and it takes over at scan 187-343. Measured
-    (bench/localization.py, seeds 0-2): the retraced trajectory is right in 3 of 3 (converged from
-    scan 20-21); each update's own estimate (``filter.retrace = false``) is wrong for most of the
-    log. Before the hypotheses' floor (dropped at -200) 0 of 3 ended in the right place."""
+def test_wean_hall_3_started_at_scan_450_is_the_place_its_later_scans_decide(tmp_path: Path) -> None:
+    """robotdata3 from its 450th scan on: its first scan ranks the true place ~4,000th (an open
+    door the map has shut); the start's tempered weights keep it, the filter decides for it, then
+    switches at scan 322 to a place 6 m along the corridor that scans 300-360 favour, and back at
+    scan 737 as the later scans put the true place ahead. Measured (bench/localization.py, seeds
+    0-2): the retraced trajectory (the line of the place tracked at the end) is right in 3 of 3,
+    within 0.5 m from scan 78-84 on; 10 of 10 at seeds 0-9. Each update's own estimate
+    (``filter.retrace = false``) is 6 m off for scans 322-737 of 791."""
     from typer.testing import CliRunner
 
     from cli.main import app
     from tests.conftest import dataset
 
     runner = CliRunner()
-    run = _wean_from(runner, tmp_path, 3, 850)
+    run = _wean_from(runner, tmp_path, 3, 450)
     consensus = dataset("wean-hall-consensus/robotdata3.tum")
     for seed in (0, 1):
         r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json"])
