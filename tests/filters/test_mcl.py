@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -331,8 +332,10 @@ def test_a_beam_global_start_on_a_large_map_scores_a_lattice_and_still_localizes
     run: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The office has 70,340 free cells; with room for 10,000 the range table holds every
-    3rd cell (a 15 cm lattice) and the start still finds the robot (measured: all the weight
-    within 0.3 m of the truth, as without the lattice)."""
+    3rd cell (a 15 cm lattice) and the start still finds the robot: its heaviest place is the
+    truth (measured: 0.06 m off; before the start's weights were tempered, all the weight was
+    within 0.3 m of the truth, as without the lattice; tempered to keep half the particles
+    effective, 0.08, 2.5 times those particles' share of the set)."""
     import pipeline.filters.mcl as mcl
     from pipeline.geometry import interpolate_poses
     from pipeline.maps.grid import free_mask
@@ -352,8 +355,11 @@ def test_a_beam_global_start_on_a_large_map_scores_a_lattice_and_still_localizes
     f.init_global_beam(s.ranges[0])
     w = np.exp(f.logw)
     near = np.hypot(f.particles[:, 0] - truth[0], f.particles[:, 1] - truth[1]) < 0.3
-    # Most of the weight is near the true start; particles fill the blocks, not only lattice points.
-    assert w[near].sum() > 0.9
+    # The heaviest place is the true start, weighted above its particles' share; the weights keep
+    # half the set effective; particles fill the blocks, not only lattice points.
+    est = f.estimate(updated=False).pose
+    assert math.hypot(est[0] - truth[0], est[1] - truth[1]) < 0.3
+    assert w[near].sum() > 2 * near.mean() and 1 / np.sum(w * w) >= 0.5 * w.size - 1
     cells = np.floor((f.particles[:, :2] - grid.origin[:2]) / grid.resolution).astype(int)
     assert ((cells % 3) != 0).any(axis=1).mean() > 0.5
 
@@ -385,7 +391,8 @@ def test_a_beam_global_start_scores_with_the_configured_mixture(run: Path, monke
     """The start scored every candidate with the default mixture whatever the config (or a fit)
     said: the default mixture given explicitly gives the start no mixture gives, a sharper one
     another start, still at the truth (its sigma_hit held at the 15 cm lattice's spacing; measured:
-    0.95 of the weight within 0.3 m of the truth with the defaults, 0.96 with sigma 0.05 -> 0.15)."""
+    the heaviest place 0.01 and 0.02 m from the truth; before the start's weights were tempered
+    0.95 and 0.96 of the weight was within 0.3 m of it)."""
     import pipeline.filters.mcl as mcl
     from pipeline.geometry import interpolate_poses
     from pipeline.sensors.params import BeamParams
@@ -402,9 +409,8 @@ def test_a_beam_global_start_scores_with_the_configured_mixture(run: Path, monke
         f = mcl.Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
                           rng=np.random.default_rng(0))
         f.init_global_beam(s.ranges[0])
-        w = np.exp(f.logw)
-        near = np.hypot(f.particles[:, 0] - truth[0], f.particles[:, 1] - truth[1]) < 0.3
-        starts[name] = (f.particles.copy(), f.logw.copy(), float(w[near].sum()))
+        est = f.estimate(updated=False).pose
+        starts[name] = (f.particles.copy(), f.logw.copy(), math.hypot(est[0] - truth[0], est[1] - truth[1]))
     assert np.array_equal(starts["none"][0], starts["default"][0]) and np.array_equal(starts["none"][1], starts["default"][1])
     assert not np.array_equal(starts["sharp"][1], starts["default"][1])
-    assert starts["sharp"][2] > 0.9 and starts["default"][2] > 0.9
+    assert starts["sharp"][2] < 0.3 and starts["default"][2] < 0.3
