@@ -131,7 +131,9 @@ def test_a_switch_is_said_on_stderr_with_its_scans() -> None:
 
     assert filter_warnings({"switched_at_scans": []}) == []
     (line,) = filter_warnings({"switched_at_scans": [54, 58]})
-    assert "changed its mind at scans 54, 58" in line and "filter.hypotheses" in line
+    assert "changed its mind at scans 54, 58" in line and "filter.hypotheses" in line and "jumps there" in line
+    (line,) = filter_warnings({"switched_at_scans": [54, 58], "retraced": {"updates": 3, "scans": 7}})
+    assert "retraced over 7 scans (filter.retrace)" in line and "jumps" not in line
 
 
 def test_a_place_not_decided_at_the_end_is_said_and_a_decided_one_is_not() -> None:
