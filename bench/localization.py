@@ -6,7 +6,8 @@ logs, a map, a reference to evaluate against. Only `filter.seed` changes between
 stage is off (`review.enabled = false`: it does not touch the estimate).
 
     wean-hall-1/3        robotdata1/3.log on wean.dat; judged against wean-hall-consensus/ (no reference)
-    wean-hall-1-from-250, wean-hall-3-from-450, wean-hall-3-from-850
+    wean-hall-1-from-250, wean-hall-3-from-450, wean-hall-3-from-850 (and robotdata1 from 100, 400,
+    520, robotdata3 from 200, 650, 1050: starts added once the first three had been worked on)
                          the same logs started at that scan (the lines before it dropped): other global
                          localizations in the same building, judged against the same consensus
     mit-csail-global     mit-csail.clf (raw odometry) on the map built from csail.log, csail.log's poses
@@ -74,7 +75,12 @@ HARD = {
 }
 #: Wean Hall logs started at a later scan: other global localizations on the same data (bench name -> the
 #: log's number and its first scan), judged against the same consensus.
-WEAN_FROM = {"wean-hall-1-from-250": (1, 250), "wean-hall-3-from-450": (3, 450), "wean-hall-3-from-850": (3, 850)}
+WEAN_FROM = {
+    "wean-hall-1-from-250": (1, 250), "wean-hall-3-from-450": (3, 450), "wean-hall-3-from-850": (3, 850),
+    # added after the three above had been worked on (6294fa5): starts nothing was tuned on
+    "wean-hall-1-from-100": (1, 100), "wean-hall-1-from-400": (1, 400), "wean-hall-1-from-520": (1, 520),
+    "wean-hall-3-from-200": (3, 200), "wean-hall-3-from-650": (3, 650), "wean-hall-3-from-1050": (3, 1050),
+}
 LOGS = (
     "wean-hall-1", "wean-hall-3", *WEAN_FROM, "mit-csail-global", "mit-csail-tracking", *RADISH, "intel-gfs",
     "turtlebot4-mac", *HARD,
