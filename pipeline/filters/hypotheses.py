@@ -50,15 +50,16 @@ class Lineage:
     traced back. A hypothesis that takes over late was, all along, the place the later scans
     prefer; the poses it was tracked at before then are that place's trajectory."""
 
-    parent: dict[int, int | None] = field(default_factory=dict)
-    born: dict[int, int] = field(default_factory=dict)
+    parent: dict[int, int | None] = field(default_factory=lambda: {0: None})  # place 0: the first set
+    born: dict[int, int] = field(default_factory=lambda: {0: 0})
     poses: dict[int, dict[int, tuple[F64, F64]]] = field(default_factory=dict)
     tracked: dict[int, int] = field(default_factory=dict)  # update -> the place tracked then
 
-    def birth(self, ident: int, parent: int | None, update: int) -> None:
-        """Place ``ident`` appears at ``update``, split off ``parent`` (None: the first)."""
+    def birth(self, parent: int, update: int) -> int:
+        """A new place, split off ``parent`` at ``update``: its ident."""
+        ident = len(self.parent)
         self.parent[ident], self.born[ident] = parent, update
-        self.poses.setdefault(ident, {})
+        return ident
 
     def record(self, ident: int, update: int, pose: F64, cov: F64) -> None:
         """Place ``ident``'s pose and covariance at ``update``."""
@@ -73,14 +74,14 @@ class Lineage:
         """Update -> (pose, covariance, place) along ``ident``'s line: its own poses, and before
         its birth its parent's (and so on back to the first place)."""
         out: dict[int, tuple[F64, F64, int]] = {}
-        upto: int | None = None  # updates from here on are taken by a descendant
+        upto: float = math.inf  # updates from here on are taken by a descendant
         at: int | None = ident
         while at is not None:
             for u, (pose, cov) in self.poses.get(at, {}).items():
-                if upto is None or u < upto:
-                    out.setdefault(u, (pose, cov, at))
-            upto = self.born.get(at, 0) if upto is None else min(upto, self.born.get(at, 0))
-            at = self.parent.get(at)
+                if u < upto:
+                    out[u] = (pose, cov, at)
+            upto = self.born[at]  # a place is born no later than the places split off it
+            at = self.parent[at]
         return out
 
 

@@ -663,8 +663,6 @@ class Mcl:
 
     def _record(self, est: Estimate) -> None:
         """This update's pose of every place held (``lineage``)."""
-        if self.ident not in self.lineage.parent:  # the first set
-            self.lineage.birth(self.ident, None, self.updates)
         self.lineage.record(self.ident, self.updates, est.pose, est.cov)
         self.lineage.tracked[self.updates] = self.ident
         for h in self.others:
@@ -866,8 +864,7 @@ class Mcl:
         scheme = resampler(c.resampler)
         for mask, share in modes:
             p, lw = thin(self.particles[mask], logw[mask], HYPOTHESIS_PARTICLES, scheme, self.rng)
-            ident = max(self.lineage.parent, default=self.ident) + 1
-            self.lineage.birth(ident, self.ident, self.updates)
+            ident = self.lineage.birth(self.ident, self.updates)
             self.others.append(Hypothesis(p, lw, max(HYPOTHESIS_PRIOR, share - base), ident))
 
     def _weigh_others(self, z: F64, angles: F64, used: int, step_ll: float, pose: F64) -> bool:

@@ -150,9 +150,9 @@ def test_a_lineage_traces_the_last_place_back_through_the_sets_it_split_from() -
     from pipeline.filters.hypotheses import Lineage
 
     lin = Lineage()
-    lin.birth(0, None, 0)  # the global start's set, tracked at updates 0-3
-    lin.birth(1, 0, 2)  # a hypothesis split off it at update 2
-    lin.birth(2, 1, 3)  # ... and one off that at update 3, which is tracked at update 4
+    # place 0: the global start's set, tracked at updates 0-3
+    assert lin.birth(0, 2) == 1  # a hypothesis split off it at update 2
+    assert lin.birth(1, 3) == 2  # ... and one off that at update 3, which is tracked at update 4
     eye = np.eye(3)
     for u in range(5):
         lin.record(0, u, np.array([0.0, 0.0, u]), eye)
