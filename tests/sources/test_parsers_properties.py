@@ -170,6 +170,20 @@ def test_carmen_logs_read_or_fail_naming_the_file_and_line(
     read_three_ways(path, "carmen", CarmenReader, n_lines_of(data))
 
 
+def edit_fields(draw: st.DrawFn, fields: list[str], at: Callable[[list[str]], st.SearchStrategy[int]]) -> None:
+    """Up to three edits of ``fields`` in place, each at an index drawn from ``at(fields)``: a field
+    replaced by a token, deleted, or a token inserted (at the end, when the index is past it)."""
+    for _ in range(draw(st.integers(0, 3))):
+        i = draw(at(fields))
+        action = draw(st.sampled_from(["replace", "delete", "insert"]))
+        if action == "replace" and i < len(fields):
+            fields[i] = draw(token)
+        elif action == "delete" and i < len(fields):
+            del fields[i]
+        else:
+            fields.insert(i, draw(token))
+
+
 # -- CMU log ---------------------------------------------------------------------------------
 
 L_FIELDS = ["-94.2", "-139.9", "-1.34", "-88.5", "-164.3", "-1.34", *(["66"] * cmu.N_BEAMS), "0.5"]
@@ -179,15 +193,7 @@ L_FIELDS = ["-94.2", "-139.9", "-1.34", "-88.5", "-164.3", "-1.34", *(["66"] * c
 def cmu_line(draw: st.DrawFn) -> str:
     kind = draw(st.sampled_from(["O", "L", "L", "X", "#", "o"]))
     fields = list(L_FIELDS) if kind == "L" else ["1", "2", "0.1", "0.5"]
-    for _ in range(draw(st.integers(0, 3))):
-        i = draw(st.integers(0, len(fields)))
-        action = draw(st.sampled_from(["replace", "delete", "insert"]))
-        if action == "replace" and i < len(fields):
-            fields[i] = draw(token)
-        elif action == "delete" and i < len(fields):
-            del fields[i]
-        else:
-            fields.insert(i, draw(token))
+    edit_fields(draw, fields, lambda f: st.integers(0, len(f)))
     return " ".join([kind, *fields])
 
 
@@ -221,15 +227,7 @@ def mines_fields(t: int) -> list[str]:
 @st.composite
 def mines_line(draw: st.DrawFn) -> str:
     fields = mines_fields(draw(st.integers(0, 10**7)))
-    for _ in range(draw(st.integers(0, 3))):
-        i = draw(st.sampled_from([0, 1, 2, 3, 5, mines.FIRST_RANGE, 400, len(fields) - 1]))
-        action = draw(st.sampled_from(["replace", "delete", "insert"]))
-        if action == "replace":
-            fields[i] = draw(token)
-        elif action == "delete":
-            del fields[i]
-        else:
-            fields.insert(i, draw(token))
+    edit_fields(draw, fields, lambda f: st.sampled_from([0, 1, 2, 3, 5, mines.FIRST_RANGE, 400, len(f) - 1]))
     if draw(st.booleans()):
         fields = fields[: draw(st.integers(0, len(fields)))]
     return " ".join(fields)
