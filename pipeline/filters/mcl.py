@@ -103,12 +103,13 @@ PROPOSAL_FLOOR_THETA = 0.01
 PROPOSAL_INFLATE = 1.5
 
 #: Other hypotheses (``hypotheses``): particles each; another place when its centre is this far
-#: from the tracked one and from the others [m, rad] (twice a cluster's size: nearer is the
-#: tracked set's own spread); log odds a hypothesis starts with at least (a place that lost the
-#: global start's tempered scans by more keeps this chance), below which it never falls, and at
-#: which it takes over.
+#: from the tracked one and from the others [m, rad] (a cluster's diameter, 2 x cluster_radius,
+#: or its heading width: nearer is the tracked set's own spread; Wean Hall's doors are 1.5-2 m
+#: apart, and at 2 m the true place beside a decided one was never kept); log odds a hypothesis
+#: starts with at least (a place that lost the global start's tempered scans by more keeps this
+#: chance), below which it never falls, and at which it takes over.
 HYPOTHESIS_PARTICLES = 200
-HYPOTHESIS_SEPARATION = (2.0, 1.0)
+HYPOTHESIS_SEPARATION = (1.0, 0.5)
 HYPOTHESIS_PRIOR = -20.0
 #: The floor is the chance that the scans so far misled rather than the place is wrong: a map
 #: older than the log (doors shut on the map and open in the log, furniture moved) can favour

@@ -47,6 +47,25 @@ def test_without_skipping_the_heaviest_and_away_from_given_poses() -> None:
     assert [round(math.exp(s), 6) for _, s in modes] == [0.6, 0.1]
 
 
+def test_a_decided_start_keeps_a_place_a_door_s_spacing_from_the_decided_one() -> None:
+    """robotdata1 from its scan 400: the start decided for a place 1.7-2 m along the corridor from
+    the consensus's, and the true place, as far from it, was not another place while places had
+    to be 2 m apart (0 of 3 seeds right, 1 of 10 at 6294fa5); 1 m apart (a cluster's diameter,
+    2 x cluster_radius), 3 of 3. Here: 0.92 of the weight decided, 0.08 of it 1.5 m on."""
+    from pipeline.filters.mcl import HYPOTHESIS_PRIOR, Mcl, MclConfig
+    from pipeline.types import GridMap
+
+    grid = GridMap(np.zeros((100, 100)), 0.1, (-5.0, -5.0, 0.0))
+    m = Mcl.build(grid, MclConfig(), angles=np.zeros(1), range_max=10.0, rng=np.random.default_rng(0))
+    m.particles, m.logw = _set({(0.0, 0.0, 0.0): 0.92, (1.5, 0.0, 0.0): 0.08})
+    m.hold = m.particles.shape[0]
+    m._keep_others(m.logw)
+    assert len(m.others) == 1
+    h = m.others[0]
+    assert np.allclose(h.centre()[:2], [1.5, 0.0], atol=0.05)
+    assert h.log_odds == pytest.approx(max(HYPOTHESIS_PRIOR, math.log(0.08 / 0.92)), abs=0.05)
+
+
 def test_apart_wraps_the_heading() -> None:
     a, b = np.array([0.0, 0.0, math.pi - 0.1]), np.array([0.5, 0.0, -math.pi + 0.1])
     assert not apart(a, b, (2.0, 1.0))  # 0.2 rad apart across the wrap, 0.5 m
