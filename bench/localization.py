@@ -134,17 +134,6 @@ def tracking_start(clf: Path, tum: Path, out: Path) -> tuple[float, float, float
     return float(p0[0]), float(p0[1]), float(p0[2])
 
 
-def cmu_from_scan(log: Path, first: int, out: Path) -> Path:
-    """The CMU log ``log`` from its ``first``-th laser line (0-based) on, written to ``out``."""
-    lines = log.read_text().splitlines(keepends=True)
-    laser = [i for i, line in enumerate(lines) if line.startswith("L ")]
-    if first >= len(laser):
-        raise ValueError(f"{log} has {len(laser)} scans, not {first + 1}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("".join(lines[laser[first]:]))
-    return out
-
-
 def specs(
     names: list[str], data: Path, out: Path, extra: list[str] | None = None, sim_seed: int = 0
 ) -> tuple[list[dict[str, Any]], dict[str, str]]:
@@ -177,6 +166,8 @@ def specs(
             k = n[-1]
             add(n, data / "wean-hall" / f"robotdata{k}.log", map_path=data / "wean-hall" / "wean.dat",
                 judge="consensus", consensus=data / "wean-hall-consensus" / f"robotdata{k}.tum")
+    from pipeline.stages.scenarios import cmu_from_scan
+
     for n, (k, first) in WEAN_FROM.items():
         if n in names:
             log = guarded([n], lambda k=k, first=first: cmu_from_scan(

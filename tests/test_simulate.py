@@ -352,3 +352,15 @@ def test_spinning_turns_a_whole_turn_in_place_and_the_odometry_says_so(tmp_path:
     r = runner.invoke(app, ["simulate", "office", "-o", str(tmp_path / "b.mcap"), "--steps", "100",
                             "--spin-at", "90:120"])
     assert r.exit_code == 2 and "--spin-at 90:120: expected 0 <= START < STOP <= 100" in r.stderr
+
+
+def test_a_cmu_log_cropped_at_a_scan_starts_at_that_laser_line_and_a_crop_past_the_end_is_refused(
+        tmp_path: Path) -> None:
+    from pipeline.errors import BadInputError
+    from pipeline.stages.scenarios import cmu_from_scan
+
+    log = tmp_path / "r.log"
+    log.write_text("O 1 2 0.1 0.5\nL a\nO 3 4 0.2 0.6\nL b\nL c\n")
+    assert cmu_from_scan(log, 1, tmp_path / "out" / "c.log").read_text() == "L b\nL c\n"
+    with pytest.raises(BadInputError, match=r"r\.log: has 3 scans, not 4"):
+        cmu_from_scan(log, 3, tmp_path / "d.log")

@@ -103,9 +103,10 @@ PROPOSAL_FLOOR_THETA = 0.01
 PROPOSAL_INFLATE = 1.5
 
 #: Other hypotheses (``hypotheses``): particles each; another place when its centre is this far
-#: from the tracked one and from the others [m, rad] (a cluster's diameter, 2 x cluster_radius,
-#: or its heading width: nearer is the tracked set's own spread; Wean Hall's doors are 1.5-2 m
-#: apart, and at 2 m the true place beside a decided one was never kept); log odds a hypothesis
+#: from the tracked one and from the others [m, rad] (a cluster's diameter and heading width at
+#: the default cluster_radius and cluster_angle: nearer is the tracked set's own spread; Wean
+#: Hall's doors are 1.5-2 m apart, and at 2 m the true place beside a decided one was never
+#: kept); log odds a hypothesis
 #: starts with at least (a place that lost the global start's tempered scans by more keeps this
 #: chance), below which it never falls, and at which it takes over.
 HYPOTHESIS_PARTICLES = 200

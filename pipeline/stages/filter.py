@@ -373,12 +373,13 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
         )
     switched = meta.get("switched_at_scans") or []
     if switched:
+        retraced = (meta.get("retraced") or {}).get("scans", 0)
+        where = (f"the trajectory is the place tracked at the end, retraced over {retraced} scans (filter.retrace)"
+                 if retraced else "the trajectory jumps there")
         out.append(
             f"filter changed its mind at scan{'s' if len(switched) > 1 else ''} {', '.join(map(str, switched[:5]))}"
             f"{' ...' if len(switched) > 5 else ''}: another place explained the scans since the global start "
-            "better and took over (filter.hypotheses); "
-            + (f"the trajectory is the place tracked at the end, retraced over {retraced} scans (filter.retrace)"
-               if (retraced := (meta.get("retraced") or {}).get("scans", 0)) else "the trajectory jumps there")
+            f"better and took over (filter.hypotheses); {where}"
         )
     col = meta.get("collapse") or {}
     # A low ESS alone is the rule when the motion noise is much broader than the scan's evidence

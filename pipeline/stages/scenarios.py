@@ -7,9 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from pipeline.errors import BadInputError
 from pipeline.simulate import reverse_segments
 from pipeline.stages.simulate import simulate
-from pipeline.store import read_json
+from pipeline.store import read_json, write_text
 
 #: Odometry noise of every hard log: the simulator's own (modest) alphas, not the config's
 #: defaults (0.2 each, nav2's), so that what makes a log hard is the scenario.
@@ -22,6 +23,18 @@ NOISY = [
     "sensor.z_rand=0.2",
     "sensor.sigma_hit=0.2",
 ]
+
+
+def cmu_from_scan(log: Path, first: int, out: Path) -> Path:
+    """The CMU log ``log`` from its ``first``-th laser line (0-based) on, written to ``out``: the
+    same robot's global localization from another place (the lines before it dropped)."""
+    lines = log.read_text().splitlines(keepends=True)
+    laser = [i for i, line in enumerate(lines) if line.startswith("L ")]
+    if first >= len(laser):
+        raise BadInputError(log, None, f"has {len(laser)} scans, not {first + 1}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(out, "".join(lines[laser[first]:]))
+    return out
 
 
 def csail_map(csail_log: Path, work: Path) -> Path:

@@ -102,12 +102,10 @@ def _late_error(run: Path, consensus: Path) -> float:
 def _wean_from(runner: Any, tmp_path: Path, k: int, first: int) -> Path:
     """A run of robotdataK.log from its ``first``-th scan (0-based) on, on wean.dat."""
     from cli.main import app
+    from pipeline.stages.scenarios import cmu_from_scan
     from tests.conftest import dataset
 
-    lines = dataset(f"wean-hall/robotdata{k}.log").read_text().splitlines(keepends=True)
-    laser = [i for i, line in enumerate(lines) if line.startswith("L ")]
-    log = tmp_path / f"robotdata{k}-from-{first}.log"
-    log.write_text("".join(lines[laser[first]:]))
+    log = cmu_from_scan(dataset(f"wean-hall/robotdata{k}.log"), first, tmp_path / f"robotdata{k}-from-{first}.log")
     run = tmp_path / "run"
     assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
     assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
