@@ -17,6 +17,9 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
                          --reference, that pose is given as filter.init = pose, x, y, theta
     aces, csail-corrected, freiburg-079, intel-corrected (radish-corrected/*.log.gz), intel-gfs
                          reference_from_laser = true: map and reference from the log's own poses
+    aces-from-300, csail-corrected-from-130, freiburg-079-from-3000, intel-corrected-from-300
+                         the same started at that scan (the map built from what is left): other
+                         buildings' global localizations
     turtlebot4-mac       the ROS 2 bag on mac_1st_floor_final.yaml; no reference: judged by the seeds
                          agreeing with each other (the largest group within 0.5 m of one another)
     corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim
@@ -81,8 +84,16 @@ WEAN_FROM = {
     "wean-hall-1-from-100": (1, 100), "wean-hall-1-from-400": (1, 400), "wean-hall-1-from-520": (1, 520),
     "wean-hall-3-from-200": (3, 200), "wean-hall-3-from-650": (3, 650), "wean-hall-3-from-1050": (3, 1050),
 }
+#: The corrected CARMEN logs started at a later scan (bench name -> RADISH's name and the first scan), on
+#: the map built from what is left of each: other buildings' global localizations, as a user would run
+#: them. Added 2026-12-22; nothing was tuned on them.
+RADISH_FROM = {
+    "aces-from-300": ("aces", 300), "csail-corrected-from-130": ("csail-corrected", 130),
+    "freiburg-079-from-3000": ("freiburg-079", 3000), "intel-corrected-from-300": ("intel-corrected", 300),
+}
 LOGS = (
-    "wean-hall-1", "wean-hall-3", *WEAN_FROM, "mit-csail-global", "mit-csail-tracking", *RADISH, "intel-gfs",
+    "wean-hall-1", "wean-hall-3", *WEAN_FROM, "mit-csail-global", "mit-csail-tracking", *RADISH, *RADISH_FROM,
+    "intel-gfs",
     "turtlebot4-mac", *HARD,
 )
 #: Constant for every run; none of them is filter tuning.
@@ -193,6 +204,14 @@ def specs(
     for n, file in RADISH.items():
         if n in names:
             add(n, data / "radish-corrected" / file, sets=FROM_LASER)
+    from pipeline.stages.scenarios import carmen_from_scan
+
+    for n, (base, first) in RADISH_FROM.items():
+        if n in names:
+            log = guarded([n], lambda base=base, first=first: carmen_from_scan(
+                data / "radish-corrected" / RADISH[base], first, out / "hard-logs" / f"{base}-from-{first}.log"))
+            if log is not None:
+                add(n, log, sets=FROM_LASER)
     if "intel-gfs" in names:
         add("intel-gfs", data / "intel" / "intel.gfs.log", sets=FROM_LASER)
     if "turtlebot4-mac" in names:

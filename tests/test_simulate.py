@@ -364,3 +364,21 @@ def test_a_cmu_log_cropped_at_a_scan_starts_at_that_laser_line_and_a_crop_past_t
     assert cmu_from_scan(log, 1, tmp_path / "out" / "c.log").read_text() == "L b\nL c\n"
     with pytest.raises(BadInputError, match=r"r\.log: has 3 scans, not 4"):
         cmu_from_scan(log, 3, tmp_path / "d.log")
+
+
+def test_a_carmen_log_cropped_at_a_scan_keeps_its_header_and_drops_every_message_before_that_scan(
+        tmp_path: Path) -> None:
+    import gzip
+
+    from pipeline.errors import BadInputError
+    from pipeline.stages.scenarios import carmen_from_scan
+
+    log = tmp_path / "r.log.gz"
+    with gzip.open(log, "wt") as f:
+        f.write("# a comment\nPARAM robot_front_laser_max 50\nODOM 0 0 0 0 0 0 1 h 1\nFLASER 1 5 0 0 0 0 0 0 1 h 1\n"
+                "NEFF 1\nODOM 1 0 0 0 0 0 2 h 2\nPARAM late 1\nFLASER 1 6 1 0 0 1 0 0 2 h 2\nNEFF 1\n")
+    out = carmen_from_scan(log, 1, tmp_path / "out" / "c.log")
+    assert out.read_text() == ("# a comment\nPARAM robot_front_laser_max 50\nPARAM late 1\n"
+                               "FLASER 1 6 1 0 0 1 0 0 2 h 2\nNEFF 1\n")
+    with pytest.raises(BadInputError, match=r"r\.log\.gz: has 2 scans, not 3"):
+        carmen_from_scan(log, 2, tmp_path / "d.log")

@@ -37,6 +37,26 @@ def cmu_from_scan(log: Path, first: int, out: Path) -> Path:
     return out
 
 
+def carmen_from_scan(log: Path, first: int, out: Path) -> Path:
+    """The CARMEN log ``log`` (plain or gzipped) from its ``first``-th scan (0-based; the laser
+    kind the reader takes for the scans) on, written uncompressed to ``out``: another global
+    localization on the same data. The header lines (comments and ``PARAM``) stay, every
+    message before that scan goes, ``NEFF`` lines included."""
+    from pipeline.sources.carmen import LASER_KINDS
+    from pipeline.sources.textlog import iter_lines
+
+    lines = [text for _, text in iter_lines(log)]
+    kinds = [line.split(" ", 1)[0] for line in lines]
+    kind = next((k for k in LASER_KINDS if k in kinds), None)
+    laser = [i for i, k in enumerate(kinds) if k == kind]
+    if first >= len(laser):
+        raise BadInputError(log, None, f"has {len(laser)} scans, not {first + 1}")
+    head = [line for line, k in zip(lines[: laser[first]], kinds, strict=False) if k == "PARAM" or line.startswith("#")]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(out, "".join(f"{line}\n" for line in [*head, *lines[laser[first]:]]))
+    return out
+
+
 def csail_map(csail_log: Path, work: Path) -> Path:
     """The map built from ``csail.log``'s corrected poses (``ingest --reference-from-laser``,
     then ``map build --poses reference``) in the run ``work``; built once, then reused."""
