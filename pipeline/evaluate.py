@@ -126,6 +126,9 @@ def rpe_pairs(xy: F64, *, delta: float, unit: str = "frames") -> tuple[NDArray[n
     if not delta > 0:
         raise BadInputError(None, None, f"RPE delta {delta} m: expected > 0")
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy[:, :2], axis=0).T))])
+    if not np.isfinite(s[-1]):  # a path length of NaN would pair no pose with any (and never end)
+        bad = int(np.flatnonzero(~np.isfinite(xy[:, :2]).all(axis=1))[0])
+        raise BadInputError(None, None, f"pose {bad} of {n} is not finite: the path length to pair poses over is undefined")
     first: list[int] = []
     second: list[int] = []
     k = 0

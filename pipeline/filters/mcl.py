@@ -58,6 +58,11 @@ F64 = NDArray[np.float64]
 # Most candidate cells a beam-model global start scores (a range table of 360 float32
 # directions each: 400,000 cells are 580 MB). MIT CSAIL at 5 cm has 326,000.
 GLOBAL_BEAM_MAX_CELLS = 400_000
+# and no closer than this [m]: the start scores each candidate with a sigma_hit no sharper than
+# their spacing, and KLD-sampling, the tracking's first updates and the field do the rest, so a
+# finer lattice costs range-table time (9 M rays a 5 cm map like ACES's, 8 of its 10 s of
+# setup) for candidates the first updates cannot tell apart.
+GLOBAL_BEAM_SPACING = 0.1
 
 AUTO_INDEPENDENT_BEAMS = 12.0
 
@@ -228,6 +233,19 @@ class MclConfig:
             raise BadConfigError(f"filter.global_init = {self.global_init!r}: expected uniform or beam")
 
 
+def nearest_particle(particles: F64, poses: F64, scale: F64) -> NDArray[np.int64]:
+    """For each of ``poses``, the index of the nearest of ``particles`` in units of ``scale``
+    (x, y, heading; the heading as a point on a circle of radius 1 / its scale, so that -pi
+    and pi meet)."""
+    from scipy.spatial import cKDTree
+
+    def embed(p: F64) -> F64:
+        r = 1.0 / scale[2]
+        return np.column_stack([p[:, 0] / scale[0], p[:, 1] / scale[1], r * np.cos(p[:, 2]), r * np.sin(p[:, 2])])
+
+    return np.asarray(cKDTree(embed(particles)).query(embed(poses))[1], dtype=np.int64)
+
+
 def logsumexp(a: F64) -> float:
     """log sum exp(a), stable (scipy's is general and several times slower on a vector)."""
     m = float(np.max(a))
@@ -395,7 +413,8 @@ class Mcl:
             # table of many GB: the table then holds every s-th cell (a lattice), the robot's
             # candidate cells are those that put the laser on the lattice, and the jitter below
             # spreads each over its s x s block.
-            stride = max(1, math.ceil(math.sqrt(int(free.sum()) / GLOBAL_BEAM_MAX_CELLS)))
+            stride = max(1, math.ceil(math.sqrt(int(free.sum()) / GLOBAL_BEAM_MAX_CELLS)),
+                         math.floor(GLOBAL_BEAM_SPACING / self.grid.resolution + 1e-9))
             cast_from = free
             if stride > 1:
                 cast_from = np.zeros_like(free)
@@ -712,9 +731,13 @@ class Mcl:
         log_q = gaussian_log_density(poses, mode, lap)
         logw = balance_log_weights(log_g + lls, log_g, log_q, n_prior=n, n_proposal=n,
                                    prior_log_weights=prior - logsumexp(prior))
-        self.particles = np.ascontiguousarray(poses)
         if self._anc is not None:
-            self._anc = np.concatenate([self._anc, np.full(n, -1, dtype=self._anc.dtype)])
+            # A draw has no parent; for the smoother's genealogy it descends from the predicted
+            # particle nearest it (in the belief's standard deviations): without one, a sharp
+            # scan's weight all on the draws ended every lineage, and the smoothed poses of the
+            # ten updates before (a global start's among them) were NaN.
+            self._anc = np.concatenate([self._anc, self._anc[nearest_particle(self.particles, draw, sd)]])
+        self.particles = np.ascontiguousarray(poses)
         self.proposed = n
         return logw, lls
 

@@ -139,3 +139,12 @@ class FixedLagSmoother:
         self._poses.clear()
         self._ancestors.clear()
         return out
+
+
+def decided_by_lag(undecided: list[bool], lag: int) -> list[int]:
+    """The updates of an undecided global start (``undecided[k]``: the set still held every
+    place at update k) whose smoothed pose comes from a decided set: the one ``lag`` updates
+    later (or the last) had settled on one place. Their smoothed pose is that place's, traced
+    back through the genealogy; the filter's own was then the heaviest of several places."""
+    n = len(undecided)
+    return [k for k in range(n) if undecided[k] and not undecided[min(k + lag, n - 1)]]

@@ -15,7 +15,7 @@ from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
 from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
-from pipeline.filters.smoothing import FixedLagSmoother
+from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.motion.omni import ROBOT_MODEL_TYPES, choose_robot_model
@@ -183,6 +183,7 @@ def run_filter(
     proposals = 0  # updates that drew from the mixture proposal (filter.proposal_ess)
     smoother = FixedLagSmoother(smoother_lag) if smoother_lag > 0 else None
     update_rows: list[int] = []  # the row of each update
+    undecided: list[bool] = []  # each update: a global start still holding every place
     smoothed: dict[int, np.ndarray] = {}  # update -> smoothed pose
 
     def observe(row: int, scan: int, est: Estimate) -> None:
@@ -191,6 +192,7 @@ def run_filter(
             proposals += mcl.proposed > 0
             if smoother is not None and mcl.last_update is not None:
                 update_rows.append(row)
+                undecided.append(bool(mcl.hold))
                 smoothed.update(smoother.push(*mcl.last_update))
         if (row + 1) % every == 1 or every == 1:
             kept.append((row, mcl.particles.copy(), np.exp(mcl.logw)))
@@ -208,6 +210,12 @@ def run_filter(
         # a hypothesis that took over late was the place all along: its poses replace the
         # tracked set's before then (and the smoother's, which followed the tracked set)
         retraced = mcl.retraced() if retrace_place else {}
+        # while a global start held several places, the filter's pose was the heaviest one's
+        # then; the smoother's, from a set that had decided, is the place the log decided
+        start = [k for k in decided_by_lag(undecided, smoother_lag)
+                 if k in smoothed and k not in retraced and np.isfinite(smoothed[k]).all()] \
+            if retrace_place and smoother is not None else []
+        retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
         retraced_rows = retrace(track, s.odom, np.flatnonzero(ok), retraced)
         smoothed.update({k: pose for k, (pose, _) in retraced.items()})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
@@ -259,7 +267,9 @@ def run_filter(
         "switched_at_scans": events.switched,
         # the updates whose pose is not the tracked set's but, traced back from the place tracked
         # at the end, another hypothesis's (the trajectory is the place the whole log decided)
-        "retraced": {"updates": len(retraced), "scans": len(retraced_rows)},
+        # (of them, those of an undecided global start, at the smoother's pose from the set that
+        # had decided: start_updates)
+        "retraced": {"updates": len(retraced), "scans": len(retraced_rows), "start_updates": len(start)},
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         "other_hypotheses": [

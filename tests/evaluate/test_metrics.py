@@ -99,3 +99,12 @@ def test_nees_leaves_out_singular_covariances() -> None:
     vals, singular = nees_values(est, ref, cov)
     assert singular == 1
     assert vals.tolist() == pytest.approx([1.0, 1.0])  # 0.1^2/0.01 and 0.2^2/0.04, by hand
+
+
+def test_rpe_over_metres_of_a_trajectory_with_a_nan_pose_is_an_error_naming_the_pose_not_a_hang() -> None:
+    from pipeline.errors import BadInputError
+
+    est = _trail(50)  # 51 poses
+    est[20, 0] = np.nan  # a path length of NaN from pose 20 on: no pose would ever be 1 m further
+    with pytest.raises(BadInputError, match=r"pose 20 of 51 is not finite"):
+        rpe(est, _trail(50), delta=1.0, unit="m")

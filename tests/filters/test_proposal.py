@@ -127,3 +127,16 @@ def test_proposal_ess_default_is_the_config_default() -> None:
     from pipeline.filters.mcl import PROPOSAL_ESS, MclConfig
 
     assert SECTIONS["filter"]["proposal_ess"].default == PROPOSAL_ESS == MclConfig().proposal_ess
+
+
+def test_a_proposal_draw_descends_from_the_nearest_predicted_particle_in_the_belief_s_deviations() -> None:
+    import numpy as np
+
+    from pipeline.filters.mcl import nearest_particle
+
+    particles = np.array([[0.0, 0.0, -np.pi + 0.01], [0.0, 0.0, 0.5], [1.0, 0.0, 0.0], [0.0, 0.3, 0.0]])
+    draws = np.array([[0.0, 0.0, np.pi - 0.01],  # across the wrap: 0.02 rad from particle 0
+                      [0.6, 0.0, 0.0],           # 0.6 sd of x from particle 2, 1 sd of y from 3
+                      [0.4, 0.0, 0.0]])
+    scale = np.array([1.0, 0.1, 0.2])  # x is broad, y sharp: 0.3 m of y counts 3 sd
+    assert nearest_particle(particles, draws, scale).tolist() == [0, 2, 2]

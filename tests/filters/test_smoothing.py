@@ -108,3 +108,14 @@ def test_smoothed_pairs_by_hand() -> None:
     assert first.update == 0
     np.testing.assert_allclose(first.after[:, 0], [2.1, 2.2])
     np.testing.assert_allclose(first.weight, [0.75, 0.25])
+
+
+def test_the_undecided_start_s_updates_take_the_smoother_s_pose_only_where_the_set_lag_updates_later_had_decided() -> None:
+    from pipeline.filters.smoothing import decided_by_lag
+
+    undecided = [True, True, True, True, False, False, False, True, False, False]
+    # lag 2: updates 0-1 are smoothed by sets 2-3, still undecided; 2-3 by 4-5, decided; the
+    # relocalization's update 7 by 9; update 9 (the last) by itself
+    assert decided_by_lag(undecided, 2) == [2, 3, 7]
+    assert decided_by_lag(undecided, 0) == []
+    assert decided_by_lag([True, True], 5) == []  # never decided: the last set holds every place
