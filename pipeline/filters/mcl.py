@@ -24,6 +24,7 @@ from dataclasses import field as dataclass_field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtri  # the standard normal quantile; scipy.stats costs a second to import
 
@@ -58,6 +59,8 @@ F64 = NDArray[np.float64]
 # Most candidate cells a beam-model global start scores (a range table of 360 float32
 # directions each: 400,000 cells are 580 MB). MIT CSAIL at 5 cm has 326,000.
 GLOBAL_BEAM_MAX_CELLS = 400_000
+# The predicted particles a mixture proposal's draw may descend from (the smoother's genealogy)
+PROPOSAL_PARENTS = 64
 # and no closer than this [m]: the start scores each candidate with a sigma_hit no sharper than
 # their spacing, and KLD-sampling, the tracking's first updates and the field do the rest, so a
 # finer lattice costs range-table time (9 M rays a 5 cm map like ACES's, 8 of its 10 s of
@@ -236,14 +239,29 @@ class MclConfig:
 def nearest_particle(particles: F64, poses: F64, scale: F64) -> NDArray[np.int64]:
     """For each of ``poses``, the index of the nearest of ``particles`` in units of ``scale``
     (x, y, heading; the heading as a point on a circle of radius 1 / its scale, so that -pi
-    and pi meet)."""
-    from scipy.spatial import cKDTree
+    and pi meet). Brute force: meant for a few dozen particles."""
+    out = np.empty(poses.shape[0], dtype=np.int64)
+    _nearest_kernel(np.ascontiguousarray(particles, dtype=np.float64), np.ascontiguousarray(poses, dtype=np.float64),
+                    np.asarray(scale, dtype=np.float64), out)
+    return out
 
-    def embed(p: F64) -> F64:
-        r = 1.0 / scale[2]
-        return np.column_stack([p[:, 0] / scale[0], p[:, 1] / scale[1], r * np.cos(p[:, 2]), r * np.sin(p[:, 2])])
 
-    return np.asarray(cKDTree(embed(particles)).query(embed(poses))[1], dtype=np.int64)
+@njit(cache=True)
+def _nearest_kernel(particles, poses, scale, out):
+    r = 1.0 / scale[2]
+    m = particles.shape[0]
+    px, py = particles[:, 0] / scale[0], particles[:, 1] / scale[1]
+    pc, ps = r * np.cos(particles[:, 2]), r * np.sin(particles[:, 2])
+    for i in range(poses.shape[0]):
+        best, at = np.inf, 0
+        x, y = poses[i, 0] / scale[0], poses[i, 1] / scale[1]
+        ci, si = r * math.cos(poses[i, 2]), r * math.sin(poses[i, 2])
+        for j in range(m):
+            dx, dy, dc, ds = x - px[j], y - py[j], ci - pc[j], si - ps[j]
+            d = dx * dx + dy * dy + dc * dc + ds * ds
+            if d < best:
+                best, at = d, j
+        out[i] = at
 
 
 def logsumexp(a: F64) -> float:
@@ -736,7 +754,10 @@ class Mcl:
             # particle nearest it (in the belief's standard deviations): without one, a sharp
             # scan's weight all on the draws ended every lineage, and the smoothed poses of the
             # ten updates before (a global start's among them) were NaN.
-            self._anc = np.concatenate([self._anc, self._anc[nearest_particle(self.particles, draw, sd)]])
+            # (among the PROPOSAL_PARENTS the proposal covers best: a tree over every particle
+            # cost 8-19 ms an update, more than the update)
+            cand = np.argsort(log_q[:n])[-PROPOSAL_PARENTS:]
+            self._anc = np.concatenate([self._anc, self._anc[cand[nearest_particle(self.particles[cand], draw, sd)]]])
         self.particles = np.ascontiguousarray(poses)
         self.proposed = n
         return logw, lls
