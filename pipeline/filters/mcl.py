@@ -59,8 +59,6 @@ F64 = NDArray[np.float64]
 # Most candidate cells a beam-model global start scores (a range table of 360 float32
 # directions each: 400,000 cells are 580 MB). MIT CSAIL at 5 cm has 326,000.
 GLOBAL_BEAM_MAX_CELLS = 400_000
-# The predicted particles a mixture proposal's draw may descend from (the smoother's genealogy)
-PROPOSAL_PARENTS = 64
 # and no closer than this [m]: the start scores each candidate with a sigma_hit no sharper than
 # their spacing, and KLD-sampling, the tracking's first updates and the field do the rest, so a
 # finer lattice costs range-table time (9 M rays a 5 cm map like ACES's, 8 of its 10 s of
@@ -109,6 +107,10 @@ PROPOSAL_ESS = 0.01
 PROPOSAL_FLOOR_XY = 0.02
 PROPOSAL_FLOOR_THETA = 0.01
 PROPOSAL_INFLATE = 1.5
+#: The predicted particles a proposal's draw may descend from, for the smoother's genealogy: the
+#: ones the proposal covers best (a tree over all of them cost 8-19 ms an update, more than the
+#: update).
+PROPOSAL_PARENTS = 64
 
 #: Other hypotheses (``hypotheses``): particles each; another place when its centre is this far
 #: from the tracked one and from the others [m, rad] (a cluster's diameter and heading width at
@@ -751,12 +753,11 @@ class Mcl:
                                    prior_log_weights=prior - logsumexp(prior))
         if self._anc is not None:
             # A draw has no parent; for the smoother's genealogy it descends from the predicted
-            # particle nearest it (in the belief's standard deviations): without one, a sharp
-            # scan's weight all on the draws ended every lineage, and the smoothed poses of the
-            # ten updates before (a global start's among them) were NaN.
-            # (among the PROPOSAL_PARENTS the proposal covers best: a tree over every particle
-            # cost 8-19 ms an update, more than the update)
-            cand = np.argsort(log_q[:n])[-PROPOSAL_PARENTS:]
+            # particle nearest it (in the belief's standard deviations) of PROPOSAL_PARENTS:
+            # without one, a sharp scan's weight all on the draws ended every lineage, and the
+            # smoothed poses of the ten updates before (a global start's among them) were NaN.
+            cand = np.argpartition(log_q[:n], -PROPOSAL_PARENTS)[-PROPOSAL_PARENTS:] if n > PROPOSAL_PARENTS \
+                else np.arange(n)
             self._anc = np.concatenate([self._anc, self._anc[cand[nearest_particle(self.particles[cand], draw, sd)]]])
         self.particles = np.ascontiguousarray(poses)
         self.proposed = n

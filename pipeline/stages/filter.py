@@ -212,9 +212,9 @@ def run_filter(
         retraced = mcl.retraced() if retrace_place else {}
         # while a global start held several places, the filter's pose was the heaviest one's
         # then; the smoother's, from a set that had decided, is the place the log decided
-        start = [k for k in decided_by_lag(undecided, smoother_lag)
-                 if k in smoothed and k not in retraced and np.isfinite(smoothed[k]).all()] \
-            if retrace_place and smoother is not None else []
+        start = [] if not retrace_place else [
+            k for k in decided_by_lag(undecided, smoother_lag)
+            if k in smoothed and k not in retraced and np.isfinite(smoothed[k]).all()]
         retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
         retraced_rows = retrace(track, s.odom, np.flatnonzero(ok), retraced)
         smoothed.update({k: pose for k, (pose, _) in retraced.items()})
