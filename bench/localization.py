@@ -27,12 +27,17 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
                          seed 0 or --sim-seed's, written once into OUT/hard-logs); their truth is the reference
 
 Per log: runs right (median position error after the first 30 % of the time < 0.5 m, and < 0.5 m from
-some scan to the end), median and worst scans to converge (the first scan from which the error stays < 0.5 m; on
-the kidnap log, before the kidnapping; counted from the first scan that has an error, as MIT CSAIL's
-reference starts at scan 61), median ATE RMSE (RUN/evaluate/metrics.json: ate.rmse), median
-beam agreement (beam_agreement.share), median seconds of the filter stage (filter/meta.json), and on the
-kidnap log the median scans from the kidnap step until the error stays < 0.3 m. A run that fails (a
-pipeline error) is a note in its log's row. Then a line per target of the issue. The table is Markdown.
+some scan to the end), how many of the wrong runs and of the right ones the filter warned of
+(`pipeline.stages.filter.filter_warnings`: lost track, a place not decided, a trajectory that jumps, a
+collapsed set; a filter must say when it is not right, and a warning on every run says nothing), median
+and worst scans to converge (the first scan from which the error stays < 0.5 m; on the kidnap log,
+before the kidnapping; counted from the first scan that has an error, as MIT CSAIL's reference starts at
+scan 61), median ATE RMSE (RUN/evaluate/metrics.json: ate.rmse), median NEES (nees_detail.median: each
+run's median over its poses, singular covariances left out; a consistent filter's NEES is chi-square
+with 3 degrees of freedom, median 2.37), median beam agreement (beam_agreement.share), median seconds
+of the filter stage (filter/meta.json), and on the kidnap log the median scans from the kidnap step
+until the error stays < 0.3 m. A run that fails (a pipeline error) is a note in its log's row, and
+counts as warned of. Then a line per target of the issue. The table is Markdown.
 
 On the symmetric logs (corridor, twin-rooms) the truth is decidable only once the distinguishing
 feature is in view (`feature_in_view_at_step` of the log's truth): their scans to converge are counted
@@ -250,6 +255,7 @@ def run_one(spec: dict[str, Any], seed: int, run: str) -> dict[str, Any]:
     from pipeline.errors import BayeslogError
     from pipeline.evaluate import scan_rows
     from pipeline.geometry import interpolate_poses
+    from pipeline.stages.filter import filter_warnings
     from pipeline.stages.run import run_pipeline
     from pipeline.store import load_ingest, read_tum
 
@@ -268,7 +274,9 @@ def run_one(spec: dict[str, Any], seed: int, run: str) -> dict[str, Any]:
     fmeta = json.loads((path / "filter" / "meta.json").read_text())
     out["ate_rmse"] = (metrics.get("ate") or {}).get("rmse")
     out["beam"] = (metrics.get("beam_agreement") or {}).get("share")
+    out["nees"] = (metrics.get("nees_detail") or {}).get("median")
     out["filter_s"] = fmeta.get("timings", {}).get("total_s")
+    out["warnings"] = filter_warnings(fmeta)
     traj = pq.read_table(path / "filter" / "trajectory.parquet")
     t = traj.column("t").to_numpy().astype(np.float64)
     xy = np.column_stack([traj.column("x").to_numpy(), traj.column("y").to_numpy()]).astype(np.float64)
@@ -344,13 +352,17 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
     group = judge_by_seeds(ok) if spec["judge"] == "seeds" and ok else []
     k_at = spec.get("kidnap_at")
     right, conv, recovery = 0, [], []
+    # runs right / wrong the filter warned of (filter_warnings; a run that failed warned loudly)
+    warned = {True: 0, False: len(results) - len(ok)}
     firsts: set[int] = set()
     for i, r in enumerate(ok):
         err = r.get("err")
         if err is None:
             continue
         good = right_place(r["t"], r["scan"], err)
-        right += int(good and (spec["judge"] != "seeds" or i in group))
+        good = good and (spec["judge"] != "seeds" or i in group)
+        right += int(good)
+        warned[good] += int(bool(r.get("warnings")))
         c = settled(r["scan"], err, RIGHT_M, upto=k_at) if k_at is not None else settled(r["scan"], err, RIGHT_M)
         # counted from the first scan that can be judged (MIT CSAIL's reference starts at scan 61), or
         # on a symmetric log from the step its feature comes into view
@@ -373,8 +385,11 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
         "worst_scans": max(conv) if conv else None,
         "ate_rmse_m": median([r.get("ate_rmse") for r in ok]),
         "beam_agreement": median([r.get("beam") for r in ok]),
+        "nees": median([r.get("nees") for r in ok]),
         "filter_s": median([r.get("filter_s") for r in ok]),
         "recovery_scans": float(np.median(recovery)) if recovery else None,
+        "warned_wrong": warned[False],
+        "warned_right": warned[True],
         "notes": "; ".join(notes + ([f"judged from scan {min(firsts)}"] if firsts else [])
                            + ([f"counted from step {spec['decidable_at']}"] if spec.get("decidable_at") else [])),
     }
@@ -391,16 +406,19 @@ def fmt(v: Any, spec: str = ".3f") -> str:
     return f"{v:{spec}}"
 
 
-HEADER = ("log", "judged by", "runs right", "scans to converge (median / worst)", "ATE RMSE [m]", "beam agreement",
-          "filter [s]", "kidnap recovery [scans]", "notes")
+HEADER = ("log", "judged by", "runs right", "wrong runs warned of", "right runs warned of",
+          "scans to converge (median / worst)", "ATE RMSE [m]", "NEES", "beam agreement", "filter [s]",
+          "kidnap recovery [scans]", "notes")
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "|".join("---" for _ in HEADER) + "|"]
     for r in rows:
         conv = f"{fmt(r['scans_to_converge'], '.0f')} / {fmt(r['worst_scans'], '.0f')}"
-        cells = (r["log"], r["judged_by"], f"{r['right']}/{r['runs']}", conv,
-                 fmt(r["ate_rmse_m"]), fmt(r["beam_agreement"]), fmt(r["filter_s"], ".1f"),
+        wrong = r["runs"] - r["right"]
+        cells = (r["log"], r["judged_by"], f"{r['right']}/{r['runs']}", f"{r['warned_wrong']}/{wrong}",
+                 f"{r['warned_right']}/{r['right']}", conv,
+                 fmt(r["ate_rmse_m"]), fmt(r["nees"], ".2f"), fmt(r["beam_agreement"]), fmt(r["filter_s"], ".1f"),
                  fmt(r["recovery_scans"], ".0f"), r["notes"].replace("|", "/"))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -434,6 +452,7 @@ def targets(rows: list[dict[str, Any]], n: int) -> list[str]:
                         else f"{log}: no successful run"))
 
     metric("mit-csail-tracking", "ate_rmse_m", "MIT CSAIL tracking ATE RMSE <= 0.05 m", lambda v: v <= 0.05)
+    metric("mit-csail-tracking", "nees", "MIT CSAIL tracking NEES median within [0.3, 3]", lambda v: 0.3 <= v <= 3)
     metric("turtlebot4-mac", "beam_agreement", "TurtleBot4 beam agreement >= 0.80", lambda v: v >= 0.80)
     metric("wean-hall-1", "beam_agreement", "Wean Hall 1 beam agreement >= 0.848", lambda v: v >= 0.848)
     metric("wean-hall-3", "beam_agreement", "Wean Hall 3 beam agreement >= 0.93", lambda v: v >= 0.93)
@@ -441,7 +460,7 @@ def targets(rows: list[dict[str, Any]], n: int) -> list[str]:
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    keys = ["log", "judged_by", "runs", "right", "scans_to_converge", "worst_scans", "ate_rmse_m", "beam_agreement",
+    keys = ["log", "judged_by", "runs", "right", "warned_wrong", "warned_right", "scans_to_converge", "worst_scans", "ate_rmse_m", "nees", "beam_agreement",
             "filter_s", "recovery_scans", "notes"]
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
@@ -471,7 +490,8 @@ def bench(
     def done(r: dict[str, Any], t0: float) -> None:
         results[r["name"]].append(r)
         what = r["error"] or (f"ATE RMSE {fmt(r.get('ate_rmse'))} m, beam agreement {fmt(r.get('beam'))}, "
-                              f"filter {fmt(r.get('filter_s'), '.1f')} s")
+                              f"filter {fmt(r.get('filter_s'), '.1f')} s"
+                              + "".join(f"; {w}" for w in r.get("warnings") or []))
         print(f"  {r['name']} seed {r['seed']}: {what} ({time.perf_counter() - t0:.0f} s in all)", file=sys.stderr)
 
     t0 = time.perf_counter()
@@ -491,8 +511,8 @@ def bench(
     for name in names:
         if name in failed:
             rows.append({"log": name, "judged_by": "-", "runs": seeds, "right": 0, "scans_to_converge": None,
-                         "worst_scans": None, "ate_rmse_m": None, "beam_agreement": None, "filter_s": None,
-                         "recovery_scans": None, "notes": failed[name]})
+                         "worst_scans": None, "ate_rmse_m": None, "nees": None, "beam_agreement": None, "filter_s": None,
+                         "recovery_scans": None, "warned_wrong": 0, "warned_right": 0, "notes": failed[name]})
         else:
             spec = next(s for s in todo if s["name"] == name)
             rows.append(summarize(spec, sorted(results[name], key=lambda r: r["seed"]), seeds))

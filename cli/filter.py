@@ -168,10 +168,12 @@ def filter_run(
         meta = filter_from_config(run, conf, reference=reference, belief_every=belief_every,
                                   fail_on_divergence=conf["filter"]["fail_on_divergence"],
                                   progress=lambda done, total: bar.update(task, completed=done, total=total))
-    from pipeline.stages.filter import filter_warnings
+    from pipeline.stages.filter import filter_notes, filter_warnings
 
     for warning in filter_warnings(meta):
         typer.echo(f"bayeslog: warning: {warning}", err=True)
+    for note in filter_notes(meta):
+        typer.echo(f"bayeslog: note: {note}", err=True)
     if json_out:
         emit_json(meta)
         return

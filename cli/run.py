@@ -99,6 +99,8 @@ def run(
         summary = run_pipeline(log, out, user=user, map_path=map_path, force=force, progress=show)
     for warning in summary["warnings"]:
         typer.echo(f"bayeslog: warning: {warning}", err=True)
+    for note in summary.get("notes", []) if not quiet else []:
+        typer.echo(f"bayeslog: note: {note}", err=True)
     if json_out:
         emit_json(summary)
     elif not quiet:

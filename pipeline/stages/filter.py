@@ -302,6 +302,8 @@ def run_filter(
         meta["timings"] = timer.timings(
             filter_s=filter_s, per_update_ms=1e3 * filter_s / max(1, int(cols["updated"].sum()))
         )
+        # what the CLI says on stderr, for scripts: warnings put the result in doubt, notes do not
+        meta["warnings"], meta["notes"] = filter_warnings(meta), filter_notes(meta)
         write_json(folder / "meta.json", meta)
     if fail_on_divergence and lost_at:
         raise DivergedError(f"{run / 'filter'}: the {filter_warnings(meta)[0]} (outputs written)")
@@ -363,7 +365,9 @@ def collapse_summary(ess: np.ndarray, n: np.ndarray, cov: np.ndarray, updated: n
 
 
 def filter_warnings(meta: dict[str, Any]) -> list[str]:
-    """What a user must hear about a filter run: where it lost track, and particle collapse."""
+    """What a user must hear about a filter run, as its result may be wrong: where it lost track, a
+    place the log did not decide, a trajectory that jumps where the filter changed its mind, and
+    particle collapse (:func:`filter_notes` has the rest)."""
     out = []
     lost = meta.get("lost_at_scans") or []
     if lost:
@@ -382,15 +386,8 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"+{HYPOTHESIS_SWITCH:g}); the log may not tell them apart"
         )
     switched = meta.get("switched_at_scans") or []
-    if switched:
-        retraced = (meta.get("retraced") or {}).get("scans", 0)
-        where = (f"the trajectory is the place tracked at the end, retraced over {retraced} scans (filter.retrace)"
-                 if retraced else "the trajectory jumps there")
-        out.append(
-            f"filter changed its mind at scan{'s' if len(switched) > 1 else ''} {', '.join(map(str, switched[:5]))}"
-            f"{' ...' if len(switched) > 5 else ''}: another place explained the scans since the global start "
-            f"better and took over (filter.hypotheses); {where}"
-        )
+    if switched and not (meta.get("retraced") or {}).get("scans"):
+        out.append(_switch_line(switched, "the trajectory jumps there"))
     col = meta.get("collapse") or {}
     # A low ESS alone is the rule when the motion noise is much broader than the scan's evidence
     # (nav2's alphas on a sharp scanner: the track is fine); singular covariances mean the set
@@ -402,6 +399,24 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"{COLLAPSED_ESS:.0%} of the particles in {col['low_ess_updates']} updates (min {col['min_ess']:.1f})"
         )
     return out
+
+
+def filter_notes(meta: dict[str, Any]) -> list[str]:
+    """What a user may want to know of a filter run that does not put its result in doubt: a change
+    of mind the trajectory was retraced over (the whole log's evidence decided; a right run on a
+    corridor often has several)."""
+    switched = meta.get("switched_at_scans") or []
+    retraced = (meta.get("retraced") or {}).get("scans", 0)
+    if switched and retraced:
+        return [_switch_line(switched, f"the trajectory is the place tracked at the end, retraced over {retraced} "
+                                       "scans (filter.retrace)")]
+    return []
+
+
+def _switch_line(switched: list[int], where: str) -> str:
+    return (f"filter changed its mind at scan{'s' if len(switched) > 1 else ''} {', '.join(map(str, switched[:5]))}"
+            f"{' ...' if len(switched) > 5 else ''}: another place explained the scans since the global start "
+            f"better and took over (filter.hypotheses); {where}")
 
 
 def _agreement_summary(a: list[float]) -> dict[str, Any]:

@@ -269,7 +269,7 @@ def _run_pipeline(
 ) -> dict[str, Any]:
     from pipeline.stages.calibrate import calibrate_options
     from pipeline.stages.evaluate import evaluate_options, evaluate_run
-    from pipeline.stages.filter import filter_from_config, filter_warnings, mcl_config
+    from pipeline.stages.filter import filter_from_config, filter_notes, filter_warnings, mcl_config
     from pipeline.stages.ingest import ingest, ingest_options
     from pipeline.stages.map import build_into_run, load_into_run, map_options
     from pipeline.stages.motion import (
@@ -514,6 +514,7 @@ def _run_pipeline(
         "seconds": round(time.perf_counter() - t_all, 3),
         "removed_temporaries": [str(p) for p in stale],
         "warnings": warnings,
+        "notes": filter_notes(filter_meta),  # what does not put the result in doubt (a retraced change of mind)
     }
     if summary["diverged"] and conf["filter"]["fail_on_divergence"]:
         raise DivergedError(f"{run / 'filter'}: the {filter_warnings(filter_meta)[0]} (every output written)")

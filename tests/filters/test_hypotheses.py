@@ -135,7 +135,13 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
     for seed in (1, 2, 3):
         r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json"])
         assert r.exit_code == 0, r.output
-        assert json.loads(r.stdout)["switched_at_scans"], seed
+        meta = json.loads(r.stdout)
+        assert meta["switched_at_scans"], seed
+        # a change of mind retraced over is a note, not a warning: the whole log decided
+        assert meta["retraced"]["scans"] and "changed its mind" in meta["notes"][0], seed
+        assert not any("changed its mind" in w for w in meta["warnings"]), seed
+        assert "bayeslog: note: filter changed its mind" in r.stderr and "warning: filter changed" not in r.stderr
+        assert json.loads((run / "filter" / "meta.json").read_text())["notes"] == meta["notes"]
         late.append(_late_error(run, consensus))
     assert sum(e < 0.5 for e in late) >= 2 and max(late) < 1.5, late
     r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "1", "--set", "filter.hypotheses=0"])
@@ -144,12 +150,17 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
 
 
 def test_a_switch_is_said_on_stderr_with_its_scans() -> None:
-    from pipeline.stages.filter import filter_warnings
+    from pipeline.stages.filter import filter_notes, filter_warnings
 
-    assert filter_warnings({"switched_at_scans": []}) == []
+    assert filter_warnings({"switched_at_scans": []}) == [] == filter_notes({"switched_at_scans": []})
+    # a trajectory that jumps where the filter changed its mind is a warning ...
     (line,) = filter_warnings({"switched_at_scans": [54, 58]})
     assert "changed its mind at scans 54, 58" in line and "filter.hypotheses" in line and "jumps there" in line
-    (line,) = filter_warnings({"switched_at_scans": [54, 58], "retraced": {"updates": 3, "scans": 7}})
+    assert filter_notes({"switched_at_scans": [54, 58]}) == []
+    # ... one retraced over is a note: the whole log decided, the result is not in doubt
+    retraced = {"switched_at_scans": [54, 58], "retraced": {"updates": 3, "scans": 7}}
+    assert filter_warnings(retraced) == []
+    (line,) = filter_notes(retraced)
     assert "retraced over 7 scans (filter.retrace)" in line and "jumps" not in line
 
 

@@ -106,6 +106,7 @@ def test_a_kidnapped_robot_is_found_again_within_30_scans(kidnapped: tuple[Path,
     assert np.all(e[:k] < 0.3)  # tracking before
     assert np.all(e[k + 30 :] < 0.3), f"not back within 0.3 m 30 scans after the kidnapping: {np.nanmax(e[k + 30:]):.2f} m"
     assert "lost track at scan" in r.stderr
+    assert meta["warnings"][0].startswith(f"filter lost track at scan {meta['lost_at_scans'][0]}")  # for scripts too
     # told not to re-localize, it stays lost and says so
     r = runner.invoke(app, ["filter", str(run), "--init", "reference", "--json", "--set", "filter.relocalize=false"])
     meta = json.loads(r.stdout)
