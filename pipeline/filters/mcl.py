@@ -941,13 +941,32 @@ class Mcl:
         # while a global start is undecided, its set holds every place: nothing to take over
         if best is None or self.hold or kept[best].log_odds < HYPOTHESIS_SWITCH:
             return False
+        self._take_over(best)
+        return True
+
+    def decide_at_end(self) -> float | None:
+        """At the end of the log, the likeliest place is the answer: a hypothesis whose log odds
+        are above 0 (more likely than the tracked set, short of HYPOTHESIS_SWITCH, the margin an
+        online filter waits for before it jumps) takes over. Its log odds then, or None."""
+        best = max(range(len(self.others)), key=lambda k: self.others[k].log_odds, default=None)
+        if best is None or self.hold or self.others[best].log_odds <= 0:
+            return None
+        odds = self.others[best].log_odds
+        self._take_over(best)
+        return odds
+
+    def _take_over(self, best: int) -> None:
+        """Hypothesis ``best`` becomes the tracked set, and the tracked set a hypothesis."""
+        kept = self.others
+        scheme = resampler(self.cfg.resampler)
         win = kept[best]
         n = self.particles.shape[0]
         tracked = thin(self.particles, self.logw, HYPOTHESIS_PARTICLES, scheme, self.rng)
         self.particles, self.logw = thin(win.particles, win.logw, max(n, self.cfg.min_particles), scheme, self.rng)
+        lead = win.log_odds  # taken before the loop, which brings the winner's own to 0
         for h in kept:
-            h.log_odds -= win.log_odds
-        kept[best] = Hypothesis(*tracked, -win.log_odds, self.ident)
+            h.log_odds -= lead
+        kept[best] = Hypothesis(*tracked, -lead, self.ident)
         self.ident = win.ident
         self._anc = None
         self._kld_pending = False
@@ -955,7 +974,6 @@ class Mcl:
         self.recent.clear()
         self.typical = float("nan")
         self.last_update = (self.particles, self.logw, None)
-        return True
 
     def relocalize(self, fresh: tuple[F64, F64]) -> None:
         """Start again from ``fresh`` (a global start's particles and log weights), the tracked

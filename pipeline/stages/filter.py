@@ -207,6 +207,9 @@ def run_filter(
         track = drive(mcl, s.odom, s.ranges, np.flatnonzero(ok), observers=[events, observe])
         if smoother is not None:
             smoothed.update(smoother.flush())
+        # offline, the answer is the place likeliest at the end, even short of the margin an
+        # online switch waits for
+        at_end = mcl.decide_at_end() if retrace_place else None
         # a hypothesis that took over late was the place all along: its poses replace the
         # tracked set's before then (and the smoother's, which followed the tracked set)
         retraced = mcl.retraced() if retrace_place else {}
@@ -265,6 +268,9 @@ def run_filter(
         "doubted_at_scans": events.doubted,
         # another place's scans' evidence overtook the tracked one's, and it took over
         "switched_at_scans": events.switched,
+        # the log odds of the hypothesis that was likelier than the tracked set at the end and
+        # took over then (None: the tracked set was the likeliest)
+        "switched_at_end": at_end,
         # the updates whose pose is not the tracked set's but, traced back from the place tracked
         # at the end, another hypothesis's (the trajectory is the place the whole log decided)
         # (of them, those of an undecided global start, at the smoother's pose from the set that
@@ -407,10 +413,15 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
     corridor often has several)."""
     switched = meta.get("switched_at_scans") or []
     retraced = (meta.get("retraced") or {}).get("scans", 0)
+    out = []
     if switched and retraced:
-        return [_switch_line(switched, f"the trajectory is the place tracked at the end, retraced over {retraced} "
-                                       "scans (filter.retrace)")]
-    return []
+        out.append(_switch_line(switched, f"the trajectory is the place tracked at the end, retraced over {retraced} "
+                                          "scans (filter.retrace)"))
+    if meta.get("switched_at_end") is not None:
+        out.append(f"at the end of the log another place was likelier than the tracked one (log odds "
+                   f"+{meta['switched_at_end']:.1f}, short of the +{HYPOTHESIS_SWITCH:g} a switch waits for): the "
+                   f"trajectory is traced back from it (filter.retrace)")
+    return out
 
 
 def _switch_line(switched: list[int], where: str) -> str:

@@ -174,6 +174,30 @@ def test_a_place_not_decided_at_the_end_is_said_and_a_decided_one_is_not() -> No
     assert filter_warnings({"other_hypotheses": []}) == []
 
 
+def test_the_place_likeliest_at_the_end_of_the_log_is_the_answer() -> None:
+    """An online filter switches to another place only once it leads by HYPOTHESIS_SWITCH; offline,
+    a place ahead at all at the end of the log is the likelier one (robotdata1 from scan 520: 2 of
+    10 seeds ended with another place at log odds +5 and +6 and reported the tracked one)."""
+    from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
+    from pipeline.types import GridMap
+
+    grid = GridMap(np.zeros((100, 100)), 0.1, (-5.0, -5.0, 0.0))
+    m = Mcl.build(grid, MclConfig(), angles=np.zeros(1), range_max=10.0, rng=np.random.default_rng(0))
+    m.particles, m.logw = _set({(0.0, 0.0, 0.0): 1.0})
+    rng = np.random.default_rng(1)
+    far, near = _blob(rng, (3.0, 0.0, 0.0), 200), _blob(rng, (-3.0, 0.0, 0.0), 200)
+    flat = np.full(200, -math.log(200))
+    m.others = [Hypothesis(far, flat, -2.0, ident=m.lineage.birth(0, 0))]
+    assert m.decide_at_end() is None and m.ident == 0  # behind: the tracked set stays the answer
+    assert 0 < 4.5 < HYPOTHESIS_SWITCH
+    m.others.append(Hypothesis(near, flat, 4.5, ident=m.lineage.birth(0, 0)))
+    assert m.decide_at_end() == pytest.approx(4.5)
+    assert m.ident == 2 and np.allclose(m.particles[:, :2].mean(axis=0), [-3.0, 0.0], atol=0.05)
+    # the tracked set is now a hypothesis, and every log odds is against the new place
+    odds = sorted((round(h.log_odds, 6), round(float(h.centre()[0]))) for h in m.others)
+    assert odds == [(-6.5, 3), (-4.5, 0)]
+
+
 def test_a_lineage_traces_the_last_place_back_through_the_sets_it_split_from() -> None:
     from pipeline.filters.hypotheses import Lineage
 
