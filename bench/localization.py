@@ -10,6 +10,10 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
     520, robotdata3 from 200, 650, 1050: starts added once the first three had been worked on)
                          the same logs started at that scan (the lines before it dropped): other global
                          localizations in the same building, judged against the same consensus
+    wean-hall-1-reversed, wean-hall-3-reversed
+                         robotdata1/3 played backwards (pipeline.stages.scenarios.cmu_reversed): a global
+                         localization from the log's last place, driving in reverse all the way; judged
+                         against the consensus played back so, without its first 30 % of the time
     mit-csail-global     mit-csail.clf (raw odometry) on the map built from csail.log, csail.log's poses
                          as the reference (`evaluate.reference`, a TUM file written from them)
     mit-csail-tracking   the same from csail.log's first pose: `filter --init reference --reference
@@ -89,6 +93,11 @@ WEAN_FROM = {
     "wean-hall-1-from-100": (1, 100), "wean-hall-1-from-400": (1, 400), "wean-hall-1-from-520": (1, 520),
     "wean-hall-3-from-200": (3, 200), "wean-hall-3-from-650": (3, 650), "wean-hall-3-from-1050": (3, 1050),
 }
+#: Wean Hall logs played backwards (bench name -> the log's number): the robot drives all of it in
+#: reverse from the log's last place, at the same poses; judged against the consensus played back the
+#: same way, without its first SETTLE_SHARE (the consensus's own convergence: not meaningful there).
+#: Added 2026-12-23; nothing was tuned on them.
+WEAN_REVERSED = {"wean-hall-1-reversed": 1, "wean-hall-3-reversed": 3}
 #: The corrected CARMEN logs started at a later scan (bench name -> RADISH's name and the first scan), on
 #: the map built from what is left of each: other buildings' global localizations, as a user would run
 #: them. Added 2026-12-22; nothing was tuned on them.
@@ -97,7 +106,7 @@ RADISH_FROM = {
     "freiburg-079-from-3000": ("freiburg-079", 3000), "intel-corrected-from-300": ("intel-corrected", 300),
 }
 LOGS = (
-    "wean-hall-1", "wean-hall-3", *WEAN_FROM, "mit-csail-global", "mit-csail-tracking", *RADISH, *RADISH_FROM,
+    "wean-hall-1", "wean-hall-3", *WEAN_FROM, *WEAN_REVERSED, "mit-csail-global", "mit-csail-tracking", *RADISH, *RADISH_FROM,
     "intel-gfs",
     "turtlebot4-mac", *HARD,
 )
@@ -150,6 +159,21 @@ def tracking_start(clf: Path, tum: Path, out: Path) -> tuple[float, float, float
     return float(p0[0]), float(p0[1]), float(p0[2])
 
 
+def reversed_wean(data: Path, k: int, out: Path) -> tuple[Path, Path]:
+    """robotdata``k`` played backwards, and its consensus so (without the consensus's first
+    SETTLE_SHARE of the time, its own convergence)."""
+    from pipeline.stages.scenarios import cmu_reversed, tum_reversed
+    from pipeline.store import read_tum, write_tum
+    from pipeline.types import Poses
+
+    log, mirror = cmu_reversed(data / "wean-hall" / f"robotdata{k}.log", out / f"robotdata{k}-reversed.log")
+    c = read_tum(data / "wean-hall-consensus" / f"robotdata{k}.tum")
+    keep = late(c.t)
+    meaningful = out / f"robotdata{k}-consensus-late.tum"
+    write_tum(meaningful, Poses(c.t[keep], c.x[keep], c.y[keep], c.theta[keep]))
+    return log, tum_reversed(meaningful, mirror, out / f"robotdata{k}-reversed.tum")
+
+
 def specs(
     names: list[str], data: Path, out: Path, extra: list[str] | None = None, sim_seed: int = 0
 ) -> tuple[list[dict[str, Any]], dict[str, str]]:
@@ -191,6 +215,11 @@ def specs(
             if log is not None:
                 add(n, log, map_path=data / "wean-hall" / "wean.dat", judge="consensus",
                     consensus=data / "wean-hall-consensus" / f"robotdata{k}.tum")
+    for n, k in WEAN_REVERSED.items():
+        if n in names:
+            got = guarded([n], lambda k=k: reversed_wean(data, k, out / "hard-logs"))
+            if got is not None:
+                add(n, got[0], map_path=data / "wean-hall" / "wean.dat", judge="consensus", consensus=got[1])
     csail_runs = [n for n in ("mit-csail-global", "mit-csail-tracking") if n in names]
     if csail_runs:
         got = guarded(csail_runs, lambda: csail_reference(data, out))

@@ -37,6 +37,38 @@ def cmu_from_scan(log: Path, first: int, out: Path) -> Path:
     return out
 
 
+def cmu_reversed(log: Path, out: Path) -> tuple[Path, float]:
+    """The CMU log ``log`` played backwards, written to ``out``: the robot drives every metre of
+    it in reverse, from the log's last place, at the same poses (a stamp t becomes t0 + t1 - t,
+    t0 and t1 the first and last). Another global localization on the same data, from its end,
+    and reverse driving all the way. Returns the file and t0 + t1 (:func:`tum_reversed`)."""
+    lines = [line for line in log.read_text().splitlines() if line.strip()]
+    try:
+        stamps = [float(line.rsplit(None, 1)[1]) for line in lines]
+    except (IndexError, ValueError) as err:
+        raise BadInputError(log, None, "expected a stamp at the end of every line") from err
+    if not stamps:
+        raise BadInputError(log, None, "has no lines")
+    mirror = min(stamps) + max(stamps)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(out, "".join(f"{line.rsplit(None, 1)[0]} {mirror - t:.6f}\n"
+                            for line, t in zip(reversed(lines), reversed(stamps), strict=True)))
+    return out, mirror
+
+
+def tum_reversed(tum: Path, mirror: float, out: Path) -> Path:
+    """A TUM trajectory of ``cmu_reversed``'s log: the same poses at ``mirror`` - t, in time order."""
+    from pipeline.store import read_tum, write_tum
+    from pipeline.types import Poses
+
+    p = read_tum(tum)
+    order = p.t.argsort()[::-1]
+    xyt = p.xyt[order]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_tum(out, Poses(mirror - p.t[order], xyt[:, 0], xyt[:, 1], xyt[:, 2]))
+    return out
+
+
 def carmen_from_scan(log: Path, first: int, out: Path) -> Path:
     """The CARMEN log ``log`` (plain or gzipped) from its ``first``-th scan (0-based; the laser
     kind the reader takes for the scans) on, written uncompressed to ``out``: another global
