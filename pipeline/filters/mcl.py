@@ -238,6 +238,19 @@ class MclConfig:
             raise BadConfigError(f"filter.global_init = {self.global_init!r}: expected uniform or beam")
 
 
+def unexplained_bound_z_hit(configured: FieldParams, sigma_hit: float) -> float:
+    """The largest z_hit a field of ``sigma_hit`` may have for an unexplained beam to cost no more
+    than under ``configured``: the cost's bound log(1 + 2 z_hit max_dist / (sqrt(2 pi) sigma z_rand))
+    (:class:`FieldParams`) stays the same while z_hit / z_rand <= (configured ratio) x sigma /
+    configured sigma. A refit at the filter's own estimate sees the beams that fit it, so its z_hit
+    runs to 1 and its sigma to a cell: at 0.99 and 0.1 m an unexplained beam cost 7.4 nats
+    against the configured field's 5.0, and a person in a corridor outweighed a metre of offset."""
+    if configured.z_rand <= 0:
+        return 1.0
+    ratio = configured.z_hit / configured.z_rand * sigma_hit / configured.sigma_hit
+    return ratio / (1.0 + ratio)
+
+
 def nearest_particle(particles: F64, poses: F64, scale: F64) -> NDArray[np.int64]:
     """For each of ``poses``, the index of the nearest of ``particles`` in units of ``scale``
     (x, y, heading; the heading as a point on a circle of radius 1 / its scale, so that -pi
@@ -787,7 +800,7 @@ class Mcl:
         # of the cap the fit is taking clutter for walls.
         fit = fit_likelihood_field(d, max_dist=self.cfg.field.max_dist, min_sigma=max(self.grid.resolution, FIT_MIN_SIGMA)).params
         sigma = min(fit.sigma_hit, 0.25 * self.cfg.field.max_dist)
-        z_hit = min(max(fit.z_hit, 0.5), 0.99)
+        z_hit = min(max(fit.z_hit, 0.5), unexplained_bound_z_hit(self.cfg.field, sigma))
         if self.fits and self.likelihood_field is not self._configured:
             _, s0, z0 = self.fits[-1]
             if abs(sigma / s0 - 1) < 0.05 and abs(z_hit - z0) < 0.01:

@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent
+from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent, unexplained_bound_z_hit
 from pipeline.filters.moments import weighted_covariance
 from pipeline.maps.mapserver import load_map
 from pipeline.simulate import simulate_scenario
@@ -151,13 +151,35 @@ def test_the_field_is_refitted_while_tracking(range_sigma: float, lo: float, hi:
         errors[refit] = float(np.sqrt(np.mean(np.sum((est[:, :2] - ref.xyt[:, :2]) ** 2, axis=1))))
     assert m.fits, "never refitted"
     _, sigma, z_hit = m.fits[-1]
-    assert lo <= sigma <= hi and 0.5 <= z_hit <= 0.99
+    assert lo <= sigma <= hi and 0.5 <= z_hit <= unexplained_bound_z_hit(m.cfg.field, sigma) + 1e-12
     assert m.likelihood_field.log_p.max() != m._configured.log_p.max()  # type: ignore[union-attr]
     if range_sigma < 0.05:
         assert errors[True] < errors[False]
     m.init_global()
     m.step(log.scans.odom[-1] + [0.5, 0, 0], log.scans.ranges[-1])
     assert m.likelihood_field is m._configured
+
+
+def test_a_refitted_field_makes_an_unexplained_beam_cost_no_more_than_the_configured_one() -> None:
+    """At the defaults (z_hit 0.95, sigma 0.2 m, capped at 2 m) an unexplained beam costs
+    log(1 + 0.95 * 4 / (0.05 sqrt(2 pi) 0.2)) = 5.03 nats; a refit to 0.1 m may keep z_hit / z_rand
+    at 19 x 0.1 / 0.2 = 9.5 (z_hit 9.5 / 10.5 = 0.9048), not the 0.99 the fit at the estimate asks
+    for (7.4 nats)."""
+    from pipeline.sensors.params import FieldParams
+
+    def cost(p: FieldParams) -> float:  # log p(d = 0) - log p(d = max_dist): the bound of FieldParams
+        return float(p.log_density(np.array([0.0]))[0] - p.log_density(np.array([p.max_dist]))[0])
+
+    c = FieldParams()
+    assert cost(c) == pytest.approx(math.log(1 + 0.95 * 4 / (0.05 * math.sqrt(2 * math.pi) * 0.2)), rel=1e-3)
+    assert cost(c) == pytest.approx(5.03, abs=0.01)
+    z = unexplained_bound_z_hit(c, 0.1)
+    assert z == pytest.approx(9.5 / 10.5)
+    sharp = FieldParams(z_hit=z, z_rand=1 - z, sigma_hit=0.1)
+    assert cost(sharp) == pytest.approx(cost(c), rel=1e-3)
+    assert cost(FieldParams(z_hit=0.99, z_rand=0.01, sigma_hit=0.1)) == pytest.approx(7.4, abs=0.05)
+    assert unexplained_bound_z_hit(c, 0.2) == pytest.approx(0.95)  # the configured sigma: the configured z_hit
+    assert unexplained_bound_z_hit(FieldParams(z_hit=1.0, z_rand=0.0), 0.1) == 1.0
 
 
 def test_heaviest_cluster_sorted_and_dense_agree(monkeypatch: pytest.MonkeyPatch) -> None:
