@@ -162,16 +162,16 @@ def tracking_start(clf: Path, tum: Path, out: Path) -> tuple[float, float, float
 def reversed_wean(data: Path, k: int, out: Path) -> tuple[Path, Path]:
     """robotdata``k`` played backwards, and its consensus so (without the consensus's first
     SETTLE_SHARE of the time, its own convergence)."""
-    from pipeline.stages.scenarios import cmu_reversed, tum_reversed
+    from pipeline.stages.scenarios import cmu_reversed, poses_reversed
     from pipeline.store import read_tum, write_tum
     from pipeline.types import Poses
 
     log, mirror = cmu_reversed(data / "wean-hall" / f"robotdata{k}.log", out / f"robotdata{k}-reversed.log")
     c = read_tum(data / "wean-hall-consensus" / f"robotdata{k}.tum")
     keep = late(c.t)
-    meaningful = out / f"robotdata{k}-consensus-late.tum"
-    write_tum(meaningful, Poses(c.t[keep], c.x[keep], c.y[keep], c.theta[keep]))
-    return log, tum_reversed(meaningful, mirror, out / f"robotdata{k}-reversed.tum")
+    tum = out / f"robotdata{k}-reversed.tum"
+    write_tum(tum, poses_reversed(Poses(c.t[keep], c.x[keep], c.y[keep], c.theta[keep]), mirror))
+    return log, tum
 
 
 def specs(

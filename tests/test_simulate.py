@@ -369,8 +369,7 @@ def test_a_cmu_log_cropped_at_a_scan_starts_at_that_laser_line_and_a_crop_past_t
 def test_a_cmu_log_played_backwards_has_its_lines_reversed_at_mirrored_stamps_and_so_has_its_trajectory(
         tmp_path: Path) -> None:
     from pipeline.errors import BadInputError
-    from pipeline.stages.scenarios import cmu_reversed, tum_reversed
-    from pipeline.store import read_tum, write_tum
+    from pipeline.stages.scenarios import cmu_reversed, poses_reversed
     from pipeline.types import Poses
 
     log = tmp_path / "r.log"
@@ -380,9 +379,8 @@ def test_a_cmu_log_played_backwards_has_its_lines_reversed_at_mirrored_stamps_an
     assert out.read_text() == "O 3 4 0.2 0.500000\nL 1 2 0.1 0 0 0 7 1.900000\nO 1 2 0.1 2.000000\n"
     again, twice = cmu_reversed(out, tmp_path / "a.log")
     assert twice == 2.5 and again.read_text() == "O 1 2 0.1 0.500000\nL 1 2 0.1 0 0 0 7 0.600000\nO 3 4 0.2 2.000000\n"
-    tum = tmp_path / "t.tum"
-    write_tum(tum, Poses(np.array([0.5, 1.0, 2.0]), np.array([0.0, 1.0, 2.0]), np.zeros(3), np.array([0.0, 0.5, 1.0])))
-    back = read_tum(tum_reversed(tum, mirror, tmp_path / "out" / "b.tum"))
+    forth = Poses(np.array([0.5, 1.0, 2.0]), np.array([0.0, 1.0, 2.0]), np.zeros(3), np.array([0.0, 0.5, 1.0]))
+    back = poses_reversed(forth, mirror)
     assert np.allclose(back.t, [0.5, 1.5, 2.0]) and np.allclose(back.x, [2.0, 1.0, 0.0])
     assert np.allclose(back.theta, [1.0, 0.5, 0.0])
     (tmp_path / "bad.log").write_text("O 1 2 0.1 x\n")

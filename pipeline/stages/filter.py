@@ -309,10 +309,11 @@ def run_filter(
             filter_s=filter_s, per_update_ms=1e3 * filter_s / max(1, int(cols["updated"].sum()))
         )
         # what the CLI says on stderr, for scripts: warnings put the result in doubt, notes do not
-        meta["warnings"], meta["notes"] = filter_warnings(meta), filter_notes(meta)
+        warnings = filter_warnings(meta)
+        meta["warnings"], meta["notes"] = warnings, filter_notes(meta)
         write_json(folder / "meta.json", meta)
     if fail_on_divergence and lost_at:
-        raise DivergedError(f"{run / 'filter'}: the {filter_warnings(meta)[0]} (outputs written)")
+        raise DivergedError(f"{run / 'filter'}: the {warnings[0]} (outputs written)")
     return meta
 
 

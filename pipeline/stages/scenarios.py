@@ -11,6 +11,7 @@ from pipeline.errors import BadInputError
 from pipeline.simulate import reverse_segments
 from pipeline.stages.simulate import simulate
 from pipeline.store import read_json, write_text
+from pipeline.types import Poses
 
 #: Odometry noise of every hard log: the simulator's own (modest) alphas, not the config's
 #: defaults (0.2 each, nav2's), so that what makes a log hard is the scenario.
@@ -41,7 +42,7 @@ def cmu_reversed(log: Path, out: Path) -> tuple[Path, float]:
     """The CMU log ``log`` played backwards, written to ``out``: the robot drives every metre of
     it in reverse, from the log's last place, at the same poses (a stamp t becomes t0 + t1 - t,
     t0 and t1 the first and last). Another global localization on the same data, from its end,
-    and reverse driving all the way. Returns the file and t0 + t1 (:func:`tum_reversed`)."""
+    and reverse driving all the way. Returns the file and t0 + t1 (:func:`poses_reversed`)."""
     lines = [line for line in log.read_text().splitlines() if line.strip()]
     try:
         stamps = [float(line.rsplit(None, 1)[1]) for line in lines]
@@ -56,17 +57,11 @@ def cmu_reversed(log: Path, out: Path) -> tuple[Path, float]:
     return out, mirror
 
 
-def tum_reversed(tum: Path, mirror: float, out: Path) -> Path:
-    """A TUM trajectory of ``cmu_reversed``'s log: the same poses at ``mirror`` - t, in time order."""
-    from pipeline.store import read_tum, write_tum
-    from pipeline.types import Poses
-
-    p = read_tum(tum)
-    order = p.t.argsort()[::-1]
-    xyt = p.xyt[order]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_tum(out, Poses(mirror - p.t[order], xyt[:, 0], xyt[:, 1], xyt[:, 2]))
-    return out
+def poses_reversed(poses: Poses, mirror: float) -> Poses:
+    """A trajectory of ``cmu_reversed``'s log: the same poses at ``mirror`` - t, in time order."""
+    order = poses.t.argsort()[::-1]
+    xyt = poses.xyt[order]
+    return Poses(mirror - poses.t[order], xyt[:, 0], xyt[:, 1], xyt[:, 2])
 
 
 def carmen_from_scan(log: Path, first: int, out: Path) -> Path:
