@@ -64,6 +64,13 @@ GLOBAL_BEAM_MAX_CELLS = 400_000
 # finer lattice costs range-table time (9 M rays a 5 cm map like ACES's, 8 of its 10 s of
 # setup) for candidates the first updates cannot tell apart.
 GLOBAL_BEAM_SPACING = 0.1
+# The share of a beam-model global start's particles that are distinct candidates (the rest
+# are more draws of them). Where the map and the world differ (a door open, people) the first
+# scan ranks the true place low: on robotdata3 from scan 1050 the best 5,000 of 50,000 put no
+# particle within 0.96 m of the consensus pose (3-5 within 1 m), and the run ended 6 m along
+# the corridor in 3 of 3 seeds; the best 25,000 put one within 0.03-0.08 m (150-180 within
+# 1 m), and it ended right in 3 of 3 (bench/localization.py, seeds 0-2).
+GLOBAL_BEAM_CANDIDATE_SHARE = 0.5
 
 AUTO_INDEPENDENT_BEAMS = 12.0
 
@@ -434,8 +441,9 @@ class Mcl:
         """A global start informed by the first scan: the beam model (which, unlike the
         likelihood field, sees what lies between the laser and the endpoint) scores every free
         cell at ``global_headings`` headings from a precomputed range table, and the particles
-        start at the best ``global_particles`` / 10 of those poses, jittered within their cell
-        and heading bin, weighted by those scores. The likelihood field's updates go on from there."""
+        start at the best GLOBAL_BEAM_CANDIDATE_SHARE x ``global_particles`` of those poses,
+        jittered within their cell and heading bin, weighted by those scores. The likelihood
+        field's updates go on from there."""
         from pipeline.maps.raycast import RangeTable, RayCaster
         from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, laser_cell_offset
 
@@ -468,7 +476,7 @@ class Mcl:
             params = replace(params, sigma_hit=spacing)
         log_table = beam_log_table(z, table.max_range, params)  # the same for every heading
         n = max(c.global_particles, c.max_particles)
-        keep = max(1, n // 10)
+        keep = max(1, int(n * GLOBAL_BEAM_CANDIDATE_SHARE))
         # the best `keep` (cell, heading) candidates so far: each heading's scores are merged in
         # and dropped, so memory stays one heading's (the TurtleBot map's 72 headings x 400,000
         # lattice cells held at once came to 0.7 GB)
