@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,8 +31,6 @@ def _plain_typer(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def simulated_run(folder: Path, *, seed: int, steps: int, with_map: bool = True) -> Path:
     """FOLDER/run: a log simulated on the office map (MCAP), ingested, with the map loaded."""
-    import numpy as np
-
     from pipeline.maps.mapserver import load_map
     from pipeline.simulate import simulate_log
     from pipeline.stages.convert import write_log
@@ -44,3 +44,45 @@ def simulated_run(folder: Path, *, seed: int, steps: int, with_map: bool = True)
     if with_map:
         load_into_run(OFFICE_MAP, folder / "run")
     return folder / "run"
+
+
+def late_error(run: Path, consensus: Path) -> float:
+    """Median distance of RUN/filter's trajectory to ``consensus`` after the first 30 % of the time
+    (how bench/localization.py judges the Wean logs)."""
+    import pyarrow.parquet as pq
+
+    from pipeline.geometry import interpolate_poses
+    from pipeline.store import read_tum
+
+    t = pq.read_table(run / "filter" / "trajectory.parquet")
+    tt = t.column("t").to_numpy()
+    xy = np.column_stack([t.column("x").to_numpy(), t.column("y").to_numpy()])
+    ref = read_tum(consensus)
+    at, ok = interpolate_poses(ref.t, ref.xyt, tt)
+    late = ok & (tt >= tt[0] + 0.3 * (tt[-1] - tt[0]))
+    return float(np.median(np.hypot(*(xy[late] - at[late, :2]).T)))
+
+
+def wean_from(runner: Any, tmp_path: Path, k: int, first: int) -> Path:
+    """A run of robotdataK.log from its ``first``-th scan (0-based) on, on wean.dat."""
+    from cli.main import app
+    from pipeline.stages.scenarios import cmu_from_scan
+
+    log = cmu_from_scan(dataset(f"wean-hall/robotdata{k}.log"), first, tmp_path / f"robotdata{k}-from-{first}.log")
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
+    assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
+    return run
+
+
+def filter_json(runner: Any, run: Path, seed: int, *options: str) -> tuple[Any, dict[str, Any]]:
+    """``bayeslog filter RUN --init global --seed SEED --json OPTIONS...``: the result (exit code 0
+    asserted) and the meta it printed."""
+    import json
+
+    from cli.main import app
+
+    r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json", *options])
+    assert r.exit_code == 0, r.output
+    return r, json.loads(r.stdout)
+

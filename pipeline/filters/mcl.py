@@ -615,6 +615,28 @@ class Mcl:
 
         return beam_log_likelihood_fast(z, self._cast(p, angles), self.likelihood_field.z_max, self.beam_params()), used
 
+    def scan_log_likelihood(self, ranges: NDArray[np.floating], poses: F64) -> F64:
+        """log p(z | x, m) of one scan at each of ``poses`` by the configured sensor model (a refit
+        field's too, not a global start's tempering), its beams weighted as the updates weigh them."""
+        beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
+        z = np.asarray(ranges, dtype=np.float64)[beams]
+        field, self.likelihood_field = self.likelihood_field, self._configured or self.likelihood_field
+        try:
+            ll, used = self._measurement(z, self.angles[beams], poses=np.atleast_2d(poses))
+        finally:
+            self.likelihood_field = field
+        return ll * beam_weight(max(1, used), self.cfg.independent_beams)
+
+    def tracker(self) -> Mcl:
+        """A tracking engine with this one's map, models (the configured sensor model) and current
+        belief, which keeps no hypotheses and does not re-localize: for an offline pass over the
+        log (:mod:`pipeline.filters.backward`). The map's precomputed tables are shared."""
+        t = Mcl(self.grid, replace(self.cfg, hypotheses=0, relocalize=False), self._configured or self.likelihood_field,
+                self.angles, self.mount, self.range_min, self.rng)
+        t.particles, t.logw = self.particles.copy(), self.logw.copy()
+        t._free_xy, t._caster, t._beam_table, t._walls = self._free_xy, self._caster, self._beam_table, self._walls
+        return t
+
     def beam_params(self) -> BeamParams:
         """The beam-model updates' mixture: the configured one (None: the defaults with sigma_hit)."""
         return self.cfg.beam or BeamParams(sigma_hit=self.cfg.field.sigma_hit)

@@ -13,6 +13,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
+from pipeline.filters.backward import best_retrace, track_backward
 from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
@@ -221,6 +222,10 @@ def run_filter(
         retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
         retraced_rows = retrace(track, s.odom, np.flatnonzero(ok), retraced)
         smoothed.update({k: pose for k, (pose, _) in retraced.items()})
+    back = None
+    if retrace_place and events.relocalized:
+        with timer.phase("backward"):
+            back = retrace_backward(mcl, track, s.odom, s.ranges, np.flatnonzero(ok), events.relocalized)
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
     # smoother, the other hypotheses' weights)
     filter_s = timer.phases.pop("steps")
@@ -276,6 +281,11 @@ def run_filter(
         # (of them, those of an undecided global start, at the smoother's pose from the set that
         # had decided: start_updates)
         "retraced": {"updates": len(retraced), "scans": len(retraced_rows), "start_updates": len(start)},
+        # after a re-localization, the end's belief tracked back in time (filters.backward): how far
+        # it reached (first_scan; lost: it found itself lost there, the robot was carried), and the
+        # scans from which its trajectory replaced the filter's (from_scan, scans; gain: the scans'
+        # log-likelihood it gained). None: no re-localization, or retrace off
+        "retraced_back": back,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         "other_hypotheses": [
@@ -325,6 +335,33 @@ AMBIGUOUS_LOG_ODDS = -10.0
 COLLAPSED_ESS = 0.01
 #: ... and the run is warned of when at least this share of its poses has a singular covariance.
 COLLAPSE_WARN_SHARE = 0.01
+
+
+def retrace_backward(mcl: Mcl, track: Track, odom: np.ndarray, ranges: np.ndarray, scans: np.ndarray,
+                     relocalized: list[int]) -> dict[str, Any]:
+    """Offline, after re-localizations (at the scans ``relocalized``): the belief at the end tracked
+    back over the log (:func:`pipeline.filters.backward.track_backward`), and the trajectory
+    replaced from the scan where the backward one explains the updates' scans better
+    (``best_retrace``); what was done."""
+    bt = track_backward(mcl.tracker(), odom, ranges, scans)
+    forward, backward = np.zeros(scans.shape[0]), np.zeros(scans.shape[0])
+    for u in np.flatnonzero(track.updated() & np.isfinite(bt.poses).all(axis=1)):
+        forward[u], backward[u] = mcl.scan_log_likelihood(ranges[scans[u]], np.vstack([track.poses[u], bt.poses[u]]))
+    out: dict[str, Any] = {"first_scan": int(scans[bt.first]) if bt.first < scans.shape[0] else None,
+                           "lost": bt.lost, "from_scan": None, "scans": 0, "gain": None}
+    last = int(np.searchsorted(scans, relocalized[-1]))  # the row of the last re-localization
+    best = best_retrace(forward, backward, first=bt.first, lost=bt.lost, upto=last)
+    if best is None:
+        return out
+    k, gain = best
+    for r in range(k, scans.shape[0]):
+        track.poses[r] = bt.poses[r]
+        e = track.estimates[r]
+        e.cov = bt.covs[r].copy()
+        if e.updated:
+            e.pose = bt.poses[r].copy()
+    out.update(from_scan=int(scans[k]), scans=int(scans.shape[0] - k), gain=gain)
+    return out
 
 
 def smoothed_trajectory(t: np.ndarray, odom: np.ndarray, update_rows: list[int],
@@ -377,7 +414,7 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
     particle collapse (:func:`filter_notes` has the rest)."""
     out = []
     lost = meta.get("lost_at_scans") or []
-    if lost:
+    if lost and not _traced_to_start(meta):
         again = meta.get("relocalized_at_scans") or []
         out.append(
             f"filter lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))}"
@@ -418,11 +455,28 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
     if switched and retraced:
         out.append(_switch_line(switched, f"the trajectory is the place tracked at the end, retraced over {retraced} "
                                           "scans (filter.retrace)"))
+    back = meta.get("retraced_back") or {}
+    if _traced_to_start(meta):
+        lost = meta.get("lost_at_scans") or []
+        out.append(f"filter lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))} and "
+                   f"re-localized; traced back in time, the place it found explains the scans before better (by "
+                   f"{back['gain']:.1f}) back to the start: the robot was not carried, and the trajectory is that place's, "
+                   f"retraced over {back['scans']} scans (filter.retrace)")
+    elif back.get("scans"):
+        out.append(f"traced back in time, the place the filter re-localized to explains the scans from scan "
+                   f"{back['from_scan']} on better (by {back['gain']:.1f}): the trajectory is retraced from there "
+                   f"({back['scans']} scans); before scan {back['first_scan']} that place does not fit (filter.retrace)")
     if meta.get("switched_at_end") is not None:
         out.append(f"at the end of the log another place was likelier than the tracked one (log odds "
                    f"+{meta['switched_at_end']:.1f}, short of the +{HYPOTHESIS_SWITCH:g} a switch waits for): the "
                    f"trajectory is traced back from it (filter.retrace)")
     return out
+
+
+def _traced_to_start(meta: dict[str, Any]) -> bool:
+    """The re-localized place, tracked back, was never lost and replaced the trajectory from the start."""
+    back = meta.get("retraced_back") or {}
+    return bool(back.get("scans")) and not back.get("lost")
 
 
 def _switch_line(switched: list[int], where: str) -> str:

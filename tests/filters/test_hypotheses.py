@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
 from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, thin
 from pipeline.filters.resampling import resampler
+from tests.conftest import filter_json, late_error, wean_from
 
 
 def _blob(rng: np.random.Generator, at: tuple[float, float, float], n: int) -> np.ndarray:
@@ -84,34 +84,6 @@ def test_thin_draws_by_weight_and_a_hypothesis_centre_is_its_weighted_mean() -> 
     assert Hypothesis(p, lw, 0.0).centre()[0] == pytest.approx(0.2 * 0 + 0.3 * 1 + 0.5 * 2)
 
 
-def _late_error(run: Path, consensus: Path) -> float:
-    import pyarrow.parquet as pq
-
-    from pipeline.geometry import interpolate_poses
-    from pipeline.store import read_tum
-
-    t = pq.read_table(run / "filter" / "trajectory.parquet")
-    tt = t.column("t").to_numpy()
-    xy = np.column_stack([t.column("x").to_numpy(), t.column("y").to_numpy()])
-    ref = read_tum(consensus)
-    at, ok = interpolate_poses(ref.t, ref.xyt, tt)
-    late = ok & (tt >= tt[0] + 0.3 * (tt[-1] - tt[0]))
-    return float(np.median(np.hypot(*(xy[late] - at[late, :2]).T)))
-
-
-def _wean_from(runner: Any, tmp_path: Path, k: int, first: int) -> Path:
-    """A run of robotdataK.log from its ``first``-th scan (0-based) on, on wean.dat."""
-    from cli.main import app
-    from pipeline.stages.scenarios import cmu_from_scan
-    from tests.conftest import dataset
-
-    log = cmu_from_scan(dataset(f"wean-hall/robotdata{k}.log"), first, tmp_path / f"robotdata{k}-from-{first}.log")
-    run = tmp_path / "run"
-    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
-    assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
-    return run
-
-
 def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its_first_scans(tmp_path: Path) -> None:
     """robotdata1 from its 250th scan on: a global localization the first 50 scans decide for a
     place 16 m along the corridor, facing the other way. Measured (3 seeds each): with no other
@@ -129,7 +101,7 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
     from tests.conftest import dataset
 
     runner = CliRunner()
-    run = _wean_from(runner, tmp_path, 1, 250)
+    run = wean_from(runner, tmp_path, 1, 250)
     consensus = dataset("wean-hall-consensus/robotdata1.tum")
     late = []
     for seed in (1, 2, 3):
@@ -142,11 +114,11 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
         assert not any("changed its mind" in w for w in meta["warnings"]), seed
         assert "bayeslog: note: filter changed its mind" in r.stderr and "warning: filter changed" not in r.stderr
         assert json.loads((run / "filter" / "meta.json").read_text())["notes"] == meta["notes"]
-        late.append(_late_error(run, consensus))
+        late.append(late_error(run, consensus))
     assert sum(e < 0.5 for e in late) >= 2 and max(late) < 1.5, late
     r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "1", "--set", "filter.hypotheses=0"])
     assert r.exit_code == 0, r.output
-    assert _late_error(run, consensus) > 1.5  # seeds 1-6 without them: 1.9-10.6 m
+    assert late_error(run, consensus) > 1.5  # seeds 1-6 without them: 1.9-10.6 m
 
 
 def test_a_switch_is_said_on_stderr_with_its_scans() -> None:
@@ -236,14 +208,12 @@ def test_wean_hall_3_started_at_scan_450_is_the_place_its_later_scans_decide(tmp
     from tests.conftest import dataset
 
     runner = CliRunner()
-    run = _wean_from(runner, tmp_path, 3, 450)
+    run = wean_from(runner, tmp_path, 3, 450)
     consensus = dataset("wean-hall-consensus/robotdata3.tum")
     for seed in (0, 1):
-        r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json"])
-        assert r.exit_code == 0, r.output
-        meta = json.loads(r.stdout)
+        _, meta = filter_json(runner, run, seed)
         assert meta["switched_at_scans"] and meta["retraced"]["updates"] > 0, (seed, meta["retraced"])
-        assert _late_error(run, consensus) < 0.5, seed
+        assert late_error(run, consensus) < 0.5, seed
     r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "0", "--set", "filter.retrace=false"])
     assert r.exit_code == 0, r.output
-    assert _late_error(run, consensus) > 1.5
+    assert late_error(run, consensus) > 1.5

@@ -104,9 +104,19 @@ def test_a_kidnapped_robot_is_found_again_within_30_scans(kidnapped: tuple[Path,
     assert meta["relocalized_at_scans"][0] == meta["lost_at_scans"][0]
     e = position_errors(run)
     assert np.all(e[:k] < 0.3)  # tracking before
-    assert np.all(e[k + 30 :] < 0.3), f"not back within 0.3 m 30 scans after the kidnapping: {np.nanmax(e[k + 30:]):.2f} m"
-    assert "lost track at scan" in r.stderr
+    # offline, the place found, traced back in time, fits from the kidnapping on and not before it
+    # (seeds 0, 1: lost going back at scans 146, 149; retraced from 150, 151)
+    back = meta["retraced_back"]
+    assert back["lost"] and k - 10 <= back["first_scan"] <= k <= back["from_scan"] <= k + 2, back
+    assert np.all(e[k + 1 :] < 0.3), f"retraced, not within 0.3 m after the kidnapping: {np.nanmax(e[k + 1:]):.2f} m"
+    assert "lost track at scan" in r.stderr  # the log has a jump: a warning still
     assert meta["warnings"][0].startswith(f"filter lost track at scan {meta['lost_at_scans'][0]}")  # for scripts too
+    # online (no retrace), the filter itself is back within 30 scans
+    r = runner.invoke(app, ["filter", str(run), "--init", "reference", "--json", "--seed", "1", "--set",
+                            "filter.retrace=false"])
+    assert r.exit_code == 0 and json.loads(r.stdout)["retraced_back"] is None, r.output
+    e = position_errors(run)
+    assert np.all(e[k + 30 :] < 0.3), f"not back within 0.3 m 30 scans after the kidnapping: {np.nanmax(e[k + 30:]):.2f} m"
     # told not to re-localize, it stays lost and says so
     r = runner.invoke(app, ["filter", str(run), "--init", "reference", "--json", "--set", "filter.relocalize=false"])
     meta = json.loads(r.stdout)

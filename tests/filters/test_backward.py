@@ -1,0 +1,63 @@
+"""Tracing a re-localized place back in time (pipeline.filters.backward): the split rule by hand,
+and a real log whose global start was wrong until the filter found itself lost (the simulated
+kidnapping is tests/filters/test_robust.py's)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from pipeline.filters.backward import best_retrace
+
+runner = CliRunner()
+
+
+def test_a_tracker_never_lost_replaces_the_whole_trajectory_or_nothing() -> None:
+    # rows 0-1 favour the forward trajectory (+3, +1), rows 2-4 the backward one (-2, -4, -1)
+    forward = np.array([5.0, 4.0, 1.0, 0.0, 2.0])
+    backward = np.array([2.0, 3.0, 3.0, 4.0, 3.0])
+    assert best_retrace(forward, backward, first=0, lost=False, upto=3) == (0, 3.0)  # -3 - 1 + 2 + 4 + 1
+    # not lost: no kidnapping, so no split at row 2 although rows 2.. alone gain 7
+    assert best_retrace(forward, backward + np.array([-9.0, 0, 0, 0, 0]), first=0, lost=False, upto=3) is None
+
+
+def test_a_tracker_lost_replaces_from_the_row_of_the_largest_gain() -> None:
+    forward = np.array([5.0, 4.0, 1.0, 0.0, 2.0])
+    backward = np.array([np.nan, 3.0, 3.0, 4.0, 3.0])  # it reached back to row 1
+    backward[0] = 0.0  # rows it did not reach are not scored
+    forward_unscored = forward.copy()
+    forward_unscored[0] = 0.0
+    # gains from row 1: -1 + 2 + 4 + 1 = 6; from 2: 7; from 3: 5; from 4: 1
+    assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=4) == (2, 7.0)
+    # the jump lies before the forward filter re-localized: at row 1 here
+    assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=1) == (1, 6.0)
+    assert best_retrace(backward, forward_unscored, first=1, lost=True, upto=4) is None  # nothing gains
+    assert best_retrace(forward, backward, first=5, lost=True, upto=4) is None  # it reached no row
+    # lost going back before it reached the re-localization (row 0): it says nothing of it
+    assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=0) is None
+
+
+def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_itself_lost(tmp_path: Path) -> None:
+    """robotdata1 from its 520th scan on (193 scans): the robot drives to the end of a corridor, turns
+    round and drives back, and the global start decides for the corridor's mirror image (facing
+    the other way, 3-9 m off); at scan 172 the filter is lost and re-localizes near the true place.
+    Traced back from the end, the place found fits the scans all the way to the start (never lost)
+    and explains them better (bench/localization.py, 10 seeds, median error after the first 30 %:
+    7 of 10 right at 0.44-0.48 m, one at 0.55 m, two at 2.6 and 3.8 m; before, 0 of 10, 3.1-6.0 m)."""
+    from tests.conftest import dataset, filter_json, late_error, wean_from
+
+    run = wean_from(runner, tmp_path, 1, 520)
+    consensus = dataset("wean-hall-consensus/robotdata1.tum")
+    for seed in (2, 3):
+        r, meta = filter_json(runner, run, seed)
+        back = meta["retraced_back"]
+        assert meta["lost_at_scans"] and back["lost"] is False and back["from_scan"] == 0, back
+        assert back["scans"] == meta["counts"]["scans"] and back["gain"] > 100, back
+        # no kidnapping: the loss is a note, and the trajectory one place's
+        assert not any("lost track" in w for w in meta["warnings"]), meta["warnings"]
+        assert any("traced back in time" in n for n in meta["notes"]) and "note: filter lost track" in r.stderr
+        assert late_error(run, consensus) < 0.6, seed  # seeds 2, 3: 0.46, 0.47 m
+        filter_json(runner, run, seed, "--set", "filter.retrace=false")
+        assert late_error(run, consensus) > 1.5, seed  # online: 1.91, 1.82 m (the mirror image, then lost)
