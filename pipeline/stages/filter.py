@@ -226,6 +226,9 @@ def run_filter(
     if retrace_place and events.relocalized:
         with timer.phase("backward"):
             back = retrace_backward(mcl, track, s.odom, s.ranges, np.flatnonzero(ok), events.relocalized)
+        if back["scans"]:  # the smoother followed the forward place there: its poses are the backward one's
+            first = int(np.searchsorted(np.flatnonzero(ok), back["from_scan"]))
+            smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if r >= first})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
     # smoother, the other hypotheses' weights)
     filter_s = timer.phases.pop("steps")

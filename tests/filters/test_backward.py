@@ -46,6 +46,8 @@ def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_it
     Traced back from the end, the place found fits the scans all the way to the start (never lost)
     and explains them better (bench/localization.py, 10 seeds, median error after the first 30 %:
     7 of 10 right at 0.44-0.48 m, one at 0.55 m, two at 2.6 and 3.8 m; before, 0 of 10, 3.1-6.0 m)."""
+    import pyarrow.parquet as pq
+
     from tests.conftest import dataset, filter_json, late_error, wean_from
 
     run = wean_from(runner, tmp_path, 1, 520)
@@ -59,5 +61,7 @@ def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_it
         assert not any("lost track" in w for w in meta["warnings"]), meta["warnings"]
         assert any("traced back in time" in n for n in meta["notes"]) and "note: filter lost track" in r.stderr
         assert late_error(run, consensus) < 0.6, seed  # seeds 2, 3: 0.46, 0.47 m
+        tr, sm = (pq.read_table(run / "filter" / f).to_pandas() for f in ("trajectory.parquet", "smoothed.parquet"))
+        assert np.nanmedian(np.hypot(tr.x - sm.x, tr.y - sm.y)) < 0.3, seed  # the smoothed one is retraced too
         filter_json(runner, run, seed, "--set", "filter.retrace=false")
         assert late_error(run, consensus) > 1.5, seed  # online: 1.91, 1.82 m (the mirror image, then lost)
