@@ -627,13 +627,20 @@ class Mcl:
             self.likelihood_field = field
         return ll * beam_weight(max(1, used), self.cfg.independent_beams)
 
-    def tracker(self) -> Mcl:
+    def tracker(self, belief: tuple[F64, F64] | None = None, *, confirm_loss: bool = True) -> Mcl:
         """A tracking engine with this one's map, models (the configured sensor model) and current
-        belief, which keeps no hypotheses and does not re-localize: for an offline pass over the
-        log (:mod:`pipeline.filters.backward`). The map's precomputed tables are shared."""
-        t = Mcl(self.grid, replace(self.cfg, hypotheses=0, relocalize=False), self._configured or self.likelihood_field,
-                self.angles, self.mount, self.range_min, self.rng)
-        t.particles, t.logw = self.particles.copy(), self.logw.copy()
+        belief (or ``belief``: particles and log weights, a hypothesis's), which keeps no hypotheses
+        and does not re-localize: for an offline pass over the log (:mod:`pipeline.filters.backward`).
+        The map's precomputed tables are shared. ``confirm_loss`` False: a drop in agreement is a
+        loss without asking the beam model for a place that explains the scan better (a second
+        or so a drop on a large map)."""
+        cfg = replace(self.cfg, hypotheses=0, relocalize=False)
+        if not confirm_loss:
+            cfg = replace(cfg, global_init="uniform")  # _lost's candidates then confirm every drop
+        t = Mcl(self.grid, cfg, self._configured or self.likelihood_field, self.angles, self.mount, self.range_min,
+                self.rng)
+        particles, logw = belief if belief is not None else (self.particles, self.logw)
+        t.particles, t.logw = particles.copy(), logw.copy()
         t._free_xy, t._caster, t._beam_table, t._walls = self._free_xy, self._caster, self._beam_table, self._walls
         return t
 

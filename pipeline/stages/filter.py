@@ -229,6 +229,12 @@ def run_filter(
         if back["scans"]:  # the smoother followed the forward place there: its poses are the backward one's
             first = int(np.searchsorted(np.flatnonzero(ok), back["from_scan"]))
             smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if r >= first})
+    traced: list[dict[str, Any]] = []
+    if retrace_place and any(h.log_odds >= AMBIGUOUS_LOG_ODDS for h in mcl.others):
+        with timer.phase("backward"):
+            traced = trace_alternatives(mcl, track, s.odom, s.ranges, np.flatnonzero(ok))
+        if any(a.get("taken") for a in traced):
+            smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows)})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
     # smoother, the other hypotheses' weights)
     filter_s = timer.phases.pop("steps")
@@ -291,9 +297,14 @@ def run_filter(
         "retraced_back": back,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
+        # (traced_back: one as likely as the estimate's, within AMBIGUOUS_LOG_ODDS, tracked back over
+        # the log: lost going back, and the scans' log-likelihood its trajectory gains on the
+        # filter's over the scans it reached; taken: it gained more than HYPOTHESIS_SWITCH, and
+        # the trajectory is its)
         "other_hypotheses": [
-            {**dict(zip(("x", "y", "theta"), map(float, h.centre()), strict=True)), "log_odds": float(h.log_odds)}
-            for h in sorted(mcl.others, key=lambda h: -h.log_odds)
+            {**dict(zip(("x", "y", "theta"), map(float, h.centre()), strict=True)), "log_odds": float(h.log_odds),
+             **({"traced_back": traced[k]} if k < len(traced) else {})}
+            for k, h in enumerate(sorted(mcl.others, key=lambda h: -h.log_odds))
         ],
         "agreement": _agreement_summary(events.agreement),
         "collapse": collapse_summary(cols["ess"], cols["n_particles"], np.stack([e.cov for e in est]), cols["updated"]),
@@ -367,6 +378,50 @@ def retrace_backward(mcl: Mcl, track: Track, odom: np.ndarray, ranges: np.ndarra
     return out
 
 
+def _scores(mcl: Mcl, poses: np.ndarray, ranges: np.ndarray, scans: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Each row's scan log-likelihood at its pose (``mcl.scan_log_likelihood``), 0 outside ``rows``."""
+    out = np.zeros(scans.shape[0])
+    for r in rows:
+        out[r] = mcl.scan_log_likelihood(ranges[scans[r]], poses[r])[0]
+    return out
+
+
+def trace_alternatives(mcl: Mcl, track: Track, odom: np.ndarray, ranges: np.ndarray,
+                       scans: np.ndarray) -> list[dict[str, Any]]:
+    """Offline: each other place about as likely at the end as the estimate's (log odds at least
+    AMBIGUOUS_LOG_ODDS; likeliest first), tracked back over the log from its own particles until its
+    agreement drops (``confirm_loss`` off: a place that does not fit a stretch of the log is not the
+    log's answer, and a wandering tracker costs seconds), and the updated scans scored at its
+    trajectory and at the filter's. Its odds were weighed only since it was split off (a
+    re-localization may have made it 20 scans before the end): the whole log weighs it here. If
+    one was never lost and explains the scans better by more than HYPOTHESIS_SWITCH, the one that
+    gains most becomes the trajectory (``track`` is changed; ``taken``). What each gave, in that order."""
+    others = [h for h in sorted(mcl.others, key=lambda h: -h.log_odds) if h.log_odds >= AMBIGUOUS_LOG_ODDS]
+    updated = track.updated()
+    ours: np.ndarray | None = None
+    out: list[dict[str, Any]] = []
+    best: tuple[float, Any] | None = None
+    for h in others:
+        bt = track_backward(mcl.tracker((h.particles, h.logw), confirm_loss=False), odom, ranges, scans)
+        rows = np.flatnonzero(updated & np.isfinite(bt.poses).all(axis=1))
+        if ours is None:
+            ours = _scores(mcl, track.poses, ranges, scans, np.flatnonzero(updated))
+        gain = float((_scores(mcl, bt.poses, ranges, scans, rows) - ours)[rows].sum())
+        out.append({"lost": bt.lost, "first_scan": int(scans[bt.first]) if bt.first < scans.shape[0] else None,
+                    "gain": gain, "taken": False})
+        if not bt.lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
+            best = (gain, (len(out) - 1, bt))
+    if best is not None:
+        k, bt = best[1]
+        out[k]["taken"] = True
+        for r, e in enumerate(track.estimates):
+            track.poses[r] = bt.poses[r]
+            e.cov = bt.covs[r].copy()
+            if e.updated:
+                e.pose = bt.poses[r].copy()
+    return out
+
+
 def smoothed_trajectory(t: np.ndarray, odom: np.ndarray, update_rows: list[int],
                         smoothed: dict[int, np.ndarray]) -> np.ndarray:
     """A pose per row: the smoothed pose at each update's row, carried by odometry to the rows
@@ -424,7 +479,9 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"{' ...' if len(lost) > 5 else ''}"
             + (f"; re-localized {len(again)} time{'s' if len(again) > 1 else ''}" if again else "; not re-localized")
         )
-    others = meta.get("other_hypotheses") or []
+    # a place traced back over the whole log and found not to fit it (lost going back, or worse by
+    # the margin) is decided against, whatever its odds since it was split off
+    others = [o for o in meta.get("other_hypotheses") or [] if not _traced_against(o.get("traced_back"))]
     if others and others[0]["log_odds"] >= AMBIGUOUS_LOG_ODDS:
         o = others[0]
         out.append(
@@ -469,11 +526,22 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
         out.append(f"traced back in time, the place the filter re-localized to explains the scans from scan "
                    f"{back['from_scan']} on better (by {back['gain']:.1f}): the trajectory is retraced from there "
                    f"({back['scans']} scans); before scan {back['first_scan']} that place does not fit (filter.retrace)")
+    taken = [o for o in meta.get("other_hypotheses") or [] if (o.get("traced_back") or {}).get("taken")]
+    if taken:
+        o = taken[0]
+        out.append(f"traced back in time over the whole log, another place, at the end at ({o['x']:.2f}, {o['y']:.2f}, "
+                   f"{o['theta']:.2f}), explains its scans better (by {o['traced_back']['gain']:.1f}) than the one the "
+                   f"filter tracked: the trajectory is that place's (filter.retrace)")
     if meta.get("switched_at_end") is not None:
         out.append(f"at the end of the log another place was likelier than the tracked one (log odds "
                    f"+{meta['switched_at_end']:.1f}, short of the +{HYPOTHESIS_SWITCH:g} a switch waits for): the "
                    f"trajectory is traced back from it (filter.retrace)")
     return out
+
+
+def _traced_against(traced: dict[str, Any] | None) -> bool:
+    """A place tracked back over the log that did not fit it, or became the trajectory."""
+    return traced is not None and (traced["lost"] or traced["taken"] or traced["gain"] < AMBIGUOUS_LOG_ODDS)
 
 
 def _traced_to_start(meta: dict[str, Any]) -> bool:

@@ -61,7 +61,30 @@ def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_it
         assert not any("lost track" in w for w in meta["warnings"]), meta["warnings"]
         assert any("traced back in time" in n for n in meta["notes"]) and "note: filter lost track" in r.stderr
         assert late_error(run, consensus) < 0.6, seed  # seeds 2, 3: 0.46, 0.47 m
+        # the places made at the re-localization, about as likely over the 21 scans since, traced
+        # back too: each fits the log back to scan 31-161 only (seeds 2, 3: 4 each, 97-310 nats
+        # worse), so the place is decided
+        traced = [o["traced_back"] for o in meta["other_hypotheses"] if "traced_back" in o]
+        assert traced and all(t["lost"] and t["gain"] < -50 and not t["taken"] for t in traced), traced
+        assert not any("not decided" in w for w in meta["warnings"]), meta["warnings"]
         tr, sm = (pq.read_table(run / "filter" / f).to_pandas() for f in ("trajectory.parquet", "smoothed.parquet"))
         assert np.nanmedian(np.hypot(tr.x - sm.x, tr.y - sm.y)) < 0.3, seed  # the smoothed one is retraced too
         filter_json(runner, run, seed, "--set", "filter.retrace=false")
         assert late_error(run, consensus) > 1.5, seed  # online: 1.91, 1.82 m (the mirror image, then lost)
+
+
+def test_a_place_traced_back_that_does_not_fit_the_log_is_decided_against() -> None:
+    from pipeline.stages.filter import filter_notes, filter_warnings
+
+    def meta(traced: dict[str, object] | None) -> dict[str, object]:
+        other = {"x": 1.0, "y": 2.0, "theta": 0.0, "log_odds": -3.0}
+        return {"other_hypotheses": [{**other, **({"traced_back": traced} if traced else {})}]}
+
+    assert "not decided" in filter_warnings(meta(None))[0]  # weighed only since it was split off
+    assert "not decided" in filter_warnings(meta({"lost": False, "gain": -5.0, "taken": False}))[0]
+    assert filter_warnings(meta({"lost": False, "gain": -20.0, "taken": False})) == []  # worse by the margin
+    assert filter_warnings(meta({"lost": True, "gain": 3.0, "taken": False})) == []  # does not fit it all
+    taken = meta({"lost": False, "gain": 42.0, "taken": True})
+    assert filter_warnings(taken) == []
+    assert "explains its scans better (by 42.0)" in filter_notes(taken)[0]
+
