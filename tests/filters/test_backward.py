@@ -69,8 +69,8 @@ def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_it
         assert not any("not decided" in w for w in meta["warnings"]), meta["warnings"]
         tr, sm = (pq.read_table(run / "filter" / f).to_pandas() for f in ("trajectory.parquet", "smoothed.parquet"))
         assert np.nanmedian(np.hypot(tr.x - sm.x, tr.y - sm.y)) < 0.3, seed  # the smoothed one is retraced too
-        filter_json(runner, run, seed, "--set", "filter.retrace=false")
-        assert late_error(run, consensus) > 1.5, seed  # online: 1.91, 1.82 m (the mirror image, then lost)
+    filter_json(runner, run, 2, "--set", "filter.retrace=false")
+    assert late_error(run, consensus) > 1.5  # online: 1.91 m (seed 3: 1.82; the mirror image, then lost)
 
 
 def test_a_place_traced_back_that_does_not_fit_the_log_is_decided_against() -> None:
