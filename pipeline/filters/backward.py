@@ -15,17 +15,24 @@ kidnapping), else from a scan between the one where it was lost and the re-local
 robot was carried in between). A tracker lost before it reached back to the re-localization
 says nothing about it, and changes nothing.
 
-The functions here are pure: arrays and an engine in, arrays out.
+The other places held at the end that are about as likely as the estimate's are traced back the
+same way (their odds were weighed only since they were split off), and one that fits the whole
+log better by the margin of a switch becomes the trajectory.
+
+The functions here are pure: arrays and an engine in, arrays (and a driven track, changed in
+place) out; no files.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.filters.driver import Localizer
+from pipeline.filters.driver import Localizer, Track
+from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl
 from pipeline.geometry import compose, relative
 
 F64 = NDArray[np.float64]
@@ -84,3 +91,77 @@ def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: i
         return (first, float(gain[first])) if gain[first] > 0 else None
     k = first + int(np.argmax(gain[first : upto + 1]))
     return (k, float(gain[k])) if gain[k] > 0 else None
+
+
+def _first_scan(bt: BackwardTrack, scans: NDArray[np.integer]) -> int | None:
+    """The scan a backward track reached back to (None: none)."""
+    return int(scans[bt.first]) if bt.first < scans.shape[0] else None
+
+
+def _scores(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
+            rows: NDArray[np.integer]) -> F64:
+    """Each row's scan log-likelihood at its pose (``Mcl.scan_log_likelihood``), 0 outside ``rows``."""
+    out = np.zeros(scans.shape[0])
+    for r in rows:
+        out[r] = mcl.scan_log_likelihood(ranges[scans[r]], poses[r])[0]
+    return out
+
+
+def _replace_from(track: Track, bt: BackwardTrack, first: int) -> None:
+    """The rows from ``first`` on take the backward track's poses and covariances."""
+    for r in range(first, len(track.estimates)):
+        track.poses[r] = bt.poses[r]
+        e = track.estimates[r]
+        e.cov = bt.covs[r].copy()
+        if e.updated:
+            e.pose = bt.poses[r].copy()
+
+
+def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
+                     relocalized: list[int]) -> dict[str, Any]:
+    """Offline, after re-localizations (at the scans ``relocalized``): the belief at the end tracked
+    back over the log (:func:`track_backward`), and the trajectory (``track``, driven over
+    ``scans``) replaced from the scan where the backward one explains the updates' scans better
+    (:func:`best_retrace`); what was done."""
+    bt = track_backward(mcl.tracker(), odom, ranges, scans)
+    rows = np.flatnonzero(track.updated() & np.isfinite(bt.poses).all(axis=1))
+    forward, backward = _scores(mcl, track.poses, ranges, scans, rows), _scores(mcl, bt.poses, ranges, scans, rows)
+    out: dict[str, Any] = {"first_scan": _first_scan(bt, scans), "lost": bt.lost, "from_scan": None, "scans": 0,
+                           "gain": None}
+    last = int(np.searchsorted(scans, relocalized[-1]))  # the row of the last re-localization
+    best = best_retrace(forward, backward, first=bt.first, lost=bt.lost, upto=last)
+    if best is None:
+        return out
+    k, gain = best
+    _replace_from(track, bt, k)
+    out.update(from_scan=int(scans[k]), scans=int(scans.shape[0] - k), gain=gain)
+    return out
+
+
+def trace_alternatives(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
+                       *, min_log_odds: float) -> list[dict[str, Any]]:
+    """Offline: each other place about as likely at the end as the estimate's (log odds at least
+    ``min_log_odds``; likeliest first), tracked back over the log from its own particles until its
+    agreement drops (``confirm_loss`` off: a place that does not fit a stretch of the log is not the
+    log's answer, and a wandering tracker costs seconds), and the updated scans scored at its
+    trajectory and at the filter's. Its odds were weighed only since it was split off (a
+    re-localization may have made it 20 scans before the end): the whole log weighs it here. If
+    one was never lost and explains the scans better by more than HYPOTHESIS_SWITCH, the one that
+    gains most becomes the trajectory (``track`` is changed; ``taken``). What each gave, in that order."""
+    others = [h for h in sorted(mcl.others, key=lambda h: -h.log_odds) if h.log_odds >= min_log_odds]
+    updated = track.updated()
+    ours = _scores(mcl, track.poses, ranges, scans, np.flatnonzero(updated)) if others else np.zeros(0)
+    out: list[dict[str, Any]] = []
+    best: tuple[float, int, BackwardTrack] | None = None
+    for h in others:
+        bt = track_backward(mcl.tracker((h.particles, h.logw), confirm_loss=False), odom, ranges, scans)
+        rows = np.flatnonzero(updated & np.isfinite(bt.poses).all(axis=1))
+        gain = float((_scores(mcl, bt.poses, ranges, scans, rows) - ours)[rows].sum())
+        out.append({"lost": bt.lost, "first_scan": _first_scan(bt, scans), "gain": gain, "taken": False})
+        if not bt.lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
+            best = (gain, len(out) - 1, bt)
+    if best is not None:
+        _, k, bt = best
+        out[k]["taken"] = True
+        _replace_from(track, bt, 0)
+    return out

@@ -13,7 +13,7 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
-from pipeline.filters.backward import best_retrace, track_backward
+from pipeline.filters.backward import retrace_backward, trace_alternatives
 from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
@@ -223,18 +223,21 @@ def run_filter(
         retraced_rows = retrace(track, s.odom, np.flatnonzero(ok), retraced)
         smoothed.update({k: pose for k, (pose, _) in retraced.items()})
     back = None
+    replaced_from: int | None = None  # the first row a backward pass replaced
     if retrace_place and events.relocalized:
         with timer.phase("backward"):
             back = retrace_backward(mcl, track, s.odom, s.ranges, np.flatnonzero(ok), events.relocalized)
-        if back["scans"]:  # the smoother followed the forward place there: its poses are the backward one's
-            first = int(np.searchsorted(np.flatnonzero(ok), back["from_scan"]))
-            smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if r >= first})
+        if back["scans"]:
+            replaced_from = int(np.searchsorted(np.flatnonzero(ok), back["from_scan"]))
     traced: list[dict[str, Any]] = []
     if retrace_place and any(h.log_odds >= AMBIGUOUS_LOG_ODDS for h in mcl.others):
         with timer.phase("backward"):
-            traced = trace_alternatives(mcl, track, s.odom, s.ranges, np.flatnonzero(ok))
-        if any(a.get("taken") for a in traced):
-            smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows)})
+            traced = trace_alternatives(mcl, track, s.odom, s.ranges, np.flatnonzero(ok),
+                                        min_log_odds=AMBIGUOUS_LOG_ODDS)
+        if any(a["taken"] for a in traced):
+            replaced_from = 0
+    if replaced_from is not None:  # the smoother followed the forward place there: its poses are the backward one's
+        smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if r >= replaced_from})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
     # smoother, the other hypotheses' weights)
     filter_s = timer.phases.pop("steps")
@@ -349,77 +352,6 @@ AMBIGUOUS_LOG_ODDS = -10.0
 COLLAPSED_ESS = 0.01
 #: ... and the run is warned of when at least this share of its poses has a singular covariance.
 COLLAPSE_WARN_SHARE = 0.01
-
-
-def retrace_backward(mcl: Mcl, track: Track, odom: np.ndarray, ranges: np.ndarray, scans: np.ndarray,
-                     relocalized: list[int]) -> dict[str, Any]:
-    """Offline, after re-localizations (at the scans ``relocalized``): the belief at the end tracked
-    back over the log (:func:`pipeline.filters.backward.track_backward`), and the trajectory
-    replaced from the scan where the backward one explains the updates' scans better
-    (``best_retrace``); what was done."""
-    bt = track_backward(mcl.tracker(), odom, ranges, scans)
-    forward, backward = np.zeros(scans.shape[0]), np.zeros(scans.shape[0])
-    for u in np.flatnonzero(track.updated() & np.isfinite(bt.poses).all(axis=1)):
-        forward[u], backward[u] = mcl.scan_log_likelihood(ranges[scans[u]], np.vstack([track.poses[u], bt.poses[u]]))
-    out: dict[str, Any] = {"first_scan": int(scans[bt.first]) if bt.first < scans.shape[0] else None,
-                           "lost": bt.lost, "from_scan": None, "scans": 0, "gain": None}
-    last = int(np.searchsorted(scans, relocalized[-1]))  # the row of the last re-localization
-    best = best_retrace(forward, backward, first=bt.first, lost=bt.lost, upto=last)
-    if best is None:
-        return out
-    k, gain = best
-    for r in range(k, scans.shape[0]):
-        track.poses[r] = bt.poses[r]
-        e = track.estimates[r]
-        e.cov = bt.covs[r].copy()
-        if e.updated:
-            e.pose = bt.poses[r].copy()
-    out.update(from_scan=int(scans[k]), scans=int(scans.shape[0] - k), gain=gain)
-    return out
-
-
-def _scores(mcl: Mcl, poses: np.ndarray, ranges: np.ndarray, scans: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Each row's scan log-likelihood at its pose (``mcl.scan_log_likelihood``), 0 outside ``rows``."""
-    out = np.zeros(scans.shape[0])
-    for r in rows:
-        out[r] = mcl.scan_log_likelihood(ranges[scans[r]], poses[r])[0]
-    return out
-
-
-def trace_alternatives(mcl: Mcl, track: Track, odom: np.ndarray, ranges: np.ndarray,
-                       scans: np.ndarray) -> list[dict[str, Any]]:
-    """Offline: each other place about as likely at the end as the estimate's (log odds at least
-    AMBIGUOUS_LOG_ODDS; likeliest first), tracked back over the log from its own particles until its
-    agreement drops (``confirm_loss`` off: a place that does not fit a stretch of the log is not the
-    log's answer, and a wandering tracker costs seconds), and the updated scans scored at its
-    trajectory and at the filter's. Its odds were weighed only since it was split off (a
-    re-localization may have made it 20 scans before the end): the whole log weighs it here. If
-    one was never lost and explains the scans better by more than HYPOTHESIS_SWITCH, the one that
-    gains most becomes the trajectory (``track`` is changed; ``taken``). What each gave, in that order."""
-    others = [h for h in sorted(mcl.others, key=lambda h: -h.log_odds) if h.log_odds >= AMBIGUOUS_LOG_ODDS]
-    updated = track.updated()
-    ours: np.ndarray | None = None
-    out: list[dict[str, Any]] = []
-    best: tuple[float, Any] | None = None
-    for h in others:
-        bt = track_backward(mcl.tracker((h.particles, h.logw), confirm_loss=False), odom, ranges, scans)
-        rows = np.flatnonzero(updated & np.isfinite(bt.poses).all(axis=1))
-        if ours is None:
-            ours = _scores(mcl, track.poses, ranges, scans, np.flatnonzero(updated))
-        gain = float((_scores(mcl, bt.poses, ranges, scans, rows) - ours)[rows].sum())
-        out.append({"lost": bt.lost, "first_scan": int(scans[bt.first]) if bt.first < scans.shape[0] else None,
-                    "gain": gain, "taken": False})
-        if not bt.lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
-            best = (gain, (len(out) - 1, bt))
-    if best is not None:
-        k, bt = best[1]
-        out[k]["taken"] = True
-        for r, e in enumerate(track.estimates):
-            track.poses[r] = bt.poses[r]
-            e.cov = bt.covs[r].copy()
-            if e.updated:
-                e.pose = bt.poses[r].copy()
-    return out
 
 
 def smoothed_trajectory(t: np.ndarray, odom: np.ndarray, update_rows: list[int],
