@@ -25,6 +25,7 @@ place) out; no files.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -98,23 +99,31 @@ def _first_scan(bt: BackwardTrack, scans: NDArray[np.integer]) -> int | None:
     return int(scans[bt.first]) if bt.first < scans.shape[0] else None
 
 
-def _scores(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
-            rows: NDArray[np.integer]) -> F64:
-    """Each row's scan log-likelihood at its pose (``Mcl.scan_log_likelihood``), 0 outside ``rows``."""
-    out = np.zeros(scans.shape[0])
-    for r in rows:
-        out[r] = mcl.scan_log_likelihood(ranges[scans[r]], poses[r])[0]
-    return out
+def scan_scores(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
+                rows: NDArray[np.integer]) -> F64:
+    """Each row's scan log-likelihood at its pose (``Mcl.scan_log_likelihood``), 0 outside ``rows``;
+    ``poses`` (N, 3), or (K, N, 3) for K trajectories scored at once (K rows out)."""
+    many = np.asarray(poses, dtype=np.float64)
+    many = many[None] if many.ndim == 2 else many
+    out = np.zeros((many.shape[0], scans.shape[0]))
+    for r in rows:  # one call a scan: the scan's beams are cast once for every trajectory
+        out[:, r] = mcl.scan_log_likelihood(ranges[scans[r]], many[:, r])
+    return out[0] if np.ndim(poses) == 2 else out
 
 
-def _replace_from(track: Track, bt: BackwardTrack, first: int) -> None:
+def replace_from(track: Track, bt: BackwardTrack, first: int) -> None:
     """The rows from ``first`` on take the backward track's poses and covariances."""
-    for r in range(first, len(track.estimates)):
-        track.poses[r] = bt.poses[r]
+    replace_rows(track, bt.poses, bt.covs, range(first, len(track.estimates)))
+
+
+def replace_rows(track: Track, poses: F64, covs: F64, rows: Iterable[int]) -> None:
+    """The rows ``rows`` take the poses and covariances (each row's) of another trajectory."""
+    for r in rows:
+        track.poses[r] = poses[r]
         e = track.estimates[r]
-        e.cov = bt.covs[r].copy()
+        e.cov = covs[r].copy()
         if e.updated:
-            e.pose = bt.poses[r].copy()
+            e.pose = poses[r].copy()
 
 
 def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
@@ -125,7 +134,7 @@ def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.float
     (:func:`best_retrace`); what was done."""
     bt = track_backward(mcl.tracker(), odom, ranges, scans)
     rows = np.flatnonzero(track.updated() & np.isfinite(bt.poses).all(axis=1))
-    forward, backward = _scores(mcl, track.poses, ranges, scans, rows), _scores(mcl, bt.poses, ranges, scans, rows)
+    forward, backward = scan_scores(mcl, np.stack([track.poses, bt.poses]), ranges, scans, rows)
     out: dict[str, Any] = {"first_scan": _first_scan(bt, scans), "lost": bt.lost, "from_scan": None, "scans": 0,
                            "gain": None}
     last = int(np.searchsorted(scans, relocalized[-1]))  # the row of the last re-localization
@@ -133,7 +142,7 @@ def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.float
     if best is None:
         return out
     k, gain = best
-    _replace_from(track, bt, k)
+    replace_from(track, bt, k)
     out.update(from_scan=int(scans[k]), scans=int(scans.shape[0] - k), gain=gain)
     return out
 
@@ -150,18 +159,18 @@ def trace_alternatives(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.flo
     gains most becomes the trajectory (``track`` is changed; ``taken``). What each gave, in that order."""
     others = [h for h in sorted(mcl.others, key=lambda h: -h.log_odds) if h.log_odds >= min_log_odds]
     updated = track.updated()
-    ours = _scores(mcl, track.poses, ranges, scans, np.flatnonzero(updated)) if others else np.zeros(0)
+    ours = scan_scores(mcl, track.poses, ranges, scans, np.flatnonzero(updated)) if others else np.zeros(0)
     out: list[dict[str, Any]] = []
     best: tuple[float, int, BackwardTrack] | None = None
     for h in others:
         bt = track_backward(mcl.tracker((h.particles, h.logw), confirm_loss=False), odom, ranges, scans)
         rows = np.flatnonzero(updated & np.isfinite(bt.poses).all(axis=1))
-        gain = float((_scores(mcl, bt.poses, ranges, scans, rows) - ours)[rows].sum())
+        gain = float((scan_scores(mcl, bt.poses, ranges, scans, rows) - ours)[rows].sum())
         out.append({"lost": bt.lost, "first_scan": _first_scan(bt, scans), "gain": gain, "taken": False})
         if not bt.lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
             best = (gain, len(out) - 1, bt)
     if best is not None:
         _, k, bt = best
         out[k]["taken"] = True
-        _replace_from(track, bt, 0)
+        replace_from(track, bt, 0)
     return out

@@ -637,10 +637,16 @@ class Mcl:
         cfg = replace(self.cfg, hypotheses=0, relocalize=False)
         if not confirm_loss:
             cfg = replace(cfg, global_init="uniform")  # _lost's candidates then confirm every drop
-        t = Mcl(self.grid, cfg, self._configured or self.likelihood_field, self.angles, self.mount, self.range_min,
-                self.rng)
+        t = self.twin(self.rng, cfg)
         particles, logw = belief if belief is not None else (self.particles, self.logw)
         t.particles, t.logw = particles.copy(), logw.copy()
+        return t
+
+    def twin(self, rng: np.random.Generator, cfg: MclConfig | None = None) -> Mcl:
+        """A fresh engine (no belief yet) with this one's map, configured sensor model and
+        precomputed tables (shared, not rebuilt), its own ``rng`` and ``cfg`` (None: this one's)."""
+        t = Mcl(self.grid, cfg or self.cfg, self._configured or self.likelihood_field, self.angles, self.mount,
+                self.range_min, rng)
         t._free_xy, t._caster, t._beam_table, t._walls = self._free_xy, self._caster, self._beam_table, self._walls
         return t
 

@@ -13,9 +13,15 @@ import numpy as np
 
 from pipeline import __version__
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
-from pipeline.filters.backward import retrace_backward, trace_alternatives
+from pipeline.filters.backward import (
+    replace_rows,
+    retrace_backward,
+    scan_scores,
+    trace_alternatives,
+)
 from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
+from pipeline.filters.reverse import Verdict, compare_passes
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative
 from pipeline.maps.grid import free_mask, world_to_cell
@@ -138,15 +144,77 @@ def with_robot_model(cfg: MclConfig, odom: Any) -> tuple[MclConfig, dict[str, An
 def start_belief(
     mcl: Mcl, run: Path, scans: Any, ok: Any, *, init: str, pose: tuple[float, float, float] | None,
     reference: str | None,
-) -> None:
-    """The filter's first belief: a global start (``mcl.cfg.global_init``) or a pose's."""
+) -> bool:
+    """The filter's first belief: a global start (``mcl.cfg.global_init``) or a pose's. True for a
+    global start."""
     start = initial_pose(run, scans, ok, mcl.grid, init=init, pose=pose, reference=reference)
-    if start is None and mcl.cfg.global_init == "beam":
-        mcl.init_global_beam(scans.ranges[int(np.argmax(ok))])
-    elif start is None:
-        mcl.init_global()
+    if start is None:
+        start_global(mcl, scans.ranges[int(np.argmax(ok))])
+        return True
+    mcl.init_pose(start)
+    return False
+
+
+def start_global(mcl: Mcl, ranges: np.ndarray) -> None:
+    """A global start (``mcl.cfg.global_init``) at the scan ``ranges``."""
+    if mcl.cfg.global_init == "beam":
+        mcl.init_global_beam(ranges)
     else:
-        mcl.init_pose(start)
+        mcl.init_global()
+
+
+@dataclasses.dataclass
+class _Pass:
+    """One localization driven over the log's scans, decided offline: its track (poses replaced by
+    the place the end decided), events, the row of each update, the smoothed pose by update, and
+    what the offline decision changed (at_end: the odds of a hypothesis that took over at the end;
+    retraced: the updates given another place's pose, start: of them, a global start's; rows: the
+    rows that changed)."""
+
+    track: Track
+    events: Events
+    update_rows: list[int]
+    smoothed: dict[int, np.ndarray]
+    at_end: float | None
+    retraced: int
+    start: int
+    rows: int
+
+
+def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retrace_place: bool,
+              observers: list[Callable[[int, int, Estimate], None]] | None = None) -> _Pass:
+    """Drive ``mcl`` (its belief set) over ``scans`` (indices into ``s``, in the order to step them);
+    with ``retrace_place``, the place likeliest at the end is the answer, traced back."""
+    events = Events.empty()
+    smoother = FixedLagSmoother(smoother_lag) if smoother_lag > 0 else None
+    update_rows: list[int] = []  # the row of each update
+    undecided: list[bool] = []  # each update: a global start still holding every place
+    smoothed: dict[int, np.ndarray] = {}  # update -> smoothed pose
+
+    def smooth(row: int, scan: int, est: Estimate) -> None:
+        if est.updated and smoother is not None and mcl.last_update is not None:
+            update_rows.append(row)
+            undecided.append(bool(mcl.hold))
+            smoothed.update(smoother.push(*mcl.last_update))
+
+    track = drive(mcl, s.odom, s.ranges, scans, observers=[events, smooth, *(observers or [])])
+    if smoother is not None:
+        smoothed.update(smoother.flush())
+    # offline, the answer is the place likeliest at the end, even short of the margin an
+    # online switch waits for
+    at_end = mcl.decide_at_end() if retrace_place else None
+    # a hypothesis that took over late was the place all along: its poses replace the
+    # tracked set's before then (and the smoother's, which followed the tracked set)
+    retraced = mcl.retraced() if retrace_place else {}
+    # while a global start held several places, the filter's pose was the heaviest one's
+    # then; the smoother's, from a set that had decided, is the place the log decided
+    start = [] if not retrace_place else [
+        k for k in decided_by_lag(undecided, smoother_lag)
+        if k in smoothed and k not in retraced and np.isfinite(smoothed[k]).all()]
+    retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
+    rows = retrace(track, s.odom, scans, retraced)
+    smoothed.update({k: pose for k, (pose, _) in retraced.items()})
+    return _Pass(track, events, update_rows, smoothed, at_end, len(retraced), len(start), len(rows))
 
 
 def run_filter(
@@ -161,6 +229,7 @@ def run_filter(
     fail_on_divergence: bool = False,
     smoother_lag: int = 10,
     retrace_place: bool = True,
+    reverse_pass: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
@@ -178,66 +247,52 @@ def run_filter(
         mcl = Mcl.build(
             grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
         )
-        start_belief(mcl, run, s, ok, init=init, pose=pose, reference=reference)
+        global_start = start_belief(mcl, run, s, ok, init=init, pose=pose, reference=reference)
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
-    events = Events.empty()
     proposals = 0  # updates that drew from the mixture proposal (filter.proposal_ess)
-    smoother = FixedLagSmoother(smoother_lag) if smoother_lag > 0 else None
-    update_rows: list[int] = []  # the row of each update
-    undecided: list[bool] = []  # each update: a global start still holding every place
-    smoothed: dict[int, np.ndarray] = {}  # update -> smoothed pose
 
     def observe(row: int, scan: int, est: Estimate) -> None:
         nonlocal proposals
         if est.updated:
             proposals += mcl.proposed > 0
-            if smoother is not None and mcl.last_update is not None:
-                update_rows.append(row)
-                undecided.append(bool(mcl.hold))
-                smoothed.update(smoother.push(*mcl.last_update))
         if (row + 1) % every == 1 or every == 1:
             kept.append((row, mcl.particles.copy(), np.exp(mcl.logw)))
         if progress is not None:
             progress(row + 1, n_scans)
 
     n_scans = int(ok.sum())
+    scans = np.flatnonzero(ok)
 
     # what a global start's scoring put in the engine's phases is setup's
     engine_s, engine_n = dict(mcl.timings), dict(mcl.work)
     with timer.phase("steps"):
-        track = drive(mcl, s.odom, s.ranges, np.flatnonzero(ok), observers=[events, observe])
-        if smoother is not None:
-            smoothed.update(smoother.flush())
-        # offline, the answer is the place likeliest at the end, even short of the margin an
-        # online switch waits for
-        at_end = mcl.decide_at_end() if retrace_place else None
-        # a hypothesis that took over late was the place all along: its poses replace the
-        # tracked set's before then (and the smoother's, which followed the tracked set)
-        retraced = mcl.retraced() if retrace_place else {}
-        # while a global start held several places, the filter's pose was the heaviest one's
-        # then; the smoother's, from a set that had decided, is the place the log decided
-        start = [] if not retrace_place else [
-            k for k in decided_by_lag(undecided, smoother_lag)
-            if k in smoothed and k not in retraced and np.isfinite(smoothed[k]).all()]
-        retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
-        retraced_rows = retrace(track, s.odom, np.flatnonzero(ok), retraced)
-        smoothed.update({k: pose for k, (pose, _) in retraced.items()})
+        fwd = _localize(mcl, s, scans, smoother_lag=smoother_lag, retrace_place=retrace_place, observers=[observe])
+    track, events, smoothed, update_rows = fwd.track, fwd.events, fwd.smoothed, fwd.update_rows
     back = None
     replaced_from: int | None = None  # the first row a backward pass replaced
     if retrace_place and events.relocalized:
         with timer.phase("backward"):
-            back = retrace_backward(mcl, track, s.odom, s.ranges, np.flatnonzero(ok), events.relocalized)
+            back = retrace_backward(mcl, track, s.odom, s.ranges, scans, events.relocalized)
         if back["scans"]:
-            replaced_from = int(np.searchsorted(np.flatnonzero(ok), back["from_scan"]))
+            replaced_from = int(np.searchsorted(scans, back["from_scan"]))
     traced: list[dict[str, Any]] = []
     if retrace_place and any(h.log_odds >= AMBIGUOUS_LOG_ODDS for h in mcl.others):
         with timer.phase("backward"):
-            traced = trace_alternatives(mcl, track, s.odom, s.ranges, np.flatnonzero(ok),
+            traced = trace_alternatives(mcl, track, s.odom, s.ranges, scans,
                                         min_log_odds=AMBIGUOUS_LOG_ODDS)
         if any(a["taken"] for a in traced):
             replaced_from = 0
-    if replaced_from is not None:  # the smoother followed the forward place there: its poses are the backward one's
-        smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if r >= replaced_from})
+    replaced = np.zeros(scans.shape[0], dtype=bool)  # the rows a backward pass replaced
+    if replaced_from is not None:
+        replaced[replaced_from:] = True
+    reverse: dict[str, Any] | None = None
+    if retrace_place and global_start and reverse_pass:
+        with timer.phase("reverse"):
+            verdict = localize_from_end(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag)
+        reverse = {**verdict.as_dict(scans), "scans": [int(scans[0]), int(scans[-1])]}
+        replaced |= verdict.rows(scans.shape[0])
+    # the smoother followed the forward place there: its poses are the backward one's
+    smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if replaced[r]})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
     # smoother, the other hypotheses' weights)
     filter_s = timer.phases.pop("steps")
@@ -277,7 +332,8 @@ def run_filter(
             "scans_without_odometry": int((~ok).sum()),
         },
         # Lost: the reference-free test fired (the filter re-localized unless told not to).
-        "diverged": bool(lost_at),
+        # (the forward pass's events; where the pass from the end replaced the trajectory, it did not)
+        "diverged": bool(_kept(lost_at, reverse)),
         "diverged_at_scan": lost_at[0] if lost_at else None,
         "lost_at_scans": lost_at,
         "relocalized_at_scans": events.relocalized,
@@ -287,17 +343,23 @@ def run_filter(
         "switched_at_scans": events.switched,
         # the log odds of the hypothesis that was likelier than the tracked set at the end and
         # took over then (None: the tracked set was the likeliest)
-        "switched_at_end": at_end,
+        "switched_at_end": fwd.at_end,
         # the updates whose pose is not the tracked set's but, traced back from the place tracked
         # at the end, another hypothesis's (the trajectory is the place the whole log decided)
         # (of them, those of an undecided global start, at the smoother's pose from the set that
         # had decided: start_updates)
-        "retraced": {"updates": len(retraced), "scans": len(retraced_rows), "start_updates": len(start)},
+        "retraced": {"updates": fwd.retraced, "scans": fwd.rows, "start_updates": fwd.start},
         # after a re-localization, the end's belief tracked back in time (filters.backward): how far
         # it reached (first_scan; lost: it found itself lost there, the robot was carried), and the
         # scans from which its trajectory replaced the filter's (from_scan, scans; gain: the scans'
         # log-likelihood it gained). None: no re-localization, or retrace off
         "retraced_back": back,
+        # offline, after a global start, the log localized again from its end backwards
+        # (filters.reverse): the median distance of the two trajectories, the scans'
+        # log-likelihood the reverse one gains, whether it lost track, and the verdict (agrees;
+        # taken: the trajectory is the reverse one; undecided: the log does not tell them apart).
+        # None: a pose start, or filter.reverse_pass / filter.retrace off
+        "reverse_pass": reverse,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         # (traced_back: one as likely as the estimate's, within AMBIGUOUS_LOG_ODDS, tracked back over
@@ -327,7 +389,7 @@ def run_filter(
                 {"step": step, "x": pp[:, 0], "y": pp[:, 1], "theta": pp[:, 2], "weight": ww},
             )
             write_amcl_yaml(folder / "nav2_amcl.yaml", amcl_parameters(cfg), comments=nav2_comments(mcl.fits))
-            if smoother is not None:
+            if smoother_lag > 0:
                 sm = smoothed_trajectory(cols["t"], s.odom[ok], update_rows, smoothed)
                 write_table(folder / "smoothed.parquet", {"t": cols["t"], "x": sm[:, 0], "y": sm[:, 1], "theta": sm[:, 2]})
                 write_tum(folder / "smoothed.tum", Poses(cols["t"], sm[:, 0], sm[:, 1], sm[:, 2]))
@@ -339,9 +401,28 @@ def run_filter(
         warnings = filter_warnings(meta)
         meta["warnings"], meta["notes"] = warnings, filter_notes(meta)
         write_json(folder / "meta.json", meta)
-    if fail_on_divergence and lost_at:
-        raise DivergedError(f"{run / 'filter'}: the {warnings[0]} (outputs written)")
+    if fail_on_divergence and meta["diverged"]:
+        raise DivergedError(f"{run / 'filter'}: the {divergence(meta)} (outputs written)")
     return meta
+
+
+def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int,
+                      smoother_lag: int) -> Verdict:
+    """Offline, after a global start: the log localized again from its last scan backwards by a
+    fresh engine of ``mcl``'s map and models (:mod:`pipeline.filters.reverse`), and its trajectory
+    compared with ``track``'s, which takes it in the stretches where it is the log's answer."""
+    rev = mcl.twin(np.random.default_rng([seed, 1]))  # its own stream: the forward pass's stays as it was
+    order = scans[::-1]
+    start_global(rev, s.ranges[order[0]])
+    back = _localize(rev, s, order, smoother_lag=smoother_lag, retrace_place=True)
+    poses = back.track.poses[::-1].copy()
+    covs = np.stack([e.cov for e in back.track.estimates[::-1]])
+    updated = track.updated()
+    rows = np.flatnonzero(updated)
+    ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, rows)
+    verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=bool(back.events.lost))
+    replace_rows(track, poses, covs, np.flatnonzero(verdict.rows(len(track.estimates))))
+    return verdict
 
 
 #: A filter's place is not decided while another hypothesis's log odds are at least this (e^-10:
@@ -403,7 +484,10 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
     place the log did not decide, a trajectory that jumps where the filter changed its mind, and
     particle collapse (:func:`filter_notes` has the rest)."""
     out = []
-    lost = meta.get("lost_at_scans") or []
+    rev = meta.get("reverse_pass")
+    # where the pass from the end replaced the trajectory, the forward pass's losses and jumps are
+    # not the trajectory's, and at the end neither are the places it kept
+    lost = _kept(meta.get("lost_at_scans") or [], rev)
     if lost and not _traced_to_start(meta):
         again = meta.get("relocalized_at_scans") or []
         out.append(
@@ -414,6 +498,8 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
     # a place traced back over the whole log and found not to fit it (lost going back, or worse by
     # the margin) is decided against, whatever its odds since it was split off
     others = [o for o in meta.get("other_hypotheses") or [] if not _traced_against(o.get("traced_back"))]
+    if rev and not _kept([rev["scans"][1]], rev):
+        others = []
     if others and others[0]["log_odds"] >= AMBIGUOUS_LOG_ODDS:
         o = others[0]
         out.append(
@@ -421,20 +507,53 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"the scans since the global start almost as well (log odds {o['log_odds']:.1f}; it would take over at "
             f"+{HYPOTHESIS_SWITCH:g}); the log may not tell them apart"
         )
-    switched = meta.get("switched_at_scans") or []
+    switched = _kept(meta.get("switched_at_scans") or [], rev)
     if switched and not (meta.get("retraced") or {}).get("scans"):
         out.append(_switch_line(switched, "the trajectory jumps there"))
+    if rev and rev["undecided"]:
+        how = "but it lost track itself" if rev["lost"] and rev["gain"] > HYPOTHESIS_SWITCH else \
+            f"within the +-{HYPOTHESIS_SWITCH:g} of a switch"
+        out.append(
+            f"filter's place is not decided: localized again from the end of the log backwards, the robot is a median "
+            f"{rev['distance_m']:.1f} m from this trajectory, and that one explains the scans "
+            f"{'better' if rev['gain'] > 0 else 'almost as well'} (by {rev['gain']:+.1f}; {how}): the log may not "
+            "tell them apart (filter.reverse_pass)"
+        )
+    return out + _collapse_warning(meta)
+
+
+def _kept(scans: list[int], reverse: dict[str, Any] | None) -> list[int]:
+    """Of ``scans`` (the forward pass's events), those outside the stretches the pass from the end
+    replaced."""
+    taken = (reverse or {}).get("taken") or []
+    return [k for k in scans if not any(a <= k <= b for a, b in taken)]
+
+
+def _spans(spans: list[list[int]]) -> str:
+    """Scan ranges, as a short list: 'scans 3-40, 90-120' (the first five)."""
+    text = ", ".join(f"{a}-{b}" for a, b in spans[:5])
+    return f"scans {text}{' ...' if len(spans) > 5 else ''}"
+
+
+def divergence(meta: dict[str, Any]) -> str:
+    """What --fail-on-divergence says of a run that lost track: its first warning, or where it was lost."""
+    warnings = filter_warnings(meta)
+    return warnings[0] if warnings else f"filter lost track at scan {meta['lost_at_scans'][0]}"
+
+
+def _collapse_warning(meta: dict[str, Any]) -> list[str]:
+    """The warning of a collapsed particle set, if it was one."""
     col = meta.get("collapse") or {}
     # A low ESS alone is the rule when the motion noise is much broader than the scan's evidence
     # (nav2's alphas on a sharp scanner: the track is fine); singular covariances mean the set
     # is copies of a few particles, and the uncertainty the filter reports says nothing.
     if col.get("updates") and col.get("singular_covariances", 0) >= COLLAPSE_WARN_SHARE * col["updates"]:
-        out.append(
+        return [
             f"filter's particle set collapsed: {col['singular_covariances']} of {col['updates']} poses have a "
             f"singular covariance (copies of a few particles: their uncertainty says nothing); ESS below "
             f"{COLLAPSED_ESS:.0%} of the particles in {col['low_ess_updates']} updates (min {col['min_ess']:.1f})"
-        )
-    return out
+        ]
+    return []
 
 
 def filter_notes(meta: dict[str, Any]) -> list[str]:
@@ -464,6 +583,11 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
         out.append(f"traced back in time over the whole log, another place, at the end at ({o['x']:.2f}, {o['y']:.2f}, "
                    f"{o['theta']:.2f}), explains its scans better (by {o['traced_back']['gain']:.1f}) than the one the "
                    f"filter tracked: the trajectory is that place's (filter.retrace)")
+    rev = meta.get("reverse_pass") or {}
+    if rev.get("taken"):
+        out.append(f"localized again from the end of the log backwards, the robot was elsewhere at {_spans(rev['taken'])}, "
+                   f"and that trajectory explains those scans better (by {rev['taken_gain']:.1f}): the trajectory is "
+                   "that one there (filter.reverse_pass)")
     if meta.get("switched_at_end") is not None:
         out.append(f"at the end of the log another place was likelier than the tracked one (log odds "
                    f"+{meta['switched_at_end']:.1f}, short of the +{HYPOTHESIS_SWITCH:g} a switch waits for): the "
@@ -713,6 +837,7 @@ def filter_options(conf: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]
         "fail_on_divergence": fi["fail_on_divergence"],
         "smoother_lag": fi["smoother_lag"],
         "retrace_place": fi["retrace"],
+        "reverse_pass": fi["reverse_pass"],
     }
 
 

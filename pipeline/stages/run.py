@@ -269,7 +269,13 @@ def _run_pipeline(
 ) -> dict[str, Any]:
     from pipeline.stages.calibrate import calibrate_options
     from pipeline.stages.evaluate import evaluate_options, evaluate_run
-    from pipeline.stages.filter import filter_from_config, filter_notes, filter_warnings, mcl_config
+    from pipeline.stages.filter import (
+        divergence,
+        filter_from_config,
+        filter_notes,
+        filter_warnings,
+        mcl_config,
+    )
     from pipeline.stages.ingest import ingest, ingest_options
     from pipeline.stages.map import build_into_run, load_into_run, map_options
     from pipeline.stages.motion import (
@@ -517,7 +523,7 @@ def _run_pipeline(
         "notes": filter_notes(filter_meta),  # what does not put the result in doubt (a retraced change of mind)
     }
     if summary["diverged"] and conf["filter"]["fail_on_divergence"]:
-        raise DivergedError(f"{run / 'filter'}: the {filter_warnings(filter_meta)[0]} (every output written)")
+        raise DivergedError(f"{run / 'filter'}: the {divergence(filter_meta)} (every output written)")
     return summary
 
 

@@ -1,0 +1,136 @@
+"""The log localized again from its end: offline, a second global localization checks the first.
+
+A global localization decides on the scans it meets first. A corridor's doors, a start in the
+middle of a symmetric stretch, or a map that shuts a door the log has open can settle it in the
+wrong place for the whole log, and confidently: every later scan fits the wrong place well
+enough, and no hypothesis near the truth is left to overtake it. Offline the log can be
+localized once more from its other end: a fresh global start at the last scan, stepped back over
+the scans (the odometry taken in reverse, as a robot backing up). That pass meets other scans
+first and decides on them.
+
+Where the two trajectories agree, each confirms the other, and the answer may pass from one to the
+other there without a jump. Each stretch where they are at two places (as far apart as two
+hypotheses must be, for at least MIN_UPDATES updates) is decided on its own: each updated scan in it is scored at both (the sensor model's log-likelihood
+at the pose, beams weighted as the updates weigh them), and the reverse one replaces the forward
+one there if it explains the stretch better by more than the margin an online switch waits for
+(HYPOTHESIS_SWITCH). Two twin rooms seen one after the other are two such stretches: the pass
+from each end may be right in the room it starts in. A stretch within the margin is left as the
+forward pass had it: a detour both agree around is decided by what lies on either side. Two
+trajectories apart over the log that explain it about as well are a place the log does not
+decide. A pass from the end that lost track itself is no answer (its trajectory jumps), but one
+that explains the log better is a doubt.
+
+Pure: arrays in, a verdict out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH
+
+F64 = NDArray[np.float64]
+
+#: The two passes agree (median over the rows) when their positions are this close [m]: the
+#: bench's test of a right place (bench/localization.py, RIGHT_M).
+AGREE_M = 0.5
+#: ... and at a row when within AGREE_M and AGREE_RAD (half a hypothesis's separation): a path
+#: may pass from one trajectory to the other there (a mirror image meets the true path at its
+#: axis, but facing another way).
+AGREE_RAD = 0.25
+#: At a row they are at two places when as far apart as two hypotheses must be
+#: (HYPOTHESIS_SEPARATION: 1 m, or 0.5 rad of heading) ...
+APART_M, APART_RAD = HYPOTHESIS_SEPARATION
+#: ... and a stretch of such rows counts when it holds at least this many updates (a shorter one is
+#: a wobble of either pass, not another place).
+MIN_UPDATES = 10
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the pass from the end said of the forward one: the median distance of their positions
+    [m], the scans' log-likelihood the reverse trajectory gains on the forward one over the log,
+    whether it lost track, whether the two agree (median distance under AGREE_M); the stretches
+    where they are at two places (row ranges, end exclusive), those the reverse one replaces
+    (``taken``) and what they gain; undecided: the two are apart over the log and explain it about
+    as well (within HYPOTHESIS_SWITCH; or the reverse one, lost itself, better)."""
+
+    distance_m: float
+    gain: float
+    lost: bool
+    agrees: bool
+    stretches: list[tuple[int, int]] = field(default_factory=list)
+    taken: list[tuple[int, int]] = field(default_factory=list)
+    taken_gain: float = 0.0
+    undecided: bool = False
+
+    def rows(self, n: int) -> NDArray[np.bool_]:
+        """The rows (of ``n``) the reverse trajectory replaces."""
+        out = np.zeros(n, dtype=bool)
+        for a, b in self.taken:
+            out[a:b] = True
+        return out
+
+    def as_dict(self, scans: NDArray[np.integer]) -> dict[str, Any]:
+        """For meta.json: the stretches as scan ranges (first, last; ``scans``: each row's scan)."""
+        def span(ab: tuple[int, int]) -> list[int]:
+            return [int(scans[ab[0]]), int(scans[ab[1] - 1])]
+
+        return {"distance_m": self.distance_m, "gain": self.gain, "lost": self.lost, "agrees": self.agrees,
+                "stretches": [span(ab) for ab in self.stretches], "taken": [span(ab) for ab in self.taken],
+                "taken_gain": self.taken_gain, "undecided": self.undecided}
+
+
+def disagreeing_stretches(forward: F64, reverse: F64, updated: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """The maximal runs of rows (start, end exclusive) where the two trajectories are at two places
+    (APART_M, APART_RAD; rows without a pose in either are not), of those holding at least
+    MIN_UPDATES updates (``updated``), each widened to the rows where they are within AGREE_M and
+    AGREE_RAD again."""
+    d = np.hypot(forward[:, 0] - reverse[:, 0], forward[:, 1] - reverse[:, 1])
+    h = np.abs(np.remainder(forward[:, 2] - reverse[:, 2] + np.pi, 2 * np.pi) - np.pi)
+    with np.errstate(invalid="ignore"):
+        apart = np.isfinite(d) & np.isfinite(h) & ((d > APART_M) | (h > APART_RAD))
+        near = np.isfinite(d) & np.isfinite(h) & (d <= AGREE_M) & (h <= AGREE_RAD)
+    edges = np.diff(np.concatenate([[0], apart.astype(np.int8), [0]]))
+    runs = zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
+    out: list[tuple[int, int]] = []
+    for a, b in runs:
+        if int(updated[a:b].sum()) < MIN_UPDATES:
+            continue
+        # widened to the rows where the two are close again, so that a replacement does not jump
+        while a > 0 and not near[a - 1]:
+            a -= 1
+        while b < near.shape[0] and not near[b]:
+            b += 1
+        if out and a <= out[-1][1]:
+            a = out.pop()[0]
+        out.append((a, b))
+    return out
+
+
+def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scores: F64,
+                   updated: NDArray[np.bool_], *, reverse_lost: bool) -> Verdict:
+    """The verdict on two trajectories of one log (``forward``, ``reverse``: (N, 3) poses per row)
+    from each row's scan score at them (0 where a row is not scored) and the rows the forward
+    filter updated on (``updated``)."""
+    both = np.isfinite(forward).all(axis=1) & np.isfinite(reverse).all(axis=1)
+    if not both.any():
+        return Verdict(float("nan"), 0.0, reverse_lost, agrees=False)
+    d = np.hypot(forward[both, 0] - reverse[both, 0], forward[both, 1] - reverse[both, 1])
+    distance = float(np.median(d))
+    g = np.where(both, reverse_scores - forward_scores, 0.0)
+    stretches = disagreeing_stretches(forward, reverse, updated)
+    gains = [float(g[a:b].sum()) for a, b in stretches]
+    taken = [ab for ab, gain in zip(stretches, gains, strict=True) if not reverse_lost and gain > HYPOTHESIS_SWITCH]
+    total = float(g.sum())
+    agrees = distance < AGREE_M
+    # a detour both passes agree around is decided by what lies on either side; two trajectories
+    # apart over the log that explain it about as well are two answers
+    undecided = bool(stretches) and not agrees and (
+        abs(total) <= HYPOTHESIS_SWITCH or (reverse_lost and total > HYPOTHESIS_SWITCH))
+    return Verdict(distance, total, reverse_lost, agrees, stretches, taken,
+                   float(sum(gain for ab, gain in zip(stretches, gains, strict=True) if ab in taken)), undecided)

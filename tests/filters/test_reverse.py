@@ -1,0 +1,130 @@
+"""The pass from the end of the log (pipeline.filters.reverse): the verdict's rule by hand."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.filters.reverse import APART_M, APART_RAD, compare_passes, disagreeing_stretches
+
+
+def _line(n: int, dy: float = 0.0) -> np.ndarray:
+    """n poses along x, shifted sideways by dy."""
+    return np.column_stack([np.arange(n, dtype=float), np.full(n, dy), np.zeros(n)])
+
+
+def _apart(n: int, rows: slice, dy: float = 3.0) -> np.ndarray:
+    """``_line(n)`` moved sideways by ``dy`` at ``rows``."""
+    r = _line(n)
+    r[rows, 1] += dy
+    return r
+
+
+EVERY = np.ones(30, dtype=bool)
+
+
+def test_passes_that_agree_confirm_each_other_whatever_the_scores() -> None:
+    v = compare_passes(_line(30), _line(30, 0.3), np.zeros(30), np.full(30, 5.0), EVERY, reverse_lost=False)
+    assert v.distance_m == pytest.approx(0.3) and v.gain == pytest.approx(150.0)
+    assert v.agrees and not v.stretches and not v.taken and not v.undecided
+    assert not v.rows(30).any()
+
+
+def test_a_stretch_at_another_place_explained_better_by_more_than_the_margin_is_replaced() -> None:
+    f, r = _line(30), _apart(30, slice(10, 20))
+    r[9, 1] = r[20, 1] = 0.8  # within a hypothesis's separation, not yet back on the forward path
+    fs, rs = np.zeros(30), np.zeros(30)
+    rs[9:21] = 0.875  # +10.5 over the stretch, beyond the switch's 10
+    rs[:9] = -50.0  # where the two agree the scores do not count for the stretch
+    v = compare_passes(f, r, fs, rs, EVERY, reverse_lost=False)
+    assert v.stretches == [(9, 21)] and v.taken == [(9, 21)] and v.taken_gain == pytest.approx(10.5)
+    assert v.rows(30).tolist() == [False] * 9 + [True] * 12 + [False] * 9
+    assert v.gain == pytest.approx(-439.5) and v.agrees and not v.undecided
+    rs[9:21] = 0.75  # +9: within the margin, the forward pass's stays
+    assert not compare_passes(f, r, fs, rs, EVERY, reverse_lost=False).taken
+    few = EVERY.copy()
+    few[10:13] = False  # 7 updates at the other place: a wobble, not a stretch
+    rs[9:21] = 5.0
+    assert not compare_passes(f, r, fs, rs, few, reverse_lost=False).stretches
+
+
+def test_each_stretch_is_decided_on_its_own() -> None:
+    # two twin rooms: the reverse pass is right in the first (it gains 40), the forward one in the
+    # second (the reverse loses 60 there); over the whole log the reverse pass loses 20
+    r = _apart(30, slice(2, 12))
+    r[18:28, 1] -= 3.0
+    fs, rs = np.zeros(30), np.zeros(30)
+    rs[2:12], rs[18:28] = 4.0, -6.0
+    v = compare_passes(_line(30), r, fs, rs, EVERY, reverse_lost=False)
+    assert v.stretches == [(2, 12), (18, 28)] and v.taken == [(2, 12)] and v.gain == pytest.approx(-20.0)
+    assert not v.undecided
+
+
+def test_a_path_rejoins_the_other_only_facing_the_same_way() -> None:
+    r = _apart(30, slice(5, 20))
+    r[3:5, 2] = r[20:22, 2] = np.pi  # close by, but facing the other way: not a place to pass over
+    r[3:5, 1] = r[20:22, 1] = 0.1
+    assert disagreeing_stretches(_line(30), r, EVERY) == [(3, 22)]
+    r = _line(30)
+    r[5:15, 2] = APART_RAD + 0.05  # in place, turned: another place
+    assert disagreeing_stretches(_line(30), r, EVERY) == [(5, 15)]
+
+
+def test_two_trajectories_apart_that_explain_the_log_as_well_are_undecided() -> None:
+    f, r = _line(30), _line(30, 3.0)
+    v = compare_passes(f, r, np.zeros(30), np.full(30, 0.3), EVERY, reverse_lost=False)
+    assert v.stretches == [(0, 30)] and not v.taken and v.undecided and v.gain == pytest.approx(9.0)
+    v = compare_passes(f, r, np.zeros(30), np.full(30, -0.3), EVERY, reverse_lost=False)
+    assert not v.taken and v.undecided  # the forward one 9 better: still within the margin
+    v = compare_passes(f, r, np.zeros(30), np.full(30, -0.5), EVERY, reverse_lost=False)
+    assert not v.agrees and not v.taken and not v.undecided  # 15 worse: decided for the forward one
+
+
+def test_a_reverse_pass_that_lost_track_is_a_doubt_not_an_answer() -> None:
+    v = compare_passes(_line(30), _line(30, 3.0), np.zeros(30), np.full(30, 5.0), EVERY, reverse_lost=True)
+    assert not v.taken and v.undecided and v.lost and v.gain == pytest.approx(150.0)
+
+
+def test_rows_without_a_pose_in_either_pass_are_left_out() -> None:
+    f, r = _line(30), _line(30, 2 * APART_M)
+    f[0] = np.nan  # a row before the first update
+    rs = np.ones(30)
+    rs[0] = 100.0
+    v = compare_passes(f, r, np.zeros(30), rs, EVERY, reverse_lost=False)
+    # widened over the row without a forward pose, which scores nothing
+    assert v.stretches == [(0, 30)] and v.taken_gain == pytest.approx(29.0) and v.gain == pytest.approx(29.0)
+    nothing = compare_passes(np.full((3, 3), np.nan), _line(3), np.zeros(3), np.zeros(3), EVERY[:3], reverse_lost=False)
+    assert np.isnan(nothing.distance_m) and not (nothing.agrees or nothing.taken or nothing.undecided)
+
+
+def test_robotdata1_played_backwards_is_localized_from_its_end_where_its_start_misled(tmp_path: Path) -> None:
+    """robotdata1 played backwards (its last scan first, every metre driven in reverse): from its
+    start, at seed 1, the global localization settles 18 m off and stays there (bench/localization.py
+    at ccc492b, 10 seeds: 7 of 10 right); localized again from its end, which is robotdata1's own
+    start, the log is right, and explains the scans better by hundreds of nats (10 of 10 right)."""
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from pipeline.stages.scenarios import cmu_reversed, poses_reversed
+    from pipeline.store import read_tum, write_tum
+    from pipeline.types import Poses
+    from tests.conftest import dataset, filter_json, late_error
+
+    runner = CliRunner()
+    log, mirror = cmu_reversed(dataset("wean-hall/robotdata1.log"), tmp_path / "robotdata1-reversed.log")
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
+    assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
+    c = read_tum(dataset("wean-hall-consensus/robotdata1.tum"))
+    keep = c.t >= c.t[0] + 0.3 * (c.t[-1] - c.t[0])  # the consensus's own convergence left out
+    consensus = tmp_path / "consensus.tum"
+    write_tum(consensus, poses_reversed(Poses(c.t[keep], c.x[keep], c.y[keep], c.theta[keep]), mirror))
+    r, meta = filter_json(runner, run, 1)
+    rev = meta["reverse_pass"]
+    assert rev["taken"] and not rev["lost"] and rev["distance_m"] > 10 and rev["taken_gain"] > 200, rev  # 18.5 m, +562
+    assert late_error(run, consensus) < 0.2  # 0.04 m
+    assert any("filter.reverse_pass" in n for n in meta["notes"]) and "(filter.reverse_pass)" in r.stderr
+    assert not meta["warnings"], meta["warnings"]
+    assert not meta["diverged"]
