@@ -128,3 +128,30 @@ def test_robotdata1_played_backwards_is_localized_from_its_end_where_its_start_m
     assert any("filter.reverse_pass" in n for n in meta["notes"]) and "(filter.reverse_pass)" in r.stderr
     assert not meta["warnings"], meta["warnings"]
     assert not meta["diverged"]
+
+
+def test_what_the_pass_from_the_end_decided_is_said_and_replaces_the_forward_pass_s_warnings() -> None:
+    from pipeline.stages.filter import divergence, filter_notes, filter_warnings
+
+    base = {"lost_at_scans": [40, 300], "relocalized_at_scans": [40, 300], "switched_at_scans": [120],
+            "retraced": {"scans": 0}, "other_hypotheses": [{"x": 1.0, "y": 2.0, "theta": 0.0, "log_odds": -3.0}],
+            "collapse": {}}
+    rev = {"distance_m": 6.2, "gain": 80.0, "lost": False, "agrees": False, "stretches": [[0, 150], [280, 399]],
+           "taken": [[0, 150]], "taken_gain": 95.5, "undecided": False, "scans": [0, 399]}
+    w = filter_warnings({**base, "reverse_pass": rev})
+    # the loss at 40 and the switch at 120 lie in the replaced stretch; 300 and the end do not
+    assert any("lost track at scan 300;" in x for x in w) and not any("120" in x for x in w), w
+    assert any("not decided" in x and "log odds -3.0" in x for x in w), w
+    n = filter_notes({**base, "reverse_pass": rev})
+    assert any("elsewhere at scans 0-150" in x and "by 95.5" in x and "filter.reverse_pass" in x for x in n), n
+    # the end replaced too: the places kept at the forward pass's end are not the trajectory's
+    end = {**rev, "taken": [[0, 150], [280, 399]]}
+    w = filter_warnings({**base, "reverse_pass": end})
+    assert not any("lost track" in x or "not decided" in x or "changed its mind" in x for x in w), w
+    # two answers: said with the distance and the gain
+    both = {**rev, "taken": [], "taken_gain": 0.0, "gain": 4.5, "undecided": True}
+    w = filter_warnings({**base, "lost_at_scans": [], "switched_at_scans": [], "other_hypotheses": [],
+                         "reverse_pass": both})
+    assert len(w) == 1 and "median 6.2 m" in w[0] and "+4.5" in w[0] and "filter.reverse_pass" in w[0], w
+    # --fail-on-divergence names a loss even when no warning is left of it
+    assert divergence({**base, "lost_at_scans": [40], "reverse_pass": end}) == "filter lost track at scan 40"
