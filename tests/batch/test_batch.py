@@ -24,8 +24,8 @@ from pipeline.stages.simulate import OFFICE_MAP, simulate
 
 runner = CliRunner()
 DASK = Path(sys.executable).with_name("dask")
-# short runs: a small global start, no recording
-FAST = ["--set", "filter.global_particles=5000", "--set", "review.enabled=false"]
+# short runs: a small global start, no pass from the end (tests/filters/test_reverse.py), no recording
+FAST = ["--set", "filter.global_particles=5000", "--set", "filter.reverse_pass=false", "--set", "review.enabled=false"]
 SWEEP = ["--sweep", "filter.max_particles=1000,2000"]
 
 
@@ -234,7 +234,8 @@ def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _long_batch(log: Path, runs: Path) -> list[str]:
     # the beam model makes each run a few seconds: long enough to kill a worker inside one
     return [sys.executable, "-m", "cli.main", "batch", str(log), "-o", str(runs), "--map", str(OFFICE_MAP),
-            "--set", "review.enabled=false", "--set", "sensor.model=beam", "--sweep", "filter.seed=0,1,2",
+            "--set", "review.enabled=false", "--set", "sensor.model=beam", "--set", "filter.reverse_pass=false",
+            "--sweep", "filter.seed=0,1,2",
             "--quiet"]
 
 
