@@ -197,7 +197,8 @@ def main() -> None:
     print(
         f"whole robotdata1.log ({len(s)} scans, {duration:.0f} s of data, {meta['counts']['updates']} updates) at {n} particles: "
         f"{wall:.2f} s, {duration / wall:.0f}x real time (target >= 30); without the mixture proposal "
-        f"({meta['counts']['proposal_updates']} updates drew from it) {plain:.2f} s, x{plain / wall:.2f}"
+        f"({meta['counts']['proposal_updates']} updates drew from it) {plain:.2f} s, x{plain / wall:.2f}; of the "
+        f"last run, the pass from the end (filter.reverse_pass) {meta['timings']['phases_s'].get('reverse', 0.0):.2f} s"
     )
     ours_b, old_b = baseline(args.against, n, args.repeat, args.rounds)
     for k, what in (("global", "from a global start"), ("pose", "tracking")):
