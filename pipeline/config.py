@@ -178,9 +178,10 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "retrace": _k(True, "offline: the trajectory is the line of the place tracked at the log's end, traced back "
                       "(a hypothesis that took over late replaces the tracked set's poses before then); false: "
                       "each update's own estimate"),
-        "reverse_pass": _k(True, "offline, after a global start: the log is localized again from its end backwards, "
-                           "and the trajectory that explains the scans better (by the margin of a switch) is the "
-                           "answer; two that disagree within the margin are a warning"),
+        "reverse_pass": _k(True, "offline, after a global start: the log is localized again from its end backwards; "
+                           "where the two trajectories are at two places, the one that explains those scans better "
+                           "(by the margin of a switch) is the answer; two apart over the log within the margin are "
+                           "a warning"),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

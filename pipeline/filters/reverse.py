@@ -10,10 +10,10 @@ first and decides on them.
 
 Where the two trajectories agree, each confirms the other, and the answer may pass from one to the
 other there without a jump. Each stretch where they are at two places (as far apart as two
-hypotheses must be, for at least MIN_UPDATES updates) is decided on its own: each updated scan in it is scored at both (the sensor model's log-likelihood
-at the pose, beams weighted as the updates weigh them), and the reverse one replaces the forward
-one there if it explains the stretch better by more than the margin an online switch waits for
-(HYPOTHESIS_SWITCH). Two twin rooms seen one after the other are two such stretches: the pass
+hypotheses must be, for at least MIN_UPDATES updates) is decided on its own: each updated scan
+in it is scored at both (the sensor model's log-likelihood at the pose, beams weighted as the
+updates weigh them), and the reverse one replaces the forward one there if it explains the
+stretch better by more than the margin an online switch waits for (HYPOTHESIS_SWITCH). Two twin rooms seen one after the other are two such stretches: the pass
 from each end may be right in the room it starts in. A stretch within the margin is left as the
 forward pass had it: a detour both agree around is decided by what lies on either side. Two
 trajectories apart over the log that explain it about as well are a place the log does not
@@ -124,13 +124,17 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     distance = float(np.median(d))
     g = np.where(both, reverse_scores - forward_scores, 0.0)
     stretches = disagreeing_stretches(forward, reverse, updated)
-    gains = [float(g[a:b].sum()) for a, b in stretches]
-    taken = [ab for ab, gain in zip(stretches, gains, strict=True) if not reverse_lost and gain > HYPOTHESIS_SWITCH]
+    taken: list[tuple[int, int]] = []
+    taken_gain = 0.0
+    for a, b in stretches:
+        gain = float(g[a:b].sum())
+        if not reverse_lost and gain > HYPOTHESIS_SWITCH:
+            taken.append((a, b))
+            taken_gain += gain
     total = float(g.sum())
     agrees = distance < AGREE_M
     # a detour both passes agree around is decided by what lies on either side; two trajectories
     # apart over the log that explain it about as well are two answers
     undecided = bool(stretches) and not agrees and (
         abs(total) <= HYPOTHESIS_SWITCH or (reverse_lost and total > HYPOTHESIS_SWITCH))
-    return Verdict(distance, total, reverse_lost, agrees, stretches, taken,
-                   float(sum(gain for ab, gain in zip(stretches, gains, strict=True) if ab in taken)), undecided)
+    return Verdict(distance, total, reverse_lost, agrees, stretches, taken, taken_gain, undecided)

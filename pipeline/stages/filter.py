@@ -269,22 +269,19 @@ def run_filter(
         fwd = _localize(mcl, s, scans, smoother_lag=smoother_lag, retrace_place=retrace_place, observers=[observe])
     track, events, smoothed, update_rows = fwd.track, fwd.events, fwd.smoothed, fwd.update_rows
     back = None
-    replaced_from: int | None = None  # the first row a backward pass replaced
+    replaced = np.zeros(scans.shape[0], dtype=bool)  # the rows a backward pass replaced
     if retrace_place and events.relocalized:
         with timer.phase("backward"):
             back = retrace_backward(mcl, track, s.odom, s.ranges, scans, events.relocalized)
         if back["scans"]:
-            replaced_from = int(np.searchsorted(scans, back["from_scan"]))
+            replaced[int(np.searchsorted(scans, back["from_scan"])):] = True
     traced: list[dict[str, Any]] = []
     if retrace_place and any(h.log_odds >= AMBIGUOUS_LOG_ODDS for h in mcl.others):
         with timer.phase("backward"):
             traced = trace_alternatives(mcl, track, s.odom, s.ranges, scans,
                                         min_log_odds=AMBIGUOUS_LOG_ODDS)
         if any(a["taken"] for a in traced):
-            replaced_from = 0
-    replaced = np.zeros(scans.shape[0], dtype=bool)  # the rows a backward pass replaced
-    if replaced_from is not None:
-        replaced[replaced_from:] = True
+            replaced[:] = True
     reverse: dict[str, Any] | None = None
     if retrace_place and global_start and reverse_pass:
         with timer.phase("reverse"):
@@ -355,9 +352,11 @@ def run_filter(
         # log-likelihood it gained). None: no re-localization, or retrace off
         "retraced_back": back,
         # offline, after a global start, the log localized again from its end backwards
-        # (filters.reverse): the median distance of the two trajectories, the scans'
-        # log-likelihood the reverse one gains, whether it lost track, and the verdict (agrees;
-        # taken: the trajectory is the reverse one; undecided: the log does not tell them apart).
+        # (filters.reverse): the median distance of the two trajectories [m], the scans'
+        # log-likelihood the reverse one gains over the log, whether it lost track, agrees (the
+        # median under 0.5 m); stretches: where the two are at two places, taken: of them, those
+        # the reverse one replaced (scan ranges, first and last), taken_gain: what they gained;
+        # undecided: apart over the log and about as likely; scans: the log's first and last.
         # None: a pose start, or filter.reverse_pass / filter.retrace off
         "reverse_pass": reverse,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
