@@ -182,6 +182,9 @@ SECTIONS: dict[str, dict[str, Key]] = {
                            "where the two trajectories are at two places, the one that explains those scans better "
                            "(by the margin of a switch) is the answer; two apart over the log within the margin are "
                            "a warning"),
+        "place_check": _k(True, "offline, after a global start: the whole trajectory, moved rigidly, is scored at "
+                          "every pose of the map at once (correlative search); a place elsewhere that fits its scans "
+                          "within the margin of a switch of ours, or better, is a warning"),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

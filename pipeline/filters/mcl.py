@@ -523,7 +523,7 @@ class Mcl:
         # its best candidate ranked ~4,000th of 3.3 million, 12 nats below the best) ended 6 m
         # along the corridor in 5 of 10 seeds untempered (seed 0: no particle and no hypothesis
         # left there by scan 9), in 0 of 10 tempered (bench/localization.py).
-        lw = best_ll[pick] * beam_weight(int(self._usable(z).sum()), c.independent_beams)
+        lw = best_ll[pick] * beam_weight(int(self.usable(z).sum()), c.independent_beams)
         lw = lw * tempering_exponent(np.full(n, -math.log(n)), lw, c.global_ess)
         self.logw = lw - logsumexp(lw)
         self.hold = n
@@ -596,7 +596,7 @@ class Mcl:
     def _measurement(self, z: F64, angles: F64, poses: F64 | None = None) -> tuple[F64, int]:
         """log p(z | x_i, m) of every particle (or of ``poses``), by the chosen sensor model,
         and how many beams it scored."""
-        used = int(self._usable(z).sum())
+        used = int(self.usable(z).sum())
         own = poses is None
         p = self.particles if poses is None else poses
         if self.cfg.measurement == "field" and self.cfg.do_beamskip and not self.hold and own:
@@ -620,7 +620,7 @@ class Mcl:
         field's too, not a global start's tempering), its beams weighted as the updates weigh them."""
         beams = select_beams(self.angles.shape[0], self.cfg.max_beams)
         z = np.asarray(ranges, dtype=np.float64)[beams]
-        field, self.likelihood_field = self.likelihood_field, self._configured or self.likelihood_field
+        field, self.likelihood_field = self.likelihood_field, self.configured_field
         try:
             ll, used = self._measurement(z, self.angles[beams], poses=np.atleast_2d(poses))
         finally:
@@ -852,14 +852,18 @@ class Mcl:
         self.likelihood_field = self._configured.with_params(params)
         self.fits.append((self.updates, sigma, z_hit))
 
-    def _usable(self, z: F64) -> NDArray[np.bool_]:
-        """The readings a sensor model scores: finite, below the maximum range, above the minimum."""
+    @property
+    def configured_field(self) -> LikelihoodField:
+        """The likelihood field of the configured mixture (not a refit's)."""
+        return self._configured or self.likelihood_field
+
+    def usable(self, z: F64) -> NDArray[np.bool_]:
         return np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
 
     def contradiction(self, poses: F64, z: F64, angles: F64) -> F64:
         """Per pose, the share of usable beams that read more than CONTRADICTION_SIGMAS x
         sigma_hit (and a cell) past the range cast on the map: beams through a wall."""
-        ok = self._usable(z)
+        ok = self.usable(z)
         if not ok.any():
             return np.zeros(poses.shape[0])
         expected = self._cast(poses, angles[ok])
@@ -877,7 +881,7 @@ class Mcl:
     def _endpoint_cells(self, pose: F64, z: F64, angles: F64) -> tuple[F64, NDArray[np.bool_]]:
         """For each usable beam's endpoint at ``pose``: the distance [m] from its cell to the
         nearest wall (NaN beyond the field), and whether its cell is known on the map."""
-        ok = self._usable(z)
+        ok = self.usable(z)
         _, ex, ey = beam_endpoints(pose[None, :], z[None, ok], angles[ok], self.mount)
         r, c = world_to_cell(self.grid, np.stack([ex[0], ey[0]], axis=-1))
         d = self.likelihood_field.cell_distance(r, c)

@@ -21,6 +21,7 @@ from pipeline.filters.backward import (
 )
 from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
+from pipeline.filters.placement import check_place
 from pipeline.filters.reverse import Verdict, compare_passes
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative
@@ -230,6 +231,7 @@ def run_filter(
     smoother_lag: int = 10,
     retrace_place: bool = True,
     reverse_pass: bool = True,
+    place_check: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
@@ -288,6 +290,10 @@ def run_filter(
             verdict = localize_from_end(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag)
         reverse = {**verdict.as_dict(scans), "scans": [int(scans[0]), int(scans[-1])]}
         replaced |= verdict.rows(scans.shape[0])
+    place: dict[str, Any] | None = None
+    if global_start and place_check:
+        with timer.phase("place_check"):
+            place = check_place(mcl, track.poses, s.ranges, scans, np.flatnonzero(track.updated())).as_dict()
     # the smoother followed the forward place there: its poses are the backward one's
     smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if replaced[r]})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
@@ -359,6 +365,13 @@ def run_filter(
         # undecided: apart over the log and about as likely; scans: the log's first and last.
         # None: a pose start, or filter.reverse_pass / filter.retrace off
         "reverse_pass": reverse,
+        # offline, after a global start, the trajectory as it stands moved rigidly over the whole map
+        # (filters.placement): score, its scans' log-likelihood at its place (weighted as the updates
+        # weigh them); elsewhere, the best placement at least a hypothesis's separation away (the
+        # middle pose moved there, its score, how far it moved and turned); margin, ours less that;
+        # decided, the margin at least HYPOTHESIS_SWITCH; points, the scan endpoints scored. None: a
+        # pose start, or filter.place_check off
+        "place_check": place,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         # (traced_back: one as likely as the estimate's, within AMBIGUOUS_LOG_ODDS, tracked back over
@@ -517,6 +530,16 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"{rev['distance_m']:.1f} m from this trajectory, and that one explains the scans "
             f"{'better' if rev['gain'] > 0 else 'almost as well'} (by {rev['gain']:+.1f}; {how}): the log may not "
             "tell them apart (filter.reverse_pass)"
+        )
+    place = meta.get("place_check")
+    if place and not place["decided"]:
+        e = place["elsewhere"]
+        how = "better" if place["margin"] < 0 else "almost as well"
+        out.append(
+            f"filter's place is not decided: the whole trajectory moved {e['distance_m']:.1f} m and turned "
+            f"{e['heading_deg']:.0f} deg (its middle pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f})) fits the "
+            f"scans {how} (by {-place['margin']:+.1f}; the margin of a switch is {HYPOTHESIS_SWITCH:g}): the log may not "
+            "tell them apart, or the filter is in the wrong place (filter.place_check)"
         )
     return out + _collapse_warning(meta)
 
@@ -837,6 +860,7 @@ def filter_options(conf: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]
         "smoother_lag": fi["smoother_lag"],
         "retrace_place": fi["retrace"],
         "reverse_pass": fi["reverse_pass"],
+        "place_check": fi["place_check"],
     }
 
 

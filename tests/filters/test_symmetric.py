@@ -4,12 +4,14 @@ right one (2 filter seeds per map)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pipeline.filters.mcl import Mcl, MclConfig
+from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
+from pipeline.filters.placement import check_place
 from pipeline.geometry import wrap_angle
 from pipeline.maps.draw import half_turn
 from pipeline.maps.mapserver import load_map
@@ -62,3 +64,23 @@ def test_both_twins_are_kept_until_the_feature_decides(symmetric_log: tuple, see
     assert min(before) >= 0.05, f"{name}: weight at the truth / its twin before the feature: {before}"
     err = np.hypot(*(np.asarray(est)[-20:, :2] - truth[-20:, :2]).T)
     assert np.all(err < 0.3), f"{name}: the last 20 poses are {err.max():.2f} m off"
+
+
+def test_the_place_check_tells_the_twin_from_the_truth(symmetric_log: tuple) -> None:
+    """The whole log moved rigidly over the map (pipeline.filters.placement): at the truth no other
+    place fits its scans within a switch's margin; at the half-turn twin (a filter that settled on
+    the wrong twin) the truth fits them better, and the check says where."""
+    name, grid, log, _ = symmetric_log
+    s, truth = log.scans, log.reference.xyt
+    m = Mcl.build(grid, MclConfig(), angles=s.angles, range_max=s.range_max, range_min=s.range_min,
+                  mount=s.mount, rng=np.random.default_rng(0))
+    scans = np.arange(s.t.shape[0])
+    rows = scans[::3]  # about the filter's update spacing
+    right = check_place(m, truth, s.ranges, scans, rows)
+    assert right.decided and right.margin is not None and right.margin >= HYPOTHESIS_SWITCH, f"{name}: {right}"
+    wrong = check_place(m, half_turn(grid, truth), s.ranges, scans, rows)
+    assert not wrong.decided and wrong.margin is not None and wrong.margin < -HYPOTHESIS_SWITCH, f"{name}: {wrong}"
+    middle = truth[rows[rows.shape[0] // 2]]
+    assert wrong.pose is not None and math.hypot(*(wrong.pose[:2] - middle[:2])) < 0.3
+    # the twin's score is the truth's less what the feature's scans lose there
+    assert wrong.elsewhere == pytest.approx(right.score, abs=5.0)

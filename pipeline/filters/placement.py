@@ -1,0 +1,115 @@
+"""Is the trajectory's place the only one that fits the log? A check over every place of the map.
+
+The passes before this one (the forward filter, its hypotheses, the pass from the end) find
+places by sampling, and a place none of their particles came near is never weighed: robotdata3
+from its scan 850 settles at one of five places over ten seeds, each confident. This check
+takes the whole trajectory as it stands, its scans' endpoints at its poses (a cloud in the frame
+of its middle pose), and scores that cloud at every pose of the map at once
+(:func:`pipeline.sensors.correlative.correlative_search`): the trajectory moved rigidly, its own
+odometry unchanged, so the motion model has no say between the placements and only the scans
+decide. Our place scores what the trajectory's scans score; the best placement elsewhere (as far
+as two hypotheses must be apart) is a lower bound on what the best other trajectory there would
+(its own shape could fit better still). Within HYPOTHESIS_SWITCH of ours, or above, the log does
+not decide the place.
+
+Measured on the bench's runs at a6bd56d (every Wean Hall run, 3 seeds of every other log): the
+runs at a wrong place had margins of -187 to +4 weighted nats, the right ones +32 (a corridor's
+two ends) and more.
+
+Pure: an engine's field and models, arrays in, a verdict out."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH, Mcl, beam_weight, select_beams
+from pipeline.geometry import wrap_angle
+from pipeline.maps.grid import free_mask
+from pipeline.sensors.correlative import cloud_in_frame, correlative_search, refine_placement
+
+F64 = NDArray[np.float64]
+
+#: At most this many scan endpoints in the cloud (every k-th update's scan beyond it): the
+#: search's cost grows with them, its power hardly (a scan's beams are correlated).
+MAX_POINTS = 20000
+
+
+@dataclass(frozen=True)
+class PlaceCheck:
+    """Our placement's score and the best one elsewhere (weighted nats, as the updates weigh
+    scans), where that one is, and how many endpoints the cloud held."""
+
+    score: float
+    elsewhere: float | None
+    pose: F64 | None  # the trajectory's middle pose, moved to the best placement elsewhere
+    distance_m: float | None
+    heading: float | None  # how far its heading turned [rad]
+    points: int
+
+    @property
+    def margin(self) -> float | None:
+        """Ours less the best elsewhere (None: no other placement)."""
+        return None if self.elsewhere is None else self.score - self.elsewhere
+
+    @property
+    def decided(self) -> bool:
+        """No other place fits the log within HYPOTHESIS_SWITCH of ours."""
+        return self.margin is None or self.margin >= HYPOTHESIS_SWITCH
+
+    def as_dict(self) -> dict[str, Any]:
+        """For meta.json."""
+        alt = None
+        if self.pose is not None:
+            alt = {"x": float(self.pose[0]), "y": float(self.pose[1]), "theta": float(self.pose[2]),
+                   "score": self.elsewhere, "distance_m": self.distance_m,
+                   "heading_deg": math.degrees(self.heading or 0.0)}
+        return {"score": self.score, "elsewhere": alt, "margin": self.margin, "decided": self.decided,
+                "points": self.points}
+
+
+def scan_endpoints(mcl: Mcl, pose: F64, ranges: NDArray[np.floating]) -> F64:
+    """The world endpoints (K, 2) of the beams the sensor model scores, at ``pose``."""
+    beams = select_beams(mcl.angles.shape[0], mcl.cfg.max_beams)
+    z = np.asarray(ranges, dtype=np.float64)[beams]
+    a = mcl.angles[beams]
+    ok = mcl.usable(z)
+    z, a = z[ok], a[ok]
+    mx, my, mth = mcl.mount
+    lx, ly = mx + z * np.cos(a + mth), my + z * np.sin(a + mth)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.column_stack([pose[0] + c * lx - s * ly, pose[1] + s * lx + c * ly])
+
+
+def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
+                rows: NDArray[np.integer]) -> PlaceCheck:
+    """The trajectory ``poses`` (one a row) scored at its place and at the best other, over the
+    updated ``rows`` (``ranges[scans[r]]`` their scans) on ``mcl``'s configured field."""
+    rows = np.asarray(rows)
+    field = mcl.configured_field
+    n_beams = select_beams(mcl.angles.shape[0], mcl.cfg.max_beams).shape[0]
+    every = max(1, math.ceil(rows.shape[0] * n_beams / MAX_POINTS))
+    used = rows[::every]
+    ends = [scan_endpoints(mcl, poses[r], ranges[scans[r]]) for r in used]
+    if not used.size or not sum(e.shape[0] for e in ends):
+        return PlaceCheck(0.0, None, None, None, None, 0)
+    # the weight a scan's beams get in an update, and the rows the thinning stands for
+    weights = np.concatenate([np.full(e.shape[0], beam_weight(max(1, e.shape[0]), mcl.cfg.independent_beams)) for e in ends])
+    scale = float(weights.mean()) * rows.shape[0] / used.shape[0]
+    pivot = poses[used[used.shape[0] // 2]]
+    cloud = cloud_in_frame(ends, pivot)
+    here = refine_placement(field, cloud, pivot, span=(0.2, math.radians(1.0)))
+    found = correlative_search(field, cloud, free_mask(mcl.grid, mcl.cfg.free_threshold),
+                               separation=HYPOTHESIS_SEPARATION)
+    apart = [p for p in found if math.hypot(*(p.pose[:2] - pivot[:2])) > HYPOTHESIS_SEPARATION[0]
+             or abs(float(wrap_angle(p.pose[2] - pivot[2]))) > HYPOTHESIS_SEPARATION[1]]
+    if not apart:
+        return PlaceCheck(here.score * scale, None, None, None, None, int(cloud.shape[0]))
+    best = apart[0]
+    return PlaceCheck(here.score * scale, best.score * scale, best.pose,
+                      float(math.hypot(*(best.pose[:2] - pivot[:2]))),
+                      abs(float(wrap_angle(best.pose[2] - pivot[2]))), int(cloud.shape[0]))
