@@ -184,7 +184,9 @@ SECTIONS: dict[str, dict[str, Key]] = {
                            "a warning"),
         "place_check": _k(True, "offline, after a global start: the whole trajectory, moved rigidly, is scored at "
                           "every pose of the map at once (correlative search); a place elsewhere that fits its scans "
-                          "within the margin of a switch of ours, or better, is a warning"),
+                          "better by more than the margin of a switch is tracked again both ways from its middle pose "
+                          "and taken if it explains the log better by that margin; one within the margin of ours, or "
+                          "better, is a warning"),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

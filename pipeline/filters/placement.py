@@ -10,7 +10,8 @@ odometry unchanged, so the motion model has no say between the placements and on
 decide. Our place scores what the trajectory's scans score; the best placement elsewhere (as far
 as two hypotheses must be apart) is a lower bound on what the best other trajectory there would
 (its own shape could fit better still). Within HYPOTHESIS_SWITCH of ours, or above, the log does
-not decide the place.
+not decide the place; above by more than that, the stage tracks the log again from there
+(``pipeline.stages.filter.localize_at_placement``) and checks the place it takes in turn.
 
 Measured on the bench's runs at a6bd56d (every Wean Hall run, 3 seeds of every other log): the
 runs at a wrong place had margins of -187 to +4 weighted nats, the right ones +32 (a corridor's
@@ -50,6 +51,8 @@ class PlaceCheck:
     distance_m: float | None
     heading: float | None  # how far its heading turned [rad]
     points: int
+    frame: F64 | None = None  # the trajectory's middle pose, the cloud's frame
+    frame_row: int = -1  # its row
 
     @property
     def margin(self) -> float | None:
@@ -60,6 +63,18 @@ class PlaceCheck:
     def decided(self) -> bool:
         """No other place fits the log within HYPOTHESIS_SWITCH of ours."""
         return self.margin is None or self.margin >= HYPOTHESIS_SWITCH
+
+    def moved(self, poses: F64) -> F64:
+        """``poses`` (N, 3) moved rigidly as the best placement elsewhere moves the trajectory."""
+        if self.pose is None or self.frame is None:
+            raise ValueError("no placement elsewhere to move to")
+        f, q = self.frame, self.pose
+        turn = float(q[2] - f[2])
+        c, s = math.cos(turn), math.sin(turn)
+        d = np.asarray(poses, dtype=np.float64) - [f[0], f[1], 0.0]
+        out = np.column_stack([q[0] + c * d[:, 0] - s * d[:, 1], q[1] + s * d[:, 0] + c * d[:, 1], d[:, 2] + turn])
+        out[:, 2] = wrap_angle(out[:, 2])
+        return out
 
     def as_dict(self) -> dict[str, Any]:
         """For meta.json."""
@@ -100,7 +115,8 @@ def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArr
     # the weight a scan's beams get in an update, and the rows the thinning stands for
     weights = np.concatenate([np.full(e.shape[0], beam_weight(max(1, e.shape[0]), mcl.cfg.independent_beams)) for e in ends])
     scale = float(weights.mean()) * rows.shape[0] / used.shape[0]
-    pivot = poses[used[used.shape[0] // 2]]
+    middle = int(used[used.shape[0] // 2])
+    pivot = poses[middle]
     cloud = cloud_in_frame(ends, pivot)
     here = refine_placement(field, cloud, pivot, span=(0.2, math.radians(1.0)))
     found = correlative_search(field, cloud, free_mask(mcl.grid, mcl.cfg.free_threshold),
@@ -108,8 +124,8 @@ def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArr
     apart = [p for p in found if math.hypot(*(p.pose[:2] - pivot[:2])) > HYPOTHESIS_SEPARATION[0]
              or abs(float(wrap_angle(p.pose[2] - pivot[2]))) > HYPOTHESIS_SEPARATION[1]]
     if not apart:
-        return PlaceCheck(here.score * scale, None, None, None, None, int(cloud.shape[0]))
+        return PlaceCheck(here.score * scale, None, None, None, None, int(cloud.shape[0]), pivot, middle)
     best = apart[0]
     return PlaceCheck(here.score * scale, best.score * scale, best.pose,
                       float(math.hypot(*(best.pose[:2] - pivot[:2]))),
-                      abs(float(wrap_angle(best.pose[2] - pivot[2]))), int(cloud.shape[0]))
+                      abs(float(wrap_angle(best.pose[2] - pivot[2]))), int(cloud.shape[0]), pivot, middle)

@@ -21,7 +21,7 @@ from pipeline.filters.backward import (
 )
 from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
-from pipeline.filters.placement import check_place
+from pipeline.filters.placement import PlaceCheck, check_place
 from pipeline.filters.reverse import Verdict, compare_passes
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative
@@ -293,7 +293,15 @@ def run_filter(
     place: dict[str, Any] | None = None
     if global_start and place_check:
         with timer.phase("place_check"):
-            place = check_place(mcl, track.poses, s.ranges, scans, np.flatnonzero(track.updated())).as_dict()
+            rows = np.flatnonzero(track.updated())
+            check = check_place(mcl, track.poses, s.ranges, scans, rows)
+            moved = None
+            if check.margin is not None and check.margin < -HYPOTHESIS_SWITCH:
+                moved = localize_at_placement(mcl, track, s, scans, check, seed=seed, smoother_lag=smoother_lag)
+                if moved["taken"]:
+                    replaced[:] = True
+                    check = check_place(mcl, track.poses, s.ranges, scans, rows)  # the new place, checked in turn
+            place = {**check.as_dict(), "moved": moved}
     # the smoother followed the forward place there: its poses are the backward one's
     smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if replaced[r]})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
@@ -336,7 +344,7 @@ def run_filter(
         },
         # Lost: the reference-free test fired (the filter re-localized unless told not to).
         # (the forward pass's events; where the pass from the end replaced the trajectory, it did not)
-        "diverged": bool(_kept(lost_at, reverse)),
+        "diverged": bool(_kept(lost_at, reverse)) and not _moved(place),
         "diverged_at_scan": lost_at[0] if lost_at else None,
         "lost_at_scans": lost_at,
         "relocalized_at_scans": events.relocalized,
@@ -369,8 +377,11 @@ def run_filter(
         # (filters.placement): score, its scans' log-likelihood at its place (weighted as the updates
         # weigh them); elsewhere, the best placement at least a hypothesis's separation away (the
         # middle pose moved there, its score, how far it moved and turned); margin, ours less that;
-        # decided, the margin at least HYPOTHESIS_SWITCH; points, the scan endpoints scored. None: a
-        # pose start, or filter.place_check off
+        # decided, the margin at least HYPOTHESIS_SWITCH; points, the scan endpoints scored; moved:
+        # when elsewhere fitted better by more than HYPOTHESIS_SWITCH, the log tracked again from
+        # there (from: the pose at_scan it started from; gain: the scans' log-likelihood it gained; lost; taken: it
+        # never lost track and gained more than HYPOTHESIS_SWITCH, and the trajectory is its, the
+        # check above its), else None. None: a pose start, or filter.place_check off
         "place_check": place,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
@@ -437,6 +448,39 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
     return verdict
 
 
+def localize_at_placement(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck, *,
+                          seed: int, smoother_lag: int) -> dict[str, Any]:
+    """Offline, when the whole trajectory fits the map better elsewhere (``check``): the log tracked
+    again from there, by fresh engines of ``mcl``'s map and models (their own random streams), from
+    the trajectory's middle pose moved there (where the placement is exact; the ends of a rigid move
+    are as far off as the odometry drifted) forward to the end and back to the start. ``track``
+    takes their trajectory if neither lost track and it explains the log's scans better by more
+    than HYPOTHESIS_SWITCH. What it did, for meta.json."""
+    assert check.pose is not None
+    p = check.frame_row
+    fwd, bwd = mcl.twin(np.random.default_rng([seed, 2])), mcl.twin(np.random.default_rng([seed, 3]))
+    fwd.init_pose(check.pose)
+    bwd.init_pose(check.pose)
+    ahead = _localize(fwd, s, scans[p:], smoother_lag=smoother_lag, retrace_place=True)
+    behind = _localize(bwd, s, scans[:p + 1][::-1], smoother_lag=smoother_lag, retrace_place=True)
+    poses = np.concatenate([behind.track.poses[::-1][:-1], ahead.track.poses])
+    covs = np.stack([e.cov for e in [*behind.track.estimates[::-1][:-1], *ahead.track.estimates]])
+    rows = np.flatnonzero(track.updated())
+    ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, rows)
+    gain = float(theirs.sum() - ours.sum())
+    lost = bool(ahead.events.lost or behind.events.lost)
+    taken = not lost and gain > HYPOTHESIS_SWITCH
+    if taken:
+        replace_rows(track, poses, covs, range(len(track.estimates)))
+    return {"from": [float(v) for v in check.pose], "at_scan": int(scans[p]), "gain": gain, "lost": lost,
+            "taken": taken}
+
+
+def _moved(place: dict[str, Any] | None) -> bool:
+    """The place check moved the trajectory (the forward pass's events are not its)."""
+    return bool(((place or {}).get("moved") or {}).get("taken"))
+
+
 #: A filter's place is not decided while another hypothesis's log odds are at least this (e^-10:
 #: about 1 in 20,000) at the end of the log.
 AMBIGUOUS_LOG_ODDS = -10.0
@@ -495,6 +539,9 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
     """What a user must hear about a filter run, as its result may be wrong: where it lost track, a
     place the log did not decide, a trajectory that jumps where the filter changed its mind, and
     particle collapse (:func:`filter_notes` has the rest)."""
+    place = meta.get("place_check")
+    if _moved(place):  # tracked again from elsewhere: the passes' events are not the trajectory's
+        return _place_warning(place)
     out = []
     rev = meta.get("reverse_pass")
     # where the pass from the end replaced the trajectory, the forward pass's losses and jumps are
@@ -531,17 +578,21 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"{'better' if rev['gain'] > 0 else 'almost as well'} (by {rev['gain']:+.1f}; {how}): the log may not "
             "tell them apart (filter.reverse_pass)"
         )
-    place = meta.get("place_check")
-    if place and not place["decided"]:
-        e = place["elsewhere"]
-        how = "better" if place["margin"] < 0 else "almost as well"
-        out.append(
-            f"filter's place is not decided: the whole trajectory moved {e['distance_m']:.1f} m and turned "
-            f"{e['heading_deg']:.0f} deg (its middle pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f})) fits the "
-            f"scans {how} (by {-place['margin']:+.1f}; the margin of a switch is {HYPOTHESIS_SWITCH:g}): the log may not "
-            "tell them apart, or the filter is in the wrong place (filter.place_check)"
-        )
-    return out + _collapse_warning(meta)
+    return out + _place_warning(place) + _collapse_warning(meta)
+
+
+def _place_warning(place: dict[str, Any] | None) -> list[str]:
+    """The warning of a place the check found undecided, if it was."""
+    if not place or place["decided"]:
+        return []
+    e = place["elsewhere"]
+    how = "better" if place["margin"] < 0 else "almost as well"
+    return [
+        f"filter's place is not decided: the whole trajectory moved {e['distance_m']:.1f} m and turned "
+        f"{e['heading_deg']:.0f} deg (its middle pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f})) fits the "
+        f"scans {how} (by {-place['margin']:+.1f}; the margin of a switch is {HYPOTHESIS_SWITCH:g}): the log may not "
+        "tell them apart, or the filter is in the wrong place (filter.place_check)"
+    ]
 
 
 def _kept(scans: list[int], reverse: dict[str, Any] | None) -> list[int]:
@@ -582,6 +633,12 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
     """What a user may want to know of a filter run that does not put its result in doubt: a change
     of mind the trajectory was retraced over (the whole log's evidence decided; a right run on a
     corridor often has several)."""
+    moved = (meta.get("place_check") or {}).get("moved") or {}
+    if moved.get("taken"):  # the passes' changes of mind are not the trajectory's
+        x, y, th = moved["from"]
+        return [f"the whole trajectory fitted the map better elsewhere: the log was tracked again from ({x:.2f}, "
+                f"{y:.2f}, {th:.2f}) at scan {moved['at_scan']}, both ways, and explains its scans better (by {moved['gain']:.1f}): the trajectory is that "
+                "one (filter.place_check)"]
     switched = meta.get("switched_at_scans") or []
     retraced = (meta.get("retraced") or {}).get("scans", 0)
     out = []

@@ -41,24 +41,65 @@ def test_an_undecided_place_is_a_warning_that_says_where_and_by_how_much() -> No
     assert "almost as well (by -5.0" in w[0], w
 
 
-def test_robotdata3_from_850_settled_in_a_wrong_place_is_warned_of(tmp_path: Path) -> None:
-    """robotdata3 from its scan 850 (the robot turns round in a corridor and drives 8 m along it):
-    at seed 3 every pass settles 7.3 m from the consensus, confident, and no hypothesis near the
-    truth is left (bench/localization.py at a6bd56d: 1 of 10 seeds right, 1 of the 9 wrong warned
-    of). The whole trajectory fits the map better elsewhere by over a hundred nats: a warning."""
+def test_moving_a_trajectory_carries_every_pose_as_the_middle_one_is_carried() -> None:
+    # the middle pose (1, 0, 0) placed at (5, 5, pi/2): a pose 1 m ahead of it lands 1 m above
+    c = PlaceCheck(0.0, 1.0, np.array([5.0, 5.0, np.pi / 2]), 6.4, np.pi / 2, 10, np.array([1.0, 0.0, 0.0]), 4)
+    out = c.moved(np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, -3.0, -np.pi / 2]]))
+    assert out == pytest.approx(np.array([[5.0, 5.0, np.pi / 2], [5.0, 6.0, np.pi / 2], [8.0, 5.0, 0.0]]))
+    with pytest.raises(ValueError):
+        _check(1.0, None).moved(out)
+
+
+def _cut_run(tmp_path: Path, log: str, first: int) -> Path:
+    """The CMU log from its scan ``first`` on, ingested, on the Wean Hall map."""
     from typer.testing import CliRunner
 
     from cli.main import app
     from pipeline.stages.scenarios import cmu_from_scan
-    from tests.conftest import dataset, filter_json, late_error
+    from tests.conftest import dataset
 
     runner = CliRunner()
-    log = cmu_from_scan(dataset("wean-hall/robotdata3.log"), 850, tmp_path / "robotdata3-from-850.log")
+    cut = cmu_from_scan(dataset(f"wean-hall/{log}.log"), first, tmp_path / f"{log}-from-{first}.log")
     run = tmp_path / "run"
-    assert runner.invoke(app, ["ingest", str(log), "-o", str(run), "-q"]).exit_code == 0
+    assert runner.invoke(app, ["ingest", str(cut), "-o", str(run), "-q"]).exit_code == 0
     assert runner.invoke(app, ["map", "load", str(dataset("wean-hall/wean.dat")), str(run)]).exit_code == 0
-    r, meta = filter_json(runner, run, 3)
-    assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) > 2.0  # the failure: 7.3 m
+    return run
+
+
+def test_robotdata1_from_520_settled_in_a_wrong_place_is_moved_to_the_right_one(tmp_path: Path) -> None:
+    """robotdata1 from its scan 520 at seed 0: every pass settles 3.8 m from the consensus
+    (bench/localization.py at a6bd56d: 7 of 10 right, this one among the wrong). The whole
+    trajectory fits the map 181 nats better 4.1 m away; tracked again from there both ways, the
+    log is right, and that place in turn is decided."""
+    from typer.testing import CliRunner
+
+    from tests.conftest import dataset, filter_json, late_error
+
+    run = _cut_run(tmp_path, "robotdata1", 520)
+    r, meta = filter_json(CliRunner(), run, 0)
     place = meta["place_check"]
-    assert not place["decided"] and place["margin"] < -HYPOTHESIS_SWITCH, place  # -120.6
+    assert place["moved"]["taken"] and not place["moved"]["lost"] and place["moved"]["gain"] > 100, place  # +175
+    assert place["decided"] and place["margin"] > HYPOTHESIS_SWITCH, place  # +126
+    assert late_error(run, dataset("wean-hall-consensus/robotdata1.tum")) < 0.5  # 0.39 m
+    assert not meta["warnings"] and not meta["diverged"], meta["warnings"]
+    assert any("filter.place_check" in n for n in meta["notes"]) and "(filter.place_check)" in r.stderr
+
+
+def test_robotdata3_from_850_settled_in_a_wrong_place_is_warned_of(tmp_path: Path) -> None:
+    """robotdata3 from its scan 850 (the robot turns round in a corridor and drives 8 m along it):
+    at seed 3 every pass settles 7.3 m from the consensus, confident, and no hypothesis near the
+    truth is left (bench/localization.py at a6bd56d: 1 of 10 seeds right, 1 of the 9 wrong warned
+    of). The whole trajectory fits the map 121 nats better elsewhere, and is tracked again from
+    there: the place where the robot drives the corridor the other way, 5.3 m off. There the truth
+    fits the log within a switch's margin of it: the log does not decide, and says so."""
+    from typer.testing import CliRunner
+
+    from tests.conftest import dataset, filter_json, late_error
+
+    run = _cut_run(tmp_path, "robotdata3", 850)
+    r, meta = filter_json(CliRunner(), run, 3)
+    assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) > 2.0  # the failure: 5.3 m
+    place = meta["place_check"]
+    assert place["moved"]["taken"], place
+    assert not place["decided"] and place["margin"] < HYPOTHESIS_SWITCH, place  # +8.4
     assert any("filter.place_check" in w for w in meta["warnings"]) and "(filter.place_check)" in r.stderr
