@@ -293,15 +293,9 @@ def run_filter(
     place: dict[str, Any] | None = None
     if global_start and place_check:
         with timer.phase("place_check"):
-            rows = np.flatnonzero(track.updated())
-            check = check_place(mcl, track.poses, s.ranges, scans, rows)
-            moved = None
-            if check.margin is not None and check.margin < -HYPOTHESIS_SWITCH:
-                moved = localize_at_placement(mcl, track, s, scans, check, seed=seed, smoother_lag=smoother_lag)
-                if moved["taken"]:
-                    replaced[:] = True
-                    check = check_place(mcl, track.poses, s.ranges, scans, rows)  # the new place, checked in turn
-            place = {**check.as_dict(), "moved": moved}
+            place = settle_place(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag)
+        if place["moved"]:
+            replaced[:] = True
     # the smoother followed the forward place there: its poses are the backward one's
     smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if replaced[r]})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
@@ -377,11 +371,14 @@ def run_filter(
         # (filters.placement): score, its scans' log-likelihood at its place (weighted as the updates
         # weigh them); elsewhere, the best placement at least a hypothesis's separation away (the
         # middle pose moved there, its score, how far it moved and turned); margin, ours less that;
-        # decided, the margin at least HYPOTHESIS_SWITCH; points, the scan endpoints scored; moved:
-        # when elsewhere fitted better by more than HYPOTHESIS_SWITCH, the log tracked again from
-        # there (from: the pose at_scan it started from; gain: the scans' log-likelihood it gained; lost; taken: it
-        # never lost track and gained more than HYPOTHESIS_SWITCH, and the trajectory is its, the
-        # check above its), else None. None: a pose start, or filter.place_check off
+        # points, the scan endpoints scored; tracked: when elsewhere came within RETRACK_MARGIN of
+        # ours, the log tracked again from there and from ours (from: the pose at_scan it started
+        # from, both ways; gain: the scans' log-likelihood that trajectory gains on ours tracked
+        # again the same way; lost; taken), else None;
+        # moved: the tracked placements that were taken (they never lost track and gained more than
+        # HYPOTHESIS_SWITCH: the trajectory is the last one's, the check above its); decided: no
+        # placement within RETRACK_MARGIN, or the one tracked again lost track or explains the log
+        # worse by more than HYPOTHESIS_SWITCH. None: a pose start, or filter.place_check off
         "place_check": place,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
@@ -448,27 +445,72 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
     return verdict
 
 
-def localize_at_placement(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck, *,
-                          seed: int, smoother_lag: int) -> dict[str, Any]:
-    """Offline, when the whole trajectory fits the map better elsewhere (``check``): the log tracked
-    again from there, by fresh engines of ``mcl``'s map and models (their own random streams), from
-    the trajectory's middle pose moved there (where the placement is exact; the ends of a rigid move
-    are as far off as the odometry drifted) forward to the end and back to the start. ``track``
-    takes their trajectory if neither lost track and it explains the log's scans better by more
-    than HYPOTHESIS_SWITCH. What it did, for meta.json."""
-    assert check.pose is not None
-    p = check.frame_row
-    fwd, bwd = mcl.twin(np.random.default_rng([seed, 2])), mcl.twin(np.random.default_rng([seed, 3]))
-    fwd.init_pose(check.pose)
-    bwd.init_pose(check.pose)
-    ahead = _localize(fwd, s, scans[p:], smoother_lag=smoother_lag, retrace_place=True)
-    behind = _localize(bwd, s, scans[:p + 1][::-1], smoother_lag=smoother_lag, retrace_place=True)
+#: A placement elsewhere within this of ours (weighted nats) is tracked again before our place counts
+#: as decided: the rigid move is a lower bound on the other place, and a trajectory tracked at its own
+#: place fits it better than its shape moved elsewhere does (robotdata3 from 850, tracked at the place
+#: driving the corridor the other way: its shape moved to the truth fits 15-32 nats worse than it, where
+#: the truth tracked fits within 10).
+RETRACK_MARGIN = 5 * HYPOTHESIS_SWITCH
+#: At most this many moves to a placement elsewhere (each checked in turn).
+MAX_MOVES = 2
+
+
+def settle_place(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int,
+                 smoother_lag: int) -> dict[str, Any]:
+    """Offline, after a global start: the trajectory checked over the whole map
+    (:func:`pipeline.filters.placement.check_place`); a placement elsewhere within RETRACK_MARGIN of
+    it is tracked again (:func:`localize_at_placement`), and taken if that explains the log better
+    by more than HYPOTHESIS_SWITCH (``track`` replaced), the new place checked in turn. What it
+    found, for meta.json."""
+    rows = np.flatnonzero(track.updated())
+    moves: list[dict[str, Any]] = []
+    while True:
+        check = check_place(mcl, track.poses, s.ranges, scans, rows)
+        tracked = None
+        if check.margin is None or check.margin >= RETRACK_MARGIN or len(moves) >= MAX_MOVES:
+            decided = check.decided
+            break
+        tracked = localize_at_placement(mcl, track, s, scans, check, stream=[seed, 2 + 4 * len(moves)],
+                                        smoother_lag=smoother_lag)
+        if not tracked["taken"]:
+            decided = tracked["lost"] or tracked["gain"] < -HYPOTHESIS_SWITCH
+            break
+        moves.append(tracked)
+    return {**check.as_dict(), "decided": bool(decided), "tracked": tracked, "moved": moves}
+
+
+def track_both_ways(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray, *, stream: list[int],
+                    smoother_lag: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The log tracked from ``pose`` at ``row``, forward to the end and back to the start, by fresh
+    engines of ``mcl``'s map and models (random streams ``stream`` and the next): a pose and a
+    covariance per row, and whether either lost track."""
+    fwd = mcl.twin(np.random.default_rng(stream))
+    bwd = mcl.twin(np.random.default_rng([*stream[:-1], stream[-1] + 1]))
+    fwd.init_pose(pose)
+    bwd.init_pose(pose)
+    ahead = _localize(fwd, s, scans[row:], smoother_lag=smoother_lag, retrace_place=True)
+    behind = _localize(bwd, s, scans[:row + 1][::-1], smoother_lag=smoother_lag, retrace_place=True)
     poses = np.concatenate([behind.track.poses[::-1][:-1], ahead.track.poses])
     covs = np.stack([e.cov for e in [*behind.track.estimates[::-1][:-1], *ahead.track.estimates]])
+    return poses, covs, bool(ahead.events.lost or behind.events.lost)
+
+
+def localize_at_placement(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck, *,
+                          stream: list[int], smoother_lag: int) -> dict[str, Any]:
+    """The log tracked again at ``check``'s placement elsewhere and at ours the same way
+    (:func:`track_both_ways`, from the trajectory's middle pose and from it moved there, where the
+    placement is exact: the ends of a rigid move are as far off as the odometry drifted), so that
+    the two places are compared by one estimator. ``track`` takes the other's trajectory if neither
+    lost track there and it explains the log's scans better than ours tracked again by more than
+    HYPOTHESIS_SWITCH. What it did, for meta.json."""
+    assert check.pose is not None and check.frame is not None
+    p = check.frame_row
+    poses, covs, lost = track_both_ways(mcl, s, scans, p, check.pose, stream=stream, smoother_lag=smoother_lag)
+    here, _, _ = track_both_ways(mcl, s, scans, p, check.frame, stream=[*stream[:-1], stream[-1] + 2],
+                                 smoother_lag=smoother_lag)
     rows = np.flatnonzero(track.updated())
-    ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, rows)
+    ours, theirs = scan_scores(mcl, np.stack([here, poses]), s.ranges, scans, rows)
     gain = float(theirs.sum() - ours.sum())
-    lost = bool(ahead.events.lost or behind.events.lost)
     taken = not lost and gain > HYPOTHESIS_SWITCH
     if taken:
         replace_rows(track, poses, covs, range(len(track.estimates)))
@@ -477,8 +519,8 @@ def localize_at_placement(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, c
 
 
 def _moved(place: dict[str, Any] | None) -> bool:
-    """The place check moved the trajectory (the forward pass's events are not its)."""
-    return bool(((place or {}).get("moved") or {}).get("taken"))
+    """The place check moved the trajectory (the passes' events are not its)."""
+    return bool((place or {}).get("moved"))
 
 
 #: A filter's place is not decided while another hypothesis's log odds are at least this (e^-10:
@@ -585,14 +627,15 @@ def _place_warning(place: dict[str, Any] | None) -> list[str]:
     """The warning of a place the check found undecided, if it was."""
     if not place or place["decided"]:
         return []
-    e = place["elsewhere"]
-    how = "better" if place["margin"] < 0 else "almost as well"
-    return [
-        f"filter's place is not decided: the whole trajectory moved {e['distance_m']:.1f} m and turned "
-        f"{e['heading_deg']:.0f} deg (its middle pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f})) fits the "
-        f"scans {how} (by {-place['margin']:+.1f}; the margin of a switch is {HYPOTHESIS_SWITCH:g}): the log may not "
-        "tell them apart, or the filter is in the wrong place (filter.place_check)"
-    ]
+    e, tracked = place["elsewhere"], place.get("tracked")
+    where = (f"the whole trajectory moved {e['distance_m']:.1f} m and turned {e['heading_deg']:.0f} deg (its middle "
+             f"pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f}))")
+    if tracked:  # within the margin either way: a trajectory tracked there explains the log about as well
+        how = f"{where}, tracked again from there, explains the scans about as well (by {tracked['gain']:+.1f})"
+    else:
+        how = f"{where} fits the scans {'better' if place['margin'] < 0 else 'almost as well'} (by {-place['margin']:+.1f})"
+    return [f"filter's place is not decided: {how}; the margin of a switch is {HYPOTHESIS_SWITCH:g}: the log may not "
+            "tell them apart, or the filter is in the wrong place (filter.place_check)"]
 
 
 def _kept(scans: list[int], reverse: dict[str, Any] | None) -> list[int]:
@@ -633,12 +676,11 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
     """What a user may want to know of a filter run that does not put its result in doubt: a change
     of mind the trajectory was retraced over (the whole log's evidence decided; a right run on a
     corridor often has several)."""
-    moved = (meta.get("place_check") or {}).get("moved") or {}
-    if moved.get("taken"):  # the passes' changes of mind are not the trajectory's
-        x, y, th = moved["from"]
-        return [f"the whole trajectory fitted the map better elsewhere: the log was tracked again from ({x:.2f}, "
-                f"{y:.2f}, {th:.2f}) at scan {moved['at_scan']}, both ways, and explains its scans better (by {moved['gain']:.1f}): the trajectory is that "
-                "one (filter.place_check)"]
+    moved = (meta.get("place_check") or {}).get("moved") or []
+    if moved:  # the passes' changes of mind are not the trajectory's
+        return [f"the whole trajectory fitted the map better elsewhere: the log was tracked again from ({m['from'][0]:.2f}, "
+                f"{m['from'][1]:.2f}, {m['from'][2]:.2f}) at scan {m['at_scan']}, both ways, and explains its scans "
+                f"better (by {m['gain']:.1f}): the trajectory is that one (filter.place_check)" for m in moved]
     switched = meta.get("switched_at_scans") or []
     retraced = (meta.get("retraced") or {}).get("scans", 0)
     out = []

@@ -1,6 +1,7 @@
-"""The check of the trajectory's place over the whole map (pipeline.filters.placement): its rule and
-its warning by hand, and the real log where sampling settles in a wrong place (robotdata3 from its
-scan 850). The symmetric maps' case is in test_symmetric.py."""
+"""The check of the trajectory's place over the whole map (pipeline.filters.placement, and the stage's
+settle_place): its rule and its warnings by hand, and real logs where sampling settles in a wrong
+place (robotdata1 from its scan 520, robotdata3 from 850). The symmetric maps' case is in
+test_symmetric.py."""
 
 from __future__ import annotations
 
@@ -39,6 +40,19 @@ def test_an_undecided_place_is_a_warning_that_says_where_and_by_how_much() -> No
     assert "better (by +30.0" in w[0] and "(filter.place_check)" in w[0], w
     w = filter_warnings({**base, "place_check": _check(100.0, 95.0).as_dict()})
     assert "almost as well (by -5.0" in w[0], w
+    # tracked again there, the other place explains the log within a switch's margin of ours
+    tracked = {**_check(100.0, 70.0).as_dict(), "decided": False, "moved": [],
+               "tracked": {"from": [3.0, 4.0, 1.5], "at_scan": 40, "gain": 4.2, "lost": False, "taken": False}}
+    w = filter_warnings({**base, "place_check": tracked})
+    assert len(w) == 1 and "tracked again from there, explains the scans about as well (by +4.2)" in w[0], w
+    # moved: the forward pass's loss is not the trajectory's, and the move is a note
+    from pipeline.stages.filter import filter_notes
+
+    move = {"from": [3.0, 4.0, 1.5], "at_scan": 40, "gain": 60.0, "lost": False, "taken": True}
+    moved = {**_check(100.0, 20.0).as_dict(), "moved": [move], "tracked": None}
+    assert filter_warnings({**base, "lost_at_scans": [12], "place_check": moved}) == []
+    n = filter_notes({**base, "place_check": moved})
+    assert len(n) == 1 and "(3.00, 4.00, 1.50) at scan 40" in n[0] and "by 60.0" in n[0], n
 
 
 def test_moving_a_trajectory_carries_every_pose_as_the_middle_one_is_carried() -> None:
@@ -78,28 +92,31 @@ def test_robotdata1_from_520_settled_in_a_wrong_place_is_moved_to_the_right_one(
     run = _cut_run(tmp_path, "robotdata1", 520)
     r, meta = filter_json(CliRunner(), run, 0)
     place = meta["place_check"]
-    assert place["moved"]["taken"] and not place["moved"]["lost"] and place["moved"]["gain"] > 100, place  # +175
+    assert len(place["moved"]) == 1 and place["moved"][0]["gain"] > 100, place  # +175
     assert place["decided"] and place["margin"] > HYPOTHESIS_SWITCH, place  # +126
     assert late_error(run, dataset("wean-hall-consensus/robotdata1.tum")) < 0.5  # 0.39 m
     assert not meta["warnings"] and not meta["diverged"], meta["warnings"]
     assert any("filter.place_check" in n for n in meta["notes"]) and "(filter.place_check)" in r.stderr
 
 
-def test_robotdata3_from_850_settled_in_a_wrong_place_is_warned_of(tmp_path: Path) -> None:
+def test_robotdata3_from_850_settled_in_a_wrong_place_is_moved_to_the_right_one(tmp_path: Path) -> None:
     """robotdata3 from its scan 850 (the robot turns round in a corridor and drives 8 m along it):
     at seed 3 every pass settles 7.3 m from the consensus, confident, and no hypothesis near the
     truth is left (bench/localization.py at a6bd56d: 1 of 10 seeds right, 1 of the 9 wrong warned
-    of). The whole trajectory fits the map 121 nats better elsewhere, and is tracked again from
-    there: the place where the robot drives the corridor the other way, 5.3 m off. There the truth
-    fits the log within a switch's margin of it: the log does not decide, and says so."""
+    of). The whole trajectory fits the map 121 nats better elsewhere: the place where the robot
+    drives the corridor the other way, 5.3 m off; tracked again there it explains the log better by
+    99. Checked in turn, the truth's placement fits within RETRACK_MARGIN of that; tracked again, it
+    explains the log better by another 100: the trajectory is right, and decided."""
     from typer.testing import CliRunner
 
+    from pipeline.stages.filter import RETRACK_MARGIN
     from tests.conftest import dataset, filter_json, late_error
 
     run = _cut_run(tmp_path, "robotdata3", 850)
     r, meta = filter_json(CliRunner(), run, 3)
-    assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) > 2.0  # the failure: 5.3 m
     place = meta["place_check"]
-    assert place["moved"]["taken"], place
-    assert not place["decided"] and place["margin"] < HYPOTHESIS_SWITCH, place  # +8.4
-    assert any("filter.place_check" in w for w in meta["warnings"]) and "(filter.place_check)" in r.stderr
+    assert [m["gain"] > HYPOTHESIS_SWITCH for m in place["moved"]] == [True, True], place  # +98.9, +99.6
+    assert place["decided"] and place["margin"] >= RETRACK_MARGIN and place["tracked"] is None, place  # +56
+    assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) < 0.5  # 0.21 m
+    assert not meta["warnings"], meta["warnings"]
+    assert sum("filter.place_check" in n for n in meta["notes"]) == 2 and "(filter.place_check)" in r.stderr
