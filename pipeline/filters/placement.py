@@ -10,8 +10,8 @@ odometry unchanged, so the motion model has no say between the placements and on
 decide. Our place scores what the trajectory's scans score; the best placement elsewhere (as far
 as two hypotheses must be apart) is a lower bound on what the best other trajectory there would
 (its own shape could fit better still). Within HYPOTHESIS_SWITCH of ours, or above, the log does
-not decide the place; above by more than that, the stage tracks the log again from there
-(``pipeline.stages.filter.localize_at_placement``) and checks the place it takes in turn.
+not decide the place. The stage (``pipeline.stages.filter.settle_place``) tracks the log again
+at a placement that comes near ours, and at ours, before it counts ours as decided.
 
 Measured on the bench's runs at a6bd56d (every Wean Hall run, 3 seeds of every other log): the
 runs at a wrong place had margins of -187 to +4 weighted nats, the right ones +32 (a corridor's
@@ -63,18 +63,6 @@ class PlaceCheck:
     def decided(self) -> bool:
         """No other place fits the log within HYPOTHESIS_SWITCH of ours."""
         return self.margin is None or self.margin >= HYPOTHESIS_SWITCH
-
-    def moved(self, poses: F64) -> F64:
-        """``poses`` (N, 3) moved rigidly as the best placement elsewhere moves the trajectory."""
-        if self.pose is None or self.frame is None:
-            raise ValueError("no placement elsewhere to move to")
-        f, q = self.frame, self.pose
-        turn = float(q[2] - f[2])
-        c, s = math.cos(turn), math.sin(turn)
-        d = np.asarray(poses, dtype=np.float64) - [f[0], f[1], 0.0]
-        out = np.column_stack([q[0] + c * d[:, 0] - s * d[:, 1], q[1] + s * d[:, 0] + c * d[:, 1], d[:, 2] + turn])
-        out[:, 2] = wrap_angle(out[:, 2])
-        return out
 
     def as_dict(self) -> dict[str, Any]:
         """For meta.json."""

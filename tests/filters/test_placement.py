@@ -55,15 +55,6 @@ def test_an_undecided_place_is_a_warning_that_says_where_and_by_how_much() -> No
     assert len(n) == 1 and "(3.00, 4.00, 1.50) at scan 40" in n[0] and "by 60.0" in n[0], n
 
 
-def test_moving_a_trajectory_carries_every_pose_as_the_middle_one_is_carried() -> None:
-    # the middle pose (1, 0, 0) placed at (5, 5, pi/2): a pose 1 m ahead of it lands 1 m above
-    c = PlaceCheck(0.0, 1.0, np.array([5.0, 5.0, np.pi / 2]), 6.4, np.pi / 2, 10, np.array([1.0, 0.0, 0.0]), 4)
-    out = c.moved(np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, -3.0, -np.pi / 2]]))
-    assert out == pytest.approx(np.array([[5.0, 5.0, np.pi / 2], [5.0, 6.0, np.pi / 2], [8.0, 5.0, 0.0]]))
-    with pytest.raises(ValueError):
-        _check(1.0, None).moved(out)
-
-
 def _cut_run(tmp_path: Path, log: str, first: int) -> Path:
     """The CMU log from its scan ``first`` on, ingested, on the Wean Hall map."""
     from typer.testing import CliRunner
