@@ -107,7 +107,7 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
     for seed in (1, 2, 3):
         # the hypotheses' answer, not the pass from the end's (tests/filters/test_reverse.py)
         r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json",
-                                "--set", "filter.reverse_pass=false"])
+                                "--set", "filter.reverse_pass=false", "--set", "filter.place_check=false"])
         assert r.exit_code == 0, r.output
         meta = json.loads(r.stdout)
         assert meta["switched_at_scans"], seed
@@ -215,7 +215,8 @@ def test_wean_hall_3_started_at_scan_450_is_the_place_its_later_scans_decide(tmp
     run = wean_from(runner, tmp_path, 3, 450)
     consensus = dataset("wean-hall-consensus/robotdata3.tum")
     for seed in (0, 1):
-        _, meta = filter_json(runner, run, seed, "--set", "filter.reverse_pass=false")  # the hypotheses' answer
+        _, meta = filter_json(runner, run, seed, "--set", "filter.reverse_pass=false",
+                              "--set", "filter.place_check=false")  # the hypotheses' answer
         assert meta["switched_at_scans"] and meta["retraced"]["updates"] > 0, (seed, meta["retraced"])
         assert late_error(run, consensus) < 0.5, seed
     r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "0", "--set", "filter.retrace=false"])
