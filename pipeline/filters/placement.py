@@ -53,6 +53,8 @@ class PlaceCheck:
     points: int
     frame: F64 | None = None  # the trajectory's middle pose, the cloud's frame
     frame_row: int = -1  # its row
+    #: every placement elsewhere found (the middle pose moved there, its score), best first
+    others: tuple[tuple[F64, float], ...] = ()
 
     @property
     def margin(self) -> float | None:
@@ -116,4 +118,5 @@ def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArr
     best = apart[0]
     return PlaceCheck(here.score * scale, best.score * scale, best.pose,
                       float(math.hypot(*(best.pose[:2] - pivot[:2]))),
-                      abs(float(wrap_angle(best.pose[2] - pivot[2]))), int(cloud.shape[0]), pivot, middle)
+                      abs(float(wrap_angle(best.pose[2] - pivot[2]))), int(cloud.shape[0]), pivot, middle,
+                      tuple((p.pose, p.score * scale) for p in apart))

@@ -371,13 +371,13 @@ def run_filter(
         # (filters.placement): score, its scans' log-likelihood at its place (weighted as the updates
         # weigh them); elsewhere, the best placement at least a hypothesis's separation away (the
         # middle pose moved there, its score, how far it moved and turned); margin, ours less that;
-        # points, the scan endpoints scored; tracked: when elsewhere came within RETRACK_MARGIN of
-        # ours, the log tracked again from there and from ours (from: the pose at_scan it started
-        # from, both ways; gain: the scans' log-likelihood that trajectory gains on ours tracked
-        # again the same way; lost; taken), else None;
+        # points, the scan endpoints scored; tracked: the placements within RETRACK_MARGIN of ours (at
+        # most MAX_TRACKED, best first), the log tracked again from each (from: the pose at_scan it
+        # started from, both ways; gain: the scans' log-likelihood that trajectory gains on ours
+        # tracked again the same way; lost; taken: the one taken), [] when none came that near;
         # moved: the tracked placements that were taken (they never lost track and gained more than
         # HYPOTHESIS_SWITCH: the trajectory is the last one's, the check above its); decided: no
-        # placement within RETRACK_MARGIN, or the one tracked again lost track or explains the log
+        # placement within RETRACK_MARGIN, or each one tracked again lost track or explains the log
         # worse by more than HYPOTHESIS_SWITCH. None: a pose start, or filter.place_check off
         "place_check": place,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
@@ -453,29 +453,36 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
 RETRACK_MARGIN = 5 * HYPOTHESIS_SWITCH
 #: At most this many moves to a placement elsewhere (each checked in turn).
 MAX_MOVES = 2
+#: At most this many placements within RETRACK_MARGIN tracked again at each check, best first: the
+#: best rigid placement is not always the best place tracked (robotdata3 from 850 seed 2, moved to the
+#: place driving the corridor the other way: the truth is its third placement, at -17.6, behind one
+#: 1.6 m along the corridor at -14.8 that tracked again explains the log as well as ours).
+MAX_TRACKED = 3
 
 
 def settle_place(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int,
                  smoother_lag: int) -> dict[str, Any]:
     """Offline, after a global start: the trajectory checked over the whole map
-    (:func:`pipeline.filters.placement.check_place`); a placement elsewhere within RETRACK_MARGIN of
-    it is tracked again (:func:`localize_at_placement`), and taken if that explains the log better
-    by more than HYPOTHESIS_SWITCH (``track`` replaced), the new place checked in turn. What it
-    found, for meta.json."""
+    (:func:`pipeline.filters.placement.check_place`); the placements elsewhere within RETRACK_MARGIN of
+    it (at most MAX_TRACKED) are tracked again (:func:`localize_at_placements`), and the one that
+    explains the log best is taken if it does so better than ours by more than HYPOTHESIS_SWITCH
+    (``track`` replaced), the new place checked in turn. What it found, for meta.json."""
     rows = np.flatnonzero(track.updated())
     moves: list[dict[str, Any]] = []
     while True:
         check = check_place(mcl, track.poses, s.ranges, scans, rows)
-        tracked = None
-        if check.margin is None or check.margin >= RETRACK_MARGIN or len(moves) >= MAX_MOVES:
+        near = [o for o in check.others if o[1] > check.score - RETRACK_MARGIN]
+        tracked: list[dict[str, Any]] = []
+        if not near or len(moves) >= MAX_MOVES:
             decided = check.decided
             break
-        tracked = localize_at_placement(mcl, track, s, scans, check, stream=[seed, 2 + 4 * len(moves)],
-                                        smoother_lag=smoother_lag)
-        if not tracked["taken"]:
-            decided = tracked["lost"] or tracked["gain"] < -HYPOTHESIS_SWITCH
+        tracked = localize_at_placements(mcl, track, s, scans, check, [pose for pose, _ in near[:MAX_TRACKED]],
+                                         stream=[seed, 2 + 4 * len(moves)], smoother_lag=smoother_lag)
+        taken = [t for t in tracked if t["taken"]]
+        if not taken:  # decided if each tracked again lost track or explains the log clearly worse
+            decided = all(t["lost"] or t["gain"] < -HYPOTHESIS_SWITCH for t in tracked)
             break
-        moves.append(tracked)
+        moves.append(taken[0])
     return {**check.as_dict(), "decided": bool(decided), "tracked": tracked, "moved": moves}
 
 
@@ -495,27 +502,35 @@ def track_both_ways(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.nd
     return poses, covs, bool(ahead.events.lost or behind.events.lost)
 
 
-def localize_at_placement(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck, *,
-                          stream: list[int], smoother_lag: int) -> dict[str, Any]:
-    """The log tracked again at ``check``'s placement elsewhere and at ours the same way
-    (:func:`track_both_ways`, from the trajectory's middle pose and from it moved there, where the
-    placement is exact: the ends of a rigid move are as far off as the odometry drifted), so that
-    the two places are compared by one estimator. ``track`` takes the other's trajectory if neither
-    lost track there and it explains the log's scans better than ours tracked again by more than
-    HYPOTHESIS_SWITCH. What it did, for meta.json."""
-    assert check.pose is not None and check.frame is not None
+def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck,
+                           places: list[np.ndarray], *, stream: list[int], smoother_lag: int) -> list[dict[str, Any]]:
+    """The log tracked again at each of ``places`` (the middle pose of ``check``'s trajectory moved
+    to a placement elsewhere) and at ours the same way (:func:`track_both_ways`, from the middle pose,
+    where the placement is exact: the ends of a rigid move are as far off as the odometry drifted),
+    so that the places are compared by one estimator. ``track`` takes the trajectory of the one that
+    explains the log's scans best if it never lost track and does so better than ours tracked again
+    by more than HYPOTHESIS_SWITCH. What each did (``taken``: the one taken), for meta.json."""
+    assert check.frame is not None
     p = check.frame_row
-    poses, covs, lost = track_both_ways(mcl, s, scans, p, check.pose, stream=stream, smoother_lag=smoother_lag)
+    rows = np.flatnonzero(track.updated())
+    # ours on the stream after the first place's (as when only the best placement was tracked again)
     here, _, _ = track_both_ways(mcl, s, scans, p, check.frame, stream=[*stream[:-1], stream[-1] + 2],
                                  smoother_lag=smoother_lag)
-    rows = np.flatnonzero(track.updated())
-    ours, theirs = scan_scores(mcl, np.stack([here, poses]), s.ranges, scans, rows)
-    gain = float(theirs.sum() - ours.sum())
-    taken = not lost and gain > HYPOTHESIS_SWITCH
-    if taken:
-        replace_rows(track, poses, covs, range(len(track.estimates)))
-    return {"from": [float(v) for v in check.pose], "at_scan": int(scans[p]), "gain": gain, "lost": lost,
-            "taken": taken}
+    ours = scan_scores(mcl, here, s.ranges, scans, rows).sum()
+    out: list[dict[str, Any]] = []
+    best: tuple[float, np.ndarray, np.ndarray, int] | None = None
+    for k, pose in enumerate(places):
+        sk = stream if k == 0 else [*stream, 2 * k]
+        poses, covs, lost = track_both_ways(mcl, s, scans, p, pose, stream=sk, smoother_lag=smoother_lag)
+        gain = float(scan_scores(mcl, poses, s.ranges, scans, rows).sum() - ours)
+        out.append({"from": [float(v) for v in pose], "at_scan": int(scans[p]), "gain": gain, "lost": lost,
+                    "taken": False})
+        if not lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
+            best = (gain, poses, covs, k)
+    if best is not None:
+        replace_rows(track, best[1], best[2], range(len(track.estimates)))
+        out[best[3]]["taken"] = True
+    return out
 
 
 def _moved(place: dict[str, Any] | None) -> bool:
@@ -627,11 +642,15 @@ def _place_warning(place: dict[str, Any] | None) -> list[str]:
     """The warning of a place the check found undecided, if it was."""
     if not place or place["decided"]:
         return []
-    e, tracked = place["elsewhere"], place.get("tracked")
+    e = place["elsewhere"]
     where = (f"the whole trajectory moved {e['distance_m']:.1f} m and turned {e['heading_deg']:.0f} deg (its middle "
              f"pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f}))")
-    if tracked:  # within the margin either way: a trajectory tracked there explains the log about as well
-        how = f"{where}, tracked again from there, explains the scans about as well (by {tracked['gain']:+.1f})"
+    near = [t for t in place.get("tracked") or [] if not t["lost"] and t["gain"] >= -HYPOTHESIS_SWITCH]
+    if near:  # within the margin either way: a trajectory tracked there explains the log about as well
+        t = max(near, key=lambda t: t["gain"])
+        x, y, th = t["from"]
+        how = (f"tracked again from its middle pose moved to ({x:.2f}, {y:.2f}, {th:.2f}), the log explains the scans "
+               f"about as well as at ours (by {t['gain']:+.1f})")
     else:
         how = f"{where} fits the scans {'better' if place['margin'] < 0 else 'almost as well'} (by {-place['margin']:+.1f})"
     return [f"filter's place is not decided: {how}; the margin of a switch is {HYPOTHESIS_SWITCH:g}: the log may not "

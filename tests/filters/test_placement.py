@@ -41,15 +41,19 @@ def test_an_undecided_place_is_a_warning_that_says_where_and_by_how_much() -> No
     w = filter_warnings({**base, "place_check": _check(100.0, 95.0).as_dict()})
     assert "almost as well (by -5.0" in w[0], w
     # tracked again there, the other place explains the log within a switch's margin of ours
-    tracked = {**_check(100.0, 70.0).as_dict(), "decided": False, "moved": [],
-               "tracked": {"from": [3.0, 4.0, 1.5], "at_scan": 40, "gain": 4.2, "lost": False, "taken": False}}
+    # (of those tracked again, the one that explains it best is named: not the lost one, nor the worse)
+    tracked = {**_check(100.0, 70.0).as_dict(), "decided": False, "moved": [], "tracked": [
+        {"from": [3.0, 4.0, 1.5], "at_scan": 40, "gain": -12.0, "lost": False, "taken": False},
+        {"from": [5.0, 6.0, 0.5], "at_scan": 40, "gain": 4.2, "lost": False, "taken": False},
+        {"from": [7.0, 8.0, 0.0], "at_scan": 40, "gain": 30.0, "lost": True, "taken": False}]}
     w = filter_warnings({**base, "place_check": tracked})
-    assert len(w) == 1 and "tracked again from there, explains the scans about as well (by +4.2)" in w[0], w
+    assert len(w) == 1 and "moved to (5.00, 6.00, 0.50), the log explains the scans about as well as at ours (by +4.2)" \
+        in w[0], w
     # moved: the forward pass's loss is not the trajectory's, and the move is a note
     from pipeline.stages.filter import filter_notes
 
     move = {"from": [3.0, 4.0, 1.5], "at_scan": 40, "gain": 60.0, "lost": False, "taken": True}
-    moved = {**_check(100.0, 20.0).as_dict(), "moved": [move], "tracked": None}
+    moved = {**_check(100.0, 20.0).as_dict(), "moved": [move], "tracked": []}
     assert filter_warnings({**base, "lost_at_scans": [12], "place_check": moved}) == []
     n = filter_notes({**base, "place_check": moved})
     assert len(n) == 1 and "(3.00, 4.00, 1.50) at scan 40" in n[0] and "by 60.0" in n[0], n
