@@ -11,7 +11,8 @@ decide. Our place scores what the trajectory's scans score; the best placement e
 as two hypotheses must be apart) is a lower bound on what the best other trajectory there would
 (its own shape could fit better still). Within HYPOTHESIS_SWITCH of ours, or above, the log does
 not decide the place. The stage (``pipeline.stages.filter.settle_place``) tracks the log again
-at a placement that comes near ours, and at ours, before it counts ours as decided.
+at the placements that come near ours (``PlaceCheck.others``: every one found, best first), and
+at ours, before it counts ours as decided.
 
 Measured on the bench's runs at a6bd56d (every Wean Hall run, 3 seeds of every other log): the
 runs at a wrong place had margins of -187 to +4 weighted nats, the right ones +32 (a corridor's

@@ -12,6 +12,7 @@ import pytest
 
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH
 from pipeline.filters.placement import PlaceCheck
+from pipeline.stages.filter import RETRACK_MARGIN
 
 
 def _check(score: float, elsewhere: float | None) -> PlaceCheck:
@@ -99,9 +100,10 @@ def test_robotdata3_from_850_settled_in_a_wrong_place_is_moved_to_the_right_one(
     at seed 3 every pass settles 7.3 m from the consensus, confident, and no hypothesis near the
     truth is left (bench/localization.py at a6bd56d: 1 of 10 seeds right, 1 of the 9 wrong warned
     of). The whole trajectory fits the map 121 nats better elsewhere: the place where the robot
-    drives the corridor the other way, 5.3 m off; tracked again there it explains the log better, by
-    more than a switch's margin. Checked in turn, the truth's placement fits within RETRACK_MARGIN of
-    that; tracked again, it explains the log better still: the trajectory is right, and decided."""
+    drives the corridor the other way, 5.3 m off. Tracking only the best placement again, the
+    trajectory went there first, and to the truth at the next check (6a60cfc: two moves). Tracking the
+    best three (MAX_TRACKED), the truth among them explains the log best, by 126.5 over ours tracked
+    again: one move, and then no placement within RETRACK_MARGIN (+57.4): right, and decided."""
     from typer.testing import CliRunner
 
     from tests.conftest import dataset, filter_json, late_error
@@ -109,8 +111,8 @@ def test_robotdata3_from_850_settled_in_a_wrong_place_is_moved_to_the_right_one(
     run = _cut_run(tmp_path, "robotdata3", 850)
     r, meta = filter_json(CliRunner(), run, 3)
     place = meta["place_check"]
-    assert [m["gain"] > HYPOTHESIS_SWITCH for m in place["moved"]] == [True, True], place
-    assert place["decided"] and place["margin"] > HYPOTHESIS_SWITCH, place  # +49.8
+    assert [m["gain"] > 5 * HYPOTHESIS_SWITCH for m in place["moved"]] == [True], place  # +126.5
+    assert place["decided"] and place["margin"] > RETRACK_MARGIN and place["tracked"] == [], place  # +57.4
     assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) < 0.5  # 0.21 m
     assert not meta["warnings"], meta["warnings"]
-    assert sum("filter.place_check" in n for n in meta["notes"]) == 2 and "(filter.place_check)" in r.stderr
+    assert sum("filter.place_check" in n for n in meta["notes"]) == 1 and "(filter.place_check)" in r.stderr
