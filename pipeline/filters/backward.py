@@ -126,24 +126,47 @@ def replace_rows(track: Track, poses: F64, covs: F64, rows: Iterable[int]) -> No
             e.pose = poses[r].copy()
 
 
+#: A tracker from the re-localized place starts this many updates after the re-localization, once
+#: the fresh set has settled there (as many as the loss test looks back over, twice).
+SETTLE_UPDATES = 10
+
+
 def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
                      relocalized: list[int]) -> dict[str, Any]:
     """Offline, after re-localizations (at the scans ``relocalized``): the belief at the end tracked
     back over the log (:func:`track_backward`), and the trajectory (``track``, driven over
     ``scans``) replaced from the scan where the backward one explains the updates' scans better
-    (:func:`best_retrace`); what was done."""
+    (:func:`best_retrace`). When that tracker is lost before it reaches back to the last
+    re-localization (a hard stretch between it and the end), the re-localized place itself is
+    tracked back, from SETTLE_UPDATES updates after it (a set drawn around the filter's pose and
+    covariance there), and the rows before that replaced the same way. What was done (``from``:
+    "end" or the scan the second tracker started at)."""
+    last = int(np.searchsorted(scans, relocalized[-1]))  # the row of the last re-localization
     bt = track_backward(mcl.tracker(), odom, ranges, scans)
+    out: dict[str, Any] = {"first_scan": _first_scan(bt, scans), "lost": bt.lost, "from_scan": None, "to_scan": None,
+                           "scans": 0, "gain": None, "from": "end"}
+    end = scans.shape[0]  # rows replaced up to (exclusive)
+    if bt.lost and bt.first > last:
+        rows = np.flatnonzero(track.updated())
+        after = rows[rows > last]
+        if after.shape[0] > SETTLE_UPDATES:
+            end = int(after[SETTLE_UPDATES]) + 1
+            t = mcl.tracker()
+            sd = np.sqrt(np.clip(np.diag(track.estimates[end - 1].cov), (0.1**2, 0.1**2, 0.05**2), None))
+            t.init_pose(track.poses[end - 1], (float(sd[0]), float(sd[1]), float(sd[2])))
+            part = track_backward(t, odom, ranges, scans[:end])
+            bt = BackwardTrack(np.concatenate([part.poses, track.poses[end:]]),
+                               np.concatenate([part.covs, np.stack([e.cov for e in track.estimates[end:]])])
+                               if end < scans.shape[0] else part.covs, part.first, part.lost)
+            out.update(first_scan=_first_scan(bt, scans), lost=bt.lost, **{"from": int(scans[end - 1])})
     rows = np.flatnonzero(track.updated() & np.isfinite(bt.poses).all(axis=1))
     forward, backward = scan_scores(mcl, np.stack([track.poses, bt.poses]), ranges, scans, rows)
-    out: dict[str, Any] = {"first_scan": _first_scan(bt, scans), "lost": bt.lost, "from_scan": None, "scans": 0,
-                           "gain": None}
-    last = int(np.searchsorted(scans, relocalized[-1]))  # the row of the last re-localization
     best = best_retrace(forward, backward, first=bt.first, lost=bt.lost, upto=last)
     if best is None:
         return out
     k, gain = best
-    replace_from(track, bt, k)
-    out.update(from_scan=int(scans[k]), scans=int(scans.shape[0] - k), gain=gain)
+    replace_rows(track, bt.poses, bt.covs, range(k, end))
+    out.update(from_scan=int(scans[k]), to_scan=int(scans[end - 1]), scans=end - k, gain=gain)
     return out
 
 

@@ -276,7 +276,7 @@ def run_filter(
         with timer.phase("backward"):
             back = retrace_backward(mcl, track, s.odom, s.ranges, scans, events.relocalized)
         if back["scans"]:
-            replaced[int(np.searchsorted(scans, back["from_scan"])):] = True
+            replaced[int(np.searchsorted(scans, back["from_scan"])):int(np.searchsorted(scans, back["to_scan"])) + 1] = True
     traced: list[dict[str, Any]] = []
     if retrace_place and any(h.log_odds >= AMBIGUOUS_LOG_ODDS for h in mcl.others):
         with timer.phase("backward"):
@@ -354,10 +354,12 @@ def run_filter(
         # (of them, those of an undecided global start, at the smoother's pose from the set that
         # had decided: start_updates)
         "retraced": {"updates": fwd.retraced, "scans": fwd.rows, "start_updates": fwd.start},
-        # after a re-localization, the end's belief tracked back in time (filters.backward): how far
-        # it reached (first_scan; lost: it found itself lost there, the robot was carried), and the
-        # scans from which its trajectory replaced the filter's (from_scan, scans; gain: the scans'
-        # log-likelihood it gained). None: no re-localization, or retrace off
+        # after a re-localization, the end's belief tracked back in time (filters.backward; from:
+        # "end", or the scan a tracker from the re-localized place started at when the end's was lost
+        # before reaching the re-localization): how far it reached (first_scan; lost: it found itself
+        # lost there, the robot was carried), and the scans where its trajectory replaced the filter's
+        # (from_scan, to_scan, scans; gain: the scans' log-likelihood it gained). None: no
+        # re-localization, or retrace off
         "retraced_back": back,
         # offline, after a global start, the log localized again from its end backwards
         # (filters.reverse): the median distance of the two trajectories [m], the scans'
@@ -707,15 +709,18 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
         out.append(_switch_line(switched, f"the trajectory is the place tracked at the end, retraced over {retraced} "
                                           "scans (filter.retrace)"))
     back = meta.get("retraced_back") or {}
+    # traced back from the end of the log, or (the end's tracker lost first) from the re-localized place
+    start = f" from scan {back['from']}" if isinstance(back.get("from"), int) else ""
     if _traced_to_start(meta):
         lost = meta.get("lost_at_scans") or []
         out.append(f"filter lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))} and "
-                   f"re-localized; traced back in time, the place it found explains the scans before better (by "
+                   f"re-localized; traced back in time{start}, the place it found explains the scans before better (by "
                    f"{back['gain']:.1f}) back to the start: the robot was not carried, and the trajectory is that place's, "
                    f"retraced over {back['scans']} scans (filter.retrace)")
     elif back.get("scans"):
-        out.append(f"traced back in time, the place the filter re-localized to explains the scans from scan "
-                   f"{back['from_scan']} on better (by {back['gain']:.1f}): the trajectory is retraced from there "
+        upto = f" to {back['to_scan']}" if start else " on"
+        out.append(f"traced back in time{start}, the place the filter re-localized to explains the scans from scan "
+                   f"{back['from_scan']}{upto} better (by {back['gain']:.1f}): the trajectory is retraced there "
                    f"({back['scans']} scans); before scan {back['first_scan']} that place does not fit (filter.retrace)")
     taken = [o for o in meta.get("other_hypotheses") or [] if (o.get("traced_back") or {}).get("taken")]
     if taken:

@@ -89,3 +89,39 @@ def test_a_place_traced_back_that_does_not_fit_the_log_is_decided_against() -> N
     assert filter_warnings(taken) == []
     assert "explains its scans better (by 42.0)" in filter_notes(taken)[0]
 
+
+
+def test_wean_hall_1_from_scan_100_the_re_localized_place_is_traced_back_when_the_end_s_tracker_is_lost(
+        tmp_path: Path) -> None:
+    """robotdata1 from its 100th scan on: the global start settles wrong, the filter is lost at scan 28
+    and re-localizes at the right place. Traced back from the end, the tracker is lost at scans 133-146
+    (robotdata1's hard stretch near its scan 240), before it reaches the re-localization, and so said
+    nothing of it: at 2ade2ff the first 28 scans stayed at the wrong place and 6 of 10 seeds (all right
+    after the first 30 %) were warned of the loss (bench/localization.py). Traced back from the
+    re-localized place itself (SETTLE_UPDATES updates after it, scan 50 at seed 4), it reaches the start
+    never lost and explains those scans 444 nats better: the start is right, and the loss a note
+    (10 seeds: 0 of 10 warned, beam agreement 0.829 -> 0.853)."""
+    import pyarrow.parquet as pq
+
+    from pipeline.geometry import interpolate_poses
+    from pipeline.store import read_tum
+    from tests.conftest import dataset, filter_json, late_error, wean_from
+
+    run = wean_from(runner, tmp_path, 1, 100)
+    consensus = dataset("wean-hall-consensus/robotdata1.tum")
+    r, meta = filter_json(runner, run, 4)
+    back = meta["retraced_back"]
+    assert meta["lost_at_scans"] == [28] and back["first_scan"] == 0 and back["lost"] is False, back
+    assert isinstance(back["from"], int) and 28 < back["from"] < 100, back  # the re-localized place's tracker
+    assert back["from_scan"] == 0 and back["to_scan"] == back["from"] and back["gain"] > 100, back
+    assert not any("lost track" in w for w in meta["warnings"]), meta["warnings"]
+    assert any(f"traced back in time from scan {back['from']}" in n for n in meta["notes"]), meta["notes"]
+    assert "warning: filter lost track" not in r.stderr and "note: filter lost track at scan 28" in r.stderr
+    # the first 28 scans: at the place the consensus has there (consensus poses from robotdata1's scan 100)
+    t = pq.read_table(run / "filter" / "trajectory.parquet")
+    tt = t.column("t").to_numpy()[:28]
+    c = read_tum(consensus)
+    at, ok = interpolate_poses(c.t, c.xyt, tt)
+    err = np.hypot(t.column("x").to_numpy()[:28] - at[:, 0], t.column("y").to_numpy()[:28] - at[:, 1])[ok]
+    assert err.size > 20 and float(np.median(err)) < 0.5, err
+    assert late_error(run, consensus) < 0.5
