@@ -13,7 +13,8 @@ scan k on becomes the backward one where that explains the scans from k on bette
 gain, if positive): from the start when the tracker was never lost (a wrong place before, no
 kidnapping), else from a scan between the one where it was lost and the re-localization (the
 robot was carried in between). A tracker lost before it reached back to the re-localization
-says nothing about it, and changes nothing.
+says nothing about it; the re-localized place itself is then tracked back, from a little after
+the re-localization, and decides the rows before that by the same rule.
 
 The other places held at the end that are about as likely as the estimate's are traced back the
 same way (their odds were weighed only since they were split off), and one that fits the whole
