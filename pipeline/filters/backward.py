@@ -156,9 +156,10 @@ def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.float
             sd = np.sqrt(np.clip(np.diag(track.estimates[end - 1].cov), (0.1**2, 0.1**2, 0.05**2), None))
             t.init_pose(track.poses[end - 1], (float(sd[0]), float(sd[1]), float(sd[2])))
             part = track_backward(t, odom, ranges, scans[:end])
-            bt = BackwardTrack(np.concatenate([part.poses, track.poses[end:]]),
-                               np.concatenate([part.covs, np.stack([e.cov for e in track.estimates[end:]])])
-                               if end < scans.shape[0] else part.covs, part.first, part.lost)
+            # the rows after it unreached (NaN): not scored, not replaced
+            pad = scans.shape[0] - end
+            bt = BackwardTrack(np.vstack([part.poses, np.full((pad, 3), np.nan)]),
+                               np.vstack([part.covs, np.full((pad, 3, 3), np.nan)]), part.first, part.lost)
             out.update(first_scan=_first_scan(bt, scans), lost=bt.lost, **{"from": int(scans[end - 1])})
     rows = np.flatnonzero(track.updated() & np.isfinite(bt.poses).all(axis=1))
     forward, backward = scan_scores(mcl, np.stack([track.poses, bt.poses]), ranges, scans, rows)

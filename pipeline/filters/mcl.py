@@ -858,6 +858,7 @@ class Mcl:
         return self._configured or self.likelihood_field
 
     def usable(self, z: F64) -> NDArray[np.bool_]:
+        """The readings a sensor model scores: finite, below the maximum range, above the minimum."""
         return np.isfinite(z) & (z < self.likelihood_field.z_max) & (z >= self.range_min)
 
     def contradiction(self, poses: F64, z: F64, angles: F64) -> F64:

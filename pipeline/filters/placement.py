@@ -30,9 +30,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH, Mcl, beam_weight, select_beams
-from pipeline.geometry import wrap_angle
+from pipeline.geometry import beam_endpoints, wrap_angle
 from pipeline.maps.grid import free_mask
-from pipeline.sensors.correlative import cloud_in_frame, correlative_search, refine_placement
+from pipeline.sensors.correlative import (
+    cloud_in_frame,
+    correlative_search,
+    placements_apart,
+    refine_placement,
+)
 
 F64 = NDArray[np.float64]
 
@@ -82,13 +87,9 @@ def scan_endpoints(mcl: Mcl, pose: F64, ranges: NDArray[np.floating]) -> F64:
     """The world endpoints (K, 2) of the beams the sensor model scores, at ``pose``."""
     beams = select_beams(mcl.angles.shape[0], mcl.cfg.max_beams)
     z = np.asarray(ranges, dtype=np.float64)[beams]
-    a = mcl.angles[beams]
     ok = mcl.usable(z)
-    z, a = z[ok], a[ok]
-    mx, my, mth = mcl.mount
-    lx, ly = mx + z * np.cos(a + mth), my + z * np.sin(a + mth)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.column_stack([pose[0] + c * lx - s * ly, pose[1] + s * lx + c * ly])
+    _, ex, ey = beam_endpoints(np.asarray(pose, dtype=np.float64)[None], z[None, ok], mcl.angles[beams][ok], mcl.mount)
+    return np.column_stack([ex[0], ey[0]])
 
 
 def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
@@ -112,8 +113,7 @@ def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArr
     here = refine_placement(field, cloud, pivot, span=(0.2, math.radians(1.0)))
     found = correlative_search(field, cloud, free_mask(mcl.grid, mcl.cfg.free_threshold),
                                separation=HYPOTHESIS_SEPARATION)
-    apart = [p for p in found if math.hypot(*(p.pose[:2] - pivot[:2])) > HYPOTHESIS_SEPARATION[0]
-             or abs(float(wrap_angle(p.pose[2] - pivot[2]))) > HYPOTHESIS_SEPARATION[1]]
+    apart = [p for p in found if placements_apart(p.pose, pivot, HYPOTHESIS_SEPARATION)]
     if not apart:
         return PlaceCheck(here.score * scale, None, None, None, None, int(cloud.shape[0]), pivot, middle)
     best = apart[0]

@@ -121,10 +121,10 @@ def correlative_search(field: LikelihoodField, cloud: F64, free: NDArray[np.bool
     for pose in coarse_poses:
         if len(kept) >= top:
             break
-        if any(not _apart(pose, p.pose, separation) for p in kept):
+        if any(not placements_apart(pose, p.pose, separation) for p in kept):
             continue
         p = refine_placement(field, cloud, pose, span=(cres, heading_step))
-        if all(_apart(p.pose, o.pose, separation) for o in kept):
+        if all(placements_apart(p.pose, o.pose, separation) for o in kept):
             kept.append(p)
     return sorted(kept, key=lambda p: -p.score)
 
@@ -149,6 +149,7 @@ def refine_placement(field: LikelihoodField, cloud: F64, pose: F64, *, span: tup
     return Placement(best, best_score)
 
 
-def _apart(a: F64, b: F64, separation: tuple[float, float]) -> bool:
+def placements_apart(a: F64, b: F64, separation: tuple[float, float]) -> bool:
+    """Poses ``a`` and ``b`` are farther apart than ``separation`` (metres, or radians of heading)."""
     return bool(math.hypot(a[0] - b[0], a[1] - b[1]) > separation[0]
                 or abs(wrap_angle(a[2] - b[2])) > separation[1])
