@@ -83,7 +83,7 @@ def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: i
     trajectories (0 where a row is not scored), the backward one reaching back to ``first``;
     ``upto`` is the row where the forward filter re-localized (the last time). A tracker never lost
     replaces from ``first`` (the start) or not at all; one lost going back replaces from the row
-    of the largest gain between ``first`` and ``upto`` (the robot was carried after the one and
+    of the largest gain between ``first`` and ``upto`` (the latest such row) (the robot was carried after the one and
     before the other). None when no replacement gains, or when the tracker was lost after
     ``upto``: it did not reach the re-localization it was to explain."""
     gain = np.cumsum((backward - forward)[::-1])[::-1]  # gain[k]: rows k.. replaced
@@ -91,7 +91,10 @@ def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: i
         return None
     if not lost:
         return (first, float(gain[first])) if gain[first] > 0 else None
-    k = first + int(np.argmax(gain[first : upto + 1]))
+    # Of rows equally good to start from (unscored rows between the last scored row before the
+    # carry and the first after it add nothing), the latest: no row is replaced that no scan asked for.
+    seg = gain[first : upto + 1]
+    k = first + seg.size - 1 - int(np.argmax(seg[::-1]))
     return (k, float(gain[k])) if gain[k] > 0 else None
 
 
@@ -167,9 +170,26 @@ def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.float
     if best is None:
         return out
     k, gain = best
+    if bt.lost:
+        k, gain = _carried_between(mcl, track, bt, ranges, scans, rows, k, gain)
     replace_rows(track, bt.poses, bt.covs, range(k, end))
     out.update(from_scan=int(scans[k]), to_scan=int(scans[end - 1]), scans=end - k, gain=gain)
     return out
+
+
+def _carried_between(mcl: Mcl, track: Track, bt: BackwardTrack, ranges: NDArray[np.floating],
+                     scans: NDArray[np.integer], scored: NDArray[np.integer], k: int, gain: float) -> tuple[int, float]:
+    """The row the replacement starts at, refined over the rows no update scored between the last
+    scored row before ``k`` and ``k`` (the robot was carried somewhere among them): their own scans
+    at both trajectories decide (ties: the forward filter's). ``k`` and ``gain`` as refined."""
+    before = scored[scored < k]
+    gap = np.arange(max(int(before[-1]) + 1 if before.size else 0, bt.first), k)
+    if gap.size == 0:
+        return k, gain
+    forward, backward = scan_scores(mcl, np.stack([track.poses, bt.poses]), ranges, scans, gap)
+    g = np.cumsum((backward - forward)[gap][::-1])[::-1]  # g[j]: rows gap[j]..k-1 replaced too
+    j = int(np.argmax(g))
+    return (int(gap[j]), gain + float(g[j])) if g[j] > 0 else (k, gain)
 
 
 def trace_alternatives(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],

@@ -39,6 +39,16 @@ def test_a_tracker_lost_replaces_from_the_row_of_the_largest_gain() -> None:
     assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=0) is None
 
 
+def test_a_row_no_scan_scored_at_the_carry_stays_the_forward_filters() -> None:
+    # The robot is carried between rows 1 and 3; row 2 is no update (neither trajectory scored):
+    # replacing from row 2 or from row 3 gains the same 9, and row 2 is left to the forward filter,
+    # which last saw the robot there (the kidnapping log at simulator seed 3 had its row 300 moved
+    # 10 m, to the place the robot reached only at row 301).
+    forward = np.array([4.0, 4.0, 0.0, 1.0, 1.0])
+    backward = np.array([1.0, 1.0, 0.0, 5.0, 6.0])
+    assert best_retrace(forward, backward, first=0, lost=True, upto=4) == (3, 9.0)
+
+
 def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_itself_lost(tmp_path: Path) -> None:
     """robotdata1 from its 520th scan on (193 scans): the robot drives to the end of a corridor, turns
     round and drives back, and the global start decides for the corridor's mirror image (facing

@@ -103,7 +103,7 @@ def test_a_kidnapped_robot_is_found_again_within_30_scans(kidnapped: tuple[Path,
     assert meta["diverged"] is True and k < meta["lost_at_scans"][0] <= k + 15
     assert meta["relocalized_at_scans"][0] == meta["lost_at_scans"][0]
     e = position_errors(run)
-    assert np.all(e[:k] < 0.3)  # tracking before
+    assert np.all(e[: k + 1] < 0.3)  # tracking before (the scan of step k is the last before the carry)
     # offline, the place found, traced back in time, fits from the kidnapping on and not before it
     # (seeds 0, 1: lost going back at scans 146, 149; retraced from 150, 151)
     back = meta["retraced_back"]
