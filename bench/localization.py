@@ -58,6 +58,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import re
 import sys
 import tempfile
 import time
@@ -105,6 +106,22 @@ RADISH_FROM = {
     "aces-from-300": ("aces", 300), "csail-corrected-from-130": ("csail-corrected", 130),
     "freiburg-079-from-3000": ("freiburg-079", 3000), "intel-corrected-from-300": ("intel-corrected", 300),
 }
+#: Any other start: wean-hall-K-from-N, or a RADISH log's name + -from-N (the same preparation as the
+#: starts above; for checking a start nothing was tuned on without editing the tables).
+OTHER_START = re.compile(r"^(?:wean-hall-(?P<k>[13])|(?P<base>[a-z0-9-]+?))-from-(?P<first>[0-9]+)$")
+
+
+def other_start(name: str) -> None:
+    """Adds ``name`` to WEAN_FROM or RADISH_FROM if it is a start of the OTHER_START form."""
+    m = OTHER_START.match(name)
+    if m is None or name in WEAN_FROM or name in RADISH_FROM:
+        return
+    if m["k"]:
+        WEAN_FROM[name] = (int(m["k"]), int(m["first"]))
+    elif m["base"] in RADISH:
+        RADISH_FROM[name] = (m["base"], int(m["first"]))
+
+
 LOGS = (
     "wean-hall-1", "wean-hall-3", *WEAN_FROM, *WEAN_REVERSED, "mit-csail-global", "mit-csail-tracking", *RADISH, *RADISH_FROM,
     "intel-gfs",
@@ -551,7 +568,7 @@ def bench(
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=10, help="filter seeds 0..N-1 (default 10)")
-    ap.add_argument("--logs", default=",".join(LOGS), help="comma-separated, of: " + ", ".join(LOGS))
+    ap.add_argument("--logs", default=",".join(LOGS), help="comma-separated, of: " + ", ".join(LOGS) + "; or any other start, wean-hall-K-from-N or <corrected log>-from-N")
     ap.add_argument("--out", type=Path, default=None, help="run directories (default: a temporary one)")
     ap.add_argument("--data", type=Path, default=DATA, help=f"the shared datasets (default {DATA})")
     ap.add_argument("-j", "--jobs", type=int, default=1, help="runs at a time, one process each (default 1)")
@@ -562,7 +579,9 @@ def main() -> None:
                     help="the simulator's seed of the hard logs (default 0): other logs of the same kinds")
     args = ap.parse_args()
     names = [n.strip() for n in args.logs.split(",") if n.strip()]
-    unknown = [n for n in names if n not in LOGS]
+    for n in names:
+        other_start(n)
+    unknown = [n for n in names if n not in LOGS and n not in WEAN_FROM and n not in RADISH_FROM]
     if unknown or not names or args.seeds < 1:
         ap.error(f"--logs: unknown {', '.join(unknown)}; choose from {', '.join(LOGS)}" if unknown
                  else "--seeds must be >= 1 and --logs must name a log")
