@@ -468,15 +468,19 @@ def settle_place(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
     (:func:`pipeline.filters.placement.check_place`); the placements elsewhere within RETRACK_MARGIN of
     it (at most MAX_TRACKED) are tracked again (:func:`localize_at_placements`), and the one that
     explains the log best is taken if it does so better than ours by more than HYPOTHESIS_SWITCH
-    (``track`` replaced), the new place checked in turn. What it found, for meta.json."""
+    (``track`` replaced), the new place checked in turn; after MAX_MOVES moves, a placement still within
+    the margin leaves the place not decided (it was not tried). What it found, for meta.json."""
     rows = np.flatnonzero(track.updated())
     moves: list[dict[str, Any]] = []
     while True:
         check = check_place(mcl, track.poses, s.ranges, scans, rows)
         near = [o for o in check.others if o[1] > check.score - RETRACK_MARGIN]
         tracked: list[dict[str, Any]] = []
-        if not near or len(moves) >= MAX_MOVES:
+        if not near:
             decided = check.decided
+            break
+        if len(moves) >= MAX_MOVES:  # a place within the margin is left untried: not decided
+            decided = False
             break
         tracked = localize_at_placements(mcl, track, s, scans, check, [pose for pose, _ in near[:MAX_TRACKED]],
                                          stream=[seed, 2 + 4 * len(moves)], smoother_lag=smoother_lag)

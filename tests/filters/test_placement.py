@@ -60,6 +60,41 @@ def test_an_undecided_place_is_a_warning_that_says_where_and_by_how_much() -> No
     assert len(n) == 1 and "(3.00, 4.00, 1.50) at scan 40" in n[0] and "by 60.0" in n[0], n
 
 
+def test_a_place_left_untried_after_the_last_move_is_not_decided(monkeypatch: pytest.MonkeyPatch) -> None:
+    # settle_place's loop by hand: each check finds a placement 16 nats behind ours (within
+    # RETRACK_MARGIN, so near), each tracking-again takes it. After MAX_MOVES moves a near placement
+    # is still untried: the place is not decided, although the rigid margin (16) alone would say it is
+    # (robotdata3 from 850 seed 0 at 3b9c905: two moves, 5.7 m off, unwarned).
+    import pipeline.stages.filter as stage
+
+    class _Track:
+        poses = np.zeros((3, 3))
+
+        def updated(self) -> np.ndarray:
+            return np.ones(3, dtype=bool)
+
+    scans = type("S", (), {"ranges": np.zeros((3, 1))})()
+    near = np.array([3.0, 4.0, 1.5])
+    check = PlaceCheck(100.0, 84.0, near, 6.5, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((near, 84.0),))
+    assert check.decided and check.margin > HYPOTHESIS_SWITCH and check.margin < RETRACK_MARGIN
+    calls: list[int] = []
+
+    def retracked(*args: object, **kwargs: object) -> list[dict[str, object]]:
+        calls.append(1)
+        return [{"from": list(near), "at_scan": 1, "gain": 30.0, "lost": False, "taken": True}]
+
+    monkeypatch.setattr(stage, "check_place", lambda *a, **k: check)
+    monkeypatch.setattr(stage, "localize_at_placements", retracked)
+    got = stage.settle_place(None, _Track(), scans, np.arange(3), seed=0, smoother_lag=0)  # type: ignore[arg-type]
+    assert len(got["moved"]) == stage.MAX_MOVES == len(calls) and got["decided"] is False
+    # nothing near after a move: the check's own margin decides, as before
+    far = PlaceCheck(100.0, 100.0 - RETRACK_MARGIN - 1, near, 6.5, np.pi, 900, frame=np.zeros(3), frame_row=1,
+                     others=((near, 100.0 - RETRACK_MARGIN - 1),))
+    monkeypatch.setattr(stage, "check_place", lambda *a, **k: far)
+    got = stage.settle_place(None, _Track(), scans, np.arange(3), seed=0, smoother_lag=0)  # type: ignore[arg-type]
+    assert got["moved"] == [] and got["decided"] is True
+
+
 def _cut_run(tmp_path: Path, log: str, first: int) -> Path:
     """The CMU log from its scan ``first`` on, ingested, on the Wean Hall map."""
     from typer.testing import CliRunner
