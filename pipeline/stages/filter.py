@@ -508,10 +508,31 @@ def track_both_ways(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.nd
     return poses, covs, bool(ahead.events.lost or behind.events.lost)
 
 
+#: Each place is tracked again this many times (random streams apart), and its best track counts: a
+#: track that lags or loses a stretch only loses nats, so the best of a few is the place's score with
+#: less of the tracker's own noise (robotdata3 from 850: the right place tracked again scored +24 over
+#: the wrong one in one run, where the final trajectories differ by about +114).
+TRACKS_PER_PLACE = 2
+
+
+def best_track(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray, rows: np.ndarray, *,
+               stream: list[int], smoother_lag: int) -> tuple[float, np.ndarray, np.ndarray, bool]:
+    """Of TRACKS_PER_PLACE tracks of the log from ``pose`` at ``row`` (:func:`track_both_ways`, the first
+    on ``stream``), the one whose poses explain the scans of ``rows`` best, of those that never lost
+    track if any did not: its score, poses, covariances and whether it lost track."""
+    got = []
+    for i in range(TRACKS_PER_PLACE):
+        poses, covs, lost = track_both_ways(mcl, s, scans, row, pose, stream=stream if i == 0 else [*stream, 100 + i],
+                                            smoother_lag=smoother_lag)
+        got.append((float(scan_scores(mcl, poses, s.ranges, scans, rows).sum()), poses, covs, lost))
+    kept = [g for g in got if not g[3]] or got
+    return max(kept, key=lambda g: g[0])
+
+
 def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck,
                            places: list[np.ndarray], *, stream: list[int], smoother_lag: int) -> list[dict[str, Any]]:
     """The log tracked again at each of ``places`` (the middle pose of ``check``'s trajectory moved
-    to a placement elsewhere) and at ours the same way (:func:`track_both_ways`, from the middle pose,
+    to a placement elsewhere) and at ours the same way (:func:`best_track`, from the middle pose,
     where the placement is exact: the ends of a rigid move are as far off as the odometry drifted),
     so that the places are compared by one estimator. ``track`` takes the trajectory of the one that
     explains the log's scans best if it never lost track and does so better than ours tracked again
@@ -520,15 +541,14 @@ def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, 
     p = check.frame_row
     rows = np.flatnonzero(track.updated())
     # ours on the stream after the first place's (as when only the best placement was tracked again)
-    here, _, _ = track_both_ways(mcl, s, scans, p, check.frame, stream=[*stream[:-1], stream[-1] + 2],
-                                 smoother_lag=smoother_lag)
-    ours = scan_scores(mcl, here, s.ranges, scans, rows).sum()
+    ours = best_track(mcl, s, scans, p, check.frame, rows, stream=[*stream[:-1], stream[-1] + 2],
+                      smoother_lag=smoother_lag)[0]
     out: list[dict[str, Any]] = []
     best: tuple[float, np.ndarray, np.ndarray, int] | None = None
     for k, pose in enumerate(places):
         sk = stream if k == 0 else [*stream, 2 * k]
-        poses, covs, lost = track_both_ways(mcl, s, scans, p, pose, stream=sk, smoother_lag=smoother_lag)
-        gain = float(scan_scores(mcl, poses, s.ranges, scans, rows).sum() - ours)
+        score, poses, covs, lost = best_track(mcl, s, scans, p, pose, rows, stream=sk, smoother_lag=smoother_lag)
+        gain = score - ours
         out.append({"from": [float(v) for v in pose], "at_scan": int(scans[p]), "gain": gain, "lost": lost,
                     "taken": False})
         if not lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):

@@ -76,7 +76,7 @@ def test_a_place_left_untried_after_the_last_move_is_not_decided(monkeypatch: py
     scans = type("S", (), {"ranges": np.zeros((3, 1))})()
     near = np.array([3.0, 4.0, 1.5])
     check = PlaceCheck(100.0, 84.0, near, 6.5, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((near, 84.0),))
-    assert check.decided and check.margin > HYPOTHESIS_SWITCH and check.margin < RETRACK_MARGIN
+    assert check.decided and check.margin is not None and HYPOTHESIS_SWITCH < check.margin < RETRACK_MARGIN
     calls: list[int] = []
 
     def retracked(*args: object, **kwargs: object) -> list[dict[str, object]]:
@@ -93,6 +93,32 @@ def test_a_place_left_untried_after_the_last_move_is_not_decided(monkeypatch: py
     monkeypatch.setattr(stage, "check_place", lambda *a, **k: far)
     got = stage.settle_place(None, _Track(), scans, np.arange(3), seed=0, smoother_lag=0)  # type: ignore[arg-type]
     assert got["moved"] == [] and got["decided"] is True
+
+
+def test_a_place_tracked_again_counts_its_best_track_that_kept_track(monkeypatch: pytest.MonkeyPatch) -> None:
+    # best_track by hand: the tracks' scores are scripted (their poses' first x); of those that did
+    # not lose track the best counts, and only when every one lost does a lost one
+    import pipeline.stages.filter as stage
+
+    runs: list[tuple[float, bool]] = []
+
+    def tracked(*args: object, stream: list[int], **kwargs: object) -> tuple[np.ndarray, np.ndarray, bool]:
+        score, lost = runs[len(tracked.streams)]  # type: ignore[attr-defined]
+        tracked.streams.append(stream)  # type: ignore[attr-defined]
+        return np.full((2, 3), score), np.zeros((2, 3, 3)), lost
+
+    monkeypatch.setattr(stage, "track_both_ways", tracked)
+    monkeypatch.setattr(stage, "scan_scores", lambda mcl, poses, *a: poses[:, 0] / 2)
+    assert stage.TRACKS_PER_PLACE == 2
+    for script, want in (([(5.0, False), (9.0, False)], (9.0, False)), ([(5.0, False), (9.0, True)], (5.0, False)),
+                         ([(5.0, True), (3.0, True)], (5.0, True))):
+        runs[:] = script
+        tracked.streams = []  # type: ignore[attr-defined]
+        log = type("S", (), {"ranges": np.zeros((2, 1))})()
+        score, poses, _, lost = stage.best_track(None, log, np.arange(2), 0, np.zeros(3), np.arange(2),  # type: ignore[arg-type]
+                                                 stream=[7, 2], smoother_lag=0)
+        assert (score, lost) == want and poses[0, 0] == want[0]
+        assert tracked.streams[0] == [7, 2] and tracked.streams[1] != [7, 2]  # type: ignore[attr-defined]
 
 
 def _cut_run(tmp_path: Path, log: str, first: int) -> Path:
