@@ -83,8 +83,8 @@ def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: i
     trajectories (0 where a row is not scored), the backward one reaching back to ``first``;
     ``upto`` is the row where the forward filter re-localized (the last time). A tracker never lost
     replaces from ``first`` (the start) or not at all; one lost going back replaces from the row
-    of the largest gain between ``first`` and ``upto`` (the latest such row) (the robot was carried after the one and
-    before the other). None when no replacement gains, or when the tracker was lost after
+    of the largest gain between ``first`` and ``upto``, the latest of equal ones (the robot was
+    carried after the one and before the other). None when no replacement gains, or when the tracker was lost after
     ``upto``: it did not reach the re-localization it was to explain."""
     gain = np.cumsum((backward - forward)[::-1])[::-1]  # gain[k]: rows k.. replaced
     if first >= gain.size or (lost and first > upto):

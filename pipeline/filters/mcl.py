@@ -313,9 +313,10 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1
     """The largest beta in [0, 1] whose incremental weights p^beta keep the conditional ESS
     (Zhou, Johansen & Aston 2016: N (sum W_i w_i)^2 / sum W_i w_i^2, W the prior weights as
     given, so that weight the motion lost to walls counts against the share) at least
-    ``min_share`` x N: how much of a scan a particle set can take in at once. The share falls as beta grows, so this is the root of log share(beta) = log min_share
-    (Brent's method: about ten evaluations over the set where bisection to the same ``xtol``
-    takes thirty, and from a global start every update pays for them)."""
+    ``min_share`` x N: how much of a scan a particle set can take in at once. The share falls as
+    beta grows, so this is the root of log share(beta) = log min_share (Brent's method: about ten
+    evaluations over the set where bisection to the same ``xtol`` takes thirty, and from a global
+    start every update pays for them)."""
 
     def excess(beta: float) -> float:
         return 2 * logsumexp(prior + beta * ll) - logsumexp(prior + 2 * beta * ll) - math.log(min_share)

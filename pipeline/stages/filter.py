@@ -520,11 +520,13 @@ def best_track(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray
     """Of TRACKS_PER_PLACE tracks of the log from ``pose`` at ``row`` (:func:`track_both_ways`, the first
     on ``stream``), the one whose poses explain the scans of ``rows`` best, of those that never lost
     track if any did not: its score, poses, covariances and whether it lost track."""
-    got = []
-    for i in range(TRACKS_PER_PLACE):
-        poses, covs, lost = track_both_ways(mcl, s, scans, row, pose, stream=stream if i == 0 else [*stream, 100 + i],
-                                            smoother_lag=smoother_lag)
-        got.append((float(scan_scores(mcl, poses, s.ranges, scans, rows).sum()), poses, covs, lost))
+    # later tracks on ``stream`` + [101], + [102] ...: a place's own streams end in 2k, or 2k + 1 for
+    # its backward track (k < MAX_TRACKED), so none of them is reused
+    tracks = [track_both_ways(mcl, s, scans, row, pose, stream=stream if i == 0 else [*stream, 100 + i],
+                              smoother_lag=smoother_lag) for i in range(TRACKS_PER_PLACE)]
+    # one call a scan for all of them: its beams are cast once
+    scores = scan_scores(mcl, np.stack([poses for poses, _, _ in tracks]), s.ranges, scans, rows).sum(axis=1)
+    got = [(float(sc), poses, covs, lost) for sc, (poses, covs, lost) in zip(scores, tracks, strict=True)]
     kept = [g for g in got if not g[3]] or got
     return max(kept, key=lambda g: g[0])
 

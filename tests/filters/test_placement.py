@@ -108,7 +108,7 @@ def test_a_place_tracked_again_counts_its_best_track_that_kept_track(monkeypatch
         return np.full((2, 3), score), np.zeros((2, 3, 3)), lost
 
     monkeypatch.setattr(stage, "track_both_ways", tracked)
-    monkeypatch.setattr(stage, "scan_scores", lambda mcl, poses, *a: poses[:, 0] / 2)
+    monkeypatch.setattr(stage, "scan_scores", lambda mcl, poses, *a: poses[..., 0] / 2)  # (tracks, rows)
     assert stage.TRACKS_PER_PLACE == 2
     for script, want in (([(5.0, False), (9.0, False)], (9.0, False)), ([(5.0, False), (9.0, True)], (5.0, False)),
                          ([(5.0, True), (3.0, True)], (5.0, True))):
