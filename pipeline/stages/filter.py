@@ -336,9 +336,8 @@ def run_filter(
             "proposal_updates": proposals,
             "scans_without_odometry": int((~ok).sum()),
         },
-        # Lost: the reference-free test fired (the filter re-localized unless told not to).
-        # (the forward pass's events; where the pass from the end replaced the trajectory, it did not)
-        "diverged": bool(_kept(lost_at, reverse)) and not _moved(place),
+        # Lost: the reference-free test fired and the trajectory keeps it (lost_kept); set below
+        "diverged": False,
         "diverged_at_scan": lost_at[0] if lost_at else None,
         "lost_at_scans": lost_at,
         "relocalized_at_scans": events.relocalized,
@@ -399,6 +398,7 @@ def run_filter(
         # at a global start); the last is what the filter ended with
         "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
     }
+    meta["diverged"] = bool(lost_kept(meta))
     timer.lap("summary")  # the trajectory's columns and the meta since the steps
     with stage_dir(run, "filter", sources=sources) as folder:
         with timer.phase("write"):
@@ -629,10 +629,8 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
         return _place_warning(place)
     out = []
     rev = meta.get("reverse_pass")
-    # where the pass from the end replaced the trajectory, the forward pass's losses and jumps are
-    # not the trajectory's, and at the end neither are the places it kept
-    lost = _kept(meta.get("lost_at_scans") or [], rev)
-    if lost and not _traced_to_start(meta):
+    lost = lost_kept(meta)
+    if lost:
         again = meta.get("relocalized_at_scans") or []
         out.append(
             f"filter lost track at scan{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost[:5]))}"
@@ -664,6 +662,16 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             "tell them apart (filter.reverse_pass)"
         )
     return out + _place_warning(place) + _collapse_warning(meta)
+
+
+def lost_kept(meta: dict[str, Any]) -> list[int]:
+    """The scans where the forward pass lost track that the trajectory keeps: not where the pass
+    from the end replaced it, nor when the place check moved it all, nor when the re-localized
+    place, traced back, explains the log from its start (then the loss was the global start's,
+    not the robot's). What ``diverged`` and --fail-on-divergence go by."""
+    if _moved(meta.get("place_check")) or _traced_to_start(meta):
+        return []
+    return _kept(meta.get("lost_at_scans") or [], meta.get("reverse_pass"))
 
 
 def _place_warning(place: dict[str, Any] | None) -> list[str]:

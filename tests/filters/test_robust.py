@@ -83,6 +83,23 @@ def test_collapse_summary() -> None:
     assert len(warned) == 1 and "10 of 1000 poses have a singular covariance" in warned[0]
 
 
+def test_a_loss_the_retrace_explains_from_the_start_is_no_divergence() -> None:
+    # Lost at scans 18 and 45 during a global start, and the re-localized place, traced back, fits
+    # the log from its first scan: the loss was the start's (diverged, the warnings and
+    # --fail-on-divergence agree on it), while a place traced back that was lost going back (the
+    # robot was carried) keeps the loss.
+    from pipeline.stages.filter import lost_kept
+
+    back = {"first_scan": 0, "lost": False, "from_scan": 0, "to_scan": 1500, "scans": 1501, "gain": 789.3, "from": "end"}
+    meta = {"lost_at_scans": [18, 45], "relocalized_at_scans": [18, 45], "retraced_back": back}
+    assert lost_kept(meta) == [] and filter_warnings(meta) == []
+    carried = {**meta, "retraced_back": {**back, "lost": True, "first_scan": 30}}
+    assert lost_kept(carried) == [18, 45]
+    assert filter_warnings(carried)[0].startswith("filter lost track at scans 18, 45; re-localized 2 times")
+    # the pass from the end replaced scans 10-20: the loss at 18 is not the trajectory's
+    assert lost_kept({**carried, "reverse_pass": {"taken": [[10, 20]]}}) == [45]
+
+
 @pytest.fixture(scope="module", params=[0, 1])
 def kidnapped(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
     tmp = tmp_path_factory.mktemp(f"kidnap{request.param}")
