@@ -414,3 +414,28 @@ def test_a_beam_global_start_scores_with_the_configured_mixture(run: Path, monke
     assert np.array_equal(starts["none"][0], starts["default"][0]) and np.array_equal(starts["none"][1], starts["default"][1])
     assert not np.array_equal(starts["sharp"][1], starts["default"][1])
     assert starts["sharp"][2] < 0.3 and starts["default"][2] < 0.3
+
+
+def test_turtlebot4_bag_global_localization_with_the_defaults(tmp_path: Path) -> None:
+    # The ROS 2 bag on its map_server map as a new user runs it: `bayeslog run BAG --map MAP`, no
+    # config. No reference: two seeds must find the same place, the map must explain the scans as
+    # issue 11 asks (beam agreement >= 0.80; the hand-tuned config had 0.806), and nothing is warned.
+    from tests.conftest import dataset
+
+    bag = dataset("turtlebot4-mac/bags/macfirst_floor_take_2")
+    map_yaml = dataset("turtlebot4-mac/maps/mac_1st_floor_final.yaml")
+    poses = []
+    for seed in (1, 2):
+        run = tmp_path / f"seed-{seed}"
+        args = ["run", str(bag), "--map", str(map_yaml), "-o", str(run), "--set", f"filter.seed={seed}",
+                "--set", "review.enabled=false", "-q"]
+        r = runner.invoke(app, args)
+        assert r.exit_code == 0, r.output
+        meta = json.loads((run / "filter" / "meta.json").read_text())
+        assert meta["warnings"] == [] and not meta["diverged"], meta["warnings"]
+        metrics = json.loads((run / "evaluate" / "metrics.json").read_text())
+        assert metrics["beam_agreement"]["share"] >= 0.80, metrics["beam_agreement"]
+        t = pq.read_table(run / "filter" / "trajectory.parquet")
+        poses.append(np.column_stack([t.column(c).to_numpy() for c in ("x", "y")]))
+    late = slice(int(0.3 * poses[0].shape[0]), None)
+    assert np.median(np.hypot(*(poses[0][late] - poses[1][late]).T)) < 0.1
