@@ -94,6 +94,51 @@ def test_wean_hall_cmu_log(tmp_path: Path) -> None:
     assert abs(x - 0.25) < 1e-3 and abs(y) < 1e-3 and th == 0.0
     assert meta["counts"]["odometry"]["count"] == 1505 + 713
     assert meta["time_base"] == "log_start"
+    assert meta["stamps"]["clock"] == "ok" and meta["stamps"]["streams"]["L"]["count"] == 713
+
+
+def test_a_cmu_log_whose_clock_is_rounded_goes_through_by_line_order(tmp_path: Path) -> None:
+    # robotdata1.log with its stamps as a %g writer keeps them at an epoch offset (1.13486e+09 for
+    # hundreds of lines in a row): the records are timed by line order, the scans at the log's
+    # nominal rate (its own clock: 713 scans in 135.1 s, so the rate its steps' median gives),
+    # the odometry between them, and the reader says so.
+    lines = dataset("wean-hall/robotdata1.log").read_text().splitlines()
+    good = ingest(dataset("wean-hall/robotdata1.log"), tmp_path / "good")
+    t_good = load_ingest(tmp_path / "good").scans.t  # type: ignore[union-attr]
+    rounded = []
+    for line in lines:
+        tok = line.split()
+        if tok and tok[0] in ("O", "L"):
+            tok[-1] = f"{1.13486e9 + float(tok[-1]):g}"
+        rounded.append(" ".join(tok))
+    path = tmp_path / "rounded.log"
+    path.write_text("\n".join(rounded) + "\n")
+    meta = ingest(path, tmp_path / "run")
+    st = meta["stamps"]
+    assert st["clock"] == "degenerate" and "repeats" in st["streams"]["L"]["degenerate"]
+    assert st["anchor"] == "L" and st["retimed"] == 1505 + 713
+    s = load_ingest(tmp_path / "run").scans
+    assert s is not None and s.ranges.shape == (713, 180)
+    np.testing.assert_array_equal(s.ranges, load_ingest(tmp_path / "good").scans.ranges)  # type: ignore[union-attr]
+    # the rounded stamps say nothing of the rate: the default 10 Hz, scan k at k / 10 s from the first
+    assert st["rate_hz"] == 10.0
+    np.testing.assert_allclose(np.diff(s.t), 0.1, atol=1e-6)  # float64 at 1e9 s: 2.4e-7 s apart
+    assert any(n.startswith("stamps: L:") or "line order" in n for n in meta["notes"])
+    assert good["counts"]["odometry"]["count"] == meta["counts"]["odometry"]["count"]
+    assert t_good.shape == s.t.shape
+    # and `bayeslog run` completes on it (its first 150 scans, on the Wean Hall map), saying why
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    last = [k for k, line in enumerate(rounded) if line.startswith("L ")][149]
+    short = tmp_path / "short.log"
+    short.write_text("\n".join(rounded[: last + 1]) + "\n")
+    r = CliRunner().invoke(app, ["run", str(short), "--map", str(dataset("wean-hall/wean.dat")), "-o",
+                                 str(tmp_path / "short"), "--set", "review.enabled=false"])
+    assert r.exit_code == 0, r.output
+    assert "line order" in r.stderr
+    assert (tmp_path / "short" / "filter" / "trajectory.parquet").is_file()
 
 
 def test_wean_hall_second_log(tmp_path: Path) -> None:

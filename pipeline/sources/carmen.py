@@ -32,7 +32,7 @@ from pipeline.errors import AmbiguousTopicError, BadInputError
 from pipeline.geometry import compose, relative, wrap_angle
 from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
 from pipeline.sources.builder import BeamGeometry, LogBuilder
-from pipeline.sources.stamps import WRAP_STAMP, StampCheck, check_stamps, line_order_times, nominal_rate
+from pipeline.sources.stamps import StampCheck, check_clock
 from pipeline.sources.textlog import iter_lines
 from pipeline.store import atomic_path
 from pipeline.types import LogData
@@ -818,35 +818,8 @@ class _Clock:
         if dropped:
             keep &= ~np.isin(lines, dropped)
         kinds, stamps, lines = kinds[keep], stamps[keep], lines[keep]
-        checks = {k: check_stamps(stamps[kinds == k], tolerance=tolerance) for k in used}
-        streams = {k: {**c.to_dict(), "duplicates": len(drop.get(k, {}))} for k, c in checks.items()}
-        record: dict[str, Any] = {"clock": "ok", "streams": streams}
-        bad = {k: c for k, c in checks.items() if c.degenerate}
-        if not bad:
-            return _Timing(checks, None, record)
-        base = anchor if anchor in used else used[0]
-        is_anchor = kinds == base
-        rate, how = nominal_rate(stamps[is_anchor])
-        first = float(stamps[0]) if stamps.shape[0] else 0.0
-        start = first if math.isfinite(first) and 0 <= first < WRAP_STAMP else 0.0
-        times = line_order_times(np.flatnonzero(is_anchor), int(stamps.shape[0]), rate=rate, start=start)
-        record.update(
-            {
-                "clock": "degenerate",
-                "fallback": "line order",
-                "anchor": base,
-                "rate_hz": rate,
-                "rate_from": how,
-                "start": start,
-                "retimed": int(times.shape[0]),
-            }
-        )
-        what = "; ".join(f"{k}: {c.describe()}" for k, c in bad.items())
-        others = ", the others spread evenly between them" if len(used) > 1 else ""
-        note = (
-            f"stamps: {what}; the log's clock cannot order its records, so its "
-            f"{times.shape[0]} timed lines ({', '.join(used)}) are timed by line order: "
-            f"{base} at {rate:.4g} Hz ({how}){others}, from {start:.6f} s"
-        )
-        record["note"] = note
-        return _Timing(checks, dict(zip(lines.tolist(), times.tolist(), strict=True)), record, note)
+        clock = check_clock(kinds, stamps, streams=used, anchor=anchor, tolerance=tolerance, what="lines")
+        for k in used:
+            clock.record["streams"][k]["duplicates"] = len(drop.get(k, {}))
+        times = None if clock.times is None else dict(zip(lines.tolist(), clock.times.tolist(), strict=True))
+        return _Timing(clock.checks, times, clock.record, clock.note)

@@ -16,6 +16,7 @@ import numpy as np
 from pipeline.geometry import relative, wrap_angle
 from pipeline.sources.base import LogInfo, ReadOptions, ReadReport, StreamInfo
 from pipeline.sources.builder import BeamGeometry, LogBuilder
+from pipeline.sources.stamps import check_clock
 from pipeline.sources.textlog import iter_lines
 
 CM = 0.01
@@ -66,6 +67,7 @@ class CmuReader:
 
     def info(self, options: ReadOptions) -> LogInfo:
         counts: Counter[str] = Counter()
+        kinds: list[str] = []
         times: list[float] = []
         for _, line in iter_lines(self.path):
             try:
@@ -74,12 +76,16 @@ class CmuReader:
                 continue
             if rec:
                 counts[rec[0]] += 1
+                kinds.append(rec[0])
                 times.append(rec[1])
+        clock = check_clock(kinds, times, streams=["O", "L"], anchor="L", tolerance=options.reorder_tolerance)
+        if clock.times is not None:
+            times = clock.times.tolist()
         streams = [
             StreamInfo("O", "cmu/odometry", counts["O"], "odometry", "O lines (and L line poses)"),
             StreamInfo("L", "cmu/laser", counts["L"], "scans", "L lines"),
         ]
-        return LogInfo(
+        info = LogInfo(
             str(self.path),
             self.format,
             min(times) if times else None,
@@ -88,12 +94,16 @@ class CmuReader:
             streams,
             {"scans": "L", "odometry": "O"},
         )
+        if clock.note:
+            info.notes.append(clock.note)
+        return info
 
     def read(self, builder: LogBuilder, options: ReadOptions) -> ReadReport:
         max_range = options.max_range or MAX_RANGE
         geom = BeamGeometry(-math.pi / 2, math.pi / 180, N_BEAMS, 0.0, max_range)
         offsets: list[np.ndarray] = []
         builder.reference_expected = False
+        records: list[tuple[str, tuple[str, float, np.ndarray, np.ndarray | None]]] = []
         for lineno, line in iter_lines(self.path):
             where = f"line {lineno}"
             try:
@@ -101,9 +111,15 @@ class CmuReader:
             except CmuLineError as err:
                 builder.bad(where, str(err), kind="malformed line")
                 continue
-            if rec is None:
-                continue
-            kind, t, pose, rest = rec
+            if rec is not None:
+                records.append((where, rec))
+        # The whole log's clock first: one that repeats, wraps or keeps going back cannot order
+        # the records, and then they are timed by line order (pipeline.sources.stamps).
+        clock = check_clock([r[0] for _, r in records], [r[1] for _, r in records], streams=["O", "L"],
+                            anchor="L", tolerance=options.reorder_tolerance)
+        for k, (where, (kind, t, pose, rest)) in enumerate(records):
+            if clock.times is not None:
+                t = float(clock.times[k])
             if kind == "O":
                 builder.add_odometry(t, *pose, where=where)
                 continue
@@ -132,4 +148,7 @@ class CmuReader:
             self.format, topics={"scans": "L", "odometry": "O + L poses"}, time_base="log_start"
         )
         report.extra = {"units": "centimetres converted to metres"}
+        report.stamps = clock.record
+        if clock.note:
+            report.notes.append(clock.note)
         return report

@@ -25,6 +25,7 @@ same way on the new axis. Pure numerics: arrays in, arrays out.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -171,3 +172,44 @@ def line_order_times(anchors: ArrayLike, n: int, *, rate: float, start: float = 
     if n:
         times = times - times[0] + start
     return times
+
+
+@dataclass(frozen=True)
+class ClockCheck:
+    """A whole log's clock: each stream's check and, if one is degenerate, the records' new times."""
+
+    checks: dict[str, StampCheck]
+    times: NDArray[np.float64] | None  # a time per record in line order; None: the stamps stand
+    record: dict[str, Any]  # what meta.json says of the clock
+    note: str = ""  # what the user is told, when the stamps were replaced
+
+
+def check_clock(kinds: ArrayLike, stamps: ArrayLike, *, streams: list[str], anchor: str | None,
+                tolerance: float, what: str = "records") -> ClockCheck:
+    """Check each of ``streams`` (the kinds used) in a log's records (``kinds``, ``stamps``: one per
+    record, in line order); if any stream's clock is degenerate, time every record by line order,
+    the ``anchor`` stream (the scans) at its nominal rate and the others spread evenly between."""
+    kinds = np.asarray(kinds, dtype=object)
+    stamps = np.asarray(stamps, dtype=np.float64)
+    checks = {k: check_stamps(stamps[kinds == k], tolerance=tolerance) for k in streams}
+    record: dict[str, Any] = {"clock": "ok", "streams": {k: c.to_dict() for k, c in checks.items()}}
+    bad = {k: c for k, c in checks.items() if c.degenerate}
+    if not bad:
+        return ClockCheck(checks, None, record)
+    base = anchor if anchor in streams else streams[0]
+    is_anchor = kinds == base
+    rate, how = nominal_rate(stamps[is_anchor])
+    first = float(stamps[0]) if stamps.shape[0] else 0.0
+    start = first if math.isfinite(first) and 0 <= first < WRAP_STAMP else 0.0
+    times = line_order_times(np.flatnonzero(is_anchor), int(stamps.shape[0]), rate=rate, start=start)
+    record.update({"clock": "degenerate", "fallback": "line order", "anchor": base, "rate_hz": rate,
+                   "rate_from": how, "start": start, "retimed": int(times.shape[0])})
+    problems = "; ".join(f"{k}: {c.describe()}" for k, c in bad.items())
+    others = ", the others spread evenly between them" if len(streams) > 1 else ""
+    note = (
+        f"stamps: {problems}; the log's clock cannot order its records, so its "
+        f"{times.shape[0]} timed {what} ({', '.join(streams)}) are timed by line order: "
+        f"{base} at {rate:.4g} Hz ({how}){others}, from {start:.6f} s"
+    )
+    record["note"] = note
+    return ClockCheck(checks, times, record, note)
