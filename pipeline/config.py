@@ -105,7 +105,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "alpha5": _k(0.2, "omni model: strafe from translation (nav2 alpha5)", 0.0),
         "robot_model_type": _k("auto", "odometry model, nav2's robot_model_type: differential, omni (a holonomic "
                                "base: noise along, across and in turn) or auto (omni when the odometry moves "
-                               "sideways, 30 degrees or more off its heading, for over 20 % of its travel); nav2's plugin names are taken too",
+                               "sideways, 30 degrees or more off its heading, for over 20 % of its travel; with differential, a single "
+                               "sideways step is sampled as omni); nav2's plugin names are taken too",
                                choices=("auto", "differential", "omni", "nav2_amcl::DifferentialMotionModel",
                                         "nav2_amcl::OmniMotionModel")),
         "backwards": _k(True, "the filter's odometry noise scales with a rotation's distance from 0 or pi, as nav2's "

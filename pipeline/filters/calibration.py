@@ -35,7 +35,7 @@ from pipeline.filters.driver import Estimate, Events, drive
 from pipeline.filters.mcl import Mcl
 from pipeline.filters.smoothing import FixedLagSmoother, SmoothedPair
 from pipeline.geometry import relative
-from pipeline.motion.odometry import odometry_controls
+from pipeline.motion.odometry import odometry_controls, sideways_step
 
 F64 = NDArray[np.float64]
 
@@ -94,6 +94,8 @@ def motion_samples(p: SmoothedPass, odom: F64) -> tuple[F64, F64, F64]:
         if k + 1 >= p.rows.shape[0] or not (p.confident[k] and p.confident[k + 1]):
             continue
         u = odometry_controls(odom[p.rows[k]], odom[p.rows[k + 1]])
+        if sideways_step(u):  # the filter moved it by the omni model: no sample of table 5.6's
+            continue
         us.append(np.broadcast_to(u, (pair.weight.shape[0], 3)))
         truths.append(relative(pair.before, pair.after))
         ws.append(pair.weight)

@@ -43,7 +43,7 @@ from pipeline.filters.resampling import resampler
 from pipeline.geometry import beam_endpoints, relative, wrap_angle
 from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
 from pipeline.motion.fast import sample_odometry, sample_omni
-from pipeline.motion.odometry import check_alpha, odometry_controls
+from pipeline.motion.odometry import check_alpha, odometry_controls, sideways_step
 from pipeline.motion.walls import path_blocked, wall_cells
 from pipeline.sensors.beam import select_beams
 from pipeline.sensors.fit import fit_likelihood_field
@@ -585,6 +585,11 @@ class Mcl:
         their log weights less the penalty of those whose motion crossed a wall."""
         c = self.cfg
         if c.robot_model == "omni":
+            moved = sample_omni(particles, u, (*c.alpha, c.alpha5), self.rng, noise=c.noise)
+        elif c.robot_model == "differential" and sideways_step(u):
+            # Not wheel odometry (a scan matcher's poses, a corrected log): its bearing is no
+            # turn the robot made, and only the omni model's noise (along, across, the turn)
+            # keeps the heading as sure as the step's own turn allows.
             moved = sample_omni(particles, u, (*c.alpha, c.alpha5), self.rng, noise=c.noise)
         elif c.robot_model == "differential":
             moved = sample_odometry(particles, u, c.alpha, self.rng, noise=c.noise, backwards=c.backwards)

@@ -17,6 +17,8 @@ book's table 5.6), the density by the hypothesised true motion (table 5.5).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -29,6 +31,12 @@ F64 = NDArray[np.float64]
 #: Below this translation (m) the heading of the motion is noise, not information: rot1 is
 #: taken as 0 and the whole turn goes into rot2. 1 cm, as amcl and nav2_amcl do.
 PURE_ROTATION = 0.01
+
+#: A differential robot moves along arcs: over one step its motion's bearing is half its turn
+#: (rot1 = rot2). A step whose bearing is further than this from that (rad), forwards or in
+#: reverse, went sideways: not wheel odometry (pose differences from a scan matcher, a corrected
+#: log's jitter, a base frame off the turning centre).
+SIDEWAYS_STEP = math.radians(30.0)
 
 
 def check_alpha(alpha: ArrayLike, n: int) -> F64:
@@ -50,6 +58,19 @@ def odometry_controls(prev: ArrayLike, cur: ArrayLike) -> F64:
     rot1 = np.where(trans < PURE_ROTATION, 0.0, wrap_angle(np.arctan2(dy, dx) - p[..., 2]))
     rot2 = wrap_angle(c[..., 2] - p[..., 2] - rot1)
     return np.stack([rot1, trans, rot2], axis=-1)
+
+
+def sideways_step(u: ArrayLike) -> bool:
+    """Whether the control ``u`` (rot1, trans, rot2) moves sideways for a differential robot
+    (:data:`SIDEWAYS_STEP`). Table 5.6 reads such a step as two large turns around a short
+    drive, and its heading noise (alpha1 x rot1^2) as if the robot had turned them: a 15 cm step
+    55 degrees off the heading, turning 7.5 degrees in all, spreads the heading by 33 degrees."""
+    rot1, trans, rot2 = (float(v) for v in np.asarray(u, dtype=np.float64).reshape(3))
+    if trans < PURE_ROTATION:
+        return False
+    turn = float(wrap_angle(np.array([rot1 + rot2]))[0])
+    off = abs(float(wrap_angle(np.array([rot1 - 0.5 * turn]))[0]))
+    return min(off, math.pi - off) > SIDEWAYS_STEP
 
 
 def _rotation_for_noise(rot: F64, backwards: bool) -> F64:

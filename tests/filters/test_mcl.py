@@ -439,3 +439,27 @@ def test_turtlebot4_bag_global_localization_with_the_defaults(tmp_path: Path) ->
         poses.append(np.column_stack([t.column(c).to_numpy() for c in ("x", "y")]))
     late = slice(int(0.3 * poses[0].shape[0]), None)
     assert np.median(np.hypot(*(poses[0][late] - poses[1][late]).T)) < 0.1
+
+
+def test_a_sideways_step_keeps_the_heading_it_had() -> None:
+    # Table 5.6 reads freiburg-079-corrected's step at scan 4088 (15 cm, 55 degrees off the
+    # heading, a 7.5 degree turn: a corrected log's jitter) as two turns of 55 and 47.5 degrees
+    # and spreads the heading by their noise (33 degrees at alpha1 = 0.2); the engine samples such
+    # a step by the omni model, whose heading noise is the step's own turn's (5 degrees).
+    import pipeline.filters.mcl as mcl
+    from pipeline.motion.fast import sample_odometry
+
+    grid = load_map(OFFICE_MAP)
+    f = mcl.Mcl.build(grid, MclConfig(robot_model="differential", walls=False), angles=np.linspace(-1.5, 1.5, 60),
+                      range_max=8.0, range_min=0.1, mount=(0.0, 0.0, 0.0), rng=np.random.default_rng(0))
+    start = np.tile([4.366, 1.594, 2.839], (4000, 1))
+    u = mcl.odometry_controls(start[0], np.array([4.247, 1.500, 2.971]))
+    moved, _ = f._move(start, np.zeros(4000), u)
+    book = sample_odometry(start, u, f.cfg.alpha, np.random.default_rng(1), backwards=True)
+    from pipeline.geometry import wrap_angle
+
+    off_book, off = wrap_angle(book[:, 2] - 2.971), wrap_angle(moved[:, 2] - 2.971)  # near pi: wrapped
+    assert np.degrees(np.std(off_book)) > 25.0
+    assert np.degrees(np.std(off)) < 7.0 and abs(np.degrees(np.mean(off))) < 0.5
+    # where the step ends: the odometry's own displacement, within the omni noise
+    assert np.hypot(*(moved[:, :2].mean(axis=0) - [4.247, 1.500])) < 0.01

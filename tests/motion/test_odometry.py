@@ -161,3 +161,23 @@ def test_backwards_motion_noise_is_folded() -> None:
 def test_bad_alphas_are_refused(alpha: tuple[float, ...]) -> None:
     with pytest.raises(BadConfigError, match="alpha"):
         sample_motion_model_odometry(np.zeros((1, 3)), [0, 1, 0], alpha, np.random.default_rng(0))
+
+
+def test_sideways_steps_are_told_from_arcs() -> None:
+    from pipeline.motion.odometry import sideways_step
+
+    # A differential robot's step is an arc: its bearing is half its turn, driving on or in
+    # reverse; a turn in place (under 1 cm of travel) has no bearing.
+    assert not sideways_step(odometry_controls([0, 0, 0], [1.0, 0.2, 0.4]))
+    assert not sideways_step(odometry_controls([0, 0, 0], [-1.0, 0.2, -0.4]))
+    assert not sideways_step(odometry_controls([1, 2, 3], [1.005, 2.0, 4.0]))
+    # Its chord of a quarter turn leaves at 45 degrees: an arc still, though 45 > 30 degrees.
+    assert not sideways_step(odometry_controls([0, 0, 0], [1.0, 1.0, math.pi / 2]))
+    # straight sideways, and freiburg-079-corrected's step at scan 4088 (scan 1088 from 3000):
+    # 15 cm at 55 degrees off the heading, turning 7.5 degrees
+    assert sideways_step(odometry_controls([0, 0, 0], [0.0, 0.1, 0.0]))
+    assert sideways_step(odometry_controls([4.366, 1.594, 2.839], [4.247, 1.500, 2.971]))
+    # 31 degrees off the arc's bearing is sideways, 29 is not
+    for deg, want in ((31.0, True), (29.0, False)):
+        a = math.radians(deg)
+        assert sideways_step(np.array([a, 0.2, -a])) is want
