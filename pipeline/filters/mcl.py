@@ -318,8 +318,12 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1
     evaluations over the set where bisection to the same ``xtol`` takes thirty, and from a global
     start every update pays for them)."""
 
+    prior = np.ascontiguousarray(prior, dtype=np.float64)
+    ll = np.ascontiguousarray(ll, dtype=np.float64)
+    log_min = math.log(min_share)
+
     def excess(beta: float) -> float:
-        return 2 * logsumexp(prior + beta * ll) - logsumexp(prior + 2 * beta * ll) - math.log(min_share)
+        return _log_share(prior, ll, beta) - log_min
 
     if excess(1.0) >= 0:
         return 1.0
@@ -328,6 +332,32 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1
     beta = float(brentq(excess, 0.0, 1.0, xtol=xtol))
     # Brent's answer is within xtol of the root on either side: keep to the side that holds the share.
     return beta if excess(beta) >= 0 else max(0.0, beta - xtol)
+
+
+@njit(cache=True)
+def _log_share(prior, ll, beta):  # pragma: no cover - numba
+    """log of the conditional ESS share of p^beta: 2 lse(prior + beta ll) - lse(prior + 2 beta ll),
+    in two passes over the set (the ten or so evaluations of a tempered update are most of its
+    cost beside the likelihood's when done with numpy's temporaries)."""
+    n = prior.shape[0]
+    m1 = -np.inf
+    m2 = -np.inf
+    for i in range(n):
+        a = prior[i] + beta * ll[i]
+        b = a + beta * ll[i]
+        if a > m1:
+            m1 = a
+        if b > m2:
+            m2 = b
+    if not (np.isfinite(m1) and np.isfinite(m2)):
+        return -np.inf
+    s1 = 0.0
+    s2 = 0.0
+    for i in range(n):
+        a = prior[i] + beta * ll[i]
+        s1 += math.exp(a - m1)
+        s2 += math.exp(a + beta * ll[i] - m2)
+    return 2.0 * (m1 + math.log(s1)) - (m2 + math.log(s2))
 
 
 def kld_particles(k: ArrayLike, err: float, z_quantile: float) -> F64:
