@@ -318,12 +318,8 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1
     evaluations over the set where bisection to the same ``xtol`` takes thirty, and from a global
     start every update pays for them)."""
 
-    prior = np.ascontiguousarray(prior, dtype=np.float64)
-    ll = np.ascontiguousarray(ll, dtype=np.float64)
-    log_min = math.log(min_share)
-
     def excess(beta: float) -> float:
-        return _log_share(prior, ll, beta) - log_min
+        return 2 * logsumexp(prior + beta * ll) - logsumexp(prior + 2 * beta * ll) - math.log(min_share)
 
     if excess(1.0) >= 0:
         return 1.0
@@ -332,32 +328,6 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1
     beta = float(brentq(excess, 0.0, 1.0, xtol=xtol))
     # Brent's answer is within xtol of the root on either side: keep to the side that holds the share.
     return beta if excess(beta) >= 0 else max(0.0, beta - xtol)
-
-
-@njit(cache=True)
-def _log_share(prior, ll, beta):  # pragma: no cover - numba
-    """log of the conditional ESS share of p^beta: 2 lse(prior + beta ll) - lse(prior + 2 beta ll),
-    in two passes over the set (the ten or so evaluations of a tempered update are most of its
-    cost beside the likelihood's when done with numpy's temporaries)."""
-    n = prior.shape[0]
-    m1 = -np.inf
-    m2 = -np.inf
-    for i in range(n):
-        a = prior[i] + beta * ll[i]
-        b = a + beta * ll[i]
-        if a > m1:
-            m1 = a
-        if b > m2:
-            m2 = b
-    if not (np.isfinite(m1) and np.isfinite(m2)):
-        return -np.inf
-    s1 = 0.0
-    s2 = 0.0
-    for i in range(n):
-        a = prior[i] + beta * ll[i]
-        s1 += math.exp(a - m1)
-        s2 += math.exp(a + beta * ll[i] - m2)
-    return 2.0 * (m1 + math.log(s1)) - (m2 + math.log(s2))
 
 
 def kld_particles(k: ArrayLike, err: float, z_quantile: float) -> F64:
@@ -614,12 +584,10 @@ class Mcl:
         """Particles moved by the odometry controls ``u`` (sampled from the motion model), and
         their log weights less the penalty of those whose motion crossed a wall."""
         c = self.cfg
-        if c.robot_model == "omni":
-            moved = sample_omni(particles, u, (*c.alpha, c.alpha5), self.rng, noise=c.noise)
-        elif c.robot_model == "differential" and sideways_step(u):
-            # Not wheel odometry (a scan matcher's poses, a corrected log): its bearing is no
-            # turn the robot made, and only the omni model's noise (along, across, the turn)
-            # keeps the heading as sure as the step's own turn allows.
+        # A differential robot's sideways step is not wheel odometry (a scan matcher's poses, a
+        # corrected log): its bearing is no turn the robot made, and only the omni model's noise
+        # (along, across, the turn) keeps the heading as sure as the step's own turn allows.
+        if c.robot_model == "omni" or (c.robot_model == "differential" and sideways_step(u)):
             moved = sample_omni(particles, u, (*c.alpha, c.alpha5), self.rng, noise=c.noise)
         elif c.robot_model == "differential":
             moved = sample_odometry(particles, u, c.alpha, self.rng, noise=c.noise, backwards=c.backwards)

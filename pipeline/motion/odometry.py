@@ -68,8 +68,8 @@ def sideways_step(u: ArrayLike) -> bool:
     rot1, trans, rot2 = (float(v) for v in np.asarray(u, dtype=np.float64).reshape(3))
     if trans < PURE_ROTATION:
         return False
-    turn = float(wrap_angle(np.array([rot1 + rot2]))[0])
-    off = abs(float(wrap_angle(np.array([rot1 - 0.5 * turn]))[0]))
+    turn = math.remainder(rot1 + rot2, math.tau)  # wrapped to [-pi, pi]
+    off = abs(math.remainder(rot1 - 0.5 * turn, math.tau))
     return min(off, math.pi - off) > SIDEWAYS_STEP
 
 

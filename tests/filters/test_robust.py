@@ -34,15 +34,6 @@ def test_tempering_exponent_by_hand() -> None:
     assert tempering_exponent(prior, np.array([-3.0, -3.0]), 0.99) == 1.0
     # The prior's own unevenness is not the scan's fault: uneven prior, flat scan.
     assert tempering_exponent(np.log([0.99, 0.01]), np.array([1.0, 1.0]), 0.9) == 1.0
-    # The fused kernel is the share's formula, with particles ruled out (-inf) among them.
-    from pipeline.filters.mcl import _log_share, logsumexp
-
-    rng = np.random.default_rng(3)
-    prior, ll = np.log(rng.dirichlet(np.ones(500))), rng.normal(0.0, 40.0, 500)
-    prior[::7] = -np.inf
-    for b in (0.0, 0.004, 0.3, 1.0):
-        want = 2 * logsumexp(prior + b * ll) - logsumexp(prior + 2 * b * ll)
-        assert _log_share(prior, ll, b) == pytest.approx(want, abs=1e-9)
 
 
 def test_beam_weight() -> None:
