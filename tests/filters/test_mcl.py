@@ -277,14 +277,15 @@ def test_wean_hall_global_localization_agrees_across_seeds(
     assert np.hypot(*(at_100[0][:2] - at_100[1][:2])) < 0.5  # the same place, seed after seed
 
 
-def test_mit_csail_global_localization_with_the_beam_prior(csail: Path) -> None:
+@pytest.mark.parametrize("seed", [1, 2])
+def test_mit_csail_global_localization_with_the_beam_prior(csail: Path, seed: int) -> None:
     from pipeline.sources.base import ReadOptions
     from pipeline.stages.ingest import read_log
     from tests.conftest import dataset
 
     corrected = dataset("mit-csail/csail.log")
     # the defaults a new user gets (a beam-model global start, tempered until one cluster dominates)
-    args = ["filter", str(csail / "b"), "--init", "global", "--seed", "1", "--json"]
+    args = ["filter", str(csail / "b"), "--init", "global", "--seed", str(seed), "--json"]
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
     ref = read_log(corrected, options=ReadOptions(reference_from_laser=True)).data.reference
