@@ -56,7 +56,8 @@ class Verdict:
     [m], the scans' log-likelihood the reverse trajectory gains on the forward one over the log,
     whether it lost track, whether the two agree (median distance under AGREE_M); the stretches
     where they are at two places (row ranges, end exclusive), those the reverse one replaces
-    (``taken``) and what they gain; undecided: the two are apart over the log and explain it about
+    (``taken``) and what those taken by their scores gain (``taken_undecided``: those taken as the
+    line of the place decided, in the forward pass's undecided global start); undecided: the two are apart over the log and explain it about
     as well (within HYPOTHESIS_SWITCH; or the reverse one, lost itself, better)."""
 
     distance_m: float
@@ -67,6 +68,8 @@ class Verdict:
     taken: list[tuple[int, int]] = field(default_factory=list)
     taken_gain: float = 0.0
     undecided: bool = False
+    #: of ``taken``, those in the forward pass's undecided global start (taken whatever they score)
+    taken_undecided: list[tuple[int, int]] = field(default_factory=list)
 
     def rows(self, n: int) -> NDArray[np.bool_]:
         """The rows (of ``n``) the reverse trajectory replaces."""
@@ -82,7 +85,18 @@ class Verdict:
 
         return {"distance_m": self.distance_m, "gain": self.gain, "lost": self.lost, "agrees": self.agrees,
                 "stretches": [span(ab) for ab in self.stretches], "taken": [span(ab) for ab in self.taken],
-                "taken_gain": self.taken_gain, "undecided": self.undecided}
+                "taken_gain": self.taken_gain, "undecided": self.undecided,
+                "taken_undecided": [span(ab) for ab in self.taken_undecided]}
+
+
+def _apart_near(forward: F64, reverse: F64) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Each row: are the two at two places (APART_M, APART_RAD), and are they close (AGREE_M, AGREE_RAD)."""
+    d = np.hypot(forward[:, 0] - reverse[:, 0], forward[:, 1] - reverse[:, 1])
+    h = np.abs(np.remainder(forward[:, 2] - reverse[:, 2] + np.pi, 2 * np.pi) - np.pi)
+    with np.errstate(invalid="ignore"):
+        apart = np.isfinite(d) & np.isfinite(h) & ((d > APART_M) | (h > APART_RAD))
+        near = np.isfinite(d) & np.isfinite(h) & (d <= AGREE_M) & (h <= AGREE_RAD)
+    return apart, near
 
 
 def disagreeing_stretches(forward: F64, reverse: F64, updated: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -90,11 +104,7 @@ def disagreeing_stretches(forward: F64, reverse: F64, updated: NDArray[np.bool_]
     (APART_M, APART_RAD; rows without a pose in either are not), of those holding at least
     MIN_UPDATES updates (``updated``), each widened to the rows where they are within AGREE_M and
     AGREE_RAD again."""
-    d = np.hypot(forward[:, 0] - reverse[:, 0], forward[:, 1] - reverse[:, 1])
-    h = np.abs(np.remainder(forward[:, 2] - reverse[:, 2] + np.pi, 2 * np.pi) - np.pi)
-    with np.errstate(invalid="ignore"):
-        apart = np.isfinite(d) & np.isfinite(h) & ((d > APART_M) | (h > APART_RAD))
-        near = np.isfinite(d) & np.isfinite(h) & (d <= AGREE_M) & (h <= AGREE_RAD)
+    apart, near = _apart_near(forward, reverse)
     edges = np.diff(np.concatenate([[0], apart.astype(np.int8), [0]]))
     runs = zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
     out: list[tuple[int, int]] = []
@@ -113,10 +123,13 @@ def disagreeing_stretches(forward: F64, reverse: F64, updated: NDArray[np.bool_]
 
 
 def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scores: F64,
-                   updated: NDArray[np.bool_], *, reverse_lost: bool) -> Verdict:
+                   updated: NDArray[np.bool_], *, reverse_lost: bool,
+                   forward_undecided: NDArray[np.bool_] | None = None,
+                   reverse_undecided: NDArray[np.bool_] | None = None) -> Verdict:
     """The verdict on two trajectories of one log (``forward``, ``reverse``: (N, 3) poses per row)
     from each row's scan score at them (0 where a row is not scored) and the rows the forward
-    filter updated on (``updated``)."""
+    filter updated on (``updated``). ``forward_undecided``, ``reverse_undecided``: the rows where
+    each pass's pose was the heaviest of the places its global start still held (None: none)."""
     both = np.isfinite(forward).all(axis=1) & np.isfinite(reverse).all(axis=1)
     if not both.any():
         return Verdict(float("nan"), 0.0, reverse_lost, agrees=False)
@@ -126,15 +139,35 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     stretches = disagreeing_stretches(forward, reverse, updated)
     taken: list[tuple[int, int]] = []
     taken_gain = 0.0
+    n = forward.shape[0]
+    fwd_open = np.zeros(n, dtype=bool) if forward_undecided is None else np.asarray(forward_undecided, dtype=bool)
+    rev_open = np.zeros(n, dtype=bool) if reverse_undecided is None else np.asarray(reverse_undecided, dtype=bool)
+    apart = _apart_near(forward, reverse)[0]
+    selections: list[tuple[int, int]] = []
     for a, b in stretches:
         gain = float(g[a:b].sum())
-        if not reverse_lost and gain > HYPOTHESIS_SWITCH:
+        selection = _only_a_selection(apart[a:b], fwd_open[a:b], rev_open[a:b])
+        if not reverse_lost and (gain > HYPOTHESIS_SWITCH or selection):
             taken.append((a, b))
-            taken_gain += gain
+            if selection:
+                selections.append((a, b))
+            else:
+                taken_gain += gain
     total = float(g.sum())
     agrees = distance < AGREE_M
     # a detour both passes agree around is decided by what lies on either side; two trajectories
     # apart over the log that explain it about as well are two answers
     undecided = bool(stretches) and not agrees and (
         abs(total) <= HYPOTHESIS_SWITCH or (reverse_lost and total > HYPOTHESIS_SWITCH))
-    return Verdict(distance, total, reverse_lost, agrees, stretches, taken, taken_gain, undecided)
+    return Verdict(distance, total, reverse_lost, agrees, stretches, taken, taken_gain, undecided, selections)
+
+
+def _only_a_selection(apart: NDArray[np.bool_], forward_undecided: NDArray[np.bool_],
+                      reverse_undecided: NDArray[np.bool_]) -> bool:
+    """A stretch (its rows' masks) where every row the two passes are apart in is the forward
+    pass's undecided global start, and none is the reverse pass's: there the forward pose was,
+    scan by scan, the heaviest of the places the set held, and the reverse one is the line of
+    the place both agree on after it. Scores cannot judge them: the heaviest of many places fits
+    each scan best by being chosen so, and jumps from place to place on the way (a robot does
+    not); the line is the answer."""
+    return bool(apart.any()) and bool(forward_undecided[apart].all()) and not bool(reverse_undecided.any())

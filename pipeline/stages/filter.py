@@ -170,7 +170,8 @@ class _Pass:
     the place the end decided), events, the row of each update, the smoothed pose by update, and
     what the offline decision changed (at_end: the odds of a hypothesis that took over at the end;
     retraced: the updates given another place's pose, start: of them, a global start's; rows: the
-    rows that changed)."""
+    rows that changed; undecided: the rows whose pose is still the heaviest of the places a global
+    start held then, scan by scan, no place's line)."""
 
     track: Track
     events: Events
@@ -180,6 +181,7 @@ class _Pass:
     retraced: int
     start: int
     rows: int
+    undecided: np.ndarray
 
 
 def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retrace_place: bool,
@@ -191,8 +193,10 @@ def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retra
     update_rows: list[int] = []  # the row of each update
     undecided: list[bool] = []  # each update: a global start still holding every place
     smoothed: dict[int, np.ndarray] = {}  # update -> smoothed pose
+    holding = np.zeros(scans.shape[0], dtype=bool)  # each row: a global start still holding every place
 
     def smooth(row: int, scan: int, est: Estimate) -> None:
+        holding[row] = bool(mcl.hold)
         if est.updated and smoother is not None and mcl.last_update is not None:
             update_rows.append(row)
             undecided.append(bool(mcl.hold))
@@ -215,7 +219,8 @@ def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retra
     retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
     rows = retrace(track, s.odom, scans, retraced)
     smoothed.update({k: pose for k, (pose, _) in retraced.items()})
-    return _Pass(track, events, update_rows, smoothed, at_end, len(retraced), len(start), len(rows))
+    holding[rows] = False  # a place's line now, not the heaviest of the places held
+    return _Pass(track, events, update_rows, smoothed, at_end, len(retraced), len(start), len(rows), holding)
 
 
 def run_filter(
@@ -287,7 +292,8 @@ def run_filter(
     reverse: dict[str, Any] | None = None
     if retrace_place and global_start and reverse_pass:
         with timer.phase("reverse"):
-            verdict = localize_from_end(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag)
+            verdict = localize_from_end(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag,
+                                        undecided=fwd.undecided)
         reverse = {**verdict.as_dict(scans), "scans": [int(scans[0]), int(scans[-1])]}
         replaced |= verdict.rows(scans.shape[0])
     place: dict[str, Any] | None = None
@@ -364,8 +370,11 @@ def run_filter(
         # (filters.reverse): the median distance of the two trajectories [m], the scans'
         # log-likelihood the reverse one gains over the log, whether it lost track, agrees (the
         # median under 0.5 m); stretches: where the two are at two places, taken: of them, those
-        # the reverse one replaced (scan ranges, first and last), taken_gain: what they gained;
-        # undecided: apart over the log and about as likely; scans: the log's first and last.
+        # the reverse one replaced (scan ranges, first and last), taken_undecided: of them, those
+        # in the forward pass's undecided global start (its pose there the likeliest of the places it
+        # held, scan by scan: the reverse line of the place it decided on is taken whatever the
+        # scores), taken_gain: what the others gained; undecided: apart over the log and about as
+        # likely; scans: the log's first and last.
         # None: a pose start, or filter.reverse_pass / filter.retrace off
         "reverse_pass": reverse,
         # offline, after a global start, the trajectory as it stands moved rigidly over the whole map
@@ -429,10 +438,11 @@ def run_filter(
 
 
 def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int,
-                      smoother_lag: int) -> Verdict:
+                      smoother_lag: int, undecided: np.ndarray) -> Verdict:
     """Offline, after a global start: the log localized again from its last scan backwards by a
     fresh engine of ``mcl``'s map and models (:mod:`pipeline.filters.reverse`), and its trajectory
-    compared with ``track``'s, which takes it in the stretches where it is the log's answer."""
+    compared with ``track``'s, which takes it in the stretches where it is the log's answer
+    (``undecided``: the rows where ``track``'s global start still held every place)."""
     rev = mcl.twin(np.random.default_rng([seed, 1]))  # its own stream: the forward pass's stays as it was
     order = scans[::-1]
     start_global(rev, s.ranges[order[0]])
@@ -442,7 +452,8 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
     updated = track.updated()
     rows = np.flatnonzero(updated)
     ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, rows)
-    verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=bool(back.events.lost))
+    verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=bool(back.events.lost),
+                             forward_undecided=undecided, reverse_undecided=back.undecided[::-1])
     replace_rows(track, poses, covs, np.flatnonzero(verdict.rows(len(track.estimates))))
     return verdict
 
@@ -763,10 +774,16 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
                    f"{o['theta']:.2f}), explains its scans better (by {o['traced_back']['gain']:.1f}) than the one the "
                    f"filter tracked: the trajectory is that place's (filter.retrace)")
     rev = meta.get("reverse_pass") or {}
-    if rev.get("taken"):
-        out.append(f"localized again from the end of the log backwards, the robot was elsewhere at {_spans(rev['taken'])}, "
+    open_start = list(rev.get("taken_undecided") or [])
+    scored = [ab for ab in rev.get("taken") or [] if ab not in open_start]
+    if scored:
+        out.append(f"localized again from the end of the log backwards, the robot was elsewhere at {_spans(scored)}, "
                    f"and that trajectory explains those scans better (by {rev['taken_gain']:.1f}): the trajectory is "
                    "that one there (filter.reverse_pass)")
+    if open_start:
+        out.append(f"at {_spans(open_start)} the global start had not decided (its pose the likeliest of the places "
+                   "it held, scan by scan); localized again from the end of the log backwards, the place it decided "
+                   "on was elsewhere then: the trajectory is that place's line there (filter.reverse_pass)")
     if meta.get("switched_at_end") is not None:
         out.append(f"at the end of the log another place was likelier than the tracked one (log odds "
                    f"+{meta['switched_at_end']:.1f}, short of the +{HYPOTHESIS_SWITCH:g} a switch waits for): the "

@@ -155,3 +155,30 @@ def test_what_the_pass_from_the_end_decided_is_said_and_replaces_the_forward_pas
     assert len(w) == 1 and "median 6.2 m" in w[0] and "+4.5" in w[0] and "filter.reverse_pass" in w[0], w
     # --fail-on-divergence names a loss even when no warning is left of it
     assert divergence({**base, "lost_at_scans": [40], "reverse_pass": end}) == "filter lost track at scan 40"
+
+
+def test_an_undecided_global_start_takes_the_line_of_the_place_decided_whatever_the_scores() -> None:
+    # The forward pass's global start held every place until row 12, its pose the heaviest of them,
+    # 3 m off at rows 0-9 (that place fitting those scans best, as the heaviest of many does); from
+    # row 10 on both passes follow one line. The reverse pass's pose there is that line's.
+    f, r = _apart(30, slice(0, 10)), _line(30)
+    fs, rs = np.zeros(30), np.zeros(30)
+    fs[0:10] = 2.0  # the forward pass "explains" them better by 20
+    undecided = np.zeros(30, dtype=bool)
+    undecided[:12] = True
+    v = compare_passes(f, r, fs, rs, EVERY, reverse_lost=False, forward_undecided=undecided,
+                       reverse_undecided=np.zeros(30, dtype=bool))
+    assert v.stretches == [(0, 10)] and v.taken == [(0, 10)] and v.taken_undecided == [(0, 10)]
+    assert v.taken_gain == 0.0  # what the scored stretches gained: none was
+    # by the scores alone the forward pass's stays
+    assert not compare_passes(f, r, fs, rs, EVERY, reverse_lost=False).taken
+    # a stretch the forward pass had decided on (a track, not a pick) is still judged by its scores
+    decided_part = undecided.copy()
+    decided_part[5:] = False
+    assert not compare_passes(f, r, fs, rs, EVERY, reverse_lost=False, forward_undecided=decided_part,
+                              reverse_undecided=np.zeros(30, dtype=bool)).taken
+    # nor is it taken where the reverse pass was itself undecided, or lost
+    assert not compare_passes(f, r, fs, rs, EVERY, reverse_lost=False, forward_undecided=undecided,
+                              reverse_undecided=undecided).taken
+    assert not compare_passes(f, r, fs, rs, EVERY, reverse_lost=True, forward_undecided=undecided,
+                              reverse_undecided=np.zeros(30, dtype=bool)).taken
