@@ -182,3 +182,29 @@ def test_an_undecided_global_start_takes_the_line_of_the_place_decided_whatever_
                               reverse_undecided=undecided).taken
     assert not compare_passes(f, r, fs, rs, EVERY, reverse_lost=True, forward_undecided=undecided,
                               reverse_undecided=np.zeros(30, dtype=bool)).taken
+
+
+def test_robotdata3_from_1050_s_undecided_start_is_the_line_of_the_place_it_decided_on(tmp_path: Path) -> None:
+    """robotdata3 from its scan 1050 at seed 0: the global start holds every place for its first
+    40-odd scans, its pose then the heaviest of them, 6.5-12.9 m from the consensus at scans 0-39
+    (bench/localization.py, before the pass from the end took such a start's line). The pass from the end, on the decided place's line
+    there, is within 0.34-0.41 m of it, and is taken although the heaviest places "explain" those
+    scans better."""
+    import pyarrow.parquet as pq
+    from typer.testing import CliRunner
+
+    from pipeline.geometry import interpolate_poses
+    from pipeline.store import read_tum
+    from tests.conftest import dataset, filter_json
+    from tests.filters.test_placement import _cut_run
+
+    run = _cut_run(tmp_path, "robotdata3", 1050)
+    r, meta = filter_json(CliRunner(), run, 0)
+    rev = meta["reverse_pass"]
+    assert rev["taken_undecided"] and rev["taken_undecided"][0][0] == 0, rev
+    assert "the global start had not decided" in r.stderr and not meta["warnings"], meta["warnings"]
+    t = pq.read_table(run / "filter" / "trajectory.parquet")
+    c = read_tum(dataset("wean-hall-consensus/robotdata3.tum"))
+    at, ok = interpolate_poses(c.t, c.xyt, t.column("t").to_numpy()[:40])
+    e = np.hypot(t.column("x").to_numpy()[:40] - at[:, 0], t.column("y").to_numpy()[:40] - at[:, 1])
+    assert ok.all() and e.max() < 1.0, e.max()  # 0.42 m; 12.9 m before
