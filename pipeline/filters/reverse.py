@@ -57,8 +57,9 @@ class Verdict:
     whether it lost track, whether the two agree (median distance under AGREE_M); the stretches
     where they are at two places (row ranges, end exclusive), those the reverse one replaces
     (``taken``) and what those taken by their scores gain (``taken_undecided``: those taken as the
-    line of the place decided, in the forward pass's undecided global start); undecided: the two are apart over the log and explain it about
-    as well (within HYPOTHESIS_SWITCH; or the reverse one, lost itself, better)."""
+    line of the place decided, in the forward pass's undecided global start); undecided: the two
+    are apart over the log and explain it about as well (within HYPOTHESIS_SWITCH; or the reverse
+    one, lost itself, better)."""
 
     distance_m: float
     gain: float

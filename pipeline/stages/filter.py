@@ -191,7 +191,6 @@ def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retra
     events = Events.empty()
     smoother = FixedLagSmoother(smoother_lag) if smoother_lag > 0 else None
     update_rows: list[int] = []  # the row of each update
-    undecided: list[bool] = []  # each update: a global start still holding every place
     smoothed: dict[int, np.ndarray] = {}  # update -> smoothed pose
     holding = np.zeros(scans.shape[0], dtype=bool)  # each row: a global start still holding every place
 
@@ -199,7 +198,6 @@ def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retra
         holding[row] = bool(mcl.hold)
         if est.updated and smoother is not None and mcl.last_update is not None:
             update_rows.append(row)
-            undecided.append(bool(mcl.hold))
             smoothed.update(smoother.push(*mcl.last_update))
 
     track = drive(mcl, s.odom, s.ranges, scans, observers=[events, smooth, *(observers or [])])
@@ -214,7 +212,7 @@ def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retra
     # while a global start held several places, the filter's pose was the heaviest one's
     # then; the smoother's, from a set that had decided, is the place the log decided
     start = [] if not retrace_place else [
-        k for k in decided_by_lag(undecided, smoother_lag)
+        k for k in decided_by_lag(holding[update_rows].tolist(), smoother_lag)
         if k in smoothed and k not in retraced and np.isfinite(smoothed[k]).all()]
     retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
     rows = retrace(track, s.odom, scans, retraced)
