@@ -188,6 +188,10 @@ SECTIONS: dict[str, dict[str, Key]] = {
                           "better by more than the margin of a switch is tracked again both ways from its middle pose "
                           "and taken if it explains the log better by that margin; one within the margin of ours, or "
                           "better, is a warning"),
+        "stretch_check": _k(True, "offline, after a global start: each stretch of 40 updates, moved rigidly within 3 m "
+                            "and 6 degrees of where it is, is scored; where a move fits its scans better by more than "
+                            "the margin of a switch, the log is tracked again from there both ways until it rejoins "
+                            "ours, and the stretches it explains better by that margin are taken"),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

@@ -71,9 +71,11 @@ def drive(
     scans: NDArray[np.integer],
     *,
     observers: Sequence[Observer] = (),
+    until: Callable[[int, Estimate], bool] | None = None,
 ) -> Track:
     """Step ``localizer`` over the scans ``scans`` (indices into ``odom`` (N, 3) and ``ranges``
-    (N, B)), calling each observer after each step."""
+    (N, B)), calling each observer after each step; ``until`` (row, estimate) True stops after
+    that step (the track then holds the rows stepped)."""
     poses = np.empty((scans.shape[0], 3))
     estimates: list[Estimate] = []
     last: tuple[F64, F64] | None = None  # the last update's pose and the odometry at it
@@ -87,7 +89,9 @@ def drive(
         estimates.append(est)
         for observe in observers:
             observe(row, int(i), est)
-    return Track(poses, estimates)
+        if until is not None and until(row, est):
+            break
+    return Track(poses[:len(estimates)], estimates)
 
 
 def retrace(track: Track, odom: F64, scans: NDArray[np.integer], poses: dict[int, tuple[F64, F64]]) -> list[int]:

@@ -37,6 +37,7 @@ from pipeline.sensors.correlative import (
     correlative_search,
     placements_apart,
     refine_placement,
+    score_placements,
 )
 
 F64 = NDArray[np.float64]
@@ -121,3 +122,72 @@ def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArr
                       float(math.hypot(*(best.pose[:2] - pivot[:2]))),
                       abs(float(wrap_angle(best.pose[2] - pivot[2]))), int(cloud.shape[0]), pivot, middle,
                       tuple((p.pose, p.score * scale) for p in apart))
+
+
+#: A stretch of the trajectory checked on its own holds this many updates (windows overlap by half).
+STRETCH_UPDATES = 40
+#: ... and is moved rigidly within this of where it is [m] (headings within STRETCH_TURN [rad]).
+STRETCH_SPAN_M = 3.0
+STRETCH_TURN = math.radians(6.0)
+#: Coarse steps of that search (each best one refined on the fine field).
+STRETCH_STEP_M = 0.1
+STRETCH_STEP_RAD = math.radians(1.5)
+#: At most this many endpoints in a stretch's cloud (every k-th update's scan beyond it).
+STRETCH_POINTS = 1500
+
+
+@dataclass(frozen=True)
+class StretchAlternative:
+    """A stretch of the trajectory (updated rows ``first``..``last``) moved rigidly to a place
+    at least a hypothesis's separation from where it is, that fits its scans better by ``gain``
+    (weighted nats); ``pose``: its middle row's (``row``) pose moved there."""
+
+    first: int
+    last: int
+    row: int
+    pose: F64
+    gain: float
+
+
+def stretch_alternatives(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArray[np.integer],
+                         rows: NDArray[np.integer], *, min_gain: float = HYPOTHESIS_SWITCH) -> list[StretchAlternative]:
+    """Each stretch of STRETCH_UPDATES of the updated ``rows`` of the trajectory ``poses`` scored
+    where it is and moved rigidly within STRETCH_SPAN_M and STRETCH_TURN (but at least
+    HYPOTHESIS_SEPARATION away): the moves that fit the stretch's scans better by more than
+    ``min_gain``, best first.
+
+    The check over the whole map (:func:`check_place`) moves the whole trajectory; a filter can
+    also be right for most of a log and slip to a neighbouring place in one stretch (a corridor's
+    doors are alike, and its length is the odometry's word against sparse scans). Such a slip is
+    local: near where it is, along the stretch only."""
+    rows = np.asarray(rows)
+    field = mcl.configured_field
+    n_beams = select_beams(mcl.angles.shape[0], mcl.cfg.max_beams).shape[0]
+    g = np.arange(-STRETCH_SPAN_M, STRETCH_SPAN_M + 1e-9, STRETCH_STEP_M)
+    h = np.arange(-STRETCH_TURN, STRETCH_TURN + 1e-9, STRETCH_STEP_RAD)
+    gx, gy, gh = (a.ravel() for a in np.meshgrid(g, g, h, indexing="ij"))
+    apart = np.hypot(gx, gy) > HYPOTHESIS_SEPARATION[0]
+    half = STRETCH_UPDATES // 2
+    out: list[StretchAlternative] = []
+    for k in range(0, max(1, rows.shape[0] - half), half):
+        window = rows[k:k + STRETCH_UPDATES]
+        if window.shape[0] < half:
+            break
+        every = max(1, math.ceil(window.shape[0] * n_beams / STRETCH_POINTS))
+        used = window[::every]
+        ends = [scan_endpoints(mcl, poses[r], ranges[scans[r]]) for r in used]
+        if not sum(e.shape[0] for e in ends):
+            continue
+        scale = float(np.mean([beam_weight(max(1, e.shape[0]), mcl.cfg.independent_beams) for e in ends]))
+        scale *= window.shape[0] / used.shape[0]
+        middle = int(window[window.shape[0] // 2])
+        pivot = poses[middle]
+        cloud = cloud_in_frame(ends, pivot)
+        here = refine_placement(field, cloud, pivot, span=(0.2, math.radians(1.0)))
+        cand = np.column_stack([pivot[0] + gx[apart], pivot[1] + gy[apart], pivot[2] + gh[apart]])
+        best = int(np.argmax(score_placements(field, cloud, cand)))
+        there = refine_placement(field, cloud, cand[best], span=(STRETCH_STEP_M, STRETCH_STEP_RAD / 2))
+        gain = (there.score - here.score) * scale
+        if gain > min_gain and placements_apart(there.pose, pivot, HYPOTHESIS_SEPARATION):
+            out.append(StretchAlternative(int(window[0]), int(window[-1]), middle, there.pose, gain))
+    return sorted(out, key=lambda a: -a.gain)

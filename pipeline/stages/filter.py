@@ -21,10 +21,10 @@ from pipeline.filters.backward import (
 )
 from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
-from pipeline.filters.placement import PlaceCheck, check_place
-from pipeline.filters.reverse import Verdict, compare_passes
+from pipeline.filters.placement import PlaceCheck, check_place, stretch_alternatives
+from pipeline.filters.reverse import AGREE_M, AGREE_RAD, MIN_UPDATES, Verdict, compare_passes
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
-from pipeline.geometry import compose, interpolate_poses, relative
+from pipeline.geometry import compose, interpolate_poses, relative, wrap_angle
 from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.motion.omni import ROBOT_MODEL_TYPES, choose_robot_model
 from pipeline.nav2 import amcl_parameters, write_amcl_yaml
@@ -235,6 +235,7 @@ def run_filter(
     retrace_place: bool = True,
     reverse_pass: bool = True,
     place_check: bool = True,
+    stretch_check: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
@@ -300,6 +301,11 @@ def run_filter(
             place = settle_place(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag)
         if place["moved"]:
             replaced[:] = True
+    stretches: dict[str, Any] | None = None
+    if retrace_place and global_start and stretch_check:
+        with timer.phase("stretch_check"):
+            stretches, moved = settle_stretches(mcl, track, s, scans, seed=seed)
+        replaced |= moved
     # the smoother followed the forward place there: its poses are the backward one's
     smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if replaced[r]})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
@@ -388,6 +394,8 @@ def run_filter(
         # placement within RETRACK_MARGIN, or each one tracked again lost track or explains the log
         # worse by more than HYPOTHESIS_SWITCH. None: a pose start, or filter.place_check off
         "place_check": place,
+        # stretches moved near where they were, tracked again (None: a pose start, or off)
+        "stretch_check": stretches,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         # (traced_back: one as likely as the estimate's, within AMBIGUOUS_LOG_ODDS, tracked back over
@@ -568,6 +576,84 @@ def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, 
         replace_rows(track, best[1], best[2], range(len(track.estimates)))
         out[best[3]]["taken"] = True
     return out
+
+
+#: At most this many stretches moved elsewhere are tracked again (the best first).
+MAX_STRETCHES = 4
+
+
+def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray,
+                         ours: np.ndarray, *, stream: list[int]) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The log tracked from ``pose`` at ``row`` forward and backward by fresh tracking engines of
+    ``mcl``'s map and models (random streams ``stream`` and the next), each until it has been within
+    AGREE_M and AGREE_RAD of ``ours`` (a pose per row) for MIN_UPDATES updates running, loses track
+    or reaches the log's end: ``ours`` with the rows tracked replaced, their covariances (``ours``'
+    rows: NaN), and whether either lost track."""
+    poses = ours.copy()
+    covs = np.full((ours.shape[0], 3, 3), np.nan)
+    lost = False
+    for k, order in enumerate((np.arange(row, scans.shape[0]), np.arange(row, -1, -1))):
+        eng = mcl.twin(np.random.default_rng([*stream[:-1], stream[-1] + k]),
+                       dataclasses.replace(mcl.cfg, hypotheses=0, relocalize=False))
+        eng.init_pose(pose)
+        near = 0
+
+        def until(i: int, est: Estimate, order: np.ndarray = order) -> bool:
+            nonlocal near
+            if est.lost or not est.updated:
+                return est.lost
+            q = ours[order[i]]
+            close = (math.hypot(est.pose[0] - q[0], est.pose[1] - q[1]) <= AGREE_M
+                     and abs(float(wrap_angle(est.pose[2] - q[2]))) <= AGREE_RAD)
+            near = near + 1 if close else 0
+            return near >= MIN_UPDATES
+
+        got = drive(eng, s.odom, s.ranges, scans[order], until=until)
+        done = order[:got.poses.shape[0]]
+        poses[done] = got.poses
+        covs[done] = np.stack([e.cov for e in got.estimates])
+        lost |= any(e.lost for e in got.estimates)
+    return poses, covs, lost
+
+
+def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
+                     seed: int) -> tuple[dict[str, Any], np.ndarray]:
+    """Offline, after a global start and the checks of the whole trajectory: each stretch of it moved
+    rigidly near where it is (:func:`pipeline.filters.placement.stretch_alternatives`); where such a
+    move fits the stretch's scans better by more than HYPOTHESIS_SWITCH, the log is tracked again from
+    there both ways until it rejoins ours (:func:`track_until_rejoined`), and the stretches where
+    the two are at two places are decided as the pass from the end's are
+    (:func:`pipeline.filters.reverse.compare_passes`, by their scans' scores): ``track`` takes those
+    the new track explains better by more than HYPOTHESIS_SWITCH, unless it lost track. What it
+    found, for meta.json, and the rows it replaced."""
+    updated = track.updated()
+    rows = np.flatnonzero(updated)
+    found = stretch_alternatives(mcl, track.poses, s.ranges, scans, rows)
+    tried: list[dict[str, Any]] = []
+    done = np.zeros(scans.shape[0], dtype=bool)  # rows a track from an earlier stretch decided on
+    moved = np.zeros(scans.shape[0], dtype=bool)
+    for k, alt in enumerate(found):
+        if len(tried) >= MAX_STRETCHES:
+            break
+        if done[alt.row]:
+            continue
+        poses, covs, lost = track_until_rejoined(mcl, s, scans, alt.row, alt.pose, track.poses,
+                                                 stream=[seed, 40 + 2 * k])
+        tracked = np.flatnonzero(np.isfinite(covs[:, 0, 0]))
+        done[tracked] = True
+        at = rows[np.isin(rows, tracked)]
+        ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, at)
+        verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=lost)
+        taken = np.flatnonzero(verdict.rows(scans.shape[0]))
+        replace_rows(track, poses, covs, taken)
+        done[taken] = True
+        moved[taken] = True
+        tried.append({"scans": [int(scans[alt.first]), int(scans[alt.last])], "at_scan": int(scans[alt.row]),
+                      "from": [float(v) for v in alt.pose], "moved_gain": alt.gain, "lost": lost,
+                      "tracked": [int(scans[tracked[0]]), int(scans[tracked[-1]])], "gain": verdict.gain,
+                      "taken": verdict.as_dict(scans)["taken"], "taken_gain": verdict.taken_gain})
+    return {"stretches": len(found), "tried": tried,
+            "taken": [ab for t in tried for ab in t["taken"]]}, moved
 
 
 def _moved(place: dict[str, Any] | None) -> bool:
@@ -1033,6 +1119,7 @@ def filter_options(conf: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]
         "retrace_place": fi["retrace"],
         "reverse_pass": fi["reverse_pass"],
         "place_check": fi["place_check"],
+        "stretch_check": fi["stretch_check"],
     }
 
 
