@@ -630,17 +630,19 @@ def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
     rows = np.flatnonzero(updated)
     found = stretch_alternatives(mcl, track.poses, s.ranges, scans, rows)
     tried: list[dict[str, Any]] = []
-    done = np.zeros(scans.shape[0], dtype=bool)  # rows a track from an earlier stretch decided on
+    done = np.zeros(scans.shape[0], dtype=bool)  # rows a track from an earlier stretch has decided
     moved = np.zeros(scans.shape[0], dtype=bool)
     for k, alt in enumerate(found):
         if len(tried) >= MAX_STRETCHES:
             break
         if done[alt.row]:
             continue
+        moved_m = math.hypot(alt.pose[0] - track.poses[alt.row, 0], alt.pose[1] - track.poses[alt.row, 1])
         poses, covs, lost = track_until_rejoined(mcl, s, scans, alt.row, alt.pose, track.poses,
                                                  stream=[seed, 40 + 2 * k])
         tracked = np.flatnonzero(np.isfinite(covs[:, 0, 0]))
-        done[tracked] = True
+        if not lost:  # a lost track decided nothing: the stretches it crossed are tried on their own
+            done[tracked] = True
         at = rows[np.isin(rows, tracked)]
         ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, at)
         verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=lost)
@@ -649,7 +651,8 @@ def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
         done[taken] = True
         moved[taken] = True
         tried.append({"scans": [int(scans[alt.first]), int(scans[alt.last])], "at_scan": int(scans[alt.row]),
-                      "from": [float(v) for v in alt.pose], "moved_gain": alt.gain, "lost": lost,
+                      "from": [float(v) for v in alt.pose], "moved_m": moved_m, "moved_gain": alt.gain,
+                      "lost": lost,
                       "tracked": [int(scans[tracked[0]]), int(scans[tracked[-1]])], "gain": verdict.gain,
                       "taken": verdict.as_dict(scans)["taken"], "taken_gain": verdict.taken_gain})
     return {"stretches": len(found), "tried": tried,
@@ -868,6 +871,12 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
         out.append(f"at {_spans(open_start)} the global start had not decided (its pose the likeliest of the places "
                    "it held, scan by scan); localized again from the end of the log backwards, the place it decided "
                    "on was elsewhere then: the trajectory is that place's line there (filter.reverse_pass)")
+    for t in (meta.get("stretch_check") or {}).get("tried") or []:
+        if t["taken"]:
+            out.append(f"scans {t['scans'][0]}-{t['scans'][1]} fitted the map better {t['moved_m']:.1f} m from where they "
+                       f"were: tracked again from there both ways, the robot was elsewhere at {_spans(t['taken'])}, and "
+                       f"that trajectory explains those scans better (by {t['taken_gain']:.1f}): the trajectory is that "
+                       "one there (filter.stretch_check)")
     if meta.get("switched_at_end") is not None:
         out.append(f"at the end of the log another place was likelier than the tracked one (log odds "
                    f"+{meta['switched_at_end']:.1f}, short of the +{HYPOTHESIS_SWITCH:g} a switch waits for): the "

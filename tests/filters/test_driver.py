@@ -49,6 +49,23 @@ def test_scans_without_odometry_are_not_driven_and_rows_count_the_driven_ones() 
     assert track.poses[1] == pytest.approx([1.0, 0.0, 0.0])
 
 
+def test_until_stops_the_drive_after_the_step_it_says_so_and_the_track_holds_the_rows_stepped() -> None:
+    odom = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    asked: list[int] = []
+
+    def until(row: int, est: Estimate) -> bool:
+        asked.append(row)
+        return row == 1
+
+    track = drive(EveryOther([(10.0, 0.0, 0.0), (20.0, 0.0, 0.0)]), odom, np.zeros((4, 3)), np.arange(4), until=until)
+    assert asked == [0, 1] and track.poses == pytest.approx(np.array([[10, 0, 0], [11, 0, 0]]))
+    assert len(track.estimates) == 2 and track.updated().tolist() == [True, False]
+    # never True: every row
+    whole = drive(EveryOther([(10.0, 0.0, 0.0), (20.0, 0.0, 0.0)]), odom, np.zeros((4, 3)), np.arange(4),
+                  until=lambda row, est: False)
+    assert whole.poses.shape == (4, 3)
+
+
 def test_retrace_replaces_the_updates_given_and_carries_them_to_the_rows_after() -> None:
     from pipeline.filters.driver import retrace
 

@@ -177,3 +177,36 @@ def test_robotdata3_from_850_settled_in_a_wrong_place_is_moved_to_the_right_one(
     assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) < 0.5  # 0.21 m
     assert not meta["warnings"], meta["warnings"]
     assert sum("filter.place_check" in n for n in meta["notes"]) == 1 and "(filter.place_check)" in r.stderr
+
+
+def test_a_stretch_moved_off_its_place_is_found_and_put_back() -> None:
+    """stretch_alternatives by hand on a simulated office log: the true trajectory has no stretch
+    that fits the map better elsewhere; with updates 100-199 moved 1.5 m sideways (a slip to a
+    neighbouring place), the stretches inside them fit their scans better back at the truth, by
+    far more than a switch's margin, and no stretch away from them is moved."""
+    from pipeline.filters.mcl import Mcl, MclConfig
+    from pipeline.filters.placement import STRETCH_UPDATES, stretch_alternatives
+    from pipeline.maps.mapserver import load_map
+    from pipeline.simulate import simulate_scenario
+    from pipeline.stages.simulate import OFFICE_MAP
+
+    grid = load_map(OFFICE_MAP)
+    sim = simulate_scenario(grid, np.random.default_rng(3), steps=300)
+    s, truth = sim.log.scans, sim.log.reference
+    assert truth is not None
+    mcl = Mcl.build(grid, MclConfig(), angles=s.angles, range_max=s.range_max, mount=s.mount,
+                    rng=np.random.default_rng(0))
+    rows = np.arange(truth.xyt.shape[0])
+    scans = np.arange(truth.xyt.shape[0])
+    assert stretch_alternatives(mcl, truth.xyt, s.ranges, scans, rows) == []
+    slipped = truth.xyt.copy()
+    slipped[100:200, 0] += 1.5
+    found = stretch_alternatives(mcl, slipped, s.ranges, scans, rows)
+    # every stretch moved overlaps the slip (one half in it fits its scans better moved, too: the
+    # tracking from there decides); each of those inside it goes back to the truth
+    assert found and all(a.last >= 100 and a.first < 200 for a in found), [(a.first, a.last) for a in found]
+    inside = [a for a in found if a.first >= 100 and a.last < 200]
+    assert len(inside) == 100 // (STRETCH_UPDATES // 2) - 1 and min(a.gain for a in inside) > HYPOTHESIS_SWITCH
+    for a in inside:
+        assert np.hypot(*(a.pose[:2] - truth.xyt[a.row, :2])) < 0.15, (a.row, a.pose, truth.xyt[a.row])
+    assert sorted(found, key=lambda b: -b.gain) == found
