@@ -129,11 +129,14 @@ STRETCH_UPDATES = 40
 #: ... and is moved rigidly within this of where it is [m] (headings within STRETCH_TURN [rad]).
 STRETCH_SPAN_M = 3.0
 STRETCH_TURN = math.radians(6.0)
-#: Coarse steps of that search (each best one refined on the fine field).
-STRETCH_STEP_M = 0.1
-STRETCH_STEP_RAD = math.radians(1.5)
-#: At most this many endpoints in a stretch's cloud (every k-th update's scan beyond it).
+#: Coarse steps of that search, on a thinned cloud (the best STRETCH_REFINED are refined on the whole).
+STRETCH_STEP_M = 0.2
+STRETCH_STEP_RAD = math.radians(2.0)
+STRETCH_REFINED = 3
+#: At most this many endpoints in a stretch's cloud (every k-th update's scan beyond it), and in its
+#: thinned cloud (every k-th point).
 STRETCH_POINTS = 1500
+STRETCH_SEARCH_POINTS = 500
 
 
 @dataclass(frozen=True)
@@ -185,8 +188,9 @@ def stretch_alternatives(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], sca
         cloud = cloud_in_frame(ends, pivot)
         here = refine_placement(field, cloud, pivot, span=(0.2, math.radians(1.0)))
         cand = np.column_stack([pivot[0] + gx[apart], pivot[1] + gy[apart], pivot[2] + gh[apart]])
-        best = int(np.argmax(score_placements(field, cloud, cand)))
-        there = refine_placement(field, cloud, cand[best], span=(STRETCH_STEP_M, STRETCH_STEP_RAD / 2))
+        coarse = score_placements(field, cloud[::max(1, math.ceil(cloud.shape[0] / STRETCH_SEARCH_POINTS))], cand)
+        there = max((refine_placement(field, cloud, cand[k], span=(STRETCH_STEP_M, STRETCH_STEP_RAD / 2))
+                     for k in np.argsort(coarse)[-STRETCH_REFINED:]), key=lambda p: p.score)
         gain = (there.score - here.score) * scale
         if gain > min_gain and placements_apart(there.pose, pivot, HYPOTHESIS_SEPARATION):
             out.append(StretchAlternative(int(window[0]), int(window[-1]), middle, there.pose, gain))

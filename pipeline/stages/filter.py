@@ -594,7 +594,7 @@ def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: 
     lost = False
     for k, order in enumerate((np.arange(row, scans.shape[0]), np.arange(row, -1, -1))):
         eng = mcl.twin(np.random.default_rng([*stream[:-1], stream[-1] + k]),
-                       dataclasses.replace(mcl.cfg, hypotheses=0, relocalize=False))
+                       dataclasses.replace(mcl.cfg, hypotheses=0, relocalize=False, global_init="uniform"))
         eng.init_pose(pose)
         near = 0
 

@@ -239,7 +239,7 @@ def test_wean_hall_global_localization_agrees_across_seeds(
     assert s is not None
     grid = run_map(run)
     at_100 = []
-    for seed in (1, 2):
+    for seed in (0, 1):
         # the defaults a new user gets: no tuning for Wean Hall
         args = ["filter", str(run), "--init", "global", "--seed", str(seed)]
         assert runner.invoke(app, args).exit_code == 0
@@ -260,6 +260,10 @@ def test_wean_hall_global_localization_agrees_across_seeds(
         r_at, ok = interpolate_poses(ref.t, ref.xyt, tt)
         late = ok & (tt >= tt[0] + 0.3 * (tt[-1] - tt[0]))
         assert np.median(np.hypot(*(poses[late, :2] - r_at[late, :2]).T)) < 0.5
+        # and right at the end: robotdata1 seed 0 slipped 1-2.3 m along its last corridor from scan
+        # 496 to the end until the stretch check (filter.stretch_check) put it back
+        end = ok & (tt >= tt[0] + 0.9 * (tt[-1] - tt[0]))
+        assert np.median(np.hypot(*(poses[end, :2] - r_at[end, :2]).T)) < 0.5, seed
         if seed == 1:
             # evaluate and review on the real log: the reference-free score is the same number.
             r = runner.invoke(app, ["evaluate", str(run), "--beam-within", "0.2", "--json"])
