@@ -583,15 +583,15 @@ MAX_STRETCHES = 4
 
 
 def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray,
-                         ours: np.ndarray, *, stream: list[int]) -> tuple[np.ndarray, np.ndarray, bool]:
+                         ours: np.ndarray, *, stream: list[int]) -> tuple[np.ndarray, np.ndarray, bool, bool]:
     """The log tracked from ``pose`` at ``row`` forward and backward by fresh tracking engines of
     ``mcl``'s map and models (random streams ``stream`` and the next), each until it has been within
     AGREE_M and AGREE_RAD of ``ours`` (a pose per row) for MIN_UPDATES updates running, loses track
     or reaches the log's end: ``ours`` with the rows tracked replaced, their covariances (``ours``'
-    rows: NaN), and whether either lost track."""
+    rows: NaN), whether either lost track, and whether either rejoined ours."""
     poses = ours.copy()
     covs = np.full((ours.shape[0], 3, 3), np.nan)
-    lost = False
+    lost = rejoined = False
     for k, order in enumerate((np.arange(row, scans.shape[0]), np.arange(row, -1, -1))):
         eng = mcl.twin(np.random.default_rng([*stream[:-1], stream[-1] + k]),
                        dataclasses.replace(mcl.cfg, hypotheses=0, relocalize=False, global_init="uniform"))
@@ -613,7 +613,8 @@ def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: 
         poses[done] = got.poses
         covs[done] = np.stack([e.cov for e in got.estimates])
         lost |= any(e.lost for e in got.estimates)
-    return poses, covs, lost
+        rejoined |= near >= MIN_UPDATES
+    return poses, covs, lost, rejoined
 
 
 def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
@@ -624,8 +625,10 @@ def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
     there both ways until it rejoins ours (:func:`track_until_rejoined`), and the stretches where
     the two are at two places are decided as the pass from the end's are
     (:func:`pipeline.filters.reverse.compare_passes`, by their scans' scores): ``track`` takes those
-    the new track explains better by more than HYPOTHESIS_SWITCH, unless it lost track. What it
-    found, for meta.json, and the rows it replaced."""
+    the new track explains better by more than HYPOTHESIS_SWITCH, unless it lost track or never
+    rejoined ours (apart over the whole log, it is another place for the log: the place check's
+    question, which tracks both again before it moves). What it found, for meta.json, and the rows
+    it replaced."""
     updated = track.updated()
     rows = np.flatnonzero(updated)
     found = stretch_alternatives(mcl, track.poses, s.ranges, scans, rows)
@@ -638,23 +641,24 @@ def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
         if done[alt.row]:
             continue
         moved_m = math.hypot(alt.pose[0] - track.poses[alt.row, 0], alt.pose[1] - track.poses[alt.row, 1])
-        poses, covs, lost = track_until_rejoined(mcl, s, scans, alt.row, alt.pose, track.poses,
-                                                 stream=[seed, 40 + 2 * k])
+        poses, covs, lost, rejoined = track_until_rejoined(mcl, s, scans, alt.row, alt.pose, track.poses,
+                                                           stream=[seed, 40 + 2 * k])
         tracked = np.flatnonzero(np.isfinite(covs[:, 0, 0]))
-        if not lost:  # a lost track decided nothing: the stretches it crossed are tried on their own
+        if not lost and rejoined:  # else it decided nothing: the stretches it crossed are tried on their own
             done[tracked] = True
         at = rows[np.isin(rows, tracked)]
         ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, at)
         verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=lost)
-        taken = np.flatnonzero(verdict.rows(scans.shape[0]))
+        taken = np.flatnonzero(verdict.rows(scans.shape[0])) if rejoined else np.zeros(0, dtype=np.int64)
         replace_rows(track, poses, covs, taken)
         done[taken] = True
         moved[taken] = True
         tried.append({"scans": [int(scans[alt.first]), int(scans[alt.last])], "at_scan": int(scans[alt.row]),
                       "from": [float(v) for v in alt.pose], "moved_m": moved_m, "moved_gain": alt.gain,
-                      "lost": lost,
+                      "lost": lost, "rejoined": rejoined,
                       "tracked": [int(scans[tracked[0]]), int(scans[tracked[-1]])], "gain": verdict.gain,
-                      "taken": verdict.as_dict(scans)["taken"], "taken_gain": verdict.taken_gain})
+                      "taken": verdict.as_dict(scans)["taken"] if rejoined else [],
+                      "taken_gain": verdict.taken_gain if rejoined else 0.0})
     return {"stretches": len(found), "tried": tried,
             "taken": [ab for t in tried for ab in t["taken"]]}, moved
 

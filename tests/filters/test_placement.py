@@ -210,3 +210,42 @@ def test_a_stretch_moved_off_its_place_is_found_and_put_back() -> None:
     for a in inside:
         assert np.hypot(*(a.pose[:2] - truth.xyt[a.row, :2])) < 0.15, (a.row, a.pose, truth.xyt[a.row])
     assert sorted(found, key=lambda b: -b.gain) == found
+
+
+@pytest.mark.parametrize(("lost", "rejoined", "taken"), [(False, True, True), (True, True, False), (False, False, False)])
+def test_a_stretch_tracked_again_is_taken_only_if_it_kept_track_and_rejoined_ours(
+        monkeypatch: pytest.MonkeyPatch, lost: bool, rejoined: bool, taken: bool) -> None:
+    # settle_stretches by hand: one stretch moved 2 m; tracked again from there, rows 10-29 are 2 m
+    # off ours and each explains its scan better by 1 (+20 over the stretch, beyond the switch's 10).
+    # Taken when the track kept track and came back to ours; a track apart over the whole log is
+    # another place for the log (the place check's question), and a lost one no answer.
+    import pipeline.stages.filter as stage
+    from pipeline.filters.driver import Estimate, Track
+    from pipeline.filters.placement import StretchAlternative
+
+    n = 40
+    ours = np.column_stack([np.arange(n) * 0.2, np.zeros(n), np.zeros(n)])
+    track = Track(ours.copy(), [Estimate(ours[r].copy(), np.eye(3), 1, 1.0, 0.0, False, True) for r in range(n)])
+    other = ours.copy()
+    other[10:30, 1] += 2.0
+
+    def tracked(*args: object, **kwargs: object) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+        covs = np.full((n, 3, 3), np.nan)
+        covs[5:35] = 0.5 * np.eye(3)
+        return other, covs, lost, rejoined
+
+    monkeypatch.setattr(stage, "stretch_alternatives",
+                        lambda *a, **k: [StretchAlternative(10, 29, 20, other[20], 40.0)])
+    monkeypatch.setattr(stage, "track_until_rejoined", tracked)
+    monkeypatch.setattr(stage, "scan_scores", lambda mcl, poses, *a: (poses[..., 1] > 1.0).astype(float))
+    log = type("S", (), {"ranges": np.zeros((n, 1))})()
+    got, moved = stage.settle_stretches(None, track, log, np.arange(n), seed=0)  # type: ignore[arg-type]
+    assert len(got["tried"]) == 1 and got["tried"][0]["gain"] == pytest.approx(20.0)
+    if taken:
+        assert got["taken"] == [[10, 29]] and moved.sum() == 20 and track.poses[15, 1] == 2.0
+        assert track.estimates[15].cov[0, 0] == 0.5 and track.estimates[5].cov[0, 0] == 1.0
+        notes = stage.filter_notes({"stretch_check": got})
+        assert len(notes) == 1 and "scans 10-29 fitted the map better 2.0 m from where they were" in notes[0], notes
+        assert "elsewhere at scans 10-29" in notes[0] and "(by 20.0)" in notes[0] and "(filter.stretch_check)" in notes[0]
+    else:
+        assert got["taken"] == [] and not moved.any() and (track.poses == ours).all()
