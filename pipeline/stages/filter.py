@@ -578,8 +578,10 @@ def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, 
     return out
 
 
-#: At most this many stretches moved elsewhere are tracked again (the best first).
-MAX_STRETCHES = 4
+#: At most this many stretches moved elsewhere are tracked again (the best first): over the bench's
+#: 10 seeds of the forward Wean Hall logs and 3 of every other log (179 runs, 0b941ca), the one
+#: stretch taken was the first tried, and each track costs 0.5-1.5 s.
+MAX_STRETCHES = 2
 
 
 def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray,

@@ -24,10 +24,10 @@ from pipeline.stages.simulate import OFFICE_MAP, simulate
 
 runner = CliRunner()
 DASK = Path(sys.executable).with_name("dask")
-# short runs: a small global start, no pass from the end (tests/filters/test_reverse.py) or place check
-# (tests/filters/test_placement.py), no recording
+# short runs: a small global start, no pass from the end (tests/filters/test_reverse.py), place check or
+# stretch check (tests/filters/test_placement.py), no recording
 FAST = ["--set", "filter.global_particles=5000", "--set", "filter.reverse_pass=false",
-        "--set", "filter.place_check=false", "--set", "review.enabled=false"]
+        "--set", "filter.place_check=false", "--set", "filter.stretch_check=false", "--set", "review.enabled=false"]
 SWEEP = ["--sweep", "filter.max_particles=1000,2000"]
 
 
@@ -237,7 +237,7 @@ def _long_batch(log: Path, runs: Path) -> list[str]:
     # the beam model makes each run a few seconds: long enough to kill a worker inside one
     return [sys.executable, "-m", "cli.main", "batch", str(log), "-o", str(runs), "--map", str(OFFICE_MAP),
             "--set", "review.enabled=false", "--set", "sensor.model=beam", "--set", "filter.reverse_pass=false",
-            "--set", "filter.place_check=false",
+            "--set", "filter.place_check=false", "--set", "filter.stretch_check=false",
             "--sweep", "filter.seed=0,1,2",
             "--quiet"]
 

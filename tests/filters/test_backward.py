@@ -64,7 +64,7 @@ def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_it
     consensus = dataset("wean-hall-consensus/robotdata1.tum")
     for seed in (2, 3):
         r, meta = filter_json(runner, run, seed, "--set", "filter.reverse_pass=false",
-                               "--set", "filter.place_check=false")  # the backward trace's answer
+                               "--set", "filter.place_check=false", "--set", "filter.stretch_check=false")  # the backward trace's answer
         back = meta["retraced_back"]
         assert meta["lost_at_scans"] and back["lost"] is False and back["from_scan"] == 0, back
         assert back["scans"] == meta["counts"]["scans"] and back["gain"] > 100, back

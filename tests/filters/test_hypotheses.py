@@ -107,7 +107,8 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
     for seed in (1, 2, 3):
         # the hypotheses' answer, not the pass from the end's (tests/filters/test_reverse.py)
         r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json",
-                                "--set", "filter.reverse_pass=false", "--set", "filter.place_check=false"])
+                                "--set", "filter.reverse_pass=false", "--set", "filter.place_check=false",
+                                "--set", "filter.stretch_check=false"])
         assert r.exit_code == 0, r.output
         meta = json.loads(r.stdout)
         assert meta["switched_at_scans"], seed
@@ -120,7 +121,8 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
     assert sum(e < 0.5 for e in late) >= 2 and max(late) < 1.5, late
     # the hypotheses alone: the place check after the pass would move this run too (to 1.19 m)
     r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "1", "--set", "filter.hypotheses=0",
-                            "--set", "filter.reverse_pass=false", "--set", "filter.place_check=false"])
+                            "--set", "filter.reverse_pass=false", "--set", "filter.place_check=false",
+                                "--set", "filter.stretch_check=false"])
     assert r.exit_code == 0, r.output
     assert late_error(run, consensus) > 1.5  # seeds 1-6 without them: 1.9-10.6 m
 
@@ -216,7 +218,7 @@ def test_wean_hall_3_started_at_scan_450_is_the_place_its_later_scans_decide(tmp
     consensus = dataset("wean-hall-consensus/robotdata3.tum")
     for seed in (0, 1):
         _, meta = filter_json(runner, run, seed, "--set", "filter.reverse_pass=false",
-                              "--set", "filter.place_check=false")  # the hypotheses' answer
+                              "--set", "filter.place_check=false", "--set", "filter.stretch_check=false")  # the hypotheses' answer
         assert meta["switched_at_scans"] and meta["retraced"]["updates"] > 0, (seed, meta["retraced"])
         assert late_error(run, consensus) < 0.5, seed
     r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "0", "--set", "filter.retrace=false"])
