@@ -634,17 +634,18 @@ class Mcl:
             self.likelihood_field = field
         return ll * beam_weight(max(1, used), self.cfg.independent_beams)
 
-    def tracker(self, belief: tuple[F64, F64] | None = None, *, confirm_loss: bool = True) -> Mcl:
+    def tracker(self, belief: tuple[F64, F64] | None = None, *, confirm_loss: bool = True,
+                rng: np.random.Generator | None = None) -> Mcl:
         """A tracking engine with this one's map, models (the configured sensor model) and current
         belief (or ``belief``: particles and log weights, a hypothesis's), which keeps no hypotheses
         and does not re-localize: for an offline pass over the log (:mod:`pipeline.filters.backward`).
         The map's precomputed tables are shared. ``confirm_loss`` False: a drop in agreement is a
         loss without asking the beam model for a place that explains the scan better (a second
-        or so a drop on a large map)."""
+        or so a drop on a large map). ``rng``: its own random stream (None: this one's)."""
         cfg = replace(self.cfg, hypotheses=0, relocalize=False)
         if not confirm_loss:
             cfg = replace(cfg, global_init="uniform")  # _lost's candidates then confirm every drop
-        t = self.twin(self.rng, cfg)
+        t = self.twin(rng or self.rng, cfg)
         particles, logw = belief if belief is not None else (self.particles, self.logw)
         t.particles, t.logw = particles.copy(), logw.copy()
         return t

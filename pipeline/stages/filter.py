@@ -586,8 +586,8 @@ MAX_STRETCHES = 2
 
 def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray,
                          ours: np.ndarray, *, stream: list[int]) -> tuple[np.ndarray, np.ndarray, bool, bool]:
-    """The log tracked from ``pose`` at ``row`` forward and backward by fresh tracking engines of
-    ``mcl``'s map and models (random streams ``stream`` and the next), each until it has been within
+    """The log tracked from ``pose`` at ``row`` forward and backward by tracking engines of ``mcl``'s
+    map and models (:meth:`Mcl.tracker`; random streams ``stream`` and the next), each until it has been within
     AGREE_M and AGREE_RAD of ``ours`` (a pose per row) for MIN_UPDATES updates running, loses track
     or reaches the log's end: ``ours`` with the rows tracked replaced, their covariances (``ours``'
     rows: NaN), whether either lost track, and whether either rejoined ours."""
@@ -595,8 +595,8 @@ def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: 
     covs = np.full((ours.shape[0], 3, 3), np.nan)
     lost = rejoined = False
     for k, order in enumerate((np.arange(row, scans.shape[0]), np.arange(row, -1, -1))):
-        eng = mcl.twin(np.random.default_rng([*stream[:-1], stream[-1] + k]),
-                       dataclasses.replace(mcl.cfg, hypotheses=0, relocalize=False, global_init="uniform"))
+        # a drop is a loss, not first checked against the beam model's places: a track that drops is no answer
+        eng = mcl.tracker(confirm_loss=False, rng=np.random.default_rng([*stream[:-1], stream[-1] + k]))
         eng.init_pose(pose)
         near = 0
 
