@@ -26,7 +26,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 from scipy.special import ndtri  # the standard normal quantile; scipy.stats costs a second to import
 
 from pipeline.errors import BadConfigError
@@ -40,6 +39,7 @@ from pipeline.filters.proposal import (
     local_mode,
 )
 from pipeline.filters.resampling import resampler
+from pipeline.filters.tempering import tempering_exponent
 from pipeline.geometry import beam_endpoints, relative, wrap_angle
 from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
 from pipeline.motion.fast import sample_odometry, sample_omni
@@ -307,27 +307,6 @@ def beam_weight(used: int, independent_beams: float = 0.0) -> float:
     ``independent_beams`` = 0: n_eff = AUTO_INDEPENDENT_BEAMS (at most ``used``)."""
     n_eff = independent_beams if independent_beams > 0 else AUTO_INDEPENDENT_BEAMS
     return min(1.0, n_eff / max(1, used))
-
-
-def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1e-9) -> float:
-    """The largest beta in [0, 1] whose incremental weights p^beta keep the conditional ESS
-    (Zhou, Johansen & Aston 2016: N (sum W_i w_i)^2 / sum W_i w_i^2, W the prior weights as
-    given, so that weight the motion lost to walls counts against the share) at least
-    ``min_share`` x N: how much of a scan a particle set can take in at once. The share falls as
-    beta grows, so this is the root of log share(beta) = log min_share (Brent's method: about ten
-    evaluations over the set where bisection to the same ``xtol`` takes thirty, and from a global
-    start every update pays for them)."""
-
-    def excess(beta: float) -> float:
-        return 2 * logsumexp(prior + beta * ll) - logsumexp(prior + 2 * beta * ll) - math.log(min_share)
-
-    if excess(1.0) >= 0:
-        return 1.0
-    if excess(0.0) < 0:  # the prior as given sums below min_share (weight lost to walls crossed)
-        return 0.0
-    beta = float(brentq(excess, 0.0, 1.0, xtol=xtol))
-    # Brent's answer is within xtol of the root on either side: keep to the side that holds the share.
-    return beta if excess(beta) >= 0 else max(0.0, beta - xtol)
 
 
 def kld_particles(k: ArrayLike, err: float, z_quantile: float) -> F64:

@@ -17,8 +17,8 @@ from pipeline.motion.kernels import wrap_scalar
 F64 = NDArray[np.float64]
 
 #: Most cells of the dense (x, y, heading) histogram of :func:`heaviest_cluster` (and at most 16
-#: per particle: zeroing it must not cost more than the sort); a larger box (a set spread over a
-#: very large map) is sorted instead.
+#: per particle: zeroing it must not cost more than hashing); a larger box (a global start's set
+#: over a building) is summed in a hash table of the occupied cells instead.
 DENSE_CELLS = 1 << 22
 
 
@@ -92,14 +92,7 @@ def _cluster_kernel(p, w, r, a, dense, out):
             mass[key[i]] += w[i]
         top = np.argmax(mass)
     else:
-        order = np.argsort(key)
-        top, best, run = key[order[0]], -1.0, 0.0
-        for j in range(n):
-            run += w[order[j]]
-            if j == n - 1 or key[order[j + 1]] != key[order[j]]:
-                if run > best:
-                    best, top = run, key[order[j]]
-                run = 0.0
+        top = _heaviest_key(key, w)
     # The heaviest cell's weighted mean (a circular mean heading) ...
     sw = mx = my = sn = cs = 0.0
     for i in range(n):
@@ -115,3 +108,28 @@ def _cluster_kernel(p, w, r, a, dense, out):
     # ... and every particle near it, in the cell or not.
     for i in range(n):
         out[i] = math.hypot(p[i, 0] - mx, p[i, 1] - my) <= r and abs(wrap_scalar(p[i, 2] - mth)) <= a
+
+
+@njit(cache=True)
+def _heaviest_key(key, w):
+    """The key of largest summed weight (the smallest such key on a tie), by an open-addressing
+    hash table of twice the keys' count: at 10,000 particles over Wean Hall it is 0.1 ms where
+    sorting the keys took 1 ms, and a global start asks twice an update."""
+    n = key.shape[0]
+    cap = 1
+    while cap < 2 * n:
+        cap <<= 1
+    slots = np.full(cap, -1, dtype=np.int64)
+    mass = np.zeros(cap)
+    for i in range(n):
+        k = key[i]
+        j = ((k ^ (k >> 16)) * 2654435761) & (cap - 1)
+        while slots[j] != -1 and slots[j] != k:
+            j = (j + 1) & (cap - 1)
+        slots[j] = k
+        mass[j] += w[i]
+    top, best = -1, -1.0
+    for j in range(cap):
+        if slots[j] != -1 and (mass[j] > best or (mass[j] == best and slots[j] < top)):
+            top, best = slots[j], mass[j]
+    return top

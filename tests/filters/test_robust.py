@@ -12,8 +12,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, tempering_exponent, unexplained_bound_z_hit
+from pipeline.filters.mcl import Mcl, MclConfig, beam_weight, unexplained_bound_z_hit
 from pipeline.filters.moments import weighted_covariance
+from pipeline.filters.tempering import tempering_exponent
 from pipeline.maps.mapserver import load_map
 from pipeline.simulate import simulate_scenario
 from pipeline.stages.convert import write_log
@@ -304,3 +305,24 @@ def test_beam_skipping_leaves_out_what_the_belief_does_not_explain() -> None:
     lp, _ = off.likelihood_field.beam_log_likelihoods(off.particles, z, np.zeros(4))
     np.testing.assert_allclose(ll_on, lp[:, :3].sum(axis=1), rtol=1e-6)
     np.testing.assert_allclose(ll_off, lp.sum(axis=1), rtol=1e-5)
+
+
+def test_tempering_exponent_is_the_same_by_either_sum() -> None:
+    # One exponential a particle (exp(max - prior) computed once) and two, for a prior too
+    # uneven for the first (a particle of weight 0 beside the set: the same problem).
+    from pipeline.filters import tempering
+
+    rng = np.random.default_rng(2)
+    prior = rng.normal(0, 1.0, 3000)
+    prior -= np.log(np.exp(prior).sum())
+    ll = -rng.gamma(2.0, 20.0, 3000)
+    one = tempering.tempering_exponent(prior, ll, 0.5)
+    assert 0 < one < 1
+    two = tempering.tempering_exponent(np.append(prior, -np.inf), np.append(ll, -5.0), 0.5)
+    assert two == pytest.approx(one, abs=2e-9)
+    for beta in (0.0, 0.01, one, 1.0):
+        by_one = tempering._log_share(prior, ll, beta, np.exp(prior.max() - prior), prior.max())
+        assert by_one == pytest.approx(tempering._log_share_two_exp(prior, ll, beta), abs=1e-12)
+    # the share it keeps is the share asked for
+    share = math.exp(2 * np.logaddexp.reduce(prior + one * ll) - np.logaddexp.reduce(prior + 2 * one * ll))
+    assert share == pytest.approx(0.5, rel=1e-6) and share >= 0.5 - 1e-12
