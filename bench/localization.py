@@ -48,7 +48,7 @@ feature is in view (`feature_in_view_at_step` of the log's truth): their scans t
 from that step.
 
     python bench/localization.py [--seeds 10] [--logs NAME,...] [--out DIR] [-j 1] [--data DIR] [--csv FILE]
-                                 [--set KEY=VALUE ...] [--sim-seed 0]
+                                 [--set KEY=VALUE ...] [--sim-seed 0] [--first-seed 0]
 
 `--set` (repeatable) is given to every run: measure a setting over every log before making it a default.
 """
@@ -527,10 +527,11 @@ def cell(v: Any) -> Any:
 
 def bench(
     names: list[str], seeds: int, out: Path, data: Path, jobs: int, extra: list[str] | None = None,
-    sim_seed: int = 0,
+    sim_seed: int = 0, first_seed: int = 0,
 ) -> list[dict[str, Any]]:
     todo, failed = specs(names, data, out, extra, sim_seed)
-    tasks = [(s, seed, str(out / "runs" / s["name"] / f"seed-{seed}")) for s in todo for seed in range(seeds)]
+    tasks = [(s, seed, str(out / "runs" / s["name"] / f"seed-{seed}")) for s in todo
+             for seed in range(first_seed, first_seed + seeds)]
     results: dict[str, list[dict[str, Any]]] = {s["name"]: [] for s in todo}
 
     def done(r: dict[str, Any], t0: float) -> None:
@@ -568,6 +569,8 @@ def bench(
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=10, help="filter seeds 0..N-1 (default 10)")
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="start the seeds here (seeds S..S+N-1): more seeds of a bench already run")
     ap.add_argument("--logs", default=",".join(LOGS), help="comma-separated, of: " + ", ".join(LOGS) + "; or any other start, wean-hall-K-from-N or <corrected log>-from-N")
     ap.add_argument("--out", type=Path, default=None, help="run directories (default: a temporary one)")
     ap.add_argument("--data", type=Path, default=DATA, help=f"the shared datasets (default {DATA})")
@@ -589,7 +592,7 @@ def main() -> None:
         out = args.out or Path(tmp)
         how = "with " + " ".join(args.sets) if args.sets else "defaults"
         print(f"{len(names)} logs x {args.seeds} seeds, {how}, runs in {out}", file=sys.stderr)
-        rows = bench(names, args.seeds, out, args.data, args.jobs, args.sets, args.sim_seed)
+        rows = bench(names, args.seeds, out, args.data, args.jobs, args.sets, args.sim_seed, args.first_seed)
     print(markdown(rows))
     print()
     print("\n".join(targets(rows, args.seeds)))

@@ -32,12 +32,10 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1
     # exp(top - prior) once: each evaluation then needs one exponential a particle, not two
     # (sum W w^2 = sum (W w)^2 / W).
     spread = top - float(np.min(prior))
-    inverse = np.exp(top - prior) if math.isfinite(spread) and spread <= ONE_EXP_SPREAD else None
+    inverse = np.exp(top - prior) if math.isfinite(spread) and spread <= ONE_EXP_SPREAD else np.empty(0)
     target = math.log(min_share)
 
     def excess(beta: float) -> float:
-        if inverse is None:
-            return _log_share_two_exp(prior, ll, beta) - target
         return _log_share(prior, ll, beta, inverse, top) - target
 
     if excess(1.0) >= 0:
@@ -51,43 +49,25 @@ def tempering_exponent(prior: F64, ll: F64, min_share: float, *, xtol: float = 1
 
 @njit(cache=True)
 def _log_share(prior, ll, beta, inverse, top):
-    """log of (sum W w)^2 / sum W w^2 with W = exp(prior), w = exp(beta ll), given
-    ``inverse`` = exp(top - prior): with e = W w / max(W w), sum W w^2 = max^2 sum e^2 inverse / e^top."""
+    """log of (sum W w)^2 / sum W w^2 with W = exp(prior), w = exp(beta ll). Given ``inverse`` =
+    exp(top - prior) (non-empty), sum W w^2 = max^2 e^-top sum e^2 inverse with e = W w / max(W w):
+    one exponential a particle; else two."""
     n = prior.shape[0]
-    m = -np.inf
-    for i in range(n):
-        a = prior[i] + beta * ll[i]
-        if a > m:
-            m = a
-    if m == -np.inf:
-        return -np.inf
-    s1 = 0.0
-    s2 = 0.0
-    for i in range(n):
-        e = math.exp(prior[i] + beta * ll[i] - m)
-        s1 += e
-        s2 += e * e * inverse[i]
-    return 2.0 * math.log(s1) - math.log(s2) + top
-
-
-@njit(cache=True)
-def _log_share_two_exp(prior, ll, beta):
-    """:func:`_log_share` for a prior too uneven for its ``inverse`` (or with zero weights)."""
-    n = prior.shape[0]
+    one = inverse.shape[0] > 0
     m1 = -np.inf
     m2 = -np.inf
     for i in range(n):
         a = prior[i] + beta * ll[i]
-        b = a + beta * ll[i]
-        if a > m1:
-            m1 = a
-        if b > m2:
-            m2 = b
+        m1 = max(m1, a)
+        m2 = max(m2, a + beta * ll[i])
     if m1 == -np.inf:
         return -np.inf
     s1 = 0.0
     s2 = 0.0
     for i in range(n):
-        s1 += math.exp(prior[i] + beta * ll[i] - m1)
-        s2 += math.exp(prior[i] + 2.0 * beta * ll[i] - m2)
+        e = math.exp(prior[i] + beta * ll[i] - m1)
+        s1 += e
+        s2 += e * e * inverse[i] if one else math.exp(prior[i] + 2.0 * beta * ll[i] - m2)
+    if one:
+        return 2.0 * math.log(s1) - math.log(s2) + top
     return 2.0 * (m1 + math.log(s1)) - (m2 + math.log(s2))

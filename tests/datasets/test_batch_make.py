@@ -26,6 +26,7 @@ update_min_d = 0.1
 update_min_a = 0.1
 reverse_pass = false
 place_check = false
+stretch_check = false
 
 [dataset.config.sensor]
 field_sigma_hit = 0.1

@@ -322,7 +322,7 @@ def test_tempering_exponent_is_the_same_by_either_sum() -> None:
     assert two == pytest.approx(one, abs=2e-9)
     for beta in (0.0, 0.01, one, 1.0):
         by_one = tempering._log_share(prior, ll, beta, np.exp(prior.max() - prior), prior.max())
-        assert by_one == pytest.approx(tempering._log_share_two_exp(prior, ll, beta), abs=1e-12)
+        assert by_one == pytest.approx(tempering._log_share(prior, ll, beta, np.empty(0), prior.max()), abs=1e-12)
     # the share it keeps is the share asked for
     share = math.exp(2 * np.logaddexp.reduce(prior + one * ll) - np.logaddexp.reduce(prior + 2 * one * ll))
     assert share == pytest.approx(0.5, rel=1e-6) and share >= 0.5 - 1e-12
