@@ -132,6 +132,24 @@ def distinct_modes(
     return out
 
 
+def merge_same_places(hypotheses: list[Hypothesis], centres: list[F64],
+                      separation: tuple[float, float]) -> list[Hypothesis]:
+    """One hypothesis a place: one whose centre (``centres``, in the same order) is within
+    ``separation`` of a likelier one's is the same place, tracked twice. Its odds join that one's
+    (the weights of a mixture's components at one place add) and its particles go. Copies drift
+    together as their particles follow one place's scans; kept apart, each copy's log odds is
+    its own noisy walk, and the likeliest of several reaches a switch sooner than the place's
+    own evidence would. The order of those kept is kept."""
+    order = sorted(range(len(hypotheses)), key=lambda k: -hypotheses[k].log_odds)
+    into: dict[int, int] = {}  # kept hypothesis -> itself; a copy -> the likelier one it joins
+    for k in order:
+        into[k] = next((j for j in into if into[j] == j and not apart(centres[k], centres[j], separation)), k)
+        if into[k] != k:
+            heavier = hypotheses[into[k]]
+            heavier.log_odds = float(np.logaddexp(heavier.log_odds, hypotheses[k].log_odds))
+    return [h for k, h in enumerate(hypotheses) if into[k] == k]
+
+
 def apart(a: F64, b: F64, separation: tuple[float, float]) -> bool:
     """Poses ``a`` and ``b`` farther apart than ``separation`` (metres) in position or
     (radians) in heading."""

@@ -30,7 +30,7 @@ from scipy.special import ndtri  # the standard normal quantile; scipy.stats cos
 
 from pipeline.errors import BadConfigError
 from pipeline.filters.driver import Estimate
-from pipeline.filters.hypotheses import Hypothesis, Lineage, apart, distinct_modes, thin
+from pipeline.filters.hypotheses import Hypothesis, Lineage, apart, distinct_modes, merge_same_places, thin
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.proposal import (
     balance_log_weights,
@@ -973,6 +973,7 @@ class Mcl:
         scheme = resampler(self.cfg.resampler)
         here = None if self.hold else pose
         kept: list[Hypothesis] = []
+        centres: list[F64] = []
         for h, part in zip(self.others, np.split(ll, np.cumsum(sizes)[:-1]), strict=True):
             lw = h.logw + part
             total = logsumexp(lw)
@@ -982,9 +983,11 @@ class Mcl:
             h.logw = lw - total
             if log_ess(h.logw) < self.cfg.resample_ess * h.particles.shape[0]:
                 h.particles, h.logw = thin(h.particles, h.logw, HYPOTHESIS_PARTICLES, scheme, self.rng)
-            if here is None or apart(h.centre(), here, HYPOTHESIS_SEPARATION):
+            centre = h.centre()
+            if here is None or apart(centre, here, HYPOTHESIS_SEPARATION):
                 kept.append(h)
-        self.others = kept
+                centres.append(centre)
+        self.others = kept = merge_same_places(kept, centres, HYPOTHESIS_SEPARATION)
         best = max(range(len(kept)), key=lambda k: kept[k].log_odds, default=None)
         # while a global start is undecided, its set holds every place: nothing to take over
         if best is None or self.hold or kept[best].log_odds < HYPOTHESIS_SWITCH:

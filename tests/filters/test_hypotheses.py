@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, thin
+from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, merge_same_places, thin
 from pipeline.filters.resampling import resampler
 from tests.conftest import filter_json, late_error, wean_from
 
@@ -71,6 +71,18 @@ def test_apart_wraps_the_heading() -> None:
     assert not apart(a, b, (2.0, 1.0))  # 0.2 rad apart across the wrap, 0.5 m
     assert apart(a, np.array([0.0, 0.0, 0.0]), (2.0, 1.0))
     assert apart(a, np.array([2.5, 0.0, math.pi - 0.1]), (2.0, 1.0))
+
+
+def test_copies_of_one_place_become_one_hypothesis_holding_their_odds() -> None:
+    def at(x: float, y: float, th: float, odds: float) -> Hypothesis:
+        return Hypothesis(np.array([[x, y, th]]), np.zeros(1), odds)
+
+    hyps = [at(5.0, 0.0, 0.0, -3.0), at(0.0, 0.0, 0.0, -1.0), at(5.4, 0.3, 0.2, -2.0),  # 0 and 2: one place
+            at(5.0, 0.0, 1.0, -4.0)]  # 5 m on, but another heading: another place
+    kept = merge_same_places(hyps, [h.centre() for h in hyps], (1.0, 0.5))
+    assert [h.log_odds for h in kept] == pytest.approx([-1.0, math.log(math.exp(-2) + math.exp(-3)), -4.0])
+    assert kept[1] is hyps[2] and kept[0] is hyps[1] and kept[2] is hyps[3]  # the likelier copy's set, the order kept
+    assert merge_same_places([], [], (1.0, 0.5)) == []
 
 
 def test_thin_draws_by_weight_and_a_hypothesis_centre_is_its_weighted_mean() -> None:
