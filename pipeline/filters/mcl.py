@@ -987,7 +987,9 @@ class Mcl:
             if here is None or apart(centre, here, HYPOTHESIS_SEPARATION):
                 kept.append(h)
                 centres.append(centre)
-        self.others = kept = merge_same_places(kept, centres, HYPOTHESIS_SEPARATION)
+        # copies: within one of KLD-sampling's bins of each other, a state the filter does not
+        # count twice (places 1 m apart along a corridor are not copies: its doors alias them)
+        self.others = kept = merge_same_places(kept, centres, (self.cfg.kld_bin_xy, self.cfg.kld_bin_theta))
         best = max(range(len(kept)), key=lambda k: kept[k].log_odds, default=None)
         # while a global start is undecided, its set holds every place: nothing to take over
         if best is None or self.hold or kept[best].log_odds < HYPOTHESIS_SWITCH:

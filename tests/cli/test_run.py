@@ -28,7 +28,9 @@ TRUTH = ["sensor.sigma_hit=0.05", "sensor.z_hit=0.75", "sensor.z_short=0.1", "se
          "motion.alpha1=0.05", "motion.alpha2=0.01", "motion.alpha3=0.02", "motion.alpha4=0.002"]
 FAST = ["sensor.fit=true", "motion.fit=true", "sensor.max_beams=90", "filter.global_init=beam",
         "filter.global_particles=30000", "filter.max_particles=3000", "filter.update_min_d=0.1",
-        "filter.update_min_a=0.1", "review.every=5", "review.max_particles=200"]
+        "filter.update_min_a=0.1", "review.every=5", "review.max_particles=200",
+        # the pipeline's plumbing is tested here; the offline checks each have tests of their own
+        "filter.reverse_pass=false", "filter.place_check=false", "filter.stretch_check=false"]
 
 
 def _log(folder: Path, fmt: str, *, seed: int = 3, steps: int = 150) -> Path:
