@@ -158,22 +158,21 @@ def test_robotdata1_from_520_settled_in_a_wrong_place_is_moved_to_the_right_one(
 
 def test_robotdata3_from_850_settled_in_a_wrong_place_is_moved_to_the_right_one(tmp_path: Path) -> None:
     """robotdata3 from its scan 850 (the robot turns round in a corridor and drives 8 m along it):
-    at seed 3 every pass settles 7.3 m from the consensus, confident, and no hypothesis near the
-    truth is left (bench/localization.py at a6bd56d: 1 of 10 seeds right, 1 of the 9 wrong warned
-    of). The whole trajectory fits the map 121 nats better elsewhere: the place where the robot
-    drives the corridor the other way, 5.3 m off. Tracking only the best placement again, the
-    trajectory went there first, and to the truth at the next check (6a60cfc: two moves). Tracking the
-    best three (MAX_TRACKED), the truth among them explains the log best, by 126.5 over ours tracked
-    again: one move, and then no placement within RETRACK_MARGIN (+57.4): right, and decided."""
+    without the place check most seeds settle 5-7 m from the consensus, confident, and no hypothesis
+    near the truth is left (bench/localization.py at a6bd56d: 1 of 10 seeds right, 1 of the 9 wrong
+    warned of). The whole trajectory fits the map far better elsewhere; tracking the best three
+    placements again (MAX_TRACKED), the truth among them explains the log best: one move, and then no
+    placement within RETRACK_MARGIN: right, and decided. Seed 8 (seed 3 until b3b74b6, whose draws
+    no longer need the move; bench at b3b74b6: seed 8 moved by +131.2, margin +58.0, 0.21 m)."""
     from typer.testing import CliRunner
 
     from tests.conftest import dataset, filter_json, late_error
 
     run = _cut_run(tmp_path, "robotdata3", 850)
-    r, meta = filter_json(CliRunner(), run, 3)
+    r, meta = filter_json(CliRunner(), run, 8)
     place = meta["place_check"]
-    assert [m["gain"] > 5 * HYPOTHESIS_SWITCH for m in place["moved"]] == [True], place  # +126.5
-    assert place["decided"] and place["margin"] > RETRACK_MARGIN and place["tracked"] == [], place  # +57.4
+    assert [m["gain"] > 5 * HYPOTHESIS_SWITCH for m in place["moved"]] == [True], place  # +131.2
+    assert place["decided"] and place["margin"] > RETRACK_MARGIN and place["tracked"] == [], place  # +58.0
     assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) < 0.5  # 0.21 m
     assert not meta["warnings"], meta["warnings"]
     assert sum("filter.place_check" in n for n in meta["notes"]) == 1 and "(filter.place_check)" in r.stderr
