@@ -568,7 +568,7 @@ def bench(
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=10, help="filter seeds 0..N-1 (default 10)")
+    ap.add_argument("--seeds", type=int, default=10, help="how many filter seeds: S..S+N-1, S the --first-seed (default 10)")
     ap.add_argument("--first-seed", type=int, default=0,
                     help="start the seeds here (seeds S..S+N-1): more seeds of a bench already run")
     ap.add_argument("--logs", default=",".join(LOGS), help="comma-separated, of: " + ", ".join(LOGS) + "; or any other start, wean-hall-K-from-N or <corrected log>-from-N")

@@ -17,7 +17,7 @@ the hypotheses and steps them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -139,15 +139,16 @@ def merge_same_places(hypotheses: list[Hypothesis], centres: list[F64],
     (the weights of a mixture's components at one place add) and its particles go. Copies drift
     together as their particles follow one place's scans; kept apart, each copy's log odds is
     its own noisy walk, and the likeliest of several reaches a switch sooner than the place's
-    own evidence would. The order of those kept is kept."""
-    order = sorted(range(len(hypotheses)), key=lambda k: -hypotheses[k].log_odds)
-    into: dict[int, int] = {}  # kept hypothesis -> itself; a copy -> the likelier one it joins
-    for k in order:
-        into[k] = next((j for j in into if into[j] == j and not apart(centres[k], centres[j], separation)), k)
-        if into[k] != k:
-            heavier = hypotheses[into[k]]
-            heavier.log_odds = float(np.logaddexp(heavier.log_odds, hypotheses[k].log_odds))
-    return [h for k, h in enumerate(hypotheses) if into[k] == k]
+    own evidence would. Those kept keep their order; a merged one is a new Hypothesis."""
+    kept: dict[int, float] = {}  # index -> its odds with its copies', likeliest first
+    for k in sorted(range(len(hypotheses)), key=lambda k: -hypotheses[k].log_odds):
+        same = next((j for j in kept if not apart(centres[k], centres[j], separation)), None)
+        if same is None:
+            kept[k] = hypotheses[k].log_odds
+        else:
+            kept[same] = float(np.logaddexp(kept[same], hypotheses[k].log_odds))
+    return [h if kept[k] == h.log_odds else replace(h, log_odds=kept[k])
+            for k, h in enumerate(hypotheses) if k in kept]
 
 
 def apart(a: F64, b: F64, separation: tuple[float, float]) -> bool:

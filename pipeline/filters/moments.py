@@ -113,8 +113,8 @@ def _cluster_kernel(p, w, r, a, dense, out):
 @njit(cache=True)
 def _heaviest_key(key, w):
     """The key of largest summed weight (the smallest such key on a tie), by an open-addressing
-    hash table of twice the keys' count: at 10,000 particles over Wean Hall it is 0.1 ms where
-    sorting the keys took 1 ms, and a global start asks twice an update."""
+    hash table of twice the keys' count: at 10,000 particles spread over 80 x 80 m it takes 0.14 ms
+    where sorting the keys took 0.87 ms, and a global start asks twice an update."""
     n = key.shape[0]
     cap = 1
     while cap < 2 * n:

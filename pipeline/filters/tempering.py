@@ -59,7 +59,8 @@ def _log_share(prior, ll, beta, inverse, top):
     for i in range(n):
         a = prior[i] + beta * ll[i]
         m1 = max(m1, a)
-        m2 = max(m2, a + beta * ll[i])
+        if not one:
+            m2 = max(m2, a + beta * ll[i])
     if m1 == -np.inf:
         return -np.inf
     s1 = 0.0

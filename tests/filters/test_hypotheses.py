@@ -81,7 +81,8 @@ def test_copies_of_one_place_become_one_hypothesis_holding_their_odds() -> None:
             at(5.0, 0.0, 1.0, -4.0)]  # 5 m on, but another heading: another place
     kept = merge_same_places(hyps, [h.centre() for h in hyps], (1.0, 0.5))
     assert [h.log_odds for h in kept] == pytest.approx([-1.0, math.log(math.exp(-2) + math.exp(-3)), -4.0])
-    assert kept[1] is hyps[2] and kept[0] is hyps[1] and kept[2] is hyps[3]  # the likelier copy's set, the order kept
+    assert kept[1].particles is hyps[2].particles and kept[0] is hyps[1] and kept[2] is hyps[3]  # the likelier copy's set, the order kept
+    assert [h.log_odds for h in hyps] == [-3.0, -1.0, -2.0, -4.0]  # the hypotheses given are left as they were
     assert merge_same_places([], [], (1.0, 0.5)) == []
 
 
