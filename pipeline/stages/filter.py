@@ -388,7 +388,9 @@ def run_filter(
         # points, the scan endpoints scored; tracked: the placements within RETRACK_MARGIN of ours (at
         # most MAX_TRACKED, best first), the log tracked again from each (from: the pose at_scan it
         # started from, both ways; gain: the scans' log-likelihood that trajectory gains on ours
-        # tracked again the same way; lost; taken: the one taken), [] when none came that near;
+        # tracked again the same way, by the best of its TRACKS_PER_PLACE tracks; tracks: each track's
+        # gain, ours_tracks: ours' tracks' (how far one place's tracks differ is the tracker's own noise
+        # in the gain); lost; taken: the one taken), [] when none came that near;
         # moved: the tracked placements that were taken (they never lost track and gained more than
         # HYPOTHESIS_SWITCH: the trajectory is the last one's, the check above its); decided: no
         # placement within RETRACK_MARGIN, or each one tracked again lost track or explains the log
@@ -533,10 +535,11 @@ TRACKS_PER_PLACE = 2
 
 
 def best_track(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray, rows: np.ndarray, *,
-               stream: list[int], smoother_lag: int) -> tuple[float, np.ndarray, np.ndarray, bool]:
+               stream: list[int], smoother_lag: int) -> tuple[float, np.ndarray, np.ndarray, bool, list[float]]:
     """Of TRACKS_PER_PLACE tracks of the log from ``pose`` at ``row`` (:func:`track_both_ways`, the first
     on ``stream``), the one whose poses explain the scans of ``rows`` best, of those that never lost
-    track if any did not: its score, poses, covariances and whether it lost track."""
+    track if any did not: its score, poses, covariances, whether it lost track, and every track's
+    score (how far one place's tracks differ is the tracker's own noise in the comparison)."""
     # later tracks on ``stream`` + [101], + [102] ...: a place's own streams end in 2k, or 2k + 1 for
     # its backward track (k < MAX_TRACKED), so none of them is reused
     tracks = [track_both_ways(mcl, s, scans, row, pose, stream=stream if i == 0 else [*stream, 100 + i],
@@ -545,7 +548,7 @@ def best_track(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray
     scores = scan_scores(mcl, np.stack([poses for poses, _, _ in tracks]), s.ranges, scans, rows).sum(axis=1)
     got = [(float(sc), poses, covs, lost) for sc, (poses, covs, lost) in zip(scores, tracks, strict=True)]
     kept = [g for g in got if not g[3]] or got
-    return max(kept, key=lambda g: g[0])
+    return (*max(kept, key=lambda g: g[0]), [g[0] for g in got])
 
 
 def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck,
@@ -560,16 +563,18 @@ def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, 
     p = check.frame_row
     rows = np.flatnonzero(track.updated())
     # ours on the stream after the first place's (as when only the best placement was tracked again)
-    ours = best_track(mcl, s, scans, p, check.frame, rows, stream=[*stream[:-1], stream[-1] + 2],
-                      smoother_lag=smoother_lag)[0]
+    ours, *_, our_scores = best_track(mcl, s, scans, p, check.frame, rows, stream=[*stream[:-1], stream[-1] + 2],
+                                      smoother_lag=smoother_lag)
     out: list[dict[str, Any]] = []
     best: tuple[float, np.ndarray, np.ndarray, int] | None = None
     for k, pose in enumerate(places):
         sk = stream if k == 0 else [*stream, 2 * k]
-        score, poses, covs, lost = best_track(mcl, s, scans, p, pose, rows, stream=sk, smoother_lag=smoother_lag)
+        score, poses, covs, lost, scores = best_track(mcl, s, scans, p, pose, rows, stream=sk,
+                                                      smoother_lag=smoother_lag)
         gain = score - ours
+        # tracks: every track's gain on ours, and ours' on ours (the spread of each is the tracker's noise)
         out.append({"from": [float(v) for v in pose], "at_scan": int(scans[p]), "gain": gain, "lost": lost,
-                    "taken": False})
+                    "taken": False, "tracks": [v - ours for v in scores], "ours_tracks": [v - ours for v in our_scores]})
         if not lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
             best = (gain, poses, covs, k)
     if best is not None:

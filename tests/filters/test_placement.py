@@ -115,9 +115,10 @@ def test_a_place_tracked_again_counts_its_best_track_that_kept_track(monkeypatch
         runs[:] = script
         tracked.streams = []  # type: ignore[attr-defined]
         log = type("S", (), {"ranges": np.zeros((2, 1))})()
-        score, poses, _, lost = stage.best_track(None, log, np.arange(2), 0, np.zeros(3), np.arange(2),  # type: ignore[arg-type]
-                                                 stream=[7, 2], smoother_lag=0)
+        score, poses, _, lost, scores = stage.best_track(None, log, np.arange(2), 0, np.zeros(3),  # type: ignore[arg-type]
+                                                         np.arange(2), stream=[7, 2], smoother_lag=0)
         assert (score, lost) == want and poses[0, 0] == want[0]
+        assert scores == [v for v, _ in script]  # every track's score, lost or not
         assert tracked.streams[0] == [7, 2] and tracked.streams[1] != [7, 2]  # type: ignore[attr-defined]
 
 
