@@ -387,7 +387,8 @@ def run_filter(
         # middle pose moved there, its score, how far it moved and turned); margin, ours less that;
         # points, the scan endpoints scored; tracked: the placements within RETRACK_MARGIN of ours (at
         # most MAX_TRACKED, best first), the log tracked again from each (from: the pose at_scan it
-        # started from, both ways; gain: the scans' log-likelihood that trajectory gains on ours
+        # started from, both ways; moved_m: how far that is from ours there; gain: the scans'
+        # log-likelihood that trajectory gains on ours
         # tracked again the same way, by the best of its TRACKS_PER_PLACE tracks; tracks: each track's
         # gain, ours_tracks: ours' tracks' (how far one place's tracks differ is the tracker's own noise
         # in the gain); lost; taken: the one taken), [] when none came that near;
@@ -573,7 +574,8 @@ def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, 
                                                       smoother_lag=smoother_lag)
         gain = score - ours
         # tracks: every track's gain on ours, and ours' on ours (the spread of each is the tracker's noise)
-        out.append({"from": [float(v) for v in pose], "at_scan": int(scans[p]), "gain": gain, "lost": lost,
+        out.append({"from": [float(v) for v in pose], "at_scan": int(scans[p]),
+                    "moved_m": float(math.hypot(*(pose[:2] - check.frame[:2]))), "gain": gain, "lost": lost,
                     "taken": False, "tracks": [v - ours for v in scores], "ours_tracks": [v - ours for v in our_scores]})
         if not lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
             best = (gain, poses, covs, k)
@@ -734,10 +736,10 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
     place the log did not decide, a trajectory that jumps where the filter changed its mind, and
     particle collapse (:func:`filter_notes` has the rest)."""
     place = meta.get("place_check")
-    if _moved(place):  # tracked again from elsewhere: the passes' events are not the trajectory's
-        return _place_warning(place)
-    out = []
     rev = meta.get("reverse_pass")
+    if _moved(place):  # tracked again from elsewhere: the passes' events are not the trajectory's
+        return _overruled_warning(place, rev) + _place_warning(place)
+    out = []
     lost = lost_kept(meta)
     if lost:
         again = meta.get("relocalized_at_scans") or []
@@ -800,6 +802,21 @@ def _place_warning(place: dict[str, Any] | None) -> list[str]:
         how = f"{where} fits the scans {'better' if place['margin'] < 0 else 'almost as well'} (by {-place['margin']:+.1f})"
     return [f"filter's place is not decided: {how}; the margin of a switch is {HYPOTHESIS_SWITCH:g}: the log may not "
             "tell them apart, or the filter is in the wrong place (filter.place_check)"]
+
+
+def _overruled_warning(place: dict[str, Any] | None, reverse: dict[str, Any] | None) -> list[str]:
+    """The warning of a place check that moved the trajectory away from a place the forward pass and the
+    pass from the end had agreed on: two global localizations, one from each end of the log, found that
+    place on their own; that the whole log tracked elsewhere explains the scans better says the scans
+    alone do not decide between the two (robotdata3 from its scan 650, seed 3: moved 7 m by +39.2, the
+    wrong place, where the other nine seeds stay right)."""
+    if not (place and place.get("moved") and reverse and reverse.get("agrees")):
+        return []
+    m = place["moved"][0]
+    return [f"filter's place is not decided: the forward pass and the pass from the end agreed on one place, and "
+            f"the place check moved the whole trajectory {m.get('moved_m', float('nan')):.1f} m from it, tracked "
+            f"again from scan {m['at_scan']} (better by {m['gain']:+.1f}): the two passes and the check of the whole "
+            "map disagree; the log may not tell the places apart (filter.place_check)"]
 
 
 def _kept(scans: list[int], reverse: dict[str, Any] | None) -> list[int]:

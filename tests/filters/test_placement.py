@@ -60,6 +60,26 @@ def test_an_undecided_place_is_a_warning_that_says_where_and_by_how_much() -> No
     assert len(n) == 1 and "(3.00, 4.00, 1.50) at scan 40" in n[0] and "by 60.0" in n[0], n
 
 
+def test_a_move_away_from_the_place_both_passes_agreed_on_is_a_warning() -> None:
+    """The forward pass and the pass from the end, two global localizations from either end of the
+    log, agreed on a place; the place check moved the whole trajectory elsewhere: the scans alone do
+    not decide, and the user hears so. A move when the two passes disagreed (what the check is for:
+    a place neither pass came near) stays a note."""
+    from pipeline.stages.filter import filter_notes, filter_warnings
+
+    base = {"lost_at_scans": [], "switched_at_scans": [], "other_hypotheses": [], "collapse": {}}
+    move = {"from": [39.95, 40.65, -1.24], "at_scan": 254, "moved_m": 7.04, "gain": 39.2, "lost": False, "taken": True}
+    moved = {**_check(100.0, 40.0).as_dict(), "moved": [move], "tracked": []}
+    agreed = {"agrees": True, "undecided": False, "taken": [], "scans": [0, 590], "distance_m": 0.38, "gain": -106.9,
+              "lost": False}
+    w = filter_warnings({**base, "place_check": moved, "reverse_pass": agreed})
+    assert len(w) == 1 and "agreed on one place" in w[0] and "moved the whole trajectory 7.0 m" in w[0], w
+    assert "from scan 254 (better by +39.2)" in w[0] and "(filter.place_check)" in w[0], w
+    assert filter_warnings({**base, "place_check": moved, "reverse_pass": {**agreed, "agrees": False}}) == []
+    assert filter_warnings({**base, "place_check": moved, "reverse_pass": None}) == []  # no pass from the end
+    assert len(filter_notes({**base, "place_check": moved, "reverse_pass": agreed})) == 1  # the move's note stays
+
+
 def test_a_place_left_untried_after_the_last_move_is_not_decided(monkeypatch: pytest.MonkeyPatch) -> None:
     # settle_place's loop by hand: each check finds a placement 16 nats behind ours (within
     # RETRACK_MARGIN, so near), each tracking-again takes it. After MAX_MOVES moves a near placement
@@ -249,3 +269,24 @@ def test_a_stretch_tracked_again_is_taken_only_if_it_kept_track_and_rejoined_our
         assert "elsewhere at scans 10-29" in notes[0] and "(by 20.0)" in notes[0] and "(filter.stretch_check)" in notes[0]
     else:
         assert got["taken"] == [] and not moved.any() and (track.poses == ours).all()
+
+
+def test_robotdata3_from_650_moved_off_the_place_both_passes_found_is_warned_of(tmp_path: Path) -> None:
+    """robotdata3 from its scan 650 at seed 3 (bench/localization.py at 2466ffe: the one wrong run of
+    ten, unwarned): the forward pass and the pass from the end agree on the consensus's place (0.38 m
+    apart); the place check tracks the log again from a placement 7 m off and takes it, by +39.2
+    (its two tracks +39.2 and +35.0: no tracker noise; the log's scans by the configured field prefer
+    it). The run ends in the wrong place, and says the place is not decided."""
+    from typer.testing import CliRunner
+
+    from tests.conftest import dataset, filter_json, late_error
+
+    run = _cut_run(tmp_path, "robotdata3", 650)
+    r, meta = filter_json(CliRunner(), run, 3)
+    assert meta["reverse_pass"]["agrees"], meta["reverse_pass"]
+    move = meta["place_check"]["moved"]
+    assert len(move) == 1 and move[0]["moved_m"] > 5 and HYPOTHESIS_SWITCH < move[0]["gain"] < 60, move
+    # 7.0 m: the wrong place (if a change puts this seed right, find another run the warning is for)
+    assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) > 5
+    assert any("agreed on one place" in w for w in meta["warnings"]), meta["warnings"]
+    assert "agreed on one place" in r.stderr
