@@ -77,25 +77,32 @@ def track_backward(
     return BackwardTrack(poses, covs, first, lost)
 
 
-def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: int) -> tuple[int, float] | None:
-    """The row from which the backward trajectory should replace the forward one, and the
-    log-likelihood it gains: ``forward`` and ``backward`` are each row's score at the two
+def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: int) -> tuple[int, int, float] | None:
+    """The rows ``start:stop`` the backward trajectory should replace the forward one at, and the
+    log-likelihood it gains there: ``forward`` and ``backward`` are each row's score at the two
     trajectories (0 where a row is not scored), the backward one reaching back to ``first``;
     ``upto`` is the row where the forward filter re-localized (the last time). A tracker never lost
-    replaces from ``first`` (the start) or not at all; one lost going back replaces from the row
-    of the largest gain between ``first`` and ``upto``, the latest of equal ones (the robot was
-    carried after the one and before the other). None when no replacement gains, or when the tracker was lost after
-    ``upto``: it did not reach the re-localization it was to explain."""
-    gain = np.cumsum((backward - forward)[::-1])[::-1]  # gain[k]: rows k.. replaced
-    if first >= gain.size or (lost and first > upto):
+    (the log has no carry in it) replaces from ``first`` (the start) through the re-localization,
+    and on to the row where its gain is largest (the forward filter, right again since it
+    re-localized, keeps the rest: over hundreds of rows at one place the two tracks' own noise
+    would outweigh the wrong start), or not at all; one lost going back replaces from the row of
+    the largest gain between ``first`` and ``upto``, the latest of equal ones (the robot was carried
+    after the one and before the other), to the end. None when no replacement gains, or when the
+    tracker was lost after ``upto``: it did not reach the re-localization it was to explain."""
+    d = backward - forward
+    if first >= d.size or (lost and first > upto):
         return None
     if not lost:
-        return (first, float(gain[first])) if gain[first] > 0 else None
+        # prefix[j]: rows first..first + j replaced; the replacement reaches past the re-localization
+        prefix = np.cumsum(d[first:])
+        j = max(upto - first, 0) + int(np.argmax(prefix[max(upto - first, 0):]))
+        return (first, first + j + 1, float(prefix[j])) if prefix[j] > 0 else None
+    gain = np.cumsum(d[::-1])[::-1]  # gain[k]: rows k.. replaced
     # Of rows equally good to start from (unscored rows between the last scored row before the
     # carry and the first after it add nothing), the latest: no row is replaced that no scan asked for.
     seg = gain[first : upto + 1]
     k = first + seg.size - 1 - int(np.argmax(seg[::-1]))
-    return (k, float(gain[k])) if gain[k] > 0 else None
+    return (k, d.size, float(gain[k])) if gain[k] > 0 else None
 
 
 def _first_scan(bt: BackwardTrack, scans: NDArray[np.integer]) -> int | None:
@@ -139,7 +146,7 @@ def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.float
                      relocalized: list[int]) -> dict[str, Any]:
     """Offline, after re-localizations (at the scans ``relocalized``): the belief at the end tracked
     back over the log (:func:`track_backward`), and the trajectory (``track``, driven over
-    ``scans``) replaced from the scan where the backward one explains the updates' scans better
+    ``scans``) replaced over the rows where the backward one explains the updates' scans better
     (:func:`best_retrace`). When that tracker is lost before it reaches back to the last
     re-localization (a hard stretch between it and the end), the re-localized place itself is
     tracked back, from SETTLE_UPDATES updates after it (a set drawn around the filter's pose and
@@ -169,11 +176,12 @@ def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.float
     best = best_retrace(forward, backward, first=bt.first, lost=bt.lost, upto=last)
     if best is None:
         return out
-    k, gain = best
+    k, stop, gain = best
     if bt.lost:
         k, gain = _carried_between(mcl, track, bt, ranges, scans, rows, k, gain)
-    replace_rows(track, bt.poses, bt.covs, range(k, end))
-    out.update(from_scan=int(scans[k]), to_scan=int(scans[end - 1]), scans=end - k, gain=gain)
+    stop = min(stop, end)
+    replace_rows(track, bt.poses, bt.covs, range(k, stop))
+    out.update(from_scan=int(scans[k]), to_scan=int(scans[stop - 1]), scans=stop - k, gain=gain)
     return out
 
 

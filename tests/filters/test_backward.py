@@ -14,13 +14,21 @@ from pipeline.filters.backward import best_retrace
 runner = CliRunner()
 
 
-def test_a_tracker_never_lost_replaces_the_whole_trajectory_or_nothing() -> None:
+def test_a_tracker_never_lost_replaces_from_the_start_through_the_re_localization_or_nothing() -> None:
     # rows 0-1 favour the forward trajectory (+3, +1), rows 2-4 the backward one (-2, -4, -1)
     forward = np.array([5.0, 4.0, 1.0, 0.0, 2.0])
     backward = np.array([2.0, 3.0, 3.0, 4.0, 3.0])
-    assert best_retrace(forward, backward, first=0, lost=False, upto=3) == (0, 3.0)  # -3 - 1 + 2 + 4 + 1
+    assert best_retrace(forward, backward, first=0, lost=False, upto=3) == (0, 5, 3.0)  # -3 - 1 + 2 + 4 + 1
     # not lost: no kidnapping, so no split at row 2 although rows 2.. alone gain 7
     assert best_retrace(forward, backward + np.array([-9.0, 0, 0, 0, 0]), first=0, lost=False, upto=3) is None
+    # the forward filter's start wrong until it re-localized at row 1 (the backward one gains +5, +4
+    # there), both at one place since, the backward track a little worse (-1, -3, -8: its own noise):
+    # the start is replaced through the row of the largest gain, not the whole log (-3) or nothing
+    gains = np.array([5.0, 4.0, -1.0, -3.0, -8.0])
+    assert best_retrace(np.zeros(5), gains, first=0, lost=False, upto=1) == (0, 2, 9.0)
+    assert best_retrace(np.zeros(5), gains, first=0, lost=False, upto=3) == (0, 4, 5.0)  # through row 3 at least
+    # the start was right (-5, -4), and no later row makes up for it: nothing replaced
+    assert best_retrace(np.zeros(5), np.array([-5.0, -4.0, 1.0, 3.0, 2.0]), first=0, lost=False, upto=1) is None
 
 
 def test_a_tracker_lost_replaces_from_the_row_of_the_largest_gain() -> None:
@@ -30,9 +38,9 @@ def test_a_tracker_lost_replaces_from_the_row_of_the_largest_gain() -> None:
     forward_unscored = forward.copy()
     forward_unscored[0] = 0.0
     # gains from row 1: -1 + 2 + 4 + 1 = 6; from 2: 7; from 3: 5; from 4: 1
-    assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=4) == (2, 7.0)
+    assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=4) == (2, 5, 7.0)
     # the jump lies before the forward filter re-localized: at row 1 here
-    assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=1) == (1, 6.0)
+    assert best_retrace(forward_unscored, backward, first=1, lost=True, upto=1) == (1, 5, 6.0)
     assert best_retrace(backward, forward_unscored, first=1, lost=True, upto=4) is None  # nothing gains
     assert best_retrace(forward, backward, first=5, lost=True, upto=4) is None  # it reached no row
     # lost going back before it reached the re-localization (row 0): it says nothing of it
@@ -46,7 +54,7 @@ def test_a_row_no_scan_scored_at_the_carry_stays_the_forward_filters() -> None:
     # 10 m, to the place the robot reached only at row 301).
     forward = np.array([4.0, 4.0, 0.0, 1.0, 1.0])
     backward = np.array([1.0, 1.0, 0.0, 5.0, 6.0])
-    assert best_retrace(forward, backward, first=0, lost=True, upto=4) == (3, 9.0)
+    assert best_retrace(forward, backward, first=0, lost=True, upto=4) == (3, 5, 9.0)
 
 
 def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_itself_lost(tmp_path: Path) -> None:
@@ -54,7 +62,7 @@ def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_it
     round and drives back, and the global start decides for the corridor's mirror image (facing
     the other way, 3-9 m off); at scan 172 the filter is lost and re-localizes near the true place.
     Traced back from the end, the place found fits the scans all the way to the start (never lost)
-    and explains them better (bench/localization.py, 10 seeds, median error after the first 30 %:
+    and explains them better up to and past the re-localization (bench/localization.py, 10 seeds, median error after the first 30 %:
     7 of 10 right at 0.44-0.48 m, one at 0.55 m, two at 2.6 and 3.8 m; before, 0 of 10, 3.1-6.0 m)."""
     import pyarrow.parquet as pq
 
@@ -67,7 +75,8 @@ def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_it
                                "--set", "filter.place_check=false", "--set", "filter.stretch_check=false")  # the backward trace's answer
         back = meta["retraced_back"]
         assert meta["lost_at_scans"] and back["lost"] is False and back["from_scan"] == 0, back
-        assert back["scans"] == meta["counts"]["scans"] and back["gain"] > 100, back
+        # from the start through the re-localization (on to the row of the largest gain: 184 of 193 scans)
+        assert back["to_scan"] >= meta["relocalized_at_scans"][-1] and back["gain"] > 100, back
         # no kidnapping: the loss is a note, and the trajectory one place's
         assert not any("lost track" in w for w in meta["warnings"]), meta["warnings"]
         assert any("traced back in time" in n for n in meta["notes"]) and "note: filter lost track" in r.stderr
