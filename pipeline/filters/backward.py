@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.filters.driver import Localizer, Track
-from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl
+from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH, Mcl
 from pipeline.geometry import compose, relative
 
 F64 = NDArray[np.float64]
@@ -77,7 +77,8 @@ def track_backward(
     return BackwardTrack(poses, covs, first, lost)
 
 
-def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: int) -> tuple[int, int, float] | None:
+def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: int,
+                 joins: NDArray[np.bool_] | None = None) -> tuple[int, int, float] | None:
     """The rows ``start:stop`` the backward trajectory should replace the forward one at, and the
     log-likelihood it gains there: ``forward`` and ``backward`` are each row's score at the two
     trajectories (0 where a row is not scored), the backward one reaching back to ``first``;
@@ -85,7 +86,9 @@ def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: i
     (the log has no carry in it) replaces from ``first`` (the start) through the re-localization,
     and on to the row where its gain is largest (the forward filter, right again since it
     re-localized, keeps the rest: over hundreds of rows at one place the two tracks' own noise
-    would outweigh the wrong start), or not at all; one lost going back replaces from the row of
+    would outweigh the wrong start), or not at all; it may stop before the end only where the two
+    trajectories are at one place (``joins``, per row: the row after the last one replaced; None:
+    everywhere), else a re-localization to a wrong place would keep its rows after a seam 30 m long; one lost going back replaces from the row of
     the largest gain between ``first`` and ``upto``, the latest of equal ones (the robot was carried
     after the one and before the other), to the end. None when no replacement gains, or when the
     tracker was lost after ``upto``: it did not reach the re-localization it was to explain."""
@@ -93,9 +96,12 @@ def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: i
     if first >= d.size or (lost and first > upto):
         return None
     if not lost:
-        # prefix[j]: rows first..first + j replaced; the replacement reaches past the re-localization
+        # prefix[j]: rows first..first + j replaced; the replacement reaches past the re-localization,
+        # and stops where the forward trajectory takes over at the same place, or at the end
         prefix = np.cumsum(d[first:])
-        j = max(upto - first, 0) + int(np.argmax(prefix[max(upto - first, 0):]))
+        seam = np.ones(prefix.size, dtype=bool) if joins is None else np.append(joins[first + 1:], True)
+        seam[: max(upto - first, 0)] = False
+        j = int(np.flatnonzero(seam)[np.argmax(prefix[seam])])
         return (first, first + j + 1, float(prefix[j])) if prefix[j] > 0 else None
     gain = np.cumsum(d[::-1])[::-1]  # gain[k]: rows k.. replaced
     # Of rows equally good to start from (unscored rows between the last scored row before the
@@ -173,7 +179,11 @@ def retrace_backward(mcl: Mcl, track: Track, odom: F64, ranges: NDArray[np.float
             out.update(first_scan=_first_scan(bt, scans), lost=bt.lost, **{"from": int(scans[end - 1])})
     rows = np.flatnonzero(track.updated() & np.isfinite(bt.poses).all(axis=1))
     forward, backward = scan_scores(mcl, np.stack([track.poses, bt.poses]), ranges, scans, rows)
-    best = best_retrace(forward, backward, first=bt.first, lost=bt.lost, upto=last)
+    # where the two are at one place, within a hypothesis's separation (rows the backward tracker did
+    # not reach: NaN, never)
+    with np.errstate(invalid="ignore"):
+        joins = np.hypot(*(track.poses[:, :2] - bt.poses[:, :2]).T) <= HYPOTHESIS_SEPARATION[0]
+    best = best_retrace(forward, backward, first=bt.first, lost=bt.lost, upto=last, joins=joins)
     if best is None:
         return out
     k, stop, gain = best

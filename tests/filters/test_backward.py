@@ -27,6 +27,14 @@ def test_a_tracker_never_lost_replaces_from_the_start_through_the_re_localizatio
     gains = np.array([5.0, 4.0, -1.0, -3.0, -8.0])
     assert best_retrace(np.zeros(5), gains, first=0, lost=False, upto=1) == (0, 2, 9.0)
     assert best_retrace(np.zeros(5), gains, first=0, lost=False, upto=3) == (0, 4, 5.0)  # through row 3 at least
+    # the forward trajectory joins the backward one at no row after the re-localization (it went to
+    # another place): the replacement runs to the end or not at all, by the whole log's gain
+    apart = np.array([True, True, False, False, False])
+    assert best_retrace(np.zeros(5), gains, first=0, lost=False, upto=1, joins=apart) is None  # 5 + 4 - 1 - 3 - 8
+    assert best_retrace(np.zeros(5), gains + [0, 0, 0, 0, 6.0], first=0, lost=False, upto=1, joins=apart) == (0, 5, 3.0)
+    # ... at one place again from row 3: stopping after row 2 is allowed again (9 - 1 = 8 > 9 - 1 - 3)
+    assert best_retrace(np.zeros(5), gains, first=0, lost=False, upto=1,
+                        joins=np.array([True, True, False, True, True])) == (0, 3, 8.0)
     # the start was right (-5, -4), and no later row makes up for it: nothing replaced
     assert best_retrace(np.zeros(5), np.array([-5.0, -4.0, 1.0, 3.0, 2.0]), first=0, lost=False, upto=1) is None
 
