@@ -82,16 +82,19 @@ def best_retrace(forward: F64, backward: F64, *, first: int, lost: bool, upto: i
     """The rows ``start:stop`` the backward trajectory should replace the forward one at, and the
     log-likelihood it gains there: ``forward`` and ``backward`` are each row's score at the two
     trajectories (0 where a row is not scored), the backward one reaching back to ``first``;
-    ``upto`` is the row where the forward filter re-localized (the last time). A tracker never lost
-    (the log has no carry in it) replaces from ``first`` (the start) through the re-localization,
-    and on to the row where its gain is largest (the forward filter, right again since it
-    re-localized, keeps the rest: over hundreds of rows at one place the two tracks' own noise
-    would outweigh the wrong start), or not at all; it may stop before the end only where the two
-    trajectories are at one place (``joins``, per row: the row after the last one replaced; None:
-    everywhere), else a re-localization to a wrong place would keep its rows after a seam 30 m long; one lost going back replaces from the row of
-    the largest gain between ``first`` and ``upto``, the latest of equal ones (the robot was carried
-    after the one and before the other), to the end. None when no replacement gains, or when the
-    tracker was lost after ``upto``: it did not reach the re-localization it was to explain."""
+    ``upto`` is the row where the forward filter re-localized (the last time).
+
+    A tracker never lost (the log has no carry in it) replaces from ``first`` (the start) through
+    the re-localization and on to the row where its gain is largest, or not at all: the forward
+    filter, right again since it re-localized, keeps the rest (over hundreds of rows at one place
+    the two tracks' own noise would outweigh the wrong start). It stops before the end only where
+    the two trajectories are at one place (``joins``, per row, read at the row after the last one
+    replaced; None: everywhere): a re-localization to a wrong place keeps no rows behind a seam.
+
+    A tracker lost going back replaces from the row of the largest gain between ``first`` and
+    ``upto``, the latest of equal ones (the robot was carried after the one and before the other),
+    to the end. None when no replacement gains, or when the tracker was lost after ``upto``: it
+    did not reach the re-localization it was to explain."""
     d = backward - forward
     if first >= d.size or (lost and first > upto):
         return None

@@ -388,10 +388,10 @@ def run_filter(
         # points, the scan endpoints scored; tracked: the placements within RETRACK_MARGIN of ours (at
         # most MAX_TRACKED, best first), the log tracked again from each (from: the pose at_scan it
         # started from, both ways; moved_m: how far that is from ours there; gain: the scans'
-        # log-likelihood that trajectory gains on ours
-        # tracked again the same way, by the best of its TRACKS_PER_PLACE tracks; tracks: each track's
-        # gain, ours_tracks: ours' tracks' (how far one place's tracks differ is the tracker's own noise
-        # in the gain); lost; taken: the one taken), [] when none came that near;
+        # log-likelihood that trajectory gains on ours tracked again the same way, by the best of its
+        # TRACKS_PER_PLACE tracks; tracks: each track's gain, ours_tracks: ours' tracks' (how far one
+        # place's tracks differ is the tracker's own noise in the gain); lost; taken: the one taken),
+        # [] when none came that near;
         # moved: the tracked placements that were taken (they never lost track and gained more than
         # HYPOTHESIS_SWITCH: the trajectory is the last one's, the check above its); decided: no
         # placement within RETRACK_MARGIN, or each one tracked again lost track or explains the log
