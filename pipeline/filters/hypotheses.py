@@ -22,8 +22,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.filters.moments import heaviest_cluster, weighted_covariance
-from pipeline.filters.resampling import Resampler
+from pipeline.filters.moments import heaviest_cluster, weighted_covariance, weighted_covariances
+from pipeline.filters.resampling import Resampler, RowResampler
 
 F64 = NDArray[np.float64]
 
@@ -132,6 +132,40 @@ def distinct_modes(
     return out
 
 
+def weigh(logw: F64, ll: F64) -> tuple[F64, F64, F64]:
+    """K sets of equal size weighed by one scan, at once: their normalised log weights and each
+    particle's scan log-likelihood (both (K, N)) -> each set's evidence log sum_i w_i p(z | x_i)
+    (K; not finite where no particle explains the scan), its new normalised log weights (K, N;
+    those rows undefined) and its effective sample size (K; NaN there). Row by row the arithmetic
+    of one set's (``pipeline.filters.mcl.logsumexp``, ``log_ess``), bit for bit."""
+    lw = logw + ll
+    total = _row_logsumexp(lw)
+    ok = np.isfinite(total)
+    out = np.full_like(lw, np.nan)
+    out[ok] = lw[ok] - total[ok, None]
+    ess = np.full(total.shape, np.nan)
+    ess[ok] = [1.0 / float(np.exp(t)) for t in _row_logsumexp(2 * out[ok])]
+    return total, out, ess
+
+
+def _row_logsumexp(a: F64) -> F64:
+    """log sum exp of each row of ``a`` (K, N); a row's maximum where it is not finite."""
+    m = a.max(axis=1)
+    out = m.copy()
+    ok = np.isfinite(m)
+    if ok.any():
+        sums = np.exp(a[ok] - m[ok, None]).sum(axis=1)
+        out[ok] = [float(mk) + math.log(float(sk)) for mk, sk in zip(m[ok], sums, strict=True)]
+    return out
+
+
+def hypothesis_moments(hypotheses: list[Hypothesis]) -> tuple[F64, F64]:
+    """Every hypothesis's weighted mean pose and covariance ((K, 3), (K, 3, 3); their sets are of
+    one size): :meth:`Hypothesis.centre` of them all in one call."""
+    return weighted_covariances(np.stack([h.particles for h in hypotheses]),
+                                np.exp(np.stack([h.logw for h in hypotheses])))
+
+
 def merge_same_places(hypotheses: list[Hypothesis], centres: list[F64],
                       separation: tuple[float, float]) -> list[Hypothesis]:
     """One hypothesis a place: one whose centre (``centres``, in the same order) is within
@@ -156,6 +190,15 @@ def apart(a: F64, b: F64, separation: tuple[float, float]) -> bool:
     (radians) in heading."""
     return bool(math.hypot(a[0] - b[0], a[1] - b[1]) > separation[0]
                 or abs(math.remainder(a[2] - b[2], math.tau)) > separation[1])
+
+
+def thin_rows(particles: F64, logw: F64, n: int, scheme: RowResampler,
+              rng: np.random.Generator) -> tuple[F64, F64]:
+    """:func:`thin` of K sets of one size at once: particles (K, N, 3) and their log weights
+    (K, N) -> (K, n, 3) and (K, n), by ``scheme`` (a row resampler: the same draws as K calls)."""
+    idx = scheme(np.exp(logw - logw.max(axis=1, keepdims=True)), n, rng)
+    return (np.take_along_axis(particles, idx[:, :, None], axis=1),
+            np.full(idx.shape, -math.log(n)))
 
 
 def thin(particles: F64, logw: F64, n: int, scheme: Resampler, rng: np.random.Generator) -> tuple[F64, F64]:

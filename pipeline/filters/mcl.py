@@ -30,7 +30,17 @@ from scipy.special import ndtri  # the standard normal quantile; scipy.stats cos
 
 from pipeline.errors import BadConfigError
 from pipeline.filters.driver import Estimate
-from pipeline.filters.hypotheses import Hypothesis, Lineage, apart, distinct_modes, merge_same_places, thin
+from pipeline.filters.hypotheses import (
+    Hypothesis,
+    Lineage,
+    apart,
+    distinct_modes,
+    hypothesis_moments,
+    merge_same_places,
+    thin,
+    thin_rows,
+    weigh,
+)
 from pipeline.filters.moments import heaviest_cluster, weighted_covariance
 from pipeline.filters.proposal import (
     balance_log_weights,
@@ -38,7 +48,7 @@ from pipeline.filters.proposal import (
     laplace_covariance,
     local_mode,
 )
-from pipeline.filters.resampling import resampler
+from pipeline.filters.resampling import resampler, row_resampler
 from pipeline.filters.tempering import tempering_exponent
 from pipeline.geometry import beam_endpoints, relative, wrap_angle
 from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
@@ -749,8 +759,9 @@ class Mcl:
         """This update's pose of every place held (``lineage``)."""
         self.lineage.record(self.ident, self.updates, est.pose, est.cov)
         self.lineage.tracked[self.updates] = self.ident
-        for h in self.others:
-            self.lineage.record(h.ident, self.updates, *weighted_covariance(h.particles, np.exp(h.logw)))
+        if self.others:
+            for h, mean, cov in zip(self.others, *hypothesis_moments(self.others), strict=True):
+                self.lineage.record(h.ident, self.updates, mean, cov)
 
     def retraced(self) -> dict[int, tuple[F64, F64]]:
         """Update -> (pose, covariance) of the updates at which the place tracked last (its line:
@@ -967,23 +978,25 @@ class Mcl:
         tracked set's (``step_ll``), never below HYPOTHESIS_FLOOR; one that falls onto the tracked
         place is dropped; one that reaches HYPOTHESIS_SWITCH takes over, and the tracked set becomes
         a hypothesis. True when one took over."""
-        sizes = [h.particles.shape[0] for h in self.others]
-        ll, _ = self._measurement(z, angles, poses=np.concatenate([h.particles for h in self.others]))
+        poses = np.stack([h.particles for h in self.others])  # one size: HYPOTHESIS_PARTICLES
+        ll, _ = self._measurement(z, angles, poses=poses.reshape(-1, 3))
         ll = ll * beam_weight(used, self.cfg.independent_beams)
-        scheme = resampler(self.cfg.resampler)
+        totals, logw, ess = weigh(np.stack([h.logw for h in self.others]), ll.reshape(poses.shape[:2]))
+        thinned = np.flatnonzero(ess < self.cfg.resample_ess * poses.shape[1])  # not where NaN: dropped
+        if thinned.size:
+            poses[thinned], logw[thinned] = thin_rows(poses[thinned], logw[thinned], HYPOTHESIS_PARTICLES,
+                                                      row_resampler(self.cfg.resampler), self.rng)
+        weighed: list[Hypothesis] = []
+        for h, total, p, lw in zip(self.others, totals, poses, logw, strict=True):
+            if not math.isfinite(total):
+                continue
+            h.log_odds = max(HYPOTHESIS_FLOOR, h.log_odds + float(total) - step_ll)
+            h.particles, h.logw = p, lw
+            weighed.append(h)
         here = None if self.hold else pose
         kept: list[Hypothesis] = []
         centres: list[F64] = []
-        for h, part in zip(self.others, np.split(ll, np.cumsum(sizes)[:-1]), strict=True):
-            lw = h.logw + part
-            total = logsumexp(lw)
-            if not math.isfinite(total):
-                continue
-            h.log_odds = max(HYPOTHESIS_FLOOR, h.log_odds + total - step_ll)
-            h.logw = lw - total
-            if log_ess(h.logw) < self.cfg.resample_ess * h.particles.shape[0]:
-                h.particles, h.logw = thin(h.particles, h.logw, HYPOTHESIS_PARTICLES, scheme, self.rng)
-            centre = h.centre()
+        for h, centre in zip(weighed, hypothesis_moments(weighed)[0] if weighed else [], strict=True):
             if here is None or apart(centre, here, HYPOTHESIS_SEPARATION):
                 kept.append(h)
                 centres.append(centre)

@@ -33,6 +33,23 @@ def weighted_covariance(p: F64, w: F64) -> tuple[F64, F64]:
     return mean, cov
 
 
+def weighted_covariances(p: F64, w: F64) -> tuple[F64, F64]:
+    """:func:`weighted_covariance` of each of K sets of equal size at once: poses (K, N, 3) and
+    normalised weights (K, N) -> means (K, 3) and covariances (K, 3, 3). The hypotheses' sets are
+    small: one call for them all, not a call each."""
+    means = np.empty((p.shape[0], 3))
+    covs = np.empty((p.shape[0], 3, 3))
+    _moments_rows_kernel(np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(w, dtype=np.float64),
+                         means, covs)
+    return means, covs
+
+
+@njit(cache=True)
+def _moments_rows_kernel(p, w, means, covs):
+    for k in range(p.shape[0]):
+        _moments_kernel(p[k], w[k], means[k], covs[k])
+
+
 @njit(cache=True)
 def _moments_kernel(p, w, mean, cov):
     n = p.shape[0]

@@ -73,6 +73,11 @@ def residual_resample(weights: ArrayLike, n: int, rng: np.random.Generator) -> I
 
 Resampler = Callable[[ArrayLike, int, np.random.Generator], Indices]
 
+#: A scheme over each row of (K, N) weights at once -> (K, n) indices: the same indices, from the
+#: same draws in the same order, as K calls of its scheme (one call, not K: the hypotheses'
+#: small sets are thinned together).
+RowResampler = Callable[[ArrayLike, int, np.random.Generator], NDArray[np.int64]]
+
 RESAMPLERS: dict[str, Resampler] = {
     "low_variance": low_variance_resample,
     "systematic": low_variance_resample,
@@ -80,6 +85,63 @@ RESAMPLERS: dict[str, Resampler] = {
     "multinomial": multinomial_resample,
     "residual": residual_resample,
 }
+
+
+def _normalised_rows(weights: ArrayLike) -> NDArray[np.float64]:
+    w = np.asarray(weights, dtype=np.float64)
+    total = w.sum(axis=1, keepdims=True)
+    if not np.isfinite(total).all() or (total <= 0).any() or (w < 0).any():
+        raise ValueError("each row of weights must be non-negative with a positive finite sum")
+    return w / total
+
+
+def _search_rows(cdf: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.int64]:
+    out = np.empty(u.shape, dtype=np.int64)
+    _merge_rows_kernel(np.ascontiguousarray(cdf), np.ascontiguousarray(u, dtype=np.float64), out)
+    return out
+
+
+@njit(cache=True)
+def _merge_rows_kernel(cdf, u, out):
+    for k in range(u.shape[0]):
+        _merge_kernel(cdf[k], u[k], out[k])
+
+
+def low_variance_resample_rows(weights: ArrayLike, n: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    w = _normalised_rows(weights)
+    return _search_rows(np.cumsum(w, axis=1), (np.arange(n) + rng.uniform(size=(w.shape[0], 1))) / n)
+
+
+def stratified_resample_rows(weights: ArrayLike, n: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    w = _normalised_rows(weights)
+    return _search_rows(np.cumsum(w, axis=1), (np.arange(n) + rng.uniform(size=(w.shape[0], n))) / n)
+
+
+def multinomial_resample_rows(weights: ArrayLike, n: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    w = _normalised_rows(weights)
+    return _search_rows(np.cumsum(w, axis=1), np.sort(rng.uniform(size=(w.shape[0], n)), axis=1))
+
+
+ROW_RESAMPLERS: dict[str, RowResampler] = {
+    "low_variance": low_variance_resample_rows,
+    "systematic": low_variance_resample_rows,
+    "stratified": stratified_resample_rows,
+    "multinomial": multinomial_resample_rows,
+}
+
+
+def row_resampler(name: str) -> RowResampler:
+    """The scheme ``name`` over rows (:data:`RowResampler`); a scheme without a row form (its
+    draws per row depend on the row: ``residual``) is called row by row."""
+    scheme = resampler(name)
+    if name in ROW_RESAMPLERS:
+        return ROW_RESAMPLERS[name]
+
+    def by_row(weights: ArrayLike, n: int, rng: np.random.Generator) -> NDArray[np.int64]:
+        w = np.asarray(weights, dtype=np.float64)
+        return np.stack([scheme(row, n, rng) for row in w]) if w.shape[0] else np.empty((0, n), dtype=np.int64)
+
+    return by_row
 
 
 def resampler(name: str) -> Resampler:

@@ -14,7 +14,7 @@ The functions are pure: arrays in, arrays out."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,7 +48,7 @@ def score_placements(field: LikelihoodField, cloud: F64, poses: F64) -> F64:
     r = np.hypot(cloud[:, 0], cloud[:, 1])
     a = np.arctan2(cloud[:, 1], cloud[:, 0])
     # the field's kernel drops readings at or beyond z_max: no cloud point is a max-range reading
-    big = LikelihoodField(field.grid, field.log_p, field.distance, field.outside, math.inf, field.pad)
+    big = replace(field, z_max=math.inf)  # its tables (and their index) shared
     return big.log_likelihood(np.atleast_2d(poses), r, a)
 
 

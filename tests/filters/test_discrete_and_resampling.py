@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.errors import BadConfigError
 from pipeline.filters.discrete import bayes_filter, door_example
-from pipeline.filters.resampling import RESAMPLERS, effective_sample_size, resampler
+from pipeline.filters.resampling import RESAMPLERS, effective_sample_size, resampler, row_resampler
 
 
 def test_the_books_door_example() -> None:
@@ -36,6 +36,23 @@ def test_resamplers_are_unbiased(name: str) -> None:
         assert idx.shape == (100,) and (np.diff(idx) >= 0).all()
         counts += np.bincount(idx, minlength=4)
     np.testing.assert_allclose(counts / (400 * 100), w, atol=0.01)
+
+
+@pytest.mark.parametrize("name", sorted(RESAMPLERS))
+def test_a_scheme_over_rows_draws_what_a_call_a_row_draws(name: str) -> None:
+    """The hypotheses are thinned together: the indices, and the random stream after them, must
+    be those of one call of the scheme per row in order (unnormalised rows of other scales)."""
+    w = np.random.default_rng(1).uniform(size=(5, 40)) * np.array([[1.0], [1e-300], [3.0], [1e5], [0.5]])
+    w[2, :30] = 0.0
+    one, rows = np.random.default_rng(7), np.random.default_rng(7)
+    expect = np.stack([resampler(name)(row, 25, one) for row in w])
+    np.testing.assert_array_equal(row_resampler(name)(w, 25, rows), expect)
+    assert rows.uniform() == one.uniform()
+    assert row_resampler(name)(w[:0], 25, rows).shape == (0, 25)
+    with pytest.raises(ValueError, match="positive finite sum"):
+        row_resampler(name)(np.zeros((2, 3)), 4, rows)
+    with pytest.raises(BadConfigError, match="unknown resampling scheme"):
+        row_resampler("magic")
 
 
 def test_low_variance_keeps_deterministic_shares() -> None:

@@ -9,8 +9,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.filters.hypotheses import Hypothesis, apart, distinct_modes, merge_same_places, thin
-from pipeline.filters.resampling import resampler
+from pipeline.filters.hypotheses import (
+    Hypothesis,
+    apart,
+    distinct_modes,
+    hypothesis_moments,
+    merge_same_places,
+    thin,
+    thin_rows,
+    weigh,
+)
+from pipeline.filters.mcl import log_ess, logsumexp
+from pipeline.filters.moments import weighted_covariance
+from pipeline.filters.resampling import resampler, row_resampler
 from tests.conftest import filter_json, late_error, wean_from
 
 
@@ -95,6 +106,38 @@ def test_thin_draws_by_weight_and_a_hypothesis_centre_is_its_weighted_mean() -> 
     assert share == pytest.approx([0.2, 0.3, 0.5], abs=1e-3)
     assert np.allclose(glw, -math.log(10_000))
     assert Hypothesis(p, lw, 0.0).centre()[0] == pytest.approx(0.2 * 0 + 0.3 * 1 + 0.5 * 2)
+
+
+def test_hypotheses_weighed_and_thinned_together_are_each_weighed_and_thinned_alone() -> None:
+    """All of them in one call, bit for bit what one call each gives (the engine's trajectories must
+    not change with how they are batched); a set no particle of which explains the scan is marked."""
+    rng = np.random.default_rng(5)
+    k, n = 6, 50
+    p = rng.normal(size=(k, n, 3))
+    lw = rng.normal(size=(k, n)) * 3.0
+    lw -= np.array([logsumexp(r) for r in lw])[:, None]
+    ll = rng.normal(size=(k, n)) * 40.0
+    ll[3] = -np.inf
+    totals, new, ess = weigh(lw, ll)
+    for j in range(k):
+        total = logsumexp(lw[j] + ll[j])
+        assert totals[j] == total or (j == 3 and totals[j] == -np.inf)
+        if j != 3:
+            np.testing.assert_array_equal(new[j], lw[j] + ll[j] - total)
+            assert ess[j] == log_ess(lw[j] + ll[j] - total)
+    assert np.isnan(ess[3]) and np.isnan(new[3]).all()
+    keep = [0, 1, 2, 4, 5]
+    one, rows = np.random.default_rng(9), np.random.default_rng(9)
+    expect = [thin(p[j], new[j], 30, resampler("low_variance"), one) for j in keep]
+    got_p, got_w = thin_rows(p[keep], new[keep], 30, row_resampler("low_variance"), rows)
+    for j, (ep, ew) in enumerate(expect):
+        np.testing.assert_array_equal(got_p[j], ep)
+        np.testing.assert_array_equal(got_w[j], ew)
+    hyps = [Hypothesis(p[j], new[j], 0.0) for j in keep]
+    means, covs = hypothesis_moments(hyps)
+    for h, m, c in zip(hyps, means, covs, strict=True):
+        np.testing.assert_array_equal(m, h.centre())
+        np.testing.assert_array_equal(c, weighted_covariance(h.particles, np.exp(h.logw))[1])
 
 
 def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its_first_scans(tmp_path: Path) -> None:
