@@ -19,8 +19,8 @@ from pipeline.filters.backward import (
     scan_scores,
     trace_alternatives,
 )
-from pipeline.filters.driver import Estimate, Events, Track, drive, retrace
-from pipeline.filters.mcl import HYPOTHESIS_SWITCH, Mcl, MclConfig
+from pipeline.filters.driver import Estimate, Events, Track, drive, jumps, retrace
+from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH, Mcl, MclConfig
 from pipeline.filters.placement import PlaceCheck, check_place, stretch_alternatives
 from pipeline.filters.reverse import AGREE_M, AGREE_RAD, MIN_UPDATES, Verdict, compare_passes
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
@@ -171,7 +171,8 @@ class _Pass:
     what the offline decision changed (at_end: the odds of a hypothesis that took over at the end;
     retraced: the updates given another place's pose, start: of them, a global start's; rows: the
     rows that changed; undecided: the rows whose pose is still the heaviest of the places a global
-    start held then, scan by scan, no place's line)."""
+    start held then, scan by scan, no place's line; held: the rows where it held them and the row
+    that decided, whatever replaced them since)."""
 
     track: Track
     events: Events
@@ -182,6 +183,7 @@ class _Pass:
     start: int
     rows: int
     undecided: np.ndarray
+    held: np.ndarray
 
 
 def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retrace_place: bool,
@@ -217,8 +219,12 @@ def _localize(mcl: Mcl, s: Scans, scans: np.ndarray, *, smoother_lag: int, retra
     retraced.update({k: (smoothed[k], track.estimates[update_rows[k]].cov) for k in start})
     rows = retrace(track, s.odom, scans, retraced)
     smoothed.update({k: pose for k, (pose, _) in retraced.items()})
+    # the row that decided is the start's too: its pose is the mean of the whole set, which still
+    # holds the other places' last particles (robotdata1 from 100 seed 1: 1.3 m off, the next row back)
+    held = holding.copy()
+    held[1:] |= holding[:-1]
     holding[rows] = False  # a place's line now, not the heaviest of the places held
-    return _Pass(track, events, update_rows, smoothed, at_end, len(retraced), len(start), len(rows), holding)
+    return _Pass(track, events, update_rows, smoothed, at_end, len(retraced), len(start), len(rows), holding, held)
 
 
 def run_filter(
@@ -415,6 +421,10 @@ def run_filter(
         # sensor.field_refit: the field's mixture from each update on (the configured one again
         # at a global start); the last is what the filter ended with
         "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
+        # where the trajectory written jumps against its odometry, after the global start decided
+        # (filters.driver.jumps, beyond JUMP_M): the scan, how far [m], and how far the odometry moved
+        "jumps": [{"scan": int(scans[k]), "jump_m": j, "odometry_m": m}
+                  for k, j, m in jumps(track.poses, s.odom[scans], beyond=JUMP_M, skip=fwd.held)],
     }
     meta["diverged"] = bool(lost_kept(meta))
     timer.lap("summary")  # the trajectory's columns and the meta since the steps
@@ -681,6 +691,12 @@ def _moved(place: dict[str, Any] | None) -> bool:
 #: about 1 in 20,000) at the end of the log.
 AMBIGUOUS_LOG_ODDS = -10.0
 
+#: The trajectory jumps where a pose is farther from the one before, carried by the odometry, than
+#: two hypotheses' places must be apart (HYPOTHESIS_SEPARATION): another place, not one place's
+#: noise. On the Wean Hall bench the right runs' largest such step after their global start was
+#: 0.72 m (125 runs), the wrong ones' up to 31 m.
+JUMP_M = HYPOTHESIS_SEPARATION[0]
+
 #: A particle set has collapsed when its ESS is below this share of its particles (or 2).
 COLLAPSED_ESS = 0.01
 #: ... and the run is warned of when at least this share of its poses has a singular covariance.
@@ -738,7 +754,7 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
     place = meta.get("place_check")
     rev = meta.get("reverse_pass")
     if _moved(place):  # tracked again from elsewhere: the passes' events are not the trajectory's
-        return _overruled_warning(place, rev) + _place_warning(place)
+        return _overruled_warning(place, rev) + _place_warning(place) + _jump_warning(meta)
     out = []
     lost = lost_kept(meta)
     if lost:
@@ -772,7 +788,7 @@ def filter_warnings(meta: dict[str, Any]) -> list[str]:
             f"{'better' if rev['gain'] > 0 else 'almost as well'} (by {rev['gain']:+.1f}; {how}): the log may not "
             "tell them apart (filter.reverse_pass)"
         )
-    return out + _place_warning(place) + _collapse_warning(meta)
+    return out + _place_warning(place) + _jump_warning(meta) + _collapse_warning(meta)
 
 
 def lost_kept(meta: dict[str, Any]) -> list[int]:
@@ -836,6 +852,19 @@ def divergence(meta: dict[str, Any]) -> str:
     """What --fail-on-divergence says of a run that lost track: its first warning, or where it was lost."""
     warnings = filter_warnings(meta)
     return warnings[0] if warnings else f"filter lost track at scan {meta['lost_at_scans'][0]}"
+
+
+def _jump_warning(meta: dict[str, Any]) -> list[str]:
+    """The warning of a trajectory that jumps (``jumps``) after its global start decided: whatever
+    joined two places' lines there (a switch, one offline pass's line joined to another's), the
+    robot was at one of them, unless it was carried."""
+    got = meta.get("jumps") or []
+    if not got:
+        return []
+    where = ", ".join(f"{j['scan']} ({j['jump_m']:.1f} m; the odometry {j['odometry_m']:.2f} m)" for j in got[:3])
+    return [f"the trajectory jumps at scan{'s' if len(got) > 1 else ''} {where}{' ...' if len(got) > 3 else ''}: "
+            "the poses on either side are two places, and one of them is wrong unless the robot was carried "
+            "there (filter jumps)"]
 
 
 def _collapse_warning(meta: dict[str, Any]) -> list[str]:

@@ -79,3 +79,30 @@ def test_retrace_replaces_the_updates_given_and_carries_them_to_the_rows_after()
     assert track.poses == pytest.approx(np.array([[10, 0, 0], [11, 0, 0], [0, 0, -math.pi], [-1, 0, -math.pi]]))
     assert track.estimates[2].cov is cov and track.estimates[0].pose == pytest.approx([10, 0, 0])
     assert retrace(track, odom, np.arange(4), {}) == []
+
+
+def test_a_trajectory_jumps_where_its_pose_leaves_what_the_odometry_carried_it_to() -> None:
+    """By hand: odometry driving +x at 0.1 m a row while turning; the trajectory follows it in
+    another frame (rotated by 90 deg: a robot going +y), then passes 2.5 m sideways at row 4 (two
+    places joined), and 0.6 m at row 7 (one place's noise, under the bound). Rows skipped at
+    either end of a step are left out."""
+    from pipeline.filters.driver import jumps
+    from pipeline.geometry import compose, relative
+
+    odom = np.array([[0.1 * k, 0.0, 0.05 * k] for k in range(10)])
+    poses = np.empty_like(odom)
+    poses[0] = [5.0, 5.0, math.pi / 2]
+    for k in range(1, 10):
+        poses[k] = compose(poses[k - 1], relative(odom[k - 1], odom[k]))
+        if k == 4:
+            poses[k, 0] += 2.5
+        if k == 7:
+            poses[k, 1] += 0.6
+    got = jumps(poses, odom, beyond=1.0)
+    assert [k for k, _, _ in got] == [4]
+    assert got[0][1] == pytest.approx(2.5) and got[0][2] == pytest.approx(0.1)
+    assert [k for k, _, _ in jumps(poses, odom, beyond=0.5)] == [4, 7]
+    skip = np.zeros(10, dtype=bool)
+    skip[3] = True  # the step 3 -> 4 starts at a skipped row
+    assert jumps(poses, odom, beyond=1.0, skip=skip) == []
+    assert jumps(poses[:1], odom[:1], beyond=1.0) == []

@@ -84,6 +84,18 @@ def test_collapse_summary() -> None:
     assert len(warned) == 1 and "10 of 1000 poses have a singular covariance" in warned[0]
 
 
+def test_a_trajectory_that_jumps_after_its_start_decided_is_a_warning() -> None:
+    # robotdata1 from scan 460, seed 2 (a start nobody had worked on): the pass from the end's line
+    # joined the forward one 31 m away, and nothing said so
+    one = {"scan": 689, "jump_m": 31.47, "odometry_m": 0.04}
+    w = filter_warnings({"jumps": [one]})
+    assert w == ["the trajectory jumps at scan 689 (31.5 m; the odometry 0.04 m): the poses on either side are two "
+                 "places, and one of them is wrong unless the robot was carried there (filter jumps)"]
+    many = filter_warnings({"jumps": [{**one, "scan": k} for k in range(5)]})
+    assert len(many) == 1 and many[0].startswith("the trajectory jumps at scans 0 (31.5 m") and " ...: " in many[0]
+    assert filter_warnings({"jumps": []}) == []
+
+
 def test_a_loss_the_retrace_explains_from_the_start_is_no_divergence() -> None:
     # Lost at scans 18 and 45 during a global start, and the re-localized place, traced back, fits
     # the log from its first scan: the loss was the start's (diverged, the warnings and
