@@ -138,18 +138,22 @@ class Events:
                 scans.append(scan)
 
 
-def jumps(poses: F64, odom: F64, *, beyond: float, skip: NDArray[np.bool_] | None = None) -> list[tuple[int, float, float]]:
+def jumps(poses: F64, odom: F64, *, beyond: float, skip: NDArray[np.bool_] | None = None,
+          spread: F64 | None = None) -> list[tuple[int, float, float]]:
     """Where a trajectory jumps: the rows k whose pose (``poses`` (N, 3)) is farther than ``beyond``
     [m] from the pose before it carried by the odometry between them (``odom`` (N, 3), the
     odometry pose at each row), as (k, that distance, how far the odometry moved) each. A robot does
     not jump: such a row is where the trajectory passes from one place to another (a filter changing
     its mind, one offline pass's line joined to another's), or where it was carried. Rows ``skip``
-    (at either end of the step) are left out."""
+    (at either end of the step) are left out, and so is a step within ``spread`` [m, (N,)] of
+    either of its rows (what the filter was unsure of there: a set still settling)."""
     pred = compose(poses[:-1], relative(odom[:-1], odom[1:]))
     gap = np.hypot(poses[1:, 0] - pred[:, 0], poses[1:, 1] - pred[:, 1])
     moved = np.hypot(*(odom[1:, :2] - odom[:-1, :2]).T)
     hit = gap > beyond
     if skip is not None:
         hit &= ~skip[1:] & ~skip[:-1]
+    if spread is not None:
+        hit &= gap > np.maximum(spread[1:], spread[:-1])
     return [(int(k) + 1, float(gap[k]), float(moved[k])) for k in np.flatnonzero(hit)]
 

@@ -280,6 +280,8 @@ def run_filter(
     with timer.phase("steps"):
         fwd = _localize(mcl, s, scans, smoother_lag=smoother_lag, retrace_place=retrace_place, observers=[observe])
     track, events, smoothed, update_rows = fwd.track, fwd.events, fwd.smoothed, fwd.update_rows
+    # the forward pass's own position uncertainty at each row (the offline passes replace rows' covariances)
+    settling = JUMP_SIGMAS * np.sqrt([e.cov[0, 0] + e.cov[1, 1] for e in track.estimates])
     back = None
     replaced = np.zeros(scans.shape[0], dtype=bool)  # the rows a backward pass replaced
     if retrace_place and events.relocalized:
@@ -422,9 +424,10 @@ def run_filter(
         # at a global start); the last is what the filter ended with
         "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
         # where the trajectory written jumps against its odometry, after the global start decided
-        # (filters.driver.jumps, beyond JUMP_M): the scan, how far [m], and how far the odometry moved
+        # (filters.driver.jumps, beyond JUMP_M and JUMP_SIGMAS of the forward pass's uncertainty):
+        # the scan, how far [m], and how far the odometry moved
         "jumps": [{"scan": int(scans[k]), "jump_m": j, "odometry_m": m}
-                  for k, j, m in jumps(track.poses, s.odom[scans], beyond=JUMP_M, skip=fwd.held)],
+                  for k, j, m in jumps(track.poses, s.odom[scans], beyond=JUMP_M, skip=fwd.held, spread=settling)],
     }
     meta["diverged"] = bool(lost_kept(meta))
     timer.lap("summary")  # the trajectory's columns and the meta since the steps
@@ -696,6 +699,9 @@ AMBIGUOUS_LOG_ODDS = -10.0
 #: noise. On the Wean Hall bench the right runs' largest such step after their global start was
 #: 0.72 m (125 runs), the wrong ones' up to 31 m.
 JUMP_M = HYPOTHESIS_SEPARATION[0]
+#: ... and than this many standard deviations of the forward pass's position at either row: a step
+#: within them is its set settling after the start (ACES seed 0: 1.4 m where it was 7 m unsure).
+JUMP_SIGMAS = 3.0
 
 #: A particle set has collapsed when its ESS is below this share of its particles (or 2).
 COLLAPSED_ESS = 0.01

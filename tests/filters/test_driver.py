@@ -106,3 +106,8 @@ def test_a_trajectory_jumps_where_its_pose_leaves_what_the_odometry_carried_it_t
     skip[3] = True  # the step 3 -> 4 starts at a skipped row
     assert jumps(poses, odom, beyond=1.0, skip=skip) == []
     assert jumps(poses[:1], odom[:1], beyond=1.0) == []
+    # a step within what the filter was unsure of at either of its rows is a set settling
+    spread = np.full(10, 0.3)
+    assert [k for k, _, _ in jumps(poses, odom, beyond=1.0, spread=spread)] == [4]
+    spread[4] = 3.0
+    assert jumps(poses, odom, beyond=1.0, spread=spread) == []
