@@ -696,7 +696,7 @@ AMBIGUOUS_LOG_ODDS = -10.0
 
 #: The trajectory jumps where a pose is farther from the one before, carried by the odometry, than
 #: two hypotheses' places must be apart (HYPOTHESIS_SEPARATION): another place, not one place's
-#: noise. On the Wean Hall bench the right runs' largest such step after their global start was
+#: noise. On the Wean Hall bench the right runs' largest such step after the first 30 % of the time was
 #: 0.72 m (125 runs), the wrong ones' up to 31 m.
 JUMP_M = HYPOTHESIS_SEPARATION[0]
 #: ... and than this many standard deviations of the forward pass's position at either row: a step
@@ -870,7 +870,7 @@ def _jump_warning(meta: dict[str, Any]) -> list[str]:
     where = ", ".join(f"{j['scan']} ({j['jump_m']:.1f} m; the odometry {j['odometry_m']:.2f} m)" for j in got[:3])
     return [f"the trajectory jumps at scan{'s' if len(got) > 1 else ''} {where}{' ...' if len(got) > 3 else ''}: "
             "the poses on either side are two places, and one of them is wrong unless the robot was carried "
-            "there (filter jumps)"]
+            "there (meta.json: jumps)"]
 
 
 def _collapse_warning(meta: dict[str, Any]) -> list[str]:

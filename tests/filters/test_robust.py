@@ -90,7 +90,7 @@ def test_a_trajectory_that_jumps_after_its_start_decided_is_a_warning() -> None:
     one = {"scan": 689, "jump_m": 31.47, "odometry_m": 0.04}
     w = filter_warnings({"jumps": [one]})
     assert w == ["the trajectory jumps at scan 689 (31.5 m; the odometry 0.04 m): the poses on either side are two "
-                 "places, and one of them is wrong unless the robot was carried there (filter jumps)"]
+                 "places, and one of them is wrong unless the robot was carried there (meta.json: jumps)"]
     many = filter_warnings({"jumps": [{**one, "scan": k} for k in range(5)]})
     assert len(many) == 1 and many[0].startswith("the trajectory jumps at scans 0 (31.5 m") and " ...: " in many[0]
     assert filter_warnings({"jumps": []}) == []
