@@ -90,8 +90,9 @@ class LikelihoodField:
         """``log_p`` as the index of each cell's value into its few distinct values (a field takes
         a few dozen: distances below max_dist on a grid are few) and those values, log_p ==
         values[index] exactly. The particles' kernel reads the index, a quarter of log_p's bytes
-        or less: at 10,000 particles x 180 beams on Wean Hall it is 1.3-1.5x faster, as more of
-        the map stays in the cache (built on first use)."""
+        or less: at 10,000 particles x 180 beams on Wean Hall, spread over the map, it was
+        1.1-1.5x faster (more of the map stays in the cache); on a tracked cluster, whose rows
+        are in the cache either way, 0.95-1.3x (built on first use)."""
         if not self._indexed:
             values, index = np.unique(self.log_p, return_inverse=True)
             self._indexed.append((index.reshape(self.log_p.shape).astype(_index_dtype(values.shape[0])), values))
