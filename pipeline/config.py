@@ -192,6 +192,10 @@ SECTIONS: dict[str, dict[str, Key]] = {
                             "and 6 degrees of where it is, is scored; where a move fits its scans better by more than "
                             "the margin of a switch, the log is tracked again from there both ways until it rejoins "
                             "ours, and the stretches it explains better by that margin are taken"),
+        "jump_check": _k(True, "offline, last: where the trajectory jumps more than 1 m against the odometry, the log "
+                         "is tracked across the jump from the pose on either side until it rejoins ours, and the "
+                         "stretches a track that never lost track explains better by the margin of a switch are "
+                         "taken (a robot carried there loses that track)"),
         "walls": _k(True, "a particle whose motion crosses an occupied cell is all but ruled out (motion and "
                     "maps, Probabilistic Robotics 5.6)"),
         "cluster_radius": _k(0.5, "... dominates: holds cluster_weight of the weight within this [m]", 0.0, 100.0,

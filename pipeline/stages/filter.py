@@ -242,6 +242,7 @@ def run_filter(
     reverse_pass: bool = True,
     place_check: bool = True,
     stretch_check: bool = True,
+    jump_check: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
@@ -313,6 +314,11 @@ def run_filter(
     if retrace_place and global_start and stretch_check:
         with timer.phase("stretch_check"):
             stretches, moved = settle_stretches(mcl, track, s, scans, seed=seed)
+        replaced |= moved
+    jumped: dict[str, Any] | None = None
+    if retrace_place and jump_check:
+        with timer.phase("jump_check"):
+            jumped, moved = settle_jumps(mcl, track, s, scans, seed=seed, skip=fwd.held, spread=settling)
         replaced |= moved
     # the smoother followed the forward place there: its poses are the backward one's
     smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if replaced[r]})
@@ -407,6 +413,10 @@ def run_filter(
         "place_check": place,
         # stretches moved near where they were, tracked again (None: a pose start, or off)
         "stretch_check": stretches,
+        # the jumps of the trajectory as it stood after the checks above, tracked across from either
+        # side (jumps: how many, tried: the first MAX_JUMPS, each side's track as the stretch check's;
+        # taken: the side whose line replaced the rows; None: none). None: filter.jump_check or retrace off
+        "jump_check": jumped,
         # the other places still kept at the end (filter.hypotheses), likeliest first: log odds
         # against the estimate's place (0: as likely)
         # (traced_back: one as likely as the estimate's, within AMBIGUOUS_LOG_ODDS, tracked back over
@@ -685,6 +695,73 @@ def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
             "taken": [ab for t in tried for ab in t["taken"]]}, moved
 
 
+#: At most this many jumps are tracked across (the first ones; each costs two tracks of 0.5-1.5 s).
+MAX_JUMPS = 3
+
+
+def settle_jumps(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int, skip: np.ndarray,
+                 spread: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
+    """Offline, the trajectory's last check: where it jumps (:func:`pipeline.filters.driver.jumps`,
+    ``skip`` and ``spread`` as for the warning) one side of the jump is wrong, unless the robot was
+    carried. The log is tracked from the pose on each side across the jump until it rejoins ours
+    (:func:`track_until_rejoined`). Where a track and ours are apart about the jump (not within
+    AGREE_M and AGREE_RAD; however few updates: a jump is no wobble) ``track`` takes the track's
+    poses if their scans' scores gain more than HYPOTHESIS_SWITCH on ours there (the side that gains
+    most), unless it lost track (the robot was carried: the place it left does not explain the
+    scans after). robotdata1 from 460 seeds 1 and 3: a
+    re-localization's line jumped 1-2 m a row into a cluttered room at the log's end; tracked on from
+    the pose before, the doorway explained those scans better by 78 nats. What it did, for
+    meta.json, and the rows it replaced."""
+    updated = track.updated()
+    found = jumps(track.poses, s.odom[scans], beyond=JUMP_M, skip=skip, spread=spread)
+    tried: list[dict[str, Any]] = []
+    moved = np.zeros(scans.shape[0], dtype=bool)
+    for k, jump_m, _ in found:
+        if len(tried) >= MAX_JUMPS:
+            break
+        if moved[k]:  # a track across an earlier jump took this one's rows
+            continue
+        best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        sides: list[dict[str, Any]] = []
+        for side, row in (("before", k - 1), ("after", k)):
+            j = len(tried) * 2 + len(sides)
+            poses, covs, lost, rejoined = track_until_rejoined(mcl, s, scans, row, track.poses[row].copy(),
+                                                               track.poses, stream=[seed, 60 + 2 * j])
+            a, b = _apart_around(track.poses, poses, np.isfinite(covs[:, 0, 0]), k)
+            at = np.flatnonzero(updated[a:b]) + a
+            ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, at).sum(axis=1)
+            gain = float(theirs - ours)
+            taken = not lost and b > a and gain > HYPOTHESIS_SWITCH
+            sides.append({"side": side, "lost": lost, "rejoined": rejoined,
+                          "apart": [int(scans[a]), int(scans[b - 1])] if b > a else None, "gain": gain})
+            if taken and (best is None or gain > best[0]):
+                best = (gain, poses, covs, np.arange(a, b))
+        chosen = None
+        if best is not None:
+            replace_rows(track, best[1], best[2], best[3])
+            moved[best[3]] = True
+            chosen = next(sd["side"] for sd in sides if sd["gain"] == best[0])
+        tried.append({"scan": int(scans[k]), "jump_m": jump_m, "sides": sides, "taken": chosen})
+    return {"jumps": len(found), "tried": tried}, moved
+
+
+def _apart_around(ours: np.ndarray, poses: np.ndarray, tracked: np.ndarray, k: int) -> tuple[int, int]:
+    """The rows (start, end exclusive) about the jump into row ``k`` where a track (``poses``, its
+    rows ``tracked``) and ours are not within AGREE_M and AGREE_RAD: the stretch it would replace."""
+    d = np.hypot(ours[:, 0] - poses[:, 0], ours[:, 1] - poses[:, 1])
+    h = np.abs(wrap_angle(ours[:, 2] - poses[:, 2]))
+    apart = tracked & ~((d <= AGREE_M) & (h <= AGREE_RAD))
+    a = b = k
+    if apart[k - 1] or apart[k]:
+        a = k if apart[k] else k - 1
+        b = a
+        while a > 0 and apart[a - 1]:
+            a -= 1
+        while b < apart.shape[0] and apart[b]:
+            b += 1
+    return a, b
+
+
 def _moved(place: dict[str, Any] | None) -> bool:
     """The place check moved the trajectory (the passes' events are not its)."""
     return bool((place or {}).get("moved"))
@@ -894,9 +971,10 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
     corridor often has several)."""
     moved = (meta.get("place_check") or {}).get("moved") or []
     if moved:  # the passes' changes of mind are not the trajectory's
-        return [f"the whole trajectory fitted the map better elsewhere: the log was tracked again from ({m['from'][0]:.2f}, "
+        return [*(f"the whole trajectory fitted the map better elsewhere: the log was tracked again from ({m['from'][0]:.2f}, "
                 f"{m['from'][1]:.2f}, {m['from'][2]:.2f}) at scan {m['at_scan']}, both ways, and explains its scans "
-                f"better (by {m['gain']:.1f}): the trajectory is that one (filter.place_check)" for m in moved]
+                f"better (by {m['gain']:.1f}): the trajectory is that one (filter.place_check)" for m in moved),
+                *_jump_notes(meta)]
     switched = meta.get("switched_at_scans") or []
     retraced = (meta.get("retraced") or {}).get("scans", 0)
     out = []
@@ -944,6 +1022,18 @@ def filter_notes(meta: dict[str, Any]) -> list[str]:
         out.append(f"at the end of the log another place was likelier than the tracked one (log odds "
                    f"+{meta['switched_at_end']:.1f}, short of the +{HYPOTHESIS_SWITCH:g} a switch waits for): the "
                    f"trajectory is traced back from it (filter.retrace)")
+    return out + _jump_notes(meta)
+
+
+def _jump_notes(meta: dict[str, Any]) -> list[str]:
+    """The jumps the jump check tracked across and took a side of."""
+    out = []
+    for t in (meta.get("jump_check") or {}).get("tried") or []:
+        side = next((sd for sd in t["sides"] if sd["side"] == t["taken"]), None)
+        if side is not None:
+            out.append(f"the trajectory jumped {t['jump_m']:.1f} m at scan {t['scan']}: tracked across it from the pose "
+                       f"{side['side']} it, the robot was elsewhere at {_spans([side['apart']])}, and that track explains "
+                       f"those scans better (by {side['gain']:.1f}): the trajectory is that one there (filter.jump_check)")
     return out
 
 
@@ -1192,6 +1282,7 @@ def filter_options(conf: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]
         "reverse_pass": fi["reverse_pass"],
         "place_check": fi["place_check"],
         "stretch_check": fi["stretch_check"],
+        "jump_check": fi["jump_check"],
     }
 
 
