@@ -721,7 +721,7 @@ def settle_jumps(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
             break
         if moved[k]:  # a track across an earlier jump took this one's rows
             continue
-        best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        best: tuple[float, str, np.ndarray, np.ndarray, np.ndarray] | None = None
         sides: list[dict[str, Any]] = []
         for side, row in (("before", k - 1), ("after", k)):
             j = len(tried) * 2 + len(sides)
@@ -735,13 +735,11 @@ def settle_jumps(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
             sides.append({"side": side, "lost": lost, "rejoined": rejoined,
                           "apart": [int(scans[a]), int(scans[b - 1])] if b > a else None, "gain": gain})
             if taken and (best is None or gain > best[0]):
-                best = (gain, poses, covs, np.arange(a, b))
-        chosen = None
+                best = (gain, side, poses, covs, np.arange(a, b))
         if best is not None:
-            replace_rows(track, best[1], best[2], best[3])
-            moved[best[3]] = True
-            chosen = next(sd["side"] for sd in sides if sd["gain"] == best[0])
-        tried.append({"scan": int(scans[k]), "jump_m": jump_m, "sides": sides, "taken": chosen})
+            replace_rows(track, best[2], best[3], best[4])
+            moved[best[4]] = True
+        tried.append({"scan": int(scans[k]), "jump_m": jump_m, "sides": sides, "taken": best[1] if best else None})
     return {"jumps": len(found), "tried": tried}, moved
 
 

@@ -140,6 +140,11 @@ def test_a_kidnapped_robot_is_found_again_within_30_scans(kidnapped: tuple[Path,
     assert back["lost"] and k - 10 <= back["first_scan"] <= k <= back["from_scan"] <= k + 2, back
     assert np.all(e[k + 1 :] < 0.3), f"retraced, not within 0.3 m after the kidnapping: {np.nanmax(e[k + 1:]):.2f} m"
     assert "lost track at scan" in r.stderr  # the log has a jump: a warning still
+    # the jump check tracked across the carry from either side, each track lost: the jump stays
+    tried = meta["jump_check"]["tried"]
+    assert tried and k <= tried[0]["scan"] <= k + 2 and tried[0]["taken"] is None, tried
+    assert [sd["lost"] for sd in tried[0]["sides"]] == [True, True], tried
+    assert [j["scan"] for j in meta["jumps"]] == [tried[0]["scan"]], meta["jumps"]
     assert meta["warnings"][0].startswith(f"filter lost track at scan {meta['lost_at_scans'][0]}")  # for scripts too
     # online (no retrace), the filter itself is back within 30 scans
     r = runner.invoke(app, ["filter", str(run), "--init", "reference", "--json", "--seed", "1", "--set",
