@@ -404,9 +404,10 @@ def run_filter(
         # started from, both ways; moved_m: how far that is from ours there; gain: the scans'
         # log-likelihood that trajectory gains on ours tracked again the same way, by the best of its
         # TRACKS_PER_PLACE tracks; tracks: each track's gain, ours_tracks: ours' tracks' (how far one
-        # place's tracks differ is the tracker's own noise in the gain); lost; taken: the one taken),
+        # place's tracks differ is the tracker's own noise in the gain); lost; ours_lost: ours tracked
+        # again lost track too (then a place that lost it may be taken); taken: the one taken),
         # [] when none came that near;
-        # moved: the tracked placements that were taken (they never lost track and gained more than
+        # moved: the tracked placements that were taken (they never lost track, or ours did too, and gained more than
         # HYPOTHESIS_SWITCH: the trajectory is the last one's, the check above its); decided: no
         # placement within RETRACK_MARGIN, or each one tracked again lost track or explains the log
         # worse by more than HYPOTHESIS_SWITCH. None: a pose start, or filter.place_check off
@@ -529,7 +530,7 @@ def settle_place(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
                                          stream=[seed, 2 + 4 * len(moves)], smoother_lag=smoother_lag)
         taken = [t for t in tracked if t["taken"]]
         if not taken:  # decided if each tracked again lost track or explains the log clearly worse
-            decided = all(t["lost"] or t["gain"] < -HYPOTHESIS_SWITCH for t in tracked)
+            decided = all((t["lost"] and not t["ours_lost"]) or t["gain"] < -HYPOTHESIS_SWITCH for t in tracked)
             break
         moves.append(taken[0])
     return {**check.as_dict(), "decided": bool(decided), "tracked": tracked, "moved": moves}
@@ -581,14 +582,14 @@ def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, 
     to a placement elsewhere) and at ours the same way (:func:`best_track`, from the middle pose,
     where the placement is exact: the ends of a rigid move are as far off as the odometry drifted),
     so that the places are compared by one estimator. ``track`` takes the trajectory of the one that
-    explains the log's scans best if it never lost track and does so better than ours tracked again
-    by more than HYPOTHESIS_SWITCH. What each did (``taken``: the one taken), for meta.json."""
+    explains the log's scans best if it never lost track (or ours tracked again lost it too) and does
+    so better than ours tracked again by more than HYPOTHESIS_SWITCH. What each did (``taken``: the one taken), for meta.json."""
     assert check.frame is not None
     p = check.frame_row
     rows = np.flatnonzero(track.updated())
     # ours on the stream after the first place's (as when only the best placement was tracked again)
-    ours, *_, our_scores = best_track(mcl, s, scans, p, check.frame, rows, stream=[*stream[:-1], stream[-1] + 2],
-                                      smoother_lag=smoother_lag)
+    ours, _, _, ours_lost, our_scores = best_track(mcl, s, scans, p, check.frame, rows,
+                                                   stream=[*stream[:-1], stream[-1] + 2], smoother_lag=smoother_lag)
     out: list[dict[str, Any]] = []
     best: tuple[float, np.ndarray, np.ndarray, int] | None = None
     for k, pose in enumerate(places):
@@ -599,8 +600,11 @@ def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, 
         # tracks: every track's gain on ours, and ours' on ours (the spread of each is the tracker's noise)
         out.append({"from": [float(v) for v in pose], "at_scan": int(scans[p]),
                     "moved_m": float(math.hypot(*(pose[:2] - check.frame[:2]))), "gain": gain, "lost": lost,
-                    "taken": False, "tracks": [v - ours for v in scores], "ours_tracks": [v - ours for v in our_scores]})
-        if not lost and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
+                    "taken": False, "tracks": [v - ours for v in scores], "ours_tracks": [v - ours for v in our_scores],
+                    "ours_lost": ours_lost})
+        # a track that lost track is no answer, unless ours, tracked again the same way, lost it too:
+        # then the log loses every tracker (a cluttered room at its end), and the scores decide
+        if (not lost or ours_lost) and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
             best = (gain, poses, covs, k)
     if best is not None:
         replace_rows(track, best[1], best[2], range(len(track.estimates)))
@@ -708,10 +712,10 @@ def settle_jumps(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
     AGREE_M and AGREE_RAD; however few updates: a jump is no wobble) ``track`` takes the track's
     poses if their scans' scores gain more than HYPOTHESIS_SWITCH on ours there (the side that gains
     most), unless it lost track (the robot was carried: the place it left does not explain the
-    scans after). robotdata1 from 460 seeds 1 and 3: a
-    re-localization's line jumped 1-2 m a row into a cluttered room at the log's end; tracked on from
-    the pose before, the doorway explained those scans better by 78 nats. What it did, for
-    meta.json, and the rows it replaced."""
+    scans after). robotdata1 from 460 seeds 1-3: a re-localization's or the pass from the end's line
+    jumped 1.5-31 m a row into a cluttered room at the log's end; tracked on from the pose before,
+    the doorway explained those scans better by 32-135 nats. What it did, for meta.json, and the
+    rows it replaced."""
     updated = track.updated()
     found = jumps(track.poses, s.odom[scans], beyond=JUMP_M, skip=skip, spread=spread)
     tried: list[dict[str, Any]] = []

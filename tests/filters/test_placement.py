@@ -142,6 +142,36 @@ def test_a_place_tracked_again_counts_its_best_track_that_kept_track(monkeypatch
         assert tracked.streams[0] == [7, 2] and tracked.streams[1] != [7, 2]  # type: ignore[attr-defined]
 
 
+@pytest.mark.parametrize(("ours_lost", "taken"), [(True, True), (False, False)])
+def test_a_placement_whose_track_lost_is_taken_only_when_ours_tracked_again_lost_too(
+        monkeypatch: pytest.MonkeyPatch, ours_lost: bool, taken: bool) -> None:
+    # localize_at_placements by hand: ours tracked again scores 100, the placement's track 130 (+30,
+    # beyond a switch's margin) but lost track. Lost alone is no answer when ours kept track; when ours
+    # lost it too, the log loses every tracker (robotdata1 from 520 seed 1: a cluttered room at the
+    # end; the placement was right, ours 3-9 m off), and the scores decide.
+    import pipeline.stages.filter as stage
+    from pipeline.filters.driver import Estimate, Track
+
+    n = 4
+    track = Track(np.zeros((n, 3)), [Estimate(np.zeros(3), np.eye(3), 1, 1.0, 0.0, False, True) for _ in range(n)])
+    place = np.array([3.0, 4.0, 1.5])
+
+    def best(mcl: object, s: object, scans: object, row: int, pose: np.ndarray, *a: object,
+             **k: object) -> tuple[float, np.ndarray, np.ndarray, bool, list[float]]:
+        if pose[0] == 3.0:  # the placement's
+            return 130.0, np.tile(pose, (n, 1)), np.full((n, 3, 3), 0.5), True, [130.0, 120.0]
+        return 100.0, np.zeros((n, 3)), np.eye(3)[None].repeat(n, axis=0), ours_lost, [100.0, 95.0]
+
+    monkeypatch.setattr(stage, "best_track", best)
+    check = PlaceCheck(100.0, 95.0, place, 5.0, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((place, 95.0),))
+    log = type("S", (), {"ranges": np.zeros((n, 1))})()
+    got = stage.localize_at_placements(None, track, log, np.arange(n), check, [place],  # type: ignore[arg-type]
+                                       stream=[0, 2], smoother_lag=0)
+    assert len(got) == 1 and got[0]["gain"] == pytest.approx(30.0) and got[0]["lost"] is True
+    assert got[0]["ours_lost"] is ours_lost and got[0]["taken"] is taken
+    assert (track.poses[:, 0] == (3.0 if taken else 0.0)).all()
+
+
 def _cut_run(tmp_path: Path, log: str, first: int) -> Path:
     """The CMU log from its scan ``first`` on, ingested, on the Wean Hall map."""
     from typer.testing import CliRunner
