@@ -90,7 +90,7 @@ class Verdict:
                 "taken_undecided": [span(ab) for ab in self.taken_undecided]}
 
 
-def _apart_near(forward: F64, reverse: F64) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+def apart_near(forward: F64, reverse: F64) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Each row: are the two at two places (APART_M, APART_RAD), and are they close (AGREE_M, AGREE_RAD)."""
     d = np.hypot(forward[:, 0] - reverse[:, 0], forward[:, 1] - reverse[:, 1])
     h = np.abs(np.remainder(forward[:, 2] - reverse[:, 2] + np.pi, 2 * np.pi) - np.pi)
@@ -105,7 +105,7 @@ def disagreeing_stretches(forward: F64, reverse: F64, updated: NDArray[np.bool_]
     (APART_M, APART_RAD; rows without a pose in either are not), of those holding at least
     MIN_UPDATES updates (``updated``), each widened to the rows where they are within AGREE_M and
     AGREE_RAD again."""
-    apart, near = _apart_near(forward, reverse)
+    apart, near = apart_near(forward, reverse)
     edges = np.diff(np.concatenate([[0], apart.astype(np.int8), [0]]))
     runs = zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
     out: list[tuple[int, int]] = []
@@ -143,7 +143,7 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     n = forward.shape[0]
     fwd_open = np.zeros(n, dtype=bool) if forward_undecided is None else np.asarray(forward_undecided, dtype=bool)
     rev_open = np.zeros(n, dtype=bool) if reverse_undecided is None else np.asarray(reverse_undecided, dtype=bool)
-    apart = _apart_near(forward, reverse)[0]
+    apart = apart_near(forward, reverse)[0]
     selections: list[tuple[int, int]] = []
     for a, b in stretches:
         gain = float(g[a:b].sum())

@@ -22,7 +22,7 @@ from pipeline.filters.backward import (
 from pipeline.filters.driver import Estimate, Events, Track, drive, jumps, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH, Mcl, MclConfig
 from pipeline.filters.placement import PlaceCheck, check_place, stretch_alternatives
-from pipeline.filters.reverse import AGREE_M, AGREE_RAD, MIN_UPDATES, Verdict, compare_passes
+from pipeline.filters.reverse import AGREE_M, AGREE_RAD, MIN_UPDATES, Verdict, apart_near, compare_passes
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative, wrap_angle
 from pipeline.maps.grid import free_mask, world_to_cell
@@ -750,9 +750,7 @@ def settle_jumps(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
 def _apart_around(ours: np.ndarray, poses: np.ndarray, tracked: np.ndarray, k: int) -> tuple[int, int]:
     """The rows (start, end exclusive) about the jump into row ``k`` where a track (``poses``, its
     rows ``tracked``) and ours are not within AGREE_M and AGREE_RAD: the stretch it would replace."""
-    d = np.hypot(ours[:, 0] - poses[:, 0], ours[:, 1] - poses[:, 1])
-    h = np.abs(wrap_angle(ours[:, 2] - poses[:, 2]))
-    apart = tracked & ~((d <= AGREE_M) & (h <= AGREE_RAD))
+    apart = tracked & ~apart_near(ours, poses)[1]
     a = b = k
     if apart[k - 1] or apart[k]:
         a = k if apart[k] else k - 1
