@@ -156,4 +156,3 @@ def jumps(poses: F64, odom: F64, *, beyond: float, skip: NDArray[np.bool_] | Non
     if spread is not None:
         hit &= gap > np.maximum(spread[1:], spread[:-1])
     return [(int(k) + 1, float(gap[k]), float(moved[k])) for k in np.flatnonzero(hit)]
-
