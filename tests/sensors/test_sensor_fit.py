@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.sensors.fit import fit_beam_model, fit_likelihood_field
-from pipeline.sensors.params import BeamParams
+from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.simulate import sample_beam_readings
 
 TRUE = BeamParams(z_hit=0.7, z_short=0.12, z_max=0.08, z_rand=0.1, sigma_hit=0.15, lambda_short=0.8)
@@ -43,6 +43,22 @@ def test_field_fit_recovers_sigma_and_weights() -> None:
     cells = np.round(np.abs(rng.normal(0, 0.02, 3000)) / 0.05) * 0.05
     floored = fit_likelihood_field(cells, max_dist=2.0, min_sigma=0.05)
     assert 0.05 <= floored.params.sigma_hit < 0.06
+
+
+def test_field_fit_on_its_sigma_floor_maximises_z_hit_there() -> None:
+    # The filter's refits see distances between cell centres (10 cm cells: 0, 0.1, 0.14 ...),
+    # and sigma wants to go below its floor: the fit ends on it, and z_hit is then the 1-D
+    # maximum of the likelihood at that sigma (a fine grid of z_hit finds nothing higher).
+    rng = np.random.default_rng(4)
+    hit = rng.uniform(size=4000) < 0.85
+    d = np.where(hit, np.round(np.abs(rng.normal(0, 0.04, 4000)) / 0.1) * 0.1, rng.uniform(0, 2.0, 4000))
+    fit = fit_likelihood_field(d, max_dist=2.0, min_sigma=0.1)
+    assert fit.params.sigma_hit == pytest.approx(0.1, abs=1e-12)
+    grid = np.linspace(0.5, 0.999, 4000)
+    ll = [float(FieldParams(z_hit=z, z_rand=1 - z, sigma_hit=0.1).log_density(d).sum()) for z in grid]
+    assert fit.log_likelihood >= max(ll) - 1e-9
+    assert fit.params.z_hit == pytest.approx(grid[int(np.argmax(ll))], abs=2e-4)
+    assert fit.log_likelihood == pytest.approx(float(fit.params.log_density(d).sum()), rel=1e-12)
 
 
 def test_a_parameter_left_on_its_floor_is_said() -> None:
