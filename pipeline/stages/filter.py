@@ -700,7 +700,11 @@ def settle_stretches(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *,
 
 
 #: At most this many jumps are tracked across (the first ones; each costs two tracks of 0.5-1.5 s).
-MAX_JUMPS = 3
+#: Over the bench's 195 runs (the 110 forward Wean Hall runs, 5 of each of five other Wean starts, 3
+#: of the 20 others) none tried more than one; Intel scaled 3x (2-3 m between scans) found 7, and a
+#: budget of 3 left its excursions of up to 13.6 m at scans 111-145 untried (10: every one, 5.9 s;
+#: ATE 0.622 -> 0.146 m).
+MAX_JUMPS = 10
 
 
 def settle_jumps(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int, skip: np.ndarray,
@@ -723,7 +727,9 @@ def settle_jumps(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
     for k, jump_m, _ in found:
         if len(tried) >= MAX_JUMPS:
             break
-        if moved[k]:  # a track across an earlier jump took this one's rows
+        # a track across an earlier jump took this one's rows, or the row before it: that track
+        # rejoined ours here, where our line came back (the jump back from an excursion)
+        if moved[k] or moved[k - 1]:
             continue
         best: tuple[float, str, np.ndarray, np.ndarray, np.ndarray] | None = None
         sides: list[dict[str, Any]] = []

@@ -87,3 +87,38 @@ def test_a_jump_is_kept_when_the_track_across_lost_track_or_gains_less_than_a_sw
     got, moved, track = _settle(monkeypatch, lost=lost, per_row=per_row)
     assert got["tried"][0]["taken"] is None and not moved.any() and (track.poses == _ours()).all()
     assert stage.filter_notes({"jump_check": got}) == []
+
+
+def test_every_excursion_of_a_log_that_jumps_often_is_tracked_across_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Six 10-row excursions 2 m sideways (12 jumps: out and back). The track across the jump out
+    # rejoins ours where ours comes back, so the jump back is gone once that track is taken: each
+    # excursion is tried once, and all six are put back (a 3-jump budget left a 13.6 m excursion of
+    # a log with 7 jumps, Intel scaled 3x, untried; the scaled log in bench/README).
+    import pipeline.stages.filter as stage
+    from pipeline.filters.driver import Estimate, Track
+
+    n = 140
+    truth = np.column_stack([np.arange(n) * 0.2, np.zeros(n), np.zeros(n)])
+    ours = truth.copy()
+    for first in range(20, 140, 20):
+        ours[first:first + 10, 1] = 2.0
+    track = Track(ours.copy(), [Estimate(ours[r].copy(), np.eye(3), 1, 1.0, 0.0, False, True) for r in range(n)])
+
+    def tracked(mcl: object, s: object, scans: object, row: int, pose: np.ndarray, *a: object,
+                **k: object) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+        covs = np.full((n, 3, 3), np.nan)
+        covs[max(row - 10, 0):min(row + 12, n)] = 0.5 * np.eye(3)
+        return truth, covs, False, True
+
+    def scores(mcl: object, poses: np.ndarray, *a: object) -> np.ndarray:
+        return np.where(poses[..., 1] == 0, 0.0, -2.0)  # ours 20 behind over an excursion
+
+    monkeypatch.setattr(stage, "track_until_rejoined", tracked)
+    monkeypatch.setattr(stage, "scan_scores", scores)
+    log = type("S", (), {"ranges": np.zeros((n, 1)), "odom": truth.copy()})()
+    got, moved = stage.settle_jumps(None, track, log, np.arange(n), seed=0,  # type: ignore[arg-type]
+                                    skip=np.zeros(n, dtype=bool), spread=np.zeros(n))
+    assert got["jumps"] == 12
+    assert [t["scan"] for t in got["tried"]] == list(range(20, 140, 20))
+    assert [t["taken"] for t in got["tried"]] == ["before"] * 6
+    assert moved.sum() == 60 and (track.poses[:, 1] == 0).all()
