@@ -106,6 +106,11 @@ RADISH_FROM = {
     "aces-from-300": ("aces", 300), "csail-corrected-from-130": ("csail-corrected", 130),
     "freiburg-079-from-3000": ("freiburg-079", 3000), "intel-corrected-from-300": ("intel-corrected", 300),
 }
+#: A corrected CARMEN log with every length times a factor (bench name -> RADISH's name, the factor;
+#: pipeline.stages.scenarios.carmen_scaled), on the map built from its own scaled poses: a building
+#: that much larger (Intel 3x: 9x the area, 2 m between scans where the log has 0.67, 3 m at its 90th
+#: percentile). Added 2026-12-24; nothing was tuned on it.
+RADISH_SCALED = {"intel-corrected-x3": ("intel-corrected", 3.0)}
 #: Any other start: wean-hall-K-from-N, or a RADISH log's name + -from-N (the same preparation as the
 #: starts above; for checking a start nothing was tuned on without editing the tables).
 OTHER_START = re.compile(r"^(?:wean-hall-(?P<k>[13])|(?P<base>[a-z0-9-]+?))-from-(?P<first>[0-9]+)$")
@@ -124,7 +129,7 @@ def other_start(name: str) -> None:
 
 LOGS = (
     "wean-hall-1", "wean-hall-3", *WEAN_FROM, *WEAN_REVERSED, "mit-csail-global", "mit-csail-tracking", *RADISH, *RADISH_FROM,
-    "intel-gfs",
+    *RADISH_SCALED, "intel-gfs",
     "turtlebot4-mac", *HARD,
 )
 #: Constant for every run; none of them is filter tuning.
@@ -261,6 +266,14 @@ def specs(
         if n in names:
             log = guarded([n], lambda base=base, first=first: carmen_from_scan(
                 data / "radish-corrected" / RADISH[base], first, out / "hard-logs" / f"{base}-from-{first}.log"))
+            if log is not None:
+                add(n, log, sets=FROM_LASER)
+    from pipeline.stages.scenarios import carmen_scaled
+
+    for n, (base, factor) in RADISH_SCALED.items():
+        if n in names:
+            log = guarded([n], lambda base=base, factor=factor, n=n: carmen_scaled(
+                data / "radish-corrected" / RADISH[base], factor, out / "hard-logs" / f"{n}.log"))
             if log is not None:
                 add(n, log, sets=FROM_LASER)
     if "intel-gfs" in names:

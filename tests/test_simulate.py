@@ -404,3 +404,34 @@ def test_a_carmen_log_cropped_at_a_scan_keeps_its_header_and_drops_every_message
                                "FLASER 1 6 1 0 0 1 0 0 2 h 2\nNEFF 1\n")
     with pytest.raises(BadInputError, match=r"r\.log\.gz: has 2 scans, not 3"):
         carmen_from_scan(log, 2, tmp_path / "d.log")
+
+
+def test_a_carmen_log_scaled_is_the_same_building_larger(tmp_path: Path) -> None:
+    import gzip
+
+    from pipeline.errors import BadInputError
+    from pipeline.sources.base import ReadOptions
+    from pipeline.stages.ingest import read_log
+    from pipeline.stages.scenarios import carmen_scaled
+
+    log = tmp_path / "r.log.gz"
+    with gzip.open(log, "wt") as f:
+        f.write("# a comment\nODOM 1 2 0.5 0.3 0.1 0 1 h 1\nFLASER 3 5 81.83 30 1 2 0.5 1 2 0.5 1 h 1\n"
+                "NEFF 1\nODOM 2 2 0.6 0.3 0.1 0 2 h 2\nFLASER 3 6 1.5 81.83 2 2 0.6 2 2 0.6 2 h 2\n")
+    out = carmen_scaled(log, 3.0, tmp_path / "out" / "x3.log")
+    # ranges x 3 but the no-return reading (the log's largest) kept, and 30 m x 3 beyond it one too;
+    # positions and the speed x 3, headings, turn rates and stamps as they were
+    assert out.read_text().splitlines() == [
+        "# a comment", "ODOM 3.0000 6.0000 0.5 0.9000 0.1 0 1 h 1",
+        "FLASER 3 15.000 81.83 81.830 3.0000 6.0000 0.5 3.0000 6.0000 0.5 1 h 1",
+        "NEFF 1", "ODOM 6.0000 6.0000 0.6 0.9000 0.1 0 2 h 2",
+        "FLASER 3 18.000 4.500 81.83 6.0000 6.0000 0.6 6.0000 6.0000 0.6 2 h 2"]
+    scans = read_log(out, options=ReadOptions(reference_from_laser=True)).data
+    assert scans.reference is not None and list(scans.reference.x) == [3.0, 6.0]
+    bad = tmp_path / "bad.log"
+    bad.write_text("FLASER 3 5 6\n")
+    with pytest.raises(BadInputError, match=r"bad\.log: line 1: FLASER: expected at least 11 fields, got 4"):
+        carmen_scaled(bad, 2.0, tmp_path / "b.log")
+    (tmp_path / "rl.log").write_text("ROBOTLASER1 0 -1.57 3.14 0.01 80 0.01 0 1 5\n")
+    with pytest.raises(BadInputError, match="has ROBOTLASER1 messages"):
+        carmen_scaled(tmp_path / "rl.log", 2.0, tmp_path / "c.log")

@@ -84,6 +84,57 @@ def carmen_from_scan(log: Path, first: int, out: Path) -> Path:
     return out
 
 
+def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
+    """The CARMEN log ``log`` (plain or gzipped; ``FLASER``, ``RLASER`` and ``ODOM`` messages) with
+    every length times ``factor``, written uncompressed to ``out``: the same building ``factor``
+    times as large (walls, doorways and corridors too) driven as far between scans in the same
+    time. Ranges and the poses (x, y; headings kept) scale; a reading at the log's largest range
+    (no return) stays one, and one that would reach beyond it becomes one."""
+    from pipeline.sources.textlog import iter_lines
+
+    lines = [(no, text) for no, text in iter_lines(log)]
+    other = sorted({t.split(" ", 1)[0] for _, t in lines} & {"ROBOTLASER1", "RAWLASER1", "RAWLASER2", "ROBOTLASER2"})
+    if other:
+        raise BadInputError(log, None, f"has {other[0]} messages; scaling takes FLASER, RLASER and ODOM")
+
+    def fields(no: int, text: str, n: int) -> list[str]:
+        f = text.split()
+        if len(f) < n:
+            raise BadInputError(log, f"line {no}", f"{f[0]}: expected at least {n} fields, got {len(f)}")
+        return f
+
+    def num(no: int, v: str) -> float:
+        try:
+            return float(v)
+        except ValueError as err:
+            raise BadInputError(log, f"line {no}", f"expected a number, got {v!r}") from err
+
+    top = max((num(no, v) for no, t in lines if t.startswith(("FLASER ", "RLASER "))
+               for v in t.split()[2:2 + int(num(no, t.split()[1]))]), default=0.0)
+    out_lines = []
+    for no, text in lines:
+        kind = text.split(" ", 1)[0]
+        if kind in ("FLASER", "RLASER"):
+            f = fields(no, text, 2)
+            n = int(num(no, f[1]))
+            f = fields(no, text, 2 + n + 6)
+            for i in range(2, 2 + n):
+                r = num(no, f[i])
+                f[i] = f[i] if r >= top else f"{min(r * factor, top):.3f}"
+            for i in (2 + n, 3 + n, 5 + n, 6 + n):  # the laser's x, y and the odometry's
+                f[i] = f"{num(no, f[i]) * factor:.4f}"
+            text = " ".join(f)
+        elif kind == "ODOM":
+            f = fields(no, text, 5)
+            for i in (1, 2, 4):  # x, y and the translational velocity
+                f[i] = f"{num(no, f[i]) * factor:.4f}"
+            text = " ".join(f)
+        out_lines.append(text)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(out, "".join(f"{line}\n" for line in out_lines))
+    return out
+
+
 def csail_map(csail_log: Path, work: Path) -> Path:
     """The map built from ``csail.log``'s corrected poses (``ingest --reference-from-laser``,
     then ``map build --poses reference``) in the run ``work``; built once, then reused."""
