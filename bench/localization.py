@@ -24,6 +24,8 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
     aces-from-300, csail-corrected-from-130, freiburg-079-from-3000, intel-corrected-from-300
                          the same started at that scan (the map built from what is left): other
                          buildings' global localizations
+    intel-corrected-x3   intel-corrected with every length times 3 (pipeline.stages.scenarios.carmen_scaled):
+                         a building of 9x the area, 2-3 m between scans; reference_from_laser as above
     turtlebot4-mac       the ROS 2 bag on mac_1st_floor_final.yaml; no reference: judged by the seeds
                          agreeing with each other (the largest group within 0.5 m of one another)
     corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim
