@@ -19,7 +19,7 @@ from scipy import optimize
 
 from pipeline.errors import BadInputError
 from pipeline.sensors.beam import beam_components, beam_density
-from pipeline.sensors.params import BeamParams, FieldParams
+from pipeline.sensors.params import BeamParams, FieldParams, field_log_density
 
 F64 = NDArray[np.float64]
 
@@ -158,15 +158,11 @@ def fit_likelihood_field(distances: ArrayLike, *, max_dist: float = 2.0, min_sig
     # distinct ones, each times its count (the same sum, an order of magnitude fewer logs).
     values, counts = np.unique(d, return_counts=True)
 
-    norm = math.sqrt(2 * math.pi)
-
     def nll(x: F64) -> float:
-        # params(x).log_density(values), operation for operation (the same floats), without
-        # building and checking a FieldParams at each of the search's ~230 evaluations
+        # params(x).log_density(values) (the values are capped) without building and checking a
+        # FieldParams at each of the search's ~230 evaluations
         zh = 1.0 / (1.0 + math.exp(-x[1]))
-        s = min_sigma + math.exp(x[0])
-        hit = zh * 2.0 * np.exp(-0.5 * (values / s) ** 2) / (norm * s)
-        return -float(np.dot(counts, np.log(hit + (1.0 - zh) / max_dist)))
+        return -float(np.dot(counts, field_log_density(values, zh, 1.0 - zh, min_sigma + math.exp(x[0]), max_dist)))
 
     s0 = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))) - min_sigma, 1e-3)
     res = optimize.minimize(

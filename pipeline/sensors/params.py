@@ -63,6 +63,14 @@ class BeamParams:
         return asdict(self)
 
 
+def field_log_density(dc: Any, z_hit: float, z_rand: float, sigma_hit: float, max_dist: float) -> Any:
+    """:meth:`FieldParams.log_density` of distances ``dc`` already capped at ``max_dist``, from the
+    mixture's numbers (no FieldParams built: the field fit calls it at every step of its search)."""
+    hit = z_hit * 2.0 * np.exp(-0.5 * (dc / sigma_hit) ** 2) / (math.sqrt(2 * math.pi) * sigma_hit)
+    with np.errstate(divide="ignore"):
+        return np.log(hit + z_rand / max_dist)
+
+
 @dataclass(frozen=True)
 class FieldParams:
     """The likelihood field's mixture, a density over an endpoint's distance d to the nearest
@@ -93,10 +101,7 @@ class FieldParams:
     def log_density(self, d: Any) -> Any:
         """log p(d) for distances d (m; inf where no wall is near), elementwise."""
         dc = np.minimum(np.asarray(d, dtype=np.float64), self.max_dist)
-        s = self.sigma_hit
-        hit = self.z_hit * 2.0 * np.exp(-0.5 * (dc / s) ** 2) / (math.sqrt(2 * math.pi) * s)
-        with np.errstate(divide="ignore"):
-            return np.log(hit + self.z_rand / self.max_dist)
+        return field_log_density(dc, self.z_hit, self.z_rand, self.sigma_hit, self.max_dist)
 
     @property
     def floor(self) -> float:

@@ -90,18 +90,8 @@ def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
     times as large (walls, doorways and corridors too) driven as far between scans in the same
     time. Ranges and the poses (x, y; headings kept) scale; a reading at the log's largest range
     (no return) stays one, and one that would reach beyond it becomes one."""
+    from pipeline.sources.carmen import LASER_KINDS
     from pipeline.sources.textlog import iter_lines
-
-    lines = [(no, text) for no, text in iter_lines(log)]
-    other = sorted({t.split(" ", 1)[0] for _, t in lines} & {"ROBOTLASER1", "RAWLASER1", "RAWLASER2", "ROBOTLASER2"})
-    if other:
-        raise BadInputError(log, None, f"has {other[0]} messages; scaling takes FLASER, RLASER and ODOM")
-
-    def fields(no: int, text: str, n: int) -> list[str]:
-        f = text.split()
-        if len(f) < n:
-            raise BadInputError(log, f"line {no}", f"{f[0]}: expected at least {n} fields, got {len(f)}")
-        return f
 
     def num(no: int, v: str) -> float:
         try:
@@ -109,15 +99,26 @@ def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
         except ValueError as err:
             raise BadInputError(log, f"line {no}", f"expected a number, got {v!r}") from err
 
-    top = max((num(no, v) for no, t in lines if t.startswith(("FLASER ", "RLASER "))
-               for v in t.split()[2:2 + int(num(no, t.split()[1]))]), default=0.0)
+    # each line split once: laser lines checked (count, ranges, poses) before any is scaled
+    rows: list[tuple[int, str, list[str]]] = []
+    for no, text in iter_lines(log):
+        f = text.split()
+        kind = f[0] if f else ""
+        if kind in LASER_KINDS and kind not in ("FLASER", "RLASER"):
+            raise BadInputError(log, f"line {no}", f"has {kind} messages; scaling takes FLASER, RLASER and ODOM")
+        need = {"FLASER": 2, "RLASER": 2, "ODOM": 5}.get(kind, 0)
+        if kind in ("FLASER", "RLASER") and len(f) >= 2:
+            need = 2 + int(num(no, f[1])) + 6
+        if len(f) < need:
+            raise BadInputError(log, f"line {no}", f"{kind}: expected at least {need} fields, got {len(f)}")
+        rows.append((no, text, f))
+    top = max((num(no, v) for no, _, f in rows if f and f[0] in ("FLASER", "RLASER")
+               for v in f[2:2 + int(num(no, f[1]))]), default=0.0)
     out_lines = []
-    for no, text in lines:
-        kind = text.split(" ", 1)[0]
+    for no, text, f in rows:
+        kind = f[0] if f else ""
         if kind in ("FLASER", "RLASER"):
-            f = fields(no, text, 2)
             n = int(num(no, f[1]))
-            f = fields(no, text, 2 + n + 6)
             for i in range(2, 2 + n):
                 r = num(no, f[i])
                 f[i] = f[i] if r >= top else f"{min(r * factor, top):.3f}"
@@ -125,7 +126,6 @@ def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
                 f[i] = f"{num(no, f[i]) * factor:.4f}"
             text = " ".join(f)
         elif kind == "ODOM":
-            f = fields(no, text, 5)
             for i in (1, 2, 4):  # x, y and the translational velocity
                 f[i] = f"{num(no, f[i]) * factor:.4f}"
             text = " ".join(f)
