@@ -437,7 +437,7 @@ class Mcl:
         start at the best GLOBAL_BEAM_CANDIDATE_SHARE x ``global_particles`` of those poses,
         jittered within their cell and heading bin, weighted by those scores. The likelihood
         field's updates go on from there."""
-        from pipeline.maps.raycast import RangeTable, RayCaster
+        from pipeline.maps.raycast import RangeTable
         from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, laser_cell_offset
 
         c = self.cfg
@@ -453,7 +453,7 @@ class Mcl:
             if stride > 1:
                 cast_from = np.zeros_like(free)
                 cast_from[::stride, ::stride] = free[::stride, ::stride]
-            table = RangeTable.build(RayCaster.build(self.grid), cast_from, max_range=self.likelihood_field.z_max)
+            table = RangeTable.shared(self.grid, cast_from, max_range=self.likelihood_field.z_max)
             # kept: a relocalization scores its scan against the same table
             self._beam_table = (free, stride, np.argwhere(cast_from), table)
         free, stride, lat, table = self._beam_table

@@ -17,7 +17,9 @@ A range is the distance from the ray's origin to where it enters the first block
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -290,6 +292,33 @@ class RangeTable:
             table[:, i : i + 20_000] = np.minimum(np.floor(r / TABLE_STEP + 0.5), top)
         return cls(g, index, table, max_range)
 
+    @classmethod
+    def shared(
+        cls, grid: GridMap, free: NDArray[np.bool_], *, directions: int = 360, max_range: float
+    ) -> RangeTable:
+        """:meth:`build` on ``grid``'s default :class:`RayCaster`, kept for the process: the
+        same map, cells, directions and range reuse the table (read-only) instead of casting it
+        again, as every seed of a batch and every engine of one run does (Wean Hall's takes
+        2.8 s on one core, MIT CSAIL's lattice 7.4 s). The last SHARED_TABLES are kept."""
+        key = hashlib.blake2b(digest_size=16)
+        for part in (grid.occupancy, np.asarray(free, dtype=np.bool_)):
+            key.update(repr((part.shape, part.dtype.str)).encode())
+            key.update(np.ascontiguousarray(part).tobytes())
+        key.update(repr((float(grid.resolution), tuple(map(float, grid.origin)), int(directions),
+                         float(max_range))).encode())
+        k = key.digest()
+        table = _SHARED.get(k)
+        if table is None:
+            table = cls.build(RayCaster.build(grid), free, directions=directions, max_range=max_range)
+            table.index.setflags(write=False)
+            table.steps.setflags(write=False)
+            _SHARED[k] = table
+            while len(_SHARED) > SHARED_TABLES:
+                _SHARED.popitem(last=False)
+        else:
+            _SHARED.move_to_end(k)
+        return table
+
     @property
     def directions(self) -> int:
         return int(self.steps.shape[0])
@@ -298,3 +327,10 @@ class RangeTable:
     def ranges(self) -> NDArray[np.float64]:
         """The expected ranges (m), as the beam model reads them."""
         return self.steps * TABLE_STEP
+
+
+#: Range tables :meth:`RangeTable.shared` keeps: one (MIT CSAIL's lattice takes 63 MB, Wean Hall's
+#: 35 MB, the TurtleBot's 290 MB), so that a batch worker moving on to another map holds no more
+#: than one run did.
+SHARED_TABLES = 1
+_SHARED: OrderedDict[bytes, RangeTable] = OrderedDict()

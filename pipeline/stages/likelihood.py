@@ -21,7 +21,7 @@ from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.grid import cell_centres, free_mask
 from pipeline.maps.image import save_npy
 from pipeline.maps.picture import likelihood_figure, save_figure
-from pipeline.maps.raycast import RangeTable, RayCaster
+from pipeline.maps.raycast import RangeTable
 from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, select_beams
 from pipeline.sensors.likelihood_field import LikelihoodField
 from pipeline.sensors.params import BeamParams, FieldParams
@@ -71,9 +71,7 @@ def scan_likelihood(
     best = np.full(rc.shape[0], -np.inf)
     best_th = np.zeros(rc.shape[0])
     if model == "beam" and table is None:
-        table = RangeTable.build(
-            RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=scans.range_max
-        )
+        table = RangeTable.shared(grid, free, directions=TABLE_DIRECTIONS, max_range=scans.range_max)
     log_table = beam_log_table(z, table.max_range, beam) if table is not None and beam is not None else None
     thetas = np.linspace(-np.pi, np.pi, headings, endpoint=False)
 
@@ -216,9 +214,7 @@ def likelihood_maps(
                 f"directions would hold {n_free * TABLE_DIRECTIONS * TABLE_BYTES / 1e9:.1f} GB (the limit is "
                 f"{MAX_TABLE_ENTRIES * TABLE_BYTES / 1e9:.1f}); use --model field, or a coarser map"
             )
-        table = RangeTable.build(
-            RayCaster.build(grid), free, directions=TABLE_DIRECTIONS, max_range=s.range_max
-        )
+        table = RangeTable.shared(grid, free, directions=TABLE_DIRECTIONS, max_range=s.range_max)
     timer.lap("range_table")  # the beam model's: rays from every free cell in TABLE_DIRECTIONS directions
     results = []
     with stage_dir(run, "likelihood", sources=sources) as folder:

@@ -162,3 +162,36 @@ def test_range_table_beam_model_is_the_cast_one() -> None:
     want = beam_log_likelihood_fast(np.minimum(z, 8.0), z_exp, 8.0, P)
     np.testing.assert_allclose(got[:-1], want, rtol=1e-6, atol=1e-6)
     assert got[-1] == -np.inf
+
+
+def test_a_shared_range_table_is_the_built_one_and_is_rebuilt_when_anything_it_depends_on_changes() -> None:
+    from dataclasses import replace
+
+    from pipeline.maps.draw import office_floor
+    from pipeline.maps.grid import free_mask
+    from pipeline.maps.raycast import RangeTable, RayCaster
+
+    g = office_floor()
+    free = free_mask(g, 0.25)
+    first = RangeTable.shared(g, free, directions=36, max_range=8.0)
+    built = RangeTable.build(RayCaster.build(g), free, directions=36, max_range=8.0)
+    np.testing.assert_array_equal(first.steps, built.steps)
+    np.testing.assert_array_equal(first.index, built.index)
+    # an equal map (another object) reuses it; the engines sharing it cannot change it
+    again = RangeTable.shared(replace(g, occupancy=g.occupancy.copy()), free.copy(), directions=36, max_range=8.0)
+    assert again is first
+    with pytest.raises(ValueError, match="read-only"):
+        again.steps[0, 0] = 1
+    # one wall cell more, another origin, another range or fewer directions: cast again
+    walled = g.occupancy.copy()
+    r, c = np.argwhere(free)[len(np.argwhere(free)) // 2]
+    walled[r, c] = 1.0
+    others = [
+        RangeTable.shared(replace(g, occupancy=walled), free, directions=36, max_range=8.0),
+        RangeTable.shared(replace(g, origin=(0.5, 0.0, 0.0)), free, directions=36, max_range=8.0),
+        RangeTable.shared(g, free, directions=36, max_range=6.0),
+        RangeTable.shared(g, free, directions=18, max_range=8.0),
+    ]
+    assert all(o is not first for o in others)
+    assert not np.array_equal(others[0].steps, first.steps)
+    assert others[2].steps.max() <= round(6.0 / 0.01) < first.steps.max()
