@@ -112,6 +112,10 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "backwards": _k(True, "the filter's odometry noise scales with a rotation's distance from 0 or pi, as nav2's "
                         "differential model (reverse driving and turns in place are not huge rotations); false: the book's"),
         "fit": _k(False, "fit alpha1..alpha4 (and alpha5 with the omni model) to the reference poses (when the log has them) for the filter"),
+        "noise_refit": _k(True, "while tracking, the filter scales alpha1..alpha5 down (to a tenth at most) to four "
+                          "times the noise its own estimate's motion shows against the odometry (the 90th percentile "
+                          "of its last 50 updates); back to the configured alphas on a global start or a loss "
+                          "(differential model only)"),
         "sample_particles": _k(1000, "particles of motion sample", 1, 10_000_000),
         "sample_every": _k(1, "keep the samples of every K-th step", 1),
         "seed": _k(0, "seed of motion sample", 0),

@@ -54,6 +54,7 @@ from pipeline.geometry import beam_endpoints, relative, wrap_angle
 from pipeline.maps.grid import cell_centres, free_mask, world_to_cell
 from pipeline.motion.fast import sample_odometry, sample_omni
 from pipeline.motion.odometry import check_alpha, odometry_controls, sideways_step
+from pipeline.motion.residual import motion_residual_ratio
 from pipeline.motion.walls import path_blocked, wall_cells
 from pipeline.sensors.beam import select_beams
 from pipeline.sensors.fit import fit_likelihood_field
@@ -117,6 +118,25 @@ FIT_MIN = 500
 #: for the map's (a 5 cm floor on MIT CSAIL's 5 cm map gave its tracking a NEES of 2.9-3.1, on
 #: the code before the covariance's correction; 0.1 m gives 1.9).
 FIT_MIN_SIGMA = 0.1
+
+#: The online scaling of the motion noise (``noise_refit``): over the last NOISE_WINDOW updates
+#: while tracking, once NOISE_MIN are there, the NOISE_QUANTILE quantile of the estimate's motion
+#: residuals against the odometry (:func:`pipeline.motion.residual.motion_residual_ratio`, in units
+#: of the configured alphas' variance), over that quantile of a chi-square with 3 degrees of freedom
+#: over 3 (NOISE_Q, what it is when the alphas are right), scales alpha1..alpha5 by NOISE_INFLATE x
+#: that, within [NOISE_FLOOR, 1]. A high quantile, not the median, as odometry errors are heavy-
+#: tailed (Wean Hall's: the 90th percentile says 0.27-1.1 of nav2's alphas, the median 0.12-0.30)
+#: and a set no broader than the typical step loses the slips; the inflation and the floor, as the
+#: estimate's motion is pulled toward the odometry by its own prior (a median and a floor of 0.01
+#: went 102 -> 96 of 110 forward Wean Hall runs right, the scales falling to 0.01-0.1). Corrected
+#: logs, whose odometry is their reference, say 0.03-0.08 (intel-corrected with every length x 3:
+#: nav2's alpha2 spread the heading by 1.3 rad a 3 m step).
+NOISE_WINDOW = 50
+NOISE_MIN = 20
+NOISE_QUANTILE = 0.9
+NOISE_Q = 2.0838  # scipy.stats.chi2.ppf(0.9, 3) / 3
+NOISE_INFLATE = 4.0
+NOISE_FLOOR = 0.1
 
 #: The mixture proposal (``proposal_ess``): its default; the predicted belief's covariance
 #: floor [m, rad]; the Laplace covariance widened by this factor (in standard deviations), so
@@ -184,6 +204,10 @@ class MclConfig:
     # the estimate: the configured ones are a broad start that a global localization needs, the
     # map and scanner at hand are often far sharper (MIT CSAIL's: 3-5 cm against 0.2 m).
     refit: bool = True
+    # While tracking, alpha1..alpha5 are scaled down to the noise the estimate's own motion shows
+    # against the odometry (NOISE_*): never above the configured, which a global localization and a
+    # re-localization go back to.
+    noise_refit: bool = True
     resample_ess: float = 0.5
     resampler: str = "low_variance"
     pf_err: float = 0.05
@@ -367,6 +391,14 @@ class Mcl:
     _since_fit: int = 0
     #: The refits so far: (update, sigma_hit, z_hit).
     fits: list[tuple[int, float, float]] = dataclass_field(default_factory=list)
+    #: The motion noise's scale on the configured alphas (``noise_refit``), and what it rests on:
+    #: the recent updates' residual ratios, the last update's pose, the last motion's control.
+    noise_scale: float = 1.0
+    _residuals: list[float] = dataclass_field(default_factory=list)
+    _moved_from: F64 | None = None
+    _last_u: F64 | None = None
+    #: The scale at each update (``noise_refit``).
+    noise_scales: list[float] = dataclass_field(default_factory=list)
     updates: int = 0
     #: Particles the last update drew from the mixture proposal (0: the motion model's alone).
     proposed: int = 0
@@ -419,24 +451,29 @@ class Mcl:
         jitter = self.rng.uniform(-0.5, 0.5, (n, 2)) * self.grid.resolution
         return np.column_stack([pick + jitter, self.rng.uniform(-np.pi, np.pi, n)])
 
-    def init_global(self, *, hypotheses: bool = True) -> None:
+    def init_global(self, *, hypotheses: bool = True, models: bool = True) -> None:
+        """A uniform global start; ``models`` False keeps the refitted field and motion noise (for a
+        look at the set a start would give, not a start)."""
         n = max(self.cfg.global_particles, self.cfg.max_particles)
         self.particles = self.random_poses(n)
         self.logw = np.full(n, -math.log(n))
         self.hold = n
+        if models:
+            self._configured_models()
         self._anc = None
         self._kld_pending = False
         self.others = []
         if hypotheses:
             self._start_others()
 
-    def init_global_beam(self, ranges: NDArray[np.floating], *, hypotheses: bool = True) -> None:
+    def init_global_beam(self, ranges: NDArray[np.floating], *, hypotheses: bool = True, models: bool = True) -> None:
         """A global start informed by the first scan: the beam model (which, unlike the
         likelihood field, sees what lies between the laser and the endpoint) scores every free
         cell at ``global_headings`` headings from a precomputed range table, and the particles
         start at the best GLOBAL_BEAM_CANDIDATE_SHARE x ``global_particles`` of those poses,
         jittered within their cell and heading bin, weighted by those scores. The likelihood
-        field's updates go on from there."""
+        field's updates go on from there, by the configured field and motion noise (``models``
+        False: the refitted ones kept, for a look at the set a start would give)."""
         from pipeline.maps.raycast import RangeTable
         from pipeline.sensors.beam import beam_log_likelihood_table, beam_log_table, laser_cell_offset
 
@@ -520,6 +557,8 @@ class Mcl:
         lw = lw * tempering_exponent(np.full(n, -math.log(n)), lw, c.global_ess)
         self.logw = lw - logsumexp(lw)
         self.hold = n
+        if models:
+            self._configured_models()
         self._kld_pending = False
         self._anc = None
         self.others = []
@@ -543,6 +582,7 @@ class Mcl:
         odom = np.asarray(odom, dtype=np.float64)
         if self.last_odom is None:
             self.last_odom = odom
+            self._last_u = None
             return self._update(ranges, resample_allowed=False)
         d = relative(self.last_odom, odom)
         if math.hypot(d[0], d[1]) < self.cfg.update_min_d and abs(d[2]) < self.cfg.update_min_a:
@@ -550,6 +590,7 @@ class Mcl:
             return est
         u = odometry_controls(self.last_odom, odom)
         self.last_odom = odom
+        self._last_u = u
         t0 = time.perf_counter()
         self.particles, self.logw = self._move(self.particles, self.logw, u)
         self.work["motion"] += self.particles.shape[0]
@@ -573,13 +614,15 @@ class Mcl:
         """Particles moved by the odometry controls ``u`` (sampled from the motion model), and
         their log weights less the penalty of those whose motion crossed a wall."""
         c = self.cfg
+        k = self.noise_scale
+        alpha = (c.alpha[0] * k, c.alpha[1] * k, c.alpha[2] * k, c.alpha[3] * k)
         # A differential robot's sideways step is not wheel odometry (a scan matcher's poses, a
         # corrected log): its bearing is no turn the robot made, and only the omni model's noise
         # (along, across, the turn) keeps the heading as sure as the step's own turn allows.
         if c.robot_model == "omni" or (c.robot_model == "differential" and sideways_step(u)):
-            moved = sample_omni(particles, u, (*c.alpha, c.alpha5), self.rng, noise=c.noise)
+            moved = sample_omni(particles, u, (*alpha, c.alpha5 * k), self.rng, noise=c.noise)
         elif c.robot_model == "differential":
-            moved = sample_odometry(particles, u, c.alpha, self.rng, noise=c.noise, backwards=c.backwards)
+            moved = sample_odometry(particles, u, alpha, self.rng, noise=c.noise, backwards=c.backwards)
         else:
             raise BadConfigError("motion.robot_model_type = auto: resolve it from the log (choose_robot_model) first")
         if c.walls:
@@ -753,7 +796,41 @@ class Mcl:
         if self.cfg.refit and self.cfg.measurement == "field":
             # what the field calls unexplained: off the map, in unknown cells
             self._refit(est, np.where(known & np.isfinite(d), d, np.inf))
+        if self.cfg.noise_refit:
+            self._refit_noise(est)
+        self.noise_scales.append(self.noise_scale)
         return est
+
+    def _configured_models(self) -> None:
+        """A global start's models: the configured field and motion noise, which its breadth needs,
+        from its first scan on (not a refit's from the tracking before)."""
+        if self._configured is not None and self.likelihood_field is not self._configured:
+            self.likelihood_field = self._configured
+            self.fits.append((self.updates, self.cfg.field.sigma_hit, self.cfg.field.z_hit))
+        self._endpoints.clear()
+        self._since_fit = 0
+        self._residuals.clear()
+        self._moved_from = None
+        self.noise_scale = 1.0
+
+    def _refit_noise(self, est: Estimate) -> None:
+        """Scale the motion noise to the residuals of the estimate's recent motions against the
+        odometry (NOISE_*) while tracking; a global localization, a loss and a re-localization go
+        back to the configured alphas, and a switch to another place skips its jump."""
+        c = self.cfg
+        if self.hold or est.lost or est.relocalized:
+            self._residuals.clear()
+            self._moved_from = None
+            self.noise_scale = 1.0
+            return
+        u, start, self._moved_from = self._last_u, self._moved_from, est.pose.copy()
+        if est.switched or start is None or u is None or c.robot_model != "differential" or sideways_step(u):
+            return
+        self._residuals.append(motion_residual_ratio(u, start, est.pose, c.alpha, backwards=c.backwards))
+        del self._residuals[:-NOISE_WINDOW]
+        if len(self._residuals) >= NOISE_MIN:
+            ratio = float(np.quantile(self._residuals, NOISE_QUANTILE)) / NOISE_Q
+            self.noise_scale = min(1.0, max(NOISE_FLOOR, NOISE_INFLATE * ratio))
 
     def _record(self, est: Estimate) -> None:
         """This update's pose of every place held (``lineage``)."""
@@ -921,9 +998,9 @@ class Mcl:
         have; the engine's own set is left as it was."""
         kept = self.particles, self.logw, self.hold, self._anc, self.others
         if self.cfg.global_init == "beam":
-            self.init_global_beam(ranges, hypotheses=False)  # those of the set relocalize() makes
+            self.init_global_beam(ranges, hypotheses=False, models=False)  # those of the set relocalize() makes
         else:
-            self.init_global(hypotheses=False)
+            self.init_global(hypotheses=False, models=False)
         fresh = self.particles, self.logw
         self.particles, self.logw, self.hold, self._anc, self.others = kept
         return fresh

@@ -82,7 +82,8 @@ def _rotation_for_noise(rot: F64, backwards: bool) -> F64:
     return np.minimum(r, np.pi - r)
 
 
-def _variances(u: F64, alpha: F64, backwards: bool) -> tuple[F64, F64, F64]:
+def odometry_variances(u: F64, alpha: F64, backwards: bool) -> tuple[F64, F64, F64]:
+    """The variances of rot1, trans and rot2 the model gives the controls ``u`` (..., 3) at ``alpha``."""
     rot1 = _rotation_for_noise(u[..., 0], backwards)
     trans = u[..., 1]
     rot2 = _rotation_for_noise(u[..., 2], backwards)
@@ -123,7 +124,7 @@ def sample_motion_model_odometry(
     a = check_alpha(alpha, 4)
     x = np.asarray(x, dtype=np.float64)
     u = np.broadcast_to(np.asarray(u, dtype=np.float64), x.shape)
-    v1, vt, v2 = _variances(u, a, backwards)
+    v1, vt, v2 = odometry_variances(u, a, backwards)
     noisy = np.stack(
         [
             u[..., 0] - law.sample(v1, rng),
@@ -190,7 +191,7 @@ def log_motion_model_odometry(
     if backwards:
         u, hat, short = folded_controls(np.broadcast_to(u, hat.shape), hat)
     # the variances square the translation: its sign does not matter there
-    v1, vt, v2 = (v + min_variance for v in _variances(u if reading_scaled else hat, a, backwards))
+    v1, vt, v2 = (v + min_variance for v in odometry_variances(u if reading_scaled else hat, a, backwards))
     rotation = sum_log_factors(
         law.log_prob(wrap_angle(u[..., 0] - hat[..., 0]), v1),
         law.log_prob(wrap_angle(u[..., 2] - hat[..., 2]), v2),

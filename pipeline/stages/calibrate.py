@@ -99,7 +99,9 @@ def calibrate(
         # No mixture proposal (filter.proposal_ess): the E-step reads each particle and its
         # ancestor as a draw of the motion model weighted by the scans; the proposal's particles
         # have no ancestor, and its weights are not the scan's alone (alpha4 came out 5x the truth).
-        cfg = dataclasses.replace(with_alphas(base, alpha), proposal_ess=0.0)
+        # The alphas are what the rounds fit: the filter's own scaling of them (motion.noise_refit)
+        # would make the E-step's motion model another than the round's.
+        cfg = dataclasses.replace(with_alphas(base, alpha), proposal_ess=0.0, noise_refit=False)
         rows = np.flatnonzero(ok)
         if start is not None and beam_fit is not None and n_eff is not None:
             # Later rounds track from where the first was sure, weighing by the fitted beam model

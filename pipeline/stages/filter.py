@@ -434,6 +434,8 @@ def run_filter(
         # sensor.field_refit: the field's mixture from each update on (the configured one again
         # at a global start); the last is what the filter ended with
         "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
+        # motion.noise_refit: the scale on the configured alphas' variances over the forward pass's updates
+        "motion_noise": _noise_summary(mcl.noise_scales),
         # where the trajectory written jumps against its odometry, after the global start decided
         # (filters.driver.jumps, beyond JUMP_M and JUMP_SIGMAS of the forward pass's uncertainty):
         # the scan, how far [m], and how far the odometry moved
@@ -468,6 +470,15 @@ def run_filter(
     if fail_on_divergence and meta["diverged"]:
         raise DivergedError(f"{run / 'filter'}: the {divergence(meta)} (outputs written)")
     return meta
+
+
+def _noise_summary(scales: list[float]) -> dict[str, Any]:
+    """What the forward pass's motion noise was, as a scale on the configured alphas (1: as configured)."""
+    k = np.asarray(scales, dtype=np.float64)
+    if not k.size:
+        return {"updates": 0}
+    return {"updates": int(k.size), "scaled_updates": int(np.sum(k < 1.0)), "median_scale": float(np.median(k)),
+            "min_scale": float(k.min()), "final_scale": float(k[-1])}
 
 
 def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int,
@@ -1238,6 +1249,7 @@ def mcl_config(conf: dict[str, dict[str, Any]]) -> MclConfig:
         recovery_alpha_fast=fi["recovery_alpha_fast"],
         independent_beams=se["independent_beams"],
         refit=se["field_refit"],
+        noise_refit=mo["noise_refit"],
         global_ess=fi["global_ess"],
         proposal_ess=fi["proposal_ess"],
         walls=fi["walls"],

@@ -175,10 +175,12 @@ def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its
         assert json.loads((run / "filter" / "meta.json").read_text())["notes"] == meta["notes"]
         late.append(late_error(run, consensus))
     assert sum(e < 0.5 for e in late) >= 2 and max(late) < 1.5, late
-    # the hypotheses alone: the place check after the pass would move this run too (to 1.19 m)
+    # the hypotheses alone: the place check after the pass would move this run too (to 1.19 m). At
+    # the configured motion noise: scaled to the log's (motion.noise_refit), seed 1 ends right without
+    # them too (0.33 m; 5.5 m at the configured noise)
     r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", "1", "--set", "filter.hypotheses=0",
                             "--set", "filter.reverse_pass=false", "--set", "filter.place_check=false",
-                                "--set", "filter.stretch_check=false"])
+                            "--set", "filter.stretch_check=false", "--set", "motion.noise_refit=false"])
     assert r.exit_code == 0, r.output
     assert late_error(run, consensus) > 1.5  # seeds 1-6 without them: 1.9-10.6 m
 

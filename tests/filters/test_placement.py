@@ -302,21 +302,22 @@ def test_a_stretch_tracked_again_is_taken_only_if_it_kept_track_and_rejoined_our
 
 
 def test_robotdata3_from_650_moved_off_the_place_both_passes_found_is_warned_of(tmp_path: Path) -> None:
-    """robotdata3 from its scan 650 at seed 3 (bench/localization.py at 2466ffe: the one wrong run of
-    ten, unwarned): the forward pass and the pass from the end agree on the consensus's place (0.38 m
-    apart); the place check tracks the log again from a placement 7 m off and takes it, by +39.2
-    (its two tracks +39.2 and +35.0: no tracker noise; the log's scans by the configured field prefer
-    it). The run ends in the wrong place, and says the place is not decided."""
+    """robotdata3 from its scan 650 at seed 2 (bench/localization.py, 2026-12-25, with the motion noise
+    scaled to the log's, motion.noise_refit: one of the four wrong runs of ten, two of them warned of):
+    the forward pass and the pass from the end agree on the consensus's place (0.33 m apart); the
+    place check tracks the log again from a placement 11.3 m off and takes it, by +21.6 (the log's
+    scans by the configured field prefer it). The run ends in the wrong place, and says the place is
+    not decided. (Before motion.noise_refit it was seed 3, 7.0 m off by +39.2; seed 3 is now right.)"""
     from typer.testing import CliRunner
 
     from tests.conftest import dataset, filter_json, late_error
 
     run = _cut_run(tmp_path, "robotdata3", 650)
-    r, meta = filter_json(CliRunner(), run, 3)
+    r, meta = filter_json(CliRunner(), run, 2)
     assert meta["reverse_pass"]["agrees"], meta["reverse_pass"]
     move = meta["place_check"]["moved"]
     assert len(move) == 1 and move[0]["moved_m"] > 5 and HYPOTHESIS_SWITCH < move[0]["gain"] < 60, move
-    # 7.0 m: the wrong place (if a change puts this seed right, find another run the warning is for)
+    # 7.5 m: the wrong place (if a change puts this seed right, find another run the warning is for)
     assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) > 5
     assert any("agreed on one place" in w for w in meta["warnings"]), meta["warnings"]
     assert "agreed on one place" in r.stderr
