@@ -40,9 +40,6 @@ class LikelihoodField:
     _cache: list[tuple[F64, NDArray[np.intp], NDArray[np.bool_]]] = field(
         default_factory=list, repr=False, compare=False
     )
-    _indexed: list[tuple[NDArray[np.unsignedinteger], NDArray[np.float32]]] = field(
-        default_factory=list, repr=False, compare=False
-    )
 
     @classmethod
     def build(
@@ -80,23 +77,9 @@ class LikelihoodField:
         levels, inverse, unknown = self._levels()
         out = max(params.floor, LOG_P_MIN)
         table = np.maximum(params.log_density(levels), LOG_P_MIN).astype(np.float32)
-        values, at = np.unique(np.append(table, np.float32(out)), return_inverse=True)
-        index = at.astype(_index_dtype(values.shape[0]))[inverse]
-        index[unknown] = at[-1]
-        return LikelihoodField(self.grid, values[index], self.distance, float(out), self.z_max, self.pad, self._cache,
-                               [(index, values)])
-
-    def indexed(self) -> tuple[NDArray[np.unsignedinteger], NDArray[np.float32]]:
-        """``log_p`` as the index of each cell's value into its few distinct values (a field takes
-        a few dozen: distances below max_dist on a grid are few) and those values, log_p ==
-        values[index] exactly. The particles' kernel reads the index, a quarter of log_p's bytes
-        or less: at 10,000 particles x 180 beams on Wean Hall, spread over the map, it was
-        1.1-1.5x faster (more of the map stays in the cache); on a tracked cluster, whose rows
-        are in the cache either way, 0.95-1.3x (built on first use)."""
-        if not self._indexed:
-            values, index = np.unique(self.log_p, return_inverse=True)
-            self._indexed.append((index.reshape(self.log_p.shape).astype(_index_dtype(values.shape[0])), values))
-        return self._indexed[0]
+        log_p = table[inverse]
+        log_p[unknown] = np.float32(out)
+        return LikelihoodField(self.grid, log_p, self.distance, float(out), self.z_max, self.pad, self._cache)
 
     def _levels(self) -> tuple[F64, NDArray[np.intp], NDArray[np.bool_]]:
         """The distinct distances (a grid's are few), each cell's index into them, and the
@@ -163,14 +146,11 @@ class LikelihoodField:
         x, r, a, mx, my, mth, ox, oy, oyaw, inv = self._kernel_args(poses, ranges, angles, mount=mount,
                                                                     range_min=range_min)
         out = np.empty(x.shape[0])
-        index, values = self.indexed()
-        _field_kernel(index, values, x, r, a, mx, my, mth, ox, oy, oyaw, inv, out)
+        if self.log_p.size >= 1 << 31:  # the kernel's cells are int32
+            raise ValueError(f"a likelihood field of {self.log_p.shape} cells: at most 2^31 - 1 are supported")
+        _field_kernel(self.log_p.ravel(), self.log_p.shape[0], self.log_p.shape[1], x, r, a, mx, my, mth,
+                      ox, oy, oyaw, inv, out)
         return out
-
-
-def _index_dtype(count: int) -> type[np.unsignedinteger]:
-    """The smallest unsigned integer type that indexes ``count`` values."""
-    return np.uint8 if count <= 1 << 8 else np.uint16 if count <= 1 << 16 else np.uint32
 
 
 def beam_skip_mask(near: NDArray[np.bool_], weights: F64, *, threshold: float, error_threshold: float) -> NDArray[np.bool_]:
@@ -208,20 +188,32 @@ def _grid_pose(x, y, theta, ox, oy, oyaw, co, so, inv_res):
     return (co * dx - so * dy) * inv_res, (so * dx + co * dy) * inv_res, math.cos(th), math.sin(th)
 
 
+#: Poses a thread takes at a time in :func:`_field_kernel` (one cell buffer for them all).
+POSE_BLOCK = 64
+
+
 @njit(parallel=True, cache=True, fastmath=True)
-def _field_kernel(index, values, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, out):
-    h, w = index.shape
+def _field_kernel(flat, h, w, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, out):
+    # Two passes a pose: the beams' cells first (arithmetic only, so it runs in SIMD lanes), then
+    # the sum of their values, in beam order (the same floats as one pass; the gathers alone then
+    # wait on memory). 1.75x faster than one pass at 10,000 poses x 180 beams on Wean Hall.
     ex, ey = _robot_endpoints(r, a, mx, my, mth, inv_res)
     co, so = math.cos(-oyaw), math.sin(-oyaw)
-    for i in prange(poses.shape[0]):
-        gx0, gy0, c, s = _grid_pose(poses[i, 0], poses[i, 1], poses[i, 2], ox, oy, oyaw, co, so, inv_res)
-        total = 0.0
-        for k in range(r.shape[0]):
-            # Clamped onto the outside ring when off the field (min/max also catch NaN poses).
-            ix = min(max(int(gx0 + c * ex[k] - s * ey[k]), 0), w - 1)
-            iy = min(max(int(gy0 + s * ex[k] + c * ey[k]), 0), h - 1)
-            total += values[index[iy, ix]]
-        out[i] = total
+    n, m = r.shape[0], poses.shape[0]
+    for b in prange((m + POSE_BLOCK - 1) // POSE_BLOCK):
+        cell = np.empty(n, dtype=np.int32)
+        for i in range(b * POSE_BLOCK, min(m, (b + 1) * POSE_BLOCK)):
+            gx0, gy0, c, s = _grid_pose(poses[i, 0], poses[i, 1], poses[i, 2], ox, oy, oyaw, co, so, inv_res)
+            for k in range(n):
+                # Clamped onto the outside ring when off the field (min/max also catch NaN poses,
+                # which convert to the lowest int32).
+                ix = min(max(np.int32(gx0 + c * ex[k] - s * ey[k]), 0), w - 1)
+                iy = min(max(np.int32(gy0 + s * ex[k] + c * ey[k]), 0), h - 1)
+                cell[k] = iy * w + ix
+            total = 0.0
+            for k in range(n):
+                total += flat[cell[k]]
+            out[i] = total
 
 
 @njit(parallel=True, cache=True, fastmath=True)

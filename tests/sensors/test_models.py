@@ -108,18 +108,19 @@ def test_likelihood_field_with_other_params_is_a_new_build() -> None:
     np.testing.assert_allclose(b.log_p, c.log_p, atol=1e-6)
     assert b.outside == c.outside and b.pad == c.pad
     assert np.abs(b.log_p - a.log_p).max() > 1.0  # it did change
-    # The particles' kernel reads each cell's index into the field's few values: log_p exactly,
-    # for a build (indexed on first use) and a refit alike, and the sums the field's own values give.
+    # The particles' kernel sums each pose's beams in beam order (the floats the filter's
+    # trajectories were written with), for a build and a refit alike, off the map too.
     rng = np.random.default_rng(2)
     poses = np.column_stack([rng.uniform(0.5, 3.0, 300), rng.uniform(-2.0, 0.5, 300), rng.uniform(-3, 3, 300)])
+    poses[:5, :2] += [[40.0, 0.0], [-40.0, 0.0], [0.0, 40.0], [0.0, -40.0], [1e12, -1e12]]
+    poses[5] = np.nan
     ranges, angles = rng.uniform(0.05, 3.0, 40), np.linspace(-1.5, 1.5, 40)
     for f in (a, b, c):
-        index, values = f.indexed()
-        assert index.dtype == np.uint8 and values.shape[0] < 256 and np.array_equal(values[index], f.log_p)
         lp, _ = f.beam_log_likelihoods(poses, ranges, angles)
-        np.testing.assert_allclose(f.log_likelihood(poses, ranges, angles), lp.sum(axis=1, dtype=np.float64),
-                                   rtol=1e-12)
-    assert b.indexed()[0] is b.indexed()[0] and a.indexed()[0] is not b.indexed()[0]
+        in_order = np.cumsum(lp, axis=1, dtype=np.float64)[:, -1]
+        np.testing.assert_array_equal(f.log_likelihood(poses, ranges, angles), in_order)
+        off = np.cumsum(np.full(ranges.size, np.float32(f.outside)), dtype=np.float64)[-1]
+        assert np.all(f.log_likelihood(poses[:6], ranges, angles) == off)  # the outside ring
 
 
 def test_fast_beam_likelihood_is_the_reference() -> None:
