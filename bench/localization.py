@@ -28,7 +28,8 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
                          a building of 9x the area, 2-3 m between scans; reference_from_laser as above
     turtlebot4-mac       the ROS 2 bag on mac_1st_floor_final.yaml; no reference: judged by the seeds
                          agreeing with each other (the largest group within 0.5 m of one another)
-    corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim
+    corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim, wean-sim,
+    wean-kidnap
                          the hard simulated logs (pipeline.stages.scenarios.write_hard_logs, simulator
                          seed 0 or --sim-seed's, written once into OUT/hard-logs); their truth is the reference
 
@@ -41,8 +42,9 @@ before the kidnapping; counted from the first scan that has an error, as MIT CSA
 scan 61), median ATE RMSE (RUN/evaluate/metrics.json: ate.rmse), median NEES (nees_detail.median: each
 run's median over its poses, singular covariances left out; a consistent filter's NEES is chi-square
 with 3 degrees of freedom, median 2.37), median beam agreement (beam_agreement.share), median seconds
-of the filter stage (filter/meta.json), and on the kidnap log the median scans from the kidnap step
-until the error stays < 0.3 m. A run that fails (a pipeline error) is a note in its log's row, and
+of the filter stage (filter/meta.json), and on a kidnap log the median scans from the kidnap step
+until the error is back below 0.3 m, and until it stays below it (one figure where the two agree:
+on a log whose tracking error itself reaches 0.3 m now and then, the second counts that too). A run that fails (a pipeline error) is a note in its log's row, and
 counts as warned of. Then a line per target of the issue. The table is Markdown.
 
 On the symmetric logs (corridor, twin-rooms) the truth is decidable only once the distinguishing
@@ -87,6 +89,8 @@ HARD = {
     "office-reverse": "office-reverse",
     "office-noisy": "office-noisy",
     "csail-sim": "csail",
+    "wean-sim": "wean",
+    "wean-kidnap": "wean-kidnap",
 }
 #: Wean Hall logs started at a later scan: other global localizations on the same data (bench name -> the
 #: log's number and its first scan), judged against the same consensus.
@@ -290,7 +294,8 @@ def specs(
 
         csail_log = data / "mit-csail" / "csail.log"
         rows = guarded(hard, lambda: write_hard_logs(
-            out / "hard-logs", [sim_seed], csail_log=csail_log if "csail-sim" in names else None))
+            out / "hard-logs", [sim_seed], csail_log=csail_log if "csail-sim" in names else None,
+            wean_map=data / "wean-hall" / "wean.dat" if {"wean-sim", "wean-kidnap"} & set(names) else None))
         by_name = {r["name"]: r for r in rows or []}
         for n in hard:
             r = by_name.get(HARD[n])
@@ -412,7 +417,7 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
     notes = [f"seed {r['seed']}: {r['error']}" for r in results if r["error"] is not None]
     group = judge_by_seeds(ok) if spec["judge"] == "seeds" and ok else []
     k_at = spec.get("kidnap_at")
-    right, conv, recovery = 0, [], []
+    right, conv, recovery, back_in = 0, [], [], []
     # runs right / wrong the filter warned of (filter_warnings; a run that failed warned loudly)
     warned = {True: 0, False: len(results) - len(ok)}
     firsts: set[int] = set()
@@ -436,6 +441,8 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
         if k_at is not None:
             back = settled(r["scan"], err, RECOVERED_M, after=k_at)
             recovery.append(math.inf if back is None else back - k_at)
+            within = r["scan"][(r["scan"] > k_at) & (err < RECOVERED_M)]  # NaN errors compare False
+            back_in.append(math.inf if within.size == 0 else int(within[0]) - k_at)
     judged = {"reference": "reference", "consensus": "consensus", "seeds": "seeds agree"}[spec["judge"]]
     return {
         "log": spec["name"],
@@ -449,6 +456,7 @@ def summarize(spec: dict[str, Any], results: list[dict[str, Any]], n: int) -> di
         "nees": median([r.get("nees") for r in ok]),
         "filter_s": median([r.get("filter_s") for r in ok]),
         "recovery_scans": float(np.median(recovery)) if recovery else None,
+        "back_scans": float(np.median(back_in)) if back_in else None,
         "warned_wrong": warned[False],
         "warned_right": warned[True],
         "notes": "; ".join(notes + ([f"judged from scan {min(firsts)}"] if firsts else [])
@@ -469,7 +477,15 @@ def fmt(v: Any, spec: str = ".3f") -> str:
 
 HEADER = ("log", "judged by", "runs right", "wrong runs warned of", "right runs warned of",
           "scans to converge (median / worst)", "ATE RMSE [m]", "NEES", "beam agreement", "filter [s]",
-          "kidnap recovery [scans]", "notes")
+          "kidnap recovery [scans] (back / stays)", "notes")
+
+
+def recovered(r: dict[str, Any]) -> str:
+    """The kidnap column: scans until back within RECOVERED_M, and until it stays (one figure when equal)."""
+    back, stays = r.get("back_scans"), r.get("recovery_scans")
+    if back is None or back == stays:
+        return fmt(stays, ".0f")
+    return f"{fmt(back, '.0f')} / {fmt(stays, '.0f')}"
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
@@ -480,7 +496,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         cells = (r["log"], r["judged_by"], f"{r['right']}/{r['runs']}", f"{r['warned_wrong']}/{wrong}",
                  f"{r['warned_right']}/{r['right']}", conv,
                  fmt(r["ate_rmse_m"]), fmt(r["nees"], ".2f"), fmt(r["beam_agreement"]), fmt(r["filter_s"], ".1f"),
-                 fmt(r["recovery_scans"], ".0f"), r["notes"].replace("|", "/"))
+                 recovered(r), r["notes"].replace("|", "/"))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -522,7 +538,7 @@ def targets(rows: list[dict[str, Any]], n: int) -> list[str]:
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     keys = ["log", "judged_by", "runs", "right", "warned_wrong", "warned_right", "scans_to_converge", "worst_scans", "ate_rmse_m", "nees", "beam_agreement",
-            "filter_s", "recovery_scans", "notes"]
+            "filter_s", "back_scans", "recovery_scans", "notes"]
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()

@@ -330,6 +330,28 @@ def test_hard_logs_are_written_with_their_truth(tmp_path: Path) -> None:
     assert write_hard_logs(tmp_path, [4], steps=60)[2]["kidnap"] == by["office-kidnap"]["kidnap"]  # kept
 
 
+def test_a_hard_log_on_wean_halls_map(tmp_path: Path) -> None:
+    from pipeline.maps.grid import free_mask, world_to_cell
+    from pipeline.maps.mapserver import load_cmu_map
+    from pipeline.stages.ingest import ingest
+    from pipeline.stages.scenarios import write_hard_logs
+    from pipeline.store import load_ingest
+    from tests.conftest import dataset
+
+    wean = dataset("wean-hall/wean.dat")
+    rows = write_hard_logs(tmp_path, [3], steps=40, wean_map=wean)
+    assert [r["name"] for r in rows][-2:] == ["wean", "wean-kidnap"]
+    assert rows[-1]["kidnapped_at_step"] == 20 and "kidnapped 10.0 m at step 20" in rows[-1]["hard"]
+    r = rows[-2]
+    assert r["map_file"] == str(wean) and "Wean Hall" in r["hard"] and r["scans"] == 41
+    ingest(Path(r["file"]), tmp_path / "run")
+    ref = load_ingest(tmp_path / "run").reference
+    assert ref is not None and len(ref.t) == 41
+    grid = load_cmu_map(wean)
+    rr, cc = world_to_cell(grid, np.column_stack([ref.x, ref.y]))
+    assert free_mask(grid)[rr, cc].all()  # the simulated robot drove in the building's free space
+
+
 def test_spinning_turns_a_whole_turn_in_place_and_the_odometry_says_so(tmp_path: Path) -> None:
     noise = ["--set", "motion.alpha1=0.05", "--set", "motion.alpha4=0.001"]  # 1.2 cm a spin step
     r = runner.invoke(app, ["simulate", "office", "-o", str(tmp_path / "s.mcap"), "--steps", "160", "--spin",

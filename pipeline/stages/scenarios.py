@@ -164,6 +164,8 @@ def _describe(name: str, r: dict[str, Any]) -> str:
     if name.startswith("office-noisy"):
         s = r["sensor"]
         return f"range noise sigma_hit {s['sigma_hit']:g} m, z_rand {s['z_rand']:g}"
+    if name.startswith("wean"):
+        return "Wean Hall's map (wean.dat), 8 m laser, farthest-point route"
     return "a large real map (built from csail.log's corrected poses), farthest-point route"
 
 
@@ -173,12 +175,14 @@ def write_hard_logs(
     *,
     steps: int = 600,
     csail_log: Path | None = None,
+    wean_map: Path | None = None,
     format: str = "mcap",
 ) -> list[dict[str, Any]]:
     """Write every hard log for every seed into ``out_dir`` (``NAME-sSEED.mcap`` + its
     ``.truth.json`` and, on a built-in map, ``.map.yaml``); existing logs are kept (their
-    truth is read back). Without ``csail_log`` the CSAIL log is left out. Returns one row per
-    log: file, map, steps, what makes it hard, and the simulator's facts."""
+    truth is read back). Without ``csail_log`` the CSAIL log is left out, without ``wean_map``
+    (Wean Hall's ``wean.dat``) the Wean Hall one. Returns one row per log: file, map, steps, what
+    makes it hard, and the simulator's facts."""
 
     out_dir.mkdir(parents=True, exist_ok=True)
     # What --reverse drives (5 s back every 30 s from 20 s), scaled down for short logs.
@@ -192,6 +196,12 @@ def write_hard_logs(
     ]
     if csail_log is not None:
         scenarios.append(("csail", csail_map(csail_log, out_dir / "csail-map"), {}))
+    if wean_map is not None:
+        # the building of the real logs that fail most, with the truth known: its corridors alias,
+        # and the simulated laser's 8 m sees far less of them than the logs' SICK
+        scenarios.append(("wean", wean_map, {}))
+        # carried 10 m at mid-log in a building of look-alike corridors: found again, or lost for good
+        scenarios.append(("wean-kidnap", wean_map, {"kidnap_at": steps // 2, "kidnap_distance": 10.0}))
     suffix = {"mcap": ".mcap", "ros1": ".bag", "carmen": ".clf"}.get(format, "")
     rows = []
     for seed in seeds:
