@@ -29,7 +29,7 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
     turtlebot4-mac       the ROS 2 bag on mac_1st_floor_final.yaml; no reference: judged by the seeds
                          agreeing with each other (the largest group within 0.5 m of one another)
     corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim, wean-sim,
-    wean-kidnap
+    wean-kidnap, wean-reverse, wean-noisy
                          the hard simulated logs (pipeline.stages.scenarios.write_hard_logs, simulator
                          seed 0 or --sim-seed's, written once into OUT/hard-logs); their truth is the reference
 
@@ -91,6 +91,8 @@ HARD = {
     "csail-sim": "csail",
     "wean-sim": "wean",
     "wean-kidnap": "wean-kidnap",
+    "wean-reverse": "wean-reverse",
+    "wean-noisy": "wean-noisy",
 }
 #: Wean Hall logs started at a later scan: other global localizations on the same data (bench name -> the
 #: log's number and its first scan), judged against the same consensus.
@@ -295,7 +297,7 @@ def specs(
         csail_log = data / "mit-csail" / "csail.log"
         rows = guarded(hard, lambda: write_hard_logs(
             out / "hard-logs", [sim_seed], csail_log=csail_log if "csail-sim" in names else None,
-            wean_map=data / "wean-hall" / "wean.dat" if {"wean-sim", "wean-kidnap"} & set(names) else None))
+            wean_map=data / "wean-hall" / "wean.dat" if any(n.startswith("wean-") and n in HARD for n in names) else None))
         by_name = {r["name"]: r for r in rows or []}
         for n in hard:
             r = by_name.get(HARD[n])

@@ -340,9 +340,12 @@ def test_a_hard_log_on_wean_halls_map(tmp_path: Path) -> None:
 
     wean = dataset("wean-hall/wean.dat")
     rows = write_hard_logs(tmp_path, [3], steps=40, wean_map=wean)
-    assert [r["name"] for r in rows][-2:] == ["wean", "wean-kidnap"]
-    assert rows[-1]["kidnapped_at_step"] == 20 and "kidnapped 10.0 m at step 20" in rows[-1]["hard"]
-    r = rows[-2]
+    by = {r["name"]: r for r in rows}
+    assert [r["name"] for r in rows][-4:] == ["wean", "wean-kidnap", "wean-reverse", "wean-noisy"]
+    assert by["wean-kidnap"]["kidnapped_at_step"] == 20 and "kidnapped 10.0 m at step 20" in by["wean-kidnap"]["hard"]
+    assert by["wean-reverse"]["reverse_segments"] == by["office-reverse"]["reverse_segments"]
+    assert by["wean-noisy"]["sensor"]["sigma_hit"] == 0.2 and "range noise" in by["wean-noisy"]["hard"]
+    r = by["wean"]
     assert r["map_file"] == str(wean) and "Wean Hall" in r["hard"] and r["scans"] == 41
     ingest(Path(r["file"]), tmp_path / "run")
     ref = load_ingest(tmp_path / "run").reference

@@ -161,7 +161,7 @@ def _describe(name: str, r: dict[str, Any]) -> str:
             f"symmetric; the one feature ({r['feature']}) in view only from step "
             f"{r['feature_in_view_at_step']} ({r['feature_in_view_steps']} steps in all)"
         )
-    if name.startswith("office-noisy"):
+    if name.endswith("-noisy"):
         s = r["sensor"]
         return f"range noise sigma_hit {s['sigma_hit']:g} m, z_rand {s['z_rand']:g}"
     if name.startswith("wean"):
@@ -202,6 +202,8 @@ def write_hard_logs(
         scenarios.append(("wean", wean_map, {}))
         # carried 10 m at mid-log in a building of look-alike corridors: found again, or lost for good
         scenarios.append(("wean-kidnap", wean_map, {"kidnap_at": steps // 2, "kidnap_distance": 10.0}))
+        scenarios.append(("wean-reverse", wean_map, {"reverse_at": backing}))
+        scenarios.append(("wean-noisy", wean_map, {"overrides": NOISY}))
     suffix = {"mcap": ".mcap", "ros1": ".bag", "carmen": ".clf"}.get(format, "")
     rows = []
     for seed in seeds:
