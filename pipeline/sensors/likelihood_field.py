@@ -18,6 +18,7 @@ from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
+from pipeline.errors import BadInputError
 from pipeline.maps.grid import occupied_mask
 from pipeline.sensors.params import FieldParams
 from pipeline.types import GridMap
@@ -53,6 +54,10 @@ class LikelihoodField:
         margin: float = 1.0,
     ) -> LikelihoodField:
         pad = max(0, math.ceil(margin / grid.resolution))
+        h, w = grid.occupancy.shape
+        if (h + 2 * pad + 2) * (w + 2 * pad + 2) >= 1 << 31:  # the particles' kernel indexes cells by int32
+            raise BadInputError(None, None, f"a map of {h} x {w} cells: the likelihood field takes fewer than 2^31"
+                                            " with its margin; use a coarser resolution")
         occ = np.pad(occupied_mask(grid, occupied), pad, constant_values=False)
         if occ.any():
             d = ndimage.distance_transform_edt(~occ) * grid.resolution
@@ -146,8 +151,6 @@ class LikelihoodField:
         x, r, a, mx, my, mth, ox, oy, oyaw, inv = self._kernel_args(poses, ranges, angles, mount=mount,
                                                                     range_min=range_min)
         out = np.empty(x.shape[0])
-        if self.log_p.size >= 1 << 31:  # the kernel's cells are int32
-            raise ValueError(f"a likelihood field of {self.log_p.shape} cells: at most 2^31 - 1 are supported")
         _field_kernel(self.log_p.ravel(), self.log_p.shape[0], self.log_p.shape[1], x, r, a, mx, my, mth,
                       ox, oy, oyaw, inv, out)
         return out

@@ -181,7 +181,7 @@ def write_hard_logs(
     """Write every hard log for every seed into ``out_dir`` (``NAME-sSEED.mcap`` + its
     ``.truth.json`` and, on a built-in map, ``.map.yaml``); existing logs are kept (their
     truth is read back). Without ``csail_log`` the CSAIL log is left out, without ``wean_map``
-    (Wean Hall's ``wean.dat``) the Wean Hall one. Returns one row per log: file, map, steps, what
+    (Wean Hall's ``wean.dat``) the four on Wean Hall. Returns one row per log: file, map, steps, what
     makes it hard, and the simulator's facts."""
 
     out_dir.mkdir(parents=True, exist_ok=True)

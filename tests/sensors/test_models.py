@@ -123,6 +123,16 @@ def test_likelihood_field_with_other_params_is_a_new_build() -> None:
         assert np.all(f.log_likelihood(poses[:6], ranges, angles) == off)  # the outside ring
 
 
+def test_a_map_too_large_for_the_field_is_refused() -> None:
+    from pipeline.errors import BadInputError
+
+    # 46,341^2 > 2^31: the field's kernel indexes cells by int32 (no memory: a broadcast map)
+    huge = GridMap(np.broadcast_to(np.float64(0.0), (46_341, 46_341)), 0.05, (0.0, 0.0, 0.0))
+    with pytest.raises(BadInputError, match=r"46341 x 46341 cells.*coarser resolution"):
+        LikelihoodField.build(huge, FieldParams(), z_max=8.0)
+    LikelihoodField.build(GridMap(np.zeros((40, 30)), 0.05, (0.0, 0.0, 0.0)), FieldParams(), z_max=8.0)
+
+
 def test_fast_beam_likelihood_is_the_reference() -> None:
     from pipeline.sensors.beam import beam_log_likelihood_fast
 
