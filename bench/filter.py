@@ -5,13 +5,19 @@
                     a naive numpy MCL (one array operation per line of the book's tables) beside it
     whole log       wean-hall/robotdata1.log (713 scans, 135 s) at 10,000 particles and all 180 beams,
                     as a multiple of real time
+    field kernel    LikelihoodField.log_likelihood at 10,000 poses x 180 beams (spread over the map after a
+                    global start's first updates, and a tracked cluster) beside a one-pass numba kernel of
+                    the same sums (the kernel before 0484c47), which must give the same floats
+    where it goes   with --phases: one update from a global start, the median milliseconds of each of the
+                    engine's methods over --repeat updates (each method timed around its calls; nested
+                    calls count in both)
     baseline        the same update (from a global start, and tracking from a pose) with this checkout's
                     code and with the code at --against (default e287ed4, where issue 11 was measured),
                     each in its own process, alternating, medians over the rounds
 Targets: <= 4 ms an update on 2 cores; >= 30x real time on the whole log; issue 11: an update no
 slower than the code at e287ed4 measured beside it.
 
-    python bench/filter.py [--repeat 7] [--against COMMIT] [--rounds 3]
+    python bench/filter.py [--repeat 7] [--against COMMIT] [--rounds 3] [--phases]
 """
 
 from __future__ import annotations
@@ -26,8 +32,10 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numba import njit, prange
 
 from pipeline.filters.mcl import Mcl, MclConfig
 from pipeline.filters.resampling import low_variance_resample
@@ -119,12 +127,89 @@ def naive_update(mcl: Mcl, u: np.ndarray, ranges: np.ndarray, rng: np.random.Gen
     mcl.particles = x[low_variance_resample(w, x.shape[0], rng)]
 
 
+@njit(parallel=True, fastmath=True)
+def one_pass_field(log_p, poses, r, a, mx, my, mth, ox, oy, oyaw, inv_res, out):
+    """The reference: each pose's beams looked up and summed in one loop."""
+    h, w = log_p.shape
+    co, so = math.cos(-oyaw), math.sin(-oyaw)
+    n = r.shape[0]
+    ex, ey = np.empty(n), np.empty(n)
+    for k in range(n):
+        ex[k] = (r[k] * math.cos(a[k] + mth) + mx) * inv_res
+        ey[k] = (r[k] * math.sin(a[k] + mth) + my) * inv_res
+    for i in prange(poses.shape[0]):
+        dx, dy = poses[i, 0] - ox, poses[i, 1] - oy
+        gx0, gy0 = (co * dx - so * dy) * inv_res, (so * dx + co * dy) * inv_res
+        c, s = math.cos(poses[i, 2] - oyaw), math.sin(poses[i, 2] - oyaw)
+        total = 0.0
+        for k in range(n):
+            ix = min(max(int(gx0 + c * ex[k] - s * ey[k]), 0), w - 1)
+            iy = min(max(int(gy0 + s * ex[k] + c * ey[k]), 0), h - 1)
+            total += log_p[iy, ix]
+        out[i] = total
+
+
+def field_kernel_ratio(mcl: Mcl, ranges: np.ndarray, repeat: int) -> tuple[float, float]:
+    """Median ms of the field's log-likelihood of ``mcl``'s particles, and of the one-pass reference."""
+    lf = mcl.likelihood_field
+    z = np.asarray(ranges, dtype=np.float64)
+    args = lf._kernel_args(mcl.particles, z, mcl.angles, mount=mcl.mount, range_min=mcl.range_min)
+    ref = np.empty(mcl.particles.shape[0])
+    one_pass_field(lf.log_p, *args, ref)
+    ours = lf.log_likelihood(mcl.particles, z, mcl.angles, mount=mcl.mount, range_min=mcl.range_min)
+    assert np.array_equal(ours, ref), "the field's kernel and the one-pass reference differ"
+    t_ours, t_ref = [], []
+    for _ in range(max(repeat, 20)):
+        t0 = time.perf_counter()
+        lf.log_likelihood(mcl.particles, z, mcl.angles, mount=mcl.mount, range_min=mcl.range_min)
+        t_ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        one_pass_field(lf.log_p, *args, ref)
+        t_ref.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(t_ours), 1e3 * statistics.median(t_ref)
+
+
+def update_phases(mcl: Mcl, s: Any, repeat: int) -> dict[str, float]:
+    """Median ms a global-start update spends in each of the engine's methods (timed around each
+    call of ``mcl``'s class, restored after)."""
+    names = ["_move", "_measurement", "_resample", "estimate", "_weigh_others", "_endpoint_cells", "_lost",
+             "_refit", "_refit_noise", "_record", "_mixture_proposal"]
+    spent: dict[str, float] = {}
+    saved = {n: getattr(Mcl, n) for n in names}
+
+    def timed(name: str, f: Any) -> Any:
+        def g(*a: Any, **k: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
+        return g
+
+    rows: list[dict[str, float]] = []
+    try:
+        for n in names:
+            setattr(Mcl, n, timed(n, saved[n]))
+        for k in range(1, repeat + 1):
+            mcl.last_odom = s.odom[k] - np.array([0.1, 0.0, 0.0])
+            spent.clear()
+            t0 = time.perf_counter()
+            mcl.step(s.odom[k], s.ranges[k])
+            rows.append({**spent, "the whole update": time.perf_counter() - t0})
+    finally:
+        for n in names:
+            setattr(Mcl, n, saved[n])
+    keys = {k for r in rows for k in r}
+    return {k: 1e3 * statistics.median(r.get(k, 0.0) for r in rows) for k in keys}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--particles", type=int, default=10_000)
     ap.add_argument("--against", default="e287ed4", help="the commit whose update time is measured beside ours")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--phases", action="store_true", help="print where a global-start update's time goes")
     args = ap.parse_args()
     n = args.particles
     grid = load_cmu_map(DATA / "wean.dat")
@@ -155,6 +240,20 @@ def main() -> None:
         mcl.step(s.odom[k], s.ranges[k])
         times.append(time.perf_counter() - t0)
     ours = statistics.median(times)
+    spread = field_kernel_ratio(mcl, s.ranges[args.repeat + 1], args.repeat)
+    tracked = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
+                        rng=np.random.default_rng(1))
+    tracked.init_pose(np.array([38.0, 42.0, 1.57]))
+    cluster = field_kernel_ratio(tracked, s.ranges[0], args.repeat)
+    for what, (ours_k, ref_k) in (("spread over the map", spread), ("a tracked cluster", cluster)):
+        print(f"field kernel, {n} poses x 180 beams, {what}: {ours_k:.2f} ms; a one-pass kernel of the same "
+              f"sums {ref_k:.2f} ms, x{ref_k / ours_k:.2f}")
+    if args.phases:
+        phases = update_phases(mcl, s, max(args.repeat, 15))
+        print("one update from a global start, median ms by method (nested calls count in both):")
+        for name, ms in sorted(phases.items(), key=lambda kv: -kv[1]):
+            if ms >= 0.005:
+                print(f"    {name:20s} {ms:7.2f}")
     naive = []
     ranges = s.ranges[1].astype(np.float64)
     for _ in range(max(3, args.repeat // 2)):
