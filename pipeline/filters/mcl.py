@@ -809,6 +809,10 @@ class Mcl:
             self.fits.append((self.updates, self.cfg.field.sigma_hit, self.cfg.field.z_hit))
         self._endpoints.clear()
         self._since_fit = 0
+        self._configured_noise()
+
+    def _configured_noise(self) -> None:
+        """The configured alphas again, and nothing measured toward their scaling."""
         self._residuals.clear()
         self._moved_from = None
         self.noise_scale = 1.0
@@ -819,9 +823,7 @@ class Mcl:
         back to the configured alphas, and a switch to another place skips its jump."""
         c = self.cfg
         if self.hold or est.lost or est.relocalized:
-            self._residuals.clear()
-            self._moved_from = None
-            self.noise_scale = 1.0
+            self._configured_noise()
             return
         u, start, self._moved_from = self._last_u, self._moved_from, est.pose.copy()
         if est.switched or start is None or u is None or c.robot_model != "differential" or sideways_step(u):
