@@ -124,6 +124,26 @@ def check_place(mcl: Mcl, poses: F64, ranges: NDArray[np.floating], scans: NDArr
                       tuple((p.pose, p.score * scale) for p in apart))
 
 
+def place_evidence(field_gain: float, beam_gain: float, field_spread: float, beam_spread: float) -> float:
+    """How much better a place tracked again explains the log than ours, by the likelihood field
+    and the beam model together, each gain in units of its own noise: the most two tracks of one
+    place differ by that model (``*_spread``: the tracker's noise in the comparison), and no less
+    than HYPOTHESIS_SWITCH. Beyond +1 the place beats ours; below -1 ours beats it.
+
+    The field scores an endpoint by its nearest wall whatever the beam crossed on its way, so a
+    place whose beams reach a cluttered room through the corridor's wall fits it as well as the
+    place whose beams go through an open door: robotdata3 from its scan 650 (bench/localization.py,
+    2026-12-25, seeds 0-9) was moved 10.7-11.3 m along its corridor in 4 of 10 runs by field gains
+    of +14 to +22, the wrong place each time, where the beam model, which casts each beam and
+    scores its range, put that place 748-873 behind ours (its two tracks of a place 8-180 apart).
+    The beam model alone is no judge either: it put the right places of robotdata3 from 850's
+    moves 107-204 behind (map older than the log) where the field put them 131-183 ahead, and
+    without the place check that log is right in 2 of 10 runs. Measured in each model's noise,
+    the model sure of its answer outweighs the one that hardly prefers either."""
+    return (field_gain / max(HYPOTHESIS_SWITCH, field_spread)
+            + beam_gain / max(HYPOTHESIS_SWITCH, beam_spread))
+
+
 #: A stretch of the trajectory checked on its own holds this many updates (windows overlap by half).
 STRETCH_UPDATES = 40
 #: ... and is moved rigidly within this of where it is [m] (headings within STRETCH_TURN [rad]).

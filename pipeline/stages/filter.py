@@ -21,7 +21,7 @@ from pipeline.filters.backward import (
 )
 from pipeline.filters.driver import Estimate, Events, Track, drive, jumps, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH, Mcl, MclConfig
-from pipeline.filters.placement import PlaceCheck, check_place, stretch_alternatives
+from pipeline.filters.placement import PlaceCheck, check_place, place_evidence, stretch_alternatives
 from pipeline.filters.reverse import AGREE_M, AGREE_RAD, MIN_UPDATES, Verdict, apart_near, compare_passes
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative, wrap_angle
@@ -403,14 +403,16 @@ def run_filter(
         # most MAX_TRACKED, best first), the log tracked again from each (from: the pose at_scan it
         # started from, both ways; moved_m: how far that is from ours there; gain: the scans'
         # log-likelihood that trajectory gains on ours tracked again the same way, by the best of its
-        # TRACKS_PER_PLACE tracks; tracks: each track's gain, ours_tracks: ours' tracks' (how far one
-        # place's tracks differ is the tracker's own noise in the gain); lost; ours_lost: ours tracked
-        # again lost track too (then a place that lost it may be taken); taken: the one taken),
-        # [] when none came that near;
-        # moved: the tracked placements that were taken (they never lost track, or ours did too, and gained more than
-        # HYPOTHESIS_SWITCH: the trajectory is the last one's, the check above its); decided: no
-        # placement within RETRACK_MARGIN, or each one tracked again lost track or explains the log
-        # worse by more than HYPOTHESIS_SWITCH. None: a pose start, or filter.place_check off
+        # TRACKS_PER_PLACE tracks (by the configured field); beam_gain: the same tracks' gain by the
+        # beam model; evidence: the two together, each in units of its tracker's noise (place_evidence);
+        # tracks: each track's gain, ours_tracks: ours' tracks' (how far one place's tracks differ is
+        # the tracker's own noise in the gain), beam_tracks and beam_ours_tracks by the beam model;
+        # lost; ours_lost: ours tracked again lost track too (then a place that lost it may be taken);
+        # taken: the one taken), [] when none came that near;
+        # moved: the tracked placements that were taken (they never lost track, or ours did too, and their
+        # evidence was above 1: the trajectory is the last one's, the check above its); decided: no
+        # placement within RETRACK_MARGIN, or each one tracked again lost track or has evidence below
+        # -1. None: a pose start, or filter.place_check off
         "place_check": place,
         # stretches moved near where they were, tracked again (None: a pose start, or off)
         "stretch_check": stretches,
@@ -521,12 +523,14 @@ def settle_place(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
                  smoother_lag: int) -> dict[str, Any]:
     """Offline, after a global start: the trajectory checked over the whole map
     (:func:`pipeline.filters.placement.check_place`); the placements elsewhere within RETRACK_MARGIN of
-    it (at most MAX_TRACKED) are tracked again (:func:`localize_at_placements`), and the one that
-    explains the log best is taken if it does so better than ours by more than HYPOTHESIS_SWITCH
-    (``track`` replaced), the new place checked in turn; after MAX_MOVES moves, a placement still within
-    the margin leaves the place not decided (it was not tried). What it found, for meta.json."""
+    it (at most MAX_TRACKED) are tracked again (:func:`localize_at_placements`), and the one with the
+    most evidence is taken if it beats ours (:func:`pipeline.filters.placement.place_evidence` above 1:
+    the field and the beam model together; ``track`` replaced), the new place checked in turn; after
+    MAX_MOVES moves, a placement still within the margin leaves the place not decided (it was not
+    tried). What it found, for meta.json."""
     rows = np.flatnonzero(track.updated())
     moves: list[dict[str, Any]] = []
+    judge: Mcl | None = None
     while True:
         check = check_place(mcl, track.poses, s.ranges, scans, rows)
         near = [o for o in check.others if o[1] > check.score - RETRACK_MARGIN]
@@ -537,11 +541,12 @@ def settle_place(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: i
         if len(moves) >= MAX_MOVES:  # a place within the margin is left untried: not decided
             decided = False
             break
+        judge = judge or beam_judge(mcl)  # built once, its ray caster with it
         tracked = localize_at_placements(mcl, track, s, scans, check, [pose for pose, _ in near[:MAX_TRACKED]],
-                                         stream=[seed, 2 + 4 * len(moves)], smoother_lag=smoother_lag)
+                                         stream=[seed, 2 + 4 * len(moves)], smoother_lag=smoother_lag, judge=judge)
         taken = [t for t in tracked if t["taken"]]
         if not taken:  # decided if each tracked again lost track or explains the log clearly worse
-            decided = all((t["lost"] and not t["ours_lost"]) or t["gain"] < -HYPOTHESIS_SWITCH for t in tracked)
+            decided = all((t["lost"] and not t["ours_lost"]) or t["evidence"] < -1.0 for t in tracked)
             break
         moves.append(taken[0])
     return {**check.as_dict(), "decided": bool(decided), "tracked": tracked, "moved": moves}
@@ -570,57 +575,94 @@ def track_both_ways(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.nd
 TRACKS_PER_PLACE = 2
 
 
+@dataclasses.dataclass(frozen=True)
+class PlaceTrack:
+    """A place tracked again (:func:`best_track`): its best track's poses, covariances and whether it
+    lost track; that track's score by the configured field and by the beam model, and every track's
+    (how far one place's tracks differ is the tracker's own noise in a comparison)."""
+
+    score: float
+    poses: np.ndarray
+    covs: np.ndarray
+    lost: bool
+    scores: list[float]
+    beam: float
+    beam_scores: list[float]
+
+
 def best_track(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.ndarray, rows: np.ndarray, *,
-               stream: list[int], smoother_lag: int) -> tuple[float, np.ndarray, np.ndarray, bool, list[float]]:
+               stream: list[int], smoother_lag: int, judge: Mcl) -> PlaceTrack:
     """Of TRACKS_PER_PLACE tracks of the log from ``pose`` at ``row`` (:func:`track_both_ways`, the first
-    on ``stream``), the one whose poses explain the scans of ``rows`` best, of those that never lost
-    track if any did not: its score, poses, covariances, whether it lost track, and every track's
-    score (how far one place's tracks differ is the tracker's own noise in the comparison)."""
+    on ``stream``), the one whose poses explain the scans of ``rows`` best by ``mcl``'s field, of those
+    that never lost track if any did not; each also scored by ``judge`` (an engine weighing by the
+    beam model)."""
     # later tracks on ``stream`` + [101], + [102] ...: a place's own streams end in 2k, or 2k + 1 for
     # its backward track (k < MAX_TRACKED), so none of them is reused
     tracks = [track_both_ways(mcl, s, scans, row, pose, stream=stream if i == 0 else [*stream, 100 + i],
                               smoother_lag=smoother_lag) for i in range(TRACKS_PER_PLACE)]
+    many = np.stack([poses for poses, _, _ in tracks])
     # one call a scan for all of them: its beams are cast once
-    scores = scan_scores(mcl, np.stack([poses for poses, _, _ in tracks]), s.ranges, scans, rows).sum(axis=1)
-    got = [(float(sc), poses, covs, lost) for sc, (poses, covs, lost) in zip(scores, tracks, strict=True)]
-    kept = [g for g in got if not g[3]] or got
-    return (*max(kept, key=lambda g: g[0]), [g[0] for g in got])
+    scores = scan_scores(mcl, many, s.ranges, scans, rows).sum(axis=1)
+    beams = scan_scores(judge, many, s.ranges, scans, rows).sum(axis=1)
+    kept = [k for k in range(len(tracks)) if not tracks[k][2]] or list(range(len(tracks)))
+    b = max(kept, key=lambda k: scores[k])
+    return PlaceTrack(float(scores[b]), *tracks[b], [float(v) for v in scores], float(beams[b]),
+                      [float(v) for v in beams])
+
+
+def beam_judge(mcl: Mcl) -> Mcl:
+    """An engine of ``mcl``'s map that weighs scans by the beam model (its configured mixture), to
+    score trajectories with (:func:`pipeline.filters.placement.place_evidence`)."""
+    return mcl.twin(mcl.rng, dataclasses.replace(mcl.cfg, measurement="beam"))
 
 
 def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck,
-                           places: list[np.ndarray], *, stream: list[int], smoother_lag: int) -> list[dict[str, Any]]:
+                           places: list[np.ndarray], *, stream: list[int], smoother_lag: int,
+                           judge: Mcl | None = None) -> list[dict[str, Any]]:
     """The log tracked again at each of ``places`` (the middle pose of ``check``'s trajectory moved
     to a placement elsewhere) and at ours the same way (:func:`best_track`, from the middle pose,
     where the placement is exact: the ends of a rigid move are as far off as the odometry drifted),
-    so that the places are compared by one estimator. ``track`` takes the trajectory of the one that
-    explains the log's scans best if it never lost track (or ours tracked again lost it too) and does
-    so better than ours tracked again by more than HYPOTHESIS_SWITCH. What each did (``taken``: the one taken), for meta.json."""
+    so that the places are compared by one estimator and by both sensor models
+    (:func:`pipeline.filters.placement.place_evidence`; ``judge``: the beam model's engine, None: one
+    is built). ``track`` takes the trajectory of the place with the most evidence if it never lost
+    track (or ours tracked again lost it too) and beats ours (evidence above 1). What each did
+    (``taken``: the one taken), for meta.json."""
     assert check.frame is not None
     p = check.frame_row
     rows = np.flatnonzero(track.updated())
+    judge = judge or beam_judge(mcl)
     # ours on the stream after the first place's (as when only the best placement was tracked again)
-    ours, _, _, ours_lost, our_scores = best_track(mcl, s, scans, p, check.frame, rows,
-                                                   stream=[*stream[:-1], stream[-1] + 2], smoother_lag=smoother_lag)
+    ours = best_track(mcl, s, scans, p, check.frame, rows, stream=[*stream[:-1], stream[-1] + 2],
+                      smoother_lag=smoother_lag, judge=judge)
     out: list[dict[str, Any]] = []
-    best: tuple[float, np.ndarray, np.ndarray, int] | None = None
+    best: tuple[float, PlaceTrack, int] | None = None
     for k, pose in enumerate(places):
         sk = stream if k == 0 else [*stream, 2 * k]
-        score, poses, covs, lost, scores = best_track(mcl, s, scans, p, pose, rows, stream=sk,
-                                                      smoother_lag=smoother_lag)
-        gain = score - ours
+        there = best_track(mcl, s, scans, p, pose, rows, stream=sk, smoother_lag=smoother_lag, judge=judge)
+        gain, beam_gain = there.score - ours.score, there.beam - ours.beam
+        evidence = place_evidence(gain, beam_gain, _spread(ours.scores, there.scores),
+                                  _spread(ours.beam_scores, there.beam_scores))
         # tracks: every track's gain on ours, and ours' on ours (the spread of each is the tracker's noise)
         out.append({"from": [float(v) for v in pose], "at_scan": int(scans[p]),
-                    "moved_m": float(math.hypot(*(pose[:2] - check.frame[:2]))), "gain": gain, "lost": lost,
-                    "taken": False, "tracks": [v - ours for v in scores], "ours_tracks": [v - ours for v in our_scores],
-                    "ours_lost": ours_lost})
+                    "moved_m": float(math.hypot(*(pose[:2] - check.frame[:2]))), "gain": gain,
+                    "beam_gain": beam_gain, "evidence": evidence, "lost": there.lost, "taken": False,
+                    "tracks": [v - ours.score for v in there.scores],
+                    "ours_tracks": [v - ours.score for v in ours.scores],
+                    "beam_tracks": [v - ours.beam for v in there.beam_scores],
+                    "beam_ours_tracks": [v - ours.beam for v in ours.beam_scores], "ours_lost": ours.lost})
         # a track that lost track is no answer, unless ours, tracked again the same way, lost it too:
         # then the log loses every tracker (a cluttered room at its end), and the scores decide
-        if (not lost or ours_lost) and gain > HYPOTHESIS_SWITCH and (best is None or gain > best[0]):
-            best = (gain, poses, covs, k)
+        if (not there.lost or ours.lost) and evidence > 1.0 and (best is None or evidence > best[0]):
+            best = (evidence, there, k)
     if best is not None:
-        replace_rows(track, best[1], best[2], range(len(track.estimates)))
-        out[best[3]]["taken"] = True
+        replace_rows(track, best[1].poses, best[1].covs, range(len(track.estimates)))
+        out[best[2]]["taken"] = True
     return out
+
+
+def _spread(*scores: list[float]) -> float:
+    """The most two tracks of one place differ, over the places' lists of track scores."""
+    return max((max(v) - min(v) for v in scores if v), default=0.0)
 
 
 #: At most this many stretches moved elsewhere are tracked again (the best first): over the bench's
@@ -908,12 +950,14 @@ def _place_warning(place: dict[str, Any] | None) -> list[str]:
     e = place["elsewhere"]
     where = (f"the whole trajectory moved {e['distance_m']:.1f} m and turned {e['heading_deg']:.0f} deg (its middle "
              f"pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f}))")
-    near = [t for t in place.get("tracked") or [] if not t["lost"] and t["gain"] >= -HYPOTHESIS_SWITCH]
+    near = [t for t in place.get("tracked") or [] if not t["lost"] and t.get("evidence", t["gain"]) >= -1.0]
     if near:  # within the margin either way: a trajectory tracked there explains the log about as well
-        t = max(near, key=lambda t: t["gain"])
+        t = max(near, key=lambda t: t.get("evidence", t["gain"]))
         x, y, th = t["from"]
         how = (f"tracked again from its middle pose moved to ({x:.2f}, {y:.2f}, {th:.2f}), the log explains the scans "
-               f"about as well as at ours (by {t['gain']:+.1f})")
+               f"about as well as at ours (by {t['gain']:+.1f}"
+               + (f"; by the beam model {t['beam_gain']:+.1f}, evidence {t['evidence']:+.1f}" if "evidence" in t else "")
+               + ")")
     else:
         how = f"{where} fits the scans {'better' if place['margin'] < 0 else 'almost as well'} (by {-place['margin']:+.1f})"
     return [f"filter's place is not decided: {how}; the margin of a switch is {HYPOTHESIS_SWITCH:g}: the log may not "

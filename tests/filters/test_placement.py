@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pipeline.filters.mcl import HYPOTHESIS_SWITCH
-from pipeline.filters.placement import PlaceCheck
+from pipeline.filters.placement import PlaceCheck, place_evidence
 from pipeline.stages.filter import RETRACK_MARGIN
 
 
@@ -105,6 +105,7 @@ def test_a_place_left_untried_after_the_last_move_is_not_decided(monkeypatch: py
 
     monkeypatch.setattr(stage, "check_place", lambda *a, **k: check)
     monkeypatch.setattr(stage, "localize_at_placements", retracked)
+    monkeypatch.setattr(stage, "beam_judge", lambda mcl: object())
     got = stage.settle_place(None, _Track(), scans, np.arange(3), seed=0, smoother_lag=0)  # type: ignore[arg-type]
     assert len(got["moved"]) == stage.MAX_MOVES == len(calls) and got["decided"] is False
     # nothing near after a move: the check's own margin decides, as before
@@ -135,11 +136,20 @@ def test_a_place_tracked_again_counts_its_best_track_that_kept_track(monkeypatch
         runs[:] = script
         tracked.streams = []  # type: ignore[attr-defined]
         log = type("S", (), {"ranges": np.zeros((2, 1))})()
-        score, poses, _, lost, scores = stage.best_track(None, log, np.arange(2), 0, np.zeros(3),  # type: ignore[arg-type]
-                                                         np.arange(2), stream=[7, 2], smoother_lag=0)
-        assert (score, lost) == want and poses[0, 0] == want[0]
-        assert scores == [v for v, _ in script]  # every track's score, lost or not
+        got = stage.best_track(None, log, np.arange(2), 0, np.zeros(3), np.arange(2),  # type: ignore[arg-type]
+                               stream=[7, 2], smoother_lag=0, judge=None)  # type: ignore[arg-type]
+        assert (got.score, got.lost) == want and got.poses[0, 0] == want[0]
+        assert got.scores == [v for v, _ in script]  # every track's score, lost or not
+        assert got.beam_scores == got.scores and got.beam == got.score  # the judge scored the same tracks
         assert tracked.streams[0] == [7, 2] and tracked.streams[1] != [7, 2]  # type: ignore[attr-defined]
+
+
+def test_the_evidence_of_a_place_counts_each_sensor_model_in_its_own_noise() -> None:
+    # by hand: gains over the larger of the tracks' spread and HYPOTHESIS_SWITCH (10)
+    assert place_evidence(20.0, -400.0, 5.0, 100.0) == pytest.approx(20 / 10 - 400 / 100)
+    assert place_evidence(177.0, -176.0, 6.0, 32.0) == pytest.approx(17.7 - 5.5)
+    assert place_evidence(15.0, 0.0, 0.0, 0.0) == pytest.approx(1.5)  # a field gain of 1.5 switches alone
+    assert place_evidence(-30.0, 600.0, 60.0, 200.0) == pytest.approx(-0.5 + 3.0)
 
 
 @pytest.mark.parametrize(("ours_lost", "taken"), [(True, True), (False, False)])
@@ -157,19 +167,62 @@ def test_a_placement_whose_track_lost_is_taken_only_when_ours_tracked_again_lost
     place = np.array([3.0, 4.0, 1.5])
 
     def best(mcl: object, s: object, scans: object, row: int, pose: np.ndarray, *a: object,
-             **k: object) -> tuple[float, np.ndarray, np.ndarray, bool, list[float]]:
+             **k: object) -> stage.PlaceTrack:
         if pose[0] == 3.0:  # the placement's
-            return 130.0, np.tile(pose, (n, 1)), np.full((n, 3, 3), 0.5), True, [130.0, 120.0]
-        return 100.0, np.zeros((n, 3)), np.eye(3)[None].repeat(n, axis=0), ours_lost, [100.0, 95.0]
+            return stage.PlaceTrack(130.0, np.tile(pose, (n, 1)), np.full((n, 3, 3), 0.5), True, [130.0, 120.0],
+                                    0.0, [0.0, 0.0])
+        return stage.PlaceTrack(100.0, np.zeros((n, 3)), np.eye(3)[None].repeat(n, axis=0), ours_lost, [100.0, 95.0],
+                                0.0, [0.0, 0.0])
 
     monkeypatch.setattr(stage, "best_track", best)
     check = PlaceCheck(100.0, 95.0, place, 5.0, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((place, 95.0),))
     log = type("S", (), {"ranges": np.zeros((n, 1))})()
     got = stage.localize_at_placements(None, track, log, np.arange(n), check, [place],  # type: ignore[arg-type]
-                                       stream=[0, 2], smoother_lag=0)
+                                       stream=[0, 2], smoother_lag=0, judge=object())  # type: ignore[arg-type]
     assert len(got) == 1 and got[0]["gain"] == pytest.approx(30.0) and got[0]["lost"] is True
+    assert got[0]["evidence"] == pytest.approx(3.0)  # +30 over the placement's tracks' spread of 10
     assert got[0]["ours_lost"] is ours_lost and got[0]["taken"] is taken
     assert (track.poses[:, 0] == (3.0 if taken else 0.0)).all()
+
+
+@pytest.mark.parametrize(("beam_gain", "taken"), [(-400.0, False), (-50.0, True), (0.0, True)])
+def test_a_move_the_field_wants_and_the_beam_model_refutes_is_not_taken(
+        monkeypatch: pytest.MonkeyPatch, beam_gain: float, taken: bool) -> None:
+    # localize_at_placements by hand: the placement's track gains +20 on ours by the field (2 switches'
+    # margins: its tracks 4 apart, ours 2), and beam_gain by the beam model, whose tracks of one place
+    # lie 100 apart. -400 is 4 of the beam model's noise against 2 of the field's: not taken, and the
+    # place is then decided for ours (below -1); -50 leaves +1.5, taken (robotdata3 from 650: field +14
+    # to +22, beam -748 to -873, the wrong place each time).
+    import pipeline.stages.filter as stage
+    from pipeline.filters.driver import Estimate, Track
+
+    n = 4
+    track = Track(np.zeros((n, 3)), [Estimate(np.zeros(3), np.eye(3), 1, 1.0, 0.0, False, True) for _ in range(n)])
+    place = np.array([3.0, 4.0, 1.5])
+
+    def best(mcl: object, s: object, scans: object, row: int, pose: np.ndarray, *a: object,
+             **k: object) -> stage.PlaceTrack:
+        if pose[0] == 3.0:
+            return stage.PlaceTrack(120.0, np.tile(pose, (n, 1)), np.full((n, 3, 3), 0.5), False, [120.0, 116.0],
+                                    beam_gain, [beam_gain, beam_gain - 100.0])
+        return stage.PlaceTrack(100.0, np.zeros((n, 3)), np.eye(3)[None].repeat(n, axis=0), False, [100.0, 98.0],
+                                0.0, [0.0, -30.0])
+
+    monkeypatch.setattr(stage, "best_track", best)
+    check = PlaceCheck(100.0, 95.0, place, 5.0, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((place, 95.0),))
+    log = type("S", (), {"ranges": np.zeros((n, 1))})()
+    got = stage.localize_at_placements(None, track, log, np.arange(n), check, [place],  # type: ignore[arg-type]
+                                       stream=[0, 2], smoother_lag=0, judge=object())  # type: ignore[arg-type]
+    assert got[0]["gain"] == pytest.approx(20.0) and got[0]["beam_gain"] == pytest.approx(beam_gain)
+    assert got[0]["evidence"] == pytest.approx(2.0 + beam_gain / 100.0)
+    assert got[0]["taken"] is taken and (track.poses[:, 0] == (3.0 if taken else 0.0)).all()
+    # settle_place reads the verdict: refuted by -2 is decided for ours, no warning
+    monkeypatch.setattr(stage, "check_place", lambda *a, **k: check)
+    monkeypatch.setattr(stage, "beam_judge", lambda mcl: object())
+    if not taken:
+        track.poses[:] = 0.0
+        settled = stage.settle_place(None, track, log, np.arange(n), seed=0, smoother_lag=0)  # type: ignore[arg-type]
+        assert settled["moved"] == [] and settled["decided"] is True
 
 
 def _cut_run(tmp_path: Path, log: str, first: int) -> Path:
@@ -301,23 +354,24 @@ def test_a_stretch_tracked_again_is_taken_only_if_it_kept_track_and_rejoined_our
         assert got["taken"] == [] and not moved.any() and (track.poses == ours).all()
 
 
-def test_robotdata3_from_650_moved_off_the_place_both_passes_found_is_warned_of(tmp_path: Path) -> None:
-    """robotdata3 from its scan 650 at seed 2 (bench/localization.py, 2026-12-25, with the motion noise
-    scaled to the log's, motion.noise_refit: one of the four wrong runs of ten, two of them warned of):
-    the forward pass and the pass from the end agree on the consensus's place (0.33 m apart); the
-    place check tracks the log again from a placement 11.3 m off and takes it, by +21.6 (the log's
-    scans by the configured field prefer it). The run ends in the wrong place, and says the place is
-    not decided. (Before motion.noise_refit it was seed 3, 7.0 m off by +39.2; seed 3 is now right.)"""
+def test_robotdata3_from_650_a_place_the_field_prefers_and_the_beam_model_refutes_is_not_taken(tmp_path: Path) -> None:
+    """robotdata3 from its scan 650 at seed 2 (bench/localization.py, 2026-12-25: before the beam
+    model had a say, one of the four wrong runs of ten, two of them warned of): the forward pass
+    and the pass from the end agree on the consensus's place; the place check tracks the log
+    again from a placement 11.3 m along the corridor, which the configured field prefers by +21.6
+    (its beams reach the cluttered room through the corridor's wall) and the beam model puts 748
+    behind. Not taken: the run stays right, and the place counts as decided."""
     from typer.testing import CliRunner
 
     from tests.conftest import dataset, filter_json, late_error
 
     run = _cut_run(tmp_path, "robotdata3", 650)
-    r, meta = filter_json(CliRunner(), run, 2)
+    _, meta = filter_json(CliRunner(), run, 2)
     assert meta["reverse_pass"]["agrees"], meta["reverse_pass"]
-    move = meta["place_check"]["moved"]
-    assert len(move) == 1 and move[0]["moved_m"] > 5 and HYPOTHESIS_SWITCH < move[0]["gain"] < 60, move
-    # 7.5 m: the wrong place (if a change puts this seed right, find another run the warning is for)
-    assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) > 5
-    assert any("agreed on one place" in w for w in meta["warnings"]), meta["warnings"]
-    assert "agreed on one place" in r.stderr
+    place = meta["place_check"]
+    far = [t for t in place["tracked"] if t["moved_m"] > 5 and t["gain"] > HYPOTHESIS_SWITCH]
+    assert place["moved"] == [] and far, place
+    assert all(t["beam_gain"] < -10 * HYPOTHESIS_SWITCH and t["evidence"] < -1 and not t["taken"] for t in far), far
+    assert place["decided"] is True
+    assert late_error(run, dataset("wean-hall-consensus/robotdata3.tum")) < 0.5
+    assert not any("filter.place_check" in w for w in meta["warnings"]), meta["warnings"]
