@@ -190,8 +190,8 @@ SECTIONS: dict[str, dict[str, Key]] = {
         "place_check": _k(True, "offline, after a global start: the whole trajectory, moved rigidly, is scored at "
                           "every pose of the map at once (correlative search); a place elsewhere that fits its scans "
                           "better by more than the margin of a switch is tracked again both ways from its middle pose "
-                          "and taken if it explains the log better by that margin; one within the margin of ours, or "
-                          "better, is a warning"),
+                          "and taken if it explains the log better, by the field and the beam model together, each in "
+                          "its own noise; one about as good as ours, or better, is a warning"),
         "stretch_check": _k(True, "offline, after a global start: each stretch of 40 updates, moved rigidly within 3 m "
                             "and 6 degrees of where it is, is scored; where a move fits its scans better by more than "
                             "the margin of a switch, the log is tracked again from there both ways until it rejoins "

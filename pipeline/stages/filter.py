@@ -950,9 +950,9 @@ def _place_warning(place: dict[str, Any] | None) -> list[str]:
     e = place["elsewhere"]
     where = (f"the whole trajectory moved {e['distance_m']:.1f} m and turned {e['heading_deg']:.0f} deg (its middle "
              f"pose to ({e['x']:.2f}, {e['y']:.2f}, {e['theta']:.2f}))")
-    near = [t for t in place.get("tracked") or [] if not t["lost"] and t.get("evidence", t["gain"]) >= -1.0]
+    near = [t for t in place.get("tracked") or [] if not t["lost"] and _evidence(t) >= -1.0]
     if near:  # within the margin either way: a trajectory tracked there explains the log about as well
-        t = max(near, key=lambda t: t.get("evidence", t["gain"]))
+        t = max(near, key=_evidence)
         x, y, th = t["from"]
         how = (f"tracked again from its middle pose moved to ({x:.2f}, {y:.2f}, {th:.2f}), the log explains the scans "
                f"about as well as at ours (by {t['gain']:+.1f}"
@@ -962,6 +962,12 @@ def _place_warning(place: dict[str, Any] | None) -> list[str]:
         how = f"{where} fits the scans {'better' if place['margin'] < 0 else 'almost as well'} (by {-place['margin']:+.1f})"
     return [f"filter's place is not decided: {how}; the margin of a switch is {HYPOTHESIS_SWITCH:g}: the log may not "
             "tell them apart, or the filter is in the wrong place (filter.place_check)"]
+
+
+def _evidence(tracked: dict[str, Any]) -> float:
+    """A place tracked again's evidence against ours (a run written before the beam model had a say:
+    its field gain in switch margins)."""
+    return float(tracked.get("evidence", tracked["gain"] / HYPOTHESIS_SWITCH))
 
 
 def _overruled_warning(place: dict[str, Any] | None, reverse: dict[str, Any] | None) -> list[str]:

@@ -50,6 +50,14 @@ def test_an_undecided_place_is_a_warning_that_says_where_and_by_how_much() -> No
     w = filter_warnings({**base, "place_check": tracked})
     assert len(w) == 1 and "moved to (5.00, 6.00, 0.50), the log explains the scans about as well as at ours (by +4.2)" \
         in w[0], w
+    # with the beam model's say (scripted values): of the places that kept track with evidence of at
+    # least -1 (about as good as ours), the one of most evidence is named, with both gains
+    for t, (b, e) in zip(tracked["tracked"], [(50.0, -0.7), (-300.0, -0.8), (0.0, 3.0)], strict=True):
+        t.update(beam_gain=b, evidence=e)
+    tracked["tracked"][0]["gain"] = 12.0
+    w = filter_warnings({**base, "place_check": tracked})
+    assert len(w) == 1 and "moved to (3.00, 4.00, 1.50)" in w[0] and "(by +12.0; by the beam model +50.0, evidence -0.7)" \
+        in w[0], w
     # moved: the forward pass's loss is not the trajectory's, and the move is a note
     from pipeline.stages.filter import filter_notes
 
