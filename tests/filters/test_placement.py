@@ -160,76 +160,68 @@ def test_the_evidence_of_a_place_counts_each_sensor_model_in_its_own_noise() -> 
     assert place_evidence(-30.0, 600.0, 60.0, 200.0) == pytest.approx(-0.5 + 3.0)
 
 
-@pytest.mark.parametrize(("ours_lost", "taken"), [(True, True), (False, False)])
-def test_a_placement_whose_track_lost_is_taken_only_when_ours_tracked_again_lost_too(
-        monkeypatch: pytest.MonkeyPatch, ours_lost: bool, taken: bool) -> None:
-    # localize_at_placements by hand: ours tracked again scores 100, the placement's track 130 (+30,
-    # beyond a switch's margin) but lost track. Lost alone is no answer when ours kept track; when ours
-    # lost it too, the log loses every tracker (robotdata1 from 520 seed 1: a cluttered room at the
-    # end; the placement was right, ours 3-9 m off), and the scores decide.
+_PLACE = np.array([3.0, 4.0, 1.5])
+_CHECK = PlaceCheck(100.0, 95.0, _PLACE, 5.0, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((_PLACE, 95.0),))
+_LOG = type("S", (), {"ranges": np.zeros((4, 1))})()
+
+
+def _tracked_again(monkeypatch: pytest.MonkeyPatch, ours: tuple[float, bool, list[float], float, list[float]],
+                   theirs: tuple[float, bool, list[float], float, list[float]]) -> tuple[list[dict[str, object]], object]:
+    """localize_at_placements by hand, on 4 rows, ours at x = 0 and one placement (x = 3): each place's
+    best track scripted as (field score, lost, its tracks' field scores, beam score, its tracks' beam
+    scores). The verdicts, and the track (its poses' x says whose)."""
     import pipeline.stages.filter as stage
     from pipeline.filters.driver import Estimate, Track
 
     n = 4
     track = Track(np.zeros((n, 3)), [Estimate(np.zeros(3), np.eye(3), 1, 1.0, 0.0, False, True) for _ in range(n)])
-    place = np.array([3.0, 4.0, 1.5])
 
     def best(mcl: object, s: object, scans: object, row: int, pose: np.ndarray, *a: object,
              **k: object) -> stage.PlaceTrack:
-        if pose[0] == 3.0:  # the placement's
-            return stage.PlaceTrack(130.0, np.tile(pose, (n, 1)), np.full((n, 3, 3), 0.5), True, [130.0, 120.0],
-                                    0.0, [0.0, 0.0])
-        return stage.PlaceTrack(100.0, np.zeros((n, 3)), np.eye(3)[None].repeat(n, axis=0), ours_lost, [100.0, 95.0],
-                                0.0, [0.0, 0.0])
+        score, lost, scores, beam, beams = theirs if pose[0] == 3.0 else ours
+        return stage.PlaceTrack(score, np.tile(pose, (n, 1)), np.full((n, 3, 3), 0.5), lost, scores, beam, beams)
 
     monkeypatch.setattr(stage, "best_track", best)
-    check = PlaceCheck(100.0, 95.0, place, 5.0, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((place, 95.0),))
-    log = type("S", (), {"ranges": np.zeros((n, 1))})()
-    got = stage.localize_at_placements(None, track, log, np.arange(n), check, [place],  # type: ignore[arg-type]
+    got = stage.localize_at_placements(None, track, _LOG, np.arange(n), _CHECK, [_PLACE],  # type: ignore[arg-type]
                                        stream=[0, 2], smoother_lag=0, judge=object())  # type: ignore[arg-type]
+    return got, track
+
+
+@pytest.mark.parametrize(("ours_lost", "taken"), [(True, True), (False, False)])
+def test_a_placement_whose_track_lost_is_taken_only_when_ours_tracked_again_lost_too(
+        monkeypatch: pytest.MonkeyPatch, ours_lost: bool, taken: bool) -> None:
+    # ours tracked again scores 100, the placement's track 130 (+30, beyond a switch's margin) but lost
+    # track. Lost alone is no answer when ours kept track; when ours lost it too, the log loses every
+    # tracker (robotdata1 from 520 seed 1: a cluttered room at the end; the placement was right, ours
+    # 3-9 m off), and the scores decide.
+    got, track = _tracked_again(monkeypatch, (100.0, ours_lost, [100.0, 95.0], 0.0, [0.0, 0.0]),
+                                (130.0, True, [130.0, 120.0], 0.0, [0.0, 0.0]))
     assert len(got) == 1 and got[0]["gain"] == pytest.approx(30.0) and got[0]["lost"] is True
     assert got[0]["evidence"] == pytest.approx(3.0)  # +30 over the placement's tracks' spread of 10
     assert got[0]["ours_lost"] is ours_lost and got[0]["taken"] is taken
-    assert (track.poses[:, 0] == (3.0 if taken else 0.0)).all()
+    assert (track.poses[:, 0] == (3.0 if taken else 0.0)).all()  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize(("beam_gain", "taken"), [(-400.0, False), (-50.0, True), (0.0, True)])
 def test_a_move_the_field_wants_and_the_beam_model_refutes_is_not_taken(
         monkeypatch: pytest.MonkeyPatch, beam_gain: float, taken: bool) -> None:
-    # localize_at_placements by hand: the placement's track gains +20 on ours by the field (2 switches'
-    # margins: its tracks 4 apart, ours 2), and beam_gain by the beam model, whose tracks of one place
-    # lie 100 apart. -400 is 4 of the beam model's noise against 2 of the field's: not taken, and the
-    # place is then decided for ours (below -1); -50 leaves +1.5, taken (robotdata3 from 650: field +14
-    # to +22, beam -748 to -873, the wrong place each time).
+    # the placement's track gains +20 on ours by the field (2 switches' margins: its tracks 4 apart,
+    # ours 2), and beam_gain by the beam model, whose tracks of one place lie 100 apart. -400 is 4 of
+    # the beam model's noise against 2 of the field's: not taken, and the place is then decided for
+    # ours (below -1); -50 leaves +1.5, taken (robotdata3 from 650: field +14 to +22, beam -748 to
+    # -873, the wrong place each time).
     import pipeline.stages.filter as stage
-    from pipeline.filters.driver import Estimate, Track
 
-    n = 4
-    track = Track(np.zeros((n, 3)), [Estimate(np.zeros(3), np.eye(3), 1, 1.0, 0.0, False, True) for _ in range(n)])
-    place = np.array([3.0, 4.0, 1.5])
-
-    def best(mcl: object, s: object, scans: object, row: int, pose: np.ndarray, *a: object,
-             **k: object) -> stage.PlaceTrack:
-        if pose[0] == 3.0:
-            return stage.PlaceTrack(120.0, np.tile(pose, (n, 1)), np.full((n, 3, 3), 0.5), False, [120.0, 116.0],
-                                    beam_gain, [beam_gain, beam_gain - 100.0])
-        return stage.PlaceTrack(100.0, np.zeros((n, 3)), np.eye(3)[None].repeat(n, axis=0), False, [100.0, 98.0],
-                                0.0, [0.0, -30.0])
-
-    monkeypatch.setattr(stage, "best_track", best)
-    check = PlaceCheck(100.0, 95.0, place, 5.0, np.pi, 900, frame=np.zeros(3), frame_row=1, others=((place, 95.0),))
-    log = type("S", (), {"ranges": np.zeros((n, 1))})()
-    got = stage.localize_at_placements(None, track, log, np.arange(n), check, [place],  # type: ignore[arg-type]
-                                       stream=[0, 2], smoother_lag=0, judge=object())  # type: ignore[arg-type]
+    ours = (100.0, False, [100.0, 98.0], 0.0, [0.0, -30.0])
+    theirs = (120.0, False, [120.0, 116.0], beam_gain, [beam_gain, beam_gain - 100.0])
+    got, track = _tracked_again(monkeypatch, ours, theirs)
     assert got[0]["gain"] == pytest.approx(20.0) and got[0]["beam_gain"] == pytest.approx(beam_gain)
     assert got[0]["evidence"] == pytest.approx(2.0 + beam_gain / 100.0)
-    assert got[0]["taken"] is taken and (track.poses[:, 0] == (3.0 if taken else 0.0)).all()
-    # settle_place reads the verdict: refuted by -2 is decided for ours, no warning
-    monkeypatch.setattr(stage, "check_place", lambda *a, **k: check)
-    monkeypatch.setattr(stage, "beam_judge", lambda mcl: object())
-    if not taken:
-        track.poses[:] = 0.0
-        settled = stage.settle_place(None, track, log, np.arange(n), seed=0, smoother_lag=0)  # type: ignore[arg-type]
+    assert got[0]["taken"] is taken and (track.poses[:, 0] == (3.0 if taken else 0.0)).all()  # type: ignore[attr-defined]
+    if not taken:  # settle_place reads the verdict: refuted by -2 is decided for ours, no warning
+        monkeypatch.setattr(stage, "check_place", lambda *a, **k: _CHECK)
+        monkeypatch.setattr(stage, "beam_judge", lambda mcl: object())
+        settled = stage.settle_place(None, track, _LOG, np.arange(4), seed=0, smoother_lag=0)  # type: ignore[arg-type]
         assert settled["moved"] == [] and settled["decided"] is True
 
 
