@@ -71,12 +71,16 @@ class Verdict:
     undecided: bool = False
     #: of ``taken``, those in the forward pass's undecided global start (taken whatever they score)
     taken_undecided: list[tuple[int, int]] = field(default_factory=list)
+    #: the log's first rows taken from the reverse pass as no place yet in the forward one
+    #: (:func:`unsettled_opening`)
+    opening: int = 0
 
     def rows(self, n: int) -> NDArray[np.bool_]:
         """The rows (of ``n``) the reverse trajectory replaces."""
         out = np.zeros(n, dtype=bool)
         for a, b in self.taken:
             out[a:b] = True
+        out[:self.opening] = True
         return out
 
     def as_dict(self, scans: NDArray[np.integer]) -> dict[str, Any]:
@@ -87,7 +91,8 @@ class Verdict:
         return {"distance_m": self.distance_m, "gain": self.gain, "lost": self.lost, "agrees": self.agrees,
                 "stretches": [span(ab) for ab in self.stretches], "taken": [span(ab) for ab in self.taken],
                 "taken_gain": self.taken_gain, "undecided": self.undecided,
-                "taken_undecided": [span(ab) for ab in self.taken_undecided]}
+                "taken_undecided": [span(ab) for ab in self.taken_undecided],
+                "opening": [int(scans[0]), int(scans[self.opening - 1])] if self.opening else None}
 
 
 def apart_near(forward: F64, reverse: F64) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
@@ -172,3 +177,21 @@ def _only_a_selection(apart: NDArray[np.bool_], forward_undecided: NDArray[np.bo
     each scan best by being chosen so, and jumps from place to place on the way (a robot does
     not); the line is the answer."""
     return bool(apart.any()) and bool(forward_undecided[apart].all()) and not bool(reverse_undecided.any())
+
+
+def unsettled_opening(forward_spread: F64, reverse_spread: F64, near: NDArray[np.bool_], *, reverse_lost: bool) -> int:
+    """How many of the log's first rows the reverse pass's poses replace (0: none): those where the
+    forward pass's particles still spread wider than two hypotheses' separation (``*_spread``: each
+    row's position standard deviation [m]; its pose there is the mean of places, no place yet) while
+    the pass from the end, tracking since the log's end, was narrower than that, up to the first row
+    where the forward pass is that narrow, if the two are near each other there (``near``,
+    :func:`apart_near`). A global start that decides on its first scan still holds the other places'
+    particles for a scan or three: ACES seeds 0 and 2 (bench/localization.py, 2026-12-25) had their
+    first 3 rows 1.2-3.4 m off, spread 3-22 m, which made their ATE 0.16 m against 0.06 for seed 1."""
+    if reverse_lost or forward_spread.shape[0] == 0:
+        return 0
+    settled = np.flatnonzero(~(forward_spread > APART_M))  # a NaN spread is no evidence of width
+    k = int(settled[0]) if settled.size else 0
+    if k == 0 or not near[k] or not bool((reverse_spread[:k] <= APART_M).all()):
+        return 0
+    return k

@@ -22,7 +22,15 @@ from pipeline.filters.backward import (
 from pipeline.filters.driver import Estimate, Events, Track, drive, jumps, retrace
 from pipeline.filters.mcl import HYPOTHESIS_SEPARATION, HYPOTHESIS_SWITCH, Mcl, MclConfig
 from pipeline.filters.placement import PlaceCheck, check_place, place_evidence, stretch_alternatives
-from pipeline.filters.reverse import AGREE_M, AGREE_RAD, MIN_UPDATES, Verdict, apart_near, compare_passes
+from pipeline.filters.reverse import (
+    AGREE_M,
+    AGREE_RAD,
+    MIN_UPDATES,
+    Verdict,
+    apart_near,
+    compare_passes,
+    unsettled_opening,
+)
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative, wrap_angle
 from pipeline.maps.grid import free_mask, world_to_cell
@@ -392,7 +400,9 @@ def run_filter(
         # in the forward pass's undecided global start (its pose there the likeliest of the places it
         # held, scan by scan: the reverse line of the place it decided on is taken whatever the
         # scores), taken_gain: what the others gained; undecided: apart over the log and about as
-        # likely; scans: the log's first and last.
+        # likely; opening: the first and last scan of the log's opening rows taken from the reverse one
+        # because the forward set still spread over places there (unsettled_opening; None: none);
+        # scans: the log's first and last.
         # None: a pose start, or filter.reverse_pass / filter.retrace off
         "reverse_pass": reverse,
         # offline, after a global start, the trajectory as it stands moved rigidly over the whole map
@@ -500,6 +510,10 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
     ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, rows)
     verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=bool(back.events.lost),
                              forward_undecided=undecided, reverse_undecided=back.undecided[::-1])
+    spread = np.sqrt([e.cov[0, 0] + e.cov[1, 1] for e in track.estimates])
+    opening = unsettled_opening(spread, np.sqrt(covs[:, 0, 0] + covs[:, 1, 1]), apart_near(track.poses, poses)[1],
+                                reverse_lost=bool(back.events.lost))
+    verdict = dataclasses.replace(verdict, opening=opening)
     replace_rows(track, poses, covs, np.flatnonzero(verdict.rows(len(track.estimates))))
     return verdict
 

@@ -7,7 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.filters.reverse import APART_M, APART_RAD, compare_passes, disagreeing_stretches
+from pipeline.filters.reverse import (
+    APART_M,
+    APART_RAD,
+    Verdict,
+    compare_passes,
+    disagreeing_stretches,
+    unsettled_opening,
+)
 
 
 def _line(n: int, dy: float = 0.0) -> np.ndarray:
@@ -97,6 +104,25 @@ def test_rows_without_a_pose_in_either_pass_are_left_out() -> None:
     assert v.stretches == [(0, 30)] and v.taken_gain == pytest.approx(29.0) and v.gain == pytest.approx(29.0)
     nothing = compare_passes(np.full((3, 3), np.nan), _line(3), np.zeros(3), np.zeros(3), EVERY[:3], reverse_lost=False)
     assert np.isnan(nothing.distance_m) and not (nothing.agrees or nothing.taken or nothing.undecided)
+
+
+def test_the_opening_rows_where_the_forward_set_spread_over_places_are_the_reverse_pass_s() -> None:
+    # by hand: the forward spread 9.6, 6.8, 3.1 m, then 0.5 (ACES seed 0's first rows); the reverse
+    # pass 0.1 m throughout, near at row 3: its first 3 rows replace the forward ones
+    fwd = np.array([9.6, 6.8, 3.1, 0.5, 0.2])
+    rev = np.full(5, 0.1)
+    near = np.ones(5, dtype=bool)
+    assert unsettled_opening(fwd, rev, near, reverse_lost=False) == 3
+    assert unsettled_opening(fwd, rev, near, reverse_lost=True) == 0  # a lost reverse pass is no answer
+    assert unsettled_opening(fwd, rev, np.array([1, 1, 1, 0, 1], dtype=bool), reverse_lost=False) == 0  # apart there
+    assert unsettled_opening(fwd, np.array([0.1, 2.0, 0.1, 0.1, 0.1]), near, reverse_lost=False) == 0  # wide too
+    assert unsettled_opening(np.array([0.5, 9.0, 0.2]), rev[:3], near[:3], reverse_lost=False) == 0  # settled at once
+    assert unsettled_opening(np.full(3, 5.0), rev[:3], near[:3], reverse_lost=False) == 0  # never settles
+    assert unsettled_opening(np.array([APART_M, 0.2]), rev[:2], near[:2], reverse_lost=False) == 0  # at the bound: settled
+    v = Verdict(0.1, 0.0, False, True, opening=2)
+    assert v.rows(4).tolist() == [True, True, False, False]
+    assert v.as_dict(np.array([10, 11, 12, 13]))["opening"] == [10, 11]
+    assert Verdict(0.1, 0.0, False, True).as_dict(np.arange(4))["opening"] is None
 
 
 def test_robotdata1_played_backwards_is_localized_from_its_end_where_its_start_misled(tmp_path: Path) -> None:
