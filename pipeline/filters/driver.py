@@ -63,6 +63,10 @@ class Track:
     def updated(self) -> NDArray[np.bool_]:
         return np.array([e.updated for e in self.estimates], dtype=bool)
 
+    def position_spread(self) -> F64:
+        """Each step's position standard deviation [m]: sqrt(var x + var y) of its covariance."""
+        return np.sqrt([e.cov[0, 0] + e.cov[1, 1] for e in self.estimates])
+
 
 def drive(
     localizer: Localizer,

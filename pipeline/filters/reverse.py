@@ -131,11 +131,14 @@ def disagreeing_stretches(forward: F64, reverse: F64, updated: NDArray[np.bool_]
 def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scores: F64,
                    updated: NDArray[np.bool_], *, reverse_lost: bool,
                    forward_undecided: NDArray[np.bool_] | None = None,
-                   reverse_undecided: NDArray[np.bool_] | None = None) -> Verdict:
+                   reverse_undecided: NDArray[np.bool_] | None = None,
+                   forward_spread: F64 | None = None, reverse_spread: F64 | None = None) -> Verdict:
     """The verdict on two trajectories of one log (``forward``, ``reverse``: (N, 3) poses per row)
     from each row's scan score at them (0 where a row is not scored) and the rows the forward
     filter updated on (``updated``). ``forward_undecided``, ``reverse_undecided``: the rows where
-    each pass's pose was the heaviest of the places its global start still held (None: none)."""
+    each pass's pose was the heaviest of the places its global start still held (None: none).
+    ``forward_spread``, ``reverse_spread``: each row's position standard deviation [m] in either
+    pass, for the opening rows (:func:`unsettled_opening`; None: no opening taken)."""
     both = np.isfinite(forward).all(axis=1) & np.isfinite(reverse).all(axis=1)
     if not both.any():
         return Verdict(float("nan"), 0.0, reverse_lost, agrees=False)
@@ -148,7 +151,7 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     n = forward.shape[0]
     fwd_open = np.zeros(n, dtype=bool) if forward_undecided is None else np.asarray(forward_undecided, dtype=bool)
     rev_open = np.zeros(n, dtype=bool) if reverse_undecided is None else np.asarray(reverse_undecided, dtype=bool)
-    apart = apart_near(forward, reverse)[0]
+    apart, near = apart_near(forward, reverse)
     selections: list[tuple[int, int]] = []
     for a, b in stretches:
         gain = float(g[a:b].sum())
@@ -165,7 +168,10 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     # apart over the log that explain it about as well are two answers
     undecided = bool(stretches) and not agrees and (
         abs(total) <= HYPOTHESIS_SWITCH or (reverse_lost and total > HYPOTHESIS_SWITCH))
-    return Verdict(distance, total, reverse_lost, agrees, stretches, taken, taken_gain, undecided, selections)
+    opening = 0
+    if forward_spread is not None and reverse_spread is not None:
+        opening = unsettled_opening(forward_spread, reverse_spread, near, reverse_lost=reverse_lost)
+    return Verdict(distance, total, reverse_lost, agrees, stretches, taken, taken_gain, undecided, selections, opening)
 
 
 def _only_a_selection(apart: NDArray[np.bool_], forward_undecided: NDArray[np.bool_],

@@ -29,7 +29,6 @@ from pipeline.filters.reverse import (
     Verdict,
     apart_near,
     compare_passes,
-    unsettled_opening,
 )
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
 from pipeline.geometry import compose, interpolate_poses, relative, wrap_angle
@@ -290,7 +289,7 @@ def run_filter(
         fwd = _localize(mcl, s, scans, smoother_lag=smoother_lag, retrace_place=retrace_place, observers=[observe])
     track, events, smoothed, update_rows = fwd.track, fwd.events, fwd.smoothed, fwd.update_rows
     # the forward pass's own position uncertainty at each row (the offline passes replace rows' covariances)
-    settling = JUMP_SIGMAS * np.sqrt([e.cov[0, 0] + e.cov[1, 1] for e in track.estimates])
+    settling = JUMP_SIGMAS * track.position_spread()
     back = None
     replaced = np.zeros(scans.shape[0], dtype=bool)  # the rows a backward pass replaced
     if retrace_place and events.relocalized:
@@ -509,11 +508,9 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
     rows = np.flatnonzero(updated)
     ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, rows)
     verdict = compare_passes(track.poses, poses, ours, theirs, updated, reverse_lost=bool(back.events.lost),
-                             forward_undecided=undecided, reverse_undecided=back.undecided[::-1])
-    spread = np.sqrt([e.cov[0, 0] + e.cov[1, 1] for e in track.estimates])
-    opening = unsettled_opening(spread, np.sqrt(covs[:, 0, 0] + covs[:, 1, 1]), apart_near(track.poses, poses)[1],
-                                reverse_lost=bool(back.events.lost))
-    verdict = dataclasses.replace(verdict, opening=opening)
+                             forward_undecided=undecided, reverse_undecided=back.undecided[::-1],
+                             forward_spread=track.position_spread(),
+                             reverse_spread=np.sqrt(covs[:, 0, 0] + covs[:, 1, 1]))
     replace_rows(track, poses, covs, np.flatnonzero(verdict.rows(len(track.estimates))))
     return verdict
 
@@ -632,19 +629,18 @@ def beam_judge(mcl: Mcl) -> Mcl:
 
 def localize_at_placements(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, check: PlaceCheck,
                            places: list[np.ndarray], *, stream: list[int], smoother_lag: int,
-                           judge: Mcl | None = None) -> list[dict[str, Any]]:
+                           judge: Mcl) -> list[dict[str, Any]]:
     """The log tracked again at each of ``places`` (the middle pose of ``check``'s trajectory moved
     to a placement elsewhere) and at ours the same way (:func:`best_track`, from the middle pose,
     where the placement is exact: the ends of a rigid move are as far off as the odometry drifted),
     so that the places are compared by one estimator and by both sensor models
-    (:func:`pipeline.filters.placement.place_evidence`; ``judge``: the beam model's engine, None: one
-    is built). ``track`` takes the trajectory of the place with the most evidence if it never lost
+    (:func:`pipeline.filters.placement.place_evidence`; ``judge``: the beam model's engine,
+    :func:`beam_judge`). ``track`` takes the trajectory of the place with the most evidence if it never lost
     track (or ours tracked again lost it too) and beats ours (evidence above 1). What each did
     (``taken``: the one taken), for meta.json."""
     assert check.frame is not None
     p = check.frame_row
     rows = np.flatnonzero(track.updated())
-    judge = judge or beam_judge(mcl)
     # ours on the stream after the first place's (as when only the best placement was tracked again)
     ours = best_track(mcl, s, scans, p, check.frame, rows, stream=[*stream[:-1], stream[-1] + 2],
                       smoother_lag=smoother_lag, judge=judge)

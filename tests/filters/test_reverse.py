@@ -123,6 +123,12 @@ def test_the_opening_rows_where_the_forward_set_spread_over_places_are_the_rever
     assert v.rows(4).tolist() == [True, True, False, False]
     assert v.as_dict(np.array([10, 11, 12, 13]))["opening"] == [10, 11]
     assert Verdict(0.1, 0.0, False, True).as_dict(np.arange(4))["opening"] is None
+    # compare_passes gives it its verdict, the two passes near where the forward set settles
+    f = np.zeros((5, 3))
+    scores, every = np.zeros(5), np.ones(5, dtype=bool)
+    v = compare_passes(f, f.copy(), scores, scores, every, reverse_lost=False, forward_spread=fwd, reverse_spread=rev)
+    assert v.opening == 3 and v.rows(5).tolist() == [True, True, True, False, False]
+    assert compare_passes(f, f.copy(), scores, scores, every, reverse_lost=False).opening == 0  # no spreads given
 
 
 def test_robotdata1_played_backwards_is_localized_from_its_end_where_its_start_misled(tmp_path: Path) -> None:
