@@ -5,7 +5,7 @@ E-step's responsibilities (e_hit = eta z_hit p_hit, ...): the book prints them w
 is not EM and does not converge to the maximum-likelihood weights. The hit component's M-step
 ignores its truncation to [0, z_max], as the book does (exact when z* is a few sigma inside);
 lambda_short's honours the short readings' truncation to [0, z*], which the book's does not.
-:func:`fit_likelihood_field` maximises the field's likelihood over sigma_hit and z_hit.
+:func:`fit_likelihood_field` maximises the field's likelihood over sigma_hit and z_hit, by EM too.
 """
 
 from __future__ import annotations
@@ -28,6 +28,12 @@ F64 = NDArray[np.float64]
 #: estimated, only bounded (say so: a nav2 user would paste it as a measurement).
 SIGMA_FLOOR = 1e-4
 LAMBDA_FLOOR = 1e-4
+#: The field fit's EM: at most FIELD_FIT_STEPS steps, until no parameter moves by more than
+#: FIELD_FIT_TOLERANCE of itself; sigma_hit never below FIELD_SIGMA_FLOOR [m] (a micron: with
+#: no floor given, endpoints exactly on walls would take it to 0).
+FIELD_FIT_STEPS = 5000
+FIELD_FIT_TOLERANCE = 1e-10
+FIELD_SIGMA_FLOOR = 1e-6
 
 
 @dataclass(frozen=True)
@@ -141,34 +147,45 @@ def fit_likelihood_field(distances: ArrayLike, *, max_dist: float = 2.0, min_sig
     """sigma_hit and z_hit (z_rand = 1 - z_hit) maximising sum log p(d) of the field's density
     (:meth:`FieldParams.log_density`, distances capped at ``max_dist``) over endpoint-to-obstacle
     distances d (of the non-max-range beams); sigma_hit at least ``min_sigma`` (distances
-    between cell centres are quantized: most hits are 0, and sigma would go to 0)."""
+    between cell centres are quantized: most hits are 0, and sigma would go to 0).
+
+    By EM, as the beam model's: the density is a two-part mixture (a half-normal and a uniform
+    over the cap), whose M-step is closed-form: z_hit the hits' share of responsibility,
+    sigma_hit^2 their responsibility-weighted mean d^2, clamped to the floor (the expected
+    log-likelihood is unimodal in sigma, so the clamp is the constrained maximum). Each step
+    raises the likelihood; it runs until neither parameter moves by more than FIELD_FIT_TOLERANCE
+    (relative), a few dozen steps of a few hundred values, where a simplex search took ~230
+    evaluations (60x the time, the filter's refits 10-15 % of a run)."""
     d_all = np.asarray(distances, dtype=np.float64).reshape(-1)
     d: F64 = np.minimum(d_all[~np.isnan(d_all)], max_dist)
     if d.shape[0] < 50:
         raise BadInputError(
             None, None, f"only {d.shape[0]} usable endpoints; the field fit needs at least 50"
         )
-
-    def params(x: F64) -> FieldParams:
-        zh = 1.0 / (1.0 + math.exp(-x[1]))
-        return FieldParams(z_hit=zh, z_rand=1.0 - zh, sigma_hit=min_sigma + math.exp(x[0]), max_dist=max_dist)
-
     # The distances come from a distance transform (whole-cell offsets, then capped): a few
-    # hundred values repeat over thousands of endpoints, so the likelihood is summed over the
-    # distinct ones, each times its count (the same sum, an order of magnitude fewer logs).
-    values, counts = np.unique(d, return_counts=True)
-
-    def nll(x: F64) -> float:
-        # params(x).log_density(values) (the values are capped) without building and checking a
-        # FieldParams at each of the search's ~230 evaluations
-        zh = 1.0 / (1.0 + math.exp(-x[1]))
-        return -float(np.dot(counts, field_log_density(values, zh, 1.0 - zh, min_sigma + math.exp(x[0]), max_dist)))
-
-    s0 = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))) - min_sigma, 1e-3)
-    res = optimize.minimize(
-        nll,
-        [math.log(s0), 2.0],
-        method="Nelder-Mead",
-        options={"xatol": 1e-7, "fatol": 1e-9, "maxiter": 2000},
-    )
-    return FieldFit(params(res.x), -float(res.fun), int(d.shape[0]))
+    # hundred values repeat over thousands of endpoints, so the sums run over the distinct
+    # ones, each times its count (the same sums, an order of magnitude fewer terms).
+    values, n_each = np.unique(d, return_counts=True)
+    counts = n_each.astype(np.float64)
+    v2 = values * values
+    floor = max(min_sigma, FIELD_SIGMA_FLOOR)
+    sigma = max(float(np.sqrt(np.mean(np.minimum(d, 1.0) ** 2))), floor)
+    z_hit = 0.9
+    unexplained = 1.0 / max_dist
+    for _ in range(FIELD_FIT_STEPS):
+        hit = z_hit * 2.0 * np.exp(-0.5 * v2 / sigma**2) / (math.sqrt(2 * math.pi) * sigma)
+        resp = counts * hit / (hit + (1.0 - z_hit) * unexplained)
+        share = float(resp.sum())
+        if share <= 0:  # nothing near a wall: all clutter
+            z_new, s_new = 0.0, sigma
+        else:
+            z_new = share / float(counts.sum())
+            s_new = max(math.sqrt(float(np.dot(resp, v2)) / share), floor)
+        done = abs(z_new - z_hit) <= FIELD_FIT_TOLERANCE * max(z_hit, 1e-3) and \
+            abs(s_new - sigma) <= FIELD_FIT_TOLERANCE * sigma
+        z_hit, sigma = z_new, s_new
+        if done:
+            break
+    ll = float(np.dot(counts, field_log_density(values, z_hit, 1.0 - z_hit, sigma, max_dist)))
+    return FieldFit(FieldParams(z_hit=z_hit, z_rand=1.0 - z_hit, sigma_hit=sigma, max_dist=max_dist), ll,
+                    int(d.shape[0]))
