@@ -26,6 +26,10 @@ stage is off (`review.enabled = false`: it does not touch the estimate).
                          buildings' global localizations
     intel-corrected-x3   intel-corrected with every length times 3 (pipeline.stages.scenarios.carmen_scaled):
                          a building of 9x the area, 2-3 m between scans; reference_from_laser as above
+    aces-odometry, csail-corrected-odometry, freiburg-079-odometry, intel-corrected-odometry
+                         the corrected logs given a wheel robot's odometry back (their own is the corrected
+                         poses; pipeline.stages.scenarios.carmen_wheel_odometry, WHEEL_ODOMETRY below): the
+                         corrected poses as TRUEPOS lines, the reference and the map's poses
     turtlebot4-mac       the ROS 2 bag on mac_1st_floor_final.yaml; no reference: judged by the seeds
                          agreeing with each other (the largest group within 0.5 m of one another)
     corridor, twin-rooms, office-kidnap, office-reverse, office-noisy, csail-sim, wean-sim,
@@ -119,6 +123,14 @@ RADISH_FROM = {
 #: that much larger (Intel 3x: 9x the area, 2 m between scans where the log has 0.67, 3 m at its 90th
 #: percentile). Added 2026-12-24; nothing was tuned on it.
 RADISH_SCALED = {"intel-corrected-x3": ("intel-corrected", 3.0)}
+#: A corrected CARMEN log given a wheel robot's odometry back (bench name -> RADISH's name;
+#: pipeline.stages.scenarios.carmen_wheel_odometry with WHEEL_ODOMETRY): GMapping's logs carry their
+#: corrected poses as the odometry, so on them the filter follows a perfect one; here every step is
+#: WHEEL_ODOMETRY's 3 % long, turns 2 % too far and has 2 % noise (Intel's odometry then ends 15 m and
+#: 74 degrees off after its 500 m), and the corrected poses are the reference. Added 2026-12-25;
+#: nothing was tuned on them.
+RADISH_ODOMETRY = {f"{n}-odometry": n for n in ("aces", "csail-corrected", "freiburg-079", "intel-corrected")}
+WHEEL_ODOMETRY = {"scale": 1.03, "turn_scale": 1.02, "noise": 0.02, "seed": 0}
 #: Any other start: wean-hall-K-from-N, or a RADISH log's name + -from-N (the same preparation as the
 #: starts above; for checking a start nothing was tuned on without editing the tables).
 OTHER_START = re.compile(r"^(?:wean-hall-(?P<k>[13])|(?P<base>[a-z0-9-]+?))-from-(?P<first>[0-9]+)$")
@@ -137,7 +149,7 @@ def other_start(name: str) -> None:
 
 LOGS = (
     "wean-hall-1", "wean-hall-3", *WEAN_FROM, *WEAN_REVERSED, "mit-csail-global", "mit-csail-tracking", *RADISH, *RADISH_FROM,
-    *RADISH_SCALED, "intel-gfs",
+    *RADISH_SCALED, *RADISH_ODOMETRY, "intel-gfs",
     "turtlebot4-mac", *HARD,
 )
 #: Constant for every run; none of them is filter tuning.
@@ -284,6 +296,14 @@ def specs(
                 data / "radish-corrected" / RADISH[base], factor, out / "hard-logs" / f"{n}.log"))
             if log is not None:
                 add(n, log, sets=FROM_LASER)
+    from pipeline.stages.scenarios import carmen_wheel_odometry
+
+    for n, base in RADISH_ODOMETRY.items():
+        if n in names:
+            log = guarded([n], lambda base=base, n=n: carmen_wheel_odometry(
+                data / "radish-corrected" / RADISH[base], out / "hard-logs" / f"{n}.log", **WHEEL_ODOMETRY))
+            if log is not None:
+                add(n, log)  # the reference is its TRUEPOS lines, the map built from them
     if "intel-gfs" in names:
         add("intel-gfs", data / "intel" / "intel.gfs.log", sets=FROM_LASER)
     if "turtlebot4-mac" in names:

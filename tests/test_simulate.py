@@ -460,3 +460,44 @@ def test_a_carmen_log_scaled_is_the_same_building_larger(tmp_path: Path) -> None
     (tmp_path / "rl.log").write_text("ROBOTLASER1 0 -1.57 3.14 0.01 80 0.01 0 1 5\n")
     with pytest.raises(BadInputError, match="has ROBOTLASER1 messages"):
         carmen_scaled(tmp_path / "rl.log", 2.0, tmp_path / "c.log")
+
+
+def test_a_corrected_carmen_log_given_wheel_odometry_keeps_its_poses_as_the_reference(tmp_path: Path) -> None:
+    import gzip
+    import math
+
+    from pipeline.errors import BadInputError
+    from pipeline.stages.ingest import read_log
+    from pipeline.stages.scenarios import carmen_wheel_odometry
+
+    log = tmp_path / "r.log.gz"
+    # three laser poses: 1 m ahead, then 2 m ahead after a quarter turn on the spot, as GMapping writes them
+    with gzip.open(log, "wt") as f:
+        f.write("# a comment\nODOM 0 0 0 0 0 0 1 h 1\nFLASER 2 5 6 0 0 0 0 0 0 1 h 1\nNEFF 1\n"
+                "FLASER 2 5 6 1 0 0 1 0 0 2 h 2\nNEFF 1\n"
+                f"FLASER 2 5 6 1 2 {math.pi / 2} 1 2 {math.pi / 2} 3 h 3\nNEFF 1\n")
+    out = carmen_wheel_odometry(log, tmp_path / "out" / "w.log", scale=1.1, turn_scale=0.9, noise=0.0)
+    lines = out.read_text().splitlines()
+    # ODOM and NEFF gone; each laser line followed by its TRUEPOS, the corrected pose first
+    assert [ln.split()[0] for ln in lines] == ["#", "FLASER", "TRUEPOS", "FLASER", "TRUEPOS", "FLASER", "TRUEPOS"]
+    data = read_log(out).data
+    assert data.reference is not None and data.scans is not None
+    assert np.allclose(data.reference.xyt, [[0, 0, 0], [1, 0, 0], [1, 2, math.pi / 2]], atol=1e-6)
+    # by hand: 1.1 m ahead; then the turn of pi/2 read as 0.9 pi/2 while 2 m sideways in the robot's
+    # frame (the step's own frame: (0, 2)) reads 2.2 m in that frame
+    turn = 0.9 * math.pi / 2
+    assert np.allclose(data.scans.odom, [[0, 0, 0], [1.1, 0, 0], [1.1, 2.2, turn]], atol=1e-6)
+    # with noise, the same seed draws the same odometry, another seed another
+    a = carmen_wheel_odometry(log, tmp_path / "a.log", scale=1.0, turn_scale=1.0, noise=0.05, seed=3).read_text()
+    b = carmen_wheel_odometry(log, tmp_path / "b.log", scale=1.0, turn_scale=1.0, noise=0.05, seed=3).read_text()
+    c = carmen_wheel_odometry(log, tmp_path / "c.log", scale=1.0, turn_scale=1.0, noise=0.05, seed=4).read_text()
+    assert a == b and a != c
+    bad = tmp_path / "bad.log"
+    bad.write_text("FLASER 2 5 6 0 0\n")
+    with pytest.raises(BadInputError, match=r"bad\.log: line 1: FLASER: expected the count, its ranges, two poses"):
+        carmen_wheel_odometry(bad, tmp_path / "d.log", scale=1.0, turn_scale=1.0, noise=0.0)
+    (tmp_path / "rl.log").write_text("ROBOTLASER1 0 -1.57 3.14 0.01 80 0.01 0 1 5\n")
+    with pytest.raises(BadInputError, match="has ROBOTLASER1 messages"):
+        carmen_wheel_odometry(tmp_path / "rl.log", tmp_path / "e.log", scale=1.0, turn_scale=1.0, noise=0.0)
+    with pytest.raises(BadInputError, match="must be > 0"):
+        carmen_wheel_odometry(log, tmp_path / "f.log", scale=0.0, turn_scale=1.0, noise=0.0)

@@ -135,6 +135,80 @@ def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
     return out
 
 
+def carmen_wheel_odometry(log: Path, out: Path, *, scale: float, turn_scale: float, noise: float,
+                          seed: int = 0) -> Path:
+    """The corrected CARMEN log ``log`` (GMapping's output: ``FLASER`` / ``RLASER`` lines whose
+    poses are the corrected ones, serving as odometry and reference) given a wheel robot's
+    odometry back, written uncompressed to ``out``: each step between laser lines, in the frame of
+    the pose before it, has its translation times ``scale`` (a wheel radius that much off) and its
+    heading change times ``turn_scale`` (the wheel base), then Gaussian noise: sd ``noise`` x the
+    step's length on each translation component, and ``noise`` x (the heading change + 0.1 rad a
+    metre driven) on the heading. The odometry is those steps chained from the first pose; the
+    corrected poses stay as TRUEPOS lines, the reference. GMapping's ODOM echoes and NEFF lines
+    are dropped (without NEFF the laser poses are read as odometry only). Laser lines keep their
+    ranges and stamps."""
+    import math
+
+    import numpy as np
+
+    from pipeline.sources.carmen import LASER_KINDS
+    from pipeline.sources.textlog import iter_lines
+
+    if not (scale > 0 and turn_scale > 0 and noise >= 0):
+        raise BadInputError(None, None, f"scale {scale}, turn_scale {turn_scale} must be > 0 and noise {noise} >= 0")
+    rng = np.random.default_rng(seed)
+
+    def num(no: int, v: str) -> float:
+        try:
+            return float(v)
+        except ValueError as err:
+            raise BadInputError(log, f"line {no}", f"expected a number, got {v!r}") from err
+
+    out_lines: list[str] = []
+    true_prev: tuple[float, float, float] | None = None
+    odom = (0.0, 0.0, 0.0)
+    lasers = 0
+    for no, text in iter_lines(log):
+        f = text.split()
+        kind = f[0] if f else ""
+        if kind in ("ODOM", "NEFF"):
+            continue
+        if kind in LASER_KINDS and kind not in ("FLASER", "RLASER"):
+            raise BadInputError(log, f"line {no}", f"has {kind} messages; the wheel odometry takes FLASER and RLASER")
+        if kind not in ("FLASER", "RLASER"):
+            out_lines.append(text)
+            continue
+        n = int(num(no, f[1])) if len(f) > 1 else -1
+        if n < 0 or len(f) < 2 + n + 7:
+            raise BadInputError(log, f"line {no}", f"{kind}: expected the count, its ranges, two poses and a stamp")
+        i = 2 + n
+        true = (num(no, f[i]), num(no, f[i + 1]), num(no, f[i + 2]))
+        if true_prev is None:
+            odom = true
+        else:
+            c, s = math.cos(true_prev[2]), math.sin(true_prev[2])
+            dx, dy = true[0] - true_prev[0], true[1] - true_prev[1]
+            lx, ly = c * dx + s * dy, -s * dx + c * dy
+            turn = math.remainder(true[2] - true_prev[2], 2 * math.pi)
+            length = math.hypot(lx, ly)
+            ex, ey, et = rng.normal(0.0, 1.0, 3)
+            lx, ly = scale * lx + noise * length * ex, scale * ly + noise * length * ey
+            turn = turn_scale * turn + noise * (abs(turn) + 0.1 * length) * et
+            c, s = math.cos(odom[2]), math.sin(odom[2])
+            odom = (odom[0] + c * lx - s * ly, odom[1] + s * lx + c * ly, math.remainder(odom[2] + turn, 2 * math.pi))
+        true_prev = true
+        lasers += 1
+        stamp = f[i + 6]
+        f[i:i + 6] = [f"{v:.6f}" for v in (*odom, *odom)]
+        out_lines.append(" ".join(f))
+        out_lines.append(f"TRUEPOS {' '.join(f'{v:.6f}' for v in (*true, *odom))} {stamp} bayeslog {stamp}")
+    if lasers == 0:
+        raise BadInputError(log, None, "no FLASER or RLASER lines: nothing to give odometry to")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(out, "".join(f"{line}\n" for line in out_lines))
+    return out
+
+
 def csail_map(csail_log: Path, work: Path) -> Path:
     """The map built from ``csail.log``'s corrected poses (``ingest --reference-from-laser``,
     then ``map build --poses reference``) in the run ``work``; built once, then reused."""
