@@ -23,6 +23,14 @@ def dataset(rel: str) -> Path:
     return path
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The modules holding a test marked slow first, each module's tests kept together and in
+    order (its module-scoped fixtures are set up once): the two workers of `make test` then end
+    on short tests, not one of them on a 40 s one while the other waits."""
+    slow = {getattr(item, "module", None) for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: getattr(item, "module", None) not in slow)
+
+
 @pytest.fixture(autouse=True)
 def _plain_typer(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("TYPER_USE_RICH", "0")

@@ -18,6 +18,7 @@ from pipeline.stages.ingest import ingest
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_the_true_pose_is_at_the_maximum(tmp_path: Path) -> None:
     g = office_floor(resolution=0.1)
     write_log(simulate_log(g, np.random.default_rng(5), steps=200), tmp_path / "s.mcap", "mcap")

@@ -155,6 +155,7 @@ def test_paths_are_named_relative_to_the_run_when_they_lie_beside_it(tmp_path: P
     assert run_relative(far, run) == "/usr/share/some.yaml"  # a file that stays where it is
 
 
+@pytest.mark.slow
 def test_two_demos_in_different_folders_record_the_same_paths(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 

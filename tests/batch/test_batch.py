@@ -74,6 +74,7 @@ def _check_four_runs(runs: Path, stdout: str) -> list[dict[str, str]]:
     return saved
 
 
+@pytest.mark.slow
 def test_local_batch_two_logs_two_point_sweep_then_resumes(logs: list[Path], tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     r = runner.invoke(app, _batch(logs, runs, *SWEEP))
@@ -214,6 +215,7 @@ def _worker_pids(address: str) -> dict[str, int]:
         return dict(client.run(os.getpid))
 
 
+@pytest.mark.slow
 def test_dask_batch_two_logs_two_point_sweep(logs: list[Path], tmp_path: Path) -> None:
     with dask_cluster(tmp_path / "cluster", 2) as cluster:
         pids = _worker_pids(cluster.address)
@@ -255,6 +257,7 @@ def _children(pid: int) -> dict[int, str]:
     return out
 
 
+@pytest.mark.slow
 def test_local_batch_survives_a_killed_process(long_log: Path, tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     batch = subprocess.Popen(_long_batch(long_log, runs), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -276,6 +279,7 @@ def test_local_batch_survives_a_killed_process(long_log: Path, tmp_path: Path) -
     assert pool[0] not in {int(row["pid"]) for row in saved}
 
 
+@pytest.mark.slow
 def test_dask_batch_survives_a_killed_worker(long_log: Path, tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     cmd = _long_batch(long_log, runs)

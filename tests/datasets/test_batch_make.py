@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from pipeline.stages.simulate import OFFICE_MAP, simulate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,6 +67,7 @@ def _make(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_batch_make_runs_every_dataset_then_only_what_changed(tmp_path: Path) -> None:
     data = tmp_path / "data"
     (data / "sim").mkdir(parents=True)

@@ -51,6 +51,7 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str
     return run, start
 
 
+@pytest.mark.slow
 def test_the_sensor_models_are_recovered(calibrated: tuple[Path, list[str]]) -> None:
     """The simulator's beam mixture is the default one (0.85, 0.05, 0.05, 0.05) with sigma 0.05:
     measured at 300 steps, round 3: z weights within 0.005, sigma_hit 0.0498, the field's 0.0485."""

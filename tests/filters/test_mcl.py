@@ -134,6 +134,7 @@ def csail(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_tracks_the_mit_csail_log_on_a_map_built_from_its_corrected_poses(csail: Path) -> None:
     from pipeline.sources.base import ReadOptions
     from pipeline.stages.ingest import read_log
@@ -189,6 +190,7 @@ def test_histogram_agrees_with_mcl_within_its_resolution(run: Path) -> None:
     ).ndim == 2
 
 
+@pytest.mark.slow
 def test_divergence_is_reported_and_can_fail_the_run(tmp_path: Path) -> None:
     from pipeline.maps.draw import random_building
     from pipeline.stages.map import write_run_map
@@ -221,6 +223,7 @@ def test_divergence_is_reported_and_can_fail_the_run(tmp_path: Path) -> None:
     assert (tmp_path / "run" / "filter" / "trajectory.parquet").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("log, agreement_floor", [("robotdata1.log", 0.8), ("robotdata3.log", 0.88)])
 def test_wean_hall_global_localization_agrees_across_seeds(
     log: str, agreement_floor: float, tmp_path: Path
@@ -281,6 +284,7 @@ def test_wean_hall_global_localization_agrees_across_seeds(
     assert np.hypot(*(at_100[0][:2] - at_100[1][:2])) < 0.5  # the same place, seed after seed
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_mit_csail_global_localization_with_the_beam_prior(csail: Path, seed: int) -> None:
     from pipeline.sources.base import ReadOptions
@@ -421,6 +425,7 @@ def test_a_beam_global_start_scores_with_the_configured_mixture(run: Path, monke
     assert starts["sharp"][2] < 0.3 and starts["default"][2] < 0.3
 
 
+@pytest.mark.slow
 def test_turtlebot4_bag_global_localization_with_the_defaults(tmp_path: Path) -> None:
     # The ROS 2 bag on its map_server map as a new user runs it: `bayeslog run BAG --map MAP`, no
     # config. No reference: two seeds must find the same place, the map must explain the scans as

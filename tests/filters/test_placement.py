@@ -260,6 +260,7 @@ def test_robotdata1_from_520_settled_in_a_wrong_place_is_moved_to_the_right_one(
     assert any("filter.place_check" in n for n in meta["notes"]) and "(filter.place_check)" in r.stderr
 
 
+@pytest.mark.slow
 def test_robotdata3_from_850_settled_in_a_wrong_place_is_moved_to_the_right_one(tmp_path: Path) -> None:
     """robotdata3 from its scan 850 (the robot turns round in a corridor and drives 8 m along it):
     without the place check most seeds settle 5-7 m from the consensus, confident, and no hypothesis
@@ -354,6 +355,7 @@ def test_a_stretch_tracked_again_is_taken_only_if_it_kept_track_and_rejoined_our
         assert got["taken"] == [] and not moved.any() and (track.poses == ours).all()
 
 
+@pytest.mark.slow
 def test_robotdata3_from_650_a_place_the_field_prefers_and_the_beam_model_refutes_is_not_taken(tmp_path: Path) -> None:
     """robotdata3 from its scan 650 at seed 2 (bench/localization.py, 2026-12-25: before the beam
     model had a say, one of the four wrong runs of ten, two of them warned of): the forward pass

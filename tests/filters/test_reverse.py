@@ -131,6 +131,7 @@ def test_the_opening_rows_where_the_forward_set_spread_over_places_are_the_rever
     assert compare_passes(f, f.copy(), scores, scores, every, reverse_lost=False).opening == 0  # no spreads given
 
 
+@pytest.mark.slow
 def test_robotdata1_played_backwards_is_localized_from_its_end_where_its_start_misled(tmp_path: Path) -> None:
     """robotdata1 played backwards (its last scan first, every metre driven in reverse): from its
     start, at seed 1, the global localization settles 18 m off and stays there (bench/localization.py

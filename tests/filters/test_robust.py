@@ -124,6 +124,7 @@ def kidnapped(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathF
     return tmp / "run", 150
 
 
+@pytest.mark.slow
 def test_a_kidnapped_robot_is_found_again_within_30_scans(kidnapped: tuple[Path, int]) -> None:
     run, k = kidnapped
     r = runner.invoke(app, ["filter", str(run), "--init", "reference", "--json", "--seed", "1"])
