@@ -7,7 +7,7 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from pipeline.filters.reverse import (
     compare_passes,
 )
 from pipeline.filters.smoothing import FixedLagSmoother, decided_by_lag
+from pipeline.filters.two_filter import fuse_passes
 from pipeline.geometry import compose, interpolate_poses, relative, wrap_angle
 from pipeline.maps.grid import free_mask, world_to_cell
 from pipeline.motion.omni import ROBOT_MODEL_TYPES, choose_robot_model
@@ -250,6 +251,7 @@ def run_filter(
     place_check: bool = True,
     stretch_check: bool = True,
     jump_check: bool = True,
+    two_filter: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
@@ -305,10 +307,12 @@ def run_filter(
         if any(a["taken"] for a in traced):
             replaced[:] = True
     reverse: dict[str, Any] | None = None
+    from_end: ReversePass | None = None
     if retrace_place and global_start and reverse_pass:
         with timer.phase("reverse"):
-            verdict = localize_from_end(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag,
-                                        undecided=fwd.undecided)
+            from_end = localize_from_end(mcl, track, s, scans, seed=seed, smoother_lag=smoother_lag,
+                                         undecided=fwd.undecided)
+        verdict = from_end.verdict
         reverse = {**verdict.as_dict(scans), "scans": [int(scans[0]), int(scans[-1])]}
         replaced |= verdict.rows(scans.shape[0])
     place: dict[str, Any] | None = None
@@ -327,6 +331,13 @@ def run_filter(
         with timer.phase("jump_check"):
             jumped, moved = settle_jumps(mcl, track, s, scans, seed=seed, skip=fwd.held, spread=settling)
         replaced |= moved
+    if from_end is not None and reverse is not None and two_filter:
+        with timer.phase("two_filter"):
+            fusion = fuse_passes(track.poses, np.stack([e.cov for e in track.estimates]), from_end.poses, from_end.covs)
+            # the rows that are the reverse pass's own poses already stay as they are
+            rows = np.flatnonzero(fusion.fused & ~from_end.verdict.rows(scans.shape[0]))
+            replace_rows(track, fusion.poses, fusion.covs, rows)
+        reverse["fused_scans"] = int(rows.shape[0])
     # the smoother followed the forward place there: its poses are the backward one's
     smoothed.update({k: track.poses[r].copy() for k, r in enumerate(update_rows) if replaced[r]})
     # the steps as the engine timed them, and the rest of each step (the driver, the observers, the
@@ -401,7 +412,8 @@ def run_filter(
         # scores), taken_gain: what the others gained; undecided: apart over the log and about as
         # likely; opening: the first and last scan of the log's opening rows taken from the reverse one
         # because the forward set still spread over places there (unsettled_opening; None: none);
-        # scans: the log's first and last.
+        # scans: the log's first and last; fused_scans: the rows where the two passes were one place
+        # and the pose is their fusion (filter.two_filter, pipeline.filters.two_filter).
         # None: a pose start, or filter.reverse_pass / filter.retrace off
         "reverse_pass": reverse,
         # offline, after a global start, the trajectory as it stands moved rigidly over the whole map
@@ -492,8 +504,17 @@ def _noise_summary(scales: list[float]) -> dict[str, Any]:
             "min_scale": float(k.min()), "final_scale": float(k[-1])}
 
 
+class ReversePass(NamedTuple):
+    """The pass from the end: its verdict on the forward pass, and its own poses and covariances
+    by row (in the forward pass's row order)."""
+
+    verdict: Verdict
+    poses: np.ndarray
+    covs: np.ndarray
+
+
 def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, seed: int,
-                      smoother_lag: int, undecided: np.ndarray) -> Verdict:
+                      smoother_lag: int, undecided: np.ndarray) -> ReversePass:
     """Offline, after a global start: the log localized again from its last scan backwards by a
     fresh engine of ``mcl``'s map and models (:mod:`pipeline.filters.reverse`), and its trajectory
     compared with ``track``'s, which takes it in the stretches where it is the log's answer
@@ -512,7 +533,7 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
                              forward_spread=track.position_spread(),
                              reverse_spread=np.sqrt(covs[:, 0, 0] + covs[:, 1, 1]))
     replace_rows(track, poses, covs, np.flatnonzero(verdict.rows(len(track.estimates))))
-    return verdict
+    return ReversePass(verdict, poses, covs)
 
 
 #: A placement elsewhere within this of ours (weighted nats) is tracked again before our place counts
@@ -1361,6 +1382,7 @@ def filter_options(conf: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]
         "place_check": fi["place_check"],
         "stretch_check": fi["stretch_check"],
         "jump_check": fi["jump_check"],
+        "two_filter": fi["two_filter"],
     }
 
 
