@@ -174,6 +174,22 @@ def line_order_times(anchors: ArrayLike, n: int, *, rate: float, start: float = 
     return times
 
 
+def _pair_with_anchors(times: NDArray[np.float64], kinds: NDArray[Any], stamps: NDArray[np.float64], kind: str,
+                       is_anchor: NDArray[np.bool_]) -> bool:
+    """If every record of ``kind`` stands next to its own anchor record (one each, all on the same
+    side: right after it, or right before it) with that anchor's stamp, it is that record's moment
+    (a TRUEPOS written with each scan): give it the anchor's time in ``times`` (in place). True if so."""
+    mine = np.flatnonzero(kinds == kind)
+    anchors = np.flatnonzero(is_anchor)
+    if mine.shape[0] == 0 or mine.shape[0] != anchors.shape[0]:
+        return False
+    for side in (1, -1):
+        if (mine - anchors == side).all() and np.array_equal(stamps[mine], stamps[anchors]):
+            times[mine] = times[anchors]
+            return True
+    return False
+
+
 @dataclass(frozen=True)
 class ClockCheck:
     """A whole log's clock: each stream's check and, if one is degenerate, the records' new times."""
@@ -202,10 +218,15 @@ def check_clock(kinds: ArrayLike, stamps: ArrayLike, *, streams: list[str], anch
     first = float(stamps[0]) if stamps.shape[0] else 0.0
     start = first if math.isfinite(first) and 0 <= first < WRAP_STAMP else 0.0
     times = line_order_times(np.flatnonzero(is_anchor), int(stamps.shape[0]), rate=rate, start=start)
+    paired = [k for k in streams if k != base and _pair_with_anchors(times, kinds, stamps, k, is_anchor)]
     record.update({"clock": "degenerate", "fallback": "line order", "anchor": base, "rate_hz": rate,
                    "rate_from": how, "start": start, "retimed": int(times.shape[0])})
+    if paired:
+        record["paired_with_anchor"] = paired
     problems = "; ".join(f"{k}: {c.describe()}" for k, c in bad.items())
     others = ", the others spread evenly between them" if len(streams) > 1 else ""
+    if paired:
+        others += f" ({', '.join(paired)}: one a {base} record, with its stamp, so at its time)"
     note = (
         f"stamps: {problems}; the log's clock cannot order its records, so its "
         f"{times.shape[0]} timed {what} ({', '.join(streams)}) are timed by line order: "

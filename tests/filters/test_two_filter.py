@@ -48,7 +48,9 @@ def test_rows_that_are_not_one_place_keep_the_forward_pose() -> None:
         assert got.fused.tolist() == [False], name
         assert np.array_equal(got.poses[0], np.array(f)), name
     # the gate is the chi-square 99 % point of 3 degrees of freedom
-    assert FUSE_GATE == pytest.approx(11.345, abs=1e-3)
+    from scipy.stats import chi2
+
+    assert chi2.ppf(0.99, 3) == pytest.approx(FUSE_GATE, abs=1e-3)
 
 
 def test_the_fused_covariance_stays_consistent_when_the_passes_are_correlated() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -76,3 +78,43 @@ def test_line_order_times_without_anchors_is_uniform() -> None:
     np.testing.assert_allclose(line_order_times([], 4, rate=4.0, start=1.0), [1.0, 1.25, 1.5, 1.75])
     with pytest.raises(ValueError):
         line_order_times([2, 1], 4, rate=4.0)
+
+
+def test_a_record_written_with_each_scan_and_its_stamp_keeps_the_scan_s_time_under_line_order() -> None:
+    from pipeline.sources.stamps import check_clock
+
+    # %g stamps: every line 1.13486e+09. FLASER then its TRUEPOS, six times; ODOM lines between.
+    kinds = ["ODOM", *["FLASER", "TRUEPOS", "ODOM"] * 2, *["FLASER", "TRUEPOS"] * 3, "ODOM", "FLASER", "TRUEPOS"]
+    stamps = [1.13486e9] * len(kinds)
+    c = check_clock(kinds, stamps, streams=["ODOM", "FLASER", "TRUEPOS"], anchor="FLASER", tolerance=1.0)
+    assert c.times is not None and c.record["paired_with_anchor"] == ["TRUEPOS"]
+    k = np.asarray(kinds)
+    np.testing.assert_array_equal(c.times[k == "TRUEPOS"], c.times[k == "FLASER"])
+    np.testing.assert_allclose(np.diff(c.times[k == "FLASER"]), 1 / DEFAULT_RATE, rtol=0, atol=1e-6)
+    # the ODOM lines stay spread between the scans they lie between
+    flaser = c.times[k == "FLASER"]
+    odom = c.times[k == "ODOM"]
+    assert flaser[0] < odom[1] < flaser[1] and flaser[1] < odom[2] < flaser[2]
+    assert "TRUEPOS: one a FLASER record" in c.note
+    # one TRUEPOS short, or one with another stamp: spread like any other record
+    short = check_clock(kinds[:-1], stamps[:-1], streams=["ODOM", "FLASER", "TRUEPOS"], anchor="FLASER", tolerance=1.0)
+    assert "paired_with_anchor" not in short.record
+    other = list(stamps)
+    other[2] = 1.13487e9
+    apart = check_clock(kinds, other, streams=["ODOM", "FLASER", "TRUEPOS"], anchor="FLASER", tolerance=1.0)
+    assert "paired_with_anchor" not in apart.record
+
+
+def test_a_carmen_log_with_a_truepos_per_scan_and_g_stamps_is_evaluated_against_it(tmp_path: Path) -> None:
+    from pipeline.stages.ingest import read_log
+
+    lines = []
+    for i in range(8):
+        lines.append(f"FLASER 2 5 6 {i * 0.1} 0 0 {i * 0.1} 0 0 1.13486e+09 h 1.13486e+09")
+        lines.append(f"TRUEPOS {i * 0.1 + 0.01} 0 0 {i * 0.1} 0 0 1.13486e+09 h 1.13486e+09")
+    log = tmp_path / "g.log"
+    log.write_text("\n".join(lines) + "\n")
+    data = read_log(log).data
+    assert data.reference is not None and data.scans is not None
+    np.testing.assert_array_equal(data.reference.t, data.scans.t)
+    np.testing.assert_allclose(data.reference.x, np.arange(8) * 0.1 + 0.01)
