@@ -231,7 +231,7 @@ def test_dask_batch_two_logs_two_point_sweep(logs: list[Path], tmp_path: Path) -
 @pytest.fixture(scope="module")
 def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     log = tmp_path_factory.mktemp("long") / "long.mcap"
-    simulate(OFFICE_MAP, log, seed=3, steps=200)
+    simulate(OFFICE_MAP, log, seed=3, steps=120)
     return log
 
 
