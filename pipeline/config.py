@@ -200,7 +200,7 @@ SECTIONS: dict[str, dict[str, Key]] = {
                          "is tracked across the jump from the pose on either side until it rejoins ours, and the "
                          "stretches a track that never lost track explains better by the margin of a switch are "
                          "taken (a robot carried there loses that track)"),
-        "two_filter": _k(True, "offline, after a global start and the pass from the end: at every row where the two "
+        "two_filter": _k(False, "offline, after a global start and the pass from the end: at every row where the two "
                           "passes are settled at one place, the pose is their fusion (two-filter smoothing: the "
                           "forward belief has seen the scans up to the row, the reverse one those after it), its "
                           "covariance bounded for any correlation between them"),

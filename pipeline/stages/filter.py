@@ -251,7 +251,7 @@ def run_filter(
     place_check: bool = True,
     stretch_check: bool = True,
     jump_check: bool = True,
-    two_filter: bool = True,
+    two_filter: bool = False,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Filter every scan of the run; write RUN/filter/ (with ``smoother_lag`` > 0 also the
