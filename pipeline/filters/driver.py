@@ -63,9 +63,14 @@ class Track:
     def updated(self) -> NDArray[np.bool_]:
         return np.array([e.updated for e in self.estimates], dtype=bool)
 
+    def covariances(self) -> F64:
+        """Each step's covariance, (N, 3, 3)."""
+        return np.stack([e.cov for e in self.estimates])
+
     def position_spread(self) -> F64:
         """Each step's position standard deviation [m]: sqrt(var x + var y) of its covariance."""
-        return np.sqrt([e.cov[0, 0] + e.cov[1, 1] for e in self.estimates])
+        c = self.covariances()
+        return np.sqrt(c[:, 0, 0] + c[:, 1, 1])
 
 
 def drive(

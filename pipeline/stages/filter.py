@@ -134,7 +134,7 @@ def _track_columns(t: np.ndarray, track: Track) -> dict[str, Any]:
     """trajectory.parquet's t, x, y, theta and 3 x 3 covariance (cov_xx ... cov_tt) of a driven log."""
     cols: dict[str, Any] = {"t": np.asarray(t, dtype=np.float64), "x": track.poses[:, 0], "y": track.poses[:, 1],
                             "theta": track.poses[:, 2]}
-    cov = np.stack([e.cov for e in track.estimates]).reshape(-1, 9)
+    cov = track.covariances().reshape(-1, 9)
     for j, name in enumerate(f"cov_{p}{q}" for p in "xyt" for q in "xyt"):
         cols[name] = cov[:, j]
     return cols
@@ -333,7 +333,7 @@ def run_filter(
         replaced |= moved
     if from_end is not None and reverse is not None and two_filter:
         with timer.phase("two_filter"):
-            fusion = fuse_passes(track.poses, np.stack([e.cov for e in track.estimates]), from_end.poses, from_end.covs)
+            fusion = fuse_passes(track.poses, track.covariances(), from_end.poses, from_end.covs)
             # the rows that are the reverse pass's own poses already stay as they are
             rows = np.flatnonzero(fusion.fused & ~from_end.verdict.rows(scans.shape[0]))
             replace_rows(track, fusion.poses, fusion.covs, rows)
@@ -453,7 +453,7 @@ def run_filter(
             for k, h in enumerate(sorted(mcl.others, key=lambda h: -h.log_odds))
         ],
         "agreement": _agreement_summary(events.agreement),
-        "collapse": collapse_summary(cols["ess"], cols["n_particles"], np.stack([e.cov for e in est]), cols["updated"]),
+        "collapse": collapse_summary(cols["ess"], cols["n_particles"], track.covariances(), cols["updated"]),
         # sensor.field_refit: the field's mixture from each update on (the configured one again
         # at a global start); the last is what the filter ended with
         "field_refits": [{"update": u, "sigma_hit": sg, "z_hit": zh} for u, sg, zh in mcl.fits],
@@ -524,7 +524,7 @@ def localize_from_end(mcl: Mcl, track: Track, s: Scans, scans: np.ndarray, *, se
     start_global(rev, s.ranges[order[0]])
     back = _localize(rev, s, order, smoother_lag=smoother_lag, retrace_place=True)
     poses = back.track.poses[::-1].copy()
-    covs = np.stack([e.cov for e in back.track.estimates[::-1]])
+    covs = back.track.covariances()[::-1]
     updated = track.updated()
     rows = np.flatnonzero(updated)
     ours, theirs = scan_scores(mcl, np.stack([track.poses, poses]), s.ranges, scans, rows)
@@ -731,7 +731,7 @@ def track_until_rejoined(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: 
         got = drive(eng, s.odom, s.ranges, scans[order], until=until)
         done = order[:got.poses.shape[0]]
         poses[done] = got.poses
-        covs[done] = np.stack([e.cov for e in got.estimates])
+        covs[done] = got.covariances()
         lost |= any(e.lost for e in got.estimates)
         rejoined |= near >= MIN_UPDATES
     return poses, covs, lost, rejoined

@@ -84,6 +84,14 @@ def carmen_from_scan(log: Path, first: int, out: Path) -> Path:
     return out
 
 
+def _number(log: Path, no: int, v: str) -> float:
+    """A CARMEN field read as a number, or the line named in the error."""
+    try:
+        return float(v)
+    except ValueError as err:
+        raise BadInputError(log, f"line {no}", f"expected a number, got {v!r}") from err
+
+
 def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
     """The CARMEN log ``log`` (plain or gzipped; ``FLASER``, ``RLASER`` and ``ODOM`` messages) with
     every length times ``factor``, written uncompressed to ``out``: the same building ``factor``
@@ -92,12 +100,6 @@ def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
     (no return) stays one, and one that would reach beyond it becomes one."""
     from pipeline.sources.carmen import LASER_KINDS
     from pipeline.sources.textlog import iter_lines
-
-    def num(no: int, v: str) -> float:
-        try:
-            return float(v)
-        except ValueError as err:
-            raise BadInputError(log, f"line {no}", f"expected a number, got {v!r}") from err
 
     # each line split once: laser lines checked (count, ranges, poses) before any is scaled
     rows: list[tuple[int, str, list[str]]] = []
@@ -108,26 +110,26 @@ def carmen_scaled(log: Path, factor: float, out: Path) -> Path:
             raise BadInputError(log, f"line {no}", f"has {kind} messages; scaling takes FLASER, RLASER and ODOM")
         need = {"FLASER": 2, "RLASER": 2, "ODOM": 5}.get(kind, 0)
         if kind in ("FLASER", "RLASER") and len(f) >= 2:
-            need = 2 + int(num(no, f[1])) + 6
+            need = 2 + int(_number(log, no, f[1])) + 6
         if len(f) < need:
             raise BadInputError(log, f"line {no}", f"{kind}: expected at least {need} fields, got {len(f)}")
         rows.append((no, text, f))
-    top = max((num(no, v) for no, _, f in rows if f and f[0] in ("FLASER", "RLASER")
-               for v in f[2:2 + int(num(no, f[1]))]), default=0.0)
+    top = max((_number(log, no, v) for no, _, f in rows if f and f[0] in ("FLASER", "RLASER")
+               for v in f[2:2 + int(_number(log, no, f[1]))]), default=0.0)
     out_lines = []
     for no, text, f in rows:
         kind = f[0] if f else ""
         if kind in ("FLASER", "RLASER"):
-            n = int(num(no, f[1]))
+            n = int(_number(log, no, f[1]))
             for i in range(2, 2 + n):
-                r = num(no, f[i])
+                r = _number(log, no, f[i])
                 f[i] = f[i] if r >= top else f"{min(r * factor, top):.3f}"
             for i in (2 + n, 3 + n, 5 + n, 6 + n):  # the laser's x, y and the odometry's
-                f[i] = f"{num(no, f[i]) * factor:.4f}"
+                f[i] = f"{_number(log, no, f[i]) * factor:.4f}"
             text = " ".join(f)
         elif kind == "ODOM":
             for i in (1, 2, 4):  # x, y and the translational velocity
-                f[i] = f"{num(no, f[i]) * factor:.4f}"
+                f[i] = f"{_number(log, no, f[i]) * factor:.4f}"
             text = " ".join(f)
         out_lines.append(text)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -158,12 +160,6 @@ def carmen_wheel_odometry(log: Path, out: Path, *, scale: float, turn_scale: flo
         raise BadInputError(None, None, f"scale {scale}, turn_scale {turn_scale} must be > 0 and noise {noise} >= 0")
     rng = np.random.default_rng(seed)
 
-    def num(no: int, v: str) -> float:
-        try:
-            return float(v)
-        except ValueError as err:
-            raise BadInputError(log, f"line {no}", f"expected a number, got {v!r}") from err
-
     out_lines: list[str] = []
     true_prev: tuple[float, float, float] | None = None
     odom = (0.0, 0.0, 0.0)
@@ -178,11 +174,11 @@ def carmen_wheel_odometry(log: Path, out: Path, *, scale: float, turn_scale: flo
         if kind not in ("FLASER", "RLASER"):
             out_lines.append(text)
             continue
-        n = int(num(no, f[1])) if len(f) > 1 else -1
+        n = int(_number(log, no, f[1])) if len(f) > 1 else -1
         if n < 0 or len(f) < 2 + n + 7:
             raise BadInputError(log, f"line {no}", f"{kind}: expected the count, its ranges, two poses and a stamp")
         i = 2 + n
-        true = (num(no, f[i]), num(no, f[i + 1]), num(no, f[i + 2]))
+        true = (_number(log, no, f[i]), _number(log, no, f[i + 1]), _number(log, no, f[i + 2]))
         if true_prev is None:
             odom = true
         else:
