@@ -236,12 +236,9 @@ def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _long_batch(log: Path, runs: Path) -> list[str]:
-    # the beam model makes each run a few seconds: long enough to kill a worker inside one
+    # each run takes seconds (ingest to evaluate's picture), the kill comes milliseconds into one
     return [sys.executable, "-m", "cli.main", "batch", str(log), "-o", str(runs), "--map", str(OFFICE_MAP),
-            "--set", "review.enabled=false", "--set", "sensor.model=beam", "--set", "filter.reverse_pass=false",
-            "--set", "filter.place_check=false", "--set", "filter.stretch_check=false",
-            "--sweep", "filter.seed=0,1,2",
-            "--quiet"]
+            *FAST, "--sweep", "filter.seed=0,1,2", "--quiet"]
 
 
 def _children(pid: int) -> dict[int, str]:

@@ -224,9 +224,12 @@ def test_divergence_is_reported_and_can_fail_the_run(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("log, agreement_floor", [("robotdata1.log", 0.8), ("robotdata3.log", 0.88)])
+# robotdata1 at two seeds (issue 11: a real CMU log with the defaults, two seeds), robotdata3 at one:
+# its other starts are tests/filters/test_placement.py's, test_hypotheses.py's and test_reverse.py's,
+# and bench/localization.py's ten seeds
+@pytest.mark.parametrize("log, agreement_floor, seeds", [("robotdata1.log", 0.8, (0, 1)), ("robotdata3.log", 0.88, (1,))])
 def test_wean_hall_global_localization_agrees_across_seeds(
-    log: str, agreement_floor: float, tmp_path: Path
+    log: str, agreement_floor: float, seeds: tuple[int, ...], tmp_path: Path
 ) -> None:
     from pipeline.maps.mapping import endpoint_agreement
     from pipeline.stages.map import run_map
@@ -242,7 +245,7 @@ def test_wean_hall_global_localization_agrees_across_seeds(
     assert s is not None
     grid = run_map(run)
     at_100 = []
-    for seed in (0, 1):
+    for seed in seeds:
         # the defaults a new user gets: no tuning for Wean Hall
         args = ["filter", str(run), "--init", "global", "--seed", str(seed)]
         assert runner.invoke(app, args).exit_code == 0
@@ -281,30 +284,45 @@ def test_wean_hall_global_localization_agrees_across_seeds(
                 if not c.is_static
             )
             assert scan_rows == poses.shape[0]
-    assert np.hypot(*(at_100[0][:2] - at_100[1][:2])) < 0.5  # the same place, seed after seed
+    assert all(np.hypot(*(at[:2] - at_100[0][:2])) < 0.5 for at in at_100)  # the same place, seed after seed
+
+
+#: The raw MIT CSAIL log's first scans a global start is tested on: a log of its own (the
+#: pass from its end starts where those scans end), with 141 of csail.log's corrected poses; the
+#: whole log is the bench's (bench/localization.py, mit-csail-global, 10 seeds) and the tracking
+#: test's above. Both seeds in one test: the beam model's range table is cast once (12 s).
+CSAIL_PREFIX = 500
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2])
-def test_mit_csail_global_localization_with_the_beam_prior(csail: Path, seed: int) -> None:
+def test_mit_csail_global_localization_with_the_beam_prior(csail: Path, tmp_path: Path) -> None:
     from pipeline.sources.base import ReadOptions
     from pipeline.stages.ingest import read_log
     from tests.conftest import dataset
 
-    corrected = dataset("mit-csail/csail.log")
-    # the defaults a new user gets (a beam-model global start, tempered until one cluster dominates)
-    args = ["filter", str(csail / "b"), "--init", "global", "--seed", str(seed), "--json"]
-    r = runner.invoke(app, args)
-    assert r.exit_code == 0, r.output
+    raw, corrected = dataset("mit-csail/mit-csail.clf"), dataset("mit-csail/csail.log")
+    scans = [line for line in raw.read_text().splitlines(keepends=True) if line.startswith("FLASER")]
+    (tmp_path / "prefix.clf").write_text("".join(scans[:CSAIL_PREFIX]))
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["ingest", str(tmp_path / "prefix.clf"), "-o", str(run), "-q"]).exit_code == 0
+    assert runner.invoke(app, ["map", "load", str(csail / "a" / "map" / "map.yaml"), str(run)]).exit_code == 0
     ref = read_log(corrected, options=ReadOptions(reference_from_laser=True)).data.reference
     assert ref is not None
-    t = pq.read_table(csail / "b" / "filter" / "trajectory.parquet")
-    tt, x, y = (t.column(c).to_numpy() for c in ("t", "x", "y"))
-    idx = np.searchsorted(tt, ref.t)
-    e = np.hypot(x[idx] - ref.x, y[idx] - ref.y)
-    first = int(np.argmax(e < 0.3))
-    assert first < 50 and np.median(e[first:]) < 0.15 and np.mean(e[first:] < 0.5) > 0.95, (
-        first, np.median(e[first:]), np.mean(e[first:] < 0.5))
+    for seed in (1, 2):
+        # the defaults a new user gets (a beam-model global start, tempered until one cluster dominates)
+        r = runner.invoke(app, ["filter", str(run), "--init", "global", "--seed", str(seed), "--json"])
+        assert r.exit_code == 0, r.output
+        assert json.loads(r.stdout)["warnings"] == []
+        t = pq.read_table(run / "filter" / "trajectory.parquet")
+        tt, x, y = (t.column(c).to_numpy() for c in ("t", "x", "y"))
+        within = ref.t <= tt[-1]
+        assert within.sum() == 141
+        idx = np.searchsorted(tt, ref.t[within])
+        assert np.array_equal(tt[idx], ref.t[within])  # the corrected poses share the raw scans' stamps
+        e = np.hypot(x[idx] - ref.x[within], y[idx] - ref.y[within])
+        first = int(np.argmax(e < 0.3))
+        assert first < 50 and np.median(e[first:]) < 0.15 and np.mean(e[first:] < 0.5) > 0.95, (
+            seed, first, np.median(e[first:]), np.mean(e[first:] < 0.5))
 
 
 def test_beam_model_measurement_tracks_too(run: Path) -> None:
