@@ -19,10 +19,11 @@ Ros1Connection.md5sum
 default_flow_style  # ruamel's YAML attribute, set in pipeline/nav2.py
 
 # pytest's autouse fixtures and hooks, and http.server's hook, are called by name
-from tests.conftest import _plain_typer, pytest_collection_modifyitems
+from tests.conftest import _plain_typer, pytest_collection_modifyitems, pytest_configure
 from tests.datasets import test_dataset_fetch
 
 _plain_typer
 pytest_collection_modifyitems
+pytest_configure
 test_dataset_fetch._hermetic
 log_message

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from pipeline.cache import user_cache
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.resources import datasets_dir
 
@@ -137,8 +138,7 @@ def cache_dir(dir: Path | None = None) -> Path:
         return dir.expanduser()
     if env := os.environ.get(ENV_DIR):
         return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "bayeslog" / "datasets"
+    return user_cache() / "datasets"
 
 
 def local_path(ds: Dataset, dir: Path | None = None) -> Path:

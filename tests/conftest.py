@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +23,18 @@ def dataset(rel: str) -> Path:
             pytest.fail(f"dataset {path} is missing (CI must have ../shared/datasets)")
         pytest.skip(f"dataset {path} not present")
     return path
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """One range-table cache (pipeline.cache) for the session's processes, the workers and the
+    commands they start, in a folder of its own: the user's ~/.cache is not touched, and a table
+    cast by one test is read by the next on that map (``make test`` spent ~1 min casting the same
+    few maps again)."""
+    if hasattr(config, "workerinput") or "BAYESLOG_CACHE" in os.environ:
+        return  # a worker (it inherited the controller's), or the caller chose
+    folder = tempfile.mkdtemp(prefix="bayeslog-test-cache-")
+    os.environ["BAYESLOG_CACHE"] = folder
+    config.add_cleanup(lambda: shutil.rmtree(folder, ignore_errors=True))
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -63,7 +63,7 @@ from pipeline.sensors.params import BeamParams, FieldParams
 from pipeline.types import GridMap
 
 if TYPE_CHECKING:  # built on first use: the ray caster's module is only needed by the beam model
-    from pipeline.maps.raycast import RayCaster
+    from pipeline.maps.raycast import RayCaster, TableStore
 
 F64 = NDArray[np.float64]
 
@@ -363,6 +363,8 @@ class Mcl:
     mount: tuple[float, float, float]
     range_min: float
     rng: np.random.Generator
+    #: Where a beam-model start's range table is kept across processes (None: this one only).
+    tables: TableStore | None = None
     particles: F64 = dataclass_field(default_factory=lambda: np.zeros((0, 3)))
     logw: F64 = dataclass_field(default_factory=lambda: np.zeros(0))
     last_odom: F64 | None = None
@@ -428,13 +430,14 @@ class Mcl:
         range_min: float = 0.0,
         mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
         rng: np.random.Generator,
+        tables: TableStore | None = None,
     ) -> Mcl:
         lf = LikelihoodField.build(
             grid,
             cfg.field,
             z_max=range_max,
         )
-        return cls(grid, cfg, lf, np.asarray(angles, dtype=np.float64), mount, range_min, rng)
+        return cls(grid, cfg, lf, np.asarray(angles, dtype=np.float64), mount, range_min, rng, tables)
 
     # -- initial beliefs --------------------------------------------------------------
     def free_space(self) -> F64:
@@ -490,7 +493,7 @@ class Mcl:
             if stride > 1:
                 cast_from = np.zeros_like(free)
                 cast_from[::stride, ::stride] = free[::stride, ::stride]
-            table = RangeTable.shared(self.grid, cast_from, max_range=self.likelihood_field.z_max)
+            table = RangeTable.shared(self.grid, cast_from, max_range=self.likelihood_field.z_max, store=self.tables)
             # kept: a relocalization scores its scan against the same table
             self._beam_table = (free, stride, np.argwhere(cast_from), table)
         free, stride, lat, table = self._beam_table
@@ -686,7 +689,7 @@ class Mcl:
         """A fresh engine (no belief yet) with this one's map, configured sensor model and
         precomputed tables (shared, not rebuilt), its own ``rng`` and ``cfg`` (None: this one's)."""
         t = Mcl(self.grid, cfg or self.cfg, self._configured or self.likelihood_field, self.angles, self.mount,
-                self.range_min, rng)
+                self.range_min, rng, self.tables)
         t._free_xy, t._caster, t._beam_table, t._walls = self._free_xy, self._caster, self._beam_table, self._walls
         return t
 

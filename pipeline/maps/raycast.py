@@ -21,6 +21,7 @@ import hashlib
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numba import njit, prange
@@ -294,12 +295,15 @@ class RangeTable:
 
     @classmethod
     def shared(
-        cls, grid: GridMap, free: NDArray[np.bool_], *, directions: int = 360, max_range: float
+        cls, grid: GridMap, free: NDArray[np.bool_], *, directions: int = 360, max_range: float,
+        store: TableStore | None = None,
     ) -> RangeTable:
         """:meth:`build` on ``grid``'s default :class:`RayCaster`, kept for the process: the
         same map, cells, directions and range reuse the table (read-only) instead of casting it
         again, as every seed of a batch and every engine of one run does (Wean Hall's takes
-        2.8 s on one core, MIT CSAIL's lattice 7.4 s). The last SHARED_TABLES are kept."""
+        2.8 s on one core, MIT CSAIL's lattice 7.4 s). The last SHARED_TABLES are kept. With a
+        ``store`` (:class:`pipeline.cache.TableCache`), a table another process cast is read from
+        it, and one cast here is given to it."""
         key = hashlib.blake2b(digest_size=16)
         for part in (grid.occupancy, np.asarray(free, dtype=np.bool_)):
             key.update(repr((part.shape, part.dtype.str)).encode())
@@ -309,7 +313,15 @@ class RangeTable:
         k = key.digest()
         table = _SHARED.get(k)
         if table is None:
-            table = cls.build(RayCaster.build(grid), free, directions=directions, max_range=max_range)
+            kept = store.load(k) if store is not None else None
+            n = int(np.count_nonzero(free))
+            if (kept is not None and kept[0].shape == free.shape and kept[0].dtype == np.int64
+                    and kept[1].shape == (directions, n) and kept[1].dtype in (np.uint16, np.uint32)):
+                table = cls(grid, kept[0], kept[1], float(max_range))
+            else:
+                table = cls.build(RayCaster.build(grid), free, directions=directions, max_range=max_range)
+                if store is not None:
+                    store.save(k, table.index, table.steps)
             table.index.setflags(write=False)
             table.steps.setflags(write=False)
             _SHARED[k] = table
@@ -327,6 +339,14 @@ class RangeTable:
     def ranges(self) -> NDArray[np.float64]:
         """The expected ranges (m), as the beam model reads them."""
         return self.steps * TABLE_STEP
+
+
+class TableStore(Protocol):
+    """Where :meth:`RangeTable.shared` keeps tables beyond the process (by its key)."""
+
+    def load(self, key: bytes) -> tuple[NDArray[np.int64], NDArray[np.unsignedinteger]] | None: ...
+
+    def save(self, key: bytes, index: NDArray[np.int64], steps: NDArray[np.unsignedinteger]) -> None: ...
 
 
 #: Range tables :meth:`RangeTable.shared` keeps: one (MIT CSAIL's lattice takes 63 MB, Wean Hall's

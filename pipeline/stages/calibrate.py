@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
+from pipeline.cache import table_cache
 from pipeline.config import Config, toml_text
 from pipeline.errors import BadInputError
 from pipeline.filters.calibration import em_limit, motion_samples, smoothed_pass
@@ -118,7 +119,7 @@ def calibrate(
             rows = rows[rows >= start[0]]
         with timer.phase("localize"):  # the filter's smoothed pass over the scans (the E-step)
             mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min,
-                            mount=s.mount, rng=np.random.default_rng(fi["seed"]))
+                            mount=s.mount, rng=np.random.default_rng(fi["seed"]), tables=table_cache())
             if start is None:
                 start_belief(mcl, run, s, ok, init=fi["init"], pose=pose, reference=None)
             else:

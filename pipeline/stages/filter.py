@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from pipeline import __version__
+from pipeline.cache import table_cache
 from pipeline.errors import BadConfigError, BadInputError, DivergedError
 from pipeline.filters.backward import (
     replace_rows,
@@ -266,9 +267,8 @@ def run_filter(
     with timer.phase("setup"):  # the engine built (likelihood field, ray caster) and its first belief
         cfg, robot = with_robot_model(cfg, s.odom[ok])
         rng = np.random.default_rng(seed)
-        mcl = Mcl.build(
-            grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount, rng=rng
-        )
+        mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min, mount=s.mount,
+                        rng=rng, tables=table_cache())
         global_start = start_belief(mcl, run, s, ok, init=init, pose=pose, reference=reference)
     kept: list[tuple[int, np.ndarray, np.ndarray]] = []
     proposals = 0  # updates that drew from the mixture proposal (filter.proposal_ess)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from pipeline import __version__
+from pipeline.cache import table_cache
 from pipeline.config import load_toml
 from pipeline.errors import BadConfigError, BadInputError
 from pipeline.maps.grid import cell_centres, free_mask
@@ -214,7 +215,7 @@ def likelihood_maps(
                 f"directions would hold {n_free * TABLE_DIRECTIONS * TABLE_BYTES / 1e9:.1f} GB (the limit is "
                 f"{MAX_TABLE_ENTRIES * TABLE_BYTES / 1e9:.1f}); use --model field, or a coarser map"
             )
-        table = RangeTable.shared(grid, free, directions=TABLE_DIRECTIONS, max_range=s.range_max)
+        table = RangeTable.shared(grid, free, directions=TABLE_DIRECTIONS, max_range=s.range_max, store=table_cache())
     timer.lap("range_table")  # the beam model's: rays from every free cell in TABLE_DIRECTIONS directions
     results = []
     with stage_dir(run, "likelihood", sources=sources) as folder:
