@@ -37,6 +37,7 @@ max_beams = 90
 [dataset.config.review]
 every = 5
 max_particles = 100
+likelihood = false
 """
 
 

@@ -276,7 +276,8 @@ def test_wean_hall_global_localization_agrees_across_seeds(
             assert r.exit_code == 0, r.output
             whole = endpoint_agreement(grid, poses, s.ranges, s.angles, range_max=s.range_max, mount=s.mount, within=0.2)
             assert json.loads(r.stdout)["beam_agreement"]["share"] == pytest.approx(whole, abs=1e-12)
-            assert runner.invoke(app, ["review", str(run), "--max-particles", "2000"]).exit_code == 0
+            # the scans and particles of every step (the likelihood layer, 10 of 14 s here, is test_review's)
+            assert runner.invoke(app, ["review", str(run), "--max-particles", "2000", "--no-likelihood"]).exit_code == 0
             from rerun.chunk import RrdReader
 
             scan_rows = sum(
