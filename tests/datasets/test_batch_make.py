@@ -68,6 +68,7 @@ def _make(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_batch_make_runs_every_dataset_then_only_what_changed(tmp_path: Path) -> None:
     data = tmp_path / "data"

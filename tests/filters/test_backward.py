@@ -66,6 +66,7 @@ def test_a_row_no_scan_scored_at_the_carry_stays_the_forward_filters() -> None:
     assert best_retrace(forward, backward, first=0, lost=True, upto=4) == (3, 5, 9.0)
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_wean_hall_1_from_scan_520_is_traced_back_from_where_the_filter_found_itself_lost(tmp_path: Path) -> None:
     """robotdata1 from its 520th scan on (193 scans): the robot drives to the end of a corridor, turns
@@ -120,6 +121,7 @@ def test_a_place_traced_back_that_does_not_fit_the_log_is_decided_against() -> N
 
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_wean_hall_1_from_scan_100_the_re_localized_place_is_traced_back_when_the_end_s_tracker_is_lost(
         tmp_path: Path) -> None:

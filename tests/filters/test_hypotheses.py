@@ -140,6 +140,7 @@ def test_hypotheses_weighed_and_thinned_together_are_each_weighed_and_thinned_al
         np.testing.assert_array_equal(c, weighted_covariance(h.particles, np.exp(h.logw))[1])
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_wean_hall_1_started_at_scan_250_is_localized_by_the_place_that_lost_its_first_scans(tmp_path: Path) -> None:
     """robotdata1 from its 250th scan on: a global localization the first 50 scans decide for a
@@ -259,6 +260,7 @@ def test_a_lineage_traces_the_last_place_back_through_the_sets_it_split_from() -
     assert list(lin.retraced(0)) == [4]  # the first set's line differs only where place 2 was tracked
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_wean_hall_3_started_at_scan_450_is_the_place_its_later_scans_decide(tmp_path: Path) -> None:
     """robotdata3 from its 450th scan on: its first scan ranks the true place ~4,000th (an open

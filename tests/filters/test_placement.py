@@ -241,6 +241,8 @@ def _cut_run(tmp_path: Path, log: str, first: int) -> Path:
     return run
 
 
+@pytest.mark.long
+@pytest.mark.slow
 def test_robotdata1_from_520_settled_in_a_wrong_place_is_moved_to_the_right_one(tmp_path: Path) -> None:
     """robotdata1 from its scan 520 at seed 0: every pass settles 3.8 m from the consensus
     (bench/localization.py at a6bd56d: 7 of 10 right, this one among the wrong). The whole
@@ -260,6 +262,7 @@ def test_robotdata1_from_520_settled_in_a_wrong_place_is_moved_to_the_right_one(
     assert any("filter.place_check" in n for n in meta["notes"]) and "(filter.place_check)" in r.stderr
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_robotdata3_from_850_settled_in_a_wrong_place_is_moved_to_the_right_one(tmp_path: Path) -> None:
     """robotdata3 from its scan 850 (the robot turns round in a corridor and drives 8 m along it):
@@ -355,6 +358,7 @@ def test_a_stretch_tracked_again_is_taken_only_if_it_kept_track_and_rejoined_our
         assert got["taken"] == [] and not moved.any() and (track.poses == ours).all()
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_robotdata3_from_650_a_place_the_field_prefers_and_the_beam_model_refutes_is_not_taken(tmp_path: Path) -> None:
     """robotdata3 from its scan 650 at seed 2 (bench/localization.py, 2026-12-25: before the beam

@@ -131,6 +131,7 @@ def test_the_opening_rows_where_the_forward_set_spread_over_places_are_the_rever
     assert compare_passes(f, f.copy(), scores, scores, every, reverse_lost=False).opening == 0  # no spreads given
 
 
+@pytest.mark.long
 @pytest.mark.slow
 def test_robotdata1_played_backwards_is_localized_from_its_end_where_its_start_misled(tmp_path: Path) -> None:
     """robotdata1 played backwards (its last scan first, every metre driven in reverse): from its
@@ -217,6 +218,8 @@ def test_an_undecided_global_start_takes_the_line_of_the_place_decided_whatever_
                               reverse_undecided=np.zeros(30, dtype=bool)).taken
 
 
+@pytest.mark.long
+@pytest.mark.slow
 def test_robotdata3_from_1050_s_undecided_start_is_the_line_of_the_place_it_decided_on(tmp_path: Path) -> None:
     """robotdata3 from its scan 1050 at seed 0: the global start holds every place for its first
     40-odd scans, its pose then the heaviest of them, 6.5-12.9 m from the consensus at scans 0-39
