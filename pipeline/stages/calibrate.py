@@ -95,6 +95,7 @@ def calibrate(
     n_eff: float | None = None  # what the last round's scans were worth, in independent beams
     start: tuple[int, np.ndarray] | None = None  # (row, smoothed pose) where round 1 was first confident
     chain: list[np.ndarray] = []  # log alphas of the current run of EM steps: its start, then each step's
+    tables = table_cache()  # every round's engine reads the range table another round or process cast
     for r in range(rounds):
         t0 = time.perf_counter()
         # No mixture proposal (filter.proposal_ess): the E-step reads each particle and its
@@ -119,7 +120,7 @@ def calibrate(
             rows = rows[rows >= start[0]]
         with timer.phase("localize"):  # the filter's smoothed pass over the scans (the E-step)
             mcl = Mcl.build(grid, cfg, angles=s.angles, range_max=s.range_max, range_min=s.range_min,
-                            mount=s.mount, rng=np.random.default_rng(fi["seed"]), tables=table_cache())
+                            mount=s.mount, rng=np.random.default_rng(fi["seed"]), tables=tables)
             if start is None:
                 start_belief(mcl, run, s, ok, init=fi["init"], pose=pose, reference=None)
             else:

@@ -596,7 +596,7 @@ def track_both_ways(mcl: Mcl, s: Scans, scans: np.ndarray, row: int, pose: np.nd
     ahead = _localize(fwd, s, scans[row:], smoother_lag=smoother_lag, retrace_place=True)
     behind = _localize(bwd, s, scans[:row + 1][::-1], smoother_lag=smoother_lag, retrace_place=True)
     poses = np.concatenate([behind.track.poses[::-1][:-1], ahead.track.poses])
-    covs = np.stack([e.cov for e in [*behind.track.estimates[::-1][:-1], *ahead.track.estimates]])
+    covs = np.concatenate([behind.track.covariances()[::-1][:-1], ahead.track.covariances()])
     return poses, covs, bool(ahead.events.lost or behind.events.lost)
 
 
