@@ -184,9 +184,9 @@ SECTIONS: dict[str, dict[str, Key]] = {
                       "(a hypothesis that took over late replaces the tracked set's poses before then); false: "
                       "each update's own estimate"),
         "reverse_pass": _k(True, "offline, after a global start: the log is localized again from its end backwards; "
-                           "where the two trajectories are at two places, the one that explains those scans better "
-                           "(by the margin of a switch) is the answer; two apart over the log within the margin are "
-                           "a warning"),
+                           "where the two trajectories are not at one place (over 0.5 m apart), the one that explains "
+                           "those scans better (by the margin of a switch) is the answer; two at two places over the "
+                           "log within the margin are a warning"),
         "place_check": _k(True, "offline, after a global start: the whole trajectory, moved rigidly, is scored at "
                           "every pose of the map at once (correlative search); a place elsewhere that fits its scans "
                           "better by more than the margin of a switch is tracked again both ways from its middle pose "

@@ -9,8 +9,10 @@ the scans (the odometry taken in reverse, as a robot backing up). That pass meet
 first and decides on them.
 
 Where the two trajectories agree, each confirms the other, and the answer may pass from one to the
-other there without a jump. Each stretch where they are at two places (as far apart as two
-hypotheses must be, for at least MIN_UPDATES updates) is decided on its own: each updated scan
+other there without a jump. Each stretch where they are not at one place (farther apart than AGREE_M
+for at least MIN_UPDATES updates: at two places, as far apart as two hypotheses must be, or one
+place tracked 0.5-1 m apart, where one pass's set went tight beside the truth with no hypothesis
+far enough away to hold it) is decided on its own: each updated scan
 in it is scored at both (the sensor model's log-likelihood at the pose, beams weighted as the
 updates weigh them), and the reverse one replaces the forward one there if it explains the
 stretch better by more than the margin an online switch waits for (HYPOTHESIS_SWITCH). Two twin rooms seen one after the other are two such stretches: the pass
@@ -48,6 +50,15 @@ APART_M, APART_RAD = HYPOTHESIS_SEPARATION
 #: ... and a stretch of such rows counts when it holds at least this many updates (a shorter one is
 #: a wobble of either pass, not another place).
 MIN_UPDATES = 10
+#: A stretch where the two are one place tracked 0.5-1 m apart (never at two places) is taken only
+#: if it gains this much per update [nats] as well as the switch's margin: two tracks of one place
+#: along a corridor differ by 0.4-4 nats an update either way (standard deviation over a stretch,
+#: Wean Hall), and their sums drift apart by chance. Measured (2026-12-25, seeds 0-2, every bench
+#: log): wean-hall-3-reversed seed 0 gains 138 over 30 updates (4.6 an update) where its set sat
+#: 0.95 m off; the two other stretches above the margin gain 0.46 and 0.5 an update (15.6 over 34,
+#: 17.2 over 34), about as well explained (endpoints within 0.1 m 0.851 against 0.853), one moving
+#: 0.58 m from the consensus.
+NEAR_GAIN_PER_UPDATE = 1.0
 
 
 @dataclass(frozen=True)
@@ -55,10 +66,10 @@ class Verdict:
     """What the pass from the end said of the forward one: the median distance of their positions
     [m], the scans' log-likelihood the reverse trajectory gains on the forward one over the log,
     whether it lost track, whether the two agree (median distance under AGREE_M); the stretches
-    where they are at two places (row ranges, end exclusive), those the reverse one replaces
+    where they are not at one place (row ranges, end exclusive), those the reverse one replaces
     (``taken``) and what those taken by their scores gain (``taken_undecided``: those taken as the
     line of the place decided, in the forward pass's undecided global start); undecided: the two
-    are apart over the log and explain it about as well (within HYPOTHESIS_SWITCH; or the reverse
+    are at two places over the log and explain it about as well (within HYPOTHESIS_SWITCH; or the reverse
     one, lost itself, better)."""
 
     distance_m: float
@@ -106,12 +117,16 @@ def apart_near(forward: F64, reverse: F64) -> tuple[NDArray[np.bool_], NDArray[n
 
 
 def disagreeing_stretches(forward: F64, reverse: F64, updated: NDArray[np.bool_]) -> list[tuple[int, int]]:
-    """The maximal runs of rows (start, end exclusive) where the two trajectories are at two places
-    (APART_M, APART_RAD; rows without a pose in either are not), of those holding at least
-    MIN_UPDATES updates (``updated``), each widened to the rows where they are within AGREE_M and
-    AGREE_RAD again."""
-    apart, near = apart_near(forward, reverse)
-    edges = np.diff(np.concatenate([[0], apart.astype(np.int8), [0]]))
+    """The maximal runs of rows (start, end exclusive) where the two trajectories are not at one
+    place (not within AGREE_M and AGREE_RAD; rows without a pose in either are not counted), of those
+    holding at least MIN_UPDATES updates (``updated``), each widened to the rows where they are
+    within AGREE_M and AGREE_RAD again. Those that reach two places (APART_M, APART_RAD) are another
+    place's; the others are one place tracked 0.5-1 m apart, a tracking error of either pass (a
+    set gone tight beside the truth, which no hypothesis is far enough away to hold)."""
+    _, near = apart_near(forward, reverse)
+    both = np.isfinite(forward).all(axis=1) & np.isfinite(reverse).all(axis=1)
+    off = both & ~near
+    edges = np.diff(np.concatenate([[0], off.astype(np.int8), [0]]))
     runs = zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True)
     out: list[tuple[int, int]] = []
     for a, b in runs:
@@ -139,7 +154,7 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     each pass's pose was the heaviest of the places its global start still held (None: none).
     ``forward_spread``, ``reverse_spread``: each row's position standard deviation [m] in either
     pass, for the opening rows (:func:`unsettled_opening`; None: no opening taken)."""
-    both = np.isfinite(forward).all(axis=1) & np.isfinite(reverse).all(axis=1)
+    both = np.asarray(np.isfinite(forward).all(axis=1) & np.isfinite(reverse).all(axis=1), dtype=bool)
     if not both.any():
         return Verdict(float("nan"), 0.0, reverse_lost, agrees=False)
     d = np.hypot(forward[both, 0] - reverse[both, 0], forward[both, 1] - reverse[both, 1])
@@ -156,7 +171,10 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     for a, b in stretches:
         gain = float(g[a:b].sum())
         selection = _only_a_selection(apart[a:b], fwd_open[a:b], rev_open[a:b])
-        if not reverse_lost and (gain > HYPOTHESIS_SWITCH or selection):
+        bar = HYPOTHESIS_SWITCH
+        if not apart[a:b].any():
+            bar = max(bar, NEAR_GAIN_PER_UPDATE * int((updated[a:b] & both[a:b]).sum()))
+        if not reverse_lost and (gain > bar or selection):
             taken.append((a, b))
             if selection:
                 selections.append((a, b))
@@ -166,7 +184,8 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     agrees = distance < AGREE_M
     # a detour both passes agree around is decided by what lies on either side; two trajectories
     # apart over the log that explain it about as well are two answers
-    undecided = bool(stretches) and not agrees and (
+    two_places = any(apart[a:b].any() for a, b in stretches)
+    undecided = two_places and not agrees and (
         abs(total) <= HYPOTHESIS_SWITCH or (reverse_lost and total > HYPOTHESIS_SWITCH))
     opening = 0
     if forward_spread is not None and reverse_spread is not None:

@@ -69,6 +69,32 @@ def test_each_stretch_is_decided_on_its_own() -> None:
     assert not v.undecided
 
 
+def test_one_place_tracked_apart_is_decided_by_the_scans_as_another_place_is() -> None:
+    # the reverse pass 0.7 m beside the forward one at rows 8-19 (12 updates): nearer than two
+    # places (APART_M), farther than one (0.5 m): wean-hall-3-reversed seed 0's rows 209-282, a
+    # set gone tight 0.4-0.95 m from where the pass from the end explains the scans by 138 nats
+    f, r = _line(30), _apart(30, slice(8, 20), dy=0.7)
+    fs, rs = np.zeros(30), np.zeros(30)
+    rs[8:20] = 1.25  # +15 over the stretch: beyond the switch's 10, and 1.25 an update
+    v = compare_passes(f, r, fs, rs, EVERY, reverse_lost=False)
+    assert v.stretches == [(8, 20)] and v.taken == [(8, 20)] and v.taken_gain == pytest.approx(15.0)
+    rs[8:20] = 0.75  # +9: within the margin, the forward pass's stays
+    v = compare_passes(f, r, fs, rs, EVERY, reverse_lost=False)
+    assert v.stretches == [(8, 20)] and not v.taken and not v.undecided
+    rs[8:20] = 0.95  # +11.4: beyond the switch, but 0.95 an update (NEAR_GAIN_PER_UPDATE): a drift, not a gain
+    assert not compare_passes(f, r, fs, rs, EVERY, reverse_lost=False).taken
+    far = _apart(30, slice(8, 20))  # the same scores at two places: the switch's margin alone
+    assert compare_passes(f, far, fs, rs, EVERY, reverse_lost=False).taken == [(8, 20)]
+    # 0.7 m apart over the whole log, explained as well: one place either pass may track, not two answers
+    v = compare_passes(f, _line(30, 0.7), fs, np.full(30, 0.1), EVERY, reverse_lost=False)
+    assert not v.agrees and v.stretches == [(0, 30)] and not v.taken and not v.undecided
+    few = EVERY.copy()
+    few[8:11] = False  # 9 updates beside it: a wobble
+    assert not compare_passes(f, r, fs, np.full(30, 5.0), few, reverse_lost=False).stretches
+    assert not compare_passes(f, _apart(30, slice(8, 20), dy=0.45), fs, np.full(30, 5.0), EVERY,
+                              reverse_lost=False).stretches  # within 0.5 m: one place, agreed
+
+
 def test_a_path_rejoins_the_other_only_facing_the_same_way() -> None:
     r = _apart(30, slice(5, 20))
     r[3:5, 2] = r[20:22, 2] = np.pi  # close by, but facing the other way: not a place to pass over
