@@ -168,11 +168,12 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     rev_open = np.zeros(n, dtype=bool) if reverse_undecided is None else np.asarray(reverse_undecided, dtype=bool)
     apart, near = apart_near(forward, reverse)
     selections: list[tuple[int, int]] = []
-    for a, b in stretches:
+    at_two_places = [bool(apart[a:b].any()) for a, b in stretches]
+    for (a, b), two in zip(stretches, at_two_places, strict=True):
         gain = float(g[a:b].sum())
         selection = _only_a_selection(apart[a:b], fwd_open[a:b], rev_open[a:b])
         bar = HYPOTHESIS_SWITCH
-        if not apart[a:b].any():
+        if not two:  # one place tracked apart: a drift of either pass must not pass for a gain
             bar = max(bar, NEAR_GAIN_PER_UPDATE * int((updated[a:b] & both[a:b]).sum()))
         if not reverse_lost and (gain > bar or selection):
             taken.append((a, b))
@@ -184,8 +185,7 @@ def compare_passes(forward: F64, reverse: F64, forward_scores: F64, reverse_scor
     agrees = distance < AGREE_M
     # a detour both passes agree around is decided by what lies on either side; two trajectories
     # apart over the log that explain it about as well are two answers
-    two_places = any(apart[a:b].any() for a, b in stretches)
-    undecided = two_places and not agrees and (
+    undecided = any(at_two_places) and not agrees and (
         abs(total) <= HYPOTHESIS_SWITCH or (reverse_lost and total > HYPOTHESIS_SWITCH))
     opening = 0
     if forward_spread is not None and reverse_spread is not None:
